@@ -1,0 +1,202 @@
+"""Super-twisting (STW) controller on the strict-feedback form of the IWIP (Sec. III-A, IV-A).
+
+Readings chosen where the paper is unclear (see README, "Paper readings"):
+
+* (13) and (11) write ``I1`` where (12) writes ``I``; they are the same inertia.
+* (22) is printed with the wrong sign: ``d/dt(-arctan z1) = -dz1/(1+z1^2)``.
+* (28) is printed as ``(theta1d - theta1) + alpha1 (theta1d - theta1)``; the first term
+  is the velocity error: ``sigma = (dtheta1d - dtheta1) + alpha1 (theta1d - theta1)``.
+* The gains' units: with ``reading = "acceleration"`` the STW output is the new input
+  ``u = ddtheta2`` of (7)/(18) [rad/s2] and ``tau = alpha u + beta`` (8); with
+  ``reading = "torque"`` it is a torque [N.m] added to ``beta``: ``tau = v + beta``,
+  i.e. ``u = v/alpha``. The printed gains K1 = 1.2, K2 = 0.15 stabilise only the torque
+  reading (:data:`PRESETS`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .params import DEFAULT, IWIPParams, ParameterError, check_nonnegative, check_positive
+
+READINGS = ("torque", "acceleration")
+
+
+def strict_feedback(theta1: float, dtheta1: float, dtheta2: float, p: IWIPParams) -> tuple[float, float, float]:
+    """Strict-feedback coordinates, eqs. (13)-(15).
+
+    ``z1 = (I + i2) dtheta1 + i2 dtheta2`` (angular momentum) [kg.m2/s],
+    ``z2 = theta1`` [rad], ``z3 = dtheta2`` [rad/s].
+    """
+    return (p.I + p.i2) * dtheta1 + p.i2 * dtheta2, theta1, dtheta2
+
+
+def desired_trajectory(z1: float, dz1: float) -> tuple[float, float]:
+    """Desired pendulum angle and rate, eqs. (21)-(22) with (22)'s sign corrected.
+
+    ``theta1d = -arctan(z1)``, ``dtheta1d = -dz1 / (1 + z1^2)`` where
+    ``dz1 = m0 g sin(theta1) (+ d1_hat)`` from eq. (16).
+    """
+    return -math.atan(z1), -dz1 / (1.0 + z1 * z1)
+
+
+def sliding_variable(theta1: float, dtheta1: float, theta1d: float, dtheta1d: float, alpha1: float) -> float:
+    """Sliding variable, eq. (28) with its first term read as the rate error.
+
+    ``sigma = (dtheta1d - dtheta1) + alpha1 (theta1d - theta1)`` [rad/s].
+    """
+    return (dtheta1d - dtheta1) + alpha1 * (theta1d - theta1)
+
+
+def sign(x: float) -> float:
+    """Standard signum: -1, 0 or 1."""
+    return (x > 0.0) - (x < 0.0)
+
+
+def super_twisting(sigma: float, w: float, k1: float, k2: float, h: float) -> tuple[float, float]:
+    """Super-twisting law (26)-(27), the integral advanced by one sample ``h`` (forward Euler).
+
+    ``v = -k1 |sigma|^(1/2) sign(sigma) + w`` and ``w_next = w - h k2 sign(sigma)``.
+
+    Returns
+    -------
+    (v, w_next) : tuple of float
+    """
+    s = sign(sigma)
+    return -k1 * math.sqrt(abs(sigma)) * s + w, w - h * k2 * s
+
+
+def alpha_beta(theta1: float, p: IWIPParams, d1_hat: float = 0.0, d2_hat: float = 0.0) -> tuple[float, float]:
+    """Collocated partial-feedback-linearisation terms (8)-(10) for the IWIP.
+
+    With ``m11 = I + i2``, ``m12 = m21 = m22 = i2``, ``h1 = -(m0 g sin(theta1) + d1_hat)``
+    and ``h2 = -d2_hat`` (disturbance estimates moved to the left of (29))::
+
+        alpha = m22 - m21 m12 / m11 = i2 I / (I + i2)
+        beta  = h2 - m21 h1 / m11  = i2 (m0 g sin(theta1) + d1_hat) / (I + i2) - d2_hat
+
+    so that ``tau = alpha u + beta`` gives ``ddtheta2 = u`` when the estimates are exact.
+    """
+    m11 = p.I + p.i2
+    return p.i2 * p.I / m11, p.i2 * (p.m0 * p.g * math.sin(theta1) + d1_hat) / m11 - d2_hat
+
+
+@dataclass(frozen=True)
+class STWGains:
+    """Gains of the STW controller and how its output is read.
+
+    Attributes
+    ----------
+    k1 : float
+        Proportional gain of (26) [N.m/(rad/s)^0.5 in the torque reading,
+        rad/s2/(rad/s)^0.5 in the acceleration reading].
+    k2 : float
+        Integral gain of (27) [N.m/s resp. rad/s3].
+    alpha1 : float
+        Weight of the angle error in the sliding variable (28) [1/s].
+    reading : str
+        ``"torque"`` or ``"acceleration"`` (module docstring).
+    """
+
+    k1: float = 1.2
+    k2: float = 0.15
+    alpha1: float = 0.1
+    reading: str = "torque"
+
+
+#: Named gain presets (README, "Gain presets").
+#: ``paper-torque``: the printed gains, STW output read as a torque.
+#: ``levant-acceleration``: the acceleration reading with gains from Levant's recipe
+#: ``k1 = 1.5 sqrt(C)``, ``k2 = 1.1 C`` where ``C`` bounds ``|d/dt|`` of the sigma-dynamics
+#: perturbation expressed per unit of ``u`` (see docs and ``tests/test_core.py``).
+def levant_gains(C: float, alpha1: float, p: IWIPParams = DEFAULT) -> STWGains:
+    """Acceleration-reading gains from Levant's recipe ``k1' = 1.5 sqrt(C)``, ``k2' = 1.1 C``.
+
+    With ``u = ddtheta2`` the sliding dynamics are ``dsigma/dt = a(x) + b u`` with
+    ``b = i2 / (I + i2)`` (from the first row of (12)); in the STW's standard form the
+    gains act as ``b k1`` and ``b k2``, so ``k1 = 1.5 sqrt(C) / b`` and ``k2 = 1.1 C / b``
+    where ``C`` bounds ``|da/dt|`` [rad/s3] over the operating region.
+    """
+    b = p.i2 / (p.I + p.i2)
+    return STWGains(1.5 * math.sqrt(C) / b, 1.1 * C / b, alpha1, "acceleration")
+
+
+#: Bound on |da/dt| used for the ``levant-acceleration`` preset [rad/s3]: the largest value
+#: met along recoveries from initial tilts up to 0.1 rad with alpha1 = 1 is 23
+#: (``benchmarks/levant_bound.py``); 20 covers tilts up to about 0.09 rad.
+LEVANT_C = 20.0
+
+PRESETS: dict[str, STWGains] = {
+    "paper-torque": STWGains(1.2, 0.15, 0.1, "torque"),
+    "levant-acceleration": levant_gains(LEVANT_C, 1.0),
+}
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """STW controller configuration.
+
+    Attributes
+    ----------
+    gains : STWGains
+        Gains and reading.
+    params : IWIPParams
+        The controller's own copy of the model (may differ from the plant's).
+    use_observer : bool
+        Use the disturbance estimates ``d1_hat``, ``d2_hat``; if false they are taken as 0.
+    tau_max : float
+        Output torque limit [N.m]; 0 = none.
+    """
+
+    gains: STWGains = field(default_factory=STWGains)
+    params: IWIPParams = field(default_factory=lambda: DEFAULT)
+    use_observer: bool = False
+    tau_max: float = 0.0
+
+    def validated(self) -> "ControllerConfig":
+        """Return ``self`` after checking; raises :class:`ParameterError` naming the parameter."""
+        self.params.validated()
+        check_positive("k1", self.gains.k1)
+        check_positive("k2", self.gains.k2)
+        check_positive("alpha1", self.gains.alpha1)
+        check_nonnegative("tau_max", self.tau_max)
+        if self.gains.reading not in READINGS:
+            raise ParameterError(f"parameter 'reading' must be one of {READINGS}, got {self.gains.reading!r}")
+        return self
+
+
+class STWController:
+    """Sampled STW controller: one call of :meth:`step` per sample.
+
+    Parameters
+    ----------
+    cfg : ControllerConfig
+        Configuration (validated here).
+    """
+
+    def __init__(self, cfg: ControllerConfig = ControllerConfig()):
+        self.cfg = cfg.validated()
+        self.w = 0.0
+        self.sigma = 0.0
+        self.theta1d = 0.0
+
+    def step(self, theta1: float, dtheta1: float, dtheta2: float, d1_hat: float, d2_hat: float, h: float) -> float:
+        """Process one sample and return the torque command ``tau`` [N.m] held until the next.
+
+        Implements (13)-(15), (21)-(22), (28), (26)-(27) and (8)-(10); the integral state
+        ``w`` advances by ``h``.
+        """
+        c = self.cfg
+        p, g = c.params, c.gains
+        if not c.use_observer:
+            d1_hat = d2_hat = 0.0
+        z1, _, _ = strict_feedback(theta1, dtheta1, dtheta2, p)
+        th1d, dth1d = desired_trajectory(z1, p.m0 * p.g * math.sin(theta1) + d1_hat)
+        self.theta1d = th1d
+        self.sigma = sigma = sliding_variable(theta1, dtheta1, th1d, dth1d, g.alpha1)
+        v, self.w = super_twisting(sigma, self.w, g.k1, g.k2, h)
+        alpha, beta = alpha_beta(theta1, p, d1_hat, d2_hat)
+        tau = (alpha * v if g.reading == "acceleration" else v) + beta
+        if c.tau_max > 0.0:
+            tau = min(max(tau, -c.tau_max), c.tau_max)
+        return tau

@@ -1,0 +1,121 @@
+"""Model parameters of the inertia wheel inverted pendulum (Table I of the paper).
+
+One place defines the physical parameters, their units and the derived constants
+``I = m l**2 + M L**2 + i1`` and ``m0 = m l + M L`` (Sec. III). Every FMU, the
+reference simulation and the tests take their defaults from here.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+
+#: name -> (unit, description); the order is Table I's.
+PARAM_INFO: dict[str, tuple[str, str]] = {
+    "i1": ("kg.m2", "inertia of the pendulum body"),
+    "i2": ("kg.m2", "inertia of the wheel"),
+    "l": ("m", "body centre-of-mass position"),
+    "L": ("m", "wheel centre-of-mass position"),
+    "m": ("kg", "body mass"),
+    "M": ("kg", "wheel mass"),
+    "g": ("m/s2", "gravitational acceleration"),
+}
+
+
+class IwipError(Exception):
+    """Base of the errors the CLI reports as one line (no traceback)."""
+
+
+class ParameterError(IwipError, ValueError):
+    """A parameter value is not physical; the message names the parameter and value."""
+
+
+def check_positive(name: str, value: float) -> float:
+    """Return ``float(value)`` or raise :class:`ParameterError` unless it is finite and > 0."""
+    v = float(value)
+    if not math.isfinite(v) or v <= 0.0:
+        raise ParameterError(f"parameter '{name}' must be finite and > 0, got {value!r}")
+    return v
+
+
+def check_nonnegative(name: str, value: float) -> float:
+    """Return ``float(value)`` or raise :class:`ParameterError` unless it is finite and >= 0."""
+    v = float(value)
+    if not math.isfinite(v) or v < 0.0:
+        raise ParameterError(f"parameter '{name}' must be finite and >= 0, got {value!r}")
+    return v
+
+
+def check_finite(name: str, value: float) -> float:
+    """Return ``float(value)`` or raise :class:`ParameterError` unless it is finite."""
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterError(f"parameter '{name}' must be finite, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class IWIPParams:
+    """Physical parameters of the IWIP, Table I of the paper (SI units).
+
+    Attributes
+    ----------
+    i1 : float
+        Inertia of the pendulum body [kg.m2].
+    i2 : float
+        Inertia of the wheel [kg.m2].
+    l : float
+        Body centre-of-mass position [m].
+    L : float
+        Wheel centre-of-mass position [m].
+    m : float
+        Body mass [kg].
+    M : float
+        Wheel mass [kg].
+    g : float
+        Gravitational acceleration [m/s2].
+    """
+
+    i1: float = 0.031468
+    i2: float = 4.176e-4
+    l: float = 0.06
+    L: float = 0.044
+    m: float = 3.228
+    M: float = 0.86422
+    g: float = 9.8
+
+    @property
+    def I(self) -> float:  # noqa: E743 - the paper's name
+        """Pendulum inertia about the pivot, ``I = m l^2 + M L^2 + i1`` [kg.m2] (Sec. III)."""
+        return self.m * self.l**2 + self.M * self.L**2 + self.i1
+
+    @property
+    def m0(self) -> float:
+        """Gravity moment arm times mass, ``m0 = m l + M L`` [kg.m] (Sec. III)."""
+        return self.m * self.l + self.M * self.L
+
+    def validated(self) -> "IWIPParams":
+        """Return ``self`` after checking every parameter is finite and positive.
+
+        Raises
+        ------
+        ParameterError
+            Naming the first offending parameter and its value.
+        """
+        for f in fields(self):
+            check_positive(f.name, getattr(self, f.name))
+        return self
+
+    def with_(self, **changes: float) -> "IWIPParams":
+        """Return a copy with some parameters changed (unknown names raise ``TypeError``)."""
+        return replace(self, **changes)
+
+    def scaled(self, factor: float) -> "IWIPParams":
+        """Return a copy with every inertia, length and mass multiplied by ``factor`` (``g`` kept)."""
+        return replace(self, **{k: v * factor for k, v in asdict(self).items() if k != "g"})
+
+    def as_dict(self) -> dict[str, float]:
+        """Parameters as a plain ``{name: value}`` dict."""
+        return asdict(self)
+
+
+DEFAULT = IWIPParams()

@@ -1,0 +1,187 @@
+"""IWIP plant: eq. (12) of the paper with the input disturbances of eq. (29).
+
+State ``x = (theta1, dtheta1, theta2, dtheta2)`` [rad, rad/s, rad, rad/s]:
+``theta1`` the pendulum angle from the upright vertical, ``theta2`` the wheel angle
+relative to the body. Plain-float arithmetic throughout: NumPy on a 4-element state
+costs more than it saves.
+"""
+from __future__ import annotations
+
+import math
+import random
+from collections import deque
+from dataclasses import dataclass, field
+
+from .params import DEFAULT, IWIPParams, ParameterError, check_finite, check_nonnegative
+
+State = tuple[float, float, float, float]
+
+
+def joint_torque(tau: float, dtheta2: float, tau_max: float, b_visc: float, tau_coulomb: float) -> float:
+    """Torque acting on the wheel joint: saturated motor torque minus friction [N.m].
+
+    ``tau_j = sat(tau, tau_max) - b_visc*dtheta2 - tau_coulomb*sign(dtheta2)``;
+    ``tau_max = 0`` means no saturation.
+    """
+    if tau_max > 0.0:
+        tau = min(max(tau, -tau_max), tau_max)
+    if b_visc:
+        tau -= b_visc * dtheta2
+    if tau_coulomb and dtheta2:
+        tau -= math.copysign(tau_coulomb, dtheta2)
+    return tau
+
+
+def derivatives(x: State, tau_j: float, d1: float, d2: float, p: IWIPParams) -> State:
+    """Right-hand side of eq. (12) with the disturbance torques of eq. (29).
+
+    ``(I+i2) ddtheta1 + i2 ddtheta2 - m0 g sin(theta1) = d1`` and
+    ``i2 ddtheta1 + i2 ddtheta2 = tau_j + d2``, solved for the accelerations::
+
+        ddtheta1 = (m0 g sin(theta1) + d1 - tau_j - d2) / I
+        ddtheta2 = (tau_j + d2) / i2 - ddtheta1
+
+    Parameters
+    ----------
+    x : tuple of float
+        ``(theta1, dtheta1, theta2, dtheta2)`` [rad, rad/s, rad, rad/s].
+    tau_j : float
+        Torque on the wheel joint [N.m] (see :func:`joint_torque`).
+    d1, d2 : float
+        External torques on the pendulum body and on the wheel [N.m].
+    p : IWIPParams
+        Physical parameters.
+
+    Returns
+    -------
+    tuple of float
+        ``(dtheta1, ddtheta1, dtheta2, ddtheta2)``.
+    """
+    dd1 = (p.m0 * p.g * math.sin(x[0]) + d1 - tau_j - d2) / p.I
+    dd2 = (tau_j + d2) / p.i2 - dd1
+    return (x[1], dd1, x[3], dd2)
+
+
+def energy(x: State, p: IWIPParams) -> float:
+    """Total mechanical energy from the Lagrangian (11): ``T + m0 g cos(theta1)`` [J]."""
+    return 0.5 * (p.I * x[1] ** 2 + p.i2 * (x[1] + x[3]) ** 2) + p.m0 * p.g * math.cos(x[0])
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Plant options; every non-ideal effect is off by default.
+
+    Attributes
+    ----------
+    params : IWIPParams
+        Physical parameters (Table I).
+    substeps : int
+        RK4 sub-steps per communication step (>= 1).
+    tau_max : float
+        Motor torque saturation [N.m]; 0 = none.
+    b_visc : float
+        Wheel viscous friction [N.m.s/rad].
+    tau_coulomb : float
+        Wheel Coulomb friction [N.m].
+    encoder_cpr : int
+        Encoder counts per revolution for both angles; 0 = ideal.
+    noise_std : float
+        Standard deviation of the additive velocity noise [rad/s]; 0 = none.
+    seed : int
+        Seed of the velocity noise.
+    delay_steps : int
+        Measurement delay in communication steps (0 = none).
+    """
+
+    params: IWIPParams = field(default_factory=lambda: DEFAULT)
+    substeps: int = 1
+    tau_max: float = 0.0
+    b_visc: float = 0.0
+    tau_coulomb: float = 0.0
+    encoder_cpr: int = 0
+    noise_std: float = 0.0
+    seed: int = 0
+    delay_steps: int = 0
+
+    def validated(self) -> "PlantConfig":
+        """Return ``self`` after checking every option; raises :class:`ParameterError` naming it."""
+        self.params.validated()
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise ParameterError(f"parameter 'substeps' must be an integer >= 1, got {self.substeps!r}")
+        for name in ("tau_max", "b_visc", "tau_coulomb", "noise_std"):
+            check_nonnegative(name, getattr(self, name))
+        for name in ("encoder_cpr", "delay_steps"):
+            v = getattr(self, name)
+            if int(v) != v or v < 0:
+                raise ParameterError(f"parameter '{name}' must be an integer >= 0, got {v!r}")
+        return self
+
+
+def rk4_step(x: State, tau: float, d1: float, d2: float, h: float, cfg: PlantConfig) -> State:
+    """Advance the state over one communication step ``h`` with inputs held (zero-order hold).
+
+    Classical fourth-order Runge-Kutta with ``cfg.substeps`` equal sub-steps; friction is
+    re-evaluated in every stage, saturation applies to the commanded torque.
+    """
+    p = cfg.params
+    n = int(cfg.substeps)
+    dt = h / n
+    tm, bv, tc = cfg.tau_max, cfg.b_visc, cfg.tau_coulomb
+    for _ in range(n):
+        k1 = derivatives(x, joint_torque(tau, x[3], tm, bv, tc), d1, d2, p)
+        xa = tuple(xi + 0.5 * dt * ki for xi, ki in zip(x, k1))
+        k2 = derivatives(xa, joint_torque(tau, xa[3], tm, bv, tc), d1, d2, p)
+        xb = tuple(xi + 0.5 * dt * ki for xi, ki in zip(x, k2))
+        k3 = derivatives(xb, joint_torque(tau, xb[3], tm, bv, tc), d1, d2, p)
+        xc = tuple(xi + dt * ki for xi, ki in zip(x, k3))
+        k4 = derivatives(xc, joint_torque(tau, xc[3], tm, bv, tc), d1, d2, p)
+        x = tuple(xi + dt / 6.0 * (a + 2.0 * b + 2.0 * c + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4))
+    return x  # type: ignore[return-value]
+
+
+def quantise(angle: float, cpr: int) -> float:
+    """Angle as read by an encoder of ``cpr`` counts per revolution (0 = ideal) [rad]."""
+    if cpr <= 0:
+        return angle
+    q = 2.0 * math.pi / cpr
+    return round(angle / q) * q
+
+
+class Plant:
+    """Stateful IWIP plant: integrates eq. (12) and produces measurements.
+
+    Parameters
+    ----------
+    cfg : PlantConfig
+        Options (validated here).
+    x0 : tuple of float
+        Initial state ``(theta1, dtheta1, theta2, dtheta2)``.
+    """
+
+    def __init__(self, cfg: PlantConfig = PlantConfig(), x0: State = (0.0, 0.0, 0.0, 0.0)):
+        self.cfg = cfg.validated()
+        for name, v in zip(("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0"), x0):
+            check_finite(name, v)
+        self.x: State = tuple(float(v) for v in x0)  # type: ignore[assignment]
+        self._rng = random.Random(int(cfg.seed))
+        self._delay: deque[State] = deque(maxlen=int(cfg.delay_steps) + 1)
+        self._delay.append(self._sense(self.x))
+
+    def _sense(self, x: State) -> State:
+        c = self.cfg
+        th1, th2 = quantise(x[0], c.encoder_cpr), quantise(x[2], c.encoder_cpr)
+        w1, w2 = x[1], x[3]
+        if c.noise_std > 0.0:
+            w1 += self._rng.gauss(0.0, c.noise_std)
+            w2 += self._rng.gauss(0.0, c.noise_std)
+        return (th1, w1, th2, w2)
+
+    def step(self, tau: float, d1: float, d2: float, h: float) -> State:
+        """Advance one communication step of length ``h`` and return the new measurement."""
+        self.x = rk4_step(self.x, tau, d1, d2, h, self.cfg)
+        self._delay.append(self._sense(self.x))
+        return self._delay[0]
+
+    def measurement(self) -> State:
+        """Current (possibly quantised, noisy, delayed) ``(theta1, dtheta1, theta2, dtheta2)``."""
+        return self._delay[0]

@@ -1,0 +1,99 @@
+"""Monolithic reference simulation: plant, observer and controller in one Python loop.
+
+Same sampling semantics as the co-simulation master, so the two agree to rounding:
+
+* initialisation: the plant's measurement ``y0``; the observer starts at ``d_hat = 0``
+  with ``y0`` as its previous sample; the controller processes ``y0`` once to give
+  ``tau0`` (inputs consistent before the first step);
+* ``gauss-seidel``: per step ``k`` the plant advances with ``tau_k``, then the observer
+  takes ``y_k+1`` and ``tau_k``, then the controller ``y_k+1`` and ``d_hat_k+1``;
+* ``jacobi``: all three step on the values at ``t_k`` (``y_k``, ``tau_k``, ``d_hat_k``).
+
+Time is ``k * h`` from an integer step counter.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .controller import ControllerConfig, STWController
+from .events import Pulse, pulse_table, pulse_value
+from .observer import DisturbanceObserver, ObserverConfig
+from .plant import Plant, PlantConfig, State
+
+SCHEMES = ("gauss-seidel", "jacobi")
+#: Columns of :func:`simulate`'s result, in order.
+COLUMNS = ("time", "theta1", "dtheta1", "theta2", "dtheta2", "tau", "d1_hat", "d2_hat", "d1", "d2")
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Everything a closed-loop run needs.
+
+    Attributes
+    ----------
+    plant, controller, observer : PlantConfig, ControllerConfig, ObserverConfig
+        Component configurations.
+    x0 : tuple of float
+        Initial plant state ``(theta1, dtheta1, theta2, dtheta2)``.
+    stop_time : float
+        [s].
+    step : float
+        Communication step ``h`` [s].
+    scheme : str
+        ``"gauss-seidel"`` or ``"jacobi"``.
+    pulses : list of Pulse
+        Disturbance pulses on ``plant.d1`` / ``plant.d2``.
+    """
+
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
+    x0: State = (0.0, 0.0, 0.0, 0.0)
+    stop_time: float = 30.0
+    step: float = 1e-3
+    scheme: str = "gauss-seidel"
+    pulses: tuple[Pulse, ...] = ()
+
+    @property
+    def n_steps(self) -> int:
+        """Number of communication steps, ``round(stop_time / step)``."""
+        return round(self.stop_time / self.step)
+
+
+def simulate(cfg: LoopConfig) -> dict[str, np.ndarray]:
+    """Run the closed loop and return one array per column of :data:`COLUMNS`.
+
+    Row ``k`` holds the outputs of all components at ``t_k = k h`` and the disturbance
+    inputs applied over ``[t_k, t_k+1)``.
+    """
+    if cfg.scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {SCHEMES}, got {cfg.scheme!r}")
+    h, n = cfg.step, cfg.n_steps
+    plant = Plant(cfg.plant, cfg.x0)
+    obs = DisturbanceObserver(cfg.observer)
+    ctrl = STWController(cfg.controller)
+    table = pulse_table(list(cfg.pulses), h)
+    out = np.empty((n + 1, len(COLUMNS)))
+
+    y = plant.measurement()
+    obs.reset(y[1], y[3])
+    dh = (0.0, 0.0)
+    tau = ctrl.step(y[0], y[1], y[3], dh[0], dh[1], h)
+    gs = cfg.scheme == "gauss-seidel"
+    for k in range(n):
+        d1 = pulse_value(table, "plant.d1", k)
+        d2 = pulse_value(table, "plant.d2", k)
+        out[k] = (k * h, *y, tau, *dh, d1, d2)
+        y_new = plant.step(tau, d1, d2, h)
+        if gs:
+            dh = obs.step(y_new[0], y_new[1], y_new[3], tau, h)
+            tau = ctrl.step(y_new[0], y_new[1], y_new[3], dh[0], dh[1], h)
+        else:
+            dh_new = obs.step(y[0], y[1], y[3], tau, h)
+            tau = ctrl.step(y[0], y[1], y[3], dh[0], dh[1], h)
+            dh = dh_new
+        y = y_new
+    out[n] = (n * h, *y, tau, *dh, pulse_value(table, "plant.d1", n), pulse_value(table, "plant.d2", n))
+    return {c: out[:, i] for i, c in enumerate(COLUMNS)}
