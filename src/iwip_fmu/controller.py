@@ -50,7 +50,7 @@ def sliding_variable(theta1: float, dtheta1: float, theta1d: float, dtheta1d: fl
 
 def sign(x: float) -> float:
     """Standard signum: -1, 0 or 1."""
-    return (x > 0.0) - (x < 0.0)
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
 def super_twisting(sigma: float, w: float, k1: float, k2: float, h: float) -> tuple[float, float]:
