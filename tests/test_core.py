@@ -15,6 +15,7 @@ from iwip_fmu.controller import (
     STWGains,
     alpha_beta,
     desired_trajectory,
+    drift_rate_bound,
     levant_gains,
     super_twisting,
 )
@@ -230,16 +231,9 @@ def test_levant_preset_meets_levant_condition_along_a_recovery():
     b = P.i2 / (P.I + P.i2)
     assert g == levant_gains(20.0, g.alpha1)
     r = _tilt(g, stop=5.0)
-    ctrl_sigma = []
-    c = STWController(ControllerConfig(gains=g))
-    for th1, w1, w2 in zip(r["theta1"], r["dtheta1"], r["dtheta2"]):
-        c.step(th1, w1, w2, 0.0, 0.0, H)
-        ctrl_sigma.append(c.sigma)
-    sigma = np.asarray(ctrl_sigma)
-    # u = (tau - beta) / alpha; drift a = sigma' - b u
+    C_meas = drift_rate_bound(r["theta1"], r["dtheta1"], r["dtheta2"], r["tau"], g, P, H)
+    assert 1.0 < C_meas < b * g.k2
+    # the printed gains in the torque reading do not meet it: they work with margin to spare in k1
+    gp = PRESETS["paper-torque"]
     alpha = P.i2 * P.I / (P.I + P.i2)
-    beta = P.i2 * P.m0 * P.g * np.sin(r["theta1"]) / (P.I + P.i2)
-    u = (r["tau"] - beta) / alpha
-    a = np.diff(sigma) / H - b * u[:-1]  # tau_k acts over [t_k, t_k+1)
-    C_meas = np.abs(np.diff(a) / H)[5:].max()
-    assert b * g.k2 > C_meas
+    assert b * gp.k2 / alpha < C_meas
