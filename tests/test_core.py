@@ -237,3 +237,33 @@ def test_levant_preset_meets_levant_condition_along_a_recovery():
     gp = PRESETS["paper-torque"]
     alpha = P.i2 * P.I / (P.I + P.i2)
     assert b * gp.k2 / alpha < C_meas
+
+
+def _generic_rk4(x, tau, d1, d2, h, cfg):
+    """Textbook RK4 on `derivatives` (the hot-path `rk4_step` is written out in scalars)."""
+    from iwip_fmu.plant import joint_torque
+
+    def f(s):
+        return derivatives(s, joint_torque(tau, s[3], cfg.tau_max, cfg.b_visc, cfg.tau_coulomb), d1, d2, cfg.params)
+
+    dt = h / cfg.substeps
+    for _ in range(cfg.substeps):
+        k1 = f(x)
+        k2 = f(tuple(a + 0.5 * dt * b for a, b in zip(x, k1)))
+        k3 = f(tuple(a + 0.5 * dt * b for a, b in zip(x, k2)))
+        k4 = f(tuple(a + dt * b for a, b in zip(x, k3)))
+        x = tuple(a + dt / 6 * (p + 2 * q + 2 * r + s) for a, p, q, r, s in zip(x, k1, k2, k3, k4))
+    return x
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [PlantConfig(), PlantConfig(substeps=3, tau_max=0.05, b_visc=1e-4, tau_coulomb=2e-3)],
+)
+def test_scalar_rk4_equals_textbook_rk4(cfg):
+    x = y = (0.2, -0.5, 1.0, 30.0)
+    for k in range(200):
+        tau = 0.1 * math.sin(0.05 * k)
+        x = rk4_step(x, tau, 0.01, -0.002, H, cfg)
+        y = _generic_rk4(y, tau, 0.01, -0.002, H, cfg)
+    assert np.allclose(x, y, rtol=1e-12, atol=1e-13)

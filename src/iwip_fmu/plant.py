@@ -120,23 +120,47 @@ class PlantConfig:
 def rk4_step(x: State, tau: float, d1: float, d2: float, h: float, cfg: PlantConfig) -> State:
     """Advance the state over one communication step ``h`` with inputs held (zero-order hold).
 
-    Classical fourth-order Runge-Kutta with ``cfg.substeps`` equal sub-steps; friction is
-    re-evaluated in every stage, saturation applies to the commanded torque.
+    Classical fourth-order Runge-Kutta on :func:`derivatives` with ``cfg.substeps`` equal
+    sub-steps; friction is re-evaluated in every stage, saturation applies to the commanded
+    torque. Written out in scalars: this is the co-simulation's hot path.
     """
     p = cfg.params
     n = int(cfg.substeps)
     dt = h / n
+    half, sixth = 0.5 * dt, dt / 6.0
+    inv_I, inv_i2 = 1.0 / p.I, 1.0 / p.i2
+    mg = p.m0 * p.g
     tm, bv, tc = cfg.tau_max, cfg.b_visc, cfg.tau_coulomb
+    if tm > 0.0:
+        tau = min(max(tau, -tm), tm)
+    friction = bool(bv or tc)
+    sin = math.sin
+    th1, w1, th2, w2 = x
     for _ in range(n):
-        k1 = derivatives(x, joint_torque(tau, x[3], tm, bv, tc), d1, d2, p)
-        xa = tuple(xi + 0.5 * dt * ki for xi, ki in zip(x, k1))
-        k2 = derivatives(xa, joint_torque(tau, xa[3], tm, bv, tc), d1, d2, p)
-        xb = tuple(xi + 0.5 * dt * ki for xi, ki in zip(x, k2))
-        k3 = derivatives(xb, joint_torque(tau, xb[3], tm, bv, tc), d1, d2, p)
-        xc = tuple(xi + dt * ki for xi, ki in zip(x, k3))
-        k4 = derivatives(xc, joint_torque(tau, xc[3], tm, bv, tc), d1, d2, p)
-        x = tuple(xi + dt / 6.0 * (a + 2.0 * b + 2.0 * c + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4))
-    return x  # type: ignore[return-value]
+        # stage 1
+        tj = joint_torque(tau, w2, 0.0, bv, tc) if friction else tau
+        a1 = (mg * sin(th1) + d1 - tj - d2) * inv_I
+        b1 = (tj + d2) * inv_i2 - a1
+        # stage 2
+        t_, u_, v_ = th1 + half * w1, w1 + half * a1, w2 + half * b1
+        tj = joint_torque(tau, v_, 0.0, bv, tc) if friction else tau
+        a2 = (mg * sin(t_) + d1 - tj - d2) * inv_I
+        b2 = (tj + d2) * inv_i2 - a2
+        # stage 3
+        t3, u3, v3 = th1 + half * u_, w1 + half * a2, w2 + half * b2
+        tj = joint_torque(tau, v3, 0.0, bv, tc) if friction else tau
+        a3 = (mg * sin(t3) + d1 - tj - d2) * inv_I
+        b3 = (tj + d2) * inv_i2 - a3
+        # stage 4
+        t4, u4, v4 = th1 + dt * u3, w1 + dt * a3, w2 + dt * b3
+        tj = joint_torque(tau, v4, 0.0, bv, tc) if friction else tau
+        a4 = (mg * sin(t4) + d1 - tj - d2) * inv_I
+        b4 = (tj + d2) * inv_i2 - a4
+        th1 += sixth * (w1 + 2.0 * u_ + 2.0 * u3 + u4)
+        th2 += sixth * (w2 + 2.0 * v_ + 2.0 * v3 + v4)
+        w1 += sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        w2 += sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+    return (th1, w1, th2, w2)
 
 
 def quantise(angle: float, cpr: int) -> float:
