@@ -1,0 +1,7 @@
+"""Interoperability: native FMI hosts, third-party masters (ecos, libcosim), FMI Cross-Check files.
+
+- :mod:`.native` makes the pythonfmu FMUs loadable in native hosts (no ``LD_PRELOAD``).
+- :mod:`.tools` finds and runs ``ecos`` (ecospy) and libcosim (libcosimpy) on an SSP.
+- :mod:`.crosscheck` runs the paper scenario in the fmpy master and in those tools and
+  compares them (``iwip-fmu crosscheck``), and writes FMI Cross-Check files.
+"""
