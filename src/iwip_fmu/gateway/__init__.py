@@ -1,0 +1,8 @@
+"""Hardware gateway: the IWGP/1 wire protocol, a client for it and the virtual test bench.
+
+* :mod:`.protocol` - datagram layouts, HMAC-SHA256 tags, anti-replay window, counters, keys;
+* :mod:`.client` - :class:`~.client.GatewayClient`, used by the ``HardwareGateway`` FMU;
+* :mod:`.bench` - ``iwip-fmu bench``, the virtual bench serving the core :class:`~iwip_fmu.plant.Plant`.
+
+See ``docs/gateway-protocol.md``.
+"""

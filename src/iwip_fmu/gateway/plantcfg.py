@@ -1,0 +1,42 @@
+"""The plant configuration a HELLO carries, as a flat ``{name: value}`` dict of the plant FMU's names."""
+from __future__ import annotations
+
+from ..params import DEFAULT, PARAM_INFO
+from ..plant import PlantConfig
+
+#: plant options settable from the command line and from a HELLO (name -> type)
+PLANT_OPTIONS = {"substeps": int, "tau_max": float, "b_visc": float, "tau_coulomb": float,
+                 "encoder_cpr": int, "noise_std": float, "seed": int, "delay_steps": int}
+X0_NAMES = ("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0")
+
+
+def plant_from_config(cfg: dict) -> tuple[PlantConfig, tuple[float, float, float, float]]:
+    """Build a validated :class:`PlantConfig` and ``x0`` from a flat ``{name: value}`` dict.
+
+    Missing names take the core defaults; raises :class:`ParameterError` naming the parameter.
+    """
+    params = DEFAULT.with_(**{k: float(cfg[k]) for k in PARAM_INFO if k in cfg})
+    opts = {k: t(cfg[k]) for k, t in PLANT_OPTIONS.items() if k in cfg}
+    pc = PlantConfig(params=params, **opts).validated()
+    x0 = tuple(float(cfg.get(k, 0.0)) for k in X0_NAMES)
+    return pc, x0  # type: ignore[return-value]
+
+
+def config_dict(pc: PlantConfig = PlantConfig(), x0=(0.0, 0.0, 0.0, 0.0)) -> dict:
+    """Inverse of :func:`plant_from_config`: the flat dict a HELLO carries."""
+    d = pc.params.as_dict()
+    d.update({k: getattr(pc, k) for k in PLANT_OPTIONS})
+    d.update(dict(zip(X0_NAMES, x0)))
+    return d
+
+
+
+
+def complete_config(partial: dict) -> dict:
+    """``partial`` on top of the core defaults (Table I, every option off, x0 = 0)."""
+    d = config_dict()
+    unknown = set(partial) - set(d)
+    if unknown:
+        raise KeyError(f"unknown plant configuration names: {sorted(unknown)}")
+    d.update(partial)
+    return d
