@@ -1,0 +1,114 @@
+"""Start ``iwip-fmu bench`` as a real subprocess on 127.0.0.1 and read its exit counts (tests, benchmarks)."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+_READY = re.compile(r"^bench: ready host=(\S+) port=(\d+)")
+_COUNTS = re.compile(r"^bench: counts (\{.*\})\s*$", re.M)
+
+
+def _pythonpath() -> str:
+    """PYTHONPATH with this source tree first (works without an installed package)."""
+    src = str(Path(__file__).resolve().parents[2])
+    root = str(Path(src).parent)
+    parts = [src, root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    return os.pathsep.join(dict.fromkeys(parts))
+
+
+def default_entry() -> str:
+    """``iwip_fmu.cli`` once every module it registers exists, else ``iwip_fmu.gateway.bench`` (same CLI)."""
+    import importlib.util
+
+    from .. import cli
+
+    try:
+        ok = all(importlib.util.find_spec(mod) is not None for mod, _ in cli.SUBCOMMANDS.values())
+    except ImportError:
+        ok = False
+    return "iwip_fmu.cli" if ok else "iwip_fmu.gateway.bench"
+
+
+class BenchProcess:
+    """``python -m iwip_fmu.cli bench --port 0 --key-file KEY ARGS...`` with the port read from its ready line.
+
+    Use as a context manager; :meth:`stop` sends SIGTERM and returns the parsed exit counts.
+    """
+
+    def __init__(self, key_file: str | os.PathLike, *args: str, ready_timeout: float = 15.0,
+                 entry: str | None = None):
+        entry = entry or default_entry()
+        cmd = [sys.executable, "-u", "-m", entry]
+        if entry == "iwip_fmu.cli":
+            cmd.append("bench")
+        cmd += ["--port", "0", "--key-file", str(key_file), *args]
+        env = dict(os.environ, PYTHONPATH=_pythonpath())
+        self.cmd = cmd
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        self.stderr_lines: list[str] = []
+        self._err = threading.Thread(target=self._drain_err, daemon=True)
+        self._err.start()
+        self.port = self._wait_ready(ready_timeout)
+        self.host = "127.0.0.1"
+
+    def _drain_err(self) -> None:
+        for line in self.proc.stderr:
+            self.stderr_lines.append(line)
+
+    def _wait_ready(self, timeout: float) -> int:
+        result: list[str] = []
+
+        def read():
+            result.append(self.proc.stdout.readline())
+
+        t = threading.Thread(target=read, daemon=True)
+        t.start()
+        t.join(timeout)
+        line = result[0] if result else ""
+        m = _READY.match(line)
+        if not m:
+            self.kill()
+            raise RuntimeError(f"bench did not print its ready line within {timeout} s: {line!r}; "
+                               f"stderr: {''.join(self.stderr_lines)[-2000:]}")
+        return int(m.group(2))
+
+    @property
+    def stderr(self) -> str:
+        return "".join(self.stderr_lines)
+
+    def stop(self, timeout: float = 10.0) -> dict:
+        """SIGTERM, wait, and return the ``bench: counts {...}`` JSON (empty dict if none)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(5)
+        self._err.join(5)
+        m = _COUNTS.search(self.stderr)
+        return json.loads(m.group(1)) if m else {}
+
+    def kill(self) -> None:
+        """SIGKILL (the "bench dies" fault): no exit log."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(5)
+
+    def __enter__(self) -> "BenchProcess":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.proc.poll() is None:
+            self.stop()
+        for f in (self.proc.stdout, self.proc.stderr):
+            try:
+                f.close()
+            except Exception:
+                pass
