@@ -1,0 +1,93 @@
+"""STWController: pythonfmu co-simulation slave of the super-twisting controller.
+
+A thin adapter over ``iwip_fmu.controller.STWController`` (eqs. (13)-(15), (21)-(22),
+(26)-(28), (8)-(10)). Sampling semantics as in ``iwip_fmu.reference``:
+
+* ``exit_initialization_mode`` processes the current inputs once with the sample time
+  ``h`` (parameter; the master sets it to its communication step) to give ``tau0``;
+* every ``do_step`` processes the current inputs once and writes ``tau``. The sample time
+  is ``h``: a ``do_step`` whose ``step_size`` differs from ``h`` (relative 1e-9) fails,
+  so the STW integral always advances exactly as in the reference.
+
+``reading`` (Integer): 0 = torque (the STW output ``v`` [N.m] is added to ``beta``:
+``tau = v + beta``), 1 = acceleration (``v`` is ``u = ddtheta2`` [rad/s2]:
+``tau = alpha v + beta``). Default gains: ``PRESETS["paper-torque"]``.
+"""
+import importlib
+
+CORE = "iwip_fmu"  # rewritten by iwip_fmu.build to the vendored core package
+
+_adapter = importlib.import_module(CORE + ".fmu_adapter")
+_params = importlib.import_module(CORE + ".params")
+_controller = importlib.import_module(CORE + ".controller")
+
+_PRESET = _controller.PRESETS["paper-torque"]
+_INPUT_NAMES = ("theta1", "dtheta1", "dtheta2", "d1_hat", "d2_hat")
+
+
+class STWController(_adapter.AdapterSlave):
+    """Disturbance-observer-based super-twisting controller of the IWIP."""
+
+    parameters = (
+        ("k1", "real", _PRESET.k1, "[N.m/(rad/s)^0.5 (reading 0) or rad/s2/(rad/s)^0.5 (reading 1)] STW gain K1 of (26)"),
+        ("k2", "real", _PRESET.k2, "[N.m/s (reading 0) or rad/s3 (reading 1)] STW integral gain K2 of (27)"),
+        ("alpha1", "real", _PRESET.alpha1, "[1/s] weight of the angle error in the sliding variable (28)"),
+        ("reading", "integer", _controller.READINGS.index(_PRESET.reading),
+         "[-] gain reading: 0 = torque (tau = v + beta), 1 = acceleration (tau = alpha v + beta)"),
+        ("use_observer", "boolean", False, "[-] use the disturbance estimates d1_hat, d2_hat (else taken as 0)"),
+        ("tau_max", "real", 0.0, "[N.m] output torque limit; 0 = none"),
+        ("h", "real", 1e-3, "[s] sample time; must equal the communication step size"),
+    ) + _adapter.MODEL_PARAMETERS
+    inputs = (
+        ("theta1", 0.0, "[rad] measured pendulum angle"),
+        ("dtheta1", 0.0, "[rad/s] measured pendulum rate"),
+        ("dtheta2", 0.0, "[rad/s] measured wheel rate relative to the body"),
+        ("d1_hat", 0.0, "[N.m] estimated disturbance torque on the pendulum body"),
+        ("d2_hat", 0.0, "[N.m] estimated disturbance torque on the wheel"),
+    )
+    outputs = (
+        ("tau", "[N.m] torque command for the wheel motor, held until the next sample"),
+        ("sigma", "[rad/s] sliding variable (28) at the last sample"),
+        ("theta1d", "[rad] desired pendulum angle (21) at the last sample"),
+    )
+    output_dependencies = {name: _INPUT_NAMES for name in ("tau", "sigma", "theta1d")}
+    initial_dependencies = dict.fromkeys(("tau", "sigma", "theta1d"), _INPUT_NAMES + tuple(p[0] for p in parameters))
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = "Super-twisting controller on the strict-feedback form of the IWIP"
+        self._ctrl = None
+
+    def exit_initialization_mode(self):
+        try:
+            if self.reading not in (0, 1):
+                raise _params.ParameterError(
+                    f"parameter 'reading' must be 0 (torque) or 1 (acceleration), got {self.reading!r}"
+                )
+            self.h = _params.check_positive("h", self.h)
+            p = _params.IWIPParams(*(getattr(self, name) for name in _params.PARAM_INFO))
+            gains = _controller.STWGains(self.k1, self.k2, self.alpha1, _controller.READINGS[self.reading])
+            cfg = _controller.ControllerConfig(gains, p, bool(self.use_observer), self.tau_max)
+            self._ctrl = _controller.STWController(cfg)
+        except _params.ParameterError as e:
+            self.fail(str(e))
+        self._sample(self.start_time)
+
+    def _sample(self, t):
+        a, b, c, d, e = self.theta1, self.dtheta1, self.dtheta2, self.d1_hat, self.d2_hat
+        s = a + b + c + d + e
+        if s - s != 0.0:  # NaN or inf among the inputs
+            self.bad_inputs(t)
+        ctrl = self._ctrl
+        tau = ctrl.step(a, b, c, d, e, self.h)
+        s = tau + ctrl.sigma + ctrl.theta1d
+        if s - s != 0.0:
+            self.bad_outputs(t, (tau, ctrl.sigma, ctrl.theta1d))
+        self.tau, self.sigma, self.theta1d = tau, ctrl.sigma, ctrl.theta1d
+
+    def do_step(self, current_time, step_size):
+        h = self.h
+        if abs(step_size - h) > 1e-9 * h:
+            self.fail(f"step size {step_size!r} s at t={current_time!r} s differs from parameter 'h' = {h!r} s")
+        self._sample(current_time)
+        return True

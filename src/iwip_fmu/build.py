@@ -1,0 +1,267 @@
+"""Build and validate the IWIP FMUs (``iwip-fmu build`` / ``iwip-fmu validate``).
+
+Vendoring and isolation
+-----------------------
+pythonfmu runs every FMU in the host's interpreter, so all FMUs share ``sys.modules``
+(PythonFMU #228): an FMU importing ``iwip_fmu`` would silently run whatever ``iwip_fmu``
+the host has imported. Each build therefore
+
+* copies ``src/iwip_fmu`` into the FMU's ``resources/`` as the package
+  ``iwip_fmu_core_<hash>`` where ``<hash>`` is the first 10 hex digits of the SHA-256 of
+  the core's sources (the core uses only relative imports, so the renamed copy works);
+* writes the slave script as ``resources/<stem>_<hash'>.py`` (``<hash'>`` also covers the
+  script), with its ``CORE = "iwip_fmu"`` line rewritten to the vendored name; the
+  module name is what pythonfmu's loader imports (``resources/slavemodule.txt``), and a
+  unique one keeps two different builds of one FMU apart in one process;
+* removes what pythonfmu's builder leaves behind in the building process (the imported
+  slave module and core copy, its ``sys.path`` entry), so that the FMU, once
+  instantiated, imports its own resources.
+
+Same sources give the same names, so two builds of identical code may share modules.
+
+ModelStructure
+--------------
+pythonfmu 0.7.0 writes ``ModelStructure/Outputs`` without dependencies and no
+``InitialUnknowns`` (PythonFMU #131); :func:`fix_model_description` rewrites both from the
+slave class's ``output_dependencies`` / ``initial_dependencies`` and sets
+``needsExecutionTool="false"``. The rest of the zip is copied entry by entry.
+
+Running the FMUs in one process: see :mod:`iwip_fmu.fmi` (``open_slave``/``close_slave``).
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import importlib
+import inspect
+import re
+import shutil
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+#: Repository root (``src/iwip_fmu/build.py`` -> ``.``).
+ROOT = Path(__file__).resolve().parents[2]
+#: The core package that gets vendored into every FMU.
+CORE_DIR = Path(__file__).resolve().parent
+#: Default output folder of ``iwip-fmu build`` (git-ignored).
+DEFAULT_OUT = Path("fmus/build")
+
+#: model name -> slave script (relative to the repository root, or absolute).
+FMUS: dict[str, Path] = {
+    "IWIPPlant": Path("fmus/iwip_plant.py"),
+    "STWController": Path("fmus/stw_controller.py"),
+    "DisturbanceObserver": Path("fmus/disturbance_observer.py"),
+}
+
+#: The line of a slave script naming the core package; rewritten to the vendored name.
+CORE_LINE = re.compile(r'^CORE = "iwip_fmu"(?P<rest>.*)$', re.MULTILINE)
+#: Prefix of the vendored core package name.
+CORE_PREFIX = "iwip_fmu_core_"
+
+
+class BuildError(Exception):
+    """A slave script or a built FMU is not as expected."""
+
+
+def _script_path(script: Path) -> Path:
+    return script if script.is_absolute() else ROOT / script
+
+
+def _core_files() -> list[Path]:
+    return sorted(
+        f for f in CORE_DIR.rglob("*") if f.is_file() and "__pycache__" not in f.parts and f.suffix not in (".pyc", ".pyo")
+    )
+
+
+def core_hash() -> str:
+    """First 10 hex digits of the SHA-256 of the core's files (names and contents)."""
+    h = hashlib.sha256()
+    for f in _core_files():
+        h.update(f.relative_to(CORE_DIR).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:10]
+
+
+def vendor_core(dest: Path, name: str) -> Path:
+    """Copy the core package to ``dest / name`` (no caches) and return that folder."""
+    target = dest / name
+    for f in _core_files():
+        out = target / f.relative_to(CORE_DIR)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(f, out)
+    return target
+
+
+def _slave_class(module) -> type:
+    from pythonfmu import Fmi2Slave
+
+    classes = [
+        c for _, c in inspect.getmembers(module, inspect.isclass)
+        if issubclass(c, Fmi2Slave) and not inspect.isabstract(c) and c.__module__ == module.__name__
+    ]
+    if len(classes) != 1:
+        raise BuildError(f"{module.__name__}: expected exactly one Fmi2Slave class, found {classes}")
+    return classes[0]
+
+
+def _forget_modules(*prefixes: str) -> None:
+    for name in list(sys.modules):
+        if any(name == p or name.startswith(p + ".") for p in prefixes):
+            del sys.modules[name]
+
+
+def build_fmu(name: str, script: Path, out_dir: Path) -> Path:
+    """Build one FMU from ``script`` into ``out_dir`` and return the ``.fmu`` path."""
+    from pythonfmu import FmuBuilder
+
+    script = _script_path(Path(script))
+    source = script.read_text()
+    chash = core_hash()
+    core_name = CORE_PREFIX + chash
+    source, n = CORE_LINE.subn(lambda m: f'CORE = "{core_name}"{m["rest"]}', source)
+    if n != 1:
+        raise BuildError(f'{script}: needs exactly one line `CORE = "iwip_fmu"`, found {n}')
+    shash = hashlib.sha256((chash + "\0" + source).encode()).hexdigest()[:10]
+    module_name = f"{script.stem}_{shash}"
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="iwip_fmu_build_") as tmp:
+        tmp = Path(tmp)
+        stage = tmp / "stage"
+        stage.mkdir()
+        slave = stage / f"{module_name}.py"
+        slave.write_text(source)
+        core = vendor_core(stage, core_name)
+        _forget_modules(module_name, core_name)
+        saved_path = list(sys.path)
+        try:
+            fmu = Path(FmuBuilder.build_FMU(slave, dest=tmp, project_files=[core], needsExecutionTool="false"))
+            cls = _slave_class(sys.modules[module_name])
+        finally:
+            sys.path[:] = saved_path
+            _forget_modules(module_name, core_name)
+        if cls.__name__ != name:
+            raise BuildError(f"{script}: the slave class is {cls.__name__!r}, the registry says {name!r}")
+        target = out_dir / f"{name}.fmu"
+        fix_model_description(fmu, target, getattr(cls, "output_dependencies", None), getattr(cls, "initial_dependencies", None))
+    return target
+
+
+def build_fmus(out_dir: Path = DEFAULT_OUT, names: list[str] | None = None) -> dict[str, Path]:
+    """Build the FMUs of :data:`FMUS` (or only ``names``) into ``out_dir``; returns name -> path.
+
+    A relative ``out_dir`` is taken relative to the current directory.
+    """
+    names = list(FMUS) if names is None else list(names)
+    unknown = [n for n in names if n not in FMUS]
+    if unknown:
+        raise BuildError(f"unknown FMU(s) {unknown}; known: {sorted(FMUS)}")
+    return {n: build_fmu(n, FMUS[n], Path(out_dir)) for n in names}
+
+
+def _dep_indices(deps, index: dict[str, int], where: str) -> str:
+    try:
+        return " ".join(str(index[d]) for d in sorted(set(deps), key=index.__getitem__))
+    except KeyError as e:
+        raise BuildError(f"{where}: dependency on unknown variable {e.args[0]!r}") from None
+
+
+def fix_model_description(src: Path, dest: Path, output_deps: dict | None, initial_deps: dict | None) -> None:
+    """Copy the FMU ``src`` to ``dest`` with a completed ``modelDescription.xml``.
+
+    ``ModelStructure`` gets ``Outputs`` (every output, with ``dependencies`` from
+    ``output_deps`` = output name -> input names) and ``InitialUnknowns`` (every output
+    with ``initial`` approx/calculated, with ``dependencies`` from ``initial_deps``);
+    an output missing from a map gets no ``dependencies`` attribute (= depends on all).
+    ``CoSimulation`` gets ``needsExecutionTool="false"``. Other entries are copied as they are.
+    """
+    output_deps = output_deps or {}
+    initial_deps = initial_deps or {}
+    with zipfile.ZipFile(src) as zin:
+        root = ET.fromstring(zin.read("modelDescription.xml"))
+        cs = root.find("CoSimulation")
+        if cs is None:
+            raise BuildError(f"{src}: no CoSimulation element")
+        cs.set("needsExecutionTool", "false")
+        variables = root.find("ModelVariables")
+        svs = list(variables)
+        index = {sv.get("name"): i + 1 for i, sv in enumerate(svs)}
+        outputs = [sv for sv in svs if sv.get("causality") == "output"]
+        old = root.find("ModelStructure")
+        pos = list(root).index(old)
+        root.remove(old)
+        ms = ET.Element("ModelStructure")
+        root.insert(pos, ms)
+        if outputs:
+            node = ET.SubElement(ms, "Outputs")
+            for sv in outputs:
+                u = ET.SubElement(node, "Unknown", index=str(index[sv.get("name")]))
+                if sv.get("name") in output_deps:
+                    u.set("dependencies", _dep_indices(output_deps[sv.get("name")], index, f"{src}: output {sv.get('name')}"))
+            initial = [sv for sv in outputs if sv.get("initial", "calculated") in ("approx", "calculated")]
+            if initial:
+                node = ET.SubElement(ms, "InitialUnknowns")
+                for sv in initial:
+                    u = ET.SubElement(node, "Unknown", index=str(index[sv.get("name")]))
+                    if sv.get("name") in initial_deps:
+                        u.set("dependencies", _dep_indices(initial_deps[sv.get("name")], index, f"{src}: initial unknown {sv.get('name')}"))
+        ET.indent(root)
+        xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
+        tmp = Path(dest).with_name(Path(dest).name + ".part")
+        with zipfile.ZipFile(tmp, "w") as zout:
+            for info in zin.infolist():
+                data = xml if info.filename == "modelDescription.xml" else zin.read(info)
+                zout.writestr(info, data)
+    tmp.replace(dest)
+
+
+def validate_fmus(fmu_dir: Path = DEFAULT_OUT) -> dict[str, list[str]]:
+    """``fmpy.validation.validate_fmu`` of every ``*.fmu`` in ``fmu_dir``: file name -> problems."""
+    from fmpy.validation import validate_fmu
+
+    fmu_dir = Path(fmu_dir)
+    if not fmu_dir.is_dir():
+        raise FileNotFoundError(f"no such folder: {fmu_dir}")
+    return {f.name: list(validate_fmu(str(f))) for f in sorted(fmu_dir.glob("*.fmu"))}
+
+
+# --- CLI hooks (registered by iwip_fmu.cli) -----------------------------------------
+
+def add_build_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``iwip-fmu build``."""
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT}/)")
+    p.add_argument("--only", nargs="+", metavar="NAME", choices=sorted(FMUS), help="build only these FMUs")
+
+
+def run_build(args: argparse.Namespace) -> int:
+    """``iwip-fmu build``: build the FMUs and print one line per file written."""
+    try:
+        built = build_fmus(args.out, args.only)
+    except BuildError as e:
+        print(f"iwip-fmu build: error: {e}", file=sys.stderr)
+        return 1
+    for name, path in built.items():
+        print(f"{name}: {path}")
+    return 0
+
+
+def add_validate_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``iwip-fmu validate``."""
+    p.add_argument("dir", nargs="?", type=Path, default=DEFAULT_OUT, help=f"folder of .fmu files (default {DEFAULT_OUT}/)")
+
+
+def run_validate(args: argparse.Namespace) -> int:
+    """``iwip-fmu validate``: print the problems per FMU; returns their total number."""
+    results = validate_fmus(args.dir)
+    if not results:
+        print(f"no .fmu files in {args.dir}")
+        return 1
+    total = 0
+    for name, problems in results.items():
+        total += len(problems)
+        print(f"{name}: {len(problems)} problem(s)")
+        for pr in problems:
+            print(f"  - {pr}")
+    return total
