@@ -1,0 +1,73 @@
+"""``iwip-fmu run SCENARIO [--out DIR] [--fmu-dir DIR]``: run a scenario through the fmpy master.
+
+SCENARIO is a path to a TOML file or the name of a shipped scenario
+(``orchestration/scenarios/``). Missing FMUs are built first (``iwip_fmu.build``).
+Writes ``results.csv``, ``metrics.json`` and ``figure.png`` into ``--out``
+(default ``out/<scenario name>/``). Errors are :class:`iwip_fmu.params.IwipError`
+subclasses, printed as one line by ``iwip_fmu.cli``.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .scenario import list_scenarios, load_scenario
+from .ssp import DEFAULT_FMU_DIR, REPO_ROOT, SSD_PATH, read_ssd
+
+
+def add_run_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``iwip-fmu run``."""
+    p.add_argument("scenario", help=f"scenario TOML file or shipped scenario name ({', '.join(list_scenarios())})")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: out/<scenario name>/)")
+    p.add_argument("--fmu-dir", type=Path, default=None,
+                   help="folder holding the FMUs named in the SSD's resources/ (default: fmus/build/; built if missing)")
+    p.add_argument("--ssd", type=Path, default=None,
+                   help="system structure (.ssd, folder or .ssp; default: the scenario's or orchestration/SystemStructure.ssd)")
+    p.add_argument("--scheme", choices=("gauss-seidel", "jacobi"), default=None, help="override the scenario's coupling scheme")
+    p.add_argument("--no-figure", action="store_true", help="do not write figure.png")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
+
+
+def ensure_fmus(ssd: str | Path | None = None, fmu_dir: str | Path | None = None) -> None:
+    """Build the FMUs into ``fmu_dir`` (default ``fmus/build``) if any the SSD needs is missing.
+
+    Only the default build folder or an explicit ``fmu_dir`` is built; FMUs resolved next
+    to an SSD (``resources/``) are never built.
+    """
+    s = read_ssd(ssd or SSD_PATH)
+    missing = [c for c in s.components if not s.resolve_source(c, fmu_dir).is_file()]
+    if not missing:
+        return
+    target = Path(fmu_dir) if fmu_dir is not None else DEFAULT_FMU_DIR
+    if any(s.resolve_source(c, fmu_dir).parent.resolve() != target.resolve() for c in missing):
+        return  # not ours to build: the master reports the missing file
+    from iwip_fmu.build import build_fmus
+
+    print(f"iwip-fmu run: building the FMUs into {target} ...", file=sys.stderr)
+    build_fmus(target)
+
+
+def run_run(args: argparse.Namespace) -> int:
+    """Run the scenario; return 0 (errors raise IwipError)."""
+    from dataclasses import replace
+
+    from .master import get_master
+
+    sc = load_scenario(args.scenario, interface=None)
+    if args.scheme:
+        sc = replace(sc, scheme=args.scheme)
+    ssd = args.ssd or sc.system
+    ensure_fmus(ssd, args.fmu_dir)
+    out = args.out if args.out is not None else REPO_ROOT / "out" / sc.name
+    progress = sys.stderr.isatty() and sc.n_steps >= 5000
+    res = get_master(ssd, args.fmu_dir).run(sc, out_dir=out, progress=progress, figure=not args.no_figure)
+    if not args.quiet:
+        m = res.metrics
+        st = m.get("settling_time")
+        print(f"{sc.name}: {sc.n_steps} steps ({sc.scheme}) in {res.wall_time:.2f} s "
+              f"({res.us_per_step:.1f} us/step, real-time factor {sc.stop_time / max(res.wall_time, 1e-12):.1f}); "
+              f"final |theta1| = {m['final_abs_theta1']:.3g} rad ({'upright' if m['upright'] else 'NOT upright'}), "
+              f"settling time {'-' if st is None else f'{st:.3f} s'}, peak |tau| = {m.get('tau_peak_abs', float('nan')):.3g} N.m")
+        print(f"results: {res.out_dir}/results.csv, metrics.json" + ("" if args.no_figure else ", figure.png"))
+    return 0

@@ -1,0 +1,767 @@
+"""The co-simulation master: fmpy's low-level FMI 2.0 API wired by the SSP file.
+
+Sampling semantics are those of :mod:`iwip_fmu.reference` (the two agree to rounding):
+
+* **initialisation**, per FMU in Gauss-Seidel order: ``fmi2SetupExperiment``,
+  ``fmi2EnterInitializationMode``, its inputs from the upstream outputs already
+  initialised (others at their start values), ``fmi2ExitInitializationMode``, read its
+  outputs. For the IWIP loop: the plant gives ``y0``, the observer resets with ``y0``
+  (``d_hat = 0``), the controller computes ``tau0`` from ``y0`` and ``d_hat = 0``;
+* **gauss-seidel**: per step the FMUs step in the order derived from the declared output
+  dependencies (a topological sort of the direct-feedthrough graph: plant -> observer ->
+  controller), each on the newest outputs of the FMUs before it;
+* **jacobi**: every FMU steps on the outputs at ``t_k`` (all inputs gathered first);
+* time is ``k * h`` from an integer step counter; events (pulses, changes) are mapped to
+  steps once and applied before step ``k``'s inputs are set.
+
+The observer's ``tau_lag`` is set from the scheme (0 Gauss-Seidel, 1 Jacobi) and the
+controller's sample time ``h`` to the communication step, unless the scenario sets them.
+
+Results: row ``k`` of ``results.csv`` holds the outputs at ``t_k`` and the inputs applied
+over ``[t_k, t_k+1)`` (as in the reference); rows are flushed every ``chunk`` steps, so a
+failed or interrupted run leaves everything before the failing step on disk.
+
+Teardown: ``fmi2Terminate`` and ``fmi2FreeInstance`` per instance; the shared libraries
+are never unloaded (fmpy's ``freeInstance`` dlcloses, which crashes some FMUs, fmpy #147,
+and pythonfmu's embedded interpreter, PythonFMU #222/#229): a loaded FMU is cached per
+process and re-instantiated cheaply for the next run.
+"""
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import os
+import shutil
+import sys
+import time as _time
+import zipfile
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from iwip_fmu.events import pulse_table, pulse_value
+from iwip_fmu.params import IwipError
+
+from .scenario import Interface, Scenario, ScenarioError, VarInfo
+from .ssp import SSD_PATH, SspError, SystemStructure, read_ssd
+
+# FMI 2.0 status codes
+_OK, _WARNING, _DISCARD, _ERROR, _FATAL, _PENDING = range(6)
+_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+
+
+class CosimError(IwipError):
+    """An FMU failed during the run: the message names the instance, the FMI call and the time."""
+
+
+class FmuLoadError(IwipError):
+    """A ``.fmu`` is missing, corrupt or not a co-simulation FMU 2.0 (before any step)."""
+
+
+# --------------------------------------------------------------------------- logging
+
+# One process-wide logger. fmpy's native proxy (fmpy.logging.addLoggerProxy) formats the
+# FMU's variadic message and forwards it to a single Python callback; the callbacks of each
+# instance carry their own componentEnvironment id, by which the messages are dispatched.
+_LOGS: dict[int, deque] = {}
+_NEXT_ENV = [1]
+_LOGGER = None
+_ALLOC = None
+_FREE = None
+
+
+def _log_callback(env, instance, status, category, message):  # pragma: no cover - called from C
+    try:
+        key = env or 0
+        msg = message.decode("utf-8", "replace") if message else ""
+        q = _LOGS.get(key)
+        if q is not None:
+            q.append((status, msg))
+        else:  # not one of ours: behave like fmpy's printLogMessage
+            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+            print(f"[{label.upper()}] {msg}")
+    except Exception:
+        pass
+
+
+def _make_callbacks():
+    """Callbacks struct with a fresh componentEnvironment id and its log queue."""
+    global _LOGGER, _ALLOC, _FREE
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+    if _LOGGER is None:
+        _LOGGER = fmi2CallbackLoggerTYPE(_log_callback)
+        _ALLOC = fmi2CallbackAllocateMemoryTYPE(calloc)
+        _FREE = fmi2CallbackFreeMemoryTYPE(free)
+    cb = fmi2CallbackFunctions()
+    cb.logger = _LOGGER
+    cb.allocateMemory = _ALLOC
+    cb.freeMemory = _FREE
+    env = _NEXT_ENV[0]
+    _NEXT_ENV[0] += 1
+    cb.componentEnvironment = env
+    try:
+        from fmpy.logging import addLoggerProxy
+
+        addLoggerProxy(ctypes.byref(cb))
+    except Exception:  # no native proxy: messages arrive unformatted
+        pass
+    q: deque = deque(maxlen=50)
+    _LOGS[env] = q
+    return cb, env, q
+
+
+# --------------------------------------------------------------------------- loading FMUs
+
+
+@dataclass
+class LoadedFMU:
+    """An extracted FMU with its library loaded (cached per file for the process)."""
+
+    path: Path
+    model_description: Any
+    unzip_dir: Path
+    slave: Any  # fmpy.fmi2.FMU2Slave, library loaded, not instantiated through fmpy
+    variables: dict[str, Any]
+    stamp: tuple
+
+    def interface(self) -> dict[str, VarInfo]:
+        return {n: VarInfo(v.causality, v.variability, v.type) for n, v in self.variables.items()}
+
+    def feedthrough(self) -> dict[str, set[str] | None]:
+        """``{output: inputs it depends on}`` (None = all, attribute missing)."""
+        md = self.model_description
+        deps: dict[str, set[str] | None] = {}
+        for u in md.outputs:
+            deps[u.variable.name] = None if u.dependencies is None else {v.name for v in u.dependencies}
+        for n, v in self.variables.items():
+            if v.causality == "output" and n not in deps:
+                deps[n] = None
+        return deps
+
+
+_FMU_CACHE: dict[Path, LoadedFMU] = {}
+
+
+def load_fmu(path: str | Path, component: str = "") -> LoadedFMU:
+    """Read, extract and load an FMU (cached while its size and mtime do not change).
+
+    Raises :class:`FmuLoadError` naming the component and file.
+    """
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    p = Path(path).resolve()
+    who = f"{component}: " if component else ""
+    if not p.is_file():
+        raise FmuLoadError(f"{who}{p}: FMU not found (build the FMUs with `iwip-fmu build` or pass --fmu-dir)")
+    st = p.stat()
+    stamp = (st.st_size, st.st_mtime_ns)
+    hit = _FMU_CACHE.get(p)
+    if hit is not None and hit.stamp == stamp:
+        return hit
+    try:
+        md = read_model_description(str(p), validate=False)
+    except Exception as e:
+        raise FmuLoadError(f"{who}{p}: not a readable FMU: {e}") from None
+    if not str(md.fmiVersion).startswith("2.") or md.coSimulation is None:
+        raise FmuLoadError(f"{who}{p}: not an FMI 2.0 co-simulation FMU (fmiVersion {md.fmiVersion})")
+    try:
+        unzip = Path(extract(str(p)))
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=str(unzip),
+                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=component or None)
+    except Exception as e:
+        raise FmuLoadError(f"{who}{p}: cannot extract or load the FMU's library: {e}") from None
+    lf = LoadedFMU(p, md, unzip, slave, {v.name: v for v in md.modelVariables}, stamp)
+    _FMU_CACHE[p] = lf
+    return lf
+
+
+def interface_of_fmus(ssd: str | Path | None = None, fmu_dir: str | Path | None = None) -> Interface:
+    """``{component: {variable: VarInfo}}`` from the modelDescriptions of the SSD's FMUs."""
+    s = read_ssd(ssd or SSD_PATH)
+    return {c: load_fmu(s.resolve_source(c, fmu_dir), c).interface() for c in s.components}
+
+
+# --------------------------------------------------------------------------- the master
+
+
+@dataclass
+class RunResult:
+    """What :func:`run_scenario` returns.
+
+    Attributes
+    ----------
+    results : dict
+        ``{column: ndarray}``, the columns of ``results.csv`` (see :attr:`Master.columns`).
+    metrics : dict
+        :func:`orchestration.metrics.compute_metrics` of the results.
+    out_dir : Path or None
+        Where ``results.csv``, ``metrics.json`` and ``figure.png`` were written.
+    wall_time : float
+        Seconds spent in the step loop.
+    n_steps : int
+    """
+
+    results: dict[str, np.ndarray]
+    metrics: dict
+    out_dir: Path | None
+    wall_time: float = 0.0
+    n_steps: int = 0
+    scenario: Scenario | None = None
+
+    @property
+    def us_per_step(self) -> float:
+        return 1e6 * self.wall_time / max(self.n_steps, 1)
+
+
+class _Instance:
+    """One instantiated FMU and its prebuilt buffers."""
+
+    __slots__ = ("name", "fmu", "component", "callbacks", "env", "log", "doStep", "getReal", "setReal",
+                 "in_vr", "in_buf", "n_in", "out_vr", "out_view", "n_out", "gather", "out_names",
+                 "out_offset", "initialized", "fatal")
+
+    def last_log(self) -> str:
+        """The most recent Error message (else Warning-or-worse, else any), first line only.
+
+        pythonfmu reports a Python exception as fmi2Fatal with a traceback; the adapters
+        log their own one-line message with status Error just before, which is preferred.
+        """
+        for want in (lambda s: s == _ERROR, lambda s: s >= _WARNING, lambda s: True):
+            msgs = [m for s, m in self.log if want(s) and m.strip()]
+            if msgs:
+                return msgs[-1].strip().splitlines()[0]
+        return ""
+
+
+def _fmt_t(t: float) -> str:
+    return f"{t:.6g}" if t == 0 else f"{t:.3f}"
+
+
+class Master:
+    """A co-simulation of the components of an SSD, reusable across many runs.
+
+    Parameters
+    ----------
+    ssd : path
+        ``SystemStructure.ssd``, a folder holding it or an ``.ssp`` (default: the shipped one).
+    fmu_dir : path, optional
+        Folder in which ``resources/X.fmu`` resolves to ``X.fmu`` (default: next to the SSD
+        if present there, else ``fmus/build``).
+
+    Loading reads every modelDescription, checks every connection endpoint (exists,
+    output -> input, Real) and derives the Gauss-Seidel order; all before any FMI call.
+    :meth:`run` instantiates fresh instances each time (the libraries stay loaded).
+    """
+
+    def __init__(self, ssd: str | Path | None = None, fmu_dir: str | Path | None = None):
+        self.system: SystemStructure = read_ssd(ssd or SSD_PATH)
+        self.fmu_dir = fmu_dir
+        self.fmus: dict[str, LoadedFMU] = {}
+        for c in self.system.components:
+            self.fmus[c] = load_fmu(self.system.resolve_source(c, fmu_dir), c)
+        self._check_connections()
+        self.order: list[str] = self._gauss_seidel_order()
+        #: ``{input "comp.var": source "comp.var"}``
+        self.sources: dict[str, str] = {c.end: c.start for c in self.system.connections}
+
+    # ---- structure
+    def interface(self) -> Interface:
+        """``{component: {variable: VarInfo}}`` from the loaded modelDescriptions."""
+        return {c: f.interface() for c, f in self.fmus.items()}
+
+    def _check_connections(self) -> None:
+        ssd = self.system.path
+        for c in self.system.connections:
+            for elem, var, want in ((c.start_element, c.start_connector, "output"), (c.end_element, c.end_connector, "input")):
+                f = self.fmus[elem]
+                v = f.variables.get(var)
+                if v is None:
+                    have = ", ".join(n for n, x in f.variables.items() if x.causality == want)
+                    raise SspError(f"{ssd}: connection {c.start} -> {c.end}: component {elem!r} ({f.path.name}) "
+                                   f"has no variable {var!r} (its {want}s: {have})")
+                if v.causality != want:
+                    raise SspError(f"{ssd}: connection {c.start} -> {c.end}: {elem}.{var} in {f.path.name} has causality "
+                                   f"{v.causality!r}, expected {want!r} (connections go output -> input)")
+                if v.type != "Real":
+                    raise SspError(f"{ssd}: connection {c.start} -> {c.end}: {elem}.{var} in {f.path.name} is {v.type}, only Real connections are supported")
+        for name, comp in self.system.components.items():
+            f = self.fmus[name]
+            for conn, kind in comp.connectors.items():
+                v = f.variables.get(conn)
+                if v is None:
+                    raise SspError(f"{ssd}: component {name!r}: connector {conn!r} is not a variable of {f.path.name}")
+                if kind in ("input", "output") and v.causality != kind:
+                    raise SspError(f"{ssd}: component {name!r}: connector {conn!r} has kind {kind!r} but {f.path.name} declares causality {v.causality!r}")
+
+    def _gauss_seidel_order(self) -> list[str]:
+        """Topological sort of the direct-feedthrough graph (stable in SSD order)."""
+        comps = list(self.system.components)
+        edges: dict[str, set[str]] = {c: set() for c in comps}  # a -> b: b must step after a
+        for c in self.system.connections:
+            deps = self.fmus[c.end_element].feedthrough()
+            if any(d is None or c.end_connector in d for d in deps.values()):
+                if c.start_element != c.end_element:
+                    edges[c.start_element].add(c.end_element)
+        indeg = {c: 0 for c in comps}
+        for a in comps:
+            for b in edges[a]:
+                indeg[b] += 1
+        order, ready = [], [c for c in comps if indeg[c] == 0]
+        while ready:
+            a = ready.pop(0)
+            order.append(a)
+            for b in comps:
+                if b in edges[a]:
+                    indeg[b] -= 1
+                    if indeg[b] == 0:
+                        ready.append(b)
+        if len(order) != len(comps):
+            loop = [c for c in comps if c not in order]
+            raise SspError(f"{self.system.path}: algebraic loop through {', '.join(loop)} (direct feedthrough both ways); "
+                           "no Gauss-Seidel order exists")
+        return order
+
+    def columns(self, scenario: Scenario | None = None) -> list[str]:
+        """Result columns: ``time``, then per component in SSD order: its connected outputs and
+        the scenario's extra variables of that component (in the SSD's connector order, other
+        extras after), then its unconnected (event-driven) inputs; every name is
+        ``component.variable``."""
+        return ["time"] + [n for c in self.system.components for n in self._layout(c, scenario)[0] + self._layout(c, scenario)[1]]
+
+    def _layout(self, comp: str, scenario: Scenario | None) -> tuple[list[str], list[str]]:
+        """(read variables: connected outputs + extras, unconnected inputs) as qualified names."""
+        starts = {c.start for c in self.system.connections}
+        ends = {c.end for c in self.system.connections}
+        f = self.fmus[comp]
+        declared = list(self.system.components[comp].connectors) or list(f.variables)
+        extra = [e for e in (scenario.extra_outputs if scenario is not None else ()) if e.startswith(comp + ".")]
+        ins = [f"{comp}.{n}" for n, v in f.variables.items() if v.causality == "input" and v.type == "Real" and f"{comp}.{n}" not in ends]
+        want = starts | set(extra)
+        outs = [f"{comp}.{n}" for n in declared if f"{comp}.{n}" in want and f"{comp}.{n}" not in ins]
+        outs += [f"{comp}.{n}" for n, v in f.variables.items() if v.causality == "output" and f"{comp}.{n}" in starts and f"{comp}.{n}" not in outs]
+        outs += [e for e in extra if e not in outs and e not in ins]
+        return outs, ins
+
+    # ---- running
+    def run(self, scenario: Scenario, out_dir: str | Path | None = None, progress: bool | None = False,
+            chunk: int = 1000, figure: bool = True) -> RunResult:
+        """Run ``scenario``; write ``results.csv``, ``metrics.json`` and ``figure.png`` to ``out_dir``.
+
+        Parameters
+        ----------
+        progress : bool or None
+            Show a tqdm bar on stderr (only if stderr is a terminal); None = when the run
+            has at least 10 000 steps.
+        chunk : int
+            Rows written (and flushed) at a time.
+
+        Raises
+        ------
+        ScenarioError
+            The scenario names a variable the FMUs do not have (before any FMI call).
+        CosimError
+            An FMU call failed or an output is not finite; ``results.csv`` holds all rows
+            before the failing step.
+        """
+        scenario.check(self.interface())
+        for ch in scenario.changes:
+            if ch.target in self.sources:
+                raise ScenarioError(f"{scenario.source}: [[change]] target {ch.target!r}: this input is connected "
+                                    f"from {self.sources[ch.target]}; only unconnected inputs and tunable parameters can be changed")
+        for p in scenario.pulses:
+            if p.target in self.sources:
+                raise ScenarioError(f"{scenario.source}: [[pulse]] target {p.target!r}: this input is connected "
+                                    f"from {self.sources[p.target]}; pulses act on unconnected inputs")
+        out = Path(out_dir) if out_dir is not None else None
+        return _Run(self, scenario, out, progress, chunk, figure).execute()
+
+    def close(self) -> None:
+        """Nothing to free: instances are freed after each run; libraries stay loaded (see module doc)."""
+
+
+_MASTERS: dict[tuple, Master] = {}
+
+
+def get_master(ssd: str | Path | None = None, fmu_dir: str | Path | None = None) -> Master:
+    """A cached :class:`Master` for ``(ssd, fmu_dir)``; rebuilt when an FMU file changed."""
+    key = (str(Path(ssd or SSD_PATH).resolve()), str(Path(fmu_dir).resolve()) if fmu_dir else None)
+    m = _MASTERS.get(key)
+    if m is not None:
+        try:
+            stale = any(f.stamp != (f.path.stat().st_size, f.path.stat().st_mtime_ns) for f in m.fmus.values())
+            stale = stale or os.path.getmtime(m.system.path) > m._ssd_mtime  # type: ignore[attr-defined]
+        except OSError:
+            stale = True
+        if not stale:
+            return m
+    m = Master(ssd, fmu_dir)
+    m._ssd_mtime = os.path.getmtime(m.system.path)  # type: ignore[attr-defined]
+    _MASTERS[key] = m
+    return m
+
+
+def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None,
+                 fmu_dir: str | Path | None = None, progress: bool | None = False,
+                 ssd: str | Path | None = None) -> RunResult:
+    """Run a scenario (a :class:`Scenario`, a path or a shipped scenario's name).
+
+    The FMUs are loaded once per process (see :func:`get_master`); ``ssd`` defaults to the
+    scenario's ``simulation.system`` or the shipped ``SystemStructure.ssd``.
+    """
+    from .scenario import load_scenario
+
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    m = get_master(ssd or scenario.system, fmu_dir)
+    return m.run(scenario, out_dir=out_dir, progress=progress)
+
+
+# --------------------------------------------------------------------------- one run
+
+
+def _defaults(master: Master, sc: Scenario) -> dict[str, dict[str, Any]]:
+    """Start values: the master's (controller h, observer tau_lag) under the scenario's."""
+    vals: dict[str, dict[str, Any]] = {}
+    for comp, f in master.fmus.items():
+        d: dict[str, Any] = {}
+        v = f.variables
+        if "h" in v and v["h"].causality == "parameter" and "k1" in v:
+            d["h"] = sc.step
+        if "tau_lag" in v and v["tau_lag"].causality == "parameter":
+            d["tau_lag"] = 0 if sc.scheme == "gauss-seidel" else 1
+        d.update(sc.start_values.get(comp, {}))
+        vals[comp] = d
+    return vals
+
+
+class _Run:
+    def __init__(self, master: Master, sc: Scenario, out: Path | None, progress, chunk: int, figure: bool):
+        self.m, self.sc, self.out, self.chunk, self.figure = master, sc, out, max(1, int(chunk)), figure
+        self.progress = progress
+        self.instances: list[_Instance] = []
+        self.columns = master.columns(sc)
+        self.col = {c: i for i, c in enumerate(self.columns)}
+        self.csv = None
+        self.rows_written = 0
+
+    # ---- FMI helpers
+    def _instantiate(self, comp: str) -> _Instance:
+        from fmpy.fmi2 import fmi2CoSimulation, fmi2False
+
+        f = self.m.fmus[comp]
+        s = f.slave
+        inst = _Instance()
+        inst.name, inst.fmu, inst.initialized, inst.fatal = comp, f, False, False
+        inst.callbacks, inst.env, inst.log = _make_callbacks()
+        rl = Path(f.unzip_dir, "resources").as_uri()
+        fn = s._functions
+        c = fn["fmi2Instantiate"](comp.encode(), fmi2CoSimulation, f.model_description.guid.encode(), rl.encode(),
+                                  ctypes.byref(inst.callbacks), fmi2False, fmi2False)
+        if not c:
+            _LOGS.pop(inst.env, None)
+            raise CosimError(f"{comp}: fmi2Instantiate failed ({f.path.name}){self._msg(inst)}")
+        inst.component = c
+        inst.doStep, inst.getReal, inst.setReal = fn["fmi2DoStep"], fn["fmi2GetReal"], fn["fmi2SetReal"]
+        self.instances.append(inst)
+        return inst
+
+    @staticmethod
+    def _msg(inst: _Instance) -> str:
+        m = inst.last_log()
+        return f": {m}" if m else ""
+
+    def _fail(self, inst: _Instance, call: str, t: float, status: int | None = None, detail: str = "") -> CosimError:
+        if status == _FATAL:
+            inst.fatal = True
+        st = f" with status {_STATUS[status]}" if status is not None and 0 <= status < 6 else ""
+        msg = detail or inst.last_log() or "(no log message)"
+        return CosimError(f"{inst.name}: {call} failed{st} at t = {_fmt_t(t)} s: {msg}")
+
+    def _call(self, inst: _Instance, call: str, t: float, *args) -> None:
+        try:
+            st = inst.fmu.slave._functions[call](inst.component, *args)
+        except Exception as e:  # ctypes or the FMU raised
+            raise self._fail(inst, call, t, detail=f"{type(e).__name__}: {e}") from None
+        if st not in (_OK, _WARNING):
+            raise self._fail(inst, call, t, st)
+
+    def _set_value(self, inst: _Instance, var: str, value: Any, t: float) -> None:
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2String, fmi2ValueReference
+
+        v = inst.fmu.variables[var]
+        vr = (fmi2ValueReference * 1)(v.valueReference)
+        if v.type == "Real":
+            self._call(inst, "fmi2SetReal", t, vr, 1, (fmi2Real * 1)(float(value)))
+        elif v.type in ("Integer", "Enumeration"):
+            self._call(inst, "fmi2SetInteger", t, vr, 1, (fmi2Integer * 1)(int(value)))
+        elif v.type == "Boolean":
+            self._call(inst, "fmi2SetBoolean", t, vr, 1, (fmi2Boolean * 1)(1 if value else 0))
+        else:
+            self._call(inst, "fmi2SetString", t, vr, 1, (fmi2String * 1)(str(value).encode()))
+
+    # ---- output files
+    def _open_csv(self) -> None:
+        if self.out is None:
+            return
+        self.out.mkdir(parents=True, exist_ok=True)
+        for name in ("results.csv", "metrics.json", "figure.png"):
+            try:
+                (self.out / name).unlink()
+            except FileNotFoundError:
+                pass
+        self.csv = open(self.out / "results.csv", "w", newline="\n")
+        self.csv.write(",".join(f'"{c}"' for c in self.columns) + "\n")
+        self.csv.flush()
+
+    def _flush(self, data: np.ndarray, upto: int) -> None:
+        """Write rows ``[rows_written, upto)`` of ``data``."""
+        if self.csv is not None and upto > self.rows_written:
+            rows = data[self.rows_written:upto].tolist()
+            self.csv.write("".join(",".join(map(repr, r)) + "\n" for r in rows))
+            self.csv.flush()
+        self.rows_written = max(self.rows_written, upto)
+
+    # ---- the run
+    def execute(self) -> RunResult:
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        m, sc = self.m, self.sc
+        h, n = sc.step, sc.n_steps
+        stop = n * h
+        ncol = len(self.columns)
+        col = self.col
+        sig = (fmi2Real * ncol)()  # the signal vector: time + every recorded variable
+        sig_np = np.frombuffer(sig, dtype=np.float64)
+        data = np.empty((n + 1, ncol))
+        starts = _defaults(m, sc)
+        by_name: dict[str, _Instance] = {}
+        k = nrec = 0
+        t_loop = 0.0
+        error: BaseException | None = None
+        bar = None
+        try:
+            self._open_csv()
+            # -- instantiate, prebuild buffers, set start values
+            for comp in m.system.components:
+                inst = self._instantiate(comp)
+                by_name[comp] = inst
+                f = inst.fmu
+                outs, ins_free = m._layout(comp, sc)
+                inputs = [n_ for n_, v in f.variables.items() if v.causality == "input" and v.type == "Real"
+                          and (f"{comp}.{n_}" in m.sources or f"{comp}.{n_}" in col)]
+                inst.n_in = len(inputs)
+                inst.in_vr = (fmi2ValueReference * max(1, len(inputs)))(*[f.variables[x].valueReference for x in inputs])
+                inst.in_buf = (fmi2Real * max(1, len(inputs)))()
+                src_idx = [col[m.sources.get(f"{comp}.{x}", f"{comp}.{x}")] for x in inputs]
+                inst.gather = tuple(enumerate(src_idx))
+                inst.out_names = [o.partition(".")[2] for o in outs]
+                inst.n_out = len(outs)
+                inst.out_offset = col[outs[0]] if outs else 0
+                inst.out_vr = (fmi2ValueReference * max(1, len(outs)))(*[f.variables[x].valueReference for x in inst.out_names])
+                inst.out_view = (fmi2Real * max(1, len(outs))).from_buffer(sig, 8 * inst.out_offset) if outs else (fmi2Real * 1)()
+                # start values of recorded signals, then of event-driven inputs
+                for o in outs:
+                    st = f.variables[o.partition(".")[2]].start
+                    sig[col[o]] = float(st) if st not in (None, "") else 0.0
+                for i_ in ins_free:
+                    st = f.variables[i_.partition(".")[2]].start
+                    sig[col[i_]] = float(st) if st not in (None, "") else 0.0
+                for var, val in starts.get(comp, {}).items():
+                    self._set_value(inst, var, val, 0.0)
+            # -- events: breakpoints at which event-driven inputs / parameters change
+            table = pulse_table(list(sc.pulses), h)
+            base = {name: sig[col[name]] for name in {p.target for p in sc.pulses} | {c.target for c in sc.changes} if name in col}
+            actions: dict[int, list] = {}
+            for p_ in table:
+                actions.setdefault(p_[1], [])
+                actions.setdefault(p_[2], [])
+            for ch in sc.changes:
+                actions.setdefault(round(ch.time / h), []).append(ch)
+            breakpoints = sorted(kk for kk in actions if kk <= n)
+            pulsed = sorted({p.target for p in sc.pulses})
+
+            def apply_events(kk: int) -> None:
+                for ch in actions.get(kk, ()):
+                    if ch.target in col:  # unconnected input: value held in the signal vector
+                        base[ch.target] = float(ch.value)
+                        sig[col[ch.target]] = float(ch.value)
+                    else:  # tunable parameter: set now, takes effect for step kk
+                        comp_, _, var_ = ch.target.partition(".")
+                        self._set_value(by_name[comp_], var_, ch.value, kk * h)
+                for tgt in pulsed:
+                    sig[col[tgt]] = base[tgt] + pulse_value(table, tgt, kk)
+
+            bp = iter(breakpoints + [n + 1])
+            next_bp = next(bp)
+            if next_bp == 0:
+                apply_events(0)
+                next_bp = next(bp)
+
+            # -- initialisation in Gauss-Seidel order
+            for comp in m.order:
+                inst = by_name[comp]
+                self._call(inst, "fmi2SetupExperiment", 0.0, 0, 0.0, 0.0, 1, stop)
+                self._call(inst, "fmi2EnterInitializationMode", 0.0)
+                inst.initialized = True
+                for j, si in inst.gather:
+                    inst.in_buf[j] = sig[si]
+                if inst.n_in:
+                    self._call(inst, "fmi2SetReal", 0.0, inst.in_vr, inst.n_in, inst.in_buf)
+                self._call(inst, "fmi2ExitInitializationMode", 0.0)
+                if inst.n_out:
+                    self._call(inst, "fmi2GetReal", 0.0, inst.out_vr, inst.n_out, inst.out_view)
+                    self._check_finite(inst, 0.0, "fmi2ExitInitializationMode")
+
+            # -- step loop
+            order = [by_name[c] for c in m.order]
+            gs = sc.scheme == "gauss-seidel"
+            chunk = self.chunk
+            next_flush = chunk
+            show = self.progress if self.progress is not None else n >= 10_000
+            if show and sys.stderr.isatty():
+                from tqdm import tqdm
+
+                bar = tqdm(total=n, unit="step", desc=sc.name, file=sys.stderr, leave=False, mininterval=0.5)
+            plan = [(i.component, i.doStep, i.getReal, i.setReal, i.in_vr, i.n_in, i.in_buf, i.out_vr, i.n_out,
+                     i.out_view, i.gather, i) for i in order]
+            isfinite = math.isfinite
+            t0 = _time.perf_counter()
+            for k in range(n):
+                if k == next_bp:
+                    apply_events(k)
+                    next_bp = next(bp)
+                t = k * h
+                sig[0] = t
+                data[k] = sig_np
+                nrec = k + 1
+                if k == next_flush:
+                    self._flush(data, k)
+                    next_flush += chunk
+                    if bar is not None:
+                        bar.update(chunk)
+                if gs:
+                    for c, do_step, get_real, set_real, in_vr, n_in, in_buf, out_vr, n_out, out_view, gather, inst in plan:
+                        for j, si in gather:
+                            in_buf[j] = sig[si]
+                        if n_in:
+                            st = set_real(c, in_vr, n_in, in_buf)
+                            if st > 1:
+                                raise self._fail(inst, "fmi2SetReal", t, st)
+                        st = do_step(c, t, h, 1)
+                        if st > 1:
+                            raise self._fail(inst, "fmi2DoStep", t, st)
+                        if n_out:
+                            st = get_real(c, out_vr, n_out, out_view)
+                            if st > 1:
+                                raise self._fail(inst, "fmi2GetReal", t, st)
+                            if not isfinite(sum(out_view)):
+                                self._check_finite(inst, t, "fmi2DoStep")
+                else:
+                    for c, do_step, get_real, set_real, in_vr, n_in, in_buf, out_vr, n_out, out_view, gather, inst in plan:
+                        for j, si in gather:
+                            in_buf[j] = sig[si]
+                    for c, do_step, get_real, set_real, in_vr, n_in, in_buf, out_vr, n_out, out_view, gather, inst in plan:
+                        if n_in:
+                            st = set_real(c, in_vr, n_in, in_buf)
+                            if st > 1:
+                                raise self._fail(inst, "fmi2SetReal", t, st)
+                        st = do_step(c, t, h, 1)
+                        if st > 1:
+                            raise self._fail(inst, "fmi2DoStep", t, st)
+                    for c, do_step, get_real, set_real, in_vr, n_in, in_buf, out_vr, n_out, out_view, gather, inst in plan:
+                        if n_out:
+                            st = get_real(c, out_vr, n_out, out_view)
+                            if st > 1:
+                                raise self._fail(inst, "fmi2GetReal", t, st)
+                            if not isfinite(sum(out_view)):
+                                self._check_finite(inst, t, "fmi2DoStep")
+            k = n
+            if n == next_bp:
+                apply_events(n)
+            sig[0] = n * h
+            data[n] = sig_np
+            nrec = n + 1
+            t_loop = _time.perf_counter() - t0
+            self._flush(data, n + 1)
+        except BaseException as e:  # write what we have, then re-raise after teardown
+            error = e
+            # every recorded row is complete: row k holds the values at t_k, before the failing step
+            try:
+                self._flush(data, nrec)
+            except Exception:
+                pass
+        finally:
+            if bar is not None:
+                bar.close()
+            self._teardown()
+            if self.csv is not None:
+                self.csv.close()
+        nrows = self.rows_written if error is not None else n + 1
+        results = {c: data[:nrows, i].copy() for i, c in enumerate(self.columns)}
+        from .metrics import compute_metrics
+
+        try:
+            metrics = compute_metrics(results, sc.event_times) if nrows > 1 else {}
+        except Exception as e:  # pragma: no cover - metrics must never hide the run's result
+            metrics = {"error": f"metrics failed: {e}"}
+        metrics = {"scenario": sc.name, "scheme": sc.scheme, "step": h, "stop_time": stop,
+                   "status": "ok" if error is None else "failed", **metrics}
+        if error is not None:
+            metrics["error"] = str(error)
+        if self.out is not None:
+            (self.out / "metrics.json").write_text(json.dumps(_jsonable(metrics), indent=2) + "\n")
+            if self.figure and nrows > 1:
+                try:
+                    from .figure import plot_results
+
+                    plot_results(results, self.out / "figure.png", title=sc.description or sc.name)
+                except Exception:  # the figure is a convenience; never mask the run's outcome
+                    if error is None:
+                        raise
+        if error is not None:
+            raise error
+        return RunResult(results, metrics, self.out, t_loop, n, sc)
+
+    def _check_finite(self, inst: _Instance, t: float, after: str) -> None:
+        bad = [f"{nm} = {inst.out_view[j]!r}" for j, nm in enumerate(inst.out_names) if not math.isfinite(inst.out_view[j])]
+        if bad:
+            raise CosimError(f"{inst.name}: {after} at t = {_fmt_t(t)} s returned a non-finite output: {', '.join(bad)}")
+
+    def _teardown(self) -> None:
+        for inst in reversed(self.instances):
+            fn = inst.fmu.slave._functions
+            try:
+                if inst.initialized and not inst.fatal:
+                    fn["fmi2Terminate"](inst.component)
+            except Exception:
+                pass
+            try:
+                if not inst.fatal:
+                    fn["fmi2FreeInstance"](inst.component)
+            except Exception:
+                pass
+            _LOGS.pop(inst.env, None)
+        self.instances.clear()
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x

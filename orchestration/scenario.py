@@ -1,0 +1,463 @@
+"""Scenario files (TOML) for the co-simulation master.
+
+A scenario says how long and with which coupling scheme to run, which parameters and
+start values each component gets (by FMU variable name), which timed events happen and
+which extra variables to record::
+
+    description = "..."
+    [simulation]
+    stop_time = 30.0                # [s], a multiple of step
+    step = 1e-3                     # communication step [s], > 0
+    scheme = "gauss-seidel"         # or "jacobi"
+    system = "../SystemStructure.ssd"   # optional, relative to the scenario file
+    [plant]                         # start values by FMU variable name (initial state too)
+    theta1_0 = 0.05
+    [controller]
+    preset = "paper-torque"         # iwip_fmu.controller.PRESETS -> k1, k2, alpha1, reading
+    use_observer = true
+    [observer]
+    phi = 5.0
+    [[pulse]]                       # rectangular pulse added to an unconnected Real input
+    target = "plant.d1"
+    start = 10.0
+    duration = 0.05
+    magnitude = 0.5
+    [[change]]                      # set a tunable parameter or an unconnected input at a time
+    time = 15.0
+    target = "plant.d2"
+    value = 0.01
+    [output]
+    extra = ["controller.sigma", "controller.theta1d"]
+
+Explicit keys in a component table win over the preset's values. ``reading`` may be given
+as ``"torque"`` / ``"acceleration"`` or as the integer 0 / 1. The master sets the
+controller's sample time ``h`` to the communication step and the observer's ``tau_lag`` to
+0 for Gauss-Seidel, 1 for Jacobi, unless the scenario sets them.
+
+Event times are mapped to steps by ``round(t / step)`` (:mod:`iwip_fmu.events`).
+Every error is one :class:`ScenarioError` naming the file, the key and what was expected.
+Variable names are checked against the FMUs' modelDescriptions when the FMUs are
+available (always at run time, by the master) and otherwise against
+:data:`STATIC_INTERFACE`.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from iwip_fmu.controller import PRESETS, READINGS
+from iwip_fmu.events import Pulse
+from iwip_fmu.params import IwipError
+
+SCHEMES = ("gauss-seidel", "jacobi")
+#: Folder of the shipped scenarios.
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+
+
+class ScenarioError(IwipError):
+    """A scenario is invalid; the message names the file, the key and what was expected."""
+
+
+@dataclass(frozen=True)
+class VarInfo:
+    """What the scenario checks need to know about an FMU variable."""
+
+    causality: str  # parameter, input, output, local, calculatedParameter, independent
+    variability: str  # constant, fixed, tunable, discrete, continuous
+    type: str  # Real, Integer, Boolean, String, Enumeration
+
+
+#: ``{component: {variable: VarInfo}}``; the components' interfaces as specified (issue 2).
+Interface = dict[str, dict[str, VarInfo]]
+
+_MODEL = ("i1", "i2", "l", "L", "m", "M", "g")
+
+
+def _static_interface() -> Interface:
+    def p(t: str = "Real", var: str = "fixed") -> VarInfo:
+        return VarInfo("parameter", var, t)
+
+    inp, out = VarInfo("input", "continuous", "Real"), VarInfo("output", "continuous", "Real")
+    plant = {n: p() for n in _MODEL + ("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0", "tau_max", "b_visc", "tau_coulomb", "noise_std")}
+    plant.update({n: p("Integer") for n in ("substeps", "encoder_cpr", "seed", "delay_steps")})
+    plant.update({n: inp for n in ("tau", "d1", "d2")})
+    plant.update({n: out for n in ("theta1", "dtheta1", "theta2", "dtheta2")})
+    ctrl = {n: p() for n in _MODEL + ("k1", "k2", "alpha1", "tau_max", "h")}
+    ctrl.update(reading=p("Integer"), use_observer=p("Boolean"))
+    ctrl.update({n: inp for n in ("theta1", "dtheta1", "dtheta2", "d1_hat", "d2_hat")})
+    ctrl.update({n: out for n in ("tau", "sigma", "theta1d")})
+    obs = {n: p() for n in _MODEL + ("phi",)}
+    obs.update(tau_lag=p("Integer"))
+    obs.update({n: inp for n in ("theta1", "dtheta1", "dtheta2", "tau")})
+    obs.update({n: out for n in ("d1_hat", "d2_hat")})
+    return {"plant": plant, "controller": ctrl, "observer": obs}
+
+
+#: Fallback interface when the FMUs are not built (the master re-checks against the FMUs).
+STATIC_INTERFACE: Interface = _static_interface()
+
+#: Integer variables that also accept a name: ``{(component, variable): {name: value}}``.
+ALIASES: dict[tuple[str, str], dict[str, int]] = {("controller", "reading"): {r: i for i, r in enumerate(READINGS)}}
+
+
+@dataclass(frozen=True)
+class Change:
+    """Set ``target`` (``"component.variable"``) to ``value`` at ``time`` (step ``round(time/h)``)."""
+
+    time: float
+    target: str
+    value: Any
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario (see the module docstring for the file format).
+
+    Attributes
+    ----------
+    source : str
+        File (or label) it came from; used in every error message.
+    description : str
+    stop_time, step : float
+        [s]; ``stop_time`` is a multiple of ``step``.
+    scheme : str
+        ``"gauss-seidel"`` or ``"jacobi"``.
+    system : Path or None
+        System structure (``.ssd``, folder or ``.ssp``); None = the shipped one.
+    start_values : dict
+        ``{component: {variable: value}}`` with presets expanded and aliases resolved.
+    presets : dict
+        ``{component: preset name}`` as given (informational).
+    pulses : tuple of Pulse
+    changes : tuple of Change
+    extra_outputs : tuple of str
+        ``"component.variable"`` recorded in addition to the connected signals.
+    """
+
+    source: str
+    description: str = ""
+    stop_time: float = 30.0
+    step: float = 1e-3
+    scheme: str = "gauss-seidel"
+    system: Path | None = None
+    start_values: dict[str, dict[str, Any]] = field(default_factory=dict)
+    presets: dict[str, str] = field(default_factory=dict)
+    pulses: tuple[Pulse, ...] = ()
+    changes: tuple[Change, ...] = ()
+    extra_outputs: tuple[str, ...] = ()
+
+    @property
+    def name(self) -> str:
+        """Short name: the file stem of ``source``."""
+        return Path(self.source).stem
+
+    @property
+    def n_steps(self) -> int:
+        """Number of communication steps."""
+        return round(self.stop_time / self.step)
+
+    @property
+    def event_times(self) -> list[float]:
+        """Sorted distinct start times of the pulses and times of the changes [s]."""
+        return sorted({p.start for p in self.pulses} | {c.time for c in self.changes})
+
+    def value(self, component: str, variable: str, default: Any = None) -> Any:
+        """Start value the scenario gives ``component.variable`` (or ``default``)."""
+        return self.start_values.get(component, {}).get(variable, default)
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "<dict>", base_dir: str | Path | None = None,
+                  interface: Interface | None = None) -> "Scenario":
+        """Validate a scenario given as a dict (the parsed TOML) and build it.
+
+        Parameters
+        ----------
+        d : dict
+            Same structure as the TOML file.
+        source : str
+            Named in error messages.
+        base_dir : path, optional
+            Folder against which ``simulation.system`` resolves (default: current folder).
+        interface : Interface, optional
+            Variables to check names against; default: the FMUs' modelDescriptions if
+            the FMUs are found in the default FMU folder, else :data:`STATIC_INTERFACE`.
+        """
+        return _parse(d, source, Path(base_dir) if base_dir is not None else Path.cwd(), interface)
+
+    def check(self, interface: Interface) -> None:
+        """Check component and variable names, causalities and types against ``interface``.
+
+        Raises :class:`ScenarioError` naming the file and key.
+        """
+        _check_names(self, interface)
+
+
+def scenario_path(name_or_path: str | Path) -> Path:
+    """A scenario file path from a path or the name of a shipped scenario (with or without ``.toml``)."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    for cand in (SCENARIO_DIR / p.name, SCENARIO_DIR / f"{p.name}.toml"):
+        if cand.is_file():
+            return cand
+    shipped = ", ".join(sorted(q.stem for q in SCENARIO_DIR.glob("*.toml")))
+    raise ScenarioError(f"{name_or_path}: no such scenario file or shipped scenario (shipped: {shipped})")
+
+
+def list_scenarios() -> list[str]:
+    """Names of the shipped scenarios."""
+    return sorted(q.stem for q in SCENARIO_DIR.glob("*.toml"))
+
+
+def load_scenario(path: str | Path, interface: Interface | None = None) -> Scenario:
+    """Load and validate a TOML scenario (a path or the name of a shipped scenario).
+
+    Raises
+    ------
+    ScenarioError
+        Unreadable file, TOML syntax error or any invalid key/value (the message names the
+        file, the key and what was expected).
+    """
+    p = scenario_path(path)
+    try:
+        with open(p, "rb") as f:
+            d = tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{p}: TOML syntax error: {e}") from None
+    except OSError as e:
+        raise ScenarioError(f"{p}: cannot read: {e}") from None
+    return Scenario.from_dict(d, source=str(p), base_dir=p.parent, interface=interface)
+
+
+# --------------------------------------------------------------------------- parsing
+
+
+def _suggest(key: str, allowed) -> str:
+    close = difflib.get_close_matches(key, list(allowed), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _unknown(src: str, where: str, key: str, allowed) -> ScenarioError:
+    return ScenarioError(f"{src}: {where}: unknown key {key!r}{_suggest(key, allowed)}; expected one of: {', '.join(allowed)}")
+
+
+def _number(src: str, where: str, v: Any, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ScenarioError(f"{src}: {where}: expected a number, got {type(v).__name__} {v!r}")
+    x = float(v)
+    if not math.isfinite(x):
+        raise ScenarioError(f"{src}: {where}: expected a finite number, got {v!r}")
+    if positive and x <= 0.0:
+        raise ScenarioError(f"{src}: {where}: expected a number > 0, got {v!r}")
+    if nonneg and x < 0.0:
+        raise ScenarioError(f"{src}: {where}: expected a number >= 0, got {v!r}")
+    return x
+
+
+def _string(src: str, where: str, v: Any) -> str:
+    if not isinstance(v, str):
+        raise ScenarioError(f"{src}: {where}: expected a string, got {type(v).__name__} {v!r}")
+    return v
+
+
+def _table(src: str, where: str, v: Any) -> dict:
+    if not isinstance(v, dict):
+        raise ScenarioError(f"{src}: {where}: expected a table, got {type(v).__name__} {v!r}")
+    return v
+
+
+def _default_interface(system: Path | None) -> Interface:
+    """The FMUs' interface if they are built in the default folder, else the static one."""
+    try:
+        from .master import interface_of_fmus
+
+        return interface_of_fmus(system)
+    except Exception:  # FMUs not built (or unreadable): the master re-checks at run time
+        return STATIC_INTERFACE
+
+
+_SIM_KEYS = ("stop_time", "step", "scheme", "system")
+_PULSE_KEYS = ("target", "start", "duration", "magnitude")
+_CHANGE_KEYS = ("time", "target", "value")
+_OUTPUT_KEYS = ("extra",)
+
+
+def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None) -> Scenario:
+    _table(src, "top level", d)
+    sim = _table(src, "[simulation]", d.get("simulation", {}))
+    for k in sim:
+        if k not in _SIM_KEYS:
+            raise _unknown(src, "[simulation]", k, _SIM_KEYS)
+    stop = _number(src, "[simulation] stop_time", sim.get("stop_time", 30.0), positive=True)
+    step = _number(src, "[simulation] step", sim.get("step", 1e-3), positive=True)
+    n = round(stop / step)
+    if n < 1 or abs(n * step - stop) > 1e-9 * max(1.0, stop):
+        raise ScenarioError(f"{src}: [simulation] stop_time: expected a multiple of step = {step!r}, got {stop!r}")
+    scheme = _string(src, "[simulation] scheme", sim.get("scheme", "gauss-seidel"))
+    if scheme not in SCHEMES:
+        raise ScenarioError(f"{src}: [simulation] scheme: expected one of {', '.join(SCHEMES)}, got {scheme!r}")
+    system = None
+    if "system" in sim:
+        system = (base_dir / _string(src, "[simulation] system", sim["system"])).resolve()
+        if not system.exists():
+            raise ScenarioError(f"{src}: [simulation] system: expected an existing .ssd, folder or .ssp, got {sim['system']!r} ({system})")
+
+    if interface is None:
+        interface = _default_interface(system)
+    top_keys = ("description", "simulation", "output", "pulse", "change") + tuple(interface)
+    for k in d:
+        if k not in top_keys:
+            raise _unknown(src, "top level", k, top_keys)
+    description = _string(src, "description", d.get("description", ""))
+
+    start_values: dict[str, dict[str, Any]] = {}
+    presets: dict[str, str] = {}
+    for comp in interface:
+        if comp not in d:
+            continue
+        tab = _table(src, f"[{comp}]", d[comp])
+        vals: dict[str, Any] = {}
+        if "preset" in tab:
+            name = _string(src, f"[{comp}] preset", tab["preset"])
+            if comp != "controller" and not ("k1" in interface[comp] and "reading" in interface[comp]):
+                raise ScenarioError(f"{src}: [{comp}] preset: presets apply to the controller only")
+            if name not in PRESETS:
+                raise ScenarioError(f"{src}: [{comp}] preset: expected one of {', '.join(PRESETS)}, got {name!r}")
+            g = PRESETS[name]
+            vals.update(k1=g.k1, k2=g.k2, alpha1=g.alpha1, reading=READINGS.index(g.reading))
+            presets[comp] = name
+        for k, v in tab.items():
+            if k == "preset":
+                continue
+            alias = ALIASES.get((comp, k))
+            if alias is not None and isinstance(v, str):
+                if v not in alias:
+                    raise ScenarioError(f"{src}: [{comp}] {k}: expected one of {', '.join(alias)} or an integer, got {v!r}")
+                v = alias[v]
+            vals[k] = v
+        start_values[comp] = vals
+
+    pulses = []
+    for i, pd in enumerate(_array(src, "pulse", d.get("pulse", []))):
+        w = f"[[pulse]] #{i + 1}"
+        _table(src, w, pd)
+        for k in pd:
+            if k not in _PULSE_KEYS:
+                raise _unknown(src, w, k, _PULSE_KEYS)
+        for k in _PULSE_KEYS:
+            if k not in pd:
+                raise ScenarioError(f"{src}: {w}: missing key {k!r} (expected {', '.join(_PULSE_KEYS)})")
+        pulses.append(Pulse(_string(src, f"{w} target", pd["target"]),
+                            _number(src, f"{w} start", pd["start"], nonneg=True),
+                            _number(src, f"{w} duration", pd["duration"], positive=True),
+                            _number(src, f"{w} magnitude", pd["magnitude"])))
+    changes = []
+    for i, cd in enumerate(_array(src, "change", d.get("change", []))):
+        w = f"[[change]] #{i + 1}"
+        _table(src, w, cd)
+        for k in cd:
+            if k not in _CHANGE_KEYS:
+                raise _unknown(src, w, k, _CHANGE_KEYS)
+        for k in _CHANGE_KEYS:
+            if k not in cd:
+                raise ScenarioError(f"{src}: {w}: missing key {k!r} (expected {', '.join(_CHANGE_KEYS)})")
+        t = _number(src, f"{w} time", cd["time"], nonneg=True)
+        target = _string(src, f"{w} target", cd["target"])
+        v = cd["value"]
+        comp, _, var = target.partition(".")
+        alias = ALIASES.get((comp, var))
+        if alias is not None and isinstance(v, str) and v in alias:
+            v = alias[v]
+        changes.append(Change(t, target, v))
+    for i, ev in enumerate(pulses):
+        if round(ev.start / step) > n:
+            raise ScenarioError(f"{src}: [[pulse]] #{i + 1} start: expected a time <= stop_time = {stop!r}, got {ev.start!r}")
+    for i, ev in enumerate(changes):
+        if round(ev.time / step) > n:
+            raise ScenarioError(f"{src}: [[change]] #{i + 1} time: expected a time <= stop_time = {stop!r}, got {ev.time!r}")
+
+    out = _table(src, "[output]", d.get("output", {}))
+    for k in out:
+        if k not in _OUTPUT_KEYS:
+            raise _unknown(src, "[output]", k, _OUTPUT_KEYS)
+    extra = out.get("extra", [])
+    if not isinstance(extra, list):
+        raise ScenarioError(f"{src}: [output] extra: expected a list of \"component.variable\" strings, got {extra!r}")
+    extra = tuple(_string(src, f"[output] extra[{i}]", e) for i, e in enumerate(extra))
+
+    sc = Scenario(src, description, stop, step, scheme, system, start_values, presets,
+                  tuple(pulses), tuple(changes), extra)
+    _check_names(sc, interface)
+    return sc
+
+
+def _array(src: str, key: str, v: Any) -> list:
+    if not isinstance(v, list):
+        raise ScenarioError(f"{src}: {key}: expected an array of tables ([[{key}]]), got {type(v).__name__}")
+    return v
+
+
+def _split(src: str, where: str, target: str, interface: Interface) -> tuple[str, str, VarInfo]:
+    comp, dot, var = target.partition(".")
+    if not dot or not comp or not var:
+        raise ScenarioError(f"{src}: {where}: expected \"component.variable\", got {target!r}")
+    if comp not in interface:
+        raise ScenarioError(f"{src}: {where}: unknown component {comp!r}{_suggest(comp, interface)}; expected one of: {', '.join(interface)}")
+    if var not in interface[comp]:
+        raise ScenarioError(f"{src}: {where}: component {comp!r} has no variable {var!r}{_suggest(var, interface[comp])}")
+    return comp, var, interface[comp][var]
+
+
+def _check_value(src: str, where: str, info: VarInfo, v: Any) -> None:
+    t = info.type
+    ok = {
+        "Real": isinstance(v, (int, float)) and not isinstance(v, bool),
+        "Integer": isinstance(v, int) and not isinstance(v, bool),
+        "Enumeration": isinstance(v, int) and not isinstance(v, bool),
+        "Boolean": isinstance(v, bool),
+        "String": isinstance(v, str),
+    }.get(t, False)
+    if not ok:
+        want = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer",
+                "Boolean": "true or false", "String": "a string"}.get(t, t)
+        raise ScenarioError(f"{src}: {where}: expected {want} ({t} variable), got {type(v).__name__} {v!r}")
+
+
+def _check_names(sc: Scenario, interface: Interface) -> None:
+    src = sc.source
+    for comp, vals in sc.start_values.items():
+        if comp not in interface:
+            raise ScenarioError(f"{src}: [{comp}]: unknown component{_suggest(comp, interface)}; expected one of: {', '.join(interface)}")
+        for k, v in vals.items():
+            where = f"[{comp}] {k}"
+            if k not in interface[comp]:
+                allowed = [n for n, i in interface[comp].items() if i.causality in ("parameter", "input")]
+                raise ScenarioError(f"{src}: {where}: unknown key{_suggest(k, allowed)}; expected a parameter or input of {comp!r}: {', '.join(allowed)}")
+            info = interface[comp][k]
+            if info.causality not in ("parameter", "input") or info.variability == "constant":
+                raise ScenarioError(f"{src}: {where}: expected a parameter or input, but {comp}.{k} has causality {info.causality!r}")
+            _check_value(src, where, info, v)
+    for i, p in enumerate(sc.pulses):
+        where = f"[[pulse]] #{i + 1} target"
+        comp, var, info = _split(src, where, p.target, interface)
+        if info.causality != "input" or info.type != "Real":
+            raise ScenarioError(f"{src}: {where}: expected a Real input, but {p.target} is a {info.type} {info.causality}")
+    for i, c in enumerate(sc.changes):
+        where = f"[[change]] #{i + 1} target"
+        comp, var, info = _split(src, where, c.target, interface)
+        if info.causality == "parameter":
+            if info.variability != "tunable":
+                raise ScenarioError(f"{src}: {where}: expected a tunable parameter or an input, but {c.target} is a {info.variability} parameter (set it in [{comp}] instead)")
+        elif info.causality != "input":
+            raise ScenarioError(f"{src}: {where}: expected a tunable parameter or an input, but {c.target} has causality {info.causality!r}")
+        if info.type == "Real" and isinstance(c.value, (int, float)) and not isinstance(c.value, bool):
+            continue  # NaN/inf allowed on purpose: they test the FMUs' error paths
+        _check_value(src, f"[[change]] #{i + 1} value", info, c.value)
+    for i, e in enumerate(sc.extra_outputs):
+        comp, var, info = _split(src, f"[output] extra[{i}]", e, interface)
+        if info.type != "Real":
+            raise ScenarioError(f"{src}: [output] extra[{i}]: expected a Real variable, but {e} is {info.type}")
