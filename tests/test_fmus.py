@@ -1,0 +1,418 @@
+"""The three FMUs through ``fmpy.fmi2.FMU2Slave``, against the FMI-free core."""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import types
+import zipfile
+from ctypes import byref
+
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+from iwip_fmu.build import CORE_PREFIX, validate_fmus
+from iwip_fmu.controller import PRESETS, ControllerConfig, STWController, STWGains
+from iwip_fmu.fmi import close_slave, open_slave, opened
+from iwip_fmu.observer import DisturbanceObserver, ObserverConfig
+from iwip_fmu.params import DEFAULT
+from iwip_fmu.plant import Plant, PlantConfig
+
+pytestmark = pytest.mark.fmu
+
+NAMES = ("IWIPPlant", "STWController", "DisturbanceObserver")
+Y = ("theta1", "dtheta1", "theta2", "dtheta2")
+H = 1e-3
+
+
+def tau_sequence(n: int = 2000, h: float = H):
+    """Prescribed torque and disturbance inputs: a sinusoid plus a d1 pulse and a d2 step."""
+    for k in range(n):
+        t = k * h
+        yield 0.02 * math.sin(2 * math.pi * 1.5 * t), (0.05 if 0.5 <= t < 0.6 else 0.0), (0.01 if t >= 1.2 else 0.0)
+
+
+# --- structure ------------------------------------------------------------------------
+
+def test_validation_gives_zero_problems(built_fmus, fmu_dir):
+    results = validate_fmus(fmu_dir)
+    for name in NAMES:
+        assert results[f"{name}.fmu"] == [], name
+
+
+@pytest.mark.parametrize(
+    "name, deps",
+    [
+        ("IWIPPlant", {y: [] for y in Y}),
+        ("STWController", {o: ["theta1", "dtheta1", "dtheta2", "d1_hat", "d2_hat"] for o in ("tau", "sigma", "theta1d")}),
+        ("DisturbanceObserver", {o: ["theta1", "dtheta1", "dtheta2"] for o in ("d1_hat", "d2_hat")}),
+    ],
+)
+def test_model_structure(built_fmus, name, deps):
+    md = read_model_description(str(built_fmus[name]))
+    assert md.coSimulation.modelIdentifier == name
+    assert md.coSimulation.needsExecutionTool is False
+    outs = {u.variable.name: [v.name for v in u.dependencies] for u in md.outputs}
+    assert outs == deps
+    assert {u.variable.name for u in md.initialUnknowns} == set(deps)
+    for v in md.modelVariables:
+        assert v.description and v.description.startswith("["), f"{name}.{v.name} lacks a unit in its description"
+    with zipfile.ZipFile(built_fmus[name]) as z:
+        raw = z.read("modelDescription.xml").decode()
+    assert 'needsExecutionTool="false"' in raw
+
+
+def test_initial_unknown_dependencies(built_fmus):
+    md = read_model_description(str(built_fmus["DisturbanceObserver"]))
+    assert all(u.dependencies == [] for u in md.initialUnknowns)
+    md = read_model_description(str(built_fmus["IWIPPlant"]))
+    for u in md.initialUnknowns:
+        names = {v.name for v in u.dependencies}
+        assert {"theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0"} <= names
+        assert not names & {"tau", "d1", "d2"}
+
+
+def test_zip_bundles_vendored_core(built_fmus):
+    for name in NAMES:
+        with zipfile.ZipFile(built_fmus[name]) as z:
+            files = z.namelist()
+            module = z.read("resources/slavemodule.txt").decode().strip()
+            script = z.read(f"resources/{module}.py").decode()
+        assert f"binaries/linux64/{name}.so" in files
+        cores = {f.split("/")[1] for f in files if f.startswith(f"resources/{CORE_PREFIX}")}
+        assert len(cores) == 1
+        (core,) = cores
+        assert f"resources/{core}/plant.py" in files and f"resources/{core}/fmu_adapter.py" in files
+        assert f'CORE = "{core}"' in script
+        assert module != module.split("_")[0] and module.rsplit("_", 1)[1].isalnum()
+        assert not any("__pycache__" in f for f in files)
+
+
+# --- numerics against the core ----------------------------------------------------------
+
+def test_plant_reproduces_core(built_fmus):
+    opts = dict(substeps=2, b_visc=1e-4, tau_coulomb=2e-4, tau_max=0.5)
+    x0 = (0.05, -0.1, 0.3, 2.0)
+    core = Plant(PlantConfig(**opts), x0)
+    with opened(built_fmus["IWIPPlant"], "plant") as s:
+        s.initialize(**opts, theta1_0=x0[0], dtheta1_0=x0[1], theta2_0=x0[2], dtheta2_0=x0[3])
+        assert s.get(*Y) == list(core.measurement())
+        err = 0.0
+        for k, (tau, d1, d2) in enumerate(tau_sequence()):
+            s.set(tau=tau, d1=d1, d2=d2)
+            s.do_step(k * H, H)
+            y = core.step(tau, d1, d2, H)
+            err = max(err, max(abs(a - b) for a, b in zip(s.get(*Y), y)))
+        assert err <= 1e-12
+        assert abs(core.x[0]) > 1e-3  # the run went somewhere
+
+
+def test_plant_sensor_options_reproduce_core(built_fmus):
+    opts = dict(encoder_cpr=4096, noise_std=1e-3, seed=7, delay_steps=3)
+    core = Plant(PlantConfig(**opts), (0.02, 0.0, 0.0, 0.0))
+    with opened(built_fmus["IWIPPlant"], "plant") as s:
+        s.initialize(**opts, theta1_0=0.02)
+        assert s.get(*Y) == list(core.measurement())
+        for k, (tau, d1, d2) in enumerate(tau_sequence(300)):
+            s.set(tau=tau, d1=d1, d2=d2)
+            s.do_step(k * H, H)
+            assert s.get(*Y) == list(core.step(tau, d1, d2, H))
+
+
+def _inputs(n: int):
+    for k in range(n):
+        t = k * H
+        yield (0.05 * math.cos(3 * t), -0.1 * math.sin(5 * t), 20 * math.sin(t), 0.01 * math.sin(7 * t), -0.002 * t)
+
+
+@pytest.mark.parametrize(
+    "preset, use_observer, tau_max",
+    [("paper-torque", False, 0.0), ("paper-torque", True, 0.0), ("levant-acceleration", True, 0.3)],
+)
+def test_controller_reproduces_core(built_fmus, preset, use_observer, tau_max):
+    g = PRESETS[preset]
+    core = STWController(ControllerConfig(g, DEFAULT, use_observer, tau_max))
+    names = ("theta1", "dtheta1", "dtheta2", "d1_hat", "d2_hat")
+    seq = list(_inputs(500))
+    with opened(built_fmus["STWController"], "ctrl") as s:
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.set(k1=g.k1, k2=g.k2, alpha1=g.alpha1, reading=("torque", "acceleration").index(g.reading),
+              use_observer=use_observer, tau_max=tau_max, h=H, **dict(zip(names, seq[0])))
+        s.fmu.exitInitializationMode()
+        s.state = "initialized"
+        tau0 = core.step(*seq[0], H)
+        assert s.get("tau", "sigma", "theta1d") == [tau0, core.sigma, core.theta1d]
+        for k, u in enumerate(seq[1:]):
+            s.set(**dict(zip(names, u)))
+            s.do_step(k * H, H)
+            tau = core.step(*u, H)
+            assert s.get("tau", "sigma", "theta1d") == [tau, core.sigma, core.theta1d]
+
+
+def test_controller_defaults_are_paper_torque(built_fmus):
+    md = read_model_description(str(built_fmus["STWController"]))
+    start = {v.name: v.start for v in md.modelVariables}
+    g = PRESETS["paper-torque"]
+    assert (float(start["k1"]), float(start["k2"]), float(start["alpha1"])) == (g.k1, g.k2, g.alpha1)
+    assert int(start["reading"]) == 0 and start["use_observer"] in ("false", False)
+    assert float(start["h"]) == 1e-3
+
+
+@pytest.mark.parametrize("tau_lag", [0, 1])
+def test_observer_reproduces_core(built_fmus, tau_lag):
+    core = DisturbanceObserver(ObserverConfig(phi=7.0, tau_lag=tau_lag))
+    seq = [(a, b, c, d) for a, b, c, d, _ in _inputs(400)]
+    names = ("theta1", "dtheta1", "dtheta2", "tau")
+    with opened(built_fmus["DisturbanceObserver"], "obs") as s:
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.set(phi=7.0, tau_lag=tau_lag, **dict(zip(names, seq[0])))
+        s.fmu.exitInitializationMode()
+        s.state = "initialized"
+        core.reset(seq[0][1], seq[0][2], seq[0][3])
+        assert s.get("d1_hat", "d2_hat") == [0.0, 0.0]
+        for k, u in enumerate(seq[1:]):
+            s.set(**dict(zip(names, u)))
+            s.do_step(k * H, H)
+            assert s.get("d1_hat", "d2_hat") == list(core.step(*u, H))
+
+
+def test_model_parameter_copies_are_independent(built_fmus):
+    """The controller's own model copy (mismatch studies) changes its output."""
+    u = (0.05, 0.0, 0.0, 0.0, 0.0)
+    out = []
+    for i2 in (DEFAULT.i2, 2 * DEFAULT.i2):
+        with opened(built_fmus["STWController"], "ctrl") as s:
+            s.initialize(i2=i2, **dict(zip(("theta1", "dtheta1", "dtheta2", "d1_hat", "d2_hat"), u)))
+            out.append(s.get("tau")[0])
+    core = STWController(ControllerConfig(STWGains(), DEFAULT.with_(i2=2 * DEFAULT.i2)))
+    assert out[0] != out[1] and out[1] == core.step(*u, H)
+
+
+# --- bad input ------------------------------------------------------------------------
+
+@pytest.mark.parametrize(
+    "name, param, value, text",
+    [
+        ("IWIPPlant", "i2", -1.0, "parameter 'i2' must be finite and > 0, got -1.0"),
+        ("IWIPPlant", "m", float("nan"), "parameter 'm' must be finite and > 0, got nan"),
+        ("IWIPPlant", "L", float("inf"), "parameter 'L' must be finite and > 0, got inf"),
+        ("IWIPPlant", "substeps", 0, "parameter 'substeps' must be an integer >= 1, got 0"),
+        ("IWIPPlant", "tau_max", -0.5, "parameter 'tau_max' must be finite and >= 0, got -0.5"),
+        ("IWIPPlant", "theta1_0", float("nan"), "parameter 'theta1_0' must be finite, got nan"),
+        ("IWIPPlant", "encoder_cpr", -4, "parameter 'encoder_cpr' must be an integer >= 0, got -4"),
+        ("STWController", "i1", 0.0, "parameter 'i1' must be finite and > 0, got 0.0"),
+        ("STWController", "k1", float("inf"), "parameter 'k1' must be finite and > 0, got inf"),
+        ("STWController", "tau_max", -1.0, "parameter 'tau_max' must be finite and >= 0, got -1.0"),
+        ("STWController", "h", 0.0, "parameter 'h' must be finite and > 0, got 0.0"),
+        ("STWController", "reading", 2, "parameter 'reading' must be 0 (torque) or 1 (acceleration), got 2"),
+        ("DisturbanceObserver", "phi", -5.0, "parameter 'phi' must be finite and > 0, got -5.0"),
+        ("DisturbanceObserver", "g", float("nan"), "parameter 'g' must be finite and > 0, got nan"),
+        ("DisturbanceObserver", "tau_lag", 2, "parameter 'tau_lag' must be 0 or 1, got 2"),
+    ],
+)
+def test_bad_parameter_fails_initialisation(built_fmus, name, param, value, text):
+    s = open_slave(built_fmus[name], "bad")
+    try:
+        with pytest.raises(FMICallException) as exc:
+            s.initialize(**{param: value})
+        assert exc.value.function == "fmi2ExitInitializationMode"
+        assert exc.value.status == 4  # pythonfmu 0.7.0: Python exception -> fmi2Fatal
+        assert (3, "logStatusError", f"{name} 'bad': {text}") in s.messages
+        assert s.state == "failed"
+    finally:
+        close_slave(s)
+
+
+@pytest.mark.parametrize(
+    "name, inputs, bad, text",
+    [
+        ("IWIPPlant", {"tau": 0.0, "d1": 0.0, "d2": 0.0}, {"d1": float("nan")}, "input 'd1' must be finite, got nan"),
+        ("IWIPPlant", {"tau": 0.0, "d1": 0.0, "d2": 0.0}, {"tau": float("inf")}, "input 'tau' must be finite, got inf"),
+        ("STWController", {"theta1": 0.01}, {"d2_hat": float("-inf")}, "input 'd2_hat' must be finite, got -inf"),
+        ("DisturbanceObserver", {"theta1": 0.01}, {"dtheta1": float("nan")}, "input 'dtheta1' must be finite, got nan"),
+    ],
+)
+def test_non_finite_input_fails_step(built_fmus, name, inputs, bad, text):
+    s = open_slave(built_fmus[name], "x")
+    try:
+        s.initialize(**inputs)
+        for k in range(5):
+            s.do_step(k * H, H)
+        s.set(**bad)
+        with pytest.raises(FMICallException) as exc:
+            s.do_step(5 * H, H)
+        assert exc.value.function == "fmi2DoStep" and exc.value.status == 4
+        assert (3, "logStatusError", f"{name} 'x': {text} at t={5 * H!r} s") in s.messages
+    finally:
+        close_slave(s)
+
+
+def test_non_finite_input_at_initialisation(built_fmus):
+    with opened(built_fmus["STWController"], "c") as s:
+        with pytest.raises(FMICallException):
+            s.initialize(theta1=float("nan"))
+        assert any("input 'theta1' must be finite, got nan at t=0.0 s" in m for m in s.errors())
+
+
+def test_controller_rejects_other_step_size(built_fmus):
+    with opened(built_fmus["STWController"], "c") as s:
+        s.initialize(h=H)
+        s.do_step(0.0, H)
+        with pytest.raises(FMICallException):
+            s.do_step(H, 2 * H)
+        assert any("step size 0.002 s at t=0.001 s differs from parameter 'h' = 0.001 s" in m for m in s.errors())
+
+
+def test_message_reaches_plain_fmpy_logger(built_fmus):
+    """Without the helpers: FMU2Slave + instantiate(loggingOn=True) + a ctypes logger callback."""
+    path = str(built_fmus["IWIPPlant"])
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    got = []
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(lambda c, inst, status, cat, msg: got.append((status, cat, msg)))
+    cb.allocateMemory, cb.freeMemory = defaultCallbacks.allocateMemory, defaultCallbacks.freeMemory
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="IWIPPlant", instanceName="raw")
+    fmu.instantiate(callbacks=cb, loggingOn=True)
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.setReal([vr["i2"]], [-1.0])
+        with pytest.raises(FMICallException, match=r"fmi2ExitInitializationMode failed with status 4 \(fatal\)"):
+            fmu.exitInitializationMode()
+    finally:
+        fmu.freeInstance()
+    assert (3, b"logStatusError", b"IWIPPlant 'raw': parameter 'i2' must be finite and > 0, got -1.0") in got
+
+
+# --- isolation and teardown -----------------------------------------------------------
+
+def _plant_run(path, n=200):
+    with opened(path, "iso") as s:
+        s.initialize(theta1_0=0.05)
+        out = []
+        for k, (tau, d1, d2) in enumerate(tau_sequence(n)):
+            s.set(tau=tau, d1=d1, d2=d2)
+            s.do_step(k * H, H)
+            out.append(tuple(s.get(*Y)))
+    return out
+
+
+def test_fmu_ignores_a_different_host_iwip_fmu(built_fmus, monkeypatch):
+    ref = _plant_run(built_fmus["IWIPPlant"])
+    fake = types.ModuleType("iwip_fmu")
+    fake.__path__ = []
+    fake_plant = types.ModuleType("iwip_fmu.plant")
+
+    class Plant:  # would give zeros
+        def __init__(self, *a, **k):
+            raise AssertionError("the FMU used the host's iwip_fmu")
+
+    fake_plant.Plant = Plant
+    for name, mod in (("iwip_fmu", fake), ("iwip_fmu.plant", fake_plant), ("iwip_fmu.params", fake),
+                      ("iwip_fmu.fmu_adapter", fake)):
+        monkeypatch.setitem(sys.modules, name, mod)
+    assert _plant_run(built_fmus["IWIPPlant"]) == ref
+    assert not any(m.startswith(CORE_PREFIX) for m in sys.modules if sys.modules[m] is fake)
+
+
+def test_no_build_leftovers_in_host(built_fmus):
+    with zipfile.ZipFile(built_fmus["IWIPPlant"]) as z:
+        module = z.read("resources/slavemodule.txt").decode().strip()
+    # the builder imported the slave module; build_fmus removed it so FMUs import their own copy
+    mod = sys.modules.get(module)
+    assert mod is None or "/resources/" in (mod.__file__ or "")
+    assert not any("iwip_fmu_build_" in p for p in sys.path)
+
+
+def test_many_instantiate_free_cycles(built_fmus):
+    n_path = len(sys.path)
+    for i in range(50):
+        for name in NAMES:
+            with opened(built_fmus[name], f"{name}{i}") as s:
+                s.initialize()
+                s.do_step(0.0, H)
+    for i in range(10):  # failed instances are freed safely too
+        s = open_slave(built_fmus["IWIPPlant"], f"bad{i}")
+        with pytest.raises(FMICallException):
+            s.initialize(substeps=0)
+        close_slave(s)
+    assert len(sys.path) == n_path
+
+
+CYCLES = r"""
+import sys
+from iwip_fmu.fmi import opened, open_slave, close_slave
+paths = sys.argv[1:]
+for i in range(50):
+    for p in paths:
+        with opened(p, "c%d" % i) as s:
+            s.initialize()
+            for k in range(3):
+                s.do_step(k * 1e-3, 1e-3)
+s = open_slave(paths[0], "bad")
+try:
+    s.initialize(i2=-1.0)
+except Exception:
+    pass
+close_slave(s)
+print("ok")
+"""
+
+
+def test_many_cycles_and_interpreter_exit_in_subprocess(built_fmus):
+    """50 cycles of each FMU, a failed instance, then interpreter exit: no crash, exit code 0."""
+    r = subprocess.run(
+        [sys.executable, "-c", CYCLES, *(str(built_fmus[n]) for n in NAMES)],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip().endswith("ok")
+    assert "corrupted" not in r.stderr and "Segmentation" not in r.stderr
+
+
+ISOLATION = r"""
+import sys, types, math
+from iwip_fmu.fmi import opened
+path, expected = sys.argv[1], float(sys.argv[2])
+# a different `iwip_fmu` in the host, before any FMU is instantiated
+for name in ("iwip_fmu", "iwip_fmu.plant", "iwip_fmu.params", "iwip_fmu.fmu_adapter", "iwip_fmu.controller"):
+    sys.modules[name] = types.ModuleType(name)
+with opened(path, "iso") as s:
+    s.initialize(theta1_0=0.05)
+    for k in range(200):
+        s.set(tau=0.02 * math.sin(k * 1e-3))
+        s.do_step(k * 1e-3, 1e-3)
+    got = s.get("theta1")[0]
+print(repr(got))
+assert got == expected, (got, expected)
+"""
+
+
+def test_fmu_ignores_a_different_host_iwip_fmu_before_first_load(built_fmus):
+    core = Plant(PlantConfig(), (0.05, 0.0, 0.0, 0.0))
+    for k in range(200):
+        y = core.step(0.02 * math.sin(k * 1e-3), 0.0, 0.0, 1e-3)
+    r = subprocess.run([sys.executable, "-c", ISOLATION, str(built_fmus["IWIPPlant"]), repr(y[0])],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr[-2000:]
+
+
+def test_cli_hooks(built_fmus, fmu_dir, tmp_path, capsys):
+    import argparse
+
+    from iwip_fmu.build import add_build_arguments, add_validate_arguments, run_build, run_validate
+
+    p = argparse.ArgumentParser()
+    add_validate_arguments(p)
+    assert run_validate(p.parse_args([str(fmu_dir)])) == 0
+    assert "IWIPPlant.fmu: 0 problem(s)" in capsys.readouterr().out
+    p = argparse.ArgumentParser()
+    add_build_arguments(p)
+    assert run_build(p.parse_args(["--out", str(tmp_path), "--only", "DisturbanceObserver"])) == 0
+    assert (tmp_path / "DisturbanceObserver.fmu").is_file()
+    assert f"DisturbanceObserver: {tmp_path / 'DisturbanceObserver.fmu'}" in capsys.readouterr().out
