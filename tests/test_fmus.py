@@ -354,18 +354,26 @@ for i in range(50):
             s.initialize()
             for k in range(3):
                 s.do_step(k * 1e-3, 1e-3)
-s = open_slave(paths[0], "bad")
-try:
-    s.initialize(i2=-1.0)
-except Exception:
-    pass
-close_slave(s)
+import gc
+for i in range(30):  # failed instances: pythonfmu releases their references twice
+    for p in paths:
+        s = open_slave(p, "bad%d" % i)
+        try:
+            s.initialize(i1=-1.0)
+        except Exception:
+            pass
+        close_slave(s)
+        gc.collect()
 print("ok")
 """
 
 
 def test_many_cycles_and_interpreter_exit_in_subprocess(built_fmus):
-    """50 cycles of each FMU, a failed instance, then interpreter exit: no crash, exit code 0."""
+    """50 cycles of each FMU, 30 failed instances of each, then interpreter exit: exit code 0.
+
+    Without ``fmu_adapter._RELEASED_TWICE`` the failed instances segfault; without the
+    atexit finalisation in ``iwip_fmu.fmi`` the exit reads freed memory (PythonFMU #229).
+    """
     r = subprocess.run(
         [sys.executable, "-c", CYCLES, *(str(built_fmus[n]) for n in NAMES)],
         capture_output=True, text=True, timeout=300,

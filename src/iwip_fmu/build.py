@@ -46,8 +46,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 #: The core package that gets vendored into every FMU.
 CORE_DIR = Path(__file__).resolve().parent
-#: Default output folder of ``iwip-fmu build`` (git-ignored).
-DEFAULT_OUT = Path("fmus/build")
+#: Default output folder of ``iwip-fmu build``: the repository's ``fmus/build`` (git-ignored).
+DEFAULT_OUT = ROOT / "fmus" / "build"
 
 #: model name -> slave script (relative to the repository root, or absolute).
 FMUS: dict[str, Path] = {
@@ -117,6 +117,8 @@ def build_fmu(name: str, script: Path, out_dir: Path) -> Path:
     from pythonfmu import FmuBuilder
 
     script = _script_path(Path(script))
+    if not script.is_file():
+        raise BuildError(f"{name}: slave script {script} not found (iwip-fmu build needs the source tree: pip install -e .)")
     source = script.read_text()
     chash = core_hash()
     core_name = CORE_PREFIX + chash
@@ -152,7 +154,8 @@ def build_fmu(name: str, script: Path, out_dir: Path) -> Path:
 def build_fmus(out_dir: Path = DEFAULT_OUT, names: list[str] | None = None) -> dict[str, Path]:
     """Build the FMUs of :data:`FMUS` (or only ``names``) into ``out_dir``; returns name -> path.
 
-    A relative ``out_dir`` is taken relative to the current directory.
+    A relative ``out_dir`` is taken relative to the current directory; the default is
+    the repository's ``fmus/build``.
     """
     names = list(FMUS) if names is None else list(names)
     unknown = [n for n in names if n not in FMUS]
@@ -231,7 +234,7 @@ def validate_fmus(fmu_dir: Path = DEFAULT_OUT) -> dict[str, list[str]]:
 
 def add_build_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``iwip-fmu build``."""
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT}/)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: the repository's fmus/build/)")
     p.add_argument("--only", nargs="+", metavar="NAME", choices=sorted(FMUS), help="build only these FMUs")
 
 
@@ -249,7 +252,7 @@ def run_build(args: argparse.Namespace) -> int:
 
 def add_validate_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``iwip-fmu validate``."""
-    p.add_argument("dir", nargs="?", type=Path, default=DEFAULT_OUT, help=f"folder of .fmu files (default {DEFAULT_OUT}/)")
+    p.add_argument("dir", nargs="?", type=Path, default=DEFAULT_OUT, help="folder of .fmu files (default: the repository's fmus/build/)")
 
 
 def run_validate(args: argparse.Namespace) -> int:

@@ -2,7 +2,10 @@
 
 Use :func:`open_slave` / :func:`close_slave` (or ``with opened(path) as s:``) instead of
 ``FMU2Slave(...).instantiate()`` / ``freeInstance()``; the FMI calls in between are plain
-fmpy calls on ``slave.fmu``.
+fmpy calls on ``slave.fmu``. A master that drives ``FMU2Slave`` itself applies the same
+pattern with :func:`shared_unzip_dir`, :func:`keep_loaded` (``fmu.dll._name``),
+:func:`instance_opened` after ``fmi2Instantiate`` and :func:`instance_freed` after
+``fmi2FreeInstance``.
 
 Teardown pattern (pythonfmu 0.7.0, fmpy 0.3.32, Linux), and why
 -----------------------------------------------------------------
@@ -46,7 +49,10 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
-__all__ = ["Slave", "open_slave", "close_slave", "opened", "FMICallException", "STATUS"]
+__all__ = [
+    "Slave", "open_slave", "close_slave", "opened", "FMICallException", "STATUS",
+    "shared_unzip_dir", "keep_loaded", "instance_opened", "instance_freed",
+]
 
 #: FMI 2 status codes -> names.
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
@@ -147,6 +153,7 @@ atexit.register(_finalize_libraries)
 
 
 def _unzip_dir(fmu_path: Path) -> str:
+    fmu_path = Path(fmu_path)
     st = fmu_path.stat()
     key = (str(fmu_path.resolve()), st.st_size, st.st_mtime_ns)
     with _lock:
@@ -154,6 +161,37 @@ def _unzip_dir(fmu_path: Path) -> str:
         if d is None or not os.path.isdir(d):
             d = _extracted[key] = extract(str(fmu_path))
     return d
+
+
+# --- bookkeeping for masters that drive FMU2Slave themselves -------------------------
+
+def shared_unzip_dir(fmu_path: str | os.PathLike) -> str:
+    """The process-wide extraction folder of ``fmu_path`` (extracted on first use)."""
+    return _unzip_dir(Path(fmu_path))
+
+
+def keep_loaded(library_path: str) -> None:
+    """Keep the FMU library ``library_path`` mapped; finalise its pythonfmu state at exit."""
+    with _lock:
+        if library_path not in _libraries:
+            _libraries[library_path] = ctypes.CDLL(library_path)
+
+
+def instance_opened(unzip_dir: str) -> None:
+    """Count one live instance of ``unzip_dir`` (after ``fmi2Instantiate``)."""
+    with _lock:
+        _live[str(unzip_dir)] += 1
+
+
+def instance_freed(unzip_dir: str) -> None:
+    """Uncount one instance (after ``fmi2FreeInstance``); drop its resources from ``sys.path`` with the last."""
+    unzip_dir = str(unzip_dir)
+    with _lock:
+        _live[unzip_dir] -= 1
+        if _live[unzip_dir] <= 0:
+            del _live[unzip_dir]
+            res = os.path.normpath(os.path.join(unzip_dir, "resources"))
+            sys.path[:] = [p for p in sys.path if os.path.normpath(p) != res]
 
 
 def open_slave(
@@ -201,12 +239,9 @@ def open_slave(
     except Exception:  # pragma: no cover
         pass
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir, modelIdentifier=ident, instanceName=name)
-    with _lock:
-        if fmu.dll._name not in _libraries:
-            _libraries[fmu.dll._name] = ctypes.CDLL(fmu.dll._name)
+    keep_loaded(fmu.dll._name)
     fmu.instantiate(callbacks=callbacks, loggingOn=logging_on)
-    with _lock:
-        _live[unzip_dir] += 1
+    instance_opened(unzip_dir)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     types = {v.name: v.type for v in md.modelVariables}
     slave = Slave(name, fmu, md, vr, types, unzip_dir, messages, _callbacks=callbacks)
@@ -233,12 +268,7 @@ def close_slave(slave: Slave) -> None:
         fmu.component = None
         fmu.freeLibrary()  # dlclose: drops fmpy's reference; _libraries keeps the library mapped
         slave.state = "freed"
-        with _lock:
-            _live[slave.unzip_dir] -= 1
-            if _live[slave.unzip_dir] <= 0:
-                del _live[slave.unzip_dir]
-                res = os.path.join(slave.unzip_dir, "resources")
-                sys.path[:] = [p for p in sys.path if os.path.normpath(p) != os.path.normpath(res)]
+        instance_freed(slave.unzip_dir)
 
 
 @contextmanager
