@@ -18,15 +18,17 @@ a refused configuration or a lost reply after the bounded retries fail the FMI c
 a logged ``fmi2Error`` message (pythonfmu 0.7.0 then returns ``fmi2Fatal``, see
 ``iwip_fmu.fmu_adapter``).
 """
-from __future__ import annotations
-
+import importlib
 import math
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, String
 
-from iwip_fmu.fmu_adapter import MODEL_PARAMETERS, AdapterSlave
-from iwip_fmu.gateway import protocol as P
-from iwip_fmu.gateway.client import GatewayClient, GatewayError
+CORE = "iwip_fmu"  # rewritten by iwip_fmu.build to the vendored core package
+
+_adapter = importlib.import_module(CORE + ".fmu_adapter")
+P = importlib.import_module(CORE + ".gateway.protocol")
+_client = importlib.import_module(CORE + ".gateway.client")
+GatewayClient, GatewayError = _client.GatewayClient, _client.GatewayError
 
 _PLANT = (
     ("theta1_0", "real", 0.0, "[rad] initial pendulum angle (sent to the bench)"),
@@ -53,10 +55,10 @@ _GATEWAY = (
 _CONFIG_NAMES = tuple(P.CONFIG_F64 + P.CONFIG_U32)
 
 
-class HardwareGateway(AdapterSlave):
+class HardwareGateway(_adapter.AdapterSlave):
     """Gateway to a test bench (real or ``iwip-fmu bench``) with the IWIPPlant interface."""
 
-    parameters = MODEL_PARAMETERS + _PLANT + _GATEWAY
+    parameters = _adapter.MODEL_PARAMETERS + _PLANT + _GATEWAY
     inputs = (
         ("tau", 0.0, "[N.m] motor torque command, sent to the bench"),
         ("d1", 0.0, "[N.m] external torque on the body (applied by the virtual bench, ignored by a real one)"),
@@ -70,8 +72,8 @@ class HardwareGateway(AdapterSlave):
         ("data_age", "[s] real time: age of the measurement (0 in lockstep)"),
     )
     output_dependencies = {"theta1": (), "dtheta1": (), "theta2": (), "dtheta2": (), "data_age": (), "status": ()}
-    initial_dependencies = {"theta1": ("theta1_0",), "dtheta1": ("dtheta1_0",), "theta2": ("theta2_0",),
-                            "dtheta2": ("dtheta2_0",), "data_age": (), "status": ()}
+    initial_dependencies = {**{name: ("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0", "encoder_cpr", "noise_std", "seed")
+                               for name in ("theta1", "dtheta1", "theta2", "dtheta2")}, "data_age": (), "status": ()}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -29,6 +29,7 @@ import argparse
 import heapq
 import json
 import math
+import os
 import random
 import select
 import signal
@@ -62,6 +63,7 @@ class BenchConfig:
     jitter: float = 0.0
     fault_seed: int = 0
     stop_after: float = math.inf
+    crash_after: float = math.inf
     exit_after: float = math.inf
 
 
@@ -290,9 +292,18 @@ class Bench:
             if not all(map(math.isfinite, y)):
                 s.status |= P.Status.FAULT
         rep = P.Reply(seq, status | s.status, s.bench_time, y[0], y[2], y[1], y[3], tau, 0.0)
+        self._check_faults(s.bench_time)
+        if self._stopped_answering:  # the step reaching --stop-after is computed but never answered
+            return
         s.cached_reply = self._to_session(s, rep)
         self._send(s.cached_reply, addr)
-        if s.bench_time >= self.cfg.stop_after:
+
+    def _check_faults(self, bench_time: float) -> None:
+        if bench_time >= self.cfg.crash_after - 1e-9:
+            self.log(f"fault injection: crashing at bench time {bench_time:.6f} s (no exit log)")
+            sys.stderr.flush()
+            os._exit(3)
+        if bench_time >= self.cfg.stop_after - 1e-9:
             self._stop_answering()
 
     def _stop_answering(self) -> None:
@@ -307,12 +318,13 @@ class Bench:
             s.started, s.t0, s.sample_wall = True, now, now
         s.cmd = (cmd.tau, cmd.d1, cmd.d2)
         s.last_cmd = now
+        y = s.plant.measurement()
+        tau = self._safe_torque(*s.cmd)[0]
+        # the WATCHDOG bit is latched until it has been reported once
+        rep = P.Reply(seq, s.status, s.bench_time, y[0], y[2], y[1], y[3], tau, max(0.0, now - s.sample_wall))
         if s.watchdog_tripped:
             s.watchdog_tripped = False
             s.status &= ~P.Status.WATCHDOG
-        y = s.plant.measurement()
-        tau = self._safe_torque(*s.cmd)[0]
-        rep = P.Reply(seq, s.status, s.bench_time, y[0], y[2], y[1], y[3], tau, max(0.0, now - s.sample_wall))
         self._send(self._to_session(s, rep), addr)
 
     def _rt_ticks(self, s: Session, now: float) -> None:
@@ -343,8 +355,7 @@ class Bench:
             s.bench_time = s.ticks * c.period
             self.counters["rt.ticks"] += 1
         s.sample_wall = now
-        if s.bench_time >= c.stop_after:
-            self._stop_answering()
+        self._check_faults(s.bench_time)
 
     # ------------------------------------------------------------------ main loop
     def serve(self) -> P.Counters:
@@ -423,6 +434,8 @@ def add_bench_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--jitter", type=float, default=0.0, help="uniform reply jitter +- [ms]")
     g.add_argument("--fault-seed", type=int, default=0, help="seed of drops and jitter")
     g.add_argument("--stop-after", type=float, default=math.inf, help="stop answering at this bench time [s]")
+    g.add_argument("--crash-after", type=float, default=math.inf,
+                   help="exit at once, without answering or logging counts, at this bench time [s] (a dying bench)")
     g.add_argument("--exit-after", type=float, default=math.inf, help="exit after this wall time [s]")
     p.add_argument("--stats", default=None, help="also write the exit counts as JSON to this file")
 
@@ -450,7 +463,7 @@ def bench_config_from_args(args: argparse.Namespace) -> BenchConfig:
                        accept_config=not args.ignore_config, tau_limit=args.tau_limit,
                        watchdog=args.watchdog / 1000.0, period=args.period / 1000.0,
                        session_timeout=args.session_timeout, drop=args.drop, latency=args.latency,
-                       jitter=args.jitter, fault_seed=args.fault_seed, stop_after=args.stop_after,
+                       jitter=args.jitter, fault_seed=args.fault_seed, stop_after=args.stop_after, crash_after=args.crash_after,
                        exit_after=args.exit_after)
 
 

@@ -296,8 +296,9 @@ class SeqWindow:
     """Anti-replay window over 32-bit sequence numbers (as IPsec's, 64 wide).
 
     :meth:`check` classifies ``seq`` against the highest accepted one: ``"new"`` (higher),
-    ``"latest"`` (equal: a retransmission), ``"replayed"`` (seen before), ``"out_of_order"``
-    (older, not seen, or older than the window). :meth:`accept` records it.
+    ``"latest"`` (equal: a retransmission), ``"replayed"`` (seen before, or older than the
+    window), ``"out_of_order"`` (older, inside the window, not seen: a late datagram).
+    :meth:`accept` records it.
     """
 
     WIDTH = 64
@@ -312,8 +313,8 @@ class SeqWindow:
         if seq == self.highest:
             return "latest"
         d = self.highest - seq
-        if d >= self.WIDTH:
-            return "out_of_order"
+        if d >= self.WIDTH:  # too old to tell; for a stop-and-wait sender that is a replay
+            return "replayed"
         return "replayed" if self.bits >> d & 1 else "out_of_order"
 
     def accept(self, seq: int) -> None:

@@ -1,0 +1,451 @@
+"""Gateway + virtual bench on 127.0.0.1: exactness, faults, hostile traffic, wrong key, real time.
+
+The bench always runs as a real subprocess (``python -m iwip_fmu.cli bench --port 0``, see
+``iwip_fmu.gateway.benchproc``); every test is bounded in time and datagram count.
+"""
+from __future__ import annotations
+
+import math
+import os
+import random
+import socket
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from iwip_fmu import reference
+from iwip_fmu.controller import ControllerConfig, PRESETS
+from iwip_fmu.events import Pulse
+from iwip_fmu.gateway import protocol as P
+from iwip_fmu.gateway.benchproc import BenchProcess
+from iwip_fmu.gateway.client import GatewayClient, GatewayError, GatewayTimeout
+from iwip_fmu.observer import ObserverConfig
+from iwip_fmu.plant import Plant, PlantConfig
+
+pytestmark = pytest.mark.network
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def key_file(tmp_path_factory):
+    return P.write_key(tmp_path_factory.mktemp("keys") / "bench.key")
+
+
+@pytest.fixture(scope="module")
+def wrong_key_file(tmp_path_factory):
+    return P.write_key(tmp_path_factory.mktemp("keys") / "wrong.key")
+
+
+@pytest.fixture(scope="module")
+def gateway_fmu(tmp_path_factory):
+    """HardwareGateway.fmu built the way ``iwip-fmu build`` builds every FMU (vendored core)."""
+    build = pytest.importorskip("iwip_fmu.build")
+    out = tmp_path_factory.mktemp("fmus")
+    return build.build_fmu("HardwareGateway", ROOT / "fmus" / "hardware_gateway.py", out)
+
+
+# --------------------------------------------------------------------------- FMU driver
+
+
+class GatewaySlave:
+    """The HardwareGateway FMU through fmpy's FMU2Slave, with the Plant interface of the core.
+
+    Instances are never freed through ``FMU2Slave.freeInstance`` (it unloads the library,
+    fmpy #147); ``fmi2FreeInstance`` is called directly.
+    """
+
+    _dirs: dict[str, str] = {}
+
+    def __init__(self, fmu: Path, port: int, key_file, x0=(0.0, 0.0, 0.0, 0.0), **params):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        md = read_model_description(str(fmu))
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.types = {v.name: v.type for v in md.modelVariables}
+        d = self._dirs.setdefault(str(fmu), extract(str(fmu)))
+        self.messages: list[str] = []
+        self.s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                           instanceName="plant")
+        self.s.instantiate(loggingOn=True, callbacks=self._callbacks())
+        vals = dict(key_file=str(key_file), port=port, theta1_0=x0[0], dtheta1_0=x0[1], theta2_0=x0[2],
+                    dtheta2_0=x0[3], **params)
+        for name, v in vals.items():
+            t = self.types[name]
+            if t == "String":
+                self.s.setString([self.vr[name]], [str(v)])
+            elif t == "Integer":
+                self.s.setInteger([self.vr[name]], [int(v)])
+            elif t == "Boolean":
+                self.s.setBoolean([self.vr[name]], [bool(v)])
+            else:
+                self.s.setReal([self.vr[name]], [float(v)])
+        self.out = [self.vr[n] for n in ("theta1", "dtheta1", "theta2", "dtheta2")]
+        self.s.setupExperiment(startTime=0.0)
+        self.s.enterInitializationMode()
+        self.s.exitInitializationMode()
+        self.t = 0.0
+        self.k = 0
+
+    def _callbacks(self):
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                               fmi2CallbackLoggerTYPE)
+        from fmpy import calloc, free
+
+        def log(env, instance, status, category, message):
+            self.messages.append(message.decode(errors="replace"))
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(log)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._cb = cb
+        return cb
+
+    def measurement(self):
+        return tuple(self.s.getReal(self.out))
+
+    def step(self, tau, d1, d2, h):
+        self.s.setReal([self.vr["tau"], self.vr["d1"], self.vr["d2"]], [tau, d1, d2])
+        self.s.doStep(self.k * h, h)
+        self.k += 1
+        return self.measurement()
+
+    def get(self, name):
+        return (self.s.getInteger if self.types[name] == "Integer" else self.s.getReal)([self.vr[name]])[0]
+
+    def close(self):
+        try:
+            self.s.terminate()
+        except Exception:
+            pass
+        try:
+            self.s.fmi2FreeInstance(self.s.component)
+        except Exception:
+            pass
+
+
+def loop_config(stop_time=2.0, pulses=(Pulse("plant.d1", 0.5, 0.05, 0.5),)):
+    """A DO-STW closed loop like the paper's (shortened): tilt 0.05 rad, pushes on the body."""
+    return reference.LoopConfig(
+        plant=PlantConfig(), controller=ControllerConfig(gains=PRESETS["paper-torque"], use_observer=True),
+        observer=ObserverConfig(phi=5.0), x0=(0.05, 0.0, 0.0, 0.0), stop_time=stop_time, step=1e-3,
+        pulses=tuple(pulses))
+
+
+def simulate_through(make_plant, cfg):
+    """:func:`reference.simulate` with its plant replaced by ``make_plant(plant_cfg, x0)``."""
+    orig = reference.Plant
+    reference.Plant = make_plant
+    try:
+        return reference.simulate(cfg)
+    finally:
+        reference.Plant = orig
+
+
+# --------------------------------------------------------------------------- lockstep exactness
+
+
+def test_lockstep_client_equals_core_plant(key_file):
+    """Every plant option, pushes included: the bench's measurements are the core's, bit for bit."""
+    opts = dict(substeps=3, tau_max=0.3, b_visc=1e-4, tau_coulomb=2e-4, encoder_cpr=4096, noise_std=1e-3,
+                seed=7, delay_steps=2)
+    x0 = (0.03, -0.01, 0.5, 1.0)
+    plant = Plant(PlantConfig(**opts), x0)
+    rng = random.Random(3)
+    with BenchProcess(key_file) as bench:
+        c = GatewayClient("127.0.0.1", bench.port, P.load_key(key_file),
+                          config=dict(opts, theta1_0=x0[0], dtheta1_0=x0[1], theta2_0=x0[2], dtheta2_0=x0[3]))
+        ack = c.connect()
+        assert ack.config_applied and ack.y0 == plant.measurement()
+        h = 1e-3
+        for k in range(1500):
+            tau, d1, d2 = rng.uniform(-0.5, 0.5), (0.4 if 300 <= k < 350 else 0.0), rng.uniform(-0.01, 0.01)
+            m = c.step(k * h, h, tau, d1, d2)
+            y = plant.step(tau, d1, d2, h)
+            assert (m.theta1, m.dtheta1, m.theta2, m.dtheta2) == y, k
+        c.close()
+        counts = bench.stop()
+    assert counts["accepted.COMMAND"] == 1500 and counts["rejected"] == 0
+
+
+def test_fmu_closed_loop_equals_reference(key_file, gateway_fmu):
+    """HardwareGateway FMU + bench in lockstep inside the reference loop == the reference loop, exactly."""
+    cfg = loop_config(stop_time=2.0)
+    ref = reference.simulate(cfg)
+    with BenchProcess(key_file) as bench:
+        slaves = []
+
+        def make(pc, x0):
+            slaves.append(GatewaySlave(gateway_fmu, bench.port, key_file, x0))
+            return slaves[-1]
+
+        res = simulate_through(make, cfg)
+        slaves[0].close()
+        counts = bench.stop()
+    for col in reference.COLUMNS:
+        np.testing.assert_array_equal(res[col], ref[col], err_msg=col)
+    assert counts["accepted.COMMAND"] == cfg.n_steps
+
+
+def test_drops_and_latency_still_exact(key_file, gateway_fmu):
+    """5 % of the datagrams dropped each way and 2 ms latency: the retries make the run exact."""
+    cfg = loop_config(stop_time=2.0)
+    ref = reference.simulate(cfg)
+    t0 = time.perf_counter()
+    with BenchProcess(key_file, "--drop", "0.05", "--latency", "2", "--fault-seed", "11") as bench:
+        slaves = []
+
+        def make(pc, x0):
+            slaves.append(GatewaySlave(gateway_fmu, bench.port, key_file, x0, step_timeout=2.0, retries=8))
+            return slaves[-1]
+
+        res = simulate_through(make, cfg)
+        slaves[0].close()
+        counts = bench.stop()
+    elapsed = time.perf_counter() - t0
+    for col in ("theta1", "dtheta1", "theta2", "dtheta2", "tau", "d1_hat", "d2_hat"):
+        np.testing.assert_array_equal(res[col], ref[col], err_msg=col)
+    # commands lost on the way in were stepped when the retry arrived; replies lost on the way
+    # back were re-sent from the cache without stepping again
+    assert counts["injected.drop_rx"] > 50 and counts["injected.drop_tx"] > 50
+    assert counts["retransmit.REPLY"] >= counts["injected.drop_tx"] - 5
+    assert counts["accepted.COMMAND"] == cfg.n_steps
+    assert elapsed < 60
+
+
+# --------------------------------------------------------------------------- dying bench
+
+
+def test_bench_killed_mid_run_fails_within_timeout(key_file, gateway_fmu):
+    """SIGKILL at t = 1 s: the next doStep fails within step_timeout naming seq and time; rows so far are exact."""
+    from fmpy.fmi1 import FMICallException
+
+    cfg = loop_config(stop_time=2.0)
+    ref = reference.simulate(cfg)
+    n_ok = 1000
+    with BenchProcess(key_file) as bench:
+        g = GatewaySlave(gateway_fmu, bench.port, key_file, cfg.x0, step_timeout=0.5, retries=3)
+        rows = [g.measurement()]
+        for k in range(n_ok):
+            rows.append(g.step(ref["tau"][k], ref["d1"][k], ref["d2"][k], 1e-3))
+        bench.kill()
+        t0 = time.perf_counter()
+        with pytest.raises(FMICallException):
+            g.step(ref["tau"][n_ok], 0.0, 0.0, 1e-3)
+        waited = time.perf_counter() - t0
+        g.close()
+    assert waited < 0.5 + 0.3
+    msg = "\n".join(g.messages)
+    assert f"seq={n_ok + 1}" in msg and "t=1 s" in msg and "step_timeout=0.5" in msg, msg
+    got = np.array(rows)
+    want = np.column_stack([ref[c][:n_ok + 1] for c in ("theta1", "dtheta1", "theta2", "dtheta2")])
+    np.testing.assert_array_equal(got, want)
+
+
+def test_stop_answering_gives_timeout_naming_seq_and_time(key_file):
+    with BenchProcess(key_file, "--stop-after", "0.25") as bench:
+        c = GatewayClient("127.0.0.1", bench.port, P.load_key(key_file), step_timeout=0.3, retries=4)
+        c.connect()
+        with pytest.raises(GatewayTimeout, match=r"seq=250 at t=0\.249 s after \d attempt"):
+            for k in range(1000):
+                c.step(k * 1e-3, 1e-3, 0.0)
+        assert k == 249
+        c.close(wait=0.0)
+        counts = bench.stop()
+    assert counts["accepted.COMMAND"] == 250 and counts["ignored.stopped"] >= 1
+
+
+# --------------------------------------------------------------------------- keys and safety
+
+
+def test_wrong_key_actuates_nothing(key_file, wrong_key_file, gateway_fmu):
+    from fmpy.fmi1 import FMICallException
+
+    with BenchProcess(key_file) as bench:
+        with pytest.raises(FMICallException):
+            GatewaySlave(gateway_fmu, bench.port, wrong_key_file)
+        # the client library says the same, clearly
+        with pytest.raises(GatewayError, match="rejected the HELLO's HMAC tag"):
+            GatewayClient("127.0.0.1", bench.port, P.load_key(wrong_key_file), step_timeout=0.5).connect()
+        counts = bench.stop()
+        log = bench.stderr
+    assert counts.get("accepted.COMMAND", 0) == 0 and counts.get("accepted.HELLO", 0) == 0
+    assert counts["rejected.auth"] >= 2
+    for k in (key_file, wrong_key_file):
+        secret = Path(k).read_text().strip()
+        assert secret not in log and secret[:16] not in log
+
+
+def test_wrong_key_message_from_fmu(key_file, wrong_key_file, gateway_fmu):
+    from fmpy.fmi1 import FMICallException
+
+    with BenchProcess(key_file) as bench:
+        holder = {}
+        orig = GatewaySlave.__init__
+
+        def init(self, *a, **kw):
+            holder["self"] = self
+            orig(self, *a, **kw)
+
+        GatewaySlave.__init__ = init
+        try:
+            with pytest.raises(FMICallException):
+                GatewaySlave(gateway_fmu, bench.port, wrong_key_file)
+        finally:
+            GatewaySlave.__init__ = orig
+        bench.stop()
+    msg = "\n".join(holder["self"].messages)
+    assert "handshake failed" in msg and "not the bench's key" in msg and "nothing was actuated" in msg, msg
+    assert Path(wrong_key_file).read_text().strip()[:16] not in msg
+
+
+def test_no_bench_and_bad_key_file(tmp_path, key_file):
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    c = GatewayClient("127.0.0.1", port, P.load_key(key_file), step_timeout=0.1, retries=1)
+    t0 = time.perf_counter()
+    with pytest.raises(GatewayError, match="no authenticated answer .* is the bench running"):
+        c.connect()
+    assert time.perf_counter() - t0 < 2.0
+
+
+def test_torque_clamp_and_config_refusal(key_file):
+    with BenchProcess(key_file, "--tau-limit", "0.5") as bench:
+        key = P.load_key(key_file)
+        c = GatewayClient("127.0.0.1", bench.port, key)
+        c.connect()
+        plant = Plant(PlantConfig())
+        m = c.step(0.0, 1e-3, 2.0)
+        assert m.status & P.Status.CLAMPED
+        assert (m.theta1, m.dtheta1, m.theta2, m.dtheta2) == plant.step(0.5, 0.0, 0.0, 1e-3)
+        m = c.step(1e-3, 1e-3, -0.1)
+        assert not m.status & P.Status.CLAMPED
+        c.close()
+        with pytest.raises(GatewayError, match="refused the session: parameter 'i1' must be finite and > 0"):
+            GatewayClient("127.0.0.1", bench.port, key, config={"i1": -1.0}).connect()
+        counts = bench.stop()
+    assert counts["safety.clamped"] == 1
+
+
+# --------------------------------------------------------------------------- hostile traffic
+
+
+class RecordingClient(GatewayClient):
+    """A client that keeps a copy of every datagram it sends (what an eavesdropper would capture)."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.sent: list[bytes] = []
+        self._lock = threading.Lock()
+
+    def _send(self, data):
+        with self._lock:
+            self.sent.append(data)
+        super()._send(data)
+
+
+def test_flood_of_bad_datagrams_is_counted_and_harmless(key_file, wrong_key_file):
+    """10 000 random, truncated, oversized, wrong-key and replayed datagrams during a valid lockstep run."""
+    key, bad_key = P.load_key(key_file), P.load_key(wrong_key_file)
+    plant = Plant(PlantConfig(), (0.05, 0.0, 0.0, 0.0))
+    per_kind = 2000
+    sent = {"bad_magic": 0, "truncated": 0, "oversized": 0, "auth": 0, "replayed": 0}
+    with BenchProcess(key_file) as bench:
+        c = RecordingClient("127.0.0.1", bench.port, key, config={"theta1_0": 0.05}, step_timeout=2.0)
+        c.connect()
+        attack_done = threading.Event()
+        mismatch = []
+        steps = [0]
+
+        def valid_run():
+            h = 1e-3
+            k = 0
+            while k < 1500 or (not attack_done.is_set() and k < 60000):
+                tau = 0.05 * math.sin(0.01 * k)
+                m = c.step(k * h, h, tau)
+                if (m.theta1, m.dtheta1, m.theta2, m.dtheta2) != plant.step(tau, 0.0, 0.0, h):
+                    mismatch.append(k)
+                k += 1
+            steps[0] = k
+
+        th = threading.Thread(target=valid_run)
+        th.start()
+        while len(c.sent) < 20:
+            time.sleep(0.001)
+        rng = random.Random(5)
+        atk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        target = ("127.0.0.1", bench.port)
+        kinds = [k for k in sent for _ in range(per_kind)]
+        rng.shuffle(kinds)
+        for i, kind in enumerate(kinds):
+            captured = c.sent[rng.randrange(1, len(c.sent) - 1)]  # a past COMMAND of the live session
+            if kind == "bad_magic":
+                d = b"XW" + bytes(rng.randrange(256) for _ in range(rng.randrange(14, 250)))
+            elif kind == "truncated":
+                d = captured[:rng.randrange(0, len(captured))]
+            elif kind == "oversized":
+                d = captured + bytes(rng.randrange(1, 64))
+            elif kind == "auth":
+                if i % 2:  # forged COMMAND in the live session with a wrong key
+                    d = P.encode(P.Command(0.0, 1e-3, 10.0), bad_key, c.session, 10**6 + i)
+                else:  # HELLO with a wrong key
+                    d = P.encode(P.Hello(P.new_nonce(), 0, 1e-3, None), bad_key, 0, 0)
+            else:  # replay of a captured, authentic datagram
+                d = captured
+            atk.sendto(d, target)
+            sent[kind] += 1
+            if i % 25 == 24:
+                time.sleep(0.002)  # stay below the socket buffer; we count the bench's drops, not the kernel's
+        attack_done.set()
+        th.join(120)
+        assert not th.is_alive()
+        atk.close()
+        c.close()
+        counts = bench.stop()
+    assert mismatch == [] and steps[0] >= 1500
+    assert sum(sent.values()) == 10_000
+    for reason, n in sent.items():
+        assert counts.get(f"rejected.{reason}", 0) == n, (reason, counts)
+    own = counts.get("rejected.duplicate", 0)  # the valid client's own late retransmissions, if any
+    assert counts["rejected"] == 10_000 + own
+    assert counts["accepted.COMMAND"] == steps[0]
+
+
+# --------------------------------------------------------------------------- real time
+
+
+def test_realtime_mode_pacing_watchdog_and_age(key_file):
+    from orchestration.pacing import Pacer
+
+    with BenchProcess(key_file, "--watchdog", "20") as bench:
+        c = GatewayClient("127.0.0.1", bench.port, P.load_key(key_file), mode=P.Mode.REALTIME,
+                          step_timeout=1.0, stale_after=2e-3)
+        ack = c.connect()
+        assert ack.mode == P.Mode.REALTIME and ack.period == 1e-3
+        pacer = Pacer(1e-3)
+        ages, times = [], []
+        for k in range(500):
+            pacer.wait(k)
+            m = c.step(k * 1e-3, 1e-3, 0.01)
+            ages.append(m.data_age)
+            times.append(m.bench_time)
+            assert not m.status & P.Status.WATCHDOG
+        # the bench's own clock advanced with wall time; the measurements are fresh
+        assert 0.3 < times[-1] <= 0.6
+        assert np.median(ages) < 1.5e-3
+        time.sleep(0.06)  # no command for 60 ms > 20 ms watchdog
+        m = c.step(0.5, 1e-3, 0.01)
+        assert m.status & P.Status.WATCHDOG
+        m = c.step(0.501, 1e-3, 0.01)
+        assert not m.status & P.Status.WATCHDOG
+        assert c.heartbeat() is not None
+        c.close()
+        counts = bench.stop()
+    assert counts["safety.watchdog_trips"] == 1 and counts["rt.ticks"] > 400
+    print(pacer.stats())
