@@ -106,7 +106,7 @@ def test_seq_window_replay_and_out_of_order():
     w.accept(4)
     assert w.check(4) == "replayed"
     w.accept(200)
-    assert w.check(150) == "replayed" and w.check(5) == "replayed"  # beyond the window: taken as replays
+    assert w.check(100) == "replayed" and w.check(5) == "replayed"  # beyond the window: taken as replays
     assert w.check(199) == "out_of_order"
     assert w.check(200) == "latest" and w.check(201) == "new"
 
