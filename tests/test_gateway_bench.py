@@ -52,66 +52,34 @@ def gateway_fmu(tmp_path_factory):
 
 
 class GatewaySlave:
-    """The HardwareGateway FMU through fmpy's FMU2Slave, with the Plant interface of the core.
-
-    Instances are never freed through ``FMU2Slave.freeInstance`` (it unloads the library,
-    fmpy #147); ``fmi2FreeInstance`` is called directly.
-    """
-
-    _dirs: dict[str, str] = {}
+    """The HardwareGateway FMU through ``iwip_fmu.fmi`` (fmpy), with the Plant interface of the core."""
 
     def __init__(self, fmu: Path, port: int, key_file, x0=(0.0, 0.0, 0.0, 0.0), **params):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
+        from iwip_fmu.fmi import open_slave
 
-        md = read_model_description(str(fmu))
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.types = {v.name: v.type for v in md.modelVariables}
-        d = self._dirs.setdefault(str(fmu), extract(str(fmu)))
-        self.messages: list[str] = []
-        self.s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
-                           instanceName="plant")
-        self.s.instantiate(loggingOn=True, callbacks=self._callbacks())
-        vals = dict(key_file=str(key_file), port=port, theta1_0=x0[0], dtheta1_0=x0[1], theta2_0=x0[2],
-                    dtheta2_0=x0[3], **params)
-        for name, v in vals.items():
-            t = self.types[name]
-            if t == "String":
-                self.s.setString([self.vr[name]], [str(v)])
-            elif t == "Integer":
-                self.s.setInteger([self.vr[name]], [int(v)])
-            elif t == "Boolean":
-                self.s.setBoolean([self.vr[name]], [bool(v)])
-            else:
-                self.s.setReal([self.vr[name]], [float(v)])
+        self.slave = sl = open_slave(fmu, "plant")
+        self.s = sl.fmu
+        self.vr, self.types = sl.vr, sl.types
+        vals = dict(port=port, theta1_0=x0[0], dtheta1_0=x0[1], theta2_0=x0[2], dtheta2_0=x0[3], **params)
         self.out = [self.vr[n] for n in ("theta1", "dtheta1", "theta2", "dtheta2")]
-        self.s.setupExperiment(startTime=0.0)
-        self.s.enterInitializationMode()
-        self.s.exitInitializationMode()
-        self.t = 0.0
+        try:
+            self.s.setString([self.vr["key_file"]], [str(key_file)])
+            sl.initialize(0.0, **vals)
+        except Exception:
+            self.close()
+            raise
         self.k = 0
 
-    def _callbacks(self):
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                               fmi2CallbackLoggerTYPE)
-        from fmpy import calloc, free
-
-        def log(env, instance, status, category, message):
-            self.messages.append(message.decode(errors="replace"))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(log)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self._cb = cb
-        return cb
+    @property
+    def messages(self) -> list[str]:
+        return [m for _, _, m in self.slave.messages]
 
     def measurement(self):
         return tuple(self.s.getReal(self.out))
 
     def step(self, tau, d1, d2, h):
         self.s.setReal([self.vr["tau"], self.vr["d1"], self.vr["d2"]], [tau, d1, d2])
-        self.s.doStep(self.k * h, h)
+        self.slave.do_step(self.k * h, h)
         self.k += 1
         return self.measurement()
 
@@ -119,14 +87,9 @@ class GatewaySlave:
         return (self.s.getInteger if self.types[name] == "Integer" else self.s.getReal)([self.vr[name]])[0]
 
     def close(self):
-        try:
-            self.s.terminate()
-        except Exception:
-            pass
-        try:
-            self.s.fmi2FreeInstance(self.s.component)
-        except Exception:
-            pass
+        from iwip_fmu.fmi import close_slave
+
+        close_slave(self.slave)
 
 
 def loop_config(stop_time=2.0, pulses=(Pulse("plant.d1", 0.5, 0.05, 0.5),)):
