@@ -424,3 +424,20 @@ def test_cli_hooks(built_fmus, fmu_dir, tmp_path, capsys):
     assert run_build(p.parse_args(["--out", str(tmp_path), "--only", "DisturbanceObserver"])) == 0
     assert (tmp_path / "DisturbanceObserver.fmu").is_file()
     assert f"DisturbanceObserver: {tmp_path / 'DisturbanceObserver.fmu'}" in capsys.readouterr().out
+
+
+def test_fix_model_description_keeps_other_entries(built_fmus, tmp_path):
+    from iwip_fmu.build import fix_model_description
+
+    src = built_fmus["DisturbanceObserver"]
+    dest = tmp_path / "copy.fmu"
+    fix_model_description(src, dest, {"d1_hat": ()}, None)
+    with zipfile.ZipFile(src) as a, zipfile.ZipFile(dest) as b:
+        assert a.namelist() == b.namelist()
+        for ia, ib in zip(a.infolist(), b.infolist()):
+            assert ia.compress_type == ib.compress_type
+            if ia.filename != "modelDescription.xml":
+                assert a.read(ia) == b.read(ib), ia.filename
+    md = read_model_description(str(dest))
+    deps = {u.variable.name: u.dependencies for u in md.outputs}
+    assert deps["d1_hat"] == [] and deps["d2_hat"] is None  # missing from the map: depends on all

@@ -203,7 +203,10 @@ def fix_model_description(src: Path, dest: Path, output_deps: dict | None, initi
                 u = ET.SubElement(node, "Unknown", index=str(index[sv.get("name")]))
                 if sv.get("name") in output_deps:
                     u.set("dependencies", _dep_indices(output_deps[sv.get("name")], index, f"{src}: output {sv.get('name')}"))
-            initial = [sv for sv in outputs if sv.get("initial", "calculated") in ("approx", "calculated")]
+            initial = [  # FMI 2 default of `initial` for outputs: exact if constant, else calculated
+                sv for sv in outputs
+                if sv.get("initial", "exact" if sv.get("variability") == "constant" else "calculated") in ("approx", "calculated")
+            ]
             if initial:
                 node = ET.SubElement(ms, "InitialUnknowns")
                 for sv in initial:
