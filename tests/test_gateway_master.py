@@ -1,0 +1,89 @@
+"""The paper scenario through the fmpy master with the plant swapped for HardwareGateway + virtual bench.
+
+The swap is the one ``source`` attribute of the ``plant`` component in a copy of
+``orchestration/SystemStructure.ssd``; the bench runs as a real subprocess on 127.0.0.1.
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from iwip_fmu.gateway import protocol as P
+from iwip_fmu.gateway.benchproc import BenchProcess
+
+pytestmark = [pytest.mark.network, pytest.mark.integration]
+
+ROOT = Path(__file__).resolve().parents[1]
+SSD = ROOT / "orchestration" / "SystemStructure.ssd"
+
+
+@pytest.fixture(scope="module")
+def loop_dir(tmp_path_factory):
+    """A folder with the three loop FMUs, HardwareGateway.fmu and the gateway copy of the SSD."""
+    build = pytest.importorskip("iwip_fmu.build")
+    d = tmp_path_factory.mktemp("gateway_loop")
+    build.build_fmus(d)
+    build.build_fmu("HardwareGateway", ROOT / "fmus" / "hardware_gateway.py", d)
+    text = SSD.read_text()
+    old = 'name="plant" type="application/x-fmu-sharedlibrary" source="resources/IWIPPlant.fmu"'
+    assert text.count(old) == 1
+    (d / "gateway.ssd").write_text(text.replace(old, old.replace("IWIPPlant.fmu", "HardwareGateway.fmu")))
+    return d
+
+
+@pytest.fixture(scope="module")
+def key_file(tmp_path_factory):
+    return P.write_key(tmp_path_factory.mktemp("keys") / "bench.key")
+
+
+def with_gateway(sc, key_file, port, **extra):
+    """The scenario with the gateway's connection parameters added to the plant's start values."""
+    sv = {c: dict(v) for c, v in sc.start_values.items()}
+    sv.setdefault("plant", {}).update(key_file=str(key_file), port=port, **extra)
+    return dataclasses.replace(sc, start_values=sv)
+
+
+def test_paper_scenario_gateway_equals_plant_fmu(loop_dir, key_file, tmp_path):
+    from orchestration.master import Master
+    from orchestration.scenario import load_scenario
+
+    sc = load_scenario(ROOT / "orchestration" / "scenarios" / "paper_dostw.toml")
+    want = Master(SSD, loop_dir).run(sc, out_dir=tmp_path / "plant", figure=False).results
+    with BenchProcess(key_file) as bench:
+        got = Master(loop_dir / "gateway.ssd", loop_dir).run(
+            with_gateway(sc, key_file, bench.port), out_dir=tmp_path / "gateway", figure=False).results
+        counts = bench.stop()
+    assert counts["accepted.COMMAND"] == sc.n_steps and counts["rejected"] == 0
+    assert len(got["time"]) == sc.n_steps + 1
+    for col in ("plant.theta1", "plant.dtheta1", "plant.dtheta2", "controller.tau"):
+        assert np.max(np.abs(got[col] - want[col])) <= 1e-12, col
+    # in fact bit for bit, every column
+    for col in want:
+        np.testing.assert_array_equal(got[col], want[col], err_msg=col)
+    assert abs(got["plant.theta1"][-1]) < 1e-3
+
+
+def test_bench_dying_mid_scenario_stops_master_with_partial_results(loop_dir, key_file, tmp_path):
+    """The bench process exits at bench time 1 s: the master stops with the gateway's message, rows kept."""
+    from orchestration.master import CosimError, Master
+    from orchestration.scenario import load_scenario
+
+    sc = dataclasses.replace(load_scenario(ROOT / "orchestration" / "scenarios" / "paper_dostw.toml"), stop_time=3.0)
+    out = tmp_path / "run"
+    with BenchProcess(key_file, "--crash-after", "1.0") as bench:
+        with pytest.raises(CosimError) as e:
+            Master(loop_dir / "gateway.ssd", loop_dir).run(
+                with_gateway(sc, key_file, bench.port, step_timeout=0.5, retries=3), out_dir=out, figure=False)
+        bench.proc.wait(5)
+        assert bench.proc.returncode == 3
+    msg = str(e.value)
+    assert "plant" in msg and "fmi2DoStep" in msg and "seq=1000" in msg and "t=0.999 s" in msg, msg
+    with open(out / "results.csv") as f:
+        rows = list(csv.reader(f))
+    assert len(rows) - 1 == 1000  # t = 0 .. 0.999 s, every step before the failing one
+    assert float(rows[-1][0]) == pytest.approx(0.999)
