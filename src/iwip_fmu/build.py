@@ -54,6 +54,7 @@ FMUS: dict[str, Path] = {
     "IWIPPlant": Path("fmus/iwip_plant.py"),
     "STWController": Path("fmus/stw_controller.py"),
     "DisturbanceObserver": Path("fmus/disturbance_observer.py"),
+    "HardwareGateway": Path("fmus/hardware_gateway.py"),
 }
 
 #: The line of a slave script naming the core package; rewritten to the vendored name.
