@@ -75,6 +75,7 @@ def test_initial_unknown_dependencies(built_fmus):
 
 
 def test_zip_bundles_vendored_core(built_fmus):
+    seen = set()
     for name in NAMES:
         with zipfile.ZipFile(built_fmus[name]) as z:
             files = z.namelist()
@@ -88,6 +89,8 @@ def test_zip_bundles_vendored_core(built_fmus):
         assert f'CORE = "{core}"' in script
         assert module != module.split("_")[0] and module.rsplit("_", 1)[1].isalnum()
         assert not any("__pycache__" in f for f in files)
+        seen.add(core)
+    assert len(seen) == len(NAMES)  # one vendored core name per FMU
 
 
 # --- numerics against the core ----------------------------------------------------------
@@ -441,3 +444,23 @@ def test_fix_model_description_keeps_other_entries(built_fmus, tmp_path):
     md = read_model_description(str(dest))
     deps = {u.variable.name: u.dependencies for u in md.outputs}
     assert deps["d1_hat"] == [] and deps["d2_hat"] is None  # missing from the map: depends on all
+
+
+SIMULATE = r"""
+import sys, fmpy
+plant, ctrl, obs = sys.argv[1:4]
+# fmpy.simulate_fmu extracts to a temporary folder and deletes it after freeing the instance
+r1 = fmpy.simulate_fmu(plant, stop_time=0.05, output_interval=1e-3, start_values={"theta1_0": 0.05})
+r2 = fmpy.simulate_fmu(ctrl, stop_time=0.05, output_interval=1e-3, start_values={"theta1": 0.05})
+r3 = fmpy.simulate_fmu(obs, stop_time=0.05, output_interval=1e-3)
+r4 = fmpy.simulate_fmu(plant, stop_time=0.05, output_interval=1e-3, start_values={"theta1_0": 0.05})
+assert list(r1[-1]) == list(r4[-1]) and r1[-1][1] > 0.05
+print("ok")
+"""
+
+
+def test_fmpy_simulate_fmu_one_after_another(built_fmus):
+    """Each FMU still runs after another FMU's unzip folder was deleted (per-FMU core names)."""
+    r = subprocess.run([sys.executable, "-c", SIMULATE, *(str(built_fmus[n]) for n in NAMES)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]

@@ -7,15 +7,23 @@ pythonfmu runs every FMU in the host's interpreter, so all FMUs share ``sys.modu
 the host has imported. Each build therefore
 
 * copies ``src/iwip_fmu`` into the FMU's ``resources/`` as the package
-  ``iwip_fmu_core_<hash>`` where ``<hash>`` is the first 10 hex digits of the SHA-256 of
-  the core's sources (the core uses only relative imports, so the renamed copy works);
-* writes the slave script as ``resources/<stem>_<hash'>.py`` (``<hash'>`` also covers the
-  script), with its ``CORE = "iwip_fmu"`` line rewritten to the vendored name; the
-  module name is what pythonfmu's loader imports (``resources/slavemodule.txt``), and a
-  unique one keeps two different builds of one FMU apart in one process;
+  ``iwip_fmu_core_<hash>``, where ``<hash>`` is the first 10 hex digits of the SHA-256 of
+  the core's sources, the model name and the slave script (the core uses only relative
+  imports, so the renamed copy works);
+* writes the slave script as ``resources/<stem>_<hash>.py`` with its
+  ``CORE = "iwip_fmu"`` line rewritten to the vendored name; this module name is what
+  pythonfmu's loader imports (``resources/slavemodule.txt``), and a unique one keeps two
+  different builds of one FMU apart in one process;
 * removes what pythonfmu's builder leaves behind in the building process (the imported
   slave module and core copy, its ``sys.path`` entry), so that the FMU, once
   instantiated, imports its own resources.
+
+The core name is per FMU, not shared by the three FMUs: a package imported from one
+FMU's unzip folder keeps that folder as its ``__path__``, and a tool that deletes the
+folder after freeing the instance (``fmpy.simulate_fmu`` does) would break a later FMU
+importing a submodule not yet loaded. Within one FMU this cannot happen because its
+slave script imports every core module it needs at import time (keep it so: no lazy
+imports of core modules in slave code).
 
 Same sources give the same names, so two builds of identical code may share modules.
 
@@ -121,13 +129,12 @@ def build_fmu(name: str, script: Path, out_dir: Path) -> Path:
     if not script.is_file():
         raise BuildError(f"{name}: slave script {script} not found (iwip-fmu build needs the source tree: pip install -e .)")
     source = script.read_text()
-    chash = core_hash()
-    core_name = CORE_PREFIX + chash
+    shash = hashlib.sha256((core_hash() + "\0" + name + "\0" + source).encode()).hexdigest()[:10]
+    core_name = CORE_PREFIX + shash
+    module_name = f"{script.stem}_{shash}"
     source, n = CORE_LINE.subn(lambda m: f'CORE = "{core_name}"{m["rest"]}', source)
     if n != 1:
         raise BuildError(f'{script}: needs exactly one line `CORE = "iwip_fmu"`, found {n}')
-    shash = hashlib.sha256((chash + "\0" + source).encode()).hexdigest()[:10]
-    module_name = f"{script.stem}_{shash}"
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="iwip_fmu_build_") as tmp:
