@@ -464,3 +464,35 @@ def test_fmpy_simulate_fmu_one_after_another(built_fmus):
     r = subprocess.run([sys.executable, "-c", SIMULATE, *(str(built_fmus[n]) for n in NAMES)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+
+
+def test_two_builds_with_different_cores_in_one_process(built_fmus, tmp_path, monkeypatch):
+    """Each FMU runs the core it was built with, side by side in one process."""
+    import shutil
+
+    import iwip_fmu.build as build
+
+    core = tmp_path / "iwip_fmu"
+    shutil.copytree(build.CORE_DIR, core, ignore=shutil.ignore_patterns("__pycache__"))
+    params = core / "params.py"
+    text = params.read_text()
+    assert "g: float = 9.8\n" in text
+    params.write_text(text.replace("g: float = 9.8\n", "g: float = 9.81\n"))
+    monkeypatch.setattr(build, "CORE_DIR", core)
+    other = build.build_fmus(tmp_path / "other", ["IWIPPlant"])["IWIPPlant"]
+    monkeypatch.undo()
+
+    def expected(g, n=200):
+        p = Plant(PlantConfig(params=DEFAULT.with_(g=g)), (0.05, 0.0, 0.0, 0.0))
+        return [p.step(tau, d1, d2, H) for tau, d1, d2 in tau_sequence(n)]
+
+    with opened(built_fmus["IWIPPlant"], "a") as a, opened(other, "b") as b:
+        a.initialize(theta1_0=0.05)
+        b.initialize(theta1_0=0.05)
+        ya, yb = [], []
+        for k, (tau, d1, d2) in enumerate(tau_sequence(200)):
+            for s, out in ((a, ya), (b, yb)):
+                s.set(tau=tau, d1=d1, d2=d2)
+                s.do_step(k * H, H)
+                out.append(tuple(s.get(*Y)))
+    assert ya == expected(9.8) and yb == expected(9.81) and ya != yb
