@@ -6,7 +6,6 @@ import subprocess
 import sys
 import types
 import zipfile
-from ctypes import byref
 
 import pytest
 from fmpy import extract, read_model_description
