@@ -1,0 +1,399 @@
+"""``iwip-fmu crosscheck``: the paper scenario in the fmpy master (Jacobi), ecos and libcosim.
+
+One set of FMU files (built, then made native-loadable by :mod:`.native`) and one SSP
+(:func:`orchestration.ssp.pack_ssp`: ``SystemStructure.ssd`` + ``resources/*.fmu``) go to
+every master. What the scenario adds to the SSP is carried by standard means only:
+
+- the start values (scenario tables, the controller preset, the master's ``h`` and the
+  Jacobi ``tau_lag = 1``) as one SSP parameter set, ``ssd:ParameterBindings`` with inline
+  ``ssv:ParameterSet name="<scenario>"`` on each component (the wiring is not touched).
+  libcosim applies it on load; ecos applies it with ``--parameterSet <scenario>``;
+- the pushes on ``plant.d1`` as each tool's timed actions: an ecos ``--scenarioConfig``
+  XML, a libcosim override manipulator set before the step.
+
+Per signal the max absolute difference to the fmpy master is printed; the exit code is the
+number of (tool, signal) pairs over the tolerance. ecos's CLI writes its CSV with
+``std::to_string`` (6 decimals), so its CLI run is judged with that rounding taken into
+account (|ecos - fmpy| <= 5e-7 + tol), and the ecos engine is also read at full precision
+in-process through ecospy (the same libecos).  See docs/interop.md.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from .tools import SetAction, ToolMissing
+
+#: signals compared, with the target tolerance
+SIGNALS = ("plant.theta1", "plant.dtheta1", "plant.dtheta2", "controller.tau", "observer.d1_hat", "observer.d2_hat")
+#: also reported (not counted)
+EXTRA_SIGNALS = ("plant.theta2", "controller.sigma")
+TOL = 1e-9
+#: half a unit of the 6th decimal that ecos's CSV prints
+ECOS_CSV_QUANTUM = 5e-7
+DEFAULT_SCENARIO = "paper_dostw"
+TOOLS = ("ecos", "ecospy", "libcosim")
+
+SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+
+
+# --------------------------------------------------------------------------- inputs of the run
+def scenario_start_values(sc, fmu_dir: Path) -> dict[str, dict[str, Any]]:
+    """``{component: {variable: value}}``: what the fmpy master sets before initialisation.
+
+    The master's own values first (controller ``h`` = step, observer ``tau_lag`` = 0 for
+    Gauss-Seidel / 1 for Jacobi), then the scenario's tables (preset expanded).
+    """
+    from orchestration.master import _defaults, get_master
+
+    m = get_master(sc.system, fmu_dir)
+    return _defaults(m, sc)
+
+
+def scenario_actions(sc) -> list[SetAction]:
+    """The scenario's pulses as set-actions ``(k, target, value)`` at each breakpoint.
+
+    Same arithmetic as the master: ``k = round(t / h)``, value = the input's start value (0)
+    plus the sum of the pulses active during step ``k``.
+    """
+    from iwip_fmu.events import pulse_table, pulse_value
+
+    if sc.changes:
+        raise ValueError(f"{sc.source}: [[change]] events are not mapped to third-party tools")
+    table = pulse_table(list(sc.pulses), sc.step)
+    ks = sorted({r[1] for r in table} | {r[2] for r in table})
+    targets = sorted({r[0] for r in table})
+    return [SetAction(k, tgt, 0.0 + pulse_value(table, tgt, k)) for k in ks if k <= sc.n_steps for tgt in targets]
+
+
+def _ssv_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return f'<ssv:Boolean value="{"true" if v else "false"}"/>'
+    if isinstance(v, int):
+        return f'<ssv:Integer value="{v}"/>'
+    if isinstance(v, float):
+        return f'<ssv:Real value="{v!r}"/>'
+    return f"<ssv:String value={quoteattr(str(v))}/>"
+
+
+def add_parameter_set(ssd_text: str, name: str, values: dict[str, dict[str, Any]]) -> str:
+    """The SSD text with an inline ``ssv:ParameterSet name=<name>`` bound to each component.
+
+    Only ``ssd:ParameterBindings`` elements are inserted (after each component's
+    ``ssd:Connectors``); components, connectors and connections stay as they are.
+    """
+    out = ssd_text
+    for comp, vals in values.items():
+        if not vals:
+            continue
+        params = "\n".join(
+            f'                  <ssv:Parameter name={quoteattr(k)}>{_ssv_value(v)}</ssv:Parameter>' for k, v in vals.items())
+        block = (
+            "        <ssd:ParameterBindings>\n"
+            "          <ssd:ParameterBinding>\n"
+            "            <ssd:ParameterValues>\n"
+            f'              <ssv:ParameterSet xmlns:ssv="{SSV_NS}" version="1.0" name={quoteattr(name)}>\n'
+            "                <ssv:Parameters>\n"
+            f"{params}\n"
+            "                </ssv:Parameters>\n"
+            "              </ssv:ParameterSet>\n"
+            "            </ssd:ParameterValues>\n"
+            "          </ssd:ParameterBinding>\n"
+            "        </ssd:ParameterBindings>\n")
+        start = out.find(f'<ssd:Component name="{comp}"')
+        if start < 0:
+            raise ValueError(f"SSD has no component {comp!r}")
+        end = out.find("</ssd:Connectors>", start)
+        if end < 0 or end > out.find("</ssd:Component>", start):
+            raise ValueError(f"SSD component {comp!r} has no ssd:Connectors")
+        end += len("</ssd:Connectors>")
+        nl = out.find("\n", end) + 1
+        out = out[:nl] + block + out[nl:]
+    return out
+
+
+def make_scenario_ssp(sc, fmu_dir: Path, out_dir: Path, values: dict[str, dict[str, Any]]) -> tuple[Path, Path, str]:
+    """Pack the project's SSP and its scenario variant; returns (plain .ssp, scenario .ssp folder, set name).
+
+    The plain one is :func:`orchestration.ssp.pack_ssp` unchanged; the scenario one is the
+    same SSD plus the parameter set (see :func:`add_parameter_set`), as a folder and a zip.
+    """
+    import zipfile
+
+    from orchestration.ssp import SSD_PATH, pack_ssp
+
+    ssd = Path(sc.system) if sc.system else SSD_PATH
+    if ssd.is_dir():
+        ssd = ssd / "SystemStructure.ssd"
+    plain = pack_ssp(fmu_dir, out_dir / "IWIP.ssp", ssd)
+    name = sc.name + ("_jacobi" if sc.scheme == "jacobi" else "")
+    folder = out_dir / f"IWIP_{name}"
+    if folder.exists():
+        shutil.rmtree(folder)
+    with zipfile.ZipFile(plain) as zf:
+        zf.extractall(folder)
+    ssd_file = folder / "SystemStructure.ssd"
+    ssd_file.write_text(add_parameter_set(ssd_file.read_text(), name, values))
+    return plain, folder, name
+
+
+# --------------------------------------------------------------------------- the runs
+@dataclass
+class ToolResult:
+    tool: str
+    version: str
+    ok: bool
+    data: dict[str, np.ndarray] = field(default_factory=dict)
+    wall: float = 0.0
+    note: str = ""
+    cmd: list[str] = field(default_factory=list)
+
+
+def _pack_ssp_zip(folder: Path) -> Path:
+    import zipfile
+
+    z = folder.with_suffix(".ssp")
+    with zipfile.ZipFile(z, "w", zipfile.ZIP_DEFLATED) as zf:
+        for f in sorted(folder.rglob("*")):
+            if f.is_file():
+                zf.write(f, f.relative_to(folder).as_posix())
+    return z
+
+
+def run_ecos_cli(ssp_folder: Path, set_name: str, sc, actions: list[SetAction], out: Path,
+                 parallel: bool = True) -> ToolResult:
+    """ecos CLI as a plain subprocess on the scenario ``.ssp`` (zip), no LD_PRELOAD."""
+    from .tools import ecos_executable, ecos_version, run_ecos
+
+    try:
+        ecos_executable()
+    except ToolMissing as e:
+        return ToolResult("ecos", "-", False, note=str(e))
+    ssp = _pack_ssp_zip(ssp_folder)
+    t0 = time.perf_counter()
+    r = run_ecos(ssp, sc.step, sc.n_steps, out, actions, parallel=parallel, extra_args=["--parameterSet", set_name])
+    wall = time.perf_counter() - t0
+    ok = r.returncode == 0 and len(r.time) == sc.n_steps + 1
+    note = "" if ok else f"rc={r.returncode}, {len(r.time)} rows; stderr: {r.stderr.strip()[-400:]}"
+    return ToolResult("ecos", ecos_version(), ok, r.data, wall, note, r.cmd)
+
+
+def run_ecospy(ssp_folder: Path, set_name: str, sc, actions: list[SetAction], variables: list[str]) -> ToolResult:
+    """The ecos engine in-process through ecospy's C API, read at full precision after each step."""
+    try:
+        from ecospy.EcosSimulation import EcosSimulation, SimulationListener
+    except ImportError as e:
+        return ToolResult("ecospy", "-", False, note=f"ecospy not installed: {e}")
+    from importlib.metadata import version
+
+    n, h = sc.n_steps, sc.step
+    ids = {v: v.replace(".", "::", 1) for v in variables}
+    data = {v: np.full(n + 1, np.nan) for v in variables}
+
+    by_k: dict[int, list[SetAction]] = {}
+    for a in actions:
+        by_k.setdefault(a.k, []).append(a)
+
+    class Rec(SimulationListener):
+        # ecospy's own scenario API has no eps (ecos fires a timed action when
+        # |t_sim - t| < eps or t < t_sim, t_sim accumulated): set the inputs before
+        # the step instead, by step index, as the master does.
+        def pre(self, info):
+            for a in by_k.get(int(info.iterations), ()):
+                sim.set_real(a.target.replace(".", "::", 1), float(a.value))
+
+        def post(self, info):
+            k = int(info.iterations)
+            if 0 <= k <= n:
+                for v, i in ids.items():
+                    data[v][k] = sim.get_real(i)
+
+    t0 = time.perf_counter()
+    sim = EcosSimulation(step_size=h, ssp_path=str(ssp_folder))
+    try:
+        sim.init(parameter_set=set_name)
+        for v, i in ids.items():
+            data[v][0] = sim.get_real(i)
+        sim.add_listener("iwip_recorder", Rec())
+        sim.step(n)
+        sim.terminate()
+    finally:
+        sim.free()
+    wall = time.perf_counter() - t0
+    ok = all(np.isfinite(a).all() for a in data.values())
+    return ToolResult("ecospy", version("ecospy"), ok, data, wall, "" if ok else "missing samples")
+
+
+def run_libcosim_tool(ssp_folder: Path, sc, actions: list[SetAction], variables: list[str]) -> ToolResult:
+    from .tools import libcosim_available, libcosim_version, run_libcosim
+
+    if not libcosim_available():
+        return ToolResult("libcosim", "-", False, note="libcosimpy not installed")
+    t0 = time.perf_counter()
+    _, data = run_libcosim(ssp_folder, sc.step, sc.n_steps, variables, actions)
+    wall = time.perf_counter() - t0
+    ok = all(np.isfinite(a).all() for a in data.values())
+    return ToolResult("libcosim", libcosim_version(), ok, data, wall, "" if ok else "missing samples")
+
+
+# --------------------------------------------------------------------------- comparison
+def compare(ref: dict[str, np.ndarray], other: dict[str, np.ndarray], signals) -> dict[str, dict[str, Any]]:
+    """Per signal: max |other - ref| over all samples, where, and the first sample over 1e-9."""
+    out = {}
+    for s in signals:
+        a, b = np.asarray(ref[s], float), np.asarray(other.get(s, []), float)
+        if b.shape != a.shape:
+            out[s] = {"max_abs": float("inf"), "note": f"{b.size} samples, expected {a.size}"}
+            continue
+        d = np.abs(b - a)
+        k = int(np.argmax(d))
+        out[s] = {"max_abs": float(d[k]), "at_k": k, "max_ref": float(np.max(np.abs(a)))}
+    return out
+
+
+@dataclass
+class CrosscheckReport:
+    scenario: str
+    n_steps: int
+    step: float
+    fmpy_wall: float
+    tools: dict[str, ToolResult]
+    diffs: dict[str, dict[str, dict[str, Any]]]
+    tol: float
+    failures: int
+
+    def as_dict(self) -> dict:
+        return {
+            "scenario": self.scenario, "n_steps": self.n_steps, "step": self.step, "tolerance": self.tol,
+            "fmpy_wall_s": self.fmpy_wall, "failures": self.failures,
+            "tools": {k: {"version": t.version, "ok": t.ok, "wall_s": t.wall, "note": t.note, "cmd": t.cmd}
+                      for k, t in self.tools.items()},
+            "max_abs_diff": self.diffs,
+        }
+
+
+def _allowed(tool: str, tol: float) -> float:
+    return tol + (ECOS_CSV_QUANTUM if tool == "ecos" else 0.0)
+
+
+def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_dir: Path | None = None,
+               tools: tuple[str, ...] = TOOLS, tol: float = TOL, parallel: bool = True) -> CrosscheckReport:
+    """Run the scenario (Jacobi) in the fmpy master and the third-party tools and compare."""
+    from orchestration.master import run_scenario
+    from orchestration.scenario import load_scenario
+
+    from .native import make_all_native_loadable
+
+    out = Path(out or "out/crosscheck").resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    fmus = out / "fmus"
+    fmus.mkdir(exist_ok=True)
+    _stage_fmus(fmu_dir, fmus)
+    make_all_native_loadable(sorted(fmus.glob("*.fmu")))
+
+    sc = replace(load_scenario(scenario), scheme="jacobi")
+    t0 = time.perf_counter()
+    ref = run_scenario(sc, out_dir=out / "fmpy", fmu_dir=fmus)
+    fmpy_wall = time.perf_counter() - t0
+    ref_data = ref.results
+    signals = [s for s in SIGNALS + EXTRA_SIGNALS if s in ref_data]
+    values = scenario_start_values(sc, fmus)
+    actions = scenario_actions(sc)
+    _, folder, set_name = make_scenario_ssp(sc, fmus, out, values)
+    (out / "ecos_scenario_actions.json").write_text(json.dumps([a.__dict__ for a in actions], indent=1))
+
+    results: dict[str, ToolResult] = {}
+    for tool in tools:
+        if tool == "ecos":
+            results[tool] = run_ecos_cli(folder, set_name, sc, actions, out / "ecos", parallel=parallel)
+        elif tool == "ecospy":
+            results[tool] = run_ecospy(folder, set_name, sc, actions, signals)
+        elif tool == "libcosim":
+            results[tool] = run_libcosim_tool(folder, sc, actions, signals)
+        else:
+            raise ValueError(f"unknown tool {tool!r}; known: {', '.join(TOOLS)}")
+    diffs = {t: compare(ref_data, r.data, signals) for t, r in results.items() if r.ok}
+    failures = 0
+    for t, r in results.items():
+        if not r.ok:
+            failures += len(SIGNALS)
+            continue
+        failures += sum(1 for s in SIGNALS if s in diffs[t] and not diffs[t][s]["max_abs"] <= _allowed(t, tol))
+    rep = CrosscheckReport(sc.name, sc.n_steps, sc.step, fmpy_wall, results, diffs, tol, failures)
+    (out / "crosscheck.json").write_text(json.dumps(rep.as_dict(), indent=2) + "\n")
+    return rep
+
+
+def _stage_fmus(fmu_dir: Path | None, dest: Path) -> None:
+    """Copy the built FMUs (default ``fmus/build``; built there if missing) into ``dest``."""
+    from orchestration.ssp import DEFAULT_FMU_DIR, SSD_PATH, read_ssd
+
+    src = Path(fmu_dir) if fmu_dir else DEFAULT_FMU_DIR
+    names = [Path(c.source).name for c in read_ssd(SSD_PATH).components.values()]
+    if not all((src / n).is_file() for n in names):
+        if fmu_dir is not None:
+            missing = [n for n in names if not (src / n).is_file()]
+            raise FileNotFoundError(f"{src}: missing {', '.join(missing)}")
+        from iwip_fmu.build import build_fmus
+
+        print(f"iwip-fmu crosscheck: building the FMUs into {src} ...", file=sys.stderr)
+        build_fmus(src)
+    for n in names:
+        shutil.copyfile(src / n, dest / n)
+
+
+def format_report(rep: CrosscheckReport) -> str:
+    lines = [f"scenario {rep.scenario} (Jacobi), {rep.n_steps} steps of {rep.step} s; fmpy master {rep.fmpy_wall:.1f} s"]
+    for t, r in rep.tools.items():
+        lines.append(f"{t} {r.version}: " + (f"ran in {r.wall:.1f} s" if r.ok else f"FAILED: {r.note}"))
+    tools = [t for t in rep.tools if t in rep.diffs]
+    if tools:
+        head = f"{'signal':<20}" + "".join(f"{t:>14}" for t in tools)
+        lines += ["", "max |tool - fmpy master|:", head]
+        for s in SIGNALS + EXTRA_SIGNALS:
+            if not all(s in rep.diffs[t] for t in tools):
+                continue
+            row = f"{s:<20}"
+            for t in tools:
+                d = rep.diffs[t][s]["max_abs"]
+                flag = "" if s not in SIGNALS else (" " if d <= _allowed(t, rep.tol) else "!")
+                row += f"{d:>13.3e}{flag}"
+            lines.append(row)
+        lines.append(f"tolerance {rep.tol:g} (ecos CLI: + {ECOS_CSV_QUANTUM:g}, its CSV has 6 decimals); "
+                     f"'!' = over; {rep.failures} signal(s) over")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- CLI
+def add_crosscheck_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, default=Path("out/crosscheck"), help="output folder (default out/crosscheck/)")
+    p.add_argument("--fmu-dir", type=Path, default=None, help="built FMUs (default fmus/build/, built if missing)")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO, help=f"scenario (default {DEFAULT_SCENARIO}); run with Jacobi")
+    p.add_argument("--tools", default=",".join(TOOLS), help=f"comma-separated subset of {','.join(TOOLS)}")
+    p.add_argument("--tol", type=float, default=TOL, help=f"tolerance on the max abs difference (default {TOL:g})")
+    p.add_argument("--no-parallel", action="store_true", help="run ecos with --noParallel")
+    p.add_argument("--fmi-files", type=Path, default=None, metavar="DIR",
+                   help="only write the FMI Cross-Check files (<Model>_ref.csv/_ref.opt/_in.csv) into DIR")
+
+
+def run_crosscheck(args: argparse.Namespace) -> int:
+    if args.fmi_files is not None:
+        from .fmi_xc import write_cross_check_files
+
+        written = write_cross_check_files(args.fmi_files, fmu_dir=args.fmu_dir, scenario=args.scenario)
+        for p in written:
+            print(p)
+        return 0
+    tools = tuple(t.strip() for t in args.tools.split(",") if t.strip())
+    rep = crosscheck(args.scenario, args.out, args.fmu_dir, tools, args.tol, parallel=not args.no_parallel)
+    print(format_report(rep))
+    return rep.failures
