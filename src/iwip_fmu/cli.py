@@ -19,6 +19,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "build": ("iwip_fmu.build", "build the FMUs into a folder (default fmus/build/)"),
     "validate": ("iwip_fmu.build", "validate built FMUs; exit code = number of problems"),
     "run": ("orchestration.cli", "run a co-simulation scenario through the fmpy master"),
+    "crosscheck": ("iwip_fmu.interop.crosscheck", "paper scenario in the fmpy master, ecos and libcosim; exit code = signals over tolerance"),
     "bench": ("iwip_fmu.gateway.bench", "serve the plant over the IWGP/1 gateway protocol (virtual test bench)"),
 }
 
