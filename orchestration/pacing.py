@@ -21,6 +21,7 @@ Typical use in a master loop::
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass
 
@@ -122,3 +123,19 @@ class Pacer:
         p99 = lat[min(n - 1, math.ceil(0.99 * n) - 1)]
         missed = sum(1 for x in lat if x > self.tolerance)
         return PacingStats(n, math.fsum(lat) / n, p99, lat[-1], missed, self.tolerance, self.rtf)
+
+
+def set_realtime_priority(priority: int) -> bool:
+    """Best effort: run this process under ``SCHED_FIFO`` at ``priority`` (Linux, needs the privilege).
+
+    Returns True on success, False where not permitted or not supported (nothing changes then).
+    Spinning in :meth:`Pacer.wait` is bounded by ``spin`` per step, so a FIFO process cannot
+    monopolise a core.
+    """
+    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        return True
+    except (OSError, ValueError):
+        return False

@@ -26,6 +26,7 @@ P (seeded by ``--fault-seed``), ``--latency``/``--jitter`` [ms] delay the replie
 from __future__ import annotations
 
 import argparse
+import gc
 import heapq
 import json
 import math
@@ -437,6 +438,8 @@ def add_bench_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--crash-after", type=float, default=math.inf,
                    help="exit at once, without answering or logging counts, at this bench time [s] (a dying bench)")
     g.add_argument("--exit-after", type=float, default=math.inf, help="exit after this wall time [s]")
+    p.add_argument("--rt-priority", type=int, default=0,
+                   help="run the bench under SCHED_FIFO at this priority (Linux, best effort; 0 = off)")
     p.add_argument("--stats", default=None, help="also write the exit counts as JSON to this file")
 
 
@@ -471,6 +474,14 @@ def run_bench(args: argparse.Namespace) -> int:
     """Run the bench until SIGTERM/SIGINT; log the counts; exit code 0."""
     cfg = bench_config_from_args(args)
     bench = Bench(cfg)
+    if args.rt_priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
+            bench.log(f"SCHED_FIFO priority {args.rt_priority}")
+        except (OSError, AttributeError, ValueError) as e:
+            bench.log(f"--rt-priority {args.rt_priority} not applied: {e}")
+    gc.collect()
+    gc.freeze()  # keep the long-lived objects out of the collector's way (shorter GC pauses)
     old = {sig: signal.signal(sig, bench.stop) for sig in (signal.SIGTERM, signal.SIGINT)}
     host, port = bench.address[:2]
     modes = ",".join(P.Mode(m).name.lower() for m in cfg.modes)

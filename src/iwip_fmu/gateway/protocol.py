@@ -8,7 +8,7 @@ Every datagram is ``header (16 B) | payload (fixed per type) | tag (32 B)`` wher
 long-term key; every later datagram of a session with the session key derived from both
 nonces (:func:`session_key`), so a datagram of one session is worthless in any other.
 A receiver checks, in this order: length >= header, magic, version, type, exact length
-(``truncated`` / ``oversized``), tag (``auth``), session, sequence number (``replayed``,
+(``truncated`` / ``oversized``), session, tag (``auth``), sequence number (``replayed``,
 ``out_of_order``, ``duplicate``) and peer address; every drop is counted per reason
 (:class:`Counters`).
 """

@@ -1,0 +1,161 @@
+"""Real-time pacing benchmark: the closed loop at 1 kHz against the virtual bench in real-time mode.
+
+The bench (``iwip-fmu bench``, a subprocess on 127.0.0.1) runs the plant on its own 1 kHz
+clock; this process paces the loop with :class:`orchestration.pacing.Pacer` (absolute
+deadlines ``t0 + k h / rtf``) and each step sends the torque through the HardwareGateway FMU
+(``--via fmu``, default) or the bare :class:`GatewayClient` (``--via client``), then runs the
+core observer and STW controller on the returned measurement (Gauss-Seidel order).
+
+Prints the pacer's lateness statistics (mean, p99, max, missed deadlines, % met), the
+gateway's view (stale replies, data age) and the bench's counts (late ticks, watchdog).
+
+    python benchmarks/realtime_pacing.py                 # 30 s, 1 kHz, via the FMU
+    python benchmarks/realtime_pacing.py --duration 5 --via client
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT / "src"), str(ROOT)]
+
+from iwip_fmu.controller import PRESETS, ControllerConfig, STWController  # noqa: E402
+from iwip_fmu.gateway import protocol as P  # noqa: E402
+from iwip_fmu.gateway.benchproc import BenchProcess  # noqa: E402
+from iwip_fmu.gateway.client import GatewayClient  # noqa: E402
+from iwip_fmu.observer import DisturbanceObserver, ObserverConfig  # noqa: E402
+from orchestration.pacing import Pacer, set_realtime_priority  # noqa: E402
+
+
+class ClientPlant:
+    def __init__(self, port, key_file, x0, stale_after):
+        self.c = GatewayClient("127.0.0.1", port, P.load_key(key_file), mode=P.Mode.REALTIME,
+                               step_timeout=1.0, stale_after=stale_after, config={"theta1_0": x0[0]})
+        ack = self.c.connect()
+        self.y0 = ack.y0
+
+    def step(self, t, h, tau):
+        m = self.c.step(t, h, tau)
+        return (m.theta1, m.dtheta1, m.theta2, m.dtheta2), m.status, m.data_age
+
+    def close(self):
+        counters = dict(self.c.counters)
+        self.c.close()
+        return counters
+
+
+class FmuPlant:
+    def __init__(self, port, key_file, x0, stale_after):
+        from iwip_fmu.build import build_fmu
+        from iwip_fmu.fmi import open_slave
+
+        self.tmp = tempfile.TemporaryDirectory(prefix="rt_bench_")
+        fmu = build_fmu("HardwareGateway", ROOT / "fmus" / "hardware_gateway.py", Path(self.tmp.name))
+        self.s = open_slave(fmu, "plant")
+        f, vr = self.s.fmu, self.s.vr
+        f.setString([vr["key_file"]], [str(key_file)])
+        self.s.initialize(0.0, port=port, mode=1, theta1_0=x0[0], step_timeout=1.0, stale_after=stale_after)
+        self.vr_out = [vr[n] for n in ("theta1", "dtheta1", "theta2", "dtheta2", "data_age")]
+        self.vr_tau, self.vr_status = [vr["tau"]], [vr["status"]]
+        self.f = f
+        self.y0 = tuple(f.getReal(self.vr_out[:4]))
+
+    def step(self, t, h, tau):
+        f = self.f
+        f.setReal(self.vr_tau, [tau])
+        f.doStep(t, h)
+        *y, age = f.getReal(self.vr_out)
+        return tuple(y), f.getInteger(self.vr_status)[0], age
+
+    def close(self):
+        from iwip_fmu.fmi import close_slave
+
+        close_slave(self.s)
+        self.tmp.cleanup()
+        return {}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=30.0, help="simulated (= wall at RTF 1) time [s]")
+    ap.add_argument("--step", type=float, default=1e-3, help="communication step [s] (1 ms = 1 kHz)")
+    ap.add_argument("--rtf", type=float, default=1.0, help="target real-time factor")
+    ap.add_argument("--via", choices=("fmu", "client"), default="fmu")
+    ap.add_argument("--rt-priority", type=int, default=10,
+                    help="SCHED_FIFO priority for the loop and the bench (best effort; 0 = normal scheduling)")
+    ap.add_argument("--stale-after", type=float, default=1.5, help="gateway stale threshold and reply wait [ms]")
+    ap.add_argument("--json", default=None, help="also write the numbers as JSON here")
+    args = ap.parse_args(argv)
+
+    tmp = tempfile.TemporaryDirectory(prefix="rt_key_")
+    key_file = P.write_key(Path(tmp.name) / "bench.key")
+    h, n = args.step, round(args.duration / args.step)
+    x0 = (0.05, 0.0, 0.0, 0.0)
+    ctrl = STWController(ControllerConfig(gains=PRESETS["paper-torque"], use_observer=True))
+    obs = DisturbanceObserver(ObserverConfig())
+    bench_args = ["--mode", "realtime", "--period", str(args.step * 1e3 / args.rtf)]
+    if args.rt_priority > 0:
+        bench_args += ["--rt-priority", str(args.rt_priority)]
+    with BenchProcess(key_file, *bench_args) as bench:
+        plant = (FmuPlant if args.via == "fmu" else ClientPlant)(bench.port, key_file, x0, args.stale_after * 1e-3)
+        fifo = set_realtime_priority(args.rt_priority)
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        y = plant.y0
+        obs.reset(y[1], y[3])
+        tau = ctrl.step(y[0], y[1], y[3], 0.0, 0.0, h)
+        pacer = Pacer(h, rtf=args.rtf)
+        ages, stale, work = [], 0, []
+        t_start = time.perf_counter()
+        for k in range(n):
+            pacer.wait(k)
+            w0 = time.perf_counter()
+            y, status, age = plant.step(k * h, h, tau)
+            dh = obs.step(y[0], y[1], y[3], tau, h)
+            tau = ctrl.step(y[0], y[1], y[3], dh[0], dh[1], h)
+            work.append(time.perf_counter() - w0)
+            ages.append(age)
+            stale += bool(status & P.Status.STALE)
+        wall = time.perf_counter() - t_start
+        gc.enable()
+        client_counts = plant.close()
+        counts = bench.stop()
+    st = pacer.stats()
+    ages.sort()
+    work.sort()
+    out = {
+        "via": args.via, "sched_fifo": fifo, "steps": n, "step_s": h, "rtf": args.rtf, "wall_s": wall,
+        "pacing": st.as_dict(),
+        "work_per_step_us": {"median": 1e6 * statistics.median(work), "p99": 1e6 * work[int(0.99 * (n - 1))],
+                             "max": 1e6 * work[-1]},
+        "data_age_us": {"median": 1e6 * statistics.median(ages), "p99": 1e6 * ages[int(0.99 * (n - 1))],
+                        "max": 1e6 * ages[-1]},
+        "stale_steps": stale, "final_theta1": y[0],
+        "bench": {k: counts.get(k, 0) for k in ("rt.ticks", "rt.late_ticks", "safety.watchdog_trips",
+                                                  "accepted.COMMAND", "rejected")},
+        "client": {k: v for k, v in client_counts.items() if k.startswith(("rt.", "rejected"))},
+    }
+    print(f"real-time loop via {args.via}: {n} steps of {h * 1e3:g} ms at RTF {args.rtf:g} in {wall:.3f} s wall"
+          f" (SCHED_FIFO {'on' if fifo else 'off'})")
+    print(f"pacing: {st}")
+    print(f"work per step: median {out['work_per_step_us']['median']:.0f} us, p99 {out['work_per_step_us']['p99']:.0f} us, "
+          f"max {out['work_per_step_us']['max']:.0f} us")
+    print(f"data age: median {out['data_age_us']['median']:.0f} us, p99 {out['data_age_us']['p99']:.0f} us, "
+          f"max {out['data_age_us']['max']:.0f} us; stale steps {stale} ({100.0 * stale / n:.2f} %)")
+    print(f"bench: {out['bench']}")
+    print(f"final theta1 = {y[0]:.3e} rad")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
