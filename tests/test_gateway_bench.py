@@ -156,11 +156,11 @@ def test_fmu_closed_loop_equals_reference(key_file, gateway_fmu):
 
 
 def test_drops_and_latency_still_exact(key_file, gateway_fmu):
-    """5 % of the datagrams dropped each way and 2 ms latency: the retries make the run exact."""
+    """5 % of the datagrams dropped each way, 2 ms latency (+- 0.5 ms jitter, so replies may reorder): exact."""
     cfg = loop_config(stop_time=2.0)
     ref = reference.simulate(cfg)
     t0 = time.perf_counter()
-    with BenchProcess(key_file, "--drop", "0.05", "--latency", "2", "--fault-seed", "11") as bench:
+    with BenchProcess(key_file, "--drop", "0.05", "--latency", "2", "--jitter", "0.5", "--fault-seed", "11") as bench:
         slaves = []
 
         def make(pc, x0):
@@ -412,3 +412,17 @@ def test_realtime_mode_pacing_watchdog_and_age(key_file):
         counts = bench.stop()
     assert counts["safety.watchdog_trips"] == 1 and counts["rt.ticks"] > 400
     print(pacer.stats())
+
+
+def test_sigint_logs_counts(key_file):
+    import signal
+
+    with BenchProcess(key_file) as bench:
+        c = GatewayClient("127.0.0.1", bench.port, P.load_key(key_file))
+        c.connect()
+        c.step(0.0, 1e-3, 0.0)
+        c.close()
+        bench.proc.send_signal(signal.SIGINT)
+        counts = bench.stop()
+        assert bench.proc.returncode == 0
+    assert counts["accepted.COMMAND"] == 1 and counts["accepted.HELLO"] == 1 and counts["accepted.BYE"] == 1

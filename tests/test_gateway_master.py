@@ -66,6 +66,13 @@ def test_paper_scenario_gateway_equals_plant_fmu(loop_dir, key_file, tmp_path):
     for col in want:
         np.testing.assert_array_equal(got[col], want[col], err_msg=col)
     assert abs(got["plant.theta1"][-1]) < 1e-3
+    # the key is nowhere in the results, the FMU or the bench's log
+    secret = Path(key_file).read_text().strip()
+    files = list((tmp_path / "gateway").iterdir()) + [loop_dir / "HardwareGateway.fmu"]
+    for f in files:
+        data = f.read_bytes()
+        assert secret.encode() not in data and bytes.fromhex(secret) not in data, f
+    assert secret not in bench.stderr
 
 
 def test_bench_dying_mid_scenario_stops_master_with_partial_results(loop_dir, key_file, tmp_path):

@@ -184,3 +184,77 @@ def test_pacer_rtf_and_missed_deadlines():
     assert math.isclose(st.p99, sorted(p.lateness)[98])
     with pytest.raises(ValueError):
         Pacer(0.0)
+
+
+# ---------------------------------------------------------------------- bench receive path, in process
+
+
+@pytest.fixture
+def bench_and_peer():
+    import socket
+
+    from iwip_fmu.gateway.bench import Bench, BenchConfig
+
+    b = Bench(BenchConfig(key=KEY))
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    peer.settimeout(2.0)
+    yield b, peer
+    peer.close()
+    b.close()
+
+
+def _handshake(b, peer, mode=P.Mode.LOCKSTEP):
+    addr = peer.getsockname()
+    nonce = P.new_nonce()
+    b.handle(P.encode(P.Hello(nonce, mode, 1e-3, None), KEY, 0, 0), addr, 0.0)
+    f, ack = P.decode(peer.recv(4096), KEY)
+    assert f.type is P.MsgType.HELLO_ACK and ack.nonce == nonce
+    return addr, f.session, P.session_key(KEY, nonce, ack.bench_nonce, f.session), nonce
+
+
+@pytest.mark.network
+def test_bench_drops_out_of_order_replayed_wrong_peer_and_session(bench_and_peer):
+    b, peer = bench_and_peer
+    addr, sid, ks, nonce = _handshake(b, peer)
+    other = ("127.0.0.1", 9)  # never answered: every datagram from there is dropped before any reply
+
+    def cmd(seq, tau=0.1, session=sid, key=ks):
+        return P.encode(P.Command((seq - 1) * 1e-3, 1e-3, tau), key, session, seq)
+
+    def reply():
+        f, r = P.decode(peer.recv(4096), ks)
+        return f, r
+
+    b.handle(cmd(1), addr, 0.0)
+    f1, r1 = reply()
+    assert r1.echo_seq == 1
+    b.handle(cmd(3), addr, 0.0)  # gap in lockstep
+    b.handle(cmd(1), other, 0.0)  # captured datagram replayed from elsewhere
+    b.handle(cmd(2), ("127.0.0.1", 9), 0.0)  # next seq, but not from the session's address
+    b.handle(cmd(2, session=sid ^ 1), addr, 0.0)  # unknown session
+    b.handle(cmd(2, key=OTHER), addr, 0.0)  # wrong key
+    b.handle(P.encode(P.Reply(1, 0, 0, 0, 0, 0, 0, 0, 0), ks, sid, 9), addr, 0.0)  # a type the bench never takes
+    b.handle(P.encode(P.Hello(nonce, 0, 1e-3, None), KEY, 0, 0), other, 0.0)  # HELLO replayed from elsewhere
+    b.handle(cmd(1), addr, 0.0)  # the client's retry: cached reply, no second step
+    f1b, r1b = reply()
+    assert f1b.data == f1.data
+    b.handle(cmd(2), addr, 0.0)
+    _, r2 = reply()
+    assert r2.echo_seq == 2 and r2.bench_time == pytest.approx(2e-3)
+    b.handle(cmd(1), addr, 0.0)  # a late duplicate of an older command from the client itself
+    c = b.counters
+    assert c["accepted.COMMAND"] == 2 and c["retransmit.REPLY"] == 1
+    assert {k: v for k, v in c.items() if k.startswith("rejected.")} == {
+        "rejected.out_of_order": 1, "rejected.replayed": 2, "rejected.peer": 1, "rejected.session": 1,
+        "rejected.auth": 1, "rejected.unexpected": 1, "rejected.duplicate": 1}
+
+
+@pytest.mark.network
+def test_bench_realtime_takes_newest_and_drops_late_commands(bench_and_peer):
+    b, peer = bench_and_peer
+    addr, sid, ks, _ = _handshake(b, peer, P.Mode.REALTIME)
+    for seq in (1, 5, 3):  # 3 arrives after 5: late, not seen, inside the window
+        b.handle(P.encode(P.Command(0.0, 1e-3, 0.01 * seq), ks, sid, seq), addr, 0.0)
+    assert b.counters["accepted.COMMAND"] == 2 and b.counters["rejected.out_of_order"] == 1
+    assert b.session.cmd[0] == pytest.approx(0.05)
