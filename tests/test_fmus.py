@@ -495,3 +495,15 @@ def test_two_builds_with_different_cores_in_one_process(built_fmus, tmp_path, mo
                 s.do_step(k * H, H)
                 out.append(tuple(s.get(*Y)))
     assert ya == expected(9.8) and yb == expected(9.81) and ya != yb
+
+
+@pytest.mark.parametrize("name", ["IWIPPlant", "STWController", "DisturbanceObserver"])
+def test_start_values_equal_the_core_defaults_exactly(built_fmus, name):
+    """pythonfmu writes 17 digits (9.8 -> 9.800000000000001); the build rewrites them."""
+    from fmpy import read_model_description
+
+    from iwip_fmu.params import DEFAULT
+
+    starts = {v.name: v.start for v in read_model_description(str(built_fmus[name])).modelVariables}
+    for p, value in DEFAULT.as_dict().items():
+        assert float(starts[p]) == value and starts[p] == repr(value)

@@ -154,7 +154,10 @@ def build_fmu(name: str, script: Path, out_dir: Path) -> Path:
         if cls.__name__ != name:
             raise BuildError(f"{script}: the slave class is {cls.__name__!r}, the registry says {name!r}")
         target = out_dir / f"{name}.fmu"
-        fix_model_description(fmu, target, getattr(cls, "output_dependencies", None), getattr(cls, "initial_dependencies", None))
+        starts = {row[0]: row[2] for row in getattr(cls, "parameters", ())}
+        starts.update({row[0]: row[1] for row in getattr(cls, "inputs", ())})
+        fix_model_description(fmu, target, getattr(cls, "output_dependencies", None),
+                              getattr(cls, "initial_dependencies", None), starts)
     return target
 
 
@@ -178,14 +181,18 @@ def _dep_indices(deps, index: dict[str, int], where: str) -> str:
         raise BuildError(f"{where}: dependency on unknown variable {e.args[0]!r}") from None
 
 
-def fix_model_description(src: Path, dest: Path, output_deps: dict | None, initial_deps: dict | None) -> None:
+def fix_model_description(src: Path, dest: Path, output_deps: dict | None, initial_deps: dict | None,
+                          starts: dict[str, object] | None = None) -> None:
     """Copy the FMU ``src`` to ``dest`` with a completed ``modelDescription.xml``.
 
     ``ModelStructure`` gets ``Outputs`` (every output, with ``dependencies`` from
     ``output_deps`` = output name -> input names) and ``InitialUnknowns`` (every output
     with ``initial`` approx/calculated, with ``dependencies`` from ``initial_deps``);
     an output missing from a map gets no ``dependencies`` attribute (= depends on all).
-    ``CoSimulation`` gets ``needsExecutionTool="false"``. Other entries are copied as they are.
+    ``CoSimulation`` gets ``needsExecutionTool="false"``. Real ``start`` values named in
+    ``starts`` are rewritten as Python's shortest round-trip ``repr`` (pythonfmu writes 17
+    significant digits, so ``9.8`` would read back as ``9.800000000000001``). Other
+    entries are copied as they are.
     """
     output_deps = output_deps or {}
     initial_deps = initial_deps or {}
@@ -197,6 +204,10 @@ def fix_model_description(src: Path, dest: Path, output_deps: dict | None, initi
         cs.set("needsExecutionTool", "false")
         variables = root.find("ModelVariables")
         svs = list(variables)
+        for sv in svs:
+            real = sv.find("Real")
+            if starts and sv.get("name") in starts and real is not None and real.get("start") is not None:
+                real.set("start", repr(float(starts[sv.get("name")])))
         index = {sv.get("name"): i + 1 for i, sv in enumerate(svs)}
         outputs = [sv for sv in svs if sv.get("causality") == "output"]
         old = root.find("ModelStructure")
@@ -278,3 +289,22 @@ def run_validate(args: argparse.Namespace) -> int:
         for pr in problems:
             print(f"  - {pr}")
     return total
+
+
+def io_table(fmu_path: Path) -> str:
+    """The README's I/O table of one FMU (Markdown), from its modelDescription.
+
+    One row per variable, grouped inputs, outputs, parameters; the unit is the bracketed
+    prefix of the description. ``tests/test_readme.py`` checks the README holds it verbatim.
+    """
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu_path))
+    rows = [f"**{md.modelName}**", "", "| variable | causality | type | start | unit | description |", "|---|---|---|---|---|---|"]
+    order = {"input": 0, "output": 1, "parameter": 2}
+    for v in sorted(md.modelVariables, key=lambda v: order.get(v.causality, 3)):
+        desc = v.description or ""
+        unit, _, text = desc[1:].partition("] ") if desc.startswith("[") else ("", "", desc)
+        start = "" if v.start is None else str(v.start)
+        rows.append(f"| `{v.name}` | {v.causality} | {v.type} | {start} | {unit} | {text} |")
+    return "\n".join(rows) + "\n"
