@@ -14,7 +14,7 @@ every master. What the scenario adds to the SSP is carried by standard means onl
 Per signal the max absolute difference to the fmpy master is printed; the exit code is the
 number of (tool, signal) pairs over the tolerance. ecos's CLI writes its CSV with
 ``std::to_string`` (6 decimals), so its CLI run is judged with that rounding taken into
-account (|ecos - fmpy| <= 5e-7 + tol), and the ecos engine is also read at full precision
+account (its CSV is compared with the fmpy values printed the same way), and the ecos engine is also read at full precision
 in-process through ecospy (the same libecos).  See docs/interop.md.
 """
 from __future__ import annotations
@@ -246,17 +246,30 @@ def run_libcosim_tool(ssp_folder: Path, sc, actions: list[SetAction], variables:
 
 
 # --------------------------------------------------------------------------- comparison
-def compare(ref: dict[str, np.ndarray], other: dict[str, np.ndarray], signals) -> dict[str, dict[str, Any]]:
-    """Per signal: max |other - ref| over all samples, where, and the first sample over 1e-9."""
+def printed_like_ecos(x: np.ndarray) -> np.ndarray:
+    """``x`` as ecos's CSV prints it (``std::to_string(double)`` = ``%f``) and read back."""
+    return np.array([float(f"{v:f}") for v in np.asarray(x, float)])
+
+
+def compare(ref: dict[str, np.ndarray], other: dict[str, np.ndarray], signals, printed: bool = False) -> dict[str, dict[str, Any]]:
+    """Per signal: max |other - ref| over all samples and where.
+
+    ``printed``: ``other`` was read from an ecos CSV (6 decimals); then ``max_abs`` is
+    against ``ref`` printed the same way (0 when the values are identical up to the
+    printing) and ``max_abs_raw`` against ``ref`` itself (at most 5e-7 more).
+    """
     out = {}
     for s in signals:
         a, b = np.asarray(ref[s], float), np.asarray(other.get(s, []), float)
         if b.shape != a.shape:
             out[s] = {"max_abs": float("inf"), "note": f"{b.size} samples, expected {a.size}"}
             continue
-        d = np.abs(b - a)
+        raw = np.abs(b - a)
+        d = np.abs(b - printed_like_ecos(a)) if printed else raw
         k = int(np.argmax(d))
         out[s] = {"max_abs": float(d[k]), "at_k": k, "max_ref": float(np.max(np.abs(a)))}
+        if printed:
+            out[s]["max_abs_raw"] = float(np.max(raw))
     return out
 
 
@@ -279,10 +292,6 @@ class CrosscheckReport:
                       for k, t in self.tools.items()},
             "max_abs_diff": self.diffs,
         }
-
-
-def _allowed(tool: str, tol: float) -> float:
-    return tol + (ECOS_CSV_QUANTUM if tool == "ecos" else 0.0)
 
 
 def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_dir: Path | None = None,
@@ -321,13 +330,13 @@ def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_di
             results[tool] = run_libcosim_tool(folder, sc, actions, signals)
         else:
             raise ValueError(f"unknown tool {tool!r}; known: {', '.join(TOOLS)}")
-    diffs = {t: compare(ref_data, r.data, signals) for t, r in results.items() if r.ok}
+    diffs = {t: compare(ref_data, r.data, signals, printed=(t == "ecos")) for t, r in results.items() if r.ok}
     failures = 0
     for t, r in results.items():
         if not r.ok:
             failures += len(SIGNALS)
             continue
-        failures += sum(1 for s in SIGNALS if s in diffs[t] and not diffs[t][s]["max_abs"] <= _allowed(t, tol))
+        failures += sum(1 for s in SIGNALS if s in diffs[t] and not diffs[t][s]["max_abs"] <= tol)
     rep = CrosscheckReport(sc.name, sc.n_steps, sc.step, fmpy_wall, results, diffs, tol, failures)
     (out / "crosscheck.json").write_text(json.dumps(rep.as_dict(), indent=2) + "\n")
     return rep
@@ -365,11 +374,14 @@ def format_report(rep: CrosscheckReport) -> str:
             row = f"{s:<20}"
             for t in tools:
                 d = rep.diffs[t][s]["max_abs"]
-                flag = "" if s not in SIGNALS else (" " if d <= _allowed(t, rep.tol) else "!")
+                flag = "" if s not in SIGNALS else (" " if d <= rep.tol else "!")
                 row += f"{d:>13.3e}{flag}"
             lines.append(row)
-        lines.append(f"tolerance {rep.tol:g} (ecos CLI: + {ECOS_CSV_QUANTUM:g}, its CSV has 6 decimals); "
-                     f"'!' = over; {rep.failures} signal(s) over")
+        if "ecos" in tools:
+            raw = max(rep.diffs["ecos"][s].get("max_abs_raw", 0.0) for s in SIGNALS if s in rep.diffs["ecos"])
+            lines.append(f"ecos: its CSV prints 6 decimals (std::to_string); compared with the fmpy values printed the "
+                         f"same way (raw difference <= {raw:.3g})")
+        lines.append(f"tolerance {rep.tol:g}; '!' = over; {rep.failures} signal(s) over")
     return "\n".join(lines)
 
 

@@ -48,8 +48,9 @@ from ..params import IwipError
 LOADER_SOURCE = Path(__file__).resolve().parent.parent / "native" / "pyhost_loader.c"
 #: suffix the pythonfmu binary gets once the loader takes its name
 REAL_SUFFIX = "_pythonfmu.so"
-#: a string compiled into the loader, used to recognise it
-LOADER_MARKER = b"pyhost_loader"
+#: a string compiled into the loader, used to recognise it (and its version)
+LOADER_MARKER = b"iwip pyhost_loader 2"
+LOADER_FAMILY = b"pyhost_loader"
 PLATFORM_DIR = "binaries/linux64"
 
 
@@ -131,9 +132,10 @@ def is_native_loadable(fmu_path: str | os.PathLike) -> bool:
 def make_native_loadable(fmu_path: str | os.PathLike, loader: str | os.PathLike | None = None) -> bool:
     """Patch a built pythonfmu ``.fmu`` in place so native FMI hosts load it.
 
-    Idempotent: an FMU already patched is left as it is. ``loader`` is an already compiled
-    loader to reuse (e.g. for several FMUs); by default one is compiled for this interpreter.
-    Returns True when the FMU was changed.
+    Idempotent: an FMU already patched with this loader version is left as it is (one
+    patched by an older loader gets the new loader). ``loader`` is an already compiled
+    loader to reuse (e.g. for several FMUs); by default one is compiled for this
+    interpreter. Returns True when the FMU was changed.
     """
     fmu_path = Path(fmu_path)
     if is_native_loadable(fmu_path):
@@ -145,16 +147,22 @@ def make_native_loadable(fmu_path: str | os.PathLike, loader: str | os.PathLike 
         with zipfile.ZipFile(fmu_path) as zin:
             ident = _model_identifier(zin)
             binary = f"{PLATFORM_DIR}/{ident}.so"
-            if binary not in zin.namelist():
+            real_name = f"{PLATFORM_DIR}/{ident}{REAL_SUFFIX}"
+            names = zin.namelist()
+            if binary not in names:
                 raise NativeLoaderError(f"{fmu_path.name}: no {binary} in the FMU")
+            repatch = real_name in names  # an older loader: replace it, keep the real binary
+            if repatch and LOADER_FAMILY not in zin.read(binary):
+                raise NativeLoaderError(f"{fmu_path.name}: both {binary} and {real_name} exist, and {binary} is not our loader")
             with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout:
                 for info in zin.infolist():
                     data = zin.read(info)
                     if info.filename == binary:
-                        real = zipfile.ZipInfo(f"{PLATFORM_DIR}/{ident}{REAL_SUFFIX}", info.date_time)
-                        real.compress_type = zipfile.ZIP_DEFLATED
-                        real.external_attr = info.external_attr
-                        zout.writestr(real, data)
+                        if not repatch:
+                            real = zipfile.ZipInfo(real_name, info.date_time)
+                            real.compress_type = zipfile.ZIP_DEFLATED
+                            real.external_attr = info.external_attr
+                            zout.writestr(real, data)
                         shim = zipfile.ZipInfo(binary, info.date_time)
                         shim.compress_type = zipfile.ZIP_DEFLATED
                         shim.external_attr = info.external_attr

@@ -17,8 +17,9 @@
  *      (IWIP_LIBPYTHON_SONAME, through the ordinary library search path), and the
  *      interpreter's program name is set to the build machine's executable so that its
  *      standard library and site-packages (numpy, pythonfmu) are found;
- *   3. the real binary is dlopen'ed RTLD_NOW|RTLD_LOCAL and every fmi2* call forwarded.
- * A failure is reported through the FMI logger of fmi2Instantiate, which returns NULL.
+ *   3. the real binary is dlopen'ed RTLD_NOW|RTLD_LOCAL and every fmi2* call forwarded
+ *      (and pythonfmu's finalizePythonInterpreter, once the real binary is loaded).
+ * A failure is reported on stderr and through the FMI logger of fmi2Instantiate, which returns NULL.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -38,6 +39,8 @@
 #define IWIP_PYTHON_EXECUTABLE ""
 #endif
 #define IWIP_REAL_SUFFIX "_pythonfmu.so"
+/* Recognised by iwip_fmu.interop.native (bump when the loader changes). */
+__attribute__((used)) static const char iwip_loader_id[] = "iwip pyhost_loader 2";
 
 #define EXPORT __attribute__((visibility("default")))
 
@@ -168,13 +171,20 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
                           fmi2Boolean, fmi2Boolean))sym("fmi2Instantiate");
     if (!fn) {
         if (!g_error[0]) set_error("pyhost_loader: fmi2Instantiate missing in the pythonfmu binary%s%s", NULL, NULL);
+        /* stderr too: not every host shows FMI log messages (ecos does not) */
+        fprintf(stderr, "[%s] fmi2Instantiate failed: %s\n", instanceName ? instanceName : "FMU", g_error);
         if (functions && functions->logger)
             functions->logger(functions->componentEnvironment, instanceName, 4, "logStatusFatal", "%s", g_error);
-        else
-            fprintf(stderr, "%s\n", g_error);
         return NULL;
     }
     return fn(instanceName, fmuType, guid, resourceLocation, functions, visible, loggingOn);
+}
+
+/* pythonfmu's own export: iwip_fmu.fmi calls it from an atexit hook (PythonFMU #229). */
+EXPORT void finalizePythonInterpreter(void)
+{
+    void (*fn)(void) = g_real ? (void (*)(void))dlsym(g_real, "finalizePythonInterpreter") : NULL;
+    if (fn) fn();
 }
 
 FWD(fmi2Status, fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]), (c, on, n, cat), 3)
