@@ -28,6 +28,7 @@ process and re-instantiated cheaply for the next run.
 """
 from __future__ import annotations
 
+import atexit
 import ctypes
 import json
 import math
@@ -35,6 +36,7 @@ import os
 import shutil
 import sys
 import time as _time
+import weakref
 import zipfile
 from collections import deque
 from dataclasses import dataclass, field
@@ -64,9 +66,10 @@ class FmuLoadError(IwipError):
 
 # --------------------------------------------------------------------------- logging
 
-# One process-wide logger. fmpy's native proxy (fmpy.logging.addLoggerProxy) formats the
-# FMU's variadic message and forwards it to a single Python callback; the callbacks of each
-# instance carry their own componentEnvironment id, by which the messages are dispatched.
+# One process-wide logger callback, dispatched by componentEnvironment (a per-instance id):
+# fmpy's native proxy (fmpy.logging.addLoggerProxy) keeps a single static Python target, so
+# per-instance Python loggers behind it overwrite each other (and a freed one would be
+# called). pythonfmu passes its messages preformatted, so no proxy is needed.
 _LOGS: dict[int, deque] = {}
 _NEXT_ENV = [1]
 _LOGGER = None
@@ -76,14 +79,10 @@ _FREE = None
 
 def _log_callback(env, instance, status, category, message):  # pragma: no cover - called from C
     try:
-        key = env or 0
         msg = message.decode("utf-8", "replace") if message else ""
-        q = _LOGS.get(key)
+        q = _LOGS.get(env or 0)
         if q is not None:
             q.append((status, msg))
-        else:  # not one of ours: behave like fmpy's printLogMessage
-            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-            print(f"[{label.upper()}] {msg}")
     except Exception:
         pass
 
@@ -106,15 +105,20 @@ def _make_callbacks():
     env = _NEXT_ENV[0]
     _NEXT_ENV[0] += 1
     cb.componentEnvironment = env
-    try:
-        from fmpy.logging import addLoggerProxy
-
-        addLoggerProxy(ctypes.byref(cb))
-    except Exception:  # no native proxy: messages arrive unformatted
-        pass
     q: deque = deque(maxlen=50)
     _LOGS[env] = q
     return cb, env, q
+
+
+def _fmi_helpers():
+    """:mod:`iwip_fmu.fmi` (shared extraction cache, atexit finalisation of the pythonfmu
+    libraries, sys.path bookkeeping), or None if unavailable."""
+    try:
+        from iwip_fmu import fmi
+
+        return fmi
+    except Exception:  # pragma: no cover
+        return None
 
 
 # --------------------------------------------------------------------------- loading FMUs
@@ -147,6 +151,7 @@ class LoadedFMU:
 
 
 _FMU_CACHE: dict[Path, LoadedFMU] = {}
+_LIVE_MASTERS: "weakref.WeakSet[Master]" = weakref.WeakSet()
 
 
 def load_fmu(path: str | Path, component: str = "") -> LoadedFMU:
@@ -172,10 +177,15 @@ def load_fmu(path: str | Path, component: str = "") -> LoadedFMU:
         raise FmuLoadError(f"{who}{p}: not a readable FMU: {e}") from None
     if not str(md.fmiVersion).startswith("2.") or md.coSimulation is None:
         raise FmuLoadError(f"{who}{p}: not an FMI 2.0 co-simulation FMU (fmiVersion {md.fmiVersion})")
+    fmi = _fmi_helpers()
     try:
-        unzip = Path(extract(str(p)))
+        # one extraction per file and process, shared with iwip_fmu.fmi: every new unzip
+        # folder would map one more copy of pythonfmu's library with its own static state
+        unzip = Path(fmi.shared_unzip_dir(p) if fmi is not None else extract(str(p)))
         slave = FMU2Slave(guid=md.guid, unzipDirectory=str(unzip),
                           modelIdentifier=md.coSimulation.modelIdentifier, instanceName=component or None)
+        if fmi is not None:  # keep the library mapped and finalise it at exit (PythonFMU #229)
+            fmi.keep_loaded(slave.dll._name)
     except Exception as e:
         raise FmuLoadError(f"{who}{p}: cannot extract or load the FMU's library: {e}") from None
     lf = LoadedFMU(p, md, unzip, slave, {v.name: v for v in md.modelVariables}, stamp)
@@ -226,7 +236,7 @@ class _Instance:
 
     __slots__ = ("name", "fmu", "component", "callbacks", "env", "log", "doStep", "getReal", "setReal",
                  "in_vr", "in_buf", "n_in", "out_vr", "out_view", "n_out", "gather", "out_names",
-                 "out_offset", "initialized", "fatal")
+                 "out_offset", "initialized", "fatal", "failed")
 
     def last_log(self) -> str:
         """The most recent Error message (else Warning-or-worse, else any), first line only.
@@ -239,6 +249,59 @@ class _Instance:
             if msgs:
                 return msgs[-1].strip().splitlines()[0]
         return ""
+
+
+def _new_instance(f: LoadedFMU, comp: str) -> _Instance:
+    """fmi2Instantiate ``f`` as ``comp`` (loggingOn, our logger callbacks)."""
+    from fmpy.fmi2 import fmi2CoSimulation, fmi2False, fmi2True
+
+    inst = _Instance()
+    inst.name, inst.fmu, inst.initialized, inst.fatal, inst.failed = comp, f, False, False, False
+    inst.callbacks, inst.env, inst.log = _make_callbacks()
+    rl = Path(f.unzip_dir, "resources").as_uri()
+    fn = f.slave._functions
+    try:
+        c = fn["fmi2Instantiate"](comp.encode(), fmi2CoSimulation, f.model_description.guid.encode(), rl.encode(),
+                                  ctypes.byref(inst.callbacks), fmi2False, fmi2True)
+    except Exception as e:
+        c, _ = None, inst.log.append((_FATAL, f"{type(e).__name__}: {e}"))
+    if not c:
+        _LOGS.pop(inst.env, None)
+        m = inst.last_log()
+        raise CosimError(f"{comp}: fmi2Instantiate failed ({f.path.name}){': ' + m if m else ''}")
+    inst.component = c
+    fmi = _fmi_helpers()
+    if fmi is not None:
+        fmi.instance_opened(str(f.unzip_dir))
+    inst.doStep, inst.getReal, inst.setReal = fn["fmi2DoStep"], fn["fmi2GetReal"], fn["fmi2SetReal"]
+    return inst
+
+
+def _free_instance(inst: _Instance) -> None:
+    """fmi2Terminate (if initialised and not failed) and fmi2FreeInstance, never dlclose.
+
+    A fatal pythonfmu instance is freed without fmi2Terminate: the IWIP slaves keep the
+    references pythonfmu releases twice (iwip_fmu.fmu_adapter), so freeing is safe. The
+    resources folder each fmi2Instantiate puts on sys.path leaves it with the last
+    instance of its unzip folder (bookkeeping shared with iwip_fmu.fmi).
+    """
+    if inst.component is None:
+        return
+    fn = inst.fmu.slave._functions
+    try:
+        if inst.initialized and not inst.fatal:
+            fn["fmi2Terminate"](inst.component)
+    except Exception:
+        pass
+    try:
+        fn["fmi2FreeInstance"](inst.component)
+    except Exception:
+        pass
+    inst.component = None
+    _LOGS.pop(inst.env, None)
+    fmi = _fmi_helpers()
+    if fmi is not None:
+        fmi.instance_freed(str(inst.fmu.unzip_dir))
 
 
 def _fmt_t(t: float) -> str:
@@ -271,6 +334,12 @@ class Master:
         self.order: list[str] = self._gauss_seidel_order()
         #: ``{input "comp.var": source "comp.var"}``
         self.sources: dict[str, str] = {c.end: c.start for c in self.system.connections}
+        #: Reuse instances across runs (fmi2Reset) instead of fmi2FreeInstance/fmi2Instantiate:
+        #: pythonfmu 0.7.0 compiles the slave module anew on every fmi2Instantiate and never
+        #: releases the class (~8 kB per instance), fmi2Reset only re-creates the slave object.
+        self.reuse_instances = True
+        self._pool: dict[str, _Instance] = {}
+        _LIVE_MASTERS.add(self)
 
     # ---- structure
     def interface(self) -> Interface:
@@ -384,10 +453,37 @@ class Master:
         return _Run(self, scenario, out, progress, chunk, figure).execute()
 
     def close(self) -> None:
-        """Nothing to free: instances are freed after each run; libraries stay loaded (see module doc)."""
+        """Free the idle instances kept for reuse (the libraries stay loaded, see the module doc).
+
+        The master stays usable: the next run instantiates anew. Called at interpreter exit
+        for every master still alive.
+        """
+        while self._pool:
+            _free_instance(self._pool.popitem()[1])
+
+    def __del__(self):
+        try:
+            if not sys.is_finalizing():
+                self.close()
+        except Exception:
+            pass
+
+    def __enter__(self) -> "Master":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 _MASTERS: dict[tuple, Master] = {}
+
+
+def _close_all_masters() -> None:
+    for m in list(_LIVE_MASTERS):
+        try:
+            m.close()
+        except Exception:  # pragma: no cover
+            pass
 
 
 def get_master(ssd: str | Path | None = None, fmu_dir: str | Path | None = None) -> Master:
@@ -454,22 +550,20 @@ class _Run:
 
     # ---- FMI helpers
     def _instantiate(self, comp: str) -> _Instance:
-        from fmpy.fmi2 import fmi2CoSimulation, fmi2False
-
-        f = self.m.fmus[comp]
-        s = f.slave
-        inst = _Instance()
-        inst.name, inst.fmu, inst.initialized, inst.fatal = comp, f, False, False
-        inst.callbacks, inst.env, inst.log = _make_callbacks()
-        rl = Path(f.unzip_dir, "resources").as_uri()
-        fn = s._functions
-        c = fn["fmi2Instantiate"](comp.encode(), fmi2CoSimulation, f.model_description.guid.encode(), rl.encode(),
-                                  ctypes.byref(inst.callbacks), fmi2False, fmi2False)
-        if not c:
-            _LOGS.pop(inst.env, None)
-            raise CosimError(f"{comp}: fmi2Instantiate failed ({f.path.name}){self._msg(inst)}")
-        inst.component = c
-        inst.doStep, inst.getReal, inst.setReal = fn["fmi2DoStep"], fn["fmi2GetReal"], fn["fmi2SetReal"]
+        """An idle instance from the master's pool after fmi2Reset, else a new one."""
+        inst = self.m._pool.pop(comp, None)
+        if inst is not None:
+            inst.log.clear()
+            try:
+                st = inst.fmu.slave._functions["fmi2Reset"](inst.component)
+            except Exception:
+                st = _ERROR
+            if st in (_OK, _WARNING):
+                inst.initialized = inst.fatal = inst.failed = False
+                self.instances.append(inst)
+                return inst
+            _free_instance(inst)
+        inst = _new_instance(self.m.fmus[comp], comp)
         self.instances.append(inst)
         return inst
 
@@ -479,11 +573,15 @@ class _Run:
         return f": {m}" if m else ""
 
     def _fail(self, inst: _Instance, call: str, t: float, status: int | None = None, detail: str = "") -> CosimError:
+        inst.failed = True
         if status == _FATAL:
             inst.fatal = True
-        st = f" with status {_STATUS[status]}" if status is not None and 0 <= status < 6 else ""
-        msg = detail or inst.last_log() or "(no log message)"
-        return CosimError(f"{inst.name}: {call} failed{st} at t = {_fmt_t(t)} s: {msg}")
+        st = f" (status fmi2{_STATUS[status]})" if status is not None and 0 <= status < 6 else ""
+        msg = detail or inst.last_log() or "no log message"
+        return CosimError(f"{inst.name}: {call} failed at t = {_fmt_t(t)} s: {msg}{st}")
+
+    def _raise(self, inst: _Instance, call: str, t: float, status: int | None = None) -> None:
+        raise self._fail(inst, call, t, status)
 
     def _call(self, inst: _Instance, call: str, t: float, *args) -> None:
         try:
@@ -630,9 +728,7 @@ class _Run:
                 from tqdm import tqdm
 
                 bar = tqdm(total=n, unit="step", desc=sc.name, file=sys.stderr, leave=False, mininterval=0.5)
-            plan = [(i.component, i.doStep, i.getReal, i.setReal, i.in_vr, i.n_in, i.in_buf, i.out_vr, i.n_out,
-                     i.out_view, i.gather, i) for i in order]
-            isfinite = math.isfinite
+            step = _compile_step(order, gs, sig, h, self._raise, self._check_finite)
             t0 = _time.perf_counter()
             for k in range(n):
                 if k == next_bp:
@@ -647,42 +743,7 @@ class _Run:
                     next_flush += chunk
                     if bar is not None:
                         bar.update(chunk)
-                if gs:
-                    for c, do_step, get_real, set_real, in_vr, n_in, in_buf, out_vr, n_out, out_view, gather, inst in plan:
-                        for j, si in gather:
-                            in_buf[j] = sig[si]
-                        if n_in:
-                            st = set_real(c, in_vr, n_in, in_buf)
-                            if st > 1:
-                                raise self._fail(inst, "fmi2SetReal", t, st)
-                        st = do_step(c, t, h, 1)
-                        if st > 1:
-                            raise self._fail(inst, "fmi2DoStep", t, st)
-                        if n_out:
-                            st = get_real(c, out_vr, n_out, out_view)
-                            if st > 1:
-                                raise self._fail(inst, "fmi2GetReal", t, st)
-                            if not isfinite(sum(out_view)):
-                                self._check_finite(inst, t, "fmi2DoStep")
-                else:
-                    for c, do_step, get_real, set_real, in_vr, n_in, in_buf, out_vr, n_out, out_view, gather, inst in plan:
-                        for j, si in gather:
-                            in_buf[j] = sig[si]
-                    for c, do_step, get_real, set_real, in_vr, n_in, in_buf, out_vr, n_out, out_view, gather, inst in plan:
-                        if n_in:
-                            st = set_real(c, in_vr, n_in, in_buf)
-                            if st > 1:
-                                raise self._fail(inst, "fmi2SetReal", t, st)
-                        st = do_step(c, t, h, 1)
-                        if st > 1:
-                            raise self._fail(inst, "fmi2DoStep", t, st)
-                    for c, do_step, get_real, set_real, in_vr, n_in, in_buf, out_vr, n_out, out_view, gather, inst in plan:
-                        if n_out:
-                            st = get_real(c, out_vr, n_out, out_view)
-                            if st > 1:
-                                raise self._fail(inst, "fmi2GetReal", t, st)
-                            if not isfinite(sum(out_view)):
-                                self._check_finite(inst, t, "fmi2DoStep")
+                step(t)
             k = n
             if n == next_bp:
                 apply_events(n)
@@ -730,26 +791,72 @@ class _Run:
             raise error
         return RunResult(results, metrics, self.out, t_loop, n, sc)
 
-    def _check_finite(self, inst: _Instance, t: float, after: str) -> None:
+    def _check_finite(self, inst: _Instance, t: float, after: str = "fmi2DoStep") -> None:
         bad = [f"{nm} = {inst.out_view[j]!r}" for j, nm in enumerate(inst.out_names) if not math.isfinite(inst.out_view[j])]
         if bad:
             raise CosimError(f"{inst.name}: {after} at t = {_fmt_t(t)} s returned a non-finite output: {', '.join(bad)}")
 
     def _teardown(self) -> None:
+        """Terminate every instance; healthy ones go back to the master's pool (reused after
+        fmi2Reset by the next run), failed ones are freed (see :func:`_free_instance`)."""
         for inst in reversed(self.instances):
-            fn = inst.fmu.slave._functions
+            if inst.failed or inst.fatal or not self.m.reuse_instances:
+                _free_instance(inst)
+                continue
+            st = _ERROR
             try:
-                if inst.initialized and not inst.fatal:
-                    fn["fmi2Terminate"](inst.component)
+                st = inst.fmu.slave._functions["fmi2Terminate"](inst.component) if inst.initialized else _OK
             except Exception:
                 pass
-            try:
-                if not inst.fatal:
-                    fn["fmi2FreeInstance"](inst.component)
-            except Exception:
-                pass
-            _LOGS.pop(inst.env, None)
+            inst.initialized = False
+            if st in (_OK, _WARNING) and inst.name not in self.m._pool:
+                self.m._pool[inst.name] = inst
+            else:
+                _free_instance(inst)
         self.instances.clear()
+
+
+def _compile_step(units: list[_Instance], gauss_seidel: bool, sig, h: float, fail, check):
+    """Generate the macro-step function ``step(t)`` for ``units`` in stepping order.
+
+    The per-step work is unrolled into straight-line code over prebuilt ctypes buffers:
+    gather each FMU's inputs from the signal vector, one fmi2SetReal, fmi2DoStep, one
+    fmi2GetReal (writing straight into the signal vector), a NaN/inf check (``s - s != 0``
+    on the sum of the outputs, exact check only when it trips). Gauss-Seidel interleaves
+    gather/step/get per FMU; Jacobi gathers every input first, then steps every FMU, then
+    reads every output. No allocation per step.
+    """
+    env: dict[str, Any] = {"sig": sig, "h": h, "fail": fail, "check": check}
+    gather, stepping, reading = [], [], []
+    for i, u in enumerate(units):
+        env.update({f"c{i}": ctypes.c_void_p(u.component), f"sr{i}": u.setReal, f"ds{i}": u.doStep, f"gr{i}": u.getReal,
+                    f"iv{i}": u.in_vr, f"ib{i}": u.in_buf, f"ov{i}": u.out_vr, f"o{i}": u.out_view, f"u{i}": u})
+        g = [f"ib{i}[{j}] = sig[{si}]" for j, si in u.gather]
+        st = []
+        if u.n_in:
+            st += [f"st = sr{i}(c{i}, iv{i}, {u.n_in}, ib{i})", f"if st > 1: fail(u{i}, 'fmi2SetReal', t, st)"]
+        st += [f"st = ds{i}(c{i}, t, h, 1)", f"if st > 1: fail(u{i}, 'fmi2DoStep', t, st)"]
+        rd = []
+        if u.n_out:
+            rd += [f"st = gr{i}(c{i}, ov{i}, {u.n_out}, o{i})", f"if st > 1: fail(u{i}, 'fmi2GetReal', t, st)",
+                   "s = " + " + ".join(f"o{i}[{j}]" for j in range(u.n_out)),
+                   f"if s - s != 0.0: check(u{i}, t)"]
+        gather.append(g)
+        stepping.append(st)
+        reading.append(rd)
+    body: list[str] = []
+    if gauss_seidel:
+        for g, st, rd in zip(gather, stepping, reading):
+            body += g + st + rd
+    else:
+        for part in (gather, stepping, reading):
+            for lines in part:
+                body += lines
+    names = ", ".join(env)
+    src = f"def _make({names}):\n    def step(t):\n" + "".join(f"        {ln}\n" for ln in body or ["pass"]) + "    return step\n"
+    ns: dict[str, Any] = {}
+    exec(compile(src, "<iwip-master-step>", "exec"), ns)
+    return ns["_make"](**env)
 
 
 def _jsonable(x):
@@ -765,3 +872,9 @@ def _jsonable(x):
     if isinstance(x, np.bool_):
         return bool(x)
     return x
+
+
+# iwip_fmu.fmi registers its atexit finaliser on import; ours, registered after it, runs
+# before it (atexit is LIFO): idle instances are freed while the libraries are intact.
+_fmi_helpers()
+atexit.register(_close_all_masters)

@@ -1,0 +1,329 @@
+"""The fmpy master against the monolithic reference; SSP handling; error paths; the CLI."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import tomllib
+import zipfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from iwip_fmu.cli import main
+from orchestration import (CosimError, FmuLoadError, Master, Scenario, ScenarioError, SspError, load_scenario,
+                           pack_ssp, run_scenario, write_ssp_folder)
+from orchestration.crosscheck import reference_results
+from orchestration.scenario import SCENARIO_DIR
+from orchestration.ssp import SSD_PATH
+
+pytestmark = pytest.mark.integration
+
+PAPER = ("paper_stw", "paper_dostw", "paper_stw_levant", "paper_dostw_levant")
+
+
+@pytest.fixture(scope="module")
+def master(fmu_dir) -> Master:
+    return Master(fmu_dir=fmu_dir)
+
+
+def raw(name: str) -> dict:
+    with open(SCENARIO_DIR / f"{name}.toml", "rb") as f:
+        return tomllib.load(f)
+
+
+def short(name: str = "paper_dostw", stop: float = 0.2, **kw) -> Scenario:
+    d = raw(name)
+    d["simulation"]["stop_time"] = stop
+    d["pulse"] = [p for p in d.get("pulse", []) if p["start"] <= stop]
+    d.update(kw)
+    return Scenario.from_dict(d, source=f"{name}-short")
+
+
+def read_csv(path: Path) -> tuple[list[str], np.ndarray]:
+    with open(path, newline="") as f:
+        r = csv.reader(f)
+        header = next(r)
+        rows = [[float(x) for x in row] for row in r]
+    return header, np.array(rows)
+
+
+# --- structure ------------------------------------------------------------------------
+
+def test_gauss_seidel_order_from_declared_dependencies(master):
+    assert master.order == ["plant", "observer", "controller"]
+
+
+def test_columns(master):
+    sc = load_scenario("paper_dostw")
+    assert master.columns(sc) == [
+        "time", "plant.theta1", "plant.dtheta1", "plant.theta2", "plant.dtheta2", "plant.d1", "plant.d2",
+        "observer.d1_hat", "observer.d2_hat", "controller.tau", "controller.sigma", "controller.theta1d"]
+    assert master.columns(replace(sc, extra_outputs=()))[1:4] == ["plant.theta1", "plant.dtheta1", "plant.dtheta2"]
+
+
+# --- co-simulation == reference ----------------------------------------------------------
+
+@pytest.mark.parametrize("scheme", ("gauss-seidel", "jacobi"))
+@pytest.mark.parametrize("name", ("paper_stw", "paper_dostw"))
+def test_cosimulation_matches_the_reference(master, name, scheme, tmp_path):
+    sc = replace(load_scenario(name), scheme=scheme)
+    res = master.run(sc, out_dir=tmp_path)
+    ref = reference_results(sc)
+    assert len(res.results["time"]) == len(ref["time"]) == sc.n_steps + 1
+    d = {k: float(np.max(np.abs(res.results[k] - ref[k]))) for k in ref}
+    print(f"{name} {scheme}: max |d theta1| = {d['plant.theta1']:.3e}; {res.us_per_step:.1f} us/step")
+    assert d["plant.theta1"] <= 1e-9
+    assert max(d.values()) <= 1e-9, d
+    assert np.array_equal(res.results["time"], np.arange(sc.n_steps + 1) * sc.step)  # t = k*h
+
+
+@pytest.mark.parametrize("name", PAPER)
+def test_paper_scenarios_end_upright(master, name, tmp_path):
+    res = master.run(load_scenario(name), out_dir=tmp_path)
+    th = res.results["plant.theta1"]
+    print(f"{name}: |theta1(30 s)| = {abs(th[-1]):.3e} rad, settling {res.metrics['settling_time']} s")
+    assert abs(th[-1]) < 1e-3
+    assert res.metrics["upright"] is True
+
+
+@pytest.mark.parametrize("name", ("tilt_recovery", "mismatch", "encoder_noise"))
+def test_other_scenarios_run_and_end_upright(master, name, tmp_path):
+    sc = load_scenario(name)
+    res = master.run(sc, out_dir=tmp_path)
+    assert abs(res.results["plant.theta1"][-1]) < 1e-3
+    if name != "encoder_noise":  # no changes: the reference is the same run
+        assert np.max(np.abs(res.results["plant.theta1"] - reference_results(sc)["plant.theta1"])) <= 1e-9
+
+
+def test_encoder_noise_matches_reference(master):
+    sc = load_scenario("encoder_noise")
+    sc = replace(sc, stop_time=2.0)
+    res = master.run(sc)
+    ref = reference_results(sc)
+    assert np.max(np.abs(res.results["plant.theta1"] - ref["plant.theta1"])) <= 1e-9
+    q = 2 * math.pi / 4096
+    assert np.allclose(np.round(res.results["plant.theta1"] / q) * q, res.results["plant.theta1"], atol=1e-15)
+
+
+# --- output files -------------------------------------------------------------------------
+
+def test_results_csv_metrics_and_figure(master, tmp_path):
+    sc = short("paper_dostw", stop=0.5)
+    res = master.run(sc, out_dir=tmp_path)
+    text = (tmp_path / "results.csv").read_text()
+    first = text.splitlines()[0]
+    assert first.startswith('"time",') and first == ",".join(f'"{c}"' for c in master.columns(sc))
+    header, rows = read_csv(tmp_path / "results.csv")
+    assert header == list(res.results)
+    assert rows.shape == (sc.n_steps + 1, len(header))
+    for i, c in enumerate(header):
+        assert np.array_equal(rows[:, i], res.results[c]), c  # repr round-trips exactly
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    for key in ("peak_abs_theta1_after_event", "settling_time", "ise_theta1", "tau_rms", "tau_peak_abs",
+                "tau_total_variation", "dtau_std", "final_dtheta2", "peak_abs_dtheta2"):
+        assert key in m
+    assert m["status"] == "ok"
+    assert (tmp_path / "figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_pulses_and_changes_on_the_grid(master):
+    d = raw("paper_dostw")
+    d["simulation"]["stop_time"] = 0.3
+    d["pulse"] = [{"target": "plant.d1", "start": 0.1, "duration": 0.05, "magnitude": 0.5},
+                  {"target": "plant.d1", "start": 0.12, "duration": 0.01, "magnitude": 0.25}]
+    d["change"] = [{"time": 0.2, "target": "plant.d2", "value": 0.01}]
+    res = master.run(Scenario.from_dict(d, source="events"))
+    t, d1, d2 = res.results["time"], res.results["plant.d1"], res.results["plant.d2"]
+    k = np.arange(len(t))
+    assert np.array_equal(d1, np.where((k >= 100) & (k < 150), 0.5, 0.0) + np.where((k >= 120) & (k < 130), 0.25, 0.0))
+    assert np.array_equal(d2, np.where(k >= 200, 0.01, 0.0))
+
+
+def test_reuse_and_determinism(master):
+    sc = short("encoder_noise", stop=0.3)
+    a, b = master.run(sc), master.run(sc)
+    for c in a.results:
+        assert np.array_equal(a.results[c], b.results[c])
+
+
+def test_run_scenario_api(fmu_dir, tmp_path):
+    res = run_scenario(short("paper_stw", stop=0.1), out_dir=tmp_path, fmu_dir=fmu_dir)
+    assert res.out_dir == tmp_path and res.metrics["n_samples"] == 101 and "plant.theta1" in res.results
+
+
+# --- the SSP -----------------------------------------------------------------------------
+
+def test_packed_ssp_is_read_by_fmpy_and_runs(fmu_dir, tmp_path):
+    from fmpy.ssp.ssd import read_ssd as fmpy_read_ssd
+
+    ssp = pack_ssp(fmu_dir, tmp_path / "iwip.ssp")
+    with zipfile.ZipFile(ssp) as zf:
+        assert set(zf.namelist()) == {"SystemStructure.ssd", "resources/IWIPPlant.fmu", "resources/STWController.fmu",
+                                      "resources/DisturbanceObserver.fmu"}
+    ssd = fmpy_read_ssd(str(ssp))
+    assert sorted(c.name for c in ssd.system.elements) == ["controller", "observer", "plant"]
+    assert len(ssd.system.connections) == 10
+    sc = short("paper_dostw", stop=0.2)
+    a = Master(ssd=ssp).run(sc)  # FMUs from the zip's resources/
+    b = Master(ssd=write_ssp_folder(fmu_dir, tmp_path / "folder")).run(sc)  # the unpacked form
+    ref = reference_results(sc)
+    for r in (a, b):
+        assert np.max(np.abs(r.results["plant.theta1"] - ref["plant.theta1"])) <= 1e-9
+
+
+def test_swapping_the_plant_is_one_line(fmu_dir, tmp_path):
+    other = tmp_path / "fmus"
+    shutil.copytree(fmu_dir, other)
+    shutil.copyfile(other / "IWIPPlant.fmu", other / "OtherPlant.fmu")
+    text = SSD_PATH.read_text()
+    swapped = text.replace('source="resources/IWIPPlant.fmu"', 'source="resources/OtherPlant.fmu"')
+    diff = [(a, b) for a, b in zip(text.splitlines(), swapped.splitlines()) if a != b]
+    assert len(diff) == 1
+    ssd = tmp_path / "SystemStructure.ssd"
+    ssd.write_text(swapped)
+    m = Master(ssd=ssd, fmu_dir=other)
+    assert m.fmus["plant"].path.name == "OtherPlant.fmu"
+    sc = short("paper_stw", stop=0.1)
+    assert np.array_equal(m.run(sc).results["plant.theta1"], reference_results(sc)["plant.theta1"])
+
+
+def _ssd_with(tmp_path: Path, old: str, new: str) -> Path:
+    text = SSD_PATH.read_text()
+    assert old in text
+    p = tmp_path / "SystemStructure.ssd"
+    p.write_text(text.replace(old, new))
+    return p
+
+
+def test_ssp_with_a_wrong_variable(fmu_dir, tmp_path):
+    # connector and connection renamed consistently: only the FMU knows the name is wrong
+    ssd = _ssd_with(tmp_path, "theta1d", "theta1_desired")
+    with pytest.raises(SspError, match=r"component 'controller' \(STWController.fmu\) has no variable 'theta1_desired'|"
+                                       r"connector 'theta1_desired' is not a variable of STWController.fmu"):
+        Master(ssd=ssd, fmu_dir=fmu_dir)
+    text = SSD_PATH.read_text().replace('startConnector="d1_hat" endElement="controller" endConnector="d1_hat"',
+                                        'startConnector="d1_hat" endElement="controller" endConnector="d1_hat"/>'
+                                        '<ssd:Connection startElement="plant" startConnector="d3" endElement="observer" endConnector="tau"')
+    # d3 is declared nowhere: caught while reading the SSD
+    p = tmp_path / "b" / "SystemStructure.ssd"
+    p.parent.mkdir()
+    p.write_text(text)
+    with pytest.raises(SspError, match=r"connection plant.d3 -> observer.tau: component 'plant' declares no connector 'd3'"):
+        Master(ssd=p, fmu_dir=fmu_dir)
+
+
+def test_ssp_causality_mismatch(fmu_dir, tmp_path):
+    ssd = _ssd_with(tmp_path, 'startElement="observer" startConnector="d1_hat" endElement="controller" endConnector="d1_hat"',
+                    'startElement="controller" startConnector="d1_hat" endElement="observer" endConnector="d1_hat"')
+    with pytest.raises(SspError, match=r"controller.d1_hat in STWController.fmu has causality 'input', expected 'output'"):
+        Master(ssd=ssd, fmu_dir=fmu_dir)
+
+
+def test_missing_and_corrupt_fmus(fmu_dir, tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(FmuLoadError, match=r"plant: .*IWIPPlant.fmu: FMU not found"):
+        Master(fmu_dir=empty)
+    bad = tmp_path / "bad"
+    shutil.copytree(fmu_dir, bad)
+    (bad / "STWController.fmu").write_bytes(b"PK\x03\x04 this is not an FMU")
+    with pytest.raises(FmuLoadError, match=r"controller: .*STWController.fmu: not a readable FMU"):
+        Master(fmu_dir=bad)
+
+
+# --- failures during the run -----------------------------------------------------------------
+
+def nan_scenario(tmp_path: Path) -> Path:
+    text = (SCENARIO_DIR / "paper_dostw.toml").read_text()
+    text += '\n[[change]]\ntime = 1.0\ntarget = "plant.d2"\nvalue = nan\n'
+    p = tmp_path / "nan_at_1s.toml"
+    p.write_text(text)
+    return p
+
+
+def test_fmu_failing_mid_run_leaves_partial_results(master, tmp_path):
+    sc = load_scenario(nan_scenario(tmp_path))
+    out = tmp_path / "out"
+    with pytest.raises(CosimError) as e:
+        master.run(sc, out_dir=out)
+    msg = str(e.value)
+    assert msg.startswith("plant: fmi2DoStep failed at t = 1.000 s: ")
+    assert "input 'd2' must be finite" in msg
+    header, rows = read_csv(out / "results.csv")
+    assert rows[-1, 0] == 1.0 and rows.shape[0] == 1001  # every step before the failing one, and t = 1 s
+    assert math.isnan(rows[-1, header.index("plant.d2")])
+    ref = reference_results(replace(load_scenario("paper_dostw"), stop_time=1.0))
+    assert np.max(np.abs(rows[:, header.index("plant.theta1")] - ref["plant.theta1"])) <= 1e-9
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "failed" and m["error"] == msg
+    # the master is still usable afterwards
+    assert master.run(short("paper_stw", stop=0.05)).metrics["n_samples"] == 51
+
+
+def test_cli_run(fmu_dir, tmp_path, capsys):
+    rc = main(["run", "paper_stw", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path / "o")])
+    assert rc == 0
+    assert "upright" in capsys.readouterr().out
+    assert {"results.csv", "metrics.json", "figure.png"} <= {p.name for p in (tmp_path / "o").iterdir()}
+
+
+def test_cli_fmu_failure_is_one_line_and_non_zero(fmu_dir, tmp_path, capsys):
+    rc = main(["run", str(nan_scenario(tmp_path)), "--fmu-dir", str(fmu_dir), "--out", str(tmp_path / "o"), "--no-figure"])
+    err = capsys.readouterr().err
+    assert rc != 0
+    assert err.count("\n") == 1
+    assert err.startswith("iwip-fmu run: error: plant: fmi2DoStep failed at t = 1.000 s: ") and "'d2'" in err
+    assert (tmp_path / "o" / "results.csv").read_text().count("\n") == 1002
+
+
+def test_cli_typo_in_scenario(fmu_dir, tmp_path, capsys):
+    p = tmp_path / "typo.toml"
+    p.write_text((SCENARIO_DIR / "paper_stw.toml").read_text().replace("stop_time", "stop_tim"))
+    rc = main(["run", str(p), "--fmu-dir", str(fmu_dir), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert err == f"iwip-fmu run: error: {p}: [simulation]: unknown key 'stop_tim' (did you mean 'stop_time'?); expected one of: stop_time, step, scheme, system\n"
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_wrong_variable_in_ssp_fails_before_any_step(fmu_dir, tmp_path, capsys):
+    ssd = _ssd_with(tmp_path, "theta1d", "theta1_desired")
+    rc = main(["run", "paper_stw", "--fmu-dir", str(fmu_dir), "--ssd", str(ssd), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 1 and "theta1_desired" in err and str(ssd) in err and err.count("\n") == 1
+    assert not (tmp_path / "o" / "results.csv").exists()
+
+
+def test_scenario_checked_against_the_fmus(master):
+    with pytest.raises(ScenarioError, match=r"\[\[change\]\] target 'controller.theta1': this input is connected from plant.theta1"):
+        master.run(Scenario.from_dict({"change": [{"time": 0.1, "target": "controller.theta1", "value": 0.0}]}, source="c"))
+
+
+@pytest.mark.slow
+def test_many_consecutive_runs_do_not_grow_memory(master):
+    """1 000 runs in one process: no crash, bounded RSS (prints the figures)."""
+    import resource
+
+    def rss_mb() -> float:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+    sc = short("paper_dostw", stop=0.02)
+    for _ in range(50):
+        master.run(sc)
+    r0 = rss_mb()
+    marks = []
+    for i in range(1000):
+        master.run(sc)
+        if (i + 1) % 250 == 0:
+            marks.append(rss_mb())
+    print(f"RSS after warm-up {r0:.1f} MB; after 250/500/750/1000 more runs: " + ", ".join(f"{x:.1f}" for x in marks))
+    assert marks[-1] - r0 < 20.0
+    assert marks[-1] - marks[0] < 10.0
