@@ -245,6 +245,63 @@ def run_libcosim_tool(ssp_folder: Path, sc, actions: list[SetAction], variables:
     return ToolResult("libcosim", libcosim_version(), ok, data, wall, "" if ok else "missing samples")
 
 
+# --------------------------------------------------------------------------- FMU properties the match needs
+#: a communication step as libcosim passes it (its time is integer ns; 4.001 s -> 4.002 s)
+JITTERED_STEP = 0.0009999999999994458
+
+
+def fmu_shaping_problems(fmu_dir: Path) -> list[str]:
+    """What keeps third-party masters from reproducing the fmpy master bit for bit.
+
+    1. Initialisation: ecos and libcosim set parameters and read outputs *in*
+       Initialization Mode (ecos applies its parameter set after
+       ``fmi2EnterInitializationMode`` and then iterates get/transfer/set; every FMU
+       leaves Initialization Mode afterwards). The plant's outputs must therefore be
+       valid there (initial unknowns, FMI 2.0 section 3.2.3), i.e. follow ``theta1_0``.
+    2. Step size: libcosim counts time in integer nanoseconds and passes
+       ``communicationStepSize`` as a difference of doubles (0.001 s comes as
+       0.0009999999999994458, 0.001000000000000334, ...). The sliding-mode loop
+       amplifies such last-bit differences to O(1e-5 .. 1e-1) in 30 s, so an FMU must
+       advance by its nominal step whatever the last bits of the step it is given.
+
+    Returns one line per problem found (empty when both hold).
+    """
+    from iwip_fmu.fmi import close_slave, open_slave
+
+    problems: list[str] = []
+    plant = Path(fmu_dir) / "IWIPPlant.fmu"
+    s = open_slave(plant, "xc_init_probe")
+    try:
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.set(theta1_0=0.05)
+        got = s.get("theta1")[0]
+        s.fmu.exitInitializationMode()
+        if got != 0.05:
+            problems.append(f"IWIPPlant: theta1 read in Initialization Mode after setting theta1_0 = 0.05 is {got!r} "
+                            "(ecos/libcosim initialise the controller from it; the fmpy master reads it after "
+                            "fmi2ExitInitializationMode)")
+    finally:
+        close_slave(s)
+    for model, params, inputs in (("IWIPPlant", {"theta1_0": 0.05}, {"tau": 0.3}),
+                                  ("DisturbanceObserver", {}, {"theta1": 0.05, "dtheta1": 0.1, "tau": 0.3})):
+        outs = []
+        for i, h in enumerate((1e-3, JITTERED_STEP)):
+            s = open_slave(Path(fmu_dir) / f"{model}.fmu", f"xc_step_probe{i}")
+            try:
+                s.initialize(**params)
+                s.set(**inputs)
+                s.do_step(0.0, h)
+                names = [v.name for v in s.model_description.modelVariables if v.causality == "output"]
+                outs.append(s.get(*names))
+            finally:
+                close_slave(s)
+        if outs[0] != outs[1]:
+            problems.append(f"{model}: a step of {JITTERED_STEP!r} s (libcosim's 1 ms at t = 4.001 s) gives other "
+                            f"outputs than 0.001 s: {outs[1]} vs {outs[0]}")
+    return problems
+
+
 # --------------------------------------------------------------------------- comparison
 def printed_like_ecos(x: np.ndarray) -> np.ndarray:
     """``x`` as ecos's CSV prints it (``std::to_string(double)`` = ``%f``) and read back."""
@@ -283,6 +340,7 @@ class CrosscheckReport:
     diffs: dict[str, dict[str, dict[str, Any]]]
     tol: float
     failures: int
+    fmu_problems: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict:
         return {
@@ -290,7 +348,7 @@ class CrosscheckReport:
             "fmpy_wall_s": self.fmpy_wall, "failures": self.failures,
             "tools": {k: {"version": t.version, "ok": t.ok, "wall_s": t.wall, "note": t.note, "cmd": t.cmd}
                       for k, t in self.tools.items()},
-            "max_abs_diff": self.diffs,
+            "max_abs_diff": self.diffs, "fmu_problems": self.fmu_problems,
         }
 
 
@@ -337,7 +395,8 @@ def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_di
             failures += len(SIGNALS)
             continue
         failures += sum(1 for s in SIGNALS if s in diffs[t] and not diffs[t][s]["max_abs"] <= tol)
-    rep = CrosscheckReport(sc.name, sc.n_steps, sc.step, fmpy_wall, results, diffs, tol, failures)
+    problems = fmu_shaping_problems(fmus) if failures else []
+    rep = CrosscheckReport(sc.name, sc.n_steps, sc.step, fmpy_wall, results, diffs, tol, failures, problems)
     (out / "crosscheck.json").write_text(json.dumps(rep.as_dict(), indent=2) + "\n")
     return rep
 
@@ -382,6 +441,8 @@ def format_report(rep: CrosscheckReport) -> str:
             lines.append(f"ecos: its CSV prints 6 decimals (std::to_string); compared with the fmpy values printed the "
                          f"same way (raw difference <= {raw:.3g})")
         lines.append(f"tolerance {rep.tol:g}; '!' = over; {rep.failures} signal(s) over")
+    if rep.fmu_problems:
+        lines += ["", "FMU properties the match needs (docs/interop.md):"] + [f"  - {p}" for p in rep.fmu_problems]
     return "\n".join(lines)
 
 
