@@ -148,7 +148,7 @@ class HardwareGateway(_adapter.AdapterSlave):
         if c is not None:
             try:
                 c.close()
-            except OSError:
+            except Exception:  # best effort (also runs from __del__ at interpreter teardown)
                 pass
 
     def __del__(self):

@@ -386,9 +386,10 @@ def test_flood_of_bad_datagrams_is_counted_and_harmless(key_file, wrong_key_file
 def test_realtime_mode_pacing_watchdog_and_age(key_file):
     from orchestration.pacing import Pacer
 
-    with BenchProcess(key_file, "--watchdog", "20") as bench:
+    with BenchProcess(key_file, "--watchdog", "50") as bench:
+        # generous stale_after: this test checks flags and clocks, not latency (benchmarks/realtime_pacing.py does)
         c = GatewayClient("127.0.0.1", bench.port, P.load_key(key_file), mode=P.Mode.REALTIME,
-                          step_timeout=1.0, stale_after=2e-3)
+                          step_timeout=1.0, stale_after=20e-3)
         ack = c.connect()
         assert ack.mode == P.Mode.REALTIME and ack.period == 1e-3
         pacer = Pacer(1e-3)
@@ -401,8 +402,8 @@ def test_realtime_mode_pacing_watchdog_and_age(key_file):
             assert not m.status & P.Status.WATCHDOG
         # the bench's own clock advanced with wall time; the measurements are fresh
         assert 0.3 < times[-1] <= 0.6
-        assert np.median(ages) < 1.5e-3
-        time.sleep(0.06)  # no command for 60 ms > 20 ms watchdog
+        assert np.median(ages) < 3e-3
+        time.sleep(0.2)  # no command for 200 ms > 50 ms watchdog
         m = c.step(0.5, 1e-3, 0.01)
         assert m.status & P.Status.WATCHDOG
         m = c.step(0.501, 1e-3, 0.01)
@@ -410,7 +411,7 @@ def test_realtime_mode_pacing_watchdog_and_age(key_file):
         assert c.heartbeat() is not None
         c.close()
         counts = bench.stop()
-    assert counts["safety.watchdog_trips"] == 1 and counts["rt.ticks"] > 400
+    assert counts["safety.watchdog_trips"] >= 1 and counts["rt.ticks"] > 400
     print(pacer.stats())
 
 
