@@ -134,6 +134,7 @@ def main(argv=None) -> int:
     out = {
         "via": args.via, "sched_fifo": fifo, "steps": n, "step_s": h, "rtf": args.rtf, "wall_s": wall,
         "pacing": st.as_dict(),
+        "met_within_half_step": sum(1 for x in pacer.lateness if x <= 0.5 * h / args.rtf) / max(1, n),
         "work_per_step_us": {"median": 1e6 * statistics.median(work), "p99": 1e6 * work[int(0.99 * (n - 1))],
                              "max": 1e6 * work[-1]},
         "data_age_us": {"median": 1e6 * statistics.median(ages), "p99": 1e6 * ages[int(0.99 * (n - 1))],
@@ -146,6 +147,8 @@ def main(argv=None) -> int:
     print(f"real-time loop via {args.via}: {n} steps of {h * 1e3:g} ms at RTF {args.rtf:g} in {wall:.3f} s wall"
           f" (SCHED_FIFO {'on' if fifo else 'off'})")
     print(f"pacing: {st}")
+    half = sum(1 for x in pacer.lateness if x <= 0.5 * h / args.rtf) / max(1, len(pacer.lateness))
+    print(f"deadlines met within half a step ({0.5e6 * h / args.rtf:.0f} us): {100.0 * half:.2f} %")
     print(f"work per step: median {out['work_per_step_us']['median']:.0f} us, p99 {out['work_per_step_us']['p99']:.0f} us, "
           f"max {out['work_per_step_us']['max']:.0f} us")
     print(f"data age: median {out['data_age_us']['median']:.0f} us, p99 {out['data_age_us']['p99']:.0f} us, "
