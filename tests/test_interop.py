@@ -92,12 +92,20 @@ def test_loader_patch_is_idempotent(gain_fmu, tmp_path):
     assert "libpython" not in dyn
 
 
-def test_patched_fmu_runs_in_ecos_as_a_plain_process(gain_fmu, tmp_path):
-    """``ecos simulate --path X.fmu`` with no LD_PRELOAD, minimal environment."""
+@pytest.mark.parametrize("preload", [False, True], ids=["plain", "with-old-LD_PRELOAD-workaround"])
+def test_patched_fmu_runs_in_ecos_as_a_plain_process(gain_fmu, tmp_path, preload):
+    """``ecos simulate --path X.fmu`` with no LD_PRELOAD and a minimal environment (the python3
+    first on that PATH, if any, is not the build interpreter); also with libpython preloaded."""
     exe = _ecos_or_skip()
+    from iwip_fmu.interop.native import python_runtime
     from iwip_fmu.interop.tools import read_ecos_csv
 
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}  # nothing Python-specific
+    if preload:
+        rt = python_runtime()
+        if not rt.libpython_path:
+            pytest.skip("statically linked interpreter: no libpython to preload")
+        env["LD_PRELOAD"] = rt.libpython_path
     proc = subprocess.run([str(exe), "simulate", "--path", str(gain_fmu), "--stepSize", "0.1", "--stopTime", "1.05",
                            "-l", "warn"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr

@@ -10,13 +10,16 @@
  *
  * This file is compiled at FMU build time into binaries/linux64/<id>.so; the original
  * pythonfmu binary is renamed to <id>_pythonfmu.so next to it.  On the first FMI call:
- *   1. if the process already has the Python C API (dlsym(RTLD_DEFAULT, "Py_IsInitialized")),
- *      nothing is loaded: the host's interpreter is used, as pythonfmu intends;
+ *   1. if the process already has the Python C API in its global scope
+ *      (dlsym(RTLD_DEFAULT, "Py_IsInitialized")), nothing is loaded: a Python host's
+ *      interpreter is used, as pythonfmu intends;
  *   2. otherwise libpython is dlopen'ed RTLD_NOW|RTLD_GLOBAL from, in order:
  *      $IWIP_FMU_LIBPYTHON, the build machine's path (IWIP_LIBPYTHON_PATH), the soname
- *      (IWIP_LIBPYTHON_SONAME, through the ordinary library search path), and the
- *      interpreter's program name is set to the build machine's executable so that its
- *      standard library and site-packages (numpy, pythonfmu) are found;
+ *      (IWIP_LIBPYTHON_SONAME, through the ordinary library search path);
+ *      if no interpreter is running yet (also when the host preloaded libpython), its
+ *      program name is set to the build machine's executable ($IWIP_FMU_PYTHON overrides;
+ *      not when PYTHONHOME is set) so that its standard library and site-packages (numpy)
+ *      are found rather than those of the first python3 on PATH;
  *   3. the real binary is dlopen'ed RTLD_NOW|RTLD_LOCAL and every fmi2* call forwarded
  *      (and pythonfmu's finalizePythonInterpreter, once the real binary is loaded).
  * A failure is reported on stderr and through the FMI logger of fmi2Instantiate, which returns NULL.
@@ -40,7 +43,7 @@
 #endif
 #define IWIP_REAL_SUFFIX "_pythonfmu.so"
 /* Recognised by iwip_fmu.interop.native (bump when the loader changes). */
-__attribute__((used)) static const char iwip_loader_id[] = "iwip pyhost_loader 2";
+__attribute__((used)) static const char iwip_loader_id[] = "iwip pyhost_loader 3";
 
 #define EXPORT __attribute__((visibility("default")))
 
@@ -108,23 +111,32 @@ static void load_everything(void)
     memcpy(real, info.dli_fname, len - 3);
     strcpy(real + len - 3, IWIP_REAL_SUFFIX);
 
-    if (!dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
-        /* A native host: bring the Python C API into the global scope. */
-        void *py = try_libpython(getenv("IWIP_FMU_LIBPYTHON"), tried, sizeof tried);
-        if (!py) py = try_libpython(IWIP_LIBPYTHON_PATH, tried, sizeof tried);
-        if (!py) py = try_libpython(IWIP_LIBPYTHON_SONAME, tried, sizeof tried);
-        if (!py) {
-            set_error("this FMU embeds Python and needs the shared library " IWIP_LIBPYTHON_SONAME
-                      " (built against " IWIP_LIBPYTHON_PATH "), with numpy installed; none could be loaded "
-                      "(set IWIP_FMU_LIBPYTHON to its path): %s%s", tried, NULL);
-            return;
+    {
+        void *py = NULL;
+        int (*is_init)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+        if (!is_init) {
+            /* A native host: bring the Python C API into the global scope. */
+            py = try_libpython(getenv("IWIP_FMU_LIBPYTHON"), tried, sizeof tried);
+            if (!py) py = try_libpython(IWIP_LIBPYTHON_PATH, tried, sizeof tried);
+            if (!py) py = try_libpython(IWIP_LIBPYTHON_SONAME, tried, sizeof tried);
+            if (!py) {
+                set_error("this FMU embeds Python and needs the shared library " IWIP_LIBPYTHON_SONAME
+                          " (built against " IWIP_LIBPYTHON_PATH "), with numpy installed; none could be loaded "
+                          "(set IWIP_FMU_LIBPYTHON to its path): %s%s", tried, NULL);
+                return;
+            }
+            is_init = (int (*)(void))dlsym(py, "Py_IsInitialized");
         }
-        {
-            int (*is_init)(void) = (int (*)(void))dlsym(py, "Py_IsInitialized");
-            void (*set_name)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(py, "Py_SetProgramName");
+        /* No interpreter running yet (we loaded libpython, or the host preloaded/links it):
+         * pythonfmu will start one; point it at the build machine's interpreter so that its
+         * standard library and site-packages (numpy) are found, not those of whatever
+         * python3 comes first on PATH. */
+        if (is_init && !is_init() && getenv("PYTHONHOME") == NULL) {
+            void (*set_name)(const wchar_t *) =
+                (void (*)(const wchar_t *))dlsym(py ? py : RTLD_DEFAULT, "Py_SetProgramName");
             const char *exe = getenv("IWIP_FMU_PYTHON");
             if (!exe || !*exe) exe = IWIP_PYTHON_EXECUTABLE;
-            if (is_init && !is_init() && set_name && *exe && getenv("PYTHONHOME") == NULL) {
+            if (set_name && *exe) {
                 static wchar_t wexe[4096];
                 if (mbstowcs(wexe, exe, sizeof wexe / sizeof wexe[0] - 1) != (size_t)-1) set_name(wexe);
             }
