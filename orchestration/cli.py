@@ -54,7 +54,7 @@ def run_run(args: argparse.Namespace) -> int:
 
     from .master import get_master
 
-    sc = load_scenario(args.scenario, interface=None)
+    sc = load_scenario(args.scenario, fmu_dir=args.fmu_dir)
     if args.scheme:
         sc = replace(sc, scheme=args.scheme)
     ssd = args.ssd or sc.system

@@ -171,7 +171,7 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "<dict>", base_dir: str | Path | None = None,
-                  interface: Interface | None = None) -> "Scenario":
+                  interface: Interface | None = None, fmu_dir: str | Path | None = None) -> "Scenario":
         """Validate a scenario given as a dict (the parsed TOML) and build it.
 
         Parameters
@@ -184,9 +184,11 @@ class Scenario:
             Folder against which ``simulation.system`` resolves (default: current folder).
         interface : Interface, optional
             Variables to check names against; default: the FMUs' modelDescriptions if
-            the FMUs are found in the default FMU folder, else :data:`STATIC_INTERFACE`.
+            the FMUs are found (in ``fmu_dir``, default ``fmus/build``), else
+            :data:`STATIC_INTERFACE`. The master re-checks against its FMUs before a run.
         """
-        return _parse(d, source, Path(base_dir) if base_dir is not None else Path.cwd(), interface)
+        base = Path(base_dir) if base_dir is not None else Path.cwd()
+        return _parse(d, source, base, interface, fmu_dir)
 
     def check(self, interface: Interface) -> None:
         """Check component and variable names, causalities and types against ``interface``.
@@ -213,7 +215,8 @@ def list_scenarios() -> list[str]:
     return sorted(q.stem for q in SCENARIO_DIR.glob("*.toml"))
 
 
-def load_scenario(path: str | Path, interface: Interface | None = None) -> Scenario:
+def load_scenario(path: str | Path, interface: Interface | None = None,
+                  fmu_dir: str | Path | None = None) -> Scenario:
     """Load and validate a TOML scenario (a path or the name of a shipped scenario).
 
     Raises
@@ -230,7 +233,7 @@ def load_scenario(path: str | Path, interface: Interface | None = None) -> Scena
         raise ScenarioError(f"{p}: TOML syntax error: {e}") from None
     except OSError as e:
         raise ScenarioError(f"{p}: cannot read: {e}") from None
-    return Scenario.from_dict(d, source=str(p), base_dir=p.parent, interface=interface)
+    return Scenario.from_dict(d, source=str(p), base_dir=p.parent, interface=interface, fmu_dir=fmu_dir)
 
 
 # --------------------------------------------------------------------------- parsing
@@ -270,12 +273,12 @@ def _table(src: str, where: str, v: Any) -> dict:
     return v
 
 
-def _default_interface(system: Path | None) -> Interface:
-    """The FMUs' interface if they are built in the default folder, else the static one."""
+def _default_interface(system: Path | None, fmu_dir: str | Path | None = None) -> Interface:
+    """The FMUs' interface if they are built (``fmu_dir`` or the default folder), else the static one."""
     try:
         from .master import interface_of_fmus
 
-        return interface_of_fmus(system)
+        return interface_of_fmus(system, fmu_dir)
     except Exception:  # FMUs not built (or unreadable): the master re-checks at run time
         return STATIC_INTERFACE
 
@@ -286,7 +289,7 @@ _CHANGE_KEYS = ("time", "target", "value")
 _OUTPUT_KEYS = ("extra",)
 
 
-def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None) -> Scenario:
+def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None, fmu_dir=None) -> Scenario:
     _table(src, "top level", d)
     sim = _table(src, "[simulation]", d.get("simulation", {}))
     for k in sim:
@@ -307,7 +310,7 @@ def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None) -> Sc
             raise ScenarioError(f"{src}: [simulation] system: expected an existing .ssd, folder or .ssp, got {sim['system']!r} ({system})")
 
     if interface is None:
-        interface = _default_interface(system)
+        interface = _default_interface(system, fmu_dir)
     top_keys = ("description", "simulation", "output", "pulse", "change") + tuple(interface)
     for k in d:
         if k not in top_keys:

@@ -1,0 +1,45 @@
+"""Microseconds per macro step of the fmpy master (3 FMUs), both coupling schemes.
+
+    python benchmarks/master_speed.py [--scenario paper_dostw] [--repeat 5] [--fmu-dir DIR] [--csv]
+
+Best of ``--repeat`` runs of the full scenario; the loop time excludes instantiation and
+initialisation. ``--csv`` also writes results.csv (into a temporary folder) as a normal run
+does; without it nothing is written.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper_dostw")
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--fmu-dir", type=Path, default=None)
+    ap.add_argument("--csv", action="store_true")
+    a = ap.parse_args(argv)
+
+    from orchestration import Master, load_scenario
+    from orchestration.cli import ensure_fmus
+
+    ensure_fmus(None, a.fmu_dir)
+    sc = load_scenario(a.scenario, fmu_dir=a.fmu_dir)
+    m = Master(fmu_dir=a.fmu_dir)
+    with tempfile.TemporaryDirectory() as tmp:
+        for scheme in ("gauss-seidel", "jacobi"):
+            s = replace(sc, scheme=scheme)
+            times = [m.run(s, out_dir=Path(tmp) if a.csv else None, figure=False).us_per_step for _ in range(a.repeat)]
+            best = min(times)
+            print(f"{sc.name} {scheme:12s}: {best:6.1f} us/macro step (best of {a.repeat}; "
+                  f"median {sorted(times)[len(times) // 2]:.1f}), real-time factor {1e6 * s.step / best:.1f}"
+                  f"{' with results.csv' if a.csv else ''}")
+    m.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
