@@ -427,3 +427,51 @@ def test_sigint_logs_counts(key_file):
         counts = bench.stop()
         assert bench.proc.returncode == 0
     assert counts["accepted.COMMAND"] == 1 and counts["accepted.HELLO"] == 1 and counts["accepted.BYE"] == 1
+
+
+def test_impostor_bench_with_another_key_is_refused(key_file, wrong_key_file):
+    """The other side with the wrong key: an 'ACK' that does not verify is never taken for a session."""
+    srv = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    srv.bind(("127.0.0.1", 0))
+    srv.settimeout(5.0)
+    bad = P.load_key(wrong_key_file)
+
+    def impostor():
+        for _ in range(2):
+            try:
+                data, addr = srv.recvfrom(4096)
+            except OSError:
+                return
+            f = P.parse(data)
+            nonce = data[16:32]
+            srv.sendto(P.encode(P.HelloAck(nonce, P.new_nonce(), 0, True, 1e-3, 5.0, 0.02, (0, 0, 0, 0)),
+                                bad, 1234, 0), addr)
+            assert f.type is P.MsgType.HELLO
+
+    th = threading.Thread(target=impostor, daemon=True)
+    th.start()
+    c = GatewayClient("127.0.0.1", srv.getsockname()[1], P.load_key(key_file), step_timeout=0.2, retries=1)
+    with pytest.raises(GatewayError, match="HELLO_ACK does not verify .* wrong key; nothing was actuated"):
+        c.connect()
+    assert c.counters["rejected.auth"] == 2 and c.session == 0
+    th.join(5)
+    srv.close()
+
+
+def test_cli_help_and_gen_key(tmp_path):
+    import subprocess
+    import sys
+
+    from iwip_fmu.gateway.benchproc import _pythonpath
+
+    env = dict(os.environ, PYTHONPATH=_pythonpath())
+    r = subprocess.run([sys.executable, "-m", "iwip_fmu.cli", "bench", "--help"], capture_output=True, text=True,
+                       env=env, timeout=60)
+    assert r.returncode == 0 and "--stop-after" in r.stdout and "--tau-limit" in r.stdout
+    k = tmp_path / "new.key"
+    with BenchProcess(k, "--gen-key", "--exit-after", "0.2") as bench:
+        bench.proc.wait(10)
+    assert len(P.load_key(k)) == 32 and (k.stat().st_mode & 0o777) == 0o600
+    r = subprocess.run([sys.executable, "-m", "iwip_fmu.cli", "bench", "--key-file", str(tmp_path / "none"), "--port", "0"],
+                       capture_output=True, text=True, env=env, timeout=60)
+    assert r.returncode == 1 and "cannot read key file" in r.stderr and "Traceback" not in r.stderr
