@@ -22,6 +22,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("orchestration.sweep", "run a robustness campaign (sweep / Monte Carlo of scenarios) on Dask"),
     "crosscheck": ("iwip_fmu.interop.crosscheck", "paper scenario in the fmpy master, ecos and libcosim; exit code = signals over tolerance"),
     "bench": ("iwip_fmu.gateway.bench", "serve the plant over the IWGP/1 gateway protocol (virtual test bench)"),
+    "compare": ("orchestration.compare", "STW vs DO-STW through the master: paper Figs. 3-5, claim verdicts, report (docs/paper-reproduction.md)"),
 }
 
 
