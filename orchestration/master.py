@@ -34,7 +34,10 @@ import json
 import math
 import os
 import shutil
+import struct
+import subprocess
 import sys
+import threading
 import time as _time
 import weakref
 import zipfile
@@ -538,6 +541,143 @@ def _defaults(master: Master, sc: Scenario) -> dict[str, dict[str, Any]]:
     return vals
 
 
+class _WriterProcess:
+    """The process-wide CSV formatting child (:mod:`orchestration._csvwriter`), started lazily."""
+
+    _HDR = struct.Struct("<BQ")
+    _proc: subprocess.Popen | None = None
+    _failed = False
+    lock = threading.Lock()
+
+    @classmethod
+    def get(cls) -> subprocess.Popen | None:
+        p = cls._proc
+        if p is not None and p.poll() is None:
+            return p
+        if cls._failed or os.environ.get("IWIP_CSV_WRITER", "inline") != "process" or not sys.executable:
+            return None
+        try:
+            cls._proc = subprocess.Popen([sys.executable, "-I", str(Path(__file__).with_name("_csvwriter.py"))],
+                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                         bufsize=0, close_fds=True)
+        except OSError:
+            cls._failed = True
+            return None
+        return cls._proc
+
+    @classmethod
+    def send(cls, p: subprocess.Popen, cmd: int, payload) -> None:
+        mv = memoryview(payload)
+        for buf in (memoryview(cls._HDR.pack(cmd, mv.nbytes)), mv):
+            while buf.nbytes:  # unbuffered pipe: write() may be partial
+                n = p.stdin.write(buf)
+                buf = buf[n:]
+
+    @classmethod
+    def shutdown(cls) -> None:
+        p = cls._proc
+        cls._proc = None
+        if p is not None:
+            try:
+                p.stdin.close()
+                p.wait(timeout=10)
+            except Exception:  # pragma: no cover
+                p.kill()
+
+
+class _CsvSink:
+    """``results.csv`` written as the run goes: header at open, rows in chunks, flushed.
+
+    By default rows are formatted and written in-process (~4 us a step for 12 columns).
+    With ``IWIP_CSV_WRITER=process`` they go to a formatting child process instead, so
+    another core does the ``repr`` work; it pays off only with an idle core (on a loaded
+    2-core machine it was slower), hence opt-in. Falls back in-process when no interpreter
+    can be started, another thread is writing, or the child fails (then the whole file is
+    rewritten from the rows in memory). :meth:`close` returns once every row is on disk.
+    """
+
+    def __init__(self, path: Path, columns: list[str]):
+        self.path, self.columns = Path(path), columns
+        self.header = ",".join(f'"{c}"' for c in columns) + "\n"
+        self.proc = None
+        self.f = None
+        if _WriterProcess.lock.acquire(blocking=False):
+            p = _WriterProcess.get()
+            if p is not None:
+                try:
+                    meta = json.dumps({"path": str(self.path.resolve()), "ncols": len(columns), "header": self.header})
+                    _WriterProcess.send(p, 1, meta.encode("utf-8"))
+                    self.proc = p
+                except OSError:
+                    _WriterProcess._failed = True
+            if self.proc is None:
+                _WriterProcess.lock.release()
+        if self.proc is None:
+            self._open_inline()
+
+    def _open_inline(self) -> None:
+        self.f = open(self.path, "w", newline="\n")
+        self.f.write(self.header)
+        self.f.flush()
+
+    def _write_inline(self, data: np.ndarray, a: int, b: int) -> None:
+        fmt = ",".join(["{!r}"] * data.shape[1]) + "\n"
+        self.f.write((fmt * (b - a)).format(*data[a:b].ravel().tolist()))
+        self.f.flush()
+
+    def _fallback(self, data: np.ndarray, upto: int) -> None:
+        """The child failed: rewrite everything in-process."""
+        p, self.proc = self.proc, None
+        _WriterProcess._failed = True
+        try:
+            p.kill()
+        except Exception:
+            pass
+        _WriterProcess._proc = None
+        _WriterProcess.lock.release()
+        self._open_inline()
+        if upto > 0:
+            self._write_inline(data, 0, upto)
+
+    def write(self, data: np.ndarray, a: int, b: int) -> None:
+        if self.proc is not None:
+            try:
+                _WriterProcess.send(self.proc, 2, memoryview(np.ascontiguousarray(data[a:b])).cast("B"))
+                return
+            except OSError:
+                self._fallback(data, b)
+                return
+        self._write_inline(data, a, b)
+
+    def close(self, data: np.ndarray, upto: int) -> None:
+        if self.proc is not None:
+            p = self.proc
+            try:
+                _WriterProcess.send(p, 3, b"")
+                ack = p.stdout.read(1)
+                if ack == b"E":
+                    msg = p.stdout.readline().decode("utf-8", "replace").strip()
+                    self.proc = None
+                    _WriterProcess.lock.release()
+                    raise OSError(f"{self.path}: writing the results failed: {msg}")
+                if ack != b"K":
+                    raise OSError("CSV writer process ended")
+                self.proc = None
+                _WriterProcess.lock.release()
+                return
+            except OSError as e:
+                if self.proc is None:
+                    raise
+                self._fallback(data, upto)
+                del e
+        if self.f is not None:
+            self.f.close()
+            self.f = None
+
+
+atexit.register(_WriterProcess.shutdown)
+
+
 class _Run:
     def __init__(self, master: Master, sc: Scenario, out: Path | None, progress, chunk: int, figure: bool):
         self.m, self.sc, self.out, self.chunk, self.figure = master, sc, out, max(1, int(chunk)), figure
@@ -615,16 +755,12 @@ class _Run:
                 (self.out / name).unlink()
             except FileNotFoundError:
                 pass
-        self.csv = open(self.out / "results.csv", "w", newline="\n")
-        self.csv.write(",".join(f'"{c}"' for c in self.columns) + "\n")
-        self.csv.flush()
+        self.csv = _CsvSink(self.out / "results.csv", self.columns)
 
     def _flush(self, data: np.ndarray, upto: int) -> None:
         """Write rows ``[rows_written, upto)`` of ``data``."""
         if self.csv is not None and upto > self.rows_written:
-            rows = data[self.rows_written:upto].tolist()
-            self.csv.write("".join(",".join(map(repr, r)) + "\n" for r in rows))
-            self.csv.flush()
+            self.csv.write(data, self.rows_written, upto)
         self.rows_written = max(self.rows_written, upto)
 
     # ---- the run
@@ -764,7 +900,11 @@ class _Run:
                 bar.close()
             self._teardown()
             if self.csv is not None:
-                self.csv.close()
+                try:
+                    self.csv.close(data, self.rows_written)
+                except OSError as e:
+                    if error is None:
+                        error = e
         nrows = self.rows_written if error is not None else n + 1
         results = {c: data[:nrows, i].copy() for i, c in enumerate(self.columns)}
         from .metrics import compute_metrics

@@ -327,3 +327,35 @@ def test_many_consecutive_runs_do_not_grow_memory(master):
     print(f"RSS after warm-up {r0:.1f} MB; after 250/500/750/1000 more runs: " + ", ".join(f"{x:.1f}" for x in marks))
     assert marks[-1] - r0 < 20.0
     assert marks[-1] - marks[0] < 10.0
+
+
+def test_csv_writer_process_option(master, tmp_path, monkeypatch):
+    """IWIP_CSV_WRITER=process: same file; a failing run still leaves its rows; a dead child is survived."""
+    from orchestration.master import _WriterProcess
+
+    monkeypatch.setenv("IWIP_CSV_WRITER", "process")
+    monkeypatch.setattr(_WriterProcess, "_failed", False)
+    sc = short("paper_dostw", stop=2.5)
+    res = master.run(sc, out_dir=tmp_path / "a", figure=False)
+    assert _WriterProcess._proc is not None and _WriterProcess._proc.poll() is None
+    header, rows = read_csv(tmp_path / "a" / "results.csv")
+    assert header == list(res.results) and rows.shape[0] == sc.n_steps + 1
+    assert all(np.array_equal(rows[:, i], res.results[c]) for i, c in enumerate(header))
+    with pytest.raises(CosimError):
+        master.run(load_scenario(nan_scenario(tmp_path)), out_dir=tmp_path / "b", figure=False)
+    assert read_csv(tmp_path / "b" / "results.csv")[1].shape[0] == 1001
+    _WriterProcess._proc.kill()
+    _WriterProcess._proc.wait()
+    res = master.run(sc, out_dir=tmp_path / "c", figure=False)  # a new child is started
+    assert read_csv(tmp_path / "c" / "results.csv")[1].shape[0] == sc.n_steps + 1
+    _WriterProcess.shutdown()
+
+
+def test_cli_builds_missing_fmus(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_text((SCENARIO_DIR / "tilt_recovery.toml").read_text().replace("stop_time = 10.0", "stop_time = 0.1"))
+    fmus = tmp_path / "new_fmus"
+    rc = main(["run", str(p), "--fmu-dir", str(fmus), "--out", str(tmp_path / "o"), "--no-figure", "-q"])
+    assert rc == 0
+    assert "building the FMUs" in capsys.readouterr().err
+    assert {q.name for q in fmus.glob("*.fmu")} >= {"IWIPPlant.fmu", "STWController.fmu", "DisturbanceObserver.fmu"}
