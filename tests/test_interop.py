@@ -315,3 +315,24 @@ def test_fmi_xc_csv_rules(tmp_path):
     with pytest.raises(ValueError):
         write_xc_csv(tmp_path / "b.csv", {"y": np.zeros(2), "time": np.zeros(2)})
     assert os.path.getsize(p) < 100
+
+
+# --------------------------------------------------------------------------- the closed loop as one FMU
+def test_closed_loop_container_fmu(project_fmus, tmp_path):
+    """The three FMUs in fmpy's container FMU, run by fmpy.simulate_fmu, against the master (Jacobi).
+
+    Not bit-identical: the container exchanges values inside Initialization Mode and not
+    after fmi2ExitInitializationMode, while the FMUs compute their first outputs in
+    exit_initialization_mode (docs/interop.md); the loop it computes is the same within
+    a fraction of a milliradian.
+    """
+    from iwip_fmu.interop.container import compare_closed_loop
+
+    d = compare_closed_loop(project_fmus, tmp_path)
+    assert d["plant.theta1"] < 1e-3, d
+    assert d["observer.d1_hat"] < 1e-2, d
+    assert (tmp_path / "IWIPClosedLoop.fmu").is_file()
+    with zipfile.ZipFile(tmp_path / "IWIPClosedLoop.fmu") as zf:
+        names = zf.namelist()
+    assert "binaries/linux64/container_fmu.so" in names and "Container.zip" not in names
+    assert any(n.endswith("IWIPPlant_pythonfmu.so") for n in names)  # nested FMUs stay native-loadable
