@@ -49,7 +49,7 @@ Campaign file
     [summary]                   # the summary figures (all optional)
     push = "push_impulse"       # column measuring the push (largest-recoverable-push figure)
     versus = ["mismatch", "plant.noise_std", "plant.delay_steps"]
-    mismatch = ["plant.m", "plant.M"]   # relative axes; column mismatch = max |factor - 1|
+    mismatch = ["plant.m", "plant.M"]   # relative axes; column mismatch = RMS of (factor - 1)
     map = ["controller.k1", "controller.k2"]   # two axes: success-rate heat map per scheme
     bins = 6                    # bins of a continuous axis in the figures
 
@@ -116,8 +116,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .scenario import (STATIC_INTERFACE, Interface, Scenario, ScenarioError, _default_interface, _number,
-                       _split, _string, _table, _unknown, scenario_path)
+from .scenario import (STATIC_INTERFACE, Interface, Scenario, ScenarioError, _number, _split, _string, _table,
+                       _unknown, scenario_path)
 from .ssp import REPO_ROOT, SSD_PATH, read_ssd
 
 #: Folder of the shipped campaigns.
@@ -134,6 +134,8 @@ _SIM_TARGETS = ("stop_time", "step", "scheme")
 #: Columns every row has before the axes (axis names must not collide with them).
 ID_COLUMNS = ("case", "point", "sample", "scheme", "seed")
 RESULT_COLUMNS = ("status", "success", "recovery_time", "peak_abs_theta1_after_last_event", "error", "wall_time")
+#: push_impulse: |magnitude x duration| of the strongest pulse [N.m.s]; push_magnitude: largest
+#: |magnitude| [N.m]; mismatch: RMS of (factor - 1) over the [summary] mismatch axes.
 DERIVED_COLUMNS = ("push_impulse", "push_magnitude", "mismatch")
 
 
@@ -297,7 +299,7 @@ class Campaign:
             derived["push_magnitude"] = max(abs(p.magnitude) for p in sc.pulses)
         mm = self.summary.get("mismatch") or []
         if mm:
-            derived["mismatch"] = max(abs(float(values[n]) - 1.0) for n in mm)
+            derived["mismatch"] = math.sqrt(sum((float(values[n]) - 1.0) ** 2 for n in mm) / len(mm))
         key = _hash({"scenario": d, "tol": self.success_tol, "hold": self.success_hold, "fmu": fmu_id})
         return Case(idx, point, sample, sch.name, seed, inputs, derived, replace(sc, system=None), key)
 
@@ -424,9 +426,11 @@ def list_campaigns() -> list[str]:
     return sorted(q.stem for q in CAMPAIGN_DIR.glob("*.toml"))
 
 
-def load_campaign(path: str | Path, interface: Interface | None = None) -> Campaign:
+def load_campaign(path: str | Path, interface: Interface | None = None, fmu_dir: str | Path | None = None) -> Campaign:
     """Load and validate a campaign file (a path or a shipped campaign's name).
 
+    Names are checked against ``interface`` (default: the modelDescriptions of the FMUs in
+    ``fmu_dir`` or ``fmus/build`` when built, else the static interface).
     Raises :class:`CampaignError` naming the file, the key and what was expected.
     """
     p = campaign_path(path)
@@ -437,7 +441,7 @@ def load_campaign(path: str | Path, interface: Interface | None = None) -> Campa
         raise CampaignError(f"{p}: TOML syntax error: {e}") from None
     except OSError as e:
         raise CampaignError(f"{p}: cannot read: {e}") from None
-    return campaign_from_dict(d, source=str(p), base_dir=p.parent, interface=interface)
+    return campaign_from_dict(d, source=str(p), base_dir=p.parent, interface=interface, fmu_dir=fmu_dir)
 
 
 def _merge(base: dict, patch: dict) -> dict:
@@ -474,8 +478,18 @@ def _overrides(src: str, where: str, v: Any, interface: Interface) -> dict:
     return dict(tab)
 
 
+def _fmu_interface(system: str | Path | None, fmu_dir: str | Path | None) -> Interface:
+    """The FMUs' interface if they are built, else :data:`STATIC_INTERFACE` (the master re-checks)."""
+    try:
+        from .master import interface_of_fmus
+
+        return interface_of_fmus(system, fmu_dir)
+    except Exception:
+        return STATIC_INTERFACE
+
+
 def campaign_from_dict(d: dict, source: str = "<dict>", base_dir: str | Path | None = None,
-                       interface: Interface | None = None) -> Campaign:
+                       interface: Interface | None = None, fmu_dir: str | Path | None = None) -> Campaign:
     """Validate a campaign given as a dict (the parsed TOML) and build it."""
     src = source
     bdir = Path(base_dir) if base_dir is not None else Path.cwd()
@@ -503,7 +517,7 @@ def campaign_from_dict(d: dict, source: str = "<dict>", base_dir: str | Path | N
         base_dict["simulation"]["system"] = str((base_path.parent / base_dict["simulation"]["system"]).resolve())
     if interface is None:
         sysp = base_dict.get("simulation", {}).get("system")
-        interface = _default_interface(Path(sysp) if sysp else None)
+        interface = _fmu_interface(sysp, fmu_dir)
     # validate the merged base as a scenario (the campaign's own keys come on top)
     try:
         Scenario.from_dict(base_dict, source=f"{src} (base {base_path.name} + [scenario])", base_dir=base_path.parent, interface=interface)
@@ -571,6 +585,16 @@ def campaign_from_dict(d: dict, source: str = "<dict>", base_dir: str | Path | N
         raise CampaignError(f"{src}: [summary] map: expected two axis names (axes: {', '.join(names) or 'none'}), got {mp!r}")
     summary["map"] = list(mp) if mp else None
 
+    n_pulses = len(base_dict.get("pulse", []))
+    targets = [("seed_target", seed_target)] if seed_target else []
+    targets += [(f"[overrides] {t!r}", t) for t in overrides]
+    targets += [(f"[[scheme]] {s.name!r} overrides {t!r}", t) for s in schemes for t in s.overrides]
+    targets += [(f"[[axis]] {a.name!r} targets", t) for a in axes for t in a.targets]
+    for where, t in targets:
+        kind = _target_kind(src, where, t, interface)
+        if kind[0] == "push" and (kind[1] or 1) > n_pulses:
+            raise CampaignError(f"{src}: {where}: target {t!r} expects pulse #{kind[1] or 1}, but the scenario "
+                                f"(base + [scenario]) has {n_pulses} pulse(s)")
     camp = Campaign(src, description, base_path, base_dict, seed, samples, success_tol, success_hold, seed_target,
                     overrides, tuple(schemes), tuple(axes), summary, interface)
     return camp
@@ -1268,7 +1292,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     """Run the campaign; 0 when every case has a result, 2 when some are missing."""
     from .cli import ensure_fmus
 
-    camp = load_campaign(args.campaign)
+    camp = load_campaign(args.campaign, fmu_dir=args.fmu_dir)
     ssd = args.ssd or camp.base_dict.get("simulation", {}).get("system")
     if args.list:
         for c in camp.cases():
