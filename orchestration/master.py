@@ -21,10 +21,13 @@ Results: row ``k`` of ``results.csv`` holds the outputs at ``t_k`` and the input
 over ``[t_k, t_k+1)`` (as in the reference); rows are flushed every ``chunk`` steps, so a
 failed or interrupted run leaves everything before the failing step on disk.
 
-Teardown: ``fmi2Terminate`` and ``fmi2FreeInstance`` per instance; the shared libraries
-are never unloaded (fmpy's ``freeInstance`` dlcloses, which crashes some FMUs, fmpy #147,
-and pythonfmu's embedded interpreter, PythonFMU #222/#229): a loaded FMU is cached per
-process and re-instantiated cheaply for the next run.
+Teardown: ``fmi2Terminate`` per instance after a run; healthy instances stay in the
+master's pool and the next run reuses them after ``fmi2Reset`` (pythonfmu 0.7.0 compiles
+the slave module on every ``fmi2Instantiate`` and never frees the class); failed ones get
+``fmi2FreeInstance``. The shared libraries are never unloaded (fmpy's ``freeInstance``
+dlcloses, fmpy #147; pythonfmu's embedded interpreter must be finalised before the C++
+runtime, PythonFMU #222/#229, which :mod:`iwip_fmu.fmi` does at exit): a loaded FMU is
+cached per process. :meth:`Master.close` frees the pool.
 """
 from __future__ import annotations
 

@@ -359,3 +359,51 @@ def test_cli_builds_missing_fmus(tmp_path, capsys):
     assert rc == 0
     assert "building the FMUs" in capsys.readouterr().err
     assert {q.name for q in fmus.glob("*.fmu")} >= {"IWIPPlant.fmu", "STWController.fmu", "DisturbanceObserver.fmu"}
+
+
+def test_generated_step_checks_status_and_finiteness():
+    """The unrolled step: a non-finite output or a failing status stops with the instance, call and time."""
+    import ctypes
+
+    from orchestration.master import _compile_step, _Instance, _Run
+
+    sig = (ctypes.c_double * 4)(0.0, 1.0, 2.0, 0.0)
+    calls = []
+
+    def unit(name, gather, out_off, n_out, do_status=0, out_value=1.5):
+        u = _Instance()
+        u.name, u.component, u.n_in, u.n_out = name, 1, len(gather), n_out
+        u.in_vr, u.in_buf = (ctypes.c_uint * 2)(0, 1), (ctypes.c_double * 2)()
+        u.out_vr = (ctypes.c_uint * 1)(0)
+        u.out_view = (ctypes.c_double * n_out).from_buffer(sig, 8 * out_off)
+        u.out_names = [f"y{j}" for j in range(n_out)]
+        u.gather = tuple(enumerate(gather))
+        u.setReal = lambda c, vr, n, buf: calls.append((name, "set", list(buf)[:n])) or 0
+        u.doStep = lambda c, t, h, flag: calls.append((name, "step", t)) or do_status
+
+        def get(c, vr, n, view):
+            view[0] = out_value
+            return 0
+        u.getReal = get
+        u.log = []
+        return u
+
+    run = _Run.__new__(_Run)
+    a = unit("a", [3], 1, 1)            # a reads sig[3] (written by b), writes sig[1]
+    b = unit("b", [1], 3, 1, out_value=7.0)  # b reads sig[1], writes sig[3]
+    step = _compile_step([a, b], True, sig, 1e-3, run._raise, run._check_finite)
+    step(0.0)
+    assert calls == [("a", "set", [0.0]), ("a", "step", 0.0), ("b", "set", [1.5]), ("b", "step", 0.0)]  # Gauss-Seidel
+    calls.clear()
+    sig[1], sig[3] = 5.0, 6.0
+    _compile_step([a, b], False, sig, 1e-3, run._raise, run._check_finite)(0.001)
+    assert calls == [("a", "set", [6.0]), ("a", "step", 0.001), ("b", "set", [5.0]), ("b", "step", 0.001)]  # Jacobi
+    bad = unit("ctrl", [1], 2, 1, out_value=float("nan"))
+    with pytest.raises(CosimError, match=r"^ctrl: fmi2DoStep at t = 0.012 s returned a non-finite output: y0 = nan$"):
+        _compile_step([bad], True, sig, 1e-3, run._raise, run._check_finite)(0.012)
+    failing = unit("obs", [1], 2, 1, do_status=3)
+    failing.log = [(3, "obs: something broke\ntraceback...")]
+    failing.fatal = failing.failed = False
+    with pytest.raises(CosimError, match=r"^obs: fmi2DoStep failed at t = 12.345 s: obs: something broke \(status fmi2Error\)$"):
+        _compile_step([failing], True, sig, 1e-3, run._raise, run._check_finite)(12.345)
+    assert failing.failed and not failing.fatal
