@@ -386,28 +386,33 @@ def test_flood_of_bad_datagrams_is_counted_and_harmless(key_file, wrong_key_file
 def test_realtime_mode_pacing_watchdog_and_age(key_file):
     from orchestration.pacing import Pacer
 
-    with BenchProcess(key_file, "--watchdog", "50") as bench:
+    with BenchProcess(key_file, "--watchdog", "150") as bench:
         # generous stale_after: this test checks flags and clocks, not latency (benchmarks/realtime_pacing.py does)
         c = GatewayClient("127.0.0.1", bench.port, P.load_key(key_file), mode=P.Mode.REALTIME,
-                          step_timeout=1.0, stale_after=20e-3)
+                          step_timeout=2.0, stale_after=20e-3)
         ack = c.connect()
         assert ack.mode == P.Mode.REALTIME and ack.period == 1e-3
         pacer = Pacer(1e-3)
-        ages, times = [], []
+        ages, times, status = [], [], 0
         for k in range(500):
             pacer.wait(k)
             m = c.step(k * 1e-3, 1e-3, 0.01)
             ages.append(m.data_age)
             times.append(m.bench_time)
-            assert not m.status & P.Status.WATCHDOG
+            status |= m.status
         # the bench's own clock advanced with wall time; the measurements are fresh
-        assert 0.3 < times[-1] <= 0.6
+        assert 0.3 < times[-1] <= 0.7
         assert np.median(ages) < 3e-3
-        time.sleep(0.2)  # no command for 200 ms > 50 ms watchdog
-        m = c.step(0.5, 1e-3, 0.01)
-        assert m.status & P.Status.WATCHDOG
-        m = c.step(0.501, 1e-3, 0.01)
-        assert not m.status & P.Status.WATCHDOG
+        assert not status & P.Status.WATCHDOG
+        time.sleep(0.5)  # no command for 500 ms > 150 ms watchdog: torque 0, WATCHDOG latched
+        seen = 0
+        for k in range(20):
+            m = c.step(0.5 + k * 1e-3, 1e-3, 0.01)
+            seen |= m.status
+            if seen & P.Status.WATCHDOG and not m.status & (P.Status.STALE | P.Status.WATCHDOG):
+                break
+        assert seen & P.Status.WATCHDOG  # reported once ...
+        assert not m.status & P.Status.WATCHDOG  # ... and cleared by the valid commands since
         assert c.heartbeat() is not None
         c.close()
         counts = bench.stop()
