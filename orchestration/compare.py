@@ -565,6 +565,7 @@ class CompareConfig:
     quick: bool = False
     fmu_dir: Path | None = None
     figures: bool = True
+    jobs: int = 1
 
 
 def _sensitivity_variants(quick: bool) -> list[tuple[str, str, dict]]:
@@ -626,67 +627,125 @@ def _bisect(runner: Runner, preset: str, scheme: str, iterations: int) -> dict:
     return {"largest_recovered": lo, "smallest_failed": hi, "at_largest": best, "tried": tried}
 
 
-def run_compare_study(cfg: CompareConfig, log=None) -> dict:
-    """Run everything; return the report data (no files written except figures via :func:`write_report`)."""
-    t_start = time.perf_counter()
-    runner = Runner(cfg.fmu_dir)
-    say = log or (lambda s: None)
-    data: dict[str, Any] = {"quick": cfg.quick, "main": {}, "claims": {}, "sensitivity": {}, "robustness": {},
-                            "bisection": {}, "ambiguities": {}}
-    outcomes: dict[tuple[str, str, str], RunOutcome] = {}
-    # -- main comparison
-    for preset in PRESETS_COMPARED:
-        for timing in TIMINGS:
-            for scheme in SCHEMES:
-                o = runner.run(main_case(preset, scheme, timing), keep=True)
-                outcomes[(preset, timing, scheme)] = o
-                data["main"][f"{preset}|{timing}|{scheme}"] = {"case": asdict(o.case), "metrics": o.metrics}
-            v = claim_verdicts(outcomes[(preset, timing, "STW")].metrics, outcomes[(preset, timing, "DO-STW")].metrics)
-            data["claims"][f"{preset}|{timing}"] = v
-        say(f"main comparison: {preset} done ({runner.n_runs} runs)")
-    data["_outcomes"] = outcomes
-    # -- ambiguities that cannot be run as a comparison: they fall
-    amb: dict[str, Any] = {}
-    for preset in PRESETS_COMPARED:
-        for scheme in SCHEMES:
-            for variant in ("eq22-printed", "eq28-printed"):
-                o = runner.run(main_case(preset, scheme, "equal", variant=variant))
-                amb[f"{variant}|{preset}|{scheme}"] = {"fell_at": o.metrics.get("fell_at")}
-    for scheme in SCHEMES:
-        o = runner.run(main_case("paper-torque", scheme, "equal", reading="acceleration", stop_time=5.0, times=()))
-        amb[f"printed-gains-acceleration|{scheme}"] = {"fell_at": o.metrics.get("fell_at"), "error": o.error,
-                                                     "peak_abs_theta1": o.metrics.get("peak_abs_theta1")}
-    data["ambiguities"] = amb
-    say(f"printed-equation variants done ({runner.n_runs} runs)")
-    # -- sensitivity (equal timing)
+_WORKER: Runner | None = None
+
+
+def _init_worker(fmu_dir) -> None:
+    global _WORKER
+    _WORKER = Runner(fmu_dir)
+
+
+def _task(task: tuple) -> tuple[Any, int, float]:
+    """One unit of work (in a worker process or in-process): a list of cases, or one bisection."""
+    r = _WORKER
+    n0, s0 = r.n_runs, r.sim_seconds
+    if task[0] == "cases":
+        res: Any = [r.run(c).metrics for c in task[1]]
+    else:
+        res = _bisect(r, *task[1:])
+    return res, r.n_runs - n0, r.sim_seconds - s0
+
+
+def _plan(quick: bool) -> list[tuple[str, str, str, tuple]]:
+    """(section, key, preset-or-scheme key, task) for everything after the main comparison."""
     from iwip_fmu.controller import PRESETS
 
-    for key, desc, changes in _sensitivity_variants(cfg.quick):
-        entry: dict[str, Any] = {"description": desc}
-        for preset in PRESETS_COMPARED:
-            ch = dict(changes)
-            if "alpha1" in ch:
-                ch["alpha1"] = ch["alpha1"] * PRESETS[preset].alpha1
-            ms = {s: runner.run(main_case(preset, s, "equal", **ch)).metrics for s in SCHEMES}
-            entry[preset] = {"changes": ch, "metrics": ms, "claims": claim_verdicts(ms["STW"], ms["DO-STW"], ch.get("duration", PUSH_DURATION))}
-        data["sensitivity"][key] = entry
-        say(f"sensitivity {key} done ({runner.n_runs} runs)")
-    # -- robustness (equal timing)
-    for key, desc, changes in _robustness_variants(cfg.quick):
-        entry = {"description": desc}
-        for preset in PRESETS_COMPARED:
-            ms = {s: runner.run(main_case(preset, s, "equal", **changes)).metrics for s in SCHEMES}
-            entry[preset] = {"changes": changes, "metrics": ms, "claims": claim_verdicts(ms["STW"], ms["DO-STW"])}
-        data["robustness"][key] = entry
-        say(f"robustness {key} done ({runner.n_runs} runs)")
-    # -- largest recoverable push
-    iters = 2 if cfg.quick else 7
+    plan = []
+    for section, variants in (("sensitivity", _sensitivity_variants(quick)), ("robustness", _robustness_variants(quick))):
+        for key, _desc, changes in variants:
+            for preset in PRESETS_COMPARED:
+                ch = dict(changes)
+                if "alpha1" in ch:
+                    ch["alpha1"] = ch["alpha1"] * PRESETS[preset].alpha1
+                plan.append((section, key, preset, ("cases", tuple(main_case(preset, s, "equal", **ch) for s in SCHEMES))))
+    iters = 2 if quick else 7
     for preset in PRESETS_COMPARED:
         for scheme in SCHEMES:
-            data["bisection"][f"{preset}|{scheme}"] = _bisect(runner, preset, scheme, iters)
-        say(f"bisection {preset} done ({runner.n_runs} runs)")
-    data["n_runs"] = runner.n_runs
-    data["simulated_seconds"] = runner.sim_seconds
+            plan.append(("bisection", f"{preset}|{scheme}", "", ("bisect", preset, scheme, iters)))
+    return plan
+
+
+def run_compare_study(cfg: CompareConfig, log=None) -> dict:
+    """Run everything and return the report data (:func:`write_report` writes it).
+
+    With ``cfg.jobs > 1`` the sensitivity, robustness and bisection runs go to that many
+    worker processes (spawned, each with its own master) while this process runs the main
+    comparison; every run is independent and deterministic, so the numbers do not depend
+    on ``jobs``.
+    """
+    t_start = time.perf_counter()
+    say = log or (lambda s: None)
+    global _WORKER
+    runner = Runner(cfg.fmu_dir)
+    plan = _plan(cfg.quick)
+    pool = futures = None
+    if cfg.jobs > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(cfg.jobs, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_init_worker, initargs=(cfg.fmu_dir,))
+        futures = [pool.submit(_task, item[3]) for item in plan]
+    data: dict[str, Any] = {"quick": cfg.quick, "main": {}, "claims": {}, "sensitivity": {}, "robustness": {},
+                            "bisection": {}, "ambiguities": {}}
+    try:
+        outcomes: dict[tuple[str, str, str], RunOutcome] = {}
+        # -- main comparison
+        for preset in PRESETS_COMPARED:
+            for timing in TIMINGS:
+                for scheme in SCHEMES:
+                    o = runner.run(main_case(preset, scheme, timing), keep=True)
+                    outcomes[(preset, timing, scheme)] = o
+                    data["main"][f"{preset}|{timing}|{scheme}"] = {"case": asdict(o.case), "metrics": o.metrics}
+                v = claim_verdicts(outcomes[(preset, timing, "STW")].metrics, outcomes[(preset, timing, "DO-STW")].metrics)
+                data["claims"][f"{preset}|{timing}"] = v
+            say(f"main comparison: {preset} done")
+        data["_outcomes"] = outcomes
+        # -- ambiguities that cannot be run as a comparison: they fall
+        amb: dict[str, Any] = {}
+        for preset in PRESETS_COMPARED:
+            for scheme in SCHEMES:
+                for variant in ("eq22-printed", "eq28-printed"):
+                    o = runner.run(main_case(preset, scheme, "equal", variant=variant))
+                    amb[f"{variant}|{preset}|{scheme}"] = {"fell_at": o.metrics.get("fell_at")}
+        for scheme in SCHEMES:
+            o = runner.run(main_case("paper-torque", scheme, "equal", reading="acceleration", stop_time=5.0, times=()))
+            amb[f"printed-gains-acceleration|{scheme}"] = {"fell_at": o.metrics.get("fell_at"), "error": o.error,
+                                                         "peak_abs_theta1": o.metrics.get("peak_abs_theta1")}
+        data["ambiguities"] = amb
+        say("printed-equation variants done")
+        # -- sensitivity, robustness (equal timing), largest recoverable push
+        n_runs, sim_s = runner.n_runs, runner.sim_seconds
+        if futures is None:
+            _WORKER = runner
+            results = []
+            for item in plan:
+                results.append(_task(item[3]))
+                say(f"{item[0]} {item[1]} {item[2]} done")
+            n_runs, sim_s = runner.n_runs, runner.sim_seconds
+        else:
+            results = []
+            for item, f in zip(plan, futures):
+                results.append(f.result())
+                say(f"{item[0]} {item[1]} {item[2]} done")
+            n_runs += sum(r[1] for r in results)
+            sim_s += sum(r[2] for r in results)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+    descs = {k: d for k, d, _ in _sensitivity_variants(cfg.quick) + _robustness_variants(cfg.quick)}
+    for (section, key, preset, task), (res, _, _) in zip(plan, results):
+        if section == "bisection":
+            data["bisection"][key] = res
+            continue
+        ms = dict(zip(SCHEMES, res))
+        entry = data[section].setdefault(key, {"description": descs[key]})
+        c0 = task[1][0]
+        changes = {k: v for k, v in asdict(c0).items() if k not in ("preset", "observer", "times") and v != getattr(Case(c0.preset, False), k)}
+        entry[preset] = {"changes": changes, "metrics": ms, "claims": claim_verdicts(ms["STW"], ms["DO-STW"], c0.duration)}
+    data["n_runs"] = n_runs
+    data["simulated_seconds"] = sim_s
+    data["jobs"] = cfg.jobs
     data["run_time"] = time.perf_counter() - t_start
     return data
 
@@ -805,7 +864,7 @@ def render_report(data: dict, figures: dict[str, list[str]]) -> str:
               "the sensitivity, robustness and bisection sections are reduced.", ""]
     L += [f"Generated by `iwip-fmu compare{' --quick' if data['quick'] else ''}`: {data['n_runs']} closed-loop runs "
           f"({data['simulated_seconds']:g} simulated seconds) through the fmpy master (`orchestration.master`) "
-          f"in {data['run_time']:.0f} s of wall time (plus {data.get('figure_time', 0.0):.0f} s for the figures). Every number below comes from those runs; the noise is seeded, "
+          f"in {data['run_time']:.0f} s of wall time with {data.get('jobs', 1)} worker process(es) (plus {data.get('figure_time', 0.0):.0f} s for the figures). Every number below comes from those runs; the noise is seeded, "
           "so re-running gives the same numbers. The same numbers are in `paper-reproduction.json`.", ""]
     L += ["## Set-up", "",
           f"- Plant (12) with Table I parameters, RK4 at the communication step h = 1 ms; Gauss-Seidel coupling "
@@ -960,8 +1019,9 @@ def _discussion(data: dict) -> list[str]:
     d2 = max((data["main"][f"{p}|{t}|DO-STW"]["metrics"]["pushes"][i].get("peak_abs_d2_hat") or 0.0)
              for p in PRESETS_COMPARED for t in TIMINGS for i in range(2))
     txt = (f"- d̂2 stays at rounding level (at most {_g(d2)} N·m) in the nominal runs: the push acts on the body and the "
-           "observer's model equals the plant, so the wheel row of (30) measures no disturbance; the paper's Fig. 5 shows a "
-           "d̂2 response, which a model error produces:")
+           "observer's model equals the plant, so the wheel row of (30) measures no disturbance. The paper speaks of peaks "
+           "\"in the evolution of the estimated disturbances\" (Fig. 5 plots both d̂1 and d̂2); in simulation a d̂2 response "
+           "to a push on the body needs a model error:")
     parts = []
     for key in ("model+20", "model-20", "encoder-noise"):
         if key in rob:
@@ -1023,6 +1083,9 @@ def add_compare_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true",
                    help="main comparison and figures in full, reduced sensitivity/robustness/bisection (for tests)")
     p.add_argument("--fmu-dir", type=Path, default=None, help="folder holding the FMUs (default: fmus/build/, built if missing)")
+    p.add_argument("--jobs", "-j", type=int, default=None,
+                   help="worker processes for the sensitivity/robustness/bisection runs (default: min(2, CPUs)); "
+                        "the numbers do not depend on it")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
 
 
@@ -1033,7 +1096,10 @@ def run_compare(args: argparse.Namespace) -> int:
     ensure_fmus(None, args.fmu_dir)
     out = args.out if args.out is not None else REPO_ROOT / "docs"
     log = None if args.quiet else (lambda s: print(f"iwip-fmu compare: {s}", file=sys.stderr))
-    data = run_compare_study(CompareConfig(quick=args.quick, fmu_dir=args.fmu_dir), log=log)
+    import os
+
+    jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
+    data = run_compare_study(CompareConfig(quick=args.quick, fmu_dir=args.fmu_dir, jobs=max(1, jobs)), log=log)
     report, figs = write_report(data, out)
     if not args.quiet:
         for ln in verdict_lines(report.read_text()):
