@@ -2,8 +2,9 @@
 
     python benchmarks/master_speed.py [--scenario paper_dostw] [--repeat 5] [--fmu-dir DIR] [--csv]
 
-Best of ``--repeat`` runs of the full scenario; the loop time excludes instantiation and
-initialisation. ``--csv`` also writes results.csv (into a temporary folder) as a normal run
+Best of ``--repeat`` runs of the full scenario; the wall time is the step loop's (no
+instantiation or initialisation), the CPU time the whole run's (less sensitive to other
+load on the machine). ``--csv`` also writes results.csv (into a temporary folder) as a normal run
 does; without it nothing is written.
 """
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -32,11 +34,16 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for scheme in ("gauss-seidel", "jacobi"):
             s = replace(sc, scheme=scheme)
-            times = [m.run(s, out_dir=Path(tmp) if a.csv else None, figure=False).us_per_step for _ in range(a.repeat)]
+            times, cpu = [], []
+            for _ in range(a.repeat):
+                c0 = time.process_time()
+                r = m.run(s, out_dir=Path(tmp) if a.csv else None, figure=False)
+                cpu.append(1e6 * (time.process_time() - c0) / r.n_steps)
+                times.append(r.us_per_step)
             best = min(times)
-            print(f"{sc.name} {scheme:12s}: {best:6.1f} us/macro step (best of {a.repeat}; "
-                  f"median {sorted(times)[len(times) // 2]:.1f}), real-time factor {1e6 * s.step / best:.1f}"
-                  f"{' with results.csv' if a.csv else ''}")
+            print(f"{sc.name} {scheme:12s}: {best:6.1f} us/macro step wall (best of {a.repeat}; "
+                  f"median {sorted(times)[len(times) // 2]:.1f}), {min(cpu):.1f} us CPU, "
+                  f"real-time factor {1e6 * s.step / best:.1f}{' with results.csv' if a.csv else ''}")
     m.close()
     return 0
 

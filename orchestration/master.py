@@ -327,7 +327,7 @@ class Master:
 
     Loading reads every modelDescription, checks every connection endpoint (exists,
     output -> input, Real) and derives the Gauss-Seidel order; all before any FMI call.
-    :meth:`run` instantiates fresh instances each time (the libraries stay loaded).
+    :meth:`run` reuses idle instances after ``fmi2Reset`` (the libraries stay loaded).
     """
 
     def __init__(self, ssd: str | Path | None = None, fmu_dir: str | Path | None = None):
