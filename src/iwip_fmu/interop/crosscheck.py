@@ -439,7 +439,7 @@ def format_report(rep: CrosscheckReport) -> str:
         if "ecos" in tools:
             raw = max(rep.diffs["ecos"][s].get("max_abs_raw", 0.0) for s in SIGNALS if s in rep.diffs["ecos"])
             lines.append(f"ecos: its CSV prints 6 decimals (std::to_string); compared with the fmpy values printed the "
-                         f"same way (raw difference <= {raw:.3g})")
+                         f"same way (max raw difference {raw:.3e})")
         lines.append(f"tolerance {rep.tol:g}; '!' = over; {rep.failures} signal(s) over")
     if rep.fmu_problems:
         lines += ["", "FMU properties the match needs (docs/interop.md):"] + [f"  - {p}" for p in rep.fmu_problems]
