@@ -882,7 +882,12 @@ class _Run:
                     next_flush += chunk
                     if bar is not None:
                         bar.update(chunk)
-                step(t)
+                try:
+                    step(t)
+                except CosimError:
+                    raise
+                except Exception as e:  # e.g. ctypes refusing an argument: name the step
+                    raise CosimError(f"{', '.join(m.order)}: step at t = {_fmt_t(t)} s failed: {type(e).__name__}: {e}") from e
             k = n
             if n == next_bp:
                 apply_events(n)
@@ -893,6 +898,9 @@ class _Run:
             self._flush(data, n + 1)
         except BaseException as e:  # write what we have, then re-raise after teardown
             error = e
+            if not isinstance(e, CosimError):  # interrupted mid-call (Ctrl-C...): do not reuse the instances
+                for inst in self.instances:
+                    inst.failed = True
             # every recorded row is complete: row k holds the values at t_k, before the failing step
             try:
                 self._flush(data, nrec)

@@ -407,3 +407,38 @@ def test_generated_step_checks_status_and_finiteness():
     with pytest.raises(CosimError, match=r"^obs: fmi2DoStep failed at t = 12.345 s: obs: something broke \(status fmi2Error\)$"):
         _compile_step([failing], True, sig, 1e-3, run._raise, run._check_finite)(12.345)
     assert failing.failed and not failing.fatal
+
+
+def test_interrupted_run_keeps_rows_and_frees_instances(master, tmp_path, monkeypatch, capsys):
+    import orchestration.master as mm
+
+    real = mm.pulse_value
+
+    def interrupt(table, target, k):
+        if k == 1500:
+            raise KeyboardInterrupt
+        return real(table, target, k)
+
+    monkeypatch.setattr(mm, "pulse_value", interrupt)
+    d = raw("paper_dostw")
+    d["simulation"]["stop_time"] = 3.0
+    d["pulse"] = [{"target": "plant.d1", "start": 1.5, "duration": 0.05, "magnitude": 0.5}]
+    p = tmp_path / "int.toml"
+    import json as _json
+    p.write_text("\n".join([
+        f'description = {_json.dumps(d["description"])}',
+        "[simulation]", "stop_time = 3.0", "step = 1e-3",
+        "[plant]", "theta1_0 = 0.05",
+        "[controller]", 'preset = "paper-torque"', "use_observer = true",
+        "[[pulse]]", 'target = "plant.d1"', "start = 1.5", "duration = 0.05", "magnitude = 0.5"]) + "\n")
+    rc = main(["run", str(p), "--fmu-dir", str(master.fmu_dir), "--out", str(tmp_path / "o"), "--no-figure"])
+    assert rc == 130 and "interrupted" in capsys.readouterr().err
+    header, rows = read_csv(tmp_path / "o" / "results.csv")
+    assert rows.shape[0] == 1500 and rows[-1, 0] == 1.499
+    monkeypatch.setattr(mm, "pulse_value", real)
+    with pytest.raises(KeyboardInterrupt):
+        monkeypatch.setattr(mm, "pulse_value", interrupt)
+        master.run(Scenario.from_dict(d, source="int"))
+    assert master._pool == {}  # interrupted instances are not reused
+    monkeypatch.setattr(mm, "pulse_value", real)
+    assert master.run(short("paper_stw", stop=0.05)).metrics["n_samples"] == 51
