@@ -800,6 +800,12 @@ def _main_tables(data: dict) -> list[str]:
                              _g(m["tau_peak_abs"]), _g(m["dtau_std"]), _g(m["tau_total_variation"]),
                              _g(m["peak_abs_dtheta2"]), _g(m["final_dtheta2"]), _g(m["final_abs_theta1"])])
     lines += _table(hdr, rows)
+    amb = data.get("ambiguities", {})
+    acc = [f"{s} falls at t = {_g(amb[f'printed-gains-acceleration|{s}']['fell_at'])} s"
+           for s in SCHEMES if f"printed-gains-acceleration|{s}" in amb]
+    if acc:
+        lines += ["", "The printed gains K1 = 1.2, K2 = 0.15, α1 = 0.1 in the **acceleration** reading do not stabilise: "
+                  + ", ".join(acc) + " (|θ1| ≥ π/2, from θ1(0) = 0.05 rad before any push); they are not compared."]
     return lines
 
 
@@ -853,6 +859,47 @@ def _s2(x) -> str:
     return f"> {WINDOW:g}" if x is None else _g(x)
 
 
+def _preset(name: str):
+    from iwip_fmu.controller import PRESETS
+
+    return PRESETS[name]
+
+
+def _flip_summary(data: dict, keys) -> str:
+    """Verdict flips (vs nominal equal timing) over the given sensitivity rows, as one phrase."""
+    present = [k for k in keys if k in data["sensitivity"]]
+    if not present:
+        return "not run in this configuration"
+    flips = []
+    for k in present:
+        for preset in PRESETS_COMPARED:
+            ref = data["claims"][f"{preset}|equal"]
+            for cid, _ in CLAIMS:
+                v = data["sensitivity"][k][preset]["claims"][cid]["verdict"]
+                if v != ref[cid]["verdict"]:
+                    flips.append(f"{cid} {ref[cid]['verdict']} → {v} ({preset}, {data['sensitivity'][k]['description']})")
+    return (f"{len(flips)} verdict flip(s) in {len(present) * len(PRESETS_COMPARED) * len(CLAIMS)} verdicts"
+            + (": " + "; ".join(flips) if flips else ""))
+
+
+def _preset_diff(data: dict) -> str:
+    out = []
+    for timing in TIMINGS:
+        a, b = (data["claims"][f"{p}|{timing}"] for p in PRESETS_COMPARED)
+        d = [f"{cid} ({a[cid]['verdict']} vs {b[cid]['verdict']})" for cid, _ in CLAIMS if a[cid]["verdict"] != b[cid]["verdict"]]
+        out.append(f"{TIMING_LABEL[timing]}: " + (", ".join(d) if d else "none"))
+    return f"{PRESETS_COMPARED[0]} vs {PRESETS_COMPARED[1]}, " + "; ".join(out)
+
+
+def _timing_diff(data: dict) -> str:
+    out = []
+    for preset in PRESETS_COMPARED:
+        a, b = data["claims"][f"{preset}|paper"], data["claims"][f"{preset}|equal"]
+        d = [f"{cid} ({a[cid]['verdict']} vs {b[cid]['verdict']})" for cid, _ in CLAIMS if a[cid]["verdict"] != b[cid]["verdict"]]
+        out.append(f"{preset}: " + (", ".join(d) if d else "none"))
+    return "; ".join(out)
+
+
 def render_report(data: dict, figures: dict[str, list[str]]) -> str:
     """The Markdown report (``docs/paper-reproduction.md``)."""
     L: list[str] = []
@@ -878,7 +925,8 @@ def render_report(data: dict, figures: dict[str, list[str]]) -> str:
           "DO-STW = `use_observer = true`, L1 = diag(5, 5).",
           "- Presets (`iwip_fmu.controller.PRESETS`, README): `paper-torque` = the printed K1 = 1.2, K2 = 0.15, α1 = 0.1 with "
           "the STW output read as a torque; `levant-acceleration` = STW output read as the wheel acceleration "
-          "u = θ̈2 with Levant's gains (k1 = 725.8, k2 = 2380.1, α1 = 1). The printed gains in the acceleration reading fall "
+          f"u = θ̈2 with Levant's gains (k1 = {_g(_preset('levant-acceleration').k1)}, k2 = {_g(_preset('levant-acceleration').k2)}, "
+          f"α1 = {_g(_preset('levant-acceleration').alpha1)}). The printed gains in the acceleration reading fall "
           "(see *Ambiguities*), so they are not compared.",
           "- Per-push metrics use the 9 s after each push start (9 s fits after every push in both timings); "
           "settling = time after the push from which |θ1| stays below 1e-3 rad to the end of that window.",
@@ -921,14 +969,14 @@ def render_report(data: dict, figures: dict[str, list[str]]) -> str:
     rows.append(["(28) printed σ = (θ1d − θ1) + α1(θ1d − θ1)", "σ = (θ̇1d − θ̇1) + α1(θ1d − θ1) (the text below (28) names θ̇1d)",
                  f"as printed (reference loop): {e28} — relative degree 2, the STW cannot hold σ = 0; verdicts cannot be assessed"])
     rows.append(["units of K1 = 1.2, K2 = 0.15", "two presets: `paper-torque` (torque reading) and `levant-acceleration`",
-                 f"printed gains in the acceleration reading (master, 5 s runs): {acc}. Between the two stabilising presets the "
-                 "verdicts differ where the claim lines above differ (compare the paper-torque and levant-acceleration lines)"])
+                 f"printed gains in the acceleration reading (master, 5 s runs): {acc}. Verdicts that differ between the two "
+                 f"stabilising presets: {_preset_diff(data)}"])
     rows.append(["push magnitude and duration (not given)", f"{PUSH_MAGNITUDE:g} N·m for {1e3 * PUSH_DURATION:g} ms on the body",
-                 "×0.5 / ×2 and 20 / 100 ms: see *Sensitivity*"])
-    rows.append(["sample time (not given)", "1 ms, STW integral by forward Euler", "0.5 / 2 ms: see *Sensitivity*"])
-    rows.append(["α1 = 0.1 for which units", "α1 of the preset (0.1 s⁻¹ paper-torque, 1 s⁻¹ levant)", "×0.5 / ×2: see *Sensitivity*"])
+                 "×0.5 / ×2 and 20 / 100 ms (*Sensitivity*): " + _flip_summary(data, ("mag-x0.5", "mag-x2", "dur-20ms", "dur-100ms"))])
+    rows.append(["sample time (not given)", "1 ms, STW integral by forward Euler", "0.5 / 2 ms (*Sensitivity*): " + _flip_summary(data, ("h-0.5ms", "h-2ms"))])
+    rows.append(["α1 = 0.1 for which units", "α1 of the preset (0.1 s⁻¹ paper-torque, 1 s⁻¹ levant)", "×0.5 / ×2 (*Sensitivity*): " + _flip_summary(data, ("alpha1-x0.5", "alpha1-x2"))])
     rows.append(["push times differ between the schemes (10/20.5 vs 10.5/21 s)", "both: paper timing and equal timing",
-                 "compare the paper-timing and equal-timing claim lines"])
+                 "verdicts that differ between paper and equal timing: " + _timing_diff(data)])
     rows.append(["(11), (13) write I1, (12) writes I", "the same inertia I = m l² + M L² + i1", "—"])
     rows.append(["observer accelerations by \"numerical derivation\"", "backward difference of the measured velocities over one sample; "
                  "first-order filter discretised exactly", "—"])
