@@ -10,6 +10,7 @@ attribute of the ``plant`` component.
 """
 from __future__ import annotations
 
+import atexit
 import shutil
 import tempfile
 import zipfile
@@ -28,6 +29,17 @@ NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
 }
+
+
+#: ``(ssp path, size, mtime_ns) -> extraction folder``: one extraction per file and process
+#: (each new copy of a pythonfmu FMU would map one more copy of its library); removed at exit.
+_SSP_EXTRACTED: dict[tuple, Path] = {}
+
+
+@atexit.register
+def _remove_extracted() -> None:
+    for d in _SSP_EXTRACTED.values():
+        shutil.rmtree(d, ignore_errors=True)
 
 
 class SspError(IwipError):
@@ -143,12 +155,18 @@ def read_ssd(path: str | Path = SSD_PATH, validate: bool = True) -> SystemStruct
     elif p.suffix.lower() == ".ssp":
         if not p.is_file():
             raise SspError(f"{p}: no such SSP file")
-        tmp = Path(tempfile.mkdtemp(prefix="iwip-ssp-"))
-        try:
-            with zipfile.ZipFile(p) as zf:
-                zf.extractall(tmp)
-        except (zipfile.BadZipFile, OSError) as e:
-            raise SspError(f"{p}: not a valid SSP (zip) file: {e}") from None
+        st = p.stat()
+        key = (str(p.resolve()), st.st_size, st.st_mtime_ns)
+        tmp = _SSP_EXTRACTED.get(key)
+        if tmp is None or not tmp.is_dir():
+            tmp = Path(tempfile.mkdtemp(prefix="iwip-ssp-"))
+            try:
+                with zipfile.ZipFile(p) as zf:
+                    zf.extractall(tmp)
+            except (zipfile.BadZipFile, OSError) as e:
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise SspError(f"{p}: not a valid SSP (zip) file: {e}") from None
+            _SSP_EXTRACTED[key] = tmp
         p = tmp / "SystemStructure.ssd"
         if not p.is_file():
             raise SspError(f"{origin}: the SSP holds no SystemStructure.ssd")
