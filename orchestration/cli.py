@@ -3,7 +3,7 @@
 SCENARIO is a path to a TOML file or the name of a shipped scenario
 (``orchestration/scenarios/``). Missing FMUs are built first (``iwip_fmu.build``).
 Writes ``results.csv``, ``metrics.json`` and ``figure.png`` into ``--out``
-(default ``out/<scenario name>/``). Errors are :class:`iwip_fmu.params.IwipError`
+(default ``out/<scenario name>/`` in the current folder). Errors are :class:`iwip_fmu.params.IwipError`
 subclasses, printed as one line by ``iwip_fmu.cli``.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from .scenario import list_scenarios, load_scenario
-from .ssp import DEFAULT_FMU_DIR, REPO_ROOT, SSD_PATH, read_ssd
+from .ssp import DEFAULT_FMU_DIR, SSD_PATH, read_ssd
 
 
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
@@ -59,7 +59,7 @@ def run_run(args: argparse.Namespace) -> int:
         sc = replace(sc, scheme=args.scheme)
     ssd = args.ssd or sc.system
     ensure_fmus(ssd, args.fmu_dir)
-    out = args.out if args.out is not None else REPO_ROOT / "out" / sc.name
+    out = args.out if args.out is not None else Path("out") / sc.name
     progress = sys.stderr.isatty() and sc.n_steps >= 5000
     res = get_master(ssd, args.fmu_dir).run(sc, out_dir=out, progress=progress, figure=not args.no_figure)
     if not args.quiet:
