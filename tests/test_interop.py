@@ -234,6 +234,13 @@ def test_ecos_cli_on_the_ssp_matches_fmpy_jacobi(xc_report):
     if "ecos" in xc_report.tools:
         cmd = xc_report.tools["ecos"].cmd
         assert cmd[1] == "simulate" and cmd[cmd.index("--path") + 1].endswith(".ssp")
+    if "ecos" in xc_report.tools and "ecospy" in xc_report.tools and xc_report.tools["ecos"].ok:
+        # the native process computes what the same engine computes in a Python host, to the
+        # last printed digit, whatever the FMUs' initialisation (independent of the xfail below)
+        from iwip_fmu.interop.crosscheck import SIGNALS, compare
+
+        d = compare(xc_report.tools["ecospy"].data, xc_report.tools["ecos"].data, SIGNALS, printed=True)
+        assert max(v["max_abs"] for v in d.values()) <= 1e-9, d
     _assert_matches(xc_report, "ecos")
 
 
