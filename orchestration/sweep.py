@@ -76,10 +76,15 @@ event (end of the last pulse, time of the last change; t = 0 without events), |t
 returns within ``success_tol`` and stays there to the end, for at least ``success_hold``
 seconds. ``recovery_time`` is the time from the last event to that return.
 
-Largest recoverable push, per scheme and bin of a ``versus`` column: the largest push
-(``summary.push``) among the bin's successful cases that is smaller than the smallest push
-of any unsuccessful case of the bin; a bin without failures gives the largest push tried
-(marked as a lower bound).
+Largest recoverable push, per scheme and bin of a ``versus`` column (``summary.push``
+measures the push; ``push_impulse`` = |magnitude x duration| of the strongest pulse), two
+readings: *recovered in half the cases*, the largest push whose success rate, estimated by
+an isotonic (non-increasing) regression of the bin's success flags on the push, is >= 50 %
+(:func:`recoverable_push`); and *worst case*, the largest push among the bin's successes
+that is smaller than the smallest push of any unsuccessful case of the bin
+(:func:`largest_recoverable`). Either is a lower bound when the bin has no failure above it.
+Continuous columns are cut into ``bins`` equal-width bins; columns with at most 12 distinct
+values use the values.
 
 Execution and resume
 --------------------
@@ -99,6 +104,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import functools
 import hashlib
 import itertools
 import json
@@ -133,7 +139,8 @@ _PULSE_FIELDS = {"start": "start", "time": "start", "duration": "duration", "mag
 _SIM_TARGETS = ("stop_time", "step", "scheme")
 #: Columns every row has before the axes (axis names must not collide with them).
 ID_COLUMNS = ("case", "point", "sample", "scheme", "seed")
-RESULT_COLUMNS = ("status", "success", "recovery_time", "peak_abs_theta1_after_last_event", "error", "wall_time")
+RESULT_COLUMNS = ("status", "success", "recovery_time", "peak_abs_theta1_after_last_event", "error", "wall_time",
+                  "cpu_time")
 #: push_impulse: |magnitude x duration| of the strongest pulse [N.m.s]; push_magnitude: largest
 #: |magnitude| [N.m]; mismatch: RMS of (factor - 1) over the [summary] mismatch axes.
 DERIVED_COLUMNS = ("push_impulse", "push_magnitude", "mismatch")
@@ -390,20 +397,21 @@ def _base_value(d: dict, target: str, interface: Interface, src: str, axis: str)
     return float(v)
 
 
+@functools.lru_cache(maxsize=None)
 def _default_start(comp: str, var: str) -> float | None:
-    """Start value of ``comp.var`` from the built FMU's modelDescription (else Table I)."""
+    """Default of ``comp.var``: Table I for the model parameters (every FMU's default), else
+    the start value in the built FMU's modelDescription (None if unknown)."""
+    from iwip_fmu.params import DEFAULT, PARAM_INFO
+
+    if var in PARAM_INFO:
+        return getattr(DEFAULT, var)
     try:
         from .master import load_fmu
 
-        s = read_ssd(SSD_PATH)
-        st = load_fmu(s.resolve_source(comp), comp).variables[var].start
-        if st not in (None, ""):
-            return float(st)
+        st = load_fmu(read_ssd(SSD_PATH).resolve_source(comp), comp).variables[var].start
+        return float(st) if st not in (None, "") else None
     except Exception:
-        pass
-    from iwip_fmu.params import DEFAULT, PARAM_INFO
-
-    return getattr(DEFAULT, var) if var in PARAM_INFO else None
+        return None
 
 
 # --------------------------------------------------------------------------- loading
@@ -809,7 +817,7 @@ def run_case(spec: dict, bundle: dict) -> dict:
 
     row: dict[str, Any] = {"case": spec["case"], "status": "ok", "success": False, "recovery_time": None,
                            "peak_abs_theta1_after_last_event": None, "error": None}
-    t0 = _time.perf_counter()
+    t0, c0 = _time.perf_counter(), _time.thread_time()
     try:
         ssd, fmu_dir = materialize_bundle(bundle)
         master = get_master(ssd, fmu_dir)
@@ -823,6 +831,7 @@ def run_case(spec: dict, bundle: dict) -> dict:
     except Exception as e:  # a failing case is a row, never a lost case
         row.update(status="failed", success=False, error=f"{type(e).__name__}: {e}".splitlines()[0][:2000])
     row["wall_time"] = _time.perf_counter() - t0
+    row["cpu_time"] = _time.thread_time() - c0
     row["_worker"] = f"{socket.gethostname()}:{os.getpid()}"
     return row
 
@@ -1022,7 +1031,8 @@ def _run_on_dask(specs: list[dict], bundle: dict, record, bar, workers: int, sch
     n_fail = 0
     futs = []
     try:
-        bundle_f = client.scatter(bundle, broadcast=True, hash=False)
+        # one future for the whole bundle (a dict passed directly would be scattered per key)
+        [bundle_f] = client.scatter([bundle], broadcast=True, hash=False)
         futs = [client.submit(run_case, s, bundle_f, key=f"iwip-case-{s['case']}-{s['key']}", pure=False) for s in specs]
         case_of = {f.key: s["case"] for f, s in zip(futs, specs)}
         for fut in as_completed(futs):
@@ -1096,7 +1106,7 @@ def _bins(s, nbins: int):
     vals = s.dropna()
     uniq = sorted(vals.unique(), key=lambda v: (str(type(v)), v))
     numeric = pd.api.types.is_numeric_dtype(s) and not pd.api.types.is_bool_dtype(s)
-    if not numeric or len(uniq) <= max(nbins, 8):
+    if not numeric or len(uniq) <= max(nbins, 12):
         return s, [(u, u) for u in uniq], not numeric
     lo, hi = float(vals.min()), float(vals.max())
     edges = np.linspace(lo, hi, nbins + 1)
@@ -1119,6 +1129,41 @@ def largest_recoverable(push, success) -> tuple[float | None, bool]:
         return float(push[success].max()), True
     below = push[success & (push < fails.min())]
     return (float(below.max()) if below.size else None), False
+
+
+def _pav_nonincreasing(y: np.ndarray) -> np.ndarray:
+    """Least-squares non-increasing fit of ``y`` (pool adjacent violators)."""
+    vals: list[float] = []
+    wts: list[float] = []
+    for v in y:
+        vals.append(float(v))
+        wts.append(1.0)
+        while len(vals) > 1 and vals[-2] < vals[-1]:
+            w = wts[-2] + wts[-1]
+            vals[-2:] = [(vals[-2] * wts[-2] + vals[-1] * wts[-1]) / w]
+            wts[-2:] = [w]
+    return np.repeat(vals, np.asarray(wts, dtype=int))
+
+
+def recoverable_push(push, success, level: float = 0.5) -> tuple[float | None, bool]:
+    """(largest push recovered in at least ``level`` of the cases, is a lower bound).
+
+    The success rate as a function of the push is estimated by isotonic (non-increasing)
+    regression of the success flags sorted by push; the result is the largest push tried
+    whose estimated rate is >= ``level`` (a lower bound when that is the largest push tried).
+    """
+    push = np.asarray(push, dtype=float)
+    success = np.asarray(success, dtype=float)
+    ok = np.isfinite(push)
+    push, success = push[ok], success[ok]
+    if push.size == 0:
+        return None, False
+    order = np.lexsort((-success, push))  # ties: successes first (the fit pools them anyway)
+    x, fit = push[order], _pav_nonincreasing(success[order])
+    good = np.flatnonzero(fit >= level - 1e-12)
+    if good.size == 0:
+        return None, False
+    return float(x[good[-1]]), bool(good[-1] == x.size - 1)
 
 
 def summarize(camp: Campaign, df) -> dict:
@@ -1153,10 +1198,13 @@ def summarize(camp: Campaign, df) -> dict:
                 for val, _ in order:
                     sel = glab == val
                     best, lower = largest_recoverable(g[push][sel], g["success"][sel])
+                    p50, lower50 = recoverable_push(g[push][sel], g["success"][sel])
                     lp[v].append({"value": _jsonable(val), "n": int(sel.sum()), "largest_recoverable_push": best,
-                                  "lower_bound": lower})
+                                  "lower_bound": lower, "push_recovered_in_half": p50, "push_recovered_in_half_lower_bound": lower50})
             lp_all = largest_recoverable(g[push], g["success"])
-            e["largest_recoverable_push"] = {"overall": lp_all[0], "overall_lower_bound": lp_all[1], "versus": lp}
+            p50_all = recoverable_push(g[push], g["success"])
+            e["largest_recoverable_push"] = {"overall": lp_all[0], "overall_lower_bound": lp_all[1],
+                                             "overall_recovered_in_half": p50_all[0], "versus": lp}
         out["schemes"][sch] = e
     return out
 
@@ -1211,19 +1259,22 @@ def write_figures(out: str | Path, camp: Campaign, df) -> list[Path]:
     push = camp.summary["push"]
     versus = [v for v in camp.summary["versus"] if v in df]
     if versus and push in df:
-        fig, axs = plt.subplots(1, len(versus), figsize=(4.4 * len(versus), 3.4), squeeze=False)
+        fig, axs = plt.subplots(1, len(versus), figsize=(4.6 * len(versus), 3.8), squeeze=False)
         for ax, v in zip(axs.flat, versus):
             lab, order, cat = _bins(df[v], nb)
             xs = list(range(len(order))) if cat else [c for _, c in order]
             for sch in schemes:
                 sel = df["scheme"] == sch
-                ys, lows = [], []
+                ys, lows, worst = [], [], []
                 for val, _ in order:
                     s2 = sel & (lab == val)
-                    best, lower = largest_recoverable(df[push][s2], df["success"][s2])
-                    ys.append(np.nan if best is None else best)
+                    p50, lower = recoverable_push(df[push][s2], df["success"][s2])
+                    best, _lw = largest_recoverable(df[push][s2], df["success"][s2])
+                    ys.append(np.nan if p50 is None else p50)
+                    worst.append(np.nan if best is None else best)
                     lows.append(lower)
-                line, = ax.plot(xs, ys, "o-", label=sch)
+                line, = ax.plot(xs, ys, "o-", label=f"{sch}: recovered in >= 50 %")
+                ax.plot(xs, worst, "s--", color=line.get_color(), alpha=0.6, ms=4, label=f"{sch}: every smaller push recovered")
                 lx = [x for x, lw, y in zip(xs, lows, ys) if lw and np.isfinite(y)]
                 ly = [y for lw, y in zip(lows, ys) if lw and np.isfinite(y)]
                 if lx:
@@ -1234,7 +1285,8 @@ def write_figures(out: str | Path, camp: Campaign, df) -> list[Path]:
             ax.set_ylabel(f"largest recoverable {push}")
             ax.grid(alpha=0.3)
         axs.flat[0].legend(fontsize=8)
-        fig.suptitle(f"{camp.name}: largest recoverable push per bin (open triangles: no failure in the bin, lower bound)", fontsize=10)
+        fig.suptitle(f"{camp.name}: largest recoverable push per bin (solid: recovered in >= 50 % of the bin's cases, "
+                     "isotonic fit; dashed: every smaller push recovered; open triangles: lower bounds)", fontsize=9)
         fig.tight_layout()
         p = out / "largest_push.png"
         _atomic_write_bytes(p, lambda q: fig.savefig(q, dpi=110, format="png"))
@@ -1245,7 +1297,7 @@ def write_figures(out: str | Path, camp: Campaign, df) -> list[Path]:
         xa, ya = mp
         xv = sorted(df[xa].dropna().unique())
         yv = sorted(df[ya].dropna().unique())
-        fig, axs = plt.subplots(1, len(schemes), figsize=(4.6 * len(schemes), 4.0), squeeze=False)
+        fig, axs = plt.subplots(1, len(schemes), figsize=(4.6 * len(schemes) + 1.0, 4.0), squeeze=False, layout="constrained")
         for ax, sch in zip(axs.flat, schemes):
             g = df[df["scheme"] == sch]
             z = np.full((len(yv), len(xv)), np.nan)
@@ -1260,6 +1312,7 @@ def write_figures(out: str | Path, camp: Campaign, df) -> list[Path]:
             ax.set_xlabel(xa)
             ax.set_ylabel(ya)
             ax.set_title(sch)
+        fig.suptitle(f"{camp.name}: success rate (|theta1| < {camp.success_tol:g} rad after the last event)", fontsize=10)
         fig.colorbar(im, ax=list(axs.flat), label="success rate")
         p = out / "success_map.png"
         _atomic_write_bytes(p, lambda q: fig.savefig(q, dpi=110, format="png"))

@@ -22,12 +22,12 @@ pytest.importorskip("pyarrow")
 distributed = pytest.importorskip("distributed")
 
 from orchestration.sweep import (CampaignError, campaign_from_dict, journal_path, largest_recoverable,  # noqa: E402
-                                 load_campaign, read_journal, run_campaign)
+                                 load_campaign, read_journal, recoverable_push, run_campaign)
 
 pytestmark = pytest.mark.integration
 
 SMOKE = "smoke"
-VOLATILE = ["wall_time"]  # the only column allowed to differ between runs
+VOLATILE = ["wall_time", "cpu_time"]  # the only columns allowed to differ between runs
 
 
 @pytest.fixture(scope="module")
@@ -234,3 +234,7 @@ def test_largest_recoverable_push_definition():
     assert largest_recoverable([0.1, 0.2, 0.3, 0.4, 0.5], [True, True, False, True, False]) == (0.2, False)
     assert largest_recoverable([0.1, 0.2], [True, True]) == (0.2, True)
     assert largest_recoverable([0.1, 0.2], [False, True]) == (None, False)
+    # recovered in half the cases: isotonic fit of success on push
+    assert recoverable_push([0.1, 0.2, 0.3, 0.4, 0.5], [1, 1, 0, 1, 0]) == (0.4, False)
+    assert recoverable_push([0.1, 0.2], [1, 1]) == (0.2, True)
+    assert recoverable_push([0.1, 0.2], [0, 0]) == (None, False)
