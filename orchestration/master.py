@@ -557,7 +557,8 @@ class _WriterProcess:
         p = cls._proc
         if p is not None and p.poll() is None:
             return p
-        if cls._failed or os.environ.get("IWIP_CSV_WRITER", "inline") != "process" or not sys.executable:
+        mode = os.environ.get("IWIP_CSV_WRITER", "auto")
+        if cls._failed or not sys.executable or mode == "inline" or (mode != "process" and not cls.idle_core()):
             return None
         try:
             cls._proc = subprocess.Popen([sys.executable, "-I", str(Path(__file__).with_name("_csvwriter.py"))],
@@ -567,6 +568,19 @@ class _WriterProcess:
             cls._failed = True
             return None
         return cls._proc
+
+    @staticmethod
+    def idle_core() -> bool:
+        """At least 2 usable CPUs and a 1-minute load average leaving one idle."""
+        try:
+            n = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):  # pragma: no cover
+            n = os.cpu_count() or 1
+        try:
+            load = os.getloadavg()[0]
+        except OSError:  # pragma: no cover
+            return False
+        return n >= 2 and load <= n - 1.0
 
     @classmethod
     def send(cls, p: subprocess.Popen, cmd: int, payload) -> None:
@@ -591,12 +605,15 @@ class _WriterProcess:
 class _CsvSink:
     """``results.csv`` written as the run goes: header at open, rows in chunks, flushed.
 
-    By default rows are formatted and written in-process (~4 us a step for 12 columns).
-    With ``IWIP_CSV_WRITER=process`` they go to a formatting child process instead, so
-    another core does the ``repr`` work; it pays off only with an idle core (on a loaded
-    2-core machine it was slower), hence opt-in. Falls back in-process when no interpreter
-    can be started, another thread is writing, or the child fails (then the whole file is
-    rewritten from the rows in memory). :meth:`close` returns once every row is on disk.
+    Formatting floats with ``repr`` costs ~0.45 us a value (~5.5 us a step for 12
+    columns, a fifth of a macro step). ``IWIP_CSV_WRITER`` chooses who does it:
+    ``process`` -- a formatting child process (:mod:`orchestration._csvwriter`) on another
+    core, the master only pipes raw rows; ``inline`` -- this process; ``auto`` (default) --
+    the child when a core is idle (>= 2 CPUs, 1-minute load average <= CPUs - 1), else
+    inline (on a saturated machine the child only competes for the same cores). Both write
+    the same bytes. Falls back in-process when no interpreter can be started, another
+    thread is writing, or the child fails (then the whole file is rewritten from the rows
+    in memory). :meth:`close` returns once every row is on disk.
     """
 
     def __init__(self, path: Path, columns: list[str]):

@@ -111,8 +111,10 @@ def test_encoder_noise_matches_reference(master):
 
 # --- output files -------------------------------------------------------------------------
 
-def test_results_csv_metrics_and_figure(master, tmp_path):
-    sc = short("paper_dostw", stop=0.5)
+@pytest.mark.parametrize("writer", ("inline", "process"))
+def test_results_csv_metrics_and_figure(master, tmp_path, monkeypatch, writer):
+    monkeypatch.setenv("IWIP_CSV_WRITER", writer)
+    sc = short("paper_dostw", stop=2.5)
     res = master.run(sc, out_dir=tmp_path)
     text = (tmp_path / "results.csv").read_text()
     first = text.splitlines()[0]
