@@ -698,6 +698,16 @@ class _CsvSink:
 atexit.register(_WriterProcess.shutdown)
 
 
+def _writer_after_fork() -> None:
+    # a forked child must not write into its parent's formatting process
+    _WriterProcess._proc = None
+    _WriterProcess.lock = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_writer_after_fork)
+
+
 class _Run:
     def __init__(self, master: Master, sc: Scenario, out: Path | None, progress, chunk: int, figure: bool):
         self.m, self.sc, self.out, self.chunk, self.figure = master, sc, out, max(1, int(chunk)), figure

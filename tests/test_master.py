@@ -444,3 +444,33 @@ def test_interrupted_run_keeps_rows_and_frees_instances(master, tmp_path, monkey
     assert master._pool == {}  # interrupted instances are not reused
     monkeypatch.setattr(mm, "pulse_value", real)
     assert master.run(short("paper_stw", stop=0.05)).metrics["n_samples"] == 51
+
+
+def test_forked_child_does_not_share_the_writer(master, tmp_path, monkeypatch):
+    import os
+
+    from orchestration.master import _WriterProcess
+
+    monkeypatch.setenv("IWIP_CSV_WRITER", "process")
+    monkeypatch.setattr(_WriterProcess, "_failed", False)
+    sc = short("paper_stw", stop=0.5)
+    master.run(sc, out_dir=tmp_path / "parent", figure=False)
+    parent_writer = _WriterProcess._proc
+    assert parent_writer is not None
+    pid = os.fork()
+    if pid == 0:  # child: its own writer (or inline), the parent's untouched
+        code = 1
+        try:
+            code = 0 if _WriterProcess._proc is None else 2
+            master.run(sc, out_dir=tmp_path / "child", figure=False)
+        except BaseException:
+            code = 3
+        finally:
+            os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
+    assert _WriterProcess._proc is parent_writer and parent_writer.poll() is None
+    a = (tmp_path / "parent" / "results.csv").read_text()
+    assert (tmp_path / "child" / "results.csv").read_text() == a
+    master.run(sc, out_dir=tmp_path / "again", figure=False)
+    assert (tmp_path / "again" / "results.csv").read_text() == a
