@@ -85,6 +85,8 @@ DHAT_PEAK_WINDOW, DHAT_EXCLUDE, DHAT_QUIET_FROM, DHAT_RATIO, DHAT_LAG = 1.0, 2.0
 DHAT_FLOOR = 1e-6
 #: Upright tolerance for settling [rad]; hysteresis for zero crossings [rad], [rad/s].
 SETTLE_TOL, HYST_THETA1, HYST_DTHETA1 = 1e-3, 1e-4, 1e-3
+#: Other settling tolerances reported for C1 (same runs) [rad].
+SETTLE_TOLS_EXTRA = (5e-4, 2e-3, 5e-3)
 #: Fallen: |theta1| >= pi/2 (the body horizontal).
 FALL_ANGLE = math.pi / 2
 #: Largest-push bisection: single push at 10 s, run to 20 s; recovered iff never fallen and
@@ -377,6 +379,7 @@ def run_metrics(res: dict[str, np.ndarray], case: Case) -> dict:
         d = np.diff(tau[sel])
         p = {"time": t0, "window": float(t_end - t0), "peak_abs_theta1": float(ax[j]), "peak_at": float(tt[j]),
              "settling_time": _settling(tt, ax, t0, SETTLE_TOL),
+             "settling_by_tol": {f"{tol:g}": _settling(tt, ax, t0, tol) for tol in SETTLE_TOLS_EXTRA},
              "ise_theta1": float(np.sum(0.5 * (x[1:] ** 2 + x[:-1] ** 2) * np.diff(tt))),
              "crossings_theta1": hysteresis_crossings(x, HYST_THETA1),
              "crossings_dtheta1": hysteresis_crossings(w1[sel], HYST_DTHETA1),
@@ -753,6 +756,24 @@ def run_compare_study(cfg: CompareConfig, log=None) -> dict:
 # --------------------------------------------------------------------------- the report
 
 
+def c1_tolerance_rows(data: dict) -> list[list[str]]:
+    """C1 re-evaluated on the same runs with other settling tolerances: [preset, timing, tol, verdict, numbers]."""
+    rows = []
+    for preset in PRESETS_COMPARED:
+        for timing in TIMINGS:
+            ps, pd = (data["main"][f"{preset}|{timing}|{s}"]["metrics"]["pushes"] for s in SCHEMES)
+            for tol in (SETTLE_TOLS_EXTRA[0], SETTLE_TOL) + SETTLE_TOLS_EXTRA[1:]:
+                key = f"{tol:g}"
+
+                def st(p):
+                    return p["settling_time"] if tol == SETTLE_TOL else p["settling_by_tol"][key]
+                flags = [_lt(st(d), st(s_)) for d, s_ in zip(pd, ps)]
+                v = HOLDS if all(flags) else (FAILS if not any(flags) else MIXED)
+                rows.append([preset, timing, key + (" (default)" if tol == SETTLE_TOL else ""), v,
+                             "; ".join(f"{_s2(st(d))} vs {_s2(st(s_))}" for d, s_ in zip(pd, ps))])
+    return rows
+
+
 def _claims_lines(data: dict) -> list[str]:
     lines = []
     for cid, name in CLAIMS:
@@ -764,6 +785,11 @@ def _claims_lines(data: dict) -> list[str]:
             for timing in TIMINGS:
                 lines.append(claim_line(cid, name, preset, timing, data["claims"][f"{preset}|{timing}"][cid]))
         lines.append("")
+        if cid == "C1":
+            lines += ["C1 depends on the settling tolerance; the same runs with other tolerances "
+                      "(settling time after push 1; push 2 [s], DO-STW vs STW):", ""]
+            lines += _table(["preset", "timing", "tolerance [rad]", "C1", "DO-STW vs STW"], c1_tolerance_rows(data))
+            lines.append("")
     return lines
 
 
@@ -932,7 +958,7 @@ def render_report(data: dict, figures: dict[str, list[str]]) -> str:
           "settling = time after the push from which |θ1| stays below 1e-3 rad to the end of that window.",
           ""]
     L += ["## Claims of Sec. V and whether they hold in simulation", "",
-          "Metric definitions (fixed before looking at the results, see the module docstring of `orchestration/compare.py`):", "",
+          "Metric definitions (the same rules are in the module docstring of `orchestration/compare.py`):", "",
           "- **C1 faster convergence**: settling time after each push (shorter is better).",
           "- **C2 fewer oscillations**: per push, the pair (zero crossings of θ1 counted with a ±1e-4 rad hysteresis, "
           "swing ratio = largest excursion against the push direction ÷ largest excursion along it, both from θ1 at the push start), compared "
@@ -1031,6 +1057,9 @@ def render_report(data: dict, figures: dict[str, list[str]]) -> str:
     L.append(f"- Sensitivity flips per claim: " + ", ".join(f"{cid} {flips[cid]}" for cid, _ in CLAIMS)
              + f" (of {n_rows}); robustness flips: " + ", ".join(f"{cid} {rflips[cid]}" for cid, _ in CLAIMS)
              + f" (of {len(data['robustness']) * len(PRESETS_COMPARED)}).")
+    tol = [r for r in c1_tolerance_rows(data) if r[1] == "equal"]
+    L.append("- C1 against the settling tolerance (equal timing): " + "; ".join(
+        f"{p}: " + ", ".join(f"{r[2].split()[0]} rad {r[3]}" for r in tol if r[0] == p) for p in PRESETS_COMPARED) + ".")
     bis = "; ".join(f"{p} {s} {_g(data['bisection'][f'{p}|{s}']['largest_recovered'])} N·m" for p in PRESETS_COMPARED for s in SCHEMES)
     L.append(f"- Largest recoverable push: {bis}.")
     L.append("")

@@ -106,6 +106,20 @@ def test_c1_do_stw_settles_faster_after_every_push(data, preset, timing):
 
 
 @pytest.mark.parametrize("timing", list(TIMINGS))
+def test_c1_depends_on_the_settling_tolerance_with_printed_gains(data, timing):
+    """paper-torque: STW is back within 2e-3 rad sooner (DO-STW's counter-swing), but creeps below 1e-3 rad
+    slowly; levant-acceleration: DO-STW settles first at every tolerance."""
+    stw, do = pair(data, "paper-torque", timing)
+    for i in PUSHES:
+        for tol in ("0.002", "0.005"):
+            assert stw["pushes"][i]["settling_by_tol"][tol] < do["pushes"][i]["settling_by_tol"][tol]
+    stw, do = pair(data, "levant-acceleration", timing)
+    for i in PUSHES:
+        for tol in ("0.0005", "0.002", "0.005"):
+            assert do["pushes"][i]["settling_by_tol"][tol] < stw["pushes"][i]["settling_by_tol"][tol]
+
+
+@pytest.mark.parametrize("timing", list(TIMINGS))
 @pytest.mark.parametrize("preset", PRESETS_COMPARED)
 def test_c2_do_stw_does_not_oscillate_less(data, preset, timing):
     """Same number of theta1 zero crossings, but a larger counter-swing with the observer."""
