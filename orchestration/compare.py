@@ -872,12 +872,14 @@ def _variant_rows(section: dict, data: dict, kind: str) -> tuple[list[str], list
                              f"{_s2(pp(d, 'settling_time'))} / {_s2(pp(s, 'settling_time'))}",
                              f"({_g(pp(d, 'crossings_theta1'))}, {_g(pp(d, 'swing_ratio'), 3)}) / ({_g(pp(s, 'crossings_theta1'))}, {_g(pp(s, 'swing_ratio'), 3)})",
                              f"{_g(pp(d, 'dtau_std'))} / {_g(pp(s, 'dtau_std'))}",
-                             f"{_g(pp(d, 'peak_abs_d1_hat'))} / {_g(pp(d, 'peak_abs_d2_hat'))}",
+                             f"{_g(pp(d, 'peak_abs_d1_hat'))} ({_g(pp(d, 'peak_d1_hat_at'), 5)} s) / "
+                             f"{_g(pp(d, 'peak_abs_d2_hat'))} ({_g(pp(d, 'peak_d2_hat_at'), 5)} s); quiet "
+                             f"{_g(d.get('d1_hat_quiet'), 2)} / {_g(d.get('d2_hat_quiet'), 2)}",
                              f"{_g(d.get('final_abs_theta1'))} / {_g(s.get('final_abs_theta1'))}",
                              (fell(d) + " " + fell(s)).strip() or "—"])
     num_hdr = ["variant", "preset", "peak \\|θ1\\| push 1 [rad] DO / STW", "settling push 1 [s] DO / STW",
                "(θ1 crossings, swing) push 1 DO / STW", "std Δτ push 1 [N·m] DO / STW",
-               "DO peak \\|d̂1\\| / \\|d̂2\\| push 1 [N·m]", "final \\|θ1\\| [rad] DO / STW", "falls"]
+               "DO peak \\|d̂1\\| / \\|d̂2\\| push 1 [N·m] (time)", "final \\|θ1\\| [rad] DO / STW", "falls"]
     return _table(hdr, rows), _table(num_hdr, num_rows), flips
 
 
