@@ -1,24 +1,26 @@
 """Throughput of ``iwip-fmu sweep`` on a local Dask cluster with 1 and 2 worker processes.
 
-    python benchmarks/sweep_scaling.py [--cases 48] [--stop-time 4] [--workers 1 2]
+    python benchmarks/sweep_scaling.py [--cases 48] [--stop-time 4] [--workers 1 2] [--repeat 2]
 
-One run measures every worker count on the same campaign: a Monte Carlo of random pushes,
-noise and delays over STW and DO-STW (``--cases`` cases of ``--stop-time`` s each). Per
-worker count: a fresh ``LocalCluster`` (processes, one thread each), the FMUs loaded on
-every worker first (``Client.run``: cluster start and FMU loading are not timed), then the
-whole campaign through :func:`orchestration.sweep.run_campaign` into a fresh folder (case
-expansion, FMU bundle, Dask scheduling, journal writes; the table and figures are built
-after the last case and not timed). Prints cases/s, the speed-up and the parallel efficiency
-``rate(N) / (N * rate(1))`` (target >= 85 % for 2 workers on a machine with >= 2 idle cores),
-and two diagnostics: the CPU time per case (thread CPU time of the case on its worker;
-growing with N means the cores are shared, by the coordinator or other processes) and the
-workers' busy fraction (sum of case wall times / (N x elapsed); below 100 % is Dask and
-journal overhead). The load average is printed because other processes share the cores.
+One run measures every worker count on the same campaign, a Monte Carlo of random pushes,
+noise and delays over STW and DO-STW (``--cases`` cases of ``--stop-time`` s each),
+``--repeat`` times interleaved, keeping each count's best (damps transient load from other
+processes). Per measurement: a fresh ``LocalCluster`` as ``iwip-fmu sweep`` makes it
+(processes, one thread each, every case queued on a worker at once); the FMUs written and
+loaded on every worker (``Client.run``; cluster start and FMU loading are not timed); then
+the campaign through :func:`orchestration.sweep.run_campaign` into a fresh folder (case
+expansion, FMU bundle, Dask scheduling, journal writes), timed to the last journaled case.
+
+Prints cases/s, the speed-up and the parallel efficiency ``rate(N) / (N * rate(1))``
+(target >= 85 % for 2 workers on a machine with 2 idle cores), with diagnostics: CPU time
+per case (the case's thread CPU time on its worker), the workers' busy fraction (sum of case
+wall times / (N x elapsed); the rest is Dask and journal overhead), the coordinator's CPU
+share (scheduler, client and journal run in this process) and the load average (other
+processes sharing the cores lower the efficiency without any overhead of the sweep).
 """
 from __future__ import annotations
 
 import argparse
-import logging
 import os
 import sys
 import tempfile
@@ -28,7 +30,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from orchestration.cli import ensure_fmus  # noqa: E402
-from orchestration.sweep import campaign_from_dict, fmu_bundle, materialize_bundle, run_campaign  # noqa: E402
+from orchestration.sweep import _make_client, campaign_from_dict, fmu_bundle, materialize_bundle, run_campaign  # noqa: E402
 
 
 def campaign(n_cases: int, stop_time: float):
@@ -57,25 +59,22 @@ def _warm(bundle):
 
 def measure(camp, n_workers: int, root: Path) -> dict:
     """cases/s, seconds, CPU s per case and worker utilisation on a fresh LocalCluster of ``n_workers``."""
-    from distributed import Client, LocalCluster
-
-    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR)
-    client = Client(cluster)
+    client, cluster = _make_client(n_workers, None)  # the cluster `iwip-fmu sweep --workers N` makes
     try:
         client.run(_warm, fmu_bundle())  # FMUs written and loaded on every worker: not timed
         last = [0.0]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = run_campaign(camp, root / f"w{n_workers}", client=client, figures=False, progress=False,
                            on_result=lambda row: last.__setitem__(0, time.perf_counter()))
         dt = last[0] - t0
+        coord = time.process_time() - c0  # scheduler + client + journal (+ table, small), this process
         assert res.complete and len(res.ran) == camp.n_cases, (len(res.ran), res.missing)
         failed = int((res.table["status"] != "ok").sum())
         if failed:
             print(f"  warning: {failed} failed cases", file=sys.stderr)
         t = res.table
         return {"rate": camp.n_cases / dt, "time": dt, "cpu": float(t["cpu_time"].mean()), "wall": float(t["wall_time"].mean()),
-                "util": float(t["wall_time"].sum()) / (n_workers * dt)}
+                "util": float(t["wall_time"].sum()) / (n_workers * dt), "coord": coord / dt}
     finally:
         client.close()
         cluster.close()
@@ -86,6 +85,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", type=int, default=48)
     ap.add_argument("--stop-time", type=float, default=4.0, help="simulated seconds per case")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--repeat", type=int, default=2, help="measure every worker count this many times (interleaved); keep the best")
     args = ap.parse_args(argv)
     ensure_fmus()
     camp = campaign(args.cases, args.stop_time)
@@ -93,12 +93,16 @@ def main(argv=None) -> int:
           f"{os.cpu_count()} CPUs, load average before {os.getloadavg()[0]:.2f}")
     rates = {}
     with tempfile.TemporaryDirectory(prefix="iwip-sweep-bench-") as tmp:
-        for n in args.workers:
-            m = measure(camp, n, Path(tmp))
-            rates[n] = m
-            print(f"  {n} worker(s): {camp.n_cases} cases in {m['time']:.2f} s = {m['rate']:.2f} cases/s; per case "
-                  f"{m['wall']:.3f} s wall, {m['cpu']:.3f} s CPU; workers busy {m['util']:.1%} of the time "
-                  f"(load average {os.getloadavg()[0]:.2f})", flush=True)
+        for r in range(max(1, args.repeat)):
+            for n in args.workers:
+                m = measure(camp, n, Path(tmp) / f"r{r}")
+                if n not in rates or m["rate"] > rates[n]["rate"]:
+                    rates[n] = m
+                print(f"  {n} worker(s): {camp.n_cases} cases in {m['time']:.2f} s = {m['rate']:.2f} cases/s; per case "
+                      f"{m['wall']:.3f} s wall, {m['cpu']:.3f} s CPU; workers busy {m['util']:.1%} of the time; "
+                      f"coordinator {m['coord']:.1%} of a core "
+                      f"(load average {os.getloadavg()[0]:.2f})", flush=True)
+    print("best of " + str(max(1, args.repeat)) + ": " + ", ".join(f"{n} worker(s) {m['rate']:.2f} cases/s" for n, m in rates.items()))
     base = rates.get(1)
     if base:
         for n, m in rates.items():

@@ -289,6 +289,8 @@ class Campaign:
         inputs = {}
         for a in self.axes:
             v = values[a.name]
+            if not a.relative and isinstance(v, float) and math.isfinite(v) and all(self._integer_target(t) for t in a.targets):
+                v = int(round(v))  # the column holds the value applied to the Integer variable(s)
             inputs[a.name] = v
             for t in a.targets:
                 vv = v
@@ -309,6 +311,11 @@ class Campaign:
             derived["mismatch"] = math.sqrt(sum((float(values[n]) - 1.0) ** 2 for n in mm) / len(mm))
         key = _hash({"scenario": d, "tol": self.success_tol, "hold": self.success_hold, "fmu": fmu_id})
         return Case(idx, point, sample, sch.name, seed, inputs, derived, replace(sc, system=None), key)
+
+
+    def _integer_target(self, target: str) -> bool:
+        kind = _target_kind(self.source, "target", target, self.interface)
+        return kind[0] == "var" and kind[3] is not None and kind[3].type in ("Integer", "Enumeration")
 
 
 def _fmt(v: Any) -> str:
@@ -921,8 +928,13 @@ def _make_client(workers: int, scheduler: str | None):
 
     if scheduler:
         return Client(scheduler, timeout="30s"), None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR, worker_dashboard_address=None)
+    import dask
+
+    # every case is queued on a worker at once (no scheduler round trip between two cases;
+    # work stealing still balances); cases are uniform, small and independent
+    with dask.config.set({"distributed.scheduler.worker-saturation": "inf"}):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR, worker_dashboard_address=None)
     return Client(cluster), cluster
 
 

@@ -238,3 +238,32 @@ def test_largest_recoverable_push_definition():
     assert recoverable_push([0.1, 0.2, 0.3, 0.4, 0.5], [1, 1, 0, 1, 0]) == (0.4, False)
     assert recoverable_push([0.1, 0.2], [1, 1]) == (0.2, True)
     assert recoverable_push([0.1, 0.2], [0, 0]) == (None, False)
+
+
+def test_targets_presets_relative_and_integers(tmp_path, fmu_dir):
+    from iwip_fmu.controller import PRESETS
+    from iwip_fmu.params import DEFAULT
+
+    d = {"base": "paper_dostw", "seed": 5, "samples": 3,
+         "overrides": {"plant.tau_max": 5.0, "simulation.stop_time": 25.0},
+         "scheme": [{"name": "printed"}, {"name": "levant", "overrides": {"controller.preset": "levant-acceleration"}}],
+         "axis": [{"name": "scale", "targets": ["plant.m", "plant.M"], "relative": True, "dist": "uniform", "low": 0.75, "high": 1.25},
+                  {"name": "push.2.magnitude", "relative": True, "values": [2.0]},
+                  {"name": "plant.delay_steps", "dist": "normal", "mean": 20.0, "std": 10.0, "low": 0.0, "high": 40.0},
+                  {"name": "plant.encoder_cpr", "dist": "choice", "values": [0, 4096], "weights": [1, 3]}]}
+    camp = campaign_from_dict(d, source=str(tmp_path / "t.toml"), base_dir=tmp_path, fmu_dir=fmu_dir)
+    cases = camp.cases()
+    assert len(cases) == 6
+    for c in cases:
+        sc = c.scenario
+        f = c.inputs["scale"]
+        assert 0.75 <= f <= 1.25
+        assert sc.value("plant", "m") == pytest.approx(DEFAULT.m * f) and sc.value("plant", "M") == pytest.approx(DEFAULT.M * f)
+        assert [p.magnitude for p in sc.pulses] == [0.5, 1.0]  # only the 2nd push, relative to its 0.5 N.m
+        assert isinstance(sc.value("plant", "delay_steps"), int) and 0 <= sc.value("plant", "delay_steps") <= 40
+        assert sc.value("plant", "encoder_cpr") in (0, 4096)
+        assert sc.value("plant", "tau_max") == 5.0 and sc.stop_time == 25.0
+        assert c.inputs["plant.delay_steps"] == sc.value("plant", "delay_steps")  # the column holds the applied integer
+        g = PRESETS["paper-torque" if c.scheme == "printed" else "levant-acceleration"]
+        assert sc.value("controller", "k1") == g.k1 and sc.value("controller", "k2") == g.k2
+    assert cases[0].inputs == cases[1].inputs and cases[0].inputs != cases[2].inputs
