@@ -825,8 +825,13 @@ def _main_tables(data: dict) -> list[str]:
                 rows.append([preset, timing, scheme, _g(m["settling_time"]), _g(m["ise_theta1"]), _g(m["tau_rms"]),
                              _g(m["tau_peak_abs"]), _g(m["dtau_std"]), _g(m["tau_total_variation"]),
                              _g(m["peak_abs_dtheta2"]), _g(m["final_dtheta2"]), _g(m["final_abs_theta1"])])
-    lines += _table(hdr, rows)
     amb = data.get("ambiguities", {})
+    for scheme in SCHEMES:
+        e = amb.get(f"printed-gains-acceleration|{scheme}")
+        if e is not None:
+            rows.append(["printed gains, acceleration reading", "(no push)", scheme, f"falls at t = {_g(e['fell_at'])} s"]
+                        + ["—"] * (len(hdr) - 4))
+    lines += _table(hdr, rows)
     acc = [f"{s} falls at t = {_g(amb[f'printed-gains-acceleration|{s}']['fell_at'])} s"
            for s in SCHEMES if f"printed-gains-acceleration|{s}" in amb]
     if acc:
