@@ -6,7 +6,7 @@ One run measures every worker count on the same campaign, a Monte Carlo of rando
 noise and delays over STW and DO-STW (``--cases`` cases of ``--stop-time`` s each),
 ``--repeat`` times interleaved, keeping each count's best (damps transient load from other
 processes). Per measurement: a fresh ``LocalCluster`` as ``iwip-fmu sweep`` makes it
-(processes, one thread each, every case queued on a worker at once); the FMUs written and
+(worker processes, one thread each); the FMUs written and
 loaded on every worker (``Client.run``; cluster start and FMU loading are not timed); then
 the campaign through :func:`orchestration.sweep.run_campaign` into a fresh folder (case
 expansion, FMU bundle, Dask scheduling, journal writes), timed to the last journaled case.

@@ -928,13 +928,12 @@ def _make_client(workers: int, scheduler: str | None):
 
     if scheduler:
         return Client(scheduler, timeout="30s"), None
-    import dask
-
-    # every case is queued on a worker at once (no scheduler round trip between two cases;
-    # work stealing still balances); cases are uniform, small and independent
-    with dask.config.set({"distributed.scheduler.worker-saturation": "inf"}):
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.ERROR, worker_dashboard_address=None)
+    # Dask's default queuing (about one case ahead per worker) is kept on purpose: a worker
+    # that dies marks every case queued on it as suspicious (KilledWorker after
+    # distributed.scheduler.allowed-failures deaths), so deep per-worker queues would let one
+    # crashing case take innocent ones down with it.
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                           silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 

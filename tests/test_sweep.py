@@ -37,7 +37,7 @@ def client():
 
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=logging.ERROR)
     c = Client(cluster)
     yield c
@@ -267,3 +267,55 @@ def test_targets_presets_relative_and_integers(tmp_path, fmu_dir):
         g = PRESETS["paper-torque" if c.scheme == "printed" else "levant-acceleration"]
         assert sc.value("controller", "k1") == g.k1 and sc.value("controller", "k2") == g.k2
     assert cases[0].inputs == cases[1].inputs and cases[0].inputs != cases[2].inputs
+
+
+def test_case_that_kills_its_worker_is_a_crashed_row_rerun_on_resume(tmp_path, client, fmu_dir):
+    """A worker dies while running a case (SIGKILL, allowed-failures = 0): the case is a row with
+    status 'crashed' and a KilledWorker error, counted missing; the resume reruns exactly it."""
+    import logging
+    import threading
+
+    import dask
+    from distributed import Client, LocalCluster
+
+    from orchestration.sweep import fmu_bundle
+
+    d = {"base": "paper_dostw", "seed": 4, "success_hold": 0.1, "scenario": {"pulse": []},
+         "axis": [{"name": "simulation.stop_time", "values": [0.2, 10.0]}]}
+    camp = campaign_from_dict(d, source=str(tmp_path / "crash.toml"), base_dir=tmp_path, fmu_dir=fmu_dir)
+    long_case = camp.cases(fmu_bundle(None, fmu_dir)["id"])[1]
+    key = f"iwip-case-1-{long_case.key}"
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=logging.ERROR)
+    own = Client(cluster)
+    killed = []
+
+    def killer():
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 60 and not killed:
+            for addr, keys in own.processing().items():
+                if key in keys:
+                    time.sleep(0.3)  # well inside the ~1 s run
+                    pid = own.run(os.getpid, workers=[addr])[addr]
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+                    return
+            time.sleep(0.02)
+
+    th = threading.Thread(target=killer, daemon=True)
+    th.start()
+    try:
+        res = run_campaign(camp, tmp_path / "crash", client=own, fmu_dir=fmu_dir, figures=False)
+    finally:
+        th.join(5)
+        own.close()
+        cluster.close()
+    assert killed
+    rows = res.table.set_index("case")
+    assert rows.loc[0, "status"] == "ok"
+    assert rows.loc[1, "status"] == "crashed" and "KilledWorker" in rows.loc[1, "error"]
+    assert res.missing == [1] and not res.complete
+    again = run_campaign(camp, tmp_path / "crash", client=client, fmu_dir=fmu_dir, figures=False)
+    assert again.ran == [1] and again.complete
+    assert (again.table["status"] == "ok").all()
