@@ -86,6 +86,22 @@ that is smaller than the smallest push of any unsuccessful case of the bin
 Continuous columns are cut into ``bins`` equal-width bins; columns with at most 12 distinct
 values use the values.
 
+Results
+-------
+``OUT/results.parquet`` and ``OUT/results.csv``, one row per case, in case order: ``case``,
+``point``, ``sample``, ``scheme``, ``seed``; one column per axis (the drawn value; the factor
+for a relative axis; the applied integer for an Integer target); ``push_impulse``,
+``push_magnitude`` and ``mismatch`` when defined; ``status`` (``ok``, ``failed``: the run
+raised, ``crashed``: the worker died running it), ``success``, ``recovery_time``,
+``peak_abs_theta1_after_last_event``, ``error`` (the one-line message of a failed case),
+``wall_time`` and ``cpu_time`` of the case on its worker [s] (the only columns that differ
+between two runs of a campaign); then ``metrics.*``, the metrics of ``iwip-fmu run``
+(:func:`orchestration.metrics.compute_metrics`) flattened: nested keys joined with ``.``,
+list items numbered from 1 (``metrics.peak_abs_theta1_after_event.1.peak_abs_theta1``).
+``OUT/summary.json``: per scheme the success rate, the rate per axis value or bin and the
+largest recoverable push per bin; figures ``success_vs_axes.png``, ``largest_push.png``
+(with ``[summary] versus``), ``success_map.png`` (with ``[summary] map``).
+
 Execution and resume
 --------------------
 The FMUs (and the SSD) are read as bytes once and broadcast to the workers with
@@ -99,6 +115,14 @@ A restart with the same ``--out`` skips the cases whose journal entry has the sa
 (changed cases rerun; cases lost with a killed worker, status ``crashed``, rerun) and runs
 the rest. The table (``results.parquet``, ``results.csv``), ``summary.json`` and the figures
 are rebuilt from the journal at the end of every run.
+
+What an interruption leaves: Ctrl-C (exit 130) or a killed coordinator loses only the cases
+in flight (a journal entry is either complete or absent); a killed worker is replaced (the
+nanny restarts it) and Dask reruns its cases, up to ``distributed.scheduler.allowed-failures``
+deaths per case, after which the case is a ``crashed`` row; a lost scheduler (``--scheduler``)
+stops the run with a :class:`CampaignError` (exit 1). In each case, rerunning with the same
+``--out`` completes the campaign. With ``--scheduler`` the workers need this package
+installed (the case function is :func:`run_case`); the FMUs travel with the tasks' data.
 """
 from __future__ import annotations
 
