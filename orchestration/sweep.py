@@ -127,6 +127,7 @@ installed (the case function is :func:`run_case`); the FMUs travel with the task
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import functools
 import hashlib
@@ -945,6 +946,56 @@ class SweepResult:
         return not self.missing
 
 
+@contextlib.contextmanager
+def _out_lock(out: Path):
+    """``OUT/.sweep.lock`` while a run uses ``out`` (two coordinators would run cases twice).
+
+    A lock left by a dead process on this host is taken over.
+    """
+    p = Path(out) / ".sweep.lock"
+    me = f"{os.getpid()} {socket.gethostname()}"
+    for _ in range(3):
+        try:
+            fd = os.open(p, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                pid_s, host = p.read_text().split()[:2]
+                pid = int(pid_s)
+            except (OSError, ValueError):
+                pid, host = None, ""
+            if pid is not None and (host != socket.gethostname() or _alive(pid)):
+                raise CampaignError(f"{out}: another sweep (pid {pid} on {host}) is using this folder; wait for it, "
+                                    f"or delete {p} if it is gone") from None
+            try:
+                p.unlink()
+            except FileNotFoundError:
+                pass
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(me + "\n")
+        break
+    else:  # pragma: no cover - lost three races in a row
+        raise CampaignError(f"{out}: cannot take the lock {p}")
+    try:
+        yield
+    finally:
+        try:
+            if p.read_text().strip() == me:
+                p.unlink()
+        except OSError:
+            pass
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def _make_client(workers: int, scheduler: str | None):
     import logging
 
@@ -989,71 +1040,72 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, *, workers: i
     camp = campaign if isinstance(campaign, Campaign) else load_campaign(campaign)
     out = Path(out)
     (out / "journal").mkdir(parents=True, exist_ok=True)
-    ssd = ssd or camp.base_dict.get("simulation", {}).get("system")
-    bundle = fmu_bundle(ssd, fmu_dir)
-    cases = camp.cases(bundle["id"])
-    _atomic_write(out / "campaign.json", json.dumps(_jsonable({
-        "campaign": camp.source, "description": camp.description, "n_cases": len(cases), "fmu_id": bundle["id"],
-        "seed": camp.seed, "samples": camp.samples, "schemes": [s.name for s in camp.schemes],
-        "axes": [a.name for a in camp.axes], "success_tol": camp.success_tol, "success_hold": camp.success_hold}), indent=2) + "\n")
-    journal = read_journal(out)
+    with _out_lock(out):
+        ssd = ssd or camp.base_dict.get("simulation", {}).get("system")
+        bundle = fmu_bundle(ssd, fmu_dir)
+        cases = camp.cases(bundle["id"])
+        _atomic_write(out / "campaign.json", json.dumps(_jsonable({
+            "campaign": camp.source, "description": camp.description, "n_cases": len(cases), "fmu_id": bundle["id"],
+            "seed": camp.seed, "samples": camp.samples, "schemes": [s.name for s in camp.schemes],
+            "axes": [a.name for a in camp.axes], "success_tol": camp.success_tol, "success_hold": camp.success_hold}), indent=2) + "\n")
+        journal = read_journal(out)
 
-    def finished(c: Case) -> bool:
-        e = journal.get(c.case)
-        if e is None or e.get("key") != c.key:
-            return False
-        st = e["row"].get("status")
-        return st == "ok" or (st == "failed" and not retry_failed)
+        def finished(c: Case) -> bool:
+            e = journal.get(c.case)
+            if e is None or e.get("key") != c.key:
+                return False
+            st = e["row"].get("status")
+            return st == "ok" or (st == "failed" and not retry_failed)
 
-    skipped = [c.case for c in cases if finished(c)]
-    todo = [c for c in cases if not finished(c)]
-    if limit is not None:
-        todo = todo[:max(0, int(limit))]
-    ran: list[int] = []
-    by_id = {c.case: c for c in cases}
+        skipped = [c.case for c in cases if finished(c)]
+        todo = [c for c in cases if not finished(c)]
+        if limit is not None:
+            todo = todo[:max(0, int(limit))]
+        ran: list[int] = []
+        by_id = {c.case: c for c in cases}
 
-    def record(row: dict) -> None:
-        c = by_id[row["case"]]
-        worker = row.pop("_worker", None)
-        full = {**c.row_inputs(), **row}
-        _atomic_write(journal_path(out, c.case), json.dumps(_jsonable({"key": c.key, "worker": worker, "row": full})) + "\n")
-        journal[c.case] = {"key": c.key, "row": full}
-        ran.append(c.case)
-        if on_result is not None:
-            on_result(full)
+        def record(row: dict) -> None:
+            c = by_id[row["case"]]
+            worker = row.pop("_worker", None)
+            full = {**c.row_inputs(), **row}
+            _atomic_write(journal_path(out, c.case), json.dumps(_jsonable({"key": c.key, "worker": worker, "row": full})) + "\n")
+            journal[c.case] = {"key": c.key, "row": full}
+            ran.append(c.case)
+            if on_result is not None:
+                on_result(full)
 
-    show = progress if progress is not None else sys.stderr.isatty()
-    bar = None
-    if show and todo:
-        from tqdm import tqdm
+        show = progress if progress is not None else sys.stderr.isatty()
+        bar = None
+        if show and todo:
+            from tqdm import tqdm
 
-        bar = tqdm(total=len(cases), initial=len(skipped), unit="case", desc=camp.name, file=sys.stderr,
-                   dynamic_ncols=True, mininterval=0.5)
-    specs = [{"case": c.case, "key": c.key, "scenario": c.scenario, "tol": camp.success_tol,
-              "hold": camp.success_hold} for c in todo]
-    n_fail = 0
-    try:
-        if todo and workers == 0 and client is None and not scheduler:
-            for s in specs:
-                row = run_case(s, bundle)
-                record(row)
-                n_fail += row["status"] != "ok"
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(failed=n_fail, refresh=False)
-        elif todo:
-            n_fail = _run_on_dask(specs, bundle, record, bar, workers or os.cpu_count() or 1, scheduler, client)
-    finally:
-        if bar is not None:
-            bar.close()
-    missing = [c.case for c in cases if c.case not in journal or journal[c.case].get("key") != c.key
-               or journal[c.case]["row"].get("status") == "crashed"]
-    table = build_table(out, cases, journal)
-    figs: list[Path] = []
-    write_summary(out, camp, table, missing)
-    if figures and len(table):
-        figs = write_figures(out, camp, table)
-    return SweepResult(table, out, ran, skipped, missing, _time.perf_counter() - t_start, figs)
+            bar = tqdm(total=len(cases), initial=len(skipped), unit="case", desc=camp.name, file=sys.stderr,
+                       dynamic_ncols=True, mininterval=0.5)
+        specs = [{"case": c.case, "key": c.key, "scenario": c.scenario, "tol": camp.success_tol,
+                  "hold": camp.success_hold} for c in todo]
+        n_fail = 0
+        try:
+            if todo and workers == 0 and client is None and not scheduler:
+                for s in specs:
+                    row = run_case(s, bundle)
+                    record(row)
+                    n_fail += row["status"] != "ok"
+                    if bar is not None:
+                        bar.update(1)
+                        bar.set_postfix(failed=n_fail, refresh=False)
+            elif todo:
+                n_fail = _run_on_dask(specs, bundle, record, bar, workers or os.cpu_count() or 1, scheduler, client)
+        finally:
+            if bar is not None:
+                bar.close()
+        missing = [c.case for c in cases if c.case not in journal or journal[c.case].get("key") != c.key
+                   or journal[c.case]["row"].get("status") == "crashed"]
+        table = build_table(out, cases, journal)
+        figs: list[Path] = []
+        write_summary(out, camp, table, missing)
+        if figures and len(table):
+            figs = write_figures(out, camp, table)
+        return SweepResult(table, out, ran, skipped, missing, _time.perf_counter() - t_start, figs)
 
 
 def _run_on_dask(specs: list[dict], bundle: dict, record, bar, workers: int, scheduler: str | None, client) -> int:

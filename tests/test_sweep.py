@@ -319,3 +319,19 @@ def test_case_that_kills_its_worker_is_a_crashed_row_rerun_on_resume(tmp_path, c
     again = run_campaign(camp, tmp_path / "crash", client=client, fmu_dir=fmu_dir, figures=False)
     assert again.ran == [1] and again.complete
     assert (again.table["status"] == "ok").all()
+
+
+def test_one_coordinator_per_out_folder(tmp_path, campaign, fmu_dir):
+    import socket
+
+    out = tmp_path / "locked"
+    (out / "journal").mkdir(parents=True)
+    lock = out / ".sweep.lock"
+    lock.write_text(f"{os.getpid()} {socket.gethostname()}\n")  # a live coordinator holds it
+    with pytest.raises(CampaignError, match="another sweep"):
+        run_campaign(campaign, out, workers=0, fmu_dir=fmu_dir, limit=1, figures=False)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    lock.write_text(f"{dead.pid} {socket.gethostname()}\n")  # left by a dead one: taken over
+    res = run_campaign(campaign, out, workers=0, fmu_dir=fmu_dir, limit=1, figures=False)
+    assert len(res.ran) == 1 and not lock.exists()
