@@ -26,6 +26,9 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="system structure (.ssd, folder or .ssp; default: the scenario's or orchestration/SystemStructure.ssd)")
     p.add_argument("--scheme", choices=("gauss-seidel", "jacobi"), default=None, help="override the scenario's coupling scheme")
     p.add_argument("--no-figure", action="store_true", help="do not write figure.png")
+    p.add_argument("--realtime", nargs="?", type=float, const=1.0, default=None, metavar="RTF",
+                   help="pace the loop to wall time at real-time factor RTF (default 1.0; absolute deadlines, "
+                        "lateness statistics in metrics.json)")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
 
 
@@ -52,7 +55,7 @@ def run_run(args: argparse.Namespace) -> int:
     """Run the scenario; return 0 (errors raise IwipError)."""
     from dataclasses import replace
 
-    from .master import get_master
+    from .master import get_master, make_pacer
 
     sc = load_scenario(args.scenario, fmu_dir=args.fmu_dir)
     if args.scheme:
@@ -61,7 +64,13 @@ def run_run(args: argparse.Namespace) -> int:
     ensure_fmus(ssd, args.fmu_dir)
     out = args.out if args.out is not None else Path("out") / sc.name
     progress = sys.stderr.isatty() and sc.n_steps >= 5000
-    res = get_master(ssd, args.fmu_dir).run(sc, out_dir=out, progress=progress, figure=not args.no_figure)
+    rt = getattr(args, "realtime", None)
+    if rt is not None and not rt > 0.0:
+        from iwip_fmu.params import IwipError
+
+        raise IwipError(f"--realtime: the real-time factor must be > 0, got {rt!r}")
+    res = get_master(ssd, args.fmu_dir).run(sc, out_dir=out, progress=progress, figure=not args.no_figure,
+                                            pacer=make_pacer(rt, sc.step))
     if not args.quiet:
         m = res.metrics
         st = m.get("settling_time")
@@ -69,5 +78,10 @@ def run_run(args: argparse.Namespace) -> int:
               f"({res.us_per_step:.1f} us/step, real-time factor {sc.stop_time / max(res.wall_time, 1e-12):.1f}); "
               f"final |theta1| = {m['final_abs_theta1']:.3g} rad ({'upright' if m['upright'] else 'NOT upright'}), "
               f"settling time {'-' if st is None else f'{st:.3f} s'}, peak |tau| = {m.get('tau_peak_abs', float('nan')):.3g} N.m")
+        if res.pacing is not None:
+            pc = res.pacing
+            print(f"pacing at RTF {pc['rtf']:g}: lateness mean {pc['mean_s'] * 1e6:.1f} us, p99 {pc['p99_s'] * 1e6:.1f} us, "
+                  f"max {pc['max_s'] * 1e6:.1f} us; missed {pc['missed']} of {pc['steps']} deadlines "
+                  f"({100.0 * pc['met_fraction']:.2f} % met)")
         print(f"results: {res.out_dir}/results.csv, metrics.json" + ("" if args.no_figure else ", figure.png"))
     return 0

@@ -223,6 +223,10 @@ class RunResult:
     wall_time : float
         Seconds spent in the step loop.
     n_steps : int
+    cpu_time : float
+        CPU seconds of this process in the step loop (``time.process_time``).
+    pacing : dict or None
+        ``Pacer.stats().as_dict()`` of a paced (real-time) run, else None.
     """
 
     results: dict[str, np.ndarray]
@@ -231,10 +235,18 @@ class RunResult:
     wall_time: float = 0.0
     n_steps: int = 0
     scenario: Scenario | None = None
+    cpu_time: float = 0.0
+    pacing: dict | None = None
 
     @property
     def us_per_step(self) -> float:
         return 1e6 * self.wall_time / max(self.n_steps, 1)
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall-clock second of the step loop."""
+        sc = self.scenario
+        return (self.n_steps * sc.step / self.wall_time) if sc is not None and self.wall_time > 0 else float("nan")
 
 
 class _Instance:
@@ -427,7 +439,7 @@ class Master:
 
     # ---- running
     def run(self, scenario: Scenario, out_dir: str | Path | None = None, progress: bool | None = False,
-            chunk: int = 1000, figure: bool = True) -> RunResult:
+            chunk: int = 1000, figure: bool = True, pacer=None) -> RunResult:
         """Run ``scenario``; write ``results.csv``, ``metrics.json`` and ``figure.png`` to ``out_dir``.
 
         Parameters
@@ -437,6 +449,10 @@ class Master:
             has at least 10 000 steps.
         chunk : int
             Rows written (and flushed) at a time.
+        pacer : orchestration.pacing.Pacer, optional
+            Real-time pacing: ``pacer.wait(k)`` is called at the start of every step ``k``
+            (absolute deadlines from the step counter, no drift); its statistics go into
+            ``metrics["pacing"]`` (``metrics.json``) and :attr:`RunResult.pacing`.
 
         Raises
         ------
@@ -456,7 +472,7 @@ class Master:
                 raise ScenarioError(f"{scenario.source}: [[pulse]] target {p.target!r}: this input is connected "
                                     f"from {self.sources[p.target]}; pulses act on unconnected inputs")
         out = Path(out_dir) if out_dir is not None else None
-        return _Run(self, scenario, out, progress, chunk, figure).execute()
+        return _Run(self, scenario, out, progress, chunk, figure, pacer).execute()
 
     def close(self) -> None:
         """Free the idle instances kept for reuse (the libraries stay loaded, see the module doc).
@@ -510,32 +526,47 @@ def get_master(ssd: str | Path | None = None, fmu_dir: str | Path | None = None)
     return m
 
 
+def make_pacer(realtime, step: float):
+    """``realtime`` as a pacer: None/False -> None, True -> RTF 1, a number -> that RTF, a
+    :class:`orchestration.pacing.Pacer` (or any object with ``wait(k)`` and ``stats()``) as is."""
+    if realtime is None or realtime is False:
+        return None
+    if hasattr(realtime, "wait"):
+        return realtime
+    from .pacing import Pacer
+
+    return Pacer(step, rtf=1.0 if realtime is True else float(realtime))
+
+
 def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None,
                  fmu_dir: str | Path | None = None, progress: bool | None = False,
-                 ssd: str | Path | None = None) -> RunResult:
+                 ssd: str | Path | None = None, realtime=None) -> RunResult:
     """Run a scenario (a :class:`Scenario`, a path or a shipped scenario's name).
 
     The FMUs are loaded once per process (see :func:`get_master`); ``ssd`` defaults to the
-    scenario's ``simulation.system`` or the shipped ``SystemStructure.ssd``.
+    scenario's ``simulation.system`` or the shipped ``SystemStructure.ssd``. ``realtime``:
+    None (as fast as possible), a target real-time factor (``1.0`` = wall clock) or a
+    :class:`orchestration.pacing.Pacer` (see :func:`make_pacer`); the lateness statistics
+    go into ``metrics.json`` under ``"pacing"``.
     """
     from .scenario import load_scenario
 
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     m = get_master(ssd or scenario.system, fmu_dir)
-    return m.run(scenario, out_dir=out_dir, progress=progress)
+    return m.run(scenario, out_dir=out_dir, progress=progress, pacer=make_pacer(realtime, scenario.step))
 
 
 # --------------------------------------------------------------------------- one run
 
 
 def _defaults(master: Master, sc: Scenario) -> dict[str, dict[str, Any]]:
-    """Start values: the master's (controller h, observer tau_lag) under the scenario's."""
+    """Start values: the master's (h of every component that has it, observer tau_lag) under the scenario's."""
     vals: dict[str, dict[str, Any]] = {}
     for comp, f in master.fmus.items():
         d: dict[str, Any] = {}
         v = f.variables
-        if "h" in v and v["h"].causality == "parameter" and "k1" in v:
+        if "h" in v and v["h"].causality == "parameter":
             d["h"] = sc.step
         if "tau_lag" in v and v["tau_lag"].causality == "parameter":
             d["tau_lag"] = 0 if sc.scheme == "gauss-seidel" else 1
@@ -709,8 +740,10 @@ if hasattr(os, "register_at_fork"):
 
 
 class _Run:
-    def __init__(self, master: Master, sc: Scenario, out: Path | None, progress, chunk: int, figure: bool):
+    def __init__(self, master: Master, sc: Scenario, out: Path | None, progress, chunk: int, figure: bool,
+                 pacer=None):
         self.m, self.sc, self.out, self.chunk, self.figure = master, sc, out, max(1, int(chunk)), figure
+        self.pacer = pacer
         self.progress = progress
         self.instances: list[_Instance] = []
         self.columns = master.columns(sc)
@@ -808,7 +841,7 @@ class _Run:
         starts = _defaults(m, sc)
         by_name: dict[str, _Instance] = {}
         k = nrec = 0
-        t_loop = 0.0
+        t_loop = c_loop = 0.0
         error: BaseException | None = None
         bar = None
         try:
@@ -895,8 +928,13 @@ class _Run:
 
                 bar = tqdm(total=n, unit="step", desc=sc.name, file=sys.stderr, leave=False, mininterval=0.5)
             step = _compile_step(order, gs, sig, h, self._raise, self._check_finite)
+            pacer = self.pacer
+            wait = pacer.wait if pacer is not None else None
             t0 = _time.perf_counter()
+            c0 = _time.process_time()
             for k in range(n):
+                if wait is not None:
+                    wait(k)
                 if k == next_bp:
                     apply_events(k)
                     next_bp = next(bp)
@@ -922,6 +960,7 @@ class _Run:
             data[n] = sig_np
             nrec = n + 1
             t_loop = _time.perf_counter() - t0
+            c_loop = _time.process_time() - c0
             self._flush(data, n + 1)
         except BaseException as e:  # write what we have, then re-raise after teardown
             error = e
@@ -955,6 +994,9 @@ class _Run:
                    "status": "ok" if error is None else "failed", **metrics}
         if error is not None:
             metrics["error"] = str(error)
+        pacing = self.pacer.stats().as_dict() if self.pacer is not None else None
+        if pacing is not None:
+            metrics["pacing"] = pacing
         if self.out is not None:
             (self.out / "metrics.json").write_text(json.dumps(_jsonable(metrics), indent=2) + "\n")
             if self.figure and nrows > 1:
@@ -967,7 +1009,7 @@ class _Run:
                         raise
         if error is not None:
             raise error
-        return RunResult(results, metrics, self.out, t_loop, n, sc)
+        return RunResult(results, metrics, self.out, t_loop, n, sc, c_loop, pacing)
 
     def _check_finite(self, inst: _Instance, t: float, after: str = "fmi2DoStep") -> None:
         bad = [f"{nm} = {inst.out_view[j]!r}" for j, nm in enumerate(inst.out_names) if not math.isfinite(inst.out_view[j])]

@@ -1,0 +1,364 @@
+"""Co-simulation throughput: the fmpy master against ecos and libcosim on the same FMUs and SSP.
+
+    python benchmarks/cosim_throughput.py [--scenario paper_dostw] [--repeat 5] [--fmu-dir DIR]
+                                          [--skip ecos,ecospy,libcosim] [--json PATH]
+
+Everything is measured in one process run, on one set of FMU files (``fmus/build`` staged
+into a temporary folder and made native-loadable for ecos, ``iwip_fmu.interop.native``) and
+one SSP (the project's ``SystemStructure.ssd`` with the scenario's parameters as an SSV set,
+as ``iwip-fmu crosscheck`` does). The measurements are interleaved: every repetition runs
+each case once, in a rotated order, so slow phases of a shared machine hit every case alike;
+the table shows the median over the repetitions. Cases:
+
+* ``fmpy GS`` / ``fmpy Jacobi`` -- :class:`orchestration.Master` on the scenario, writing
+  ``results.csv`` (12 columns, exact ``repr`` floats) into a temporary folder, the formatting
+  in this process (``IWIP_CSV_WRITER=inline``); time = the step loop (``RunResult.wall_time``,
+  ``RunResult.cpu_time``), not loading or initialisation. ``fmpy GS (no csv)``: nothing recorded
+  to disk.
+* ``FMU floor`` -- the FMI calls the loop needs, on the FMUs alone: per FMU a tight loop of the
+  raw ``fmi2SetReal`` (its connected inputs, replayed from a recorded run) / ``fmi2DoStep`` /
+  ``fmi2GetReal`` (its outputs) over prebuilt ctypes buffers, summed over the three FMUs.
+  Also split per call (set/get loops alone; doStep = rest).
+* ``master overhead`` = loop - floor (time the master spends outside FMI calls: gathering
+  inputs, status/NaN checks, events, the row copy and results.csv).
+* ``ecos CLI`` -- the native ``ecos simulate`` (ecospy's binary) on the ``.ssp``, as a
+  subprocess, writing its CSV; per step = (full run - a 100-step run) / (n - 100), which
+  removes process start, loading and initialisation. CPU from ``RUSAGE_CHILDREN``.
+* ``ecospy`` -- the same engine in this process (``EcosSimulation``), pushes as a native
+  scenario, native CSV writer; time = ``step(n)`` only.
+* ``libcosim`` -- libcosimpy on the SSP folder, a time-series observer on the recorded
+  signals, the pushes by an override manipulator between ``step(k)`` calls; time = the steps.
+
+CPU time is reported next to wall time: the machine is shared, CPU time is what the run
+itself costs.
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import os
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT / "src"), str(ROOT)]
+os.environ.setdefault("IWIP_CSV_WRITER", "inline")
+
+import numpy as np  # noqa: E402
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+# --------------------------------------------------------------------------- cases
+class FmpyCase:
+    def __init__(self, master, sc, out: Path | None):
+        self.m, self.sc, self.out = master, sc, out
+
+    def __call__(self):
+        r = self.m.run(self.sc, out_dir=self.out, figure=False)
+        return r.wall_time, r.cpu_time, r.n_steps
+
+
+class FloorCase:
+    """The FMI calls of the loop on the FMUs alone (per FMU, replayed inputs), summed."""
+
+    def __init__(self, master, sc, results: dict[str, np.ndarray]):
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        from iwip_fmu.fmi import open_slave
+        from orchestration.master import _defaults
+
+        self.sc, self.n, self.h = sc, sc.n_steps, sc.step
+        self.starts = starts = _defaults(master, sc)
+        self.units = []
+        for comp in master.order:
+            f = master.fmus[comp]
+            outs, _ = master._layout(comp, sc)
+            col = set(master.columns(sc))
+            inputs = [x for x, v in f.variables.items() if v.causality == "input" and v.type == "Real"
+                      and (f"{comp}.{x}" in master.sources or f"{comp}.{x}" in col)]
+            src = [master.sources.get(f"{comp}.{x}", f"{comp}.{x}") for x in inputs]
+            s = open_slave(f.path, comp + "_floor")
+            params = dict(starts.get(comp, {}))
+            s.initialize(0.0, **params)
+            fn = s.fmu._functions
+            nin, nout = len(inputs), len(outs)
+            iv = (fmi2ValueReference * nin)(*[f.variables[x].valueReference for x in inputs])
+            ov = (fmi2ValueReference * nout)(*[f.variables[o.partition(".")[2]].valueReference for o in outs])
+            rows = np.ascontiguousarray(np.column_stack([results[c][: self.n] for c in src]))
+            big = (fmi2Real * rows.size).from_buffer(rows)
+            views = [(fmi2Real * nin).from_buffer(big, 8 * nin * k) for k in range(self.n)]
+            self.units.append(dict(name=comp, slave=s, c=ctypes.c_void_p(s.fmu.component), sr=fn["fmi2SetReal"],
+                                   ds=fn["fmi2DoStep"], gr=fn["fmi2GetReal"], iv=iv, nin=nin, ov=ov, nout=nout,
+                                   ob=(fmi2Real * nout)(), views=views, rows=rows, big=big))
+        self.t = [k * self.h for k in range(self.n)]
+        self.split: dict[str, dict[str, float]] = {}
+
+    def __call__(self):
+        total_w = total_c = 0.0
+        n, h = self.n, self.h
+        for u in self.units:
+            sr, ds, gr, c, iv, nin, ov, nout, ob = (u[k] for k in ("sr", "ds", "gr", "c", "iv", "nin", "ov", "nout", "ob"))
+            views = u["views"]
+            w0, c0 = time.perf_counter(), time.process_time()
+            for t, ib in zip(self.t, views):
+                sr(c, iv, nin, ib)
+                ds(c, t, h, 1)
+                gr(c, ov, nout, ob)
+            w, cp = time.perf_counter() - w0, time.process_time() - c0
+            total_w += w
+            total_c += cp
+            # the same calls one kind at a time (set and get are stateless; doStep = the rest)
+            ib = views[n // 2]
+            w0 = time.perf_counter()
+            for _ in range(n):
+                sr(c, iv, nin, ib)
+            ws = time.perf_counter() - w0
+            w0 = time.perf_counter()
+            for _ in range(n):
+                gr(c, ov, nout, ob)
+            wg = time.perf_counter() - w0
+            self.split[u["name"]] = {"set_us": 1e6 * ws / n, "get_us": 1e6 * wg / n,
+                                     "step_us": 1e6 * (w - ws - wg) / n, "total_us": 1e6 * w / n}
+            # the next repetition replays from the start again
+            u["slave"].fmu.reset()
+            u["slave"].initialize(0.0, **self.params_of(u["name"]))
+        return total_w, total_c, n
+
+    def params_of(self, comp):
+        return dict(self.starts.get(comp, {}))
+
+    def close(self):
+        from iwip_fmu.fmi import close_slave
+
+        for u in self.units:
+            close_slave(u["slave"])
+
+
+class EcosCliCase:
+    def __init__(self, ssp_zip: Path, set_name: str, sc, actions, out: Path):
+        self.args = (ssp_zip, set_name, sc, actions, out)
+
+    def _run(self, n):
+        from iwip_fmu.interop.tools import run_ecos
+
+        ssp, set_name, sc, actions, out = self.args
+        acts = [a for a in actions if a.k < n]
+        c0, w0 = _children_cpu(), time.perf_counter()
+        r = run_ecos(ssp, sc.step, n, out, acts, extra_args=["--parameterSet", set_name])
+        w, c = time.perf_counter() - w0, _children_cpu() - c0
+        if r.returncode != 0 or len(r.time) != n + 1:
+            raise RuntimeError(f"ecos rc={r.returncode}, {len(r.time)} rows: {r.stderr[-400:]}")
+        return w, c
+
+    def __call__(self):
+        n = self.args[2].n_steps
+        w_full, c_full = self._run(n)
+        w_short, c_short = self._run(100)
+        self.last_full = (w_full, c_full)
+        return (w_full - w_short) * n / (n - 100), (c_full - c_short) * n / (n - 100), n
+
+
+class EcospyCase:
+    def __init__(self, folder: Path, set_name: str, sc, actions, variables, out: Path):
+        self.args = (folder, set_name, sc, actions, variables, out)
+
+    def __call__(self):
+        from ecospy.EcosSimulation import EcosSimulation
+
+        folder, set_name, sc, actions, variables, out = self.args
+        sim = EcosSimulation(step_size=sc.step, ssp_path=str(folder))
+        try:
+            sim.add_csv_writer(str(out / "ecospy.csv"), identifiers=[v.replace(".", "::", 1) for v in variables])
+            sim.add_scenario(real_actions=[(a.k * sc.step, a.target.replace(".", "::", 1), float(a.value)) for a in actions])
+            sim.init(parameter_set=set_name)
+            w0, c0 = time.perf_counter(), time.process_time()
+            sim.step(sc.n_steps)
+            w, c = time.perf_counter() - w0, time.process_time() - c0
+            sim.terminate()
+        finally:
+            sim.free()
+        return w, c, sc.n_steps
+
+
+class LibcosimCase:
+    def __init__(self, folder: Path, sc, actions, variables):
+        self.args = (folder, sc, actions, variables)
+
+    def __call__(self):
+        from libcosimpy.CosimEnums import CosimVariableType
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+        from libcosimpy.CosimManipulator import CosimManipulator
+        from libcosimpy.CosimObserver import CosimObserver
+
+        folder, sc, actions, variables = self.args
+        log_output_level(CosimLogLevel.ERROR)
+        n = sc.n_steps
+        ex = CosimExecution.from_ssp_file(str(folder), step_size=round(sc.step * 1e9))
+        index = {i.name.decode(): i.index for i in ex.slave_infos()}
+        refs = {f"{inst}.{v.name.decode()}": (idx, v.reference) for inst, idx in index.items() for v in ex.slave_variables(idx)}
+        obs = CosimObserver.create_time_series(buffer_size=n + 10)
+        ex.add_observer(obs)
+        for v in variables:
+            obs.start_time_series(refs[v][0], value_reference=refs[v][1], variable_type=CosimVariableType.REAL)
+        manip = CosimManipulator.create_override()
+        ex.add_manipulator(manip)
+        by_k: dict[int, list] = {}
+        for a in actions:
+            by_k.setdefault(a.k, []).append(a)
+        ks = sorted(k for k in by_k if k < n) + [n]
+        w0, c0 = time.perf_counter(), time.process_time()
+        k = 0
+        for kk in ks:
+            if kk > k:
+                if not ex.step(kk - k):
+                    raise RuntimeError(f"libcosim: step failed before {kk}")
+                k = kk
+            for a in by_k.get(kk, ()) if kk < n else ():
+                idx, ref = refs[a.target]
+                manip.slave_real_values(idx, [ref], [float(a.value)])
+        w, c = time.perf_counter() - w0, time.process_time() - c0
+        del ex
+        return w, c, n
+
+
+# --------------------------------------------------------------------------- main
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper_dostw")
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--fmu-dir", type=Path, default=None, help="built FMUs (default fmus/build; built if missing)")
+    ap.add_argument("--skip", default="", help="comma-separated cases to skip: ecos, ecospy, libcosim, nocsv")
+    ap.add_argument("--json", type=Path, default=None, help="also write the medians as JSON here")
+    a = ap.parse_args(argv)
+    skip = {s.strip() for s in a.skip.split(",") if s.strip()}
+
+    from iwip_fmu.interop.crosscheck import (EXTRA_SIGNALS, SIGNALS, _pack_ssp_zip, _stage_fmus, make_scenario_ssp,
+                                             scenario_actions)
+    from iwip_fmu.interop.native import make_all_native_loadable
+    from orchestration.master import Master, _defaults
+    from orchestration.scenario import load_scenario
+
+    tmp = Path(tempfile.mkdtemp(prefix="cosim_throughput_"))
+    try:
+        fmus = tmp / "fmus"
+        fmus.mkdir()
+        _stage_fmus(a.fmu_dir, fmus)
+        make_all_native_loadable(sorted(fmus.glob("*.fmu")))
+        sc0 = load_scenario(a.scenario)
+        gs, jac = replace(sc0, scheme="gauss-seidel"), replace(sc0, scheme="jacobi")
+        m = Master(fmu_dir=fmus)
+        ref = m.run(gs, figure=False)  # warm-up; its rows feed the floor's replay
+        m.run(jac, figure=False)
+        (tmp / "gs").mkdir()
+        (tmp / "jac").mkdir()
+        cases: dict[str, object] = {
+            "fmpy GS": FmpyCase(m, gs, tmp / "gs"),
+            "fmpy Jacobi": FmpyCase(m, jac, tmp / "jac"),
+        }
+        if "nocsv" not in skip:
+            cases["fmpy GS (no csv)"] = FmpyCase(m, gs, None)
+        floor = FloorCase(m, gs, ref.results)
+        cases["FMU floor"] = floor
+        signals = [s for s in SIGNALS + EXTRA_SIGNALS if s in ref.results]
+        actions = scenario_actions(jac)
+        _, folder, set_name = make_scenario_ssp(jac, fmus, tmp, _defaults(m, jac))
+        tools_note = {}
+        if "ecos" not in skip:
+            try:
+                from iwip_fmu.interop.tools import ecos_executable
+
+                ecos_executable()
+                (tmp / "ecos").mkdir()
+                cases["ecos CLI"] = EcosCliCase(_pack_ssp_zip(folder), set_name, jac, actions, tmp / "ecos")
+            except Exception as e:
+                tools_note["ecos CLI"] = str(e)
+        if "ecospy" not in skip:
+            try:
+                import ecospy  # noqa: F401
+
+                cases["ecospy"] = EcospyCase(folder, set_name, jac, actions, signals, tmp)
+            except ImportError as e:
+                tools_note["ecospy"] = str(e)
+        if "libcosim" not in skip:
+            try:
+                import libcosimpy  # noqa: F401
+
+                cases["libcosim"] = LibcosimCase(folder, jac, actions, signals)
+            except ImportError as e:
+                tools_note["libcosim"] = str(e)
+
+        names = list(cases)
+        samples: dict[str, list[tuple[float, float]]] = {k: [] for k in names}
+        splits = []
+        n = gs.n_steps
+        for rep in range(a.repeat):
+            order = names[rep % len(names):] + names[: rep % len(names)]
+            for name in order:
+                try:
+                    w, c, nn = cases[name]()
+                except Exception as e:  # a tool failing is reported, not fatal
+                    tools_note[name] = f"{type(e).__name__}: {e}"
+                    continue
+                samples[name].append((1e6 * w / nn, 1e6 * c / nn))
+            splits.append({u: dict(v) for u, v in floor.split.items()})
+            print(f"repetition {rep + 1}/{a.repeat}: " + ", ".join(
+                f"{k} {samples[k][-1][0]:.1f}" for k in names if samples[k]) + " us/step (wall)", file=sys.stderr, flush=True)
+        floor.close()
+        m.close()
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+    med = {k: (statistics.median(x for x, _ in v), statistics.median(y for _, y in v), len(v)) for k, v in samples.items() if v}
+    fw, fc, _ = med["FMU floor"]
+    loop = med["fmpy GS"]
+    rows = []
+    for k, (w, c, cnt) in med.items():
+        rows.append((k, w, c, 1e6 * gs.step / w, cnt))
+    ow, oc = loop[0] - fw, loop[1] - fc
+    print()
+    print(f"{gs.name}: {n} steps of {gs.step * 1e3:g} ms ({gs.stop_time:g} s), 3 FMUs; median of {a.repeat} "
+          f"interleaved repetitions; {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}")
+    print(f"{'case':22s} {'us/step wall':>12s} {'us/step CPU':>12s} {'RTF (wall)':>11s} {'RTF (CPU)':>10s}")
+    for k, w, c, rtf, cnt in rows:
+        print(f"{k:22s} {w:12.1f} {c:12.1f} {rtf:11.1f} {1e6 * gs.step / c:10.1f}" + (f"   ({cnt} runs)" if cnt != a.repeat else ""))
+    print(f"{'master overhead (GS)':22s} {ow:12.1f} {oc:12.1f}   = loop - floor")
+    print()
+    print("ratios (wall / CPU):")
+
+    def ratio(x, y):
+        return f"{med[x][0] / med[y][0]:.2f} / {med[x][1] / med[y][1]:.2f}"
+
+    for tool in ("ecos CLI", "ecospy", "libcosim"):
+        if tool in med:
+            print(f"  fmpy GS / {tool:10s} = {ratio('fmpy GS', tool)};  fmpy Jacobi / {tool:10s} = {ratio('fmpy Jacobi', tool)}")
+    print(f"  overhead / loop (GS)  = {ow / loop[0]:.2f} / {oc / loop[1]:.2f}")
+    print(f"  floor / loop (GS)     = {fw / loop[0]:.2f} / {fc / loop[1]:.2f}")
+    split = {u: {k: statistics.median(s[u][k] for s in splits) for k in splits[0][u]} for u in splits[0]}
+    print("FMU floor per FMU [us/step, wall]: " + "; ".join(
+        f"{u} {v['total_us']:.1f} (setReal {v['set_us']:.1f}, doStep {v['step_us']:.1f}, getReal {v['get_us']:.1f})"
+        for u, v in split.items()))
+    for k, v in tools_note.items():
+        print(f"note: {k}: {v}")
+    if a.json:
+        a.json.write_text(json.dumps({"scenario": gs.name, "n_steps": n, "repeat": a.repeat,
+                                      "median_us_per_step": {k: {"wall": w, "cpu": c} for k, (w, c, _) in med.items()},
+                                      "overhead_us": {"wall": ow, "cpu": oc}, "floor_split_us": split,
+                                      "notes": tools_note}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
