@@ -1104,7 +1104,10 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, *, workers: i
         figs: list[Path] = []
         write_summary(out, camp, table, missing)
         if figures and len(table):
-            figs = write_figures(out, camp, table)
+            try:
+                figs = write_figures(out, camp, table)
+            except Exception as e:  # the figures are a summary; never lose the table over them
+                print(f"iwip-fmu sweep: warning: figures not written: {type(e).__name__}: {e}", file=sys.stderr)
         return SweepResult(table, out, ran, skipped, missing, _time.perf_counter() - t_start, figs)
 
 
@@ -1303,6 +1306,10 @@ def write_summary(out: Path, camp: Campaign, df, missing: list[int]) -> dict:
     return s
 
 
+def _label(v: Any) -> str:
+    return f"{v:.3g}" if isinstance(v, (int, float, np.number)) and not isinstance(v, (bool, np.bool_)) else str(v)
+
+
 def write_figures(out: str | Path, camp: Campaign, df) -> list[Path]:
     """``success_vs_axes.png``, ``largest_push.png`` (with [summary] versus), ``success_map.png``
     (with [summary] map) in ``out``; returns the paths written."""
@@ -1329,7 +1336,7 @@ def write_figures(out: str | Path, camp: Campaign, df) -> list[Path]:
                 ys = [float(df["success"][sel & (lab == v)].mean()) if (sel & (lab == v)).any() else np.nan for v, _ in order]
                 ax.plot(xs, ys, "o-", label=sch)
             if cat:
-                ax.set_xticks(xs, [str(v) for v, _ in order], rotation=30)
+                ax.set_xticks(xs, [_label(v) for v, _ in order], rotation=30)
             ax.set_xlabel(name + (" (factor)" if next(a for a in camp.axes if a.name == name).relative else ""))
             ax.set_ylabel("success rate")
             ax.set_ylim(-0.05, 1.05)
@@ -1337,7 +1344,7 @@ def write_figures(out: str | Path, camp: Campaign, df) -> list[Path]:
         for ax in list(axs.flat)[n:]:
             ax.axis("off")
         axs.flat[0].legend(fontsize=8)
-        fig.suptitle(f"{camp.name}: success (|theta1| < {camp.success_tol:g} rad after the last event) vs each axis", fontsize=10)
+        fig.suptitle(f"{camp.name}: success (|theta1| < {camp.success_tol:g} rad after the last event)\nvs each axis", fontsize=10)
         fig.tight_layout()
         p = out / "success_vs_axes.png"
         _atomic_write_bytes(p, lambda q: fig.savefig(q, dpi=110, format="png"))
@@ -1367,13 +1374,13 @@ def write_figures(out: str | Path, camp: Campaign, df) -> list[Path]:
                 if lx:
                     ax.plot(lx, ly, "^", mfc="white", color=line.get_color())
             if cat:
-                ax.set_xticks(xs, [str(val) for val, _ in order], rotation=30)
+                ax.set_xticks(xs, [_label(val) for val, _ in order], rotation=30)
             ax.set_xlabel(v)
             ax.set_ylabel(f"largest recoverable {push}")
             ax.grid(alpha=0.3)
         axs.flat[0].legend(fontsize=8)
-        fig.suptitle(f"{camp.name}: largest recoverable push per bin (solid: recovered in >= 50 % of the bin's cases, "
-                     "isotonic fit; dashed: every smaller push recovered; open triangles: lower bounds)", fontsize=9)
+        fig.suptitle(f"{camp.name}: largest recoverable push per bin\nsolid: recovered in >= 50 % of the bin's cases "
+                     "(isotonic fit); dashed: every smaller push recovered; open triangles: lower bounds", fontsize=9)
         fig.tight_layout()
         p = out / "largest_push.png"
         _atomic_write_bytes(p, lambda q: fig.savefig(q, dpi=110, format="png"))
@@ -1394,8 +1401,8 @@ def write_figures(out: str | Path, camp: Campaign, df) -> list[Path]:
                     if s2.any():
                         z[i, j] = g["success"][s2].mean()
             im = ax.imshow(z, origin="lower", vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
-            ax.set_xticks(range(len(xv)), [f"{x:.3g}" for x in xv], rotation=45, fontsize=7)
-            ax.set_yticks(range(len(yv)), [f"{y:.3g}" for y in yv], fontsize=7)
+            ax.set_xticks(range(len(xv)), [_label(x) for x in xv], rotation=45, fontsize=7)
+            ax.set_yticks(range(len(yv)), [_label(y) for y in yv], fontsize=7)
             ax.set_xlabel(xa)
             ax.set_ylabel(ya)
             ax.set_title(sch)
