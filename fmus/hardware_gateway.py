@@ -15,7 +15,7 @@ Extra outputs: ``status`` (bit field, see ``protocol.Status``) and ``data_age`` 
 
 The handshake happens in ``fmi2ExitInitializationMode``; a wrong key, an unreachable bench,
 a refused configuration or a lost reply after the bounded retries fail the FMI call with
-a logged ``fmi2Error`` message (pythonfmu 0.7.0 then returns ``fmi2Fatal``, see
+a logged ``fmi2Error`` message naming the cause; the call returns ``fmi2Error`` (see
 ``iwip_fmu.fmu_adapter``).
 """
 import importlib
@@ -103,11 +103,11 @@ class HardwareGateway(_adapter.AdapterSlave):
 
     def exit_initialization_mode(self):
         if not self.key_file:
-            self.fail("parameter 'key_file' is empty: set it to the path of the key file shared with the bench")
+            return self.fail("parameter 'key_file' is empty: set it to the path of the key file shared with the bench")
         try:
             key = P.load_key(self.key_file)
         except P.KeyFileError as e:
-            self.fail(str(e))
+            return self.fail(str(e))
         config = {k: getattr(self, k) for k in _CONFIG_NAMES} if self.send_config else None
         try:
             client = GatewayClient(self.host, self.port, key, mode=self.mode, step_timeout=self.step_timeout,
@@ -116,7 +116,7 @@ class HardwareGateway(_adapter.AdapterSlave):
             del key
             ack = client.connect()
         except GatewayError as e:
-            self.fail(f"handshake failed: {e}")
+            return self.fail(f"handshake failed: {e}")
         self._client = client
         self.theta1, self.dtheta1, self.theta2, self.dtheta2 = ack.y0
         self.status = 0
@@ -129,13 +129,13 @@ class HardwareGateway(_adapter.AdapterSlave):
     def do_step(self, current_time, step_size):
         tau, d1, d2 = self.tau, self.d1, self.d2
         if not (math.isfinite(tau) and math.isfinite(d1) and math.isfinite(d2)):
-            self.bad_inputs(current_time)
+            return self.bad_inputs(current_time)
         if self._client is None:
-            self.fail(f"doStep at t={current_time!r} s without a bench session")
+            return self.fail(f"doStep at t={current_time!r} s without a bench session")
         try:
             m = self._client.step(current_time, step_size, tau, d1, d2)
         except GatewayError as e:
-            self.fail(str(e))
+            return self.fail(str(e))
         self.theta1, self.dtheta1, self.theta2, self.dtheta2 = m.theta1, m.dtheta1, m.theta2, m.dtheta2
         self.status, self.data_age = int(m.status), float(m.data_age)
         return True

@@ -6,8 +6,12 @@ A thin adapter over ``iwip_fmu.controller.STWController`` (eqs. (13)-(15), (21)-
 * ``exit_initialization_mode`` processes the current inputs once with the sample time
   ``h`` (parameter; the master sets it to its communication step) to give ``tau0``;
 * every ``do_step`` processes the current inputs once and writes ``tau``. The sample time
-  is ``h``: a ``do_step`` whose ``step_size`` differs from ``h`` (relative 1e-9) fails,
-  so the STW integral always advances exactly as in the reference.
+  is ``h``: a ``do_step`` whose ``step_size`` differs from ``h`` (relative 1e-6) fails,
+  so the STW integral always advances exactly as in the reference;
+* in Initialization Mode (before ``exit_initialization_mode``) the outputs are the
+  provisional values of the current inputs: what the first processing would give, computed
+  on a fresh controller (no state advanced; the real first processing still happens once,
+  in ``exit_initialization_mode``).
 
 ``reading`` (Integer): 0 = torque (the STW output ``v`` [N.m] is added to ``beta``:
 ``tau = v + beta``), 1 = acceleration (``v`` is ``u = ddtheta2`` [rad/s2]:
@@ -57,37 +61,53 @@ class STWController(_adapter.AdapterSlave):
         super().__init__(**kwargs)
         self.description = "Super-twisting controller on the strict-feedback form of the IWIP"
         self._ctrl = None
+        self._provisional = (None, None)
+        self.install_provisional_getters()
+
+    def _make_controller(self):
+        if self.reading not in (0, 1):
+            raise _params.ParameterError(f"parameter 'reading' must be 0 (torque) or 1 (acceleration), got {self.reading!r}")
+        p = _params.IWIPParams(*(getattr(self, name) for name in _params.PARAM_INFO))
+        gains = _controller.STWGains(self.k1, self.k2, self.alpha1, _controller.READINGS[self.reading])
+        cfg = _controller.ControllerConfig(gains, p, bool(self.use_observer), self.tau_max)
+        return _controller.STWController(cfg)
+
+    def initialized(self):
+        return self._ctrl is not None
+
+    def provisional_outputs(self):
+        key = tuple(getattr(self, row[0]) for row in self.parameters) + tuple(getattr(self, n) for n in _INPUT_NAMES)
+        if self._provisional[0] != key:
+            try:
+                ctrl = self._make_controller()
+                tau = ctrl.step(*(getattr(self, n) for n in _INPUT_NAMES), _params.check_positive("h", self.h))
+                y = (tau, ctrl.sigma, ctrl.theta1d)
+            except _params.ParameterError:  # reported by exit_initialization_mode
+                y = (0.0, 0.0, 0.0)
+            self._provisional = (key, y)
+        return self._provisional[1]
 
     def exit_initialization_mode(self):
         try:
-            if self.reading not in (0, 1):
-                raise _params.ParameterError(
-                    f"parameter 'reading' must be 0 (torque) or 1 (acceleration), got {self.reading!r}"
-                )
+            ctrl = self._make_controller()
             self.h = _params.check_positive("h", self.h)
-            p = _params.IWIPParams(*(getattr(self, name) for name in _params.PARAM_INFO))
-            gains = _controller.STWGains(self.k1, self.k2, self.alpha1, _controller.READINGS[self.reading])
-            cfg = _controller.ControllerConfig(gains, p, bool(self.use_observer), self.tau_max)
-            self._ctrl = _controller.STWController(cfg)
         except _params.ParameterError as e:
-            self.fail(str(e))
+            return self.fail(str(e))
+        self._ctrl = ctrl
         self._sample(self.start_time)
 
     def _sample(self, t):
         a, b, c, d, e = self.theta1, self.dtheta1, self.dtheta2, self.d1_hat, self.d2_hat
         s = a + b + c + d + e
         if s - s != 0.0:  # NaN or inf among the inputs
-            self.bad_inputs(t)
+            return self.bad_inputs(t)
         ctrl = self._ctrl
         tau = ctrl.step(a, b, c, d, e, self.h)
         s = tau + ctrl.sigma + ctrl.theta1d
         if s - s != 0.0:
-            self.bad_outputs(t, (tau, ctrl.sigma, ctrl.theta1d))
+            return self.bad_outputs(t, (tau, ctrl.sigma, ctrl.theta1d))
         self.tau, self.sigma, self.theta1d = tau, ctrl.sigma, ctrl.theta1d
+        return True
 
     def do_step(self, current_time, step_size):
-        h = self.h
-        if abs(step_size - h) > 1e-9 * h:
-            self.fail(f"step size {step_size!r} s at t={current_time!r} s differs from parameter 'h' = {h!r} s")
-        self._sample(current_time)
-        return True
+        return self.check_step(current_time, step_size) and self._sample(current_time)

@@ -174,7 +174,7 @@ def test_observer_reproduces_core(built_fmus, tau_lag):
         s.set(phi=7.0, tau_lag=tau_lag, **dict(zip(names, seq[0])))
         s.fmu.exitInitializationMode()
         s.state = "initialized"
-        core.reset(seq[0][1], seq[0][2], seq[0][3])
+        core.reset(seq[0][1], seq[0][2])  # the torque before the start is 0 (the tau input is not read)
         assert s.get("d1_hat", "d2_hat") == [0.0, 0.0]
         for k, u in enumerate(seq[1:]):
             s.set(**dict(zip(names, u)))
@@ -222,7 +222,7 @@ def test_bad_parameter_fails_initialisation(built_fmus, name, param, value, text
         with pytest.raises(FMICallException) as exc:
             s.initialize(**{param: value})
         assert exc.value.function == "fmi2ExitInitializationMode"
-        assert exc.value.status == 4  # pythonfmu 0.7.0: Python exception -> fmi2Fatal
+        assert exc.value.status == 3  # fmi2Error (the native loader, see iwip_fmu.fmu_adapter)
         assert (3, "logStatusError", f"{name} 'bad': {text}") in s.messages
         assert s.state == "failed"
     finally:
@@ -247,7 +247,7 @@ def test_non_finite_input_fails_step(built_fmus, name, inputs, bad, text):
         s.set(**bad)
         with pytest.raises(FMICallException) as exc:
             s.do_step(5 * H, H)
-        assert exc.value.function == "fmi2DoStep" and exc.value.status == 4
+        assert exc.value.function == "fmi2DoStep" and exc.value.status == 3
         assert (3, "logStatusError", f"{name} 'x': {text} at t={5 * H!r} s") in s.messages
     finally:
         close_slave(s)
@@ -284,11 +284,140 @@ def test_message_reaches_plain_fmpy_logger(built_fmus):
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
         fmu.setReal([vr["i2"]], [-1.0])
-        with pytest.raises(FMICallException, match=r"fmi2ExitInitializationMode failed with status 4 \(fatal\)"):
+        with pytest.raises(FMICallException, match=r"fmi2ExitInitializationMode failed with status 3 \(error\)"):
             fmu.exitInitializationMode()
     finally:
         fmu.freeInstance()
     assert (3, b"logStatusError", b"IWIPPlant 'raw': parameter 'i2' must be finite and > 0, got -1.0") in got
+
+
+def test_error_state_refuses_further_calls_until_reset(built_fmus):
+    """After fmi2Error only getters, fmi2Reset and fmi2FreeInstance; doStep says why it is refused."""
+    s = open_slave(built_fmus["IWIPPlant"], "e")
+    try:
+        with pytest.raises(FMICallException) as exc:
+            s.initialize(substeps=0)
+        assert exc.value.status == 3
+        first = "IWIPPlant 'e': parameter 'substeps' must be an integer >= 1, got 0"
+        for call in (lambda: s.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=H),
+                     lambda: s.fmu.setReal([s.vr["tau"]], [0.1]), lambda: s.fmu.terminate()):
+            with pytest.raises(FMICallException) as exc:
+                call()
+            assert exc.value.status == 3
+        assert s.messages[-1] == (3, "logStatusError", f"fmi2Terminate: instance is in error state after: {first}")
+        assert (3, "logStatusError", f"fmi2DoStep: instance is in error state after: {first}") in s.messages
+        assert s.fmu.getReal([s.vr["theta1"]]) == [0.0]  # getters still work
+        s.fmu.reset()  # a fresh Python instance, out of the error state
+        s.state = "instantiated"
+        s.initialize(theta1_0=0.05)
+        s.do_step(0.0, H)
+        assert s.get("theta1")[0] > 0.05
+    finally:
+        close_slave(s)
+
+
+def test_unexpected_exception_stays_fatal(built_fmus):
+    """A Python exception that is not a reported error (a bug, here doStep before initialisation) is fmi2Fatal."""
+    s = open_slave(built_fmus["IWIPPlant"], "f")
+    try:
+        s.fmu.setupExperiment(startTime=0.0)
+        with pytest.raises(FMICallException) as exc:
+            s.do_step(0.0, H)
+        assert exc.value.status == 4
+        assert any(st == 4 and "Fatal py exception encountered" in m for st, _, m in s.messages)
+        with pytest.raises(FMICallException) as exc:  # nothing reaches pythonfmu any more
+            s.fmu.getReal([s.vr["theta1"]])
+        assert exc.value.status == 4
+    finally:
+        close_slave(s)  # does not free the dead instance a second time
+
+
+def test_errors_are_logged_without_logging_on(built_fmus):
+    """loggingOn = false: the error message still reaches the host; info messages do not."""
+    s = open_slave(built_fmus["STWController"], "q", logging_on=False)
+    try:
+        with pytest.raises(FMICallException) as exc:
+            s.initialize(k2=-1.0)
+        assert exc.value.status == 3
+        assert s.messages == [(3, "logStatusError", "STWController 'q': parameter 'k2' must be finite and > 0, got -1.0")]
+    finally:
+        close_slave(s)
+
+
+def test_percent_in_a_message_arrives_verbatim(built_fmus):
+    """The FMI logger's message is a printf format: '%' in a slave message is neither lost nor expanded."""
+    s = open_slave(built_fmus["IWIPPlant"], "100%s %d")
+    try:
+        with pytest.raises(FMICallException):
+            s.initialize(i1=float("nan"))
+        assert (3, "logStatusError", "IWIPPlant '100%s %d': parameter 'i1' must be finite and > 0, got nan") in s.messages
+    finally:
+        close_slave(s)
+
+
+@pytest.mark.parametrize("name", ["IWIPPlant", "DisturbanceObserver", "STWController"])
+def test_step_size_is_checked_against_h_and_jitter_ignored(built_fmus, name):
+    """libcosim's 1 ms steps as integer-ns differences: the same outputs; another step: fmi2Error naming 'h'."""
+    inputs = {"IWIPPlant": {"tau": 0.3}, "DisturbanceObserver": {"theta1": 0.05, "dtheta1": 0.1, "tau": 0.3},
+              "STWController": {"theta1": 0.05, "dtheta1": 0.1}}[name]
+    params = {"IWIPPlant": {"theta1_0": 0.05}}.get(name, {})
+    outs = []
+    for h in (H, 0.0009999999999994458, 0.001000000000000334):
+        with opened(built_fmus[name], "j") as s:
+            s.initialize(h=H, **params)
+            s.set(**inputs)
+            s.do_step(0.0, h)
+            s.do_step(h, h)
+            outs.append(s.get(*[v.name for v in s.model_description.modelVariables if v.causality == "output"]))
+    assert outs[0] == outs[1] == outs[2]
+    with opened(built_fmus[name], "j") as s:
+        s.initialize(h=H, **params)
+        with pytest.raises(FMICallException) as exc:
+            s.do_step(0.0, 1.001e-3)
+        assert exc.value.status == 3
+        assert any("step size 0.001001 s at t=0.0 s differs from parameter 'h' = 0.001 s" in m for m in s.errors())
+
+
+def test_plant_outputs_in_initialization_mode(built_fmus):
+    """Read before fmi2ExitInitializationMode, the outputs are the initial measurement (encoder, delay, noise)."""
+    opts = dict(encoder_cpr=4096, noise_std=1e-3, seed=7, delay_steps=3)
+    x0 = dict(theta1_0=0.0123, dtheta1_0=-0.2, theta2_0=1.0, dtheta2_0=3.0)
+    core = Plant(PlantConfig(**opts), tuple(x0.values()))
+    with opened(built_fmus["IWIPPlant"], "p") as s:
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        assert s.get(*Y) == [0.0, 0.0, 0.0, 0.0]
+        s.set(**opts, **x0)
+        assert s.get(*Y) == list(core.measurement())
+        s.fmu.exitInitializationMode()
+        s.state = "initialized"
+        assert s.get(*Y) == list(core.measurement())
+        s.do_step(0.0, H)
+        assert s.get(*Y) == list(core.step(0.0, 0.0, 0.0, H))
+
+
+def test_controller_and_observer_outputs_in_initialization_mode(built_fmus):
+    """The controller gives the provisional first sample without advancing; the observer 0."""
+    g = PRESETS["paper-torque"]
+    u = dict(theta1=0.05, dtheta1=0.01, dtheta2=0.3, d1_hat=0.001, d2_hat=-0.002)
+    core = STWController(ControllerConfig(g, DEFAULT, True, 0.0))
+    with opened(built_fmus["STWController"], "c") as s:
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.set(use_observer=True, **u)
+        tau0 = core.step(*u.values(), H)
+        for _ in range(3):  # reading does not advance the integral
+            assert s.get("tau", "sigma", "theta1d") == [tau0, core.sigma, core.theta1d]
+        s.fmu.exitInitializationMode()
+        s.state = "initialized"
+        assert s.get("tau", "sigma", "theta1d") == [tau0, core.sigma, core.theta1d]
+        s.do_step(0.0, H)
+        assert s.get("tau")[0] == core.step(*u.values(), H)
+    with opened(built_fmus["DisturbanceObserver"], "o") as s:
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.set(theta1=0.05, dtheta1=0.1, tau=0.4)
+        assert s.get("d1_hat", "d2_hat") == [0.0, 0.0]
 
 
 # --- isolation and teardown -----------------------------------------------------------
@@ -357,7 +486,7 @@ for i in range(50):
             for k in range(3):
                 s.do_step(k * 1e-3, 1e-3)
 import gc
-for i in range(30):  # failed instances: pythonfmu releases their references twice
+for i in range(30):  # failed instances (fmi2Error)
     for p in paths:
         s = open_slave(p, "bad%d" % i)
         try:
@@ -366,14 +495,24 @@ for i in range(30):  # failed instances: pythonfmu releases their references twi
             pass
         close_slave(s)
         gc.collect()
+for i in range(10):  # unexpected exceptions (fmi2Fatal): doStep before initialisation
+    for p in paths:
+        s = open_slave(p, "fatal%d" % i)
+        s.fmu.setupExperiment(startTime=0.0)
+        try:
+            s.do_step(0.0, 1e-3)
+        except Exception as e:
+            assert e.status == 4, e
+        close_slave(s)
+        gc.collect()
 print("ok")
 """
 
 
 def test_many_cycles_and_interpreter_exit_in_subprocess(built_fmus):
-    """50 cycles of each FMU, 30 failed instances of each, then interpreter exit: exit code 0.
+    """50 cycles of each FMU, 30 failed and 10 fatal instances of each, then interpreter exit: exit code 0.
 
-    Without ``fmu_adapter._RELEASED_TWICE`` the failed instances segfault; without the
+    Failed instances (fmi2Error) are freed by pythonfmu's fmi2FreeInstance as usual; without the
     atexit finalisation in ``iwip_fmu.fmi`` the exit reads freed memory (PythonFMU #229).
     """
     r = subprocess.run(

@@ -6,7 +6,8 @@ pythonfmu runs every FMU in the host's interpreter, so all FMUs share ``sys.modu
 (PythonFMU #228): an FMU importing ``iwip_fmu`` would silently run whatever ``iwip_fmu``
 the host has imported. Each build therefore
 
-* copies ``src/iwip_fmu`` into the FMU's ``resources/`` as the package
+* copies ``src/iwip_fmu`` (without :data:`NOT_VENDORED`: ``interop/`` and ``native/``,
+  which no slave imports) into the FMU's ``resources/`` as the package
   ``iwip_fmu_core_<hash>``, where ``<hash>`` is the first 10 hex digits of the SHA-256 of
   the core's sources, the model name and the slave script (the core uses only relative
   imports, so the renamed copy works);
@@ -33,6 +34,13 @@ pythonfmu 0.7.0 writes ``ModelStructure/Outputs`` without dependencies and no
 ``InitialUnknowns`` (PythonFMU #131); :func:`fix_model_description` rewrites both from the
 slave class's ``output_dependencies`` / ``initial_dependencies`` and sets
 ``needsExecutionTool="false"``. The rest of the zip is copied entry by entry.
+
+Native loader
+-------------
+Every FMU built here gets the loader of :mod:`iwip_fmu.interop.native` as its Linux binary
+(``make_native_loadable``; needs ``gcc``): it loads in native hosts (ecos as a plain
+process) and turns a slave's logged error into a real ``fmi2Error`` (see
+:mod:`iwip_fmu.fmu_adapter`).
 
 Running the FMUs in one process: see :mod:`iwip_fmu.fmi` (``open_slave``/``close_slave``).
 """
@@ -68,6 +76,8 @@ FMUS: dict[str, Path] = {
 CORE_LINE = re.compile(r'^CORE = "iwip_fmu"(?P<rest>.*)$', re.MULTILINE)
 #: Prefix of the vendored core package name.
 CORE_PREFIX = "iwip_fmu_core_"
+#: Subpackages of the core not copied into the FMUs (no slave script imports them).
+NOT_VENDORED = ("interop", "native")
 
 
 class BuildError(Exception):
@@ -80,7 +90,9 @@ def _script_path(script: Path) -> Path:
 
 def _core_files() -> list[Path]:
     return sorted(
-        f for f in CORE_DIR.rglob("*") if f.is_file() and "__pycache__" not in f.parts and f.suffix not in (".pyc", ".pyo")
+        f for f in CORE_DIR.rglob("*")
+        if f.is_file() and "__pycache__" not in f.parts and f.suffix not in (".pyc", ".pyo")
+        and f.relative_to(CORE_DIR).parts[0] not in NOT_VENDORED
     )
 
 
@@ -120,8 +132,11 @@ def _forget_modules(*prefixes: str) -> None:
             del sys.modules[name]
 
 
-def build_fmu(name: str, script: Path, out_dir: Path) -> Path:
-    """Build one FMU from ``script`` into ``out_dir`` and return the ``.fmu`` path."""
+def build_fmu(name: str, script: Path, out_dir: Path, loader: Path | None = None) -> Path:
+    """Build one FMU from ``script`` into ``out_dir`` and return the ``.fmu`` path.
+
+    The FMU gets the native loader (``loader``: an already compiled one, else compiled here).
+    """
     from pythonfmu import FmuBuilder
 
     script = _script_path(Path(script))
@@ -158,6 +173,9 @@ def build_fmu(name: str, script: Path, out_dir: Path) -> Path:
         starts.update({row[0]: row[1] for row in getattr(cls, "inputs", ())})
         fix_model_description(fmu, target, getattr(cls, "output_dependencies", None),
                               getattr(cls, "initial_dependencies", None), starts)
+    from .interop.native import make_native_loadable
+
+    make_native_loadable(target, loader)
     return target
 
 
@@ -171,7 +189,11 @@ def build_fmus(out_dir: Path = DEFAULT_OUT, names: list[str] | None = None) -> d
     unknown = [n for n in names if n not in FMUS]
     if unknown:
         raise BuildError(f"unknown FMU(s) {unknown}; known: {sorted(FMUS)}")
-    return {n: build_fmu(n, FMUS[n], Path(out_dir)) for n in names}
+    from .interop.native import compile_loader
+
+    with tempfile.TemporaryDirectory(prefix="iwip_fmu_loader_") as tmp:
+        loader = compile_loader(Path(tmp) / "loader.so")
+        return {n: build_fmu(n, FMUS[n], Path(out_dir), loader) for n in names}
 
 
 def _dep_indices(deps, index: dict[str, int], where: str) -> str:
@@ -261,9 +283,11 @@ def add_build_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_build(args: argparse.Namespace) -> int:
     """``iwip-fmu build``: build the FMUs and print one line per file written."""
+    from .interop.native import NativeLoaderError
+
     try:
         built = build_fmus(args.out, args.only)
-    except BuildError as e:
+    except (BuildError, NativeLoaderError) as e:
         print(f"iwip-fmu build: error: {e}", file=sys.stderr)
         return 1
     for name, path in built.items():

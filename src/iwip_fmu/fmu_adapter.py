@@ -12,14 +12,25 @@ and declares its variables once, as class attributes::
 ``iwip_fmu.build`` reads the two dependency maps to write the ModelStructure that
 pythonfmu 0.7.0 omits (PythonFMU #131).
 
-Errors (see :meth:`AdapterSlave.fail`): pythonfmu 0.7.0 ignores the return value of
-``exit_initialization_mode`` and maps ``do_step() -> False`` to ``fmi2Discard``; the only
-way to make an FMI call fail is a Python exception, which its C++ layer turns into
-``fmi2Fatal`` after logging ``"Fatal py exception encountered: ..."``. :meth:`fail` therefore
-first logs the message (status ``fmi2Error``, category ``logStatusError``) and then raises.
-The C++ layer releases the instance, its log queue and the class once in its exception
-handler and once more in ``fmi2FreeInstance``; :meth:`fail` parks one extra reference to
-each in :data:`_RELEASED_TWICE` so that freeing a failed instance is safe.
+Errors (see :meth:`AdapterSlave.fail`): pythonfmu 0.7.0 turns a Python exception into
+``fmi2Fatal``, ignores the return value of ``exit_initialization_mode`` and maps
+``do_step() -> False`` to ``fmi2Discard``. Every FMU the project builds therefore has the
+loader of :mod:`iwip_fmu.interop.native` as its binary, which wraps each instance: a call
+during which the slave logs a message with status ``fmi2Error`` and category
+``logStatusError`` returns ``fmi2Error``, and the instance stays in the error state
+(FMI 2.0: only getters, ``fmi2Reset`` and ``fmi2FreeInstance`` are then accepted).
+:meth:`fail` logs such a message and returns ``False`` (no exception): ``do_step`` returns
+it, ``exit_initialization_mode`` just returns. An unexpected exception still gives
+``fmi2Fatal`` (pythonfmu releases the Python instance in its handler; the loader then
+does not call pythonfmu's ``fmi2FreeInstance``, which would release it a second time).
+
+Every message is logged with ``%`` doubled: the FMI logger's message is a printf format,
+and the loader formats it back to the text.
+
+In Initialization Mode (before ``exit_initialization_mode`` has run), FMI masters such as
+ecos and libcosim read the outputs (``initial="calculated"``, FMI 2.0 section 3.2.3): the
+slaves give output getters (:meth:`AdapterSlave.provisional_outputs`) computing them from
+the current parameters and inputs without advancing any state.
 """
 from __future__ import annotations
 
@@ -31,9 +42,6 @@ from pythonfmu.enums import Fmi2Status
 
 from .params import DEFAULT, PARAM_INFO
 
-#: References kept for instances that failed (see the module docstring).
-_RELEASED_TWICE: list[tuple[object, object, object]] = []
-
 _KINDS = {"real": Real, "integer": Integer, "boolean": Boolean}
 _CASTS = {"real": float, "integer": int, "boolean": bool}
 
@@ -43,8 +51,9 @@ MODEL_PARAMETERS = tuple(
 )
 
 
-class FmuError(RuntimeError):
-    """Raised by :meth:`AdapterSlave.fail`; pythonfmu reports it as ``fmi2Fatal``."""
+#: relative tolerance of :meth:`AdapterSlave.check_step` (libcosim passes 1 ms as e.g.
+#: 0.0009999999999994458 s: integer-ns time points differenced as doubles)
+STEP_RTOL = 1e-6
 
 
 class AdapterSlave(Fmi2Slave):
@@ -84,28 +93,74 @@ class AdapterSlave(Fmi2Slave):
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.start_time = float(start_time)
 
-    def fail(self, message: str) -> None:
-        """Log ``message`` as an ``fmi2Error`` naming this instance, then raise :class:`FmuError`.
+    def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
+        """pythonfmu's ``log`` with ``%`` doubled (the loader formats the message like printf)."""
+        super().log(str(msg).replace("%", "%%"), status, category, debug)
 
-        The log line reads ``"<ModelName> '<instance>': <message>"``; the FMI call then
-        returns ``fmi2Fatal`` (pythonfmu 0.7.0, see the module docstring).
+    def fail(self, message: str) -> bool:
+        """Log ``message`` as an ``fmi2Error`` naming this instance and return ``False``.
+
+        The log line reads ``"<ModelName> '<instance>': <message>"`` (status ``fmi2Error``,
+        category ``logStatusError``); the loader makes the current FMI call return
+        ``fmi2Error`` (see the module docstring). Callers return right after:
+        ``return self.fail(...)``.
         """
-        text = f"{self.modelName} '{self.instance_name}': {message}"
-        self.log(text, status=Fmi2Status.error, category="logStatusError")
-        _RELEASED_TWICE.append((self, self.log_queue, type(self)))
-        raise FmuError(text)
+        self.log(f"{self.modelName} '{self.instance_name}': {message}", status=Fmi2Status.error, category="logStatusError")
+        return False
 
-    def bad_inputs(self, t: float) -> None:
+    def bad_inputs(self, t: float) -> bool:
         """Fail naming the first non-finite input (slow path, only after a cheap check failed)."""
         for name, _, _ in self.inputs:
             v = getattr(self, name)
             if not math.isfinite(v):
-                self.fail(f"input '{name}' must be finite, got {v!r} at t={t!r} s")
-        self.fail(f"non-finite input at t={t!r} s")
+                return self.fail(f"input '{name}' must be finite, got {v!r} at t={t!r} s")
+        return self.fail(f"non-finite input at t={t!r} s")
 
-    def bad_outputs(self, t: float, values) -> None:
+    def bad_outputs(self, t: float, values) -> bool:
         """Fail naming the first non-finite value of ``values`` (in :attr:`outputs` order)."""
         for (name, _), v in zip(self.outputs, values):
             if not math.isfinite(v):
-                self.fail(f"output '{name}' would become {v!r} at t={t!r} s from finite inputs (check parameters and step size)")
-        self.fail(f"non-finite output at t={t!r} s")
+                return self.fail(f"output '{name}' would become {v!r} at t={t!r} s from finite inputs (check parameters and step size)")
+        return self.fail(f"non-finite output at t={t!r} s")
+
+    def check_step(self, t: float, step_size: float) -> bool:
+        """True when ``step_size`` equals parameter ``h`` within :data:`STEP_RTOL`; else :meth:`fail`.
+
+        The slave then advances by ``h``, not by the step given, so a master's last-bit
+        jitter (libcosim) changes nothing.
+        """
+        h = self.h
+        if abs(step_size - h) <= STEP_RTOL * h:
+            return True
+        return self.fail(f"step size {step_size!r} s at t={t!r} s differs from parameter 'h' = {h!r} s")
+
+    def provisional_outputs(self) -> tuple[float, ...] | None:
+        """Outputs in Initialization Mode (:attr:`outputs` order), or None for the stored values.
+
+        Called by the output getters while :meth:`initialized` is False; must not raise
+        nor change state. Default: None.
+        """
+        return None
+
+    def initialized(self) -> bool:
+        """True once ``exit_initialization_mode`` has succeeded (slaves override)."""
+        return True
+
+    def install_provisional_getters(self) -> None:
+        """Make the output getters return :meth:`provisional_outputs` until :meth:`initialized`."""
+        index = {name: i for i, (name, _) in enumerate(self.outputs)}
+        for var in self.vars.values():
+            if var.name in index:
+                var.getter = self._getter(var.name, index[var.name])
+
+    def _getter(self, name: str, i: int):
+        def get():
+            if not self.initialized():
+                try:
+                    y = self.provisional_outputs()
+                except Exception:  # a getter must not raise (fmi2Fatal): exit_initialization_mode reports it
+                    y = None
+                if y is not None:
+                    return y[i]
+            return getattr(self, name)
+        return get

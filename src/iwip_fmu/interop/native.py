@@ -49,7 +49,7 @@ LOADER_SOURCE = Path(__file__).resolve().parent.parent / "native" / "pyhost_load
 #: suffix the pythonfmu binary gets once the loader takes its name
 REAL_SUFFIX = "_pythonfmu.so"
 #: a string compiled into the loader, used to recognise it (and its version)
-LOADER_MARKER = b"iwip pyhost_loader 3"
+LOADER_MARKER = b"iwip pyhost_loader 4"
 LOADER_FAMILY = b"pyhost_loader"
 PLATFORM_DIR = "binaries/linux64"
 

@@ -22,11 +22,14 @@
  *      are found rather than those of the first python3 on PATH;
  *   3. the real binary is dlopen'ed RTLD_NOW|RTLD_LOCAL and every fmi2* call forwarded
  *      (and pythonfmu's finalizePythonInterpreter, once the real binary is loaded).
+ * Every instance is wrapped (see "the instance record" below) so that a slave's logged
+ * error becomes a real fmi2Error, which pythonfmu 0.7.0 cannot return itself.
  * A failure is reported on stderr and through the FMI logger of fmi2Instantiate, which returns NULL.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <pthread.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -43,7 +46,7 @@
 #endif
 #define IWIP_REAL_SUFFIX "_pythonfmu.so"
 /* Recognised by iwip_fmu.interop.native (bump when the loader changes). */
-__attribute__((used)) static const char iwip_loader_id[] = "iwip pyhost_loader 3";
+__attribute__((used)) static const char iwip_loader_id[] = "iwip pyhost_loader 4";
 
 #define EXPORT __attribute__((visibility("default")))
 
@@ -152,14 +155,141 @@ static void *sym(const char *name)
     return g_real ? dlsym(g_real, name) : NULL;
 }
 
-#define FWD(ret, name, params, args, fail)                 \
-    EXPORT ret name params                                  \
-    {                                                       \
-        static ret(*fn) params = NULL;                      \
-        if (!fn) fn = (ret(*) params)sym(#name);            \
-        if (!fn) return fail;                               \
-        return fn args;                                     \
+/* ------------------------------------------------------------------ the instance record
+ * fmi2Instantiate returns an Instance, not pythonfmu's component.  pythonfmu gets `mine`:
+ * the host's callbacks with our logger and the record as componentEnvironment (pythonfmu
+ * 0.7.0 keeps a pointer to that struct, so it lives in the record).  Our logger formats
+ * the message, forwards it to the host, and counts messages of status fmi2Error with
+ * category "logStatusError" (iwip_fmu.fmu_adapter.AdapterSlave.fail): a call during which
+ * one arrives returns fmi2Error, and the instance stays in the error state (FMI 2.0:
+ * then only getters, fmi2Reset and fmi2FreeInstance are allowed; the others return
+ * fmi2Error without reaching pythonfmu).  After fmi2Fatal (a Python exception: pythonfmu's
+ * handler has already released the Python instance, its destructor would release it a
+ * second time) nothing is forwarded any more, fmi2FreeInstance included: the dead C++
+ * instance is left allocated instead of being freed twice. */
+#define IWIP_MAGIC 0x1d3f5a77u
+#define IWIP_MAX_CATEGORIES 64
+#define IWIP_MSG 8192
+
+typedef struct {
+    unsigned magic;
+    fmi2Component real;
+    fmi2CallbackFunctions host; /* the host's callbacks (copied) */
+    fmi2CallbackFunctions mine; /* what pythonfmu gets */
+    char *name;
+    int logging_on; /* host's loggingOn / fmi2SetDebugLogging */
+    size_t n_categories;
+    char *categories[IWIP_MAX_CATEGORIES];
+    unsigned n_errors; /* logStatusError messages so far */
+    int in_error;
+    int fatal;
+    char first_error[2048];
+} Instance;
+
+static Instance *rec(fmi2Component c)
+{
+    Instance *r = (Instance *)c;
+    return (r && r->magic == IWIP_MAGIC) ? r : NULL;
+}
+
+/* pythonfmu passes every message as the format string with no arguments (PyLogger ->
+ * debugLog(..., message.c_str())), so a conversion in it has no argument to read: format
+ * with vsnprintf when the message holds no conversion other than "%%", else take it as
+ * it is. */
+static void format_message(char *buf, size_t n, const char *fmt, va_list ap)
+{
+    const char *p;
+    int plain = 1;
+    if (!fmt) {
+        buf[0] = 0;
+        return;
     }
+    for (p = strchr(fmt, '%'); p; p = strchr(p, '%')) {
+        if (p[1] != '%') {
+            plain = 0;
+            break;
+        }
+        p += 2;
+    }
+    if (plain)
+        vsnprintf(buf, n, fmt, ap);
+    else
+        snprintf(buf, n, "%s", fmt);
+}
+
+static int category_enabled(const Instance *r, const char *category)
+{
+    size_t i;
+    if (r->n_categories == 0) return 1;
+    for (i = 0; i < r->n_categories; i++)
+        if (category && strcmp(r->categories[i], category) == 0) return 1;
+    return 0;
+}
+
+/* To the host: Warning and worse always, the rest when the host enabled (debug) logging
+ * for the category.  The text goes as the format with every '%' doubled: a host that
+ * formats (C hosts, fmpy's logger proxy) prints it exactly, one that does not (a plain
+ * ctypes callback) still gets the text; no conversion is left for a host to misread. */
+static void forward(Instance *r, const char *name, fmi2Status status, const char *category, const char *text)
+{
+    char esc[2 * IWIP_MSG];
+    size_t i, j;
+    if (!r->host.logger) return;
+    if (status < 1 && !(r->logging_on && category_enabled(r, category))) return;
+    for (i = j = 0; text[i] && j + 2 < sizeof esc; i++) {
+        esc[j++] = text[i];
+        if (text[i] == '%') esc[j++] = '%';
+    }
+    esc[j] = 0;
+    r->host.logger(r->host.componentEnvironment, name ? name : r->name, status, category, esc);
+}
+
+static void loader_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
+                          fmi2String message, ...)
+{
+    Instance *r = rec(env);
+    char buf[IWIP_MSG];
+    va_list ap;
+    va_start(ap, message);
+    format_message(buf, sizeof buf, message, ap);
+    va_end(ap);
+    if (!r) return;
+    if (status == 3 && category && strcmp(category, "logStatusError") == 0) {
+        r->n_errors++;
+        if (!r->in_error) {
+            r->in_error = 1;
+            snprintf(r->first_error, sizeof r->first_error, "%s", buf);
+        }
+    }
+    forward(r, name, status, category, buf);
+}
+
+static fmi2Status refuse(Instance *r, const char *fn)
+{
+    char buf[IWIP_MSG];
+    snprintf(buf, sizeof buf, "%s: instance is in error state after: %s", fn, r->first_error);
+    forward(r, r->name, 3, "logStatusError", buf);
+    return 3;
+}
+
+static fmi2Status after(Instance *r, fmi2Status st, unsigned n0)
+{
+    if (st == 4) {
+        r->fatal = 1;
+        return 4;
+    }
+    if (r->n_errors != n0 && st < 3) return 3;
+    return st;
+}
+
+static void free_record(Instance *r)
+{
+    size_t i;
+    r->magic = 0;
+    for (i = 0; i < r->n_categories; i++) free(r->categories[i]);
+    free(r->name);
+    free(r);
+}
 
 EXPORT const char *fmi2GetTypesPlatform(void)
 {
@@ -177,6 +307,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
                                      fmi2String resourceLocation, const fmi2CallbackFunctions *functions,
                                      fmi2Boolean visible, fmi2Boolean loggingOn)
 {
+    Instance *r;
     fmi2Component (*fn)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions *,
                         fmi2Boolean, fmi2Boolean) =
         (fmi2Component(*)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions *,
@@ -189,7 +320,27 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
             functions->logger(functions->componentEnvironment, instanceName, 4, "logStatusFatal", "%s", g_error);
         return NULL;
     }
-    return fn(instanceName, fmuType, guid, resourceLocation, functions, visible, loggingOn);
+    r = (Instance *)calloc(1, sizeof *r);
+    if (!r || !(r->name = strdup(instanceName ? instanceName : ""))) {
+        free(r);
+        if (functions && functions->logger)
+            functions->logger(functions->componentEnvironment, instanceName, 4, "logStatusFatal",
+                              "pyhost_loader: out of memory");
+        return NULL;
+    }
+    r->magic = IWIP_MAGIC;
+    if (functions) r->host = *functions;
+    r->mine = r->host;
+    r->mine.logger = loader_logger;
+    r->mine.componentEnvironment = r;
+    r->logging_on = loggingOn != 0;
+    /* pythonfmu forwards messages only with loggingOn: always on, the loader filters */
+    r->real = fn(instanceName, fmuType, guid, resourceLocation, &r->mine, visible, 1);
+    if (!r->real) {
+        free_record(r);
+        return NULL;
+    }
+    return r;
 }
 
 /* pythonfmu's own export: iwip_fmu.fmi calls it from an atexit hook (PythonFMU #229). */
@@ -199,38 +350,91 @@ EXPORT void finalizePythonInterpreter(void)
     if (fn) fn();
 }
 
-FWD(fmi2Status, fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]), (c, on, n, cat), 3)
 EXPORT void fmi2FreeInstance(fmi2Component c)
 {
+    Instance *r = rec(c);
     void (*fn)(fmi2Component) = (void (*)(fmi2Component))sym("fmi2FreeInstance");
-    if (fn) fn(c);
+    if (!r) return;
+    if (fn && !r->fatal) fn(r->real);
+    free_record(r);
 }
-FWD(fmi2Status, fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real t0, fmi2Boolean stopDef, fmi2Real t1), (c, tolDef, tol, t0, stopDef, t1), 3)
-FWD(fmi2Status, fmi2EnterInitializationMode, (fmi2Component c), (c), 3)
-FWD(fmi2Status, fmi2ExitInitializationMode, (fmi2Component c), (c), 3)
-FWD(fmi2Status, fmi2Terminate, (fmi2Component c), (c), 3)
-FWD(fmi2Status, fmi2Reset, (fmi2Component c), (c), 3)
-FWD(fmi2Status, fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v), 3)
-FWD(fmi2Status, fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (c, vr, n, v), 3)
-FWD(fmi2Status, fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (c, vr, n, v), 3)
-FWD(fmi2Status, fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (c, vr, n, v), 3)
-FWD(fmi2Status, fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (c, vr, n, v), 3)
-FWD(fmi2Status, fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), (c, vr, n, v), 3)
-FWD(fmi2Status, fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), (c, vr, n, v), 3)
-FWD(fmi2Status, fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), (c, vr, n, v), 3)
-FWD(fmi2Status, fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s), 3)
-FWD(fmi2Status, fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s), 3)
-FWD(fmi2Status, fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s), 3)
-FWD(fmi2Status, fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *n), (c, s, n), 3)
-FWD(fmi2Status, fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n), (c, s, b, n), 3)
-FWD(fmi2Status, fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s), (c, b, n, s), 3)
-FWD(fmi2Status, fmi2GetDirectionalDerivative, (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]), (c, u, nu, z, nz, dv, dz), 3)
-FWD(fmi2Status, fmi2SetRealInputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], const fmi2Real v[]), (c, vr, n, order, v), 3)
-FWD(fmi2Status, fmi2GetRealOutputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], fmi2Real v[]), (c, vr, n, order, v), 3)
-FWD(fmi2Status, fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noPrior), (c, t, h, noPrior), 3)
-FWD(fmi2Status, fmi2CancelStep, (fmi2Component c), (c), 3)
-FWD(fmi2Status, fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (c, k, v), 3)
-FWD(fmi2Status, fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (c, k, v), 3)
-FWD(fmi2Status, fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v), (c, k, v), 3)
-FWD(fmi2Status, fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (c, k, v), 3)
-FWD(fmi2Status, fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (c, k, v), 3)
+
+/* The host's logging settings are the loader's filter; pythonfmu keeps logging everything. */
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
+{
+    Instance *r = rec(c);
+    size_t i;
+    if (!r) return 3;
+    for (i = 0; i < r->n_categories; i++) free(r->categories[i]);
+    r->n_categories = 0;
+    r->logging_on = on != 0;
+    for (i = 0; cat && i < n && i < IWIP_MAX_CATEGORIES; i++)
+        if (cat[i] && (r->categories[r->n_categories] = strdup(cat[i]))) r->n_categories++;
+    return 0;
+}
+
+EXPORT fmi2Status fmi2Reset(fmi2Component c)
+{
+    static fmi2Status (*fn)(fmi2Component) = NULL;
+    Instance *r = rec(c);
+    unsigned n0;
+    fmi2Status st;
+    if (!r) return 3;
+    if (r->fatal) return 4;
+    if (!fn) fn = (fmi2Status(*)(fmi2Component))sym("fmi2Reset");
+    if (!fn) return 3;
+    n0 = r->n_errors;
+    st = after(r, fn(r->real), n0);
+    if (st <= 1) { /* a fresh Python instance: out of the error state */
+        r->in_error = 0;
+        r->first_error[0] = 0;
+    }
+    return st;
+}
+
+/* GETTER: allowed in the error state; STATEFUL: refused there. */
+#define GETTER 0
+#define STATEFUL 1
+#define FWD(kind, name, params, args)                                       \
+    EXPORT fmi2Status name params                                           \
+    {                                                                       \
+        static fmi2Status(*fn) params = NULL;                               \
+        Instance *r = rec(c);                                               \
+        unsigned n0;                                                        \
+        if (!r) return 3;                                                   \
+        if (r->fatal) return 4;                                             \
+        if (kind == STATEFUL && r->in_error) return refuse(r, #name);       \
+        if (!fn) fn = (fmi2Status(*) params)sym(#name);                     \
+        if (!fn) return 3;                                                  \
+        n0 = r->n_errors;                                                   \
+        return after(r, fn args, n0);                                       \
+    }
+
+FWD(STATEFUL, fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real t0, fmi2Boolean stopDef, fmi2Real t1), (r->real, tolDef, tol, t0, stopDef, t1))
+FWD(STATEFUL, fmi2EnterInitializationMode, (fmi2Component c), (r->real))
+FWD(STATEFUL, fmi2ExitInitializationMode, (fmi2Component c), (r->real))
+FWD(STATEFUL, fmi2Terminate, (fmi2Component c), (r->real))
+FWD(GETTER, fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (r->real, vr, n, v))
+FWD(GETTER, fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (r->real, vr, n, v))
+FWD(GETTER, fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (r->real, vr, n, v))
+FWD(GETTER, fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (r->real, vr, n, v))
+FWD(STATEFUL, fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (r->real, vr, n, v))
+FWD(STATEFUL, fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), (r->real, vr, n, v))
+FWD(STATEFUL, fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), (r->real, vr, n, v))
+FWD(STATEFUL, fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), (r->real, vr, n, v))
+FWD(GETTER, fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (r->real, s))
+FWD(STATEFUL, fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (r->real, s))
+FWD(GETTER, fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (r->real, s))
+FWD(GETTER, fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *n), (r->real, s, n))
+FWD(GETTER, fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n), (r->real, s, b, n))
+FWD(STATEFUL, fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s), (r->real, b, n, s))
+FWD(GETTER, fmi2GetDirectionalDerivative, (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]), (r->real, u, nu, z, nz, dv, dz))
+FWD(STATEFUL, fmi2SetRealInputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], const fmi2Real v[]), (r->real, vr, n, order, v))
+FWD(GETTER, fmi2GetRealOutputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], fmi2Real v[]), (r->real, vr, n, order, v))
+FWD(STATEFUL, fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noPrior), (r->real, t, h, noPrior))
+FWD(STATEFUL, fmi2CancelStep, (fmi2Component c), (r->real))
+FWD(GETTER, fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (r->real, k, v))
+FWD(GETTER, fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (r->real, k, v))
+FWD(GETTER, fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v), (r->real, k, v))
+FWD(GETTER, fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (r->real, k, v))
+FWD(GETTER, fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (r->real, k, v))
