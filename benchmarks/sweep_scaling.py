@@ -1,6 +1,6 @@
 """Throughput of ``iwip-fmu sweep`` on a local Dask cluster with 1 and 2 worker processes.
 
-    python benchmarks/sweep_scaling.py [--cases 48] [--stop-time 4] [--workers 1 2] [--repeat 2]
+    python benchmarks/sweep_scaling.py [--cases 48] [--stop-time 8] [--workers 1 2] [--repeat 2]
 
 One run measures every worker count on the same campaign, a Monte Carlo of random pushes,
 noise and delays over STW and DO-STW (``--cases`` cases of ``--stop-time`` s each),
@@ -83,7 +83,7 @@ def measure(camp, n_workers: int, root: Path) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=48)
-    ap.add_argument("--stop-time", type=float, default=4.0, help="simulated seconds per case")
+    ap.add_argument("--stop-time", type=float, default=8.0, help="simulated seconds per case (the shipped campaigns use 6-8 s)")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--repeat", type=int, default=2, help="measure every worker count this many times (interleaved); keep the best")
     args = ap.parse_args(argv)
