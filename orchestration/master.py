@@ -672,8 +672,7 @@ class _CsvSink:
         self.f.flush()
 
     def _write_inline(self, data: np.ndarray, a: int, b: int) -> None:
-        fmt = ",".join(["{!r}"] * data.shape[1]) + "\n"
-        self.f.write((fmt * (b - a)).format(*data[a:b].ravel().tolist()))
+        self.f.write(_format_rows(data, a, b))
         self.f.flush()
 
     def _fallback(self, data: np.ndarray, upto: int) -> None:
@@ -750,6 +749,7 @@ class _Run:
         self.col = {c: i for i, c in enumerate(self.columns)}
         self.csv = None
         self.rows_written = 0
+        self._nrec = 0  # rows recorded by the native loop
 
     # ---- FMI helpers
     def _instantiate(self, comp: str) -> _Instance:
@@ -930,9 +930,13 @@ class _Run:
             step = _compile_step(order, gs, sig, h, self._raise, self._check_finite)
             pacer = self.pacer
             wait = pacer.wait if pacer is not None else None
+            native = _Native.get() if wait is None else None
             t0 = _time.perf_counter()
             c0 = _time.process_time()
-            for k in range(n):
+            if native is not None:  # the same loop in C, between events and flushes
+                k, next_bp = self._native_loop(native, order, gs, sig, data, h, n, apply_events, bp, next_bp, bar)
+                nrec = k
+            for k in range(k, n) if native is None else ():
                 if wait is not None:
                     wait(k)
                 if k == next_bp:
@@ -968,6 +972,7 @@ class _Run:
                 for inst in self.instances:
                     inst.failed = True
             # every recorded row is complete: row k holds the values at t_k, before the failing step
+            nrec = max(nrec, self._nrec)
             try:
                 self._flush(data, nrec)
             except Exception:
@@ -1011,6 +1016,43 @@ class _Run:
             raise error
         return RunResult(results, metrics, self.out, t_loop, n, sc, c_loop, pacing)
 
+    def _native_loop(self, lib, order: list[_Instance], gs: bool, sig, data: np.ndarray, h: float, n: int,
+                     apply_events, bp, next_bp: int, bar) -> tuple[int, int]:
+        """Steps ``0..n-1`` in :data:`_CSTEP_SOURCE`'s ``iwip_run``, in segments between the
+        event breakpoints and the flush points (events and flushes in Python, as in the
+        Python loop). Returns ``(n, next breakpoint)``; a failing step raises as the generated
+        step does (``self._nrec`` = rows recorded)."""
+        units, keep = _Native.units(order)
+        fail = (ctypes.c_int * 3)()
+        sig_p, data_p, ncol = ctypes.addressof(sig), data.ctypes.data, data.shape[1]
+        chunk = self.chunk
+        next_flush = chunk
+        k = 0
+        self._nrec = 0
+        while k < n:
+            if k == next_bp:
+                apply_events(k)
+                next_bp = next(bp)
+            if k == next_flush:
+                self._flush(data, k)
+                next_flush += chunk
+                if bar is not None:
+                    bar.update(chunk)
+            stop = min(n, next_bp, next_flush)
+            r = lib.iwip_run(units, len(order), 1 if gs else 0, sig_p, ncol, data_p, k, stop, h, fail)
+            if r != stop:  # step r failed: row r is recorded
+                self._nrec = r + 1
+                t = r * h
+                inst = order[fail[0]]
+                if fail[1] == 3:
+                    self._check_finite(inst, t)
+                    raise CosimError(f"{inst.name}: fmi2DoStep at t = {_fmt_t(t)} s returned a non-finite output")
+                self._raise(inst, ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")[fail[1]], t, fail[2])
+            k = stop
+            self._nrec = k
+        del keep
+        return n, next_bp
+
     def _check_finite(self, inst: _Instance, t: float, after: str = "fmi2DoStep") -> None:
         bad = [f"{nm} = {inst.out_view[j]!r}" for j, nm in enumerate(inst.out_names) if not math.isfinite(inst.out_view[j])]
         if bad:
@@ -1034,6 +1076,198 @@ class _Run:
             else:
                 _free_instance(inst)
         self.instances.clear()
+
+
+# --------------------------------------------------------------------------- native stepper
+
+#: C source of the native macro-step loop and the exact CSV formatter (compiled once per
+#: machine with the system C compiler, loaded with ctypes.PyDLL so the GIL stays held).
+_CSTEP_SOURCE = r"""
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+
+typedef int (*sr_t)(void *, const unsigned int *, size_t, const double *);
+typedef int (*ds_t)(void *, double, double, int);
+typedef int (*gr_t)(void *, const unsigned int *, size_t, double *);
+
+typedef struct {
+    void *c; void *sr; void *ds; void *gr;
+    const unsigned int *in_vr; long n_in; double *in_buf; const long *gather;
+    const unsigned int *out_vr; long n_out; double *out;
+} unit_t;
+
+/* Steps k0..k1-1 as the generated Python step: record row k (t_k = k*h in sig[0]), then per
+   FMU gather inputs, fmi2SetReal, fmi2DoStep, fmi2GetReal into sig, finiteness check; Gauss-
+   Seidel interleaved per FMU, Jacobi gather-all / set+step-all / get-all. Returns k1, or the
+   failing step with fail = {unit, call (0 set, 1 step, 2 get, 3 non-finite), status}. */
+long iwip_run(unit_t *u, int nu, int gs, double *sig, long ncol, double *data, long k0, long k1,
+              double h, int *fail)
+{
+    for (long k = k0; k < k1; k++) {
+        double t = (double)k * h;
+        sig[0] = t;
+        memcpy(data + k * ncol, sig, (size_t)ncol * sizeof(double));
+        for (int pass = 0; pass < (gs ? 1 : 3); pass++) {
+            for (int i = 0; i < nu; i++) {
+                unit_t *p = u + i;
+                int st;
+                if (gs || pass == 0)
+                    for (long j = 0; j < p->n_in; j++) p->in_buf[j] = sig[p->gather[j]];
+                if (gs || pass == 1) {
+                    if (p->n_in) {
+                        st = ((sr_t)p->sr)(p->c, p->in_vr, (size_t)p->n_in, p->in_buf);
+                        if (st > 1) { fail[0] = i; fail[1] = 0; fail[2] = st; return k; }
+                    }
+                    st = ((ds_t)p->ds)(p->c, t, h, 1);
+                    if (st > 1) { fail[0] = i; fail[1] = 1; fail[2] = st; return k; }
+                }
+                if ((gs || pass == 2) && p->n_out) {
+                    st = ((gr_t)p->gr)(p->c, p->out_vr, (size_t)p->n_out, p->out);
+                    if (st > 1) { fail[0] = i; fail[1] = 2; fail[2] = st; return k; }
+                    for (long j = 0; j < p->n_out; j++)
+                        if (!isfinite(p->out[j])) { fail[0] = i; fail[1] = 3; fail[2] = 0; return k; }
+                }
+            }
+        }
+    }
+    return k1;
+}
+
+/* Python's repr(float) is PyOS_double_to_string(x, 'r', 0, Py_DTSF_ADD_DOT_0, NULL). */
+extern char *PyOS_double_to_string(double val, char format_code, int precision, int flags, int *type);
+extern void PyMem_Free(void *p);
+
+/* Rows a..b-1 of data (ncol columns) as CSV lines of repr floats into out; returns the length,
+   -1 on an allocation failure, -2 if out is too small. Needs the GIL. */
+long iwip_format(const double *data, long a, long b, long ncol, char *out, long cap)
+{
+    char *p = out, *end = out + cap;
+    for (long k = a; k < b; k++) {
+        for (long j = 0; j < ncol; j++) {
+            char *s = PyOS_double_to_string(data[k * ncol + j], 'r', 0, 2, NULL);
+            if (!s) return -1;
+            size_t n = strlen(s);
+            if (p + n + 1 > end) { PyMem_Free(s); return -2; }
+            memcpy(p, s, n);
+            p += n;
+            *p++ = (j == ncol - 1) ? '\n' : ',';
+            PyMem_Free(s);
+        }
+    }
+    return (long)(p - out);
+}
+"""
+
+
+class _Unit(ctypes.Structure):
+    _fields_ = [("c", ctypes.c_void_p), ("sr", ctypes.c_void_p), ("ds", ctypes.c_void_p), ("gr", ctypes.c_void_p),
+                ("in_vr", ctypes.c_void_p), ("n_in", ctypes.c_long), ("in_buf", ctypes.c_void_p),
+                ("gather", ctypes.c_void_p), ("out_vr", ctypes.c_void_p), ("n_out", ctypes.c_long),
+                ("out", ctypes.c_void_p)]
+
+
+class _Native:
+    """The compiled :data:`_CSTEP_SOURCE` (``iwip_run``, ``iwip_format``), or None.
+
+    ``IWIP_MASTER_NATIVE=0`` disables it (the generated Python step is used, same results);
+    so does a machine without a C compiler. The library is cached in the user's cache folder
+    under the hash of the source.
+    """
+
+    _lib = None
+    _tried = False
+    lock = threading.Lock()
+
+    @classmethod
+    def get(cls):
+        if os.environ.get("IWIP_MASTER_NATIVE", "1") in ("0", "no", "off", "false"):
+            return None
+        if cls._tried:
+            return cls._lib
+        with cls.lock:
+            if not cls._tried:
+                try:
+                    cls._lib = cls._load()
+                except Exception:
+                    cls._lib = None
+                cls._tried = True
+        return cls._lib
+
+    @staticmethod
+    def _load():
+        import hashlib
+        import tempfile
+
+        tag = hashlib.sha256((_CSTEP_SOURCE + sys.version).encode()).hexdigest()[:16]
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "iwip-fmu"
+        try:
+            base.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            base = Path(tempfile.gettempdir()) / f"iwip-fmu-{os.getuid()}"
+            base.mkdir(parents=True, exist_ok=True)
+        so = base / f"cstep_{tag}.so"
+        if not so.is_file():
+            cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+            if not cc:
+                return None
+            with tempfile.TemporaryDirectory(dir=base) as tmp:
+                src = Path(tmp) / "cstep.c"
+                src.write_text(_CSTEP_SOURCE)
+                out = Path(tmp) / "cstep.so"
+                r = subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(out), str(src)],
+                                   capture_output=True, text=True, timeout=120)
+                if r.returncode != 0 or not out.is_file():
+                    return None
+                os.replace(out, so)
+        lib = ctypes.PyDLL(str(so))  # the GIL stays held: the FMUs' PyGILState_Ensure is then cheap
+        lib.iwip_run.restype = ctypes.c_long
+        lib.iwip_run.argtypes = [ctypes.POINTER(_Unit), ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_long,
+                                 ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_double,
+                                 ctypes.POINTER(ctypes.c_int)]
+        lib.iwip_format.restype = ctypes.c_long
+        lib.iwip_format.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_char_p,
+                                    ctypes.c_long]
+        # self-test of the formatter against repr
+        probe = np.array([[0.0, -0.0, 0.1, 1e300, 5e-324, -1.2345678901234567e-308, float("inf"), float("nan"),
+                           1e16, 123456789.125, 2.5e-5, 1.0 / 3.0]])
+        buf = ctypes.create_string_buffer(probe.size * 32)
+        m = lib.iwip_format(probe.ctypes.data, 0, 1, probe.shape[1], buf, len(buf))
+        want = ",".join(repr(float(x)) for x in probe[0]) + "\n"
+        if m < 0 or buf.raw[:m].decode() != want:
+            return None
+        return lib
+
+    @staticmethod
+    def units(insts: list[_Instance]):
+        """A ``_Unit`` array for ``insts`` (and the objects it points into, to keep alive)."""
+        arr = (_Unit * len(insts))()
+        keep = []
+        for u, inst in zip(arr, insts):
+            gather = (ctypes.c_long * max(1, inst.n_in))(*[si for _, si in inst.gather])
+            keep.append(gather)
+            u.c = inst.component
+            u.sr = ctypes.cast(inst.setReal, ctypes.c_void_p).value
+            u.ds = ctypes.cast(inst.doStep, ctypes.c_void_p).value
+            u.gr = ctypes.cast(inst.getReal, ctypes.c_void_p).value
+            u.in_vr, u.n_in, u.in_buf = ctypes.addressof(inst.in_vr), inst.n_in, ctypes.addressof(inst.in_buf)
+            u.gather = ctypes.addressof(gather)
+            u.out_vr, u.n_out, u.out = ctypes.addressof(inst.out_vr), inst.n_out, ctypes.addressof(inst.out_view)
+        return arr, keep
+
+
+def _format_rows(data: np.ndarray, a: int, b: int) -> str:
+    """Rows ``a..b-1`` of ``data`` as CSV lines of ``repr`` floats (natively when available)."""
+    lib = _Native.get()
+    ncol = data.shape[1]
+    if lib is not None and b > a and data.dtype == np.float64 and data.flags.c_contiguous:
+        cap = (b - a) * ncol * 26 + 1
+        buf = ctypes.create_string_buffer(cap)
+        m = lib.iwip_format(data.ctypes.data, a, b, ncol, buf, cap)
+        if m >= 0:
+            return buf.raw[:m].decode("ascii")
+    fmt = ",".join(["{!r}"] * ncol) + "\n"
+    return (fmt * (b - a)).format(*data[a:b].ravel().tolist())
 
 
 def _compile_step(units: list[_Instance], gauss_seidel: bool, sig, h: float, fail, check):
