@@ -71,79 +71,104 @@ class FmpyCase:
 
 
 class FloorCase:
-    """The FMI calls of the loop on the FMUs alone (per FMU, replayed inputs), summed."""
+    """The FMI calls of the loop on the FMUs alone (per FMU, replayed inputs), summed.
 
-    def __init__(self, master, sc, results: dict[str, np.ndarray]):
+    ``native=True``: the calls from C (``iwip_replay`` of the master's native stepper, the
+    GIL held as in the master's loop); ``native=False``: from a Python loop through ctypes
+    (what a pure-Python master pays at least).
+    """
+
+    def __init__(self, master, sc, results: dict[str, np.ndarray], native: bool = True):
+        from types import SimpleNamespace
+
         from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
         from iwip_fmu.fmi import open_slave
-        from orchestration.master import _defaults
+        from orchestration.master import _defaults, _Native
 
+        self.native = native
+        self.lib = _Native.get() if native else None
+        if native and self.lib is None:
+            raise RuntimeError("no native stepper (C compiler missing or IWIP_MASTER_NATIVE=0)")
         self.sc, self.n, self.h = sc, sc.n_steps, sc.step
         self.starts = starts = _defaults(master, sc)
+        col = set(master.columns(sc))
         self.units = []
         for comp in master.order:
             f = master.fmus[comp]
             outs, _ = master._layout(comp, sc)
-            col = set(master.columns(sc))
             inputs = [x for x, v in f.variables.items() if v.causality == "input" and v.type == "Real"
                       and (f"{comp}.{x}" in master.sources or f"{comp}.{x}" in col)]
             src = [master.sources.get(f"{comp}.{x}", f"{comp}.{x}") for x in inputs]
-            s = open_slave(f.path, comp + "_floor")
-            params = dict(starts.get(comp, {}))
-            s.initialize(0.0, **params)
+            s = open_slave(f.path, comp + ("_floor_c" if native else "_floor_py"))
+            s.initialize(0.0, **dict(starts.get(comp, {})))
             fn = s.fmu._functions
             nin, nout = len(inputs), len(outs)
-            iv = (fmi2ValueReference * nin)(*[f.variables[x].valueReference for x in inputs])
-            ov = (fmi2ValueReference * nout)(*[f.variables[o.partition(".")[2]].valueReference for o in outs])
             rows = np.ascontiguousarray(np.column_stack([results[c][: self.n] for c in src]))
             big = (fmi2Real * rows.size).from_buffer(rows)
-            views = [(fmi2Real * nin).from_buffer(big, 8 * nin * k) for k in range(self.n)]
-            self.units.append(dict(name=comp, slave=s, c=ctypes.c_void_p(s.fmu.component), sr=fn["fmi2SetReal"],
-                                   ds=fn["fmi2DoStep"], gr=fn["fmi2GetReal"], iv=iv, nin=nin, ov=ov, nout=nout,
-                                   ob=(fmi2Real * nout)(), views=views, rows=rows, big=big))
+            u = SimpleNamespace(name=comp, slave=s, component=s.fmu.component, setReal=fn["fmi2SetReal"],
+                                doStep=fn["fmi2DoStep"], getReal=fn["fmi2GetReal"], n_in=nin, n_out=nout,
+                                in_vr=(fmi2ValueReference * nin)(*[f.variables[x].valueReference for x in inputs]),
+                                in_buf=(fmi2Real * nin)(), gather=tuple(enumerate(range(nin))),
+                                out_vr=(fmi2ValueReference * nout)(*[f.variables[o.partition(".")[2]].valueReference
+                                                                      for o in outs]),
+                                out_view=(fmi2Real * nout)(), rows=rows, big=big)
+            if native:
+                u.unit, u.keep = _Native.units([u])
+            else:
+                u.views = [(fmi2Real * nin).from_buffer(big, 8 * nin * k) for k in range(self.n)]
+            self.units.append(u)
         self.t = [k * self.h for k in range(self.n)]
         self.split: dict[str, dict[str, float]] = {}
 
+    def _timed(self, u, mode: int) -> tuple[float, float]:
+        n, h = self.n, self.h
+        if self.native:
+            w0, c0 = time.perf_counter(), time.process_time()
+            r = self.lib.iwip_replay(u.unit, u.rows.ctypes.data, n, h, mode)
+            w, c = time.perf_counter() - w0, time.process_time() - c0
+            if r != n:
+                raise RuntimeError(f"{u.name}: FMI call failed at step {r} of the replay")
+            return w, c
+        sr, ds, gr, c_, iv, nin, ov, nout, ob = (u.setReal, u.doStep, u.getReal, ctypes.c_void_p(u.component), u.in_vr,
+                                                 u.n_in, u.out_vr, u.n_out, u.out_view)
+        w0, c0 = time.perf_counter(), time.process_time()
+        if mode == 7:
+            for t, ib in zip(self.t, u.views):
+                sr(c_, iv, nin, ib)
+                ds(c_, t, h, 1)
+                gr(c_, ov, nout, ob)
+        elif mode == 1:
+            ib = u.views[n // 2]
+            for _ in range(n):
+                sr(c_, iv, nin, ib)
+        elif mode == 4:
+            for _ in range(n):
+                gr(c_, ov, nout, ob)
+        return time.perf_counter() - w0, time.process_time() - c0
+
     def __call__(self):
         total_w = total_c = 0.0
-        n, h = self.n, self.h
+        n = self.n
         for u in self.units:
-            sr, ds, gr, c, iv, nin, ov, nout, ob = (u[k] for k in ("sr", "ds", "gr", "c", "iv", "nin", "ov", "nout", "ob"))
-            views = u["views"]
-            w0, c0 = time.perf_counter(), time.process_time()
-            for t, ib in zip(self.t, views):
-                sr(c, iv, nin, ib)
-                ds(c, t, h, 1)
-                gr(c, ov, nout, ob)
-            w, cp = time.perf_counter() - w0, time.process_time() - c0
+            w, c = self._timed(u, 7)
             total_w += w
-            total_c += cp
-            # the same calls one kind at a time (set and get are stateless; doStep = the rest)
-            ib = views[n // 2]
-            w0 = time.perf_counter()
-            for _ in range(n):
-                sr(c, iv, nin, ib)
-            ws = time.perf_counter() - w0
-            w0 = time.perf_counter()
-            for _ in range(n):
-                gr(c, ov, nout, ob)
-            wg = time.perf_counter() - w0
-            self.split[u["name"]] = {"set_us": 1e6 * ws / n, "get_us": 1e6 * wg / n,
-                                     "step_us": 1e6 * (w - ws - wg) / n, "total_us": 1e6 * w / n}
+            total_c += c
+            # set and get alone (stateless); doStep = the rest
+            ws, _ = self._timed(u, 1)
+            wg, _ = self._timed(u, 4)
+            self.split[u.name] = {"set_us": 1e6 * ws / n, "get_us": 1e6 * wg / n,
+                                  "step_us": 1e6 * (w - ws - wg) / n, "total_us": 1e6 * w / n}
             # the next repetition replays from the start again
-            u["slave"].fmu.reset()
-            u["slave"].initialize(0.0, **self.params_of(u["name"]))
+            u.slave.fmu.reset()
+            u.slave.initialize(0.0, **dict(self.starts.get(u.name, {})))
         return total_w, total_c, n
-
-    def params_of(self, comp):
-        return dict(self.starts.get(comp, {}))
 
     def close(self):
         from iwip_fmu.fmi import close_slave
 
         for u in self.units:
-            close_slave(u["slave"])
+            close_slave(u.slave)
 
 
 class EcosCliCase:
@@ -270,8 +295,10 @@ def main(argv=None) -> int:
         }
         if "nocsv" not in skip:
             cases["fmpy GS (no csv)"] = FmpyCase(m, gs, None)
-        floor = FloorCase(m, gs, ref.results)
+        floor = FloorCase(m, gs, ref.results, native=True)
         cases["FMU floor"] = floor
+        floor_py = FloorCase(m, gs, ref.results, native=False)
+        cases["FMU floor (ctypes)"] = floor_py
         signals = [s for s in SIGNALS + EXTRA_SIGNALS if s in ref.results]
         actions = scenario_actions(jac)
         _, folder, set_name = make_scenario_ssp(jac, fmus, tmp, _defaults(m, jac))
@@ -302,7 +329,7 @@ def main(argv=None) -> int:
 
         names = list(cases)
         samples: dict[str, list[tuple[float, float]]] = {k: [] for k in names}
-        splits = []
+        splits, splits_py = [], []
         n = gs.n_steps
         for rep in range(a.repeat):
             order = names[rep % len(names):] + names[: rep % len(names)]
@@ -314,9 +341,11 @@ def main(argv=None) -> int:
                     continue
                 samples[name].append((1e6 * w / nn, 1e6 * c / nn))
             splits.append({u: dict(v) for u, v in floor.split.items()})
+            splits_py.append({u: dict(v) for u, v in floor_py.split.items()})
             print(f"repetition {rep + 1}/{a.repeat}: " + ", ".join(
                 f"{k} {samples[k][-1][0]:.1f}" for k in names if samples[k]) + " us/step (wall)", file=sys.stderr, flush=True)
         floor.close()
+        floor_py.close()
         m.close()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -346,16 +375,21 @@ def main(argv=None) -> int:
             print(f"  fmpy GS / {tool:10s} = {ratio('fmpy GS', tool)};  fmpy Jacobi / {tool:10s} = {ratio('fmpy Jacobi', tool)}")
     print(f"  overhead / loop (GS)  = {ow / loop[0]:.2f} / {oc / loop[1]:.2f}")
     print(f"  floor / loop (GS)     = {fw / loop[0]:.2f} / {fc / loop[1]:.2f}")
-    split = {u: {k: statistics.median(s[u][k] for s in splits) for k in splits[0][u]} for u in splits[0]}
-    print("FMU floor per FMU [us/step, wall]: " + "; ".join(
-        f"{u} {v['total_us']:.1f} (setReal {v['set_us']:.1f}, doStep {v['step_us']:.1f}, getReal {v['get_us']:.1f})"
-        for u, v in split.items()))
+    def med_split(sp):
+        return {u: {k: statistics.median(s_[u][k] for s_ in sp) for k in sp[0][u]} for u in sp[0]} if sp else {}
+
+    split, split_py = med_split(splits), med_split(splits_py)
+    for label, sp in (("native", split), ("ctypes", split_py)):
+        print(f"FMU floor ({label}) per FMU [us/step, wall]: " + "; ".join(
+            f"{u} {v['total_us']:.1f} (setReal {v['set_us']:.1f}, doStep {v['step_us']:.1f}, getReal {v['get_us']:.1f})"
+            for u, v in sp.items()))
     for k, v in tools_note.items():
         print(f"note: {k}: {v}")
     if a.json:
         a.json.write_text(json.dumps({"scenario": gs.name, "n_steps": n, "repeat": a.repeat,
                                       "median_us_per_step": {k: {"wall": w, "cpu": c} for k, (w, c, _) in med.items()},
                                       "overhead_us": {"wall": ow, "cpu": oc}, "floor_split_us": split,
+                                      "floor_ctypes_split_us": split_py,
                                       "notes": tools_note}, indent=2) + "\n")
     return 0
 

@@ -1134,6 +1134,19 @@ long iwip_run(unit_t *u, int nu, int gs, double *sig, long ncol, double *data, l
     return k1;
 }
 
+/* The FMI calls of one FMU alone (the benchmark's floor): for k in 0..n-1, with mode bits
+   1 = fmi2SetReal of row k of rows (n_in values), 2 = fmi2DoStep(k*h, h), 4 = fmi2GetReal.
+   Returns n, or the failing k. */
+long iwip_replay(unit_t *p, const double *rows, long n, double h, int mode)
+{
+    for (long k = 0; k < n; k++) {
+        if ((mode & 1) && p->n_in && ((sr_t)p->sr)(p->c, p->in_vr, (size_t)p->n_in, rows + k * p->n_in) > 1) return k;
+        if ((mode & 2) && ((ds_t)p->ds)(p->c, (double)k * h, h, 1) > 1) return k;
+        if ((mode & 4) && p->n_out && ((gr_t)p->gr)(p->c, p->out_vr, (size_t)p->n_out, p->out) > 1) return k;
+    }
+    return n;
+}
+
 /* Python's repr(float) is PyOS_double_to_string(x, 'r', 0, Py_DTSF_ADD_DOT_0, NULL). */
 extern char *PyOS_double_to_string(double val, char format_code, int precision, int flags, int *type);
 extern void PyMem_Free(void *p);
@@ -1225,6 +1238,8 @@ class _Native:
         lib.iwip_run.argtypes = [ctypes.POINTER(_Unit), ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_long,
                                  ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_double,
                                  ctypes.POINTER(ctypes.c_int)]
+        lib.iwip_replay.restype = ctypes.c_long
+        lib.iwip_replay.argtypes = [ctypes.POINTER(_Unit), ctypes.c_void_p, ctypes.c_long, ctypes.c_double, ctypes.c_int]
         lib.iwip_format.restype = ctypes.c_long
         lib.iwip_format.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_char_p,
                                     ctypes.c_long]
