@@ -221,9 +221,14 @@ def _assert_matches(rep, tool: str) -> None:
     r = rep.tools[tool]
     assert r.ok, f"{tool} run failed: {r.note}"
     over = {s: rep.diffs[tool][s]["max_abs"] for s in SIGNALS if not rep.diffs[tool][s]["max_abs"] <= rep.tol}
-    if over and rep.fmu_problems:
-        pytest.xfail(f"{tool}: {over} over {rep.tol:g}, because of FMU properties: " + " | ".join(rep.fmu_problems))
     assert not over, f"{tool} differs from the fmpy master (Jacobi):\n{format_report(rep)}"
+
+
+def test_fmus_have_the_properties_the_match_needs(project_fmus):
+    """Outputs valid in Initialization Mode, nominal step (docs/interop.md): no problem found."""
+    from iwip_fmu.interop.crosscheck import fmu_shaping_problems
+
+    assert fmu_shaping_problems(project_fmus) == []
 
 
 def test_ecos_cli_on_the_ssp_matches_fmpy_jacobi(xc_report):
@@ -236,7 +241,7 @@ def test_ecos_cli_on_the_ssp_matches_fmpy_jacobi(xc_report):
         assert cmd[1] == "simulate" and cmd[cmd.index("--path") + 1].endswith(".ssp")
     if "ecos" in xc_report.tools and "ecospy" in xc_report.tools and xc_report.tools["ecos"].ok:
         # the native process computes what the same engine computes in a Python host, to the
-        # last printed digit, whatever the FMUs' initialisation (independent of the xfail below)
+        # last printed digit
         from iwip_fmu.interop.crosscheck import SIGNALS, compare
 
         d = compare(xc_report.tools["ecospy"].data, xc_report.tools["ecos"].data, SIGNALS, printed=True)
@@ -328,18 +333,41 @@ def test_fmi_xc_csv_rules(tmp_path):
 def test_closed_loop_container_fmu(project_fmus, tmp_path):
     """The three FMUs in fmpy's container FMU, run by fmpy.simulate_fmu, against the master (Jacobi).
 
-    Not bit-identical: the container exchanges values inside Initialization Mode and not
-    after fmi2ExitInitializationMode, while the FMUs compute their first outputs in
-    exit_initialization_mode (docs/interop.md); the loop it computes is the same within
-    a fraction of a milliradian.
+    The container exchanges values inside Initialization Mode only, not after
+    fmi2ExitInitializationMode (docs/interop.md); with the FMUs' outputs valid there and the
+    observer starting with the torque before the start = 0 it computes the same loop bit for bit.
     """
     from iwip_fmu.interop.container import compare_closed_loop
+    from iwip_fmu.interop.crosscheck import TOL
 
     d = compare_closed_loop(project_fmus, tmp_path)
-    assert d["plant.theta1"] < 1e-3, d
-    assert d["observer.d1_hat"] < 1e-2, d
+    assert max(d.values()) <= TOL, d
     assert (tmp_path / "IWIPClosedLoop.fmu").is_file()
     with zipfile.ZipFile(tmp_path / "IWIPClosedLoop.fmu") as zf:
         names = zf.namelist()
     assert "binaries/linux64/container_fmu.so" in names and "Container.zip" not in names
     assert any(n.endswith("IWIPPlant_pythonfmu.so") for n in names)  # nested FMUs stay native-loadable
+
+
+def test_build_closed_loop_cli(tmp_path, capsys):
+    """``iwip-fmu build --closed-loop paper_dostw``: IWIPClosedLoop.fmu next to the FMUs, simulate_fmu matches the master."""
+    _cc_or_skip()
+    from iwip_fmu.cli import main
+    from iwip_fmu.interop.container import compare_closed_loop
+    from iwip_fmu.interop.crosscheck import TOL
+
+    assert main(["build", "--out", str(tmp_path), "--closed-loop", "paper_dostw"]) == 0
+    fmu = tmp_path / "IWIPClosedLoop.fmu"
+    assert f"IWIPClosedLoop: {fmu}" in capsys.readouterr().out
+    d = compare_closed_loop(tmp_path, tmp_path / "cmp", fmu=fmu)
+    assert max(d.values()) <= TOL, d
+    # without a scenario: the FMUs' defaults and the Jacobi tau_lag; fmpy.simulate_fmu runs it
+    assert main(["build", "--out", str(tmp_path / "plain"), "--only", "IWIPPlant", "STWController",
+                 "DisturbanceObserver", "--closed-loop"]) == 0
+    from fmpy import simulate_fmu
+
+    r = simulate_fmu(str(tmp_path / "plain" / "IWIPClosedLoop.fmu"), stop_time=0.1, step_size=1e-3,
+                     output_interval=1e-3, validate=False, output=["theta1", "tau"])
+    assert len(r) == 101 and np.all(r["theta1"] == 0.0)  # upright at rest stays there
+    assert main(["build", "--out", str(tmp_path / "only"), "--only", "IWIPPlant", "--closed-loop"]) == 1
+    assert "--closed-loop" in capsys.readouterr().err

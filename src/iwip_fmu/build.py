@@ -279,12 +279,17 @@ def add_build_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``iwip-fmu build``."""
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: the repository's fmus/build/)")
     p.add_argument("--only", nargs="+", metavar="NAME", choices=sorted(FMUS), help="build only these FMUs")
+    p.add_argument("--closed-loop", nargs="?", const="", default=None, metavar="SCENARIO",
+                   help="also write IWIPClosedLoop.fmu: plant, controller and observer in one container FMU "
+                        "(fmpy's container_fmu, wired as the SSD); with SCENARIO (name or .toml) the start values "
+                        "of its Jacobi run are baked in, else only the observer's tau_lag = 1")
 
 
 def run_build(args: argparse.Namespace) -> int:
-    """``iwip-fmu build``: build the FMUs and print one line per file written."""
+    """``iwip-fmu build``: build the FMUs (and the closed loop) and print one line per file written."""
     from .interop.native import NativeLoaderError
 
+    closed = getattr(args, "closed_loop", None)
     try:
         built = build_fmus(args.out, args.only)
     except (BuildError, NativeLoaderError) as e:
@@ -292,6 +297,17 @@ def run_build(args: argparse.Namespace) -> int:
         return 1
     for name, path in built.items():
         print(f"{name}: {path}")
+    if closed is not None:
+        from .interop.container import CLOSED_LOOP_NAME, build_closed_loop, closed_loop_start_values
+
+        out = Path(args.out)
+        try:
+            values, step = closed_loop_start_values(closed or None, out)
+            path = build_closed_loop(out, out / CLOSED_LOOP_NAME, step, values)
+        except Exception as e:  # a missing component FMU (--only), an unknown scenario, fmpy's container
+            print(f"iwip-fmu build: error: --closed-loop: {type(e).__name__}: {e}", file=sys.stderr)
+            return 1
+        print(f"IWIPClosedLoop: {path}")
     return 0
 
 

@@ -12,6 +12,13 @@ step and exchanges the connected values between steps. The container exposes:
   given (by default the scenario's start values and the master's Jacobi values).
 
 ``fmpy.simulate_fmu(closed_loop.fmu, step_size=h, output_interval=h, input=...)`` runs it.
+``iwip-fmu build --closed-loop [SCENARIO]`` writes it next to the FMUs (:data:`CLOSED_LOOP_NAME`).
+
+The container exchanges the connected values inside Initialization Mode only (not after
+``fmi2ExitInitializationMode``); the FMUs' outputs are valid there (plant: initial
+measurement, controller: provisional first sample, observer: 0) and the observer starts
+with the torque before the start time = 0, so the container computes the master's Jacobi
+loop bit for bit (:func:`compare_closed_loop`, docs/interop.md).
 """
 from __future__ import annotations
 
@@ -30,6 +37,8 @@ OUTPUTS = {
     "theta1d": ("controller", "theta1d"), "d1_hat": ("observer", "d1_hat"), "d2_hat": ("observer", "d2_hat"),
 }
 INPUTS = {"d1": ("plant", "d1"), "d2": ("plant", "d2")}
+#: file name of the container FMU written by ``iwip-fmu build --closed-loop``
+CLOSED_LOOP_NAME = "IWIPClosedLoop.fmu"
 
 
 def _fmt_start(v: Any) -> str:
@@ -131,12 +140,33 @@ def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
 _TYPES = {"Real": "Float64", "Integer": "Int32"}
 
 
-def compare_closed_loop(fmu_dir: str | Path, out: str | Path, scenario: str = "paper_dostw") -> dict[str, float]:
+def closed_loop_start_values(scenario: str | None, fmu_dir: str | Path) -> tuple[dict[str, dict[str, Any]], float]:
+    """``(start_values, step)`` for :func:`build_closed_loop`.
+
+    With a scenario (name or path): the fmpy master's start values of its Jacobi run
+    (scenario tables, ``h`` = its step, observer ``tau_lag = 1``) and its step. Without:
+    only the Jacobi coupling value (observer ``tau_lag = 1``; every ``h`` keeps its 1 ms
+    default) and 1 ms.
+    """
+    if not scenario:
+        return {"observer": {"tau_lag": 1}}, 1e-3
+    from dataclasses import replace
+
+    from orchestration.scenario import load_scenario
+
+    from .crosscheck import scenario_start_values
+
+    sc = replace(load_scenario(scenario), scheme="jacobi")
+    return scenario_start_values(sc, Path(fmu_dir)), sc.step
+
+
+def compare_closed_loop(fmu_dir: str | Path, out: str | Path, scenario: str = "paper_dostw",
+                        fmu: str | Path | None = None) -> dict[str, float]:
     """The scenario (Jacobi) in the fmpy master and as one container FMU in ``fmpy.simulate_fmu``.
 
-    The container gets the master's start values (scenario + Jacobi ``tau_lag``) as its
-    parameters' start values and the pushes as its ``d1`` input. Returns the max
-    ``|container - master|`` per compared signal.
+    The container (``fmu``, else built into ``out`` from ``fmu_dir``) gets the master's
+    start values (scenario + Jacobi ``tau_lag``) as its parameters' start values and the
+    pushes as its ``d1`` input. Returns the max ``|container - master|`` per compared signal.
     """
     from dataclasses import replace
 
@@ -150,7 +180,8 @@ def compare_closed_loop(fmu_dir: str | Path, out: str | Path, scenario: str = "p
     out = Path(out)
     sc = replace(load_scenario(scenario), scheme="jacobi")
     ref = run_scenario(sc, out_dir=out / "fmpy", fmu_dir=fmu_dir).results
-    fmu = build_closed_loop(fmu_dir, out / "IWIPClosedLoop.fmu", sc.step, scenario_start_values(sc, Path(fmu_dir)))
+    if fmu is None:
+        fmu = build_closed_loop(fmu_dir, out / CLOSED_LOOP_NAME, sc.step, scenario_start_values(sc, Path(fmu_dir)))
     n, h = sc.n_steps, sc.step
     d1 = np.zeros(n + 1)
     for a in scenario_actions(sc):

@@ -263,8 +263,12 @@ def fmu_shaping_problems(fmu_dir: Path) -> list[str]:
        0.0009999999999994458, 0.001000000000000334, ...). The sliding-mode loop
        amplifies such last-bit differences to O(1e-5 .. 1e-1) in 30 s, so an FMU must
        advance by its nominal step whatever the last bits of the step it is given.
+    3. Observer start: in those rounds the observer's ``tau`` input already holds the
+       controller's provisional first sample (the fmpy master initialises the observer
+       before the controller, so it sees 0 there). The observer must start the same
+       whatever that value (the torque before the start time is 0).
 
-    Returns one line per problem found (empty when both hold).
+    Returns one line per problem found (empty when all hold).
     """
     from iwip_fmu.fmi import close_slave, open_slave
 
@@ -299,6 +303,20 @@ def fmu_shaping_problems(fmu_dir: Path) -> list[str]:
         if outs[0] != outs[1]:
             problems.append(f"{model}: a step of {JITTERED_STEP!r} s (libcosim's 1 ms at t = 4.001 s) gives other "
                             f"outputs than 0.001 s: {outs[1]} vs {outs[0]}")
+    outs = []
+    for i, tau0 in enumerate((0.0, 0.4)):
+        s = open_slave(Path(fmu_dir) / "DisturbanceObserver.fmu", f"xc_obs_probe{i}")
+        try:
+            s.initialize(tau_lag=1, theta1=0.05, dtheta1=0.1, tau=tau0)
+            s.set(tau=0.4)
+            s.do_step(0.0, 1e-3)
+            outs.append(s.get("d1_hat", "d2_hat"))
+        finally:
+            close_slave(s)
+    if outs[0] != outs[1]:
+        problems.append(f"DisturbanceObserver: its first estimate depends on the tau input in Initialization Mode "
+                        f"({outs[1]} with 0.4 vs {outs[0]} with 0): ecos/libcosim pass the controller's provisional "
+                        "first sample there, the fmpy master 0")
     return problems
 
 
