@@ -42,6 +42,9 @@ Every FMU built here gets the loader of :mod:`iwip_fmu.interop.native` as its Li
 process) and turns a slave's logged error into a real ``fmi2Error`` (see
 :mod:`iwip_fmu.fmu_adapter`).
 
+``iwip-fmu build --closed-loop [SCENARIO]`` also writes ``IWIPClosedLoop.fmu``, the three
+loop FMUs in one container FMU (:mod:`iwip_fmu.interop.container`).
+
 Running the FMUs in one process: see :mod:`iwip_fmu.fmi` (``open_slave``/``close_slave``).
 """
 from __future__ import annotations

@@ -22,15 +22,19 @@ Teardown pattern (pythonfmu 0.7.0, fmpy 0.3.32, Linux), and why
   alive; the late call then finds an empty pointer and does nothing.
 * Each ``fmi2Instantiate`` inserts the resources folder into ``sys.path``;
   :func:`close_slave` removes it when the last instance of that unzip directory is freed.
-* A failed instance (``fmi2Fatal``, see :mod:`iwip_fmu.fmu_adapter`) is freed without
-  calling ``fmi2Terminate``; the slave keeps the references pythonfmu would otherwise
-  release twice, so freeing it is safe.
+* A failed instance (``fmi2Error`` or ``fmi2Fatal``) is freed without calling
+  ``fmi2Terminate`` (refused in the error state); after ``fmi2Fatal`` the FMU's loader frees
+  only its own record, not pythonfmu's dead instance (whose references pythonfmu's exception
+  handler has already released), so freeing is safe either way.
 
-Errors: pythonfmu 0.7.0 reports a failing slave call as ``fmi2Fatal``; fmpy raises
-``fmpy.fmi1.FMICallException`` (``.function``, ``.status == 4``). The slave's message
-(``"<Model> '<instance>': parameter 'i2' must be finite and > 0, got -1.0"``) reaches the
-logger with status 3 (fmi2Error), category ``logStatusError``; collected in
-``slave.messages`` when ``logging_on`` (pythonfmu forwards nothing otherwise).
+Errors: a slave's reported error (bad parameter, non-finite input, wrong step size) makes
+the call return ``fmi2Error`` (the native loader of every built FMU, see
+:mod:`iwip_fmu.fmu_adapter`); fmpy raises ``fmpy.fmi1.FMICallException`` (``.function``,
+``.status == 3``). The slave's message (``"<Model> '<instance>': parameter 'i2' must be
+finite and > 0, got -1.0"``) reaches the logger with status 3, category ``logStatusError``,
+and is collected in ``slave.messages`` (error and warning messages also with
+``logging_on=False``; the others only with it). An unexpected Python exception in the
+slave is ``fmi2Fatal`` (``.status == 4``, message ``"Fatal py exception encountered: ..."``).
 """
 from __future__ import annotations
 
@@ -210,7 +214,7 @@ def open_slave(
     instance_name : str, optional
         Defaults to the model identifier.
     logging_on : bool
-        ``loggingOn`` of ``fmi2Instantiate``; pythonfmu forwards no message without it.
+        ``loggingOn`` of ``fmi2Instantiate``; without it only warnings and errors are forwarded.
     on_message : callable, optional
         Called as ``on_message(status, category, message)`` for every log message, in
         addition to collecting it in ``slave.messages``.

@@ -50,7 +50,7 @@ SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 def scenario_start_values(sc, fmu_dir: Path) -> dict[str, dict[str, Any]]:
     """``{component: {variable: value}}``: what the fmpy master sets before initialisation.
 
-    The master's own values first (controller ``h`` = step, observer ``tau_lag`` = 0 for
+    The master's own values first (``h`` = step on every component that has it, observer ``tau_lag`` = 0 for
     Gauss-Seidel / 1 for Jacobi), then the scenario's tables (preset expanded).
     """
     from orchestration.master import _defaults, get_master
