@@ -85,6 +85,9 @@ def test_zip_bundles_vendored_core(built_fmus):
         assert len(cores) == 1
         (core,) = cores
         assert f"resources/{core}/plant.py" in files and f"resources/{core}/fmu_adapter.py" in files
+        assert f"resources/{core}/gateway/protocol.py" in files  # the gateway FMU imports it
+        assert not any(f.startswith((f"resources/{core}/interop/", f"resources/{core}/native/")) for f in files)
+        assert f"binaries/linux64/{name}_pythonfmu.so" in files  # the native loader took the binary's name
         assert f'CORE = "{core}"' in script
         assert module != module.split("_")[0] and module.rsplit("_", 1)[1].isalnum()
         assert not any("__pycache__" in f for f in files)
