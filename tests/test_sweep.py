@@ -334,3 +334,18 @@ def test_one_coordinator_per_out_folder(tmp_path, campaign, fmu_dir):
     lock.write_text(f"{dead.pid} {socket.gethostname()}\n")  # left by a dead one: taken over
     res = run_campaign(campaign, out, workers=0, fmu_dir=fmu_dir, limit=1, figures=False)
     assert len(res.ran) == 1 and not lock.exists()
+
+
+def test_cli_exit_codes_and_list(tmp_path, fmu_dir, capsys):
+    from iwip_fmu.cli import main
+
+    out = tmp_path / "cli"
+    assert main(["sweep", SMOKE, "--list", "--fmu-dir", str(fmu_dir)]) == 0
+    listed = capsys.readouterr().out.splitlines()
+    assert len(listed) == 20 and listed[0].split()[:2] == ["0", "STW"]
+    args = ["sweep", SMOKE, "--out", str(out), "--workers", "0", "--fmu-dir", str(fmu_dir), "--no-figures", "-q"]
+    assert main(args + ["--limit", "3"]) == 2  # cases missing: exit 2, resume hint
+    assert "rerun with --out" in capsys.readouterr().err
+    assert main(args) == 0 and len(read_journal(out)) == 20
+    assert main(["sweep", str(tmp_path / "nope.toml")]) == 1
+    assert "no such campaign file" in capsys.readouterr().err
