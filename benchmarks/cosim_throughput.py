@@ -14,7 +14,8 @@ the table shows the median over the repetitions. Cases:
   ``results.csv`` (12 columns, exact ``repr`` floats) into a temporary folder, the formatting
   in this process (``IWIP_CSV_WRITER=inline``); time = the step loop (``RunResult.wall_time``,
   ``RunResult.cpu_time``), not loading or initialisation. ``fmpy GS (no csv)``: nothing recorded
-  to disk.
+  to disk; ``fmpy GS (csv child)``: ``IWIP_CSV_WRITER=process`` (the formatting in a child
+  process on the other core; its CPU time is not in the CPU column).
 * ``FMU floor`` -- the FMI calls the loop needs, on the FMUs alone: per FMU a tight loop of the
   raw ``fmi2SetReal`` (its connected inputs, replayed from a recorded run) / ``fmi2DoStep`` /
   ``fmi2GetReal`` (its outputs) over prebuilt ctypes buffers, summed over the three FMUs.
@@ -62,11 +63,16 @@ def _children_cpu() -> float:
 
 # --------------------------------------------------------------------------- cases
 class FmpyCase:
-    def __init__(self, master, sc, out: Path | None):
-        self.m, self.sc, self.out = master, sc, out
+    def __init__(self, master, sc, out: Path | None, writer: str = "inline"):
+        self.m, self.sc, self.out, self.writer = master, sc, out, writer
 
     def __call__(self):
-        r = self.m.run(self.sc, out_dir=self.out, figure=False)
+        old = os.environ.get("IWIP_CSV_WRITER")
+        os.environ["IWIP_CSV_WRITER"] = self.writer
+        try:
+            r = self.m.run(self.sc, out_dir=self.out, figure=False)
+        finally:
+            os.environ["IWIP_CSV_WRITER"] = old if old is not None else "inline"
         return r.wall_time, r.cpu_time, r.n_steps
 
 
@@ -201,7 +207,9 @@ class EcospyCase:
 
     def __call__(self):
         from ecospy.EcosSimulation import EcosSimulation
+        from ecospy.lib import EcosLib
 
+        EcosLib.set_log_level("warn")
         folder, set_name, sc, actions, variables, out = self.args
         sim = EcosSimulation(step_size=sc.step, ssp_path=str(folder))
         try:
@@ -265,7 +273,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", default="paper_dostw")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--fmu-dir", type=Path, default=None, help="built FMUs (default fmus/build; built if missing)")
-    ap.add_argument("--skip", default="", help="comma-separated cases to skip: ecos, ecospy, libcosim, nocsv")
+    ap.add_argument("--skip", default="", help="comma-separated cases to skip: ecos, ecospy, libcosim, nocsv, child")
     ap.add_argument("--json", type=Path, default=None, help="also write the medians as JSON here")
     a = ap.parse_args(argv)
     skip = {s.strip() for s in a.skip.split(",") if s.strip()}
@@ -295,6 +303,9 @@ def main(argv=None) -> int:
         }
         if "nocsv" not in skip:
             cases["fmpy GS (no csv)"] = FmpyCase(m, gs, None)
+        if "child" not in skip:
+            (tmp / "gs_child").mkdir()
+            cases["fmpy GS (csv child)"] = FmpyCase(m, gs, tmp / "gs_child", writer="process")
         floor = FloorCase(m, gs, ref.results, native=True)
         cases["FMU floor"] = floor
         floor_py = FloorCase(m, gs, ref.results, native=False)
@@ -363,7 +374,11 @@ def main(argv=None) -> int:
     print(f"{'case':22s} {'us/step wall':>12s} {'us/step CPU':>12s} {'RTF (wall)':>11s} {'RTF (CPU)':>10s}")
     for k, w, c, rtf, cnt in rows:
         print(f"{k:22s} {w:12.1f} {c:12.1f} {rtf:11.1f} {1e6 * gs.step / c:10.1f}" + (f"   ({cnt} runs)" if cnt != a.repeat else ""))
-    print(f"{'master overhead (GS)':22s} {ow:12.1f} {oc:12.1f}   = loop - floor")
+    print(f"{'master overhead (GS)':22s} {ow:12.1f} {oc:12.1f}   = loop - floor (results.csv formatted in the loop)")
+    if "fmpy GS (no csv)" in med:
+        nw, nc, _ = med["fmpy GS (no csv)"]
+        print(f"{'  of which recording':22s} {loop[0] - nw:12.1f} {loop[1] - nc:12.1f}   = loop - loop without results.csv")
+        print(f"{'  of which stepping':22s} {nw - fw:12.1f} {nc - fc:12.1f}   = loop without results.csv - floor")
     print()
     print("ratios (wall / CPU):")
 
@@ -374,6 +389,10 @@ def main(argv=None) -> int:
         if tool in med:
             print(f"  fmpy GS / {tool:10s} = {ratio('fmpy GS', tool)};  fmpy Jacobi / {tool:10s} = {ratio('fmpy Jacobi', tool)}")
     print(f"  overhead / loop (GS)  = {ow / loop[0]:.2f} / {oc / loop[1]:.2f}")
+    for k in ("fmpy GS (no csv)", "fmpy GS (csv child)"):
+        if k in med:
+            print(f"  overhead / loop ({k[8:-1]}) = {(med[k][0] - fw) / med[k][0]:.2f} / {(med[k][1] - fc) / med[k][1]:.2f}"
+                  + ("  (the child's CPU is not counted)" if "child" in k else ""))
     print(f"  floor / loop (GS)     = {fw / loop[0]:.2f} / {fc / loop[1]:.2f}")
     def med_split(sp):
         return {u: {k: statistics.median(s_[u][k] for s_ in sp) for k in sp[0][u]} for u in sp[0]} if sp else {}

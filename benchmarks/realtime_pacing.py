@@ -9,8 +9,15 @@ core observer and STW controller on the returned measurement (Gauss-Seidel order
 Prints the pacer's lateness statistics (mean, p99, max, missed deadlines, % met), the
 gateway's view (stale replies, data age) and the bench's counts (late ticks, watchdog).
 
+``--via master``: the paper scenario (``--scenario``, default ``paper_dostw``) through the
+fmpy master itself (:class:`orchestration.Master` with ``pacer=Pacer(h, rtf)``), the plant
+swapped for the HardwareGateway FMU in a copy of the SSD (the one ``source`` attribute, as in
+``tests/test_gateway_master.py``), the observer and controller FMUs, ``results.csv`` written
+as the run goes; the bench in real-time mode. ``--duration`` shortens the scenario.
+
     python benchmarks/realtime_pacing.py                 # 30 s, 1 kHz, via the FMU
     python benchmarks/realtime_pacing.py --duration 5 --via client
+    python benchmarks/realtime_pacing.py --via master    # the paper scenario in the master
 """
 from __future__ import annotations
 
@@ -82,12 +89,83 @@ class FmuPlant:
         return {}
 
 
+def run_master(args, key_file: Path, tmp: Path) -> int:
+    """The scenario through the fmpy master, plant = HardwareGateway + the bench in real-time mode."""
+    import dataclasses
+
+    from iwip_fmu.build import build_fmu, build_fmus
+    from orchestration.master import Master
+    from orchestration.pacing import Pacer
+    from orchestration.scenario import load_scenario
+
+    d = tmp / "fmus"
+    built = build_fmus(d)
+    if "HardwareGateway" not in built:
+        build_fmu("HardwareGateway", ROOT / "fmus" / "hardware_gateway.py", d)
+    ssd = ROOT / "orchestration" / "SystemStructure.ssd"
+    old = 'name="plant" type="application/x-fmu-sharedlibrary" source="resources/IWIPPlant.fmu"'
+    text = ssd.read_text()
+    if text.count(old) != 1:
+        raise SystemExit(f"{ssd}: cannot find the plant component to swap")
+    (d / "gateway.ssd").write_text(text.replace(old, old.replace("IWIPPlant.fmu", "HardwareGateway.fmu")))
+    sc = load_scenario(args.scenario)
+    h = sc.step
+    if args.duration < sc.stop_time:
+        n = round(args.duration / h)
+        sc = dataclasses.replace(sc, stop_time=n * h, pulses=tuple(p for p in sc.pulses if p.start <= n * h))
+    if abs(h - args.step) > 1e-12:
+        print(f"note: the scenario's step {h} s is used (not --step)", file=sys.stderr)
+    m = Master(d / "gateway.ssd", d)
+    bench_args = ["--mode", "realtime", "--period", str(h * 1e3 / args.rtf)]
+    if args.rt_priority > 0:
+        bench_args += ["--rt-priority", str(args.rt_priority)]
+    with BenchProcess(key_file, *bench_args) as bench:
+        sv = {c: dict(v) for c, v in sc.start_values.items()}
+        sv.setdefault("plant", {}).update(key_file=str(key_file), port=bench.port, mode=1, step_timeout=1.0,
+                                          stale_after=args.stale_after * 1e-3)
+        run_sc = dataclasses.replace(sc, start_values=sv)
+        fifo = set_realtime_priority(args.rt_priority)
+        pacer = Pacer(h, rtf=args.rtf)
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        t0 = time.perf_counter()
+        try:
+            res = m.run(run_sc, out_dir=tmp / "out", figure=False, pacer=pacer)
+        finally:
+            gc.enable()
+        wall = time.perf_counter() - t0
+        counts = bench.stop()
+    m.close()
+    st = pacer.stats()
+    n = res.n_steps
+    half = sum(1 for x in pacer.lateness if x <= 0.5 * h / args.rtf) / max(1, len(pacer.lateness))
+    th = res.results["plant.theta1"]
+    out = {"via": "master", "scenario": sc.name, "sched_fifo": fifo, "steps": n, "step_s": h, "rtf": args.rtf,
+           "wall_s": wall, "loop_s": res.wall_time, "loop_cpu_s": res.cpu_time, "pacing": st.as_dict(),
+           "met_within_half_step": half, "final_theta1": float(th[-1]),
+           "bench": {k: counts.get(k, 0) for k in ("rt.ticks", "rt.late_ticks", "safety.watchdog_trips",
+                                                     "accepted.COMMAND", "rejected")}}
+    print(f"real-time loop via the master ({sc.name}, HardwareGateway + bench, observer and controller FMUs): "
+          f"{n} steps of {h * 1e3:g} ms at RTF {args.rtf:g} in {res.wall_time:.3f} s wall "
+          f"(CPU {res.cpu_time:.3f} s; SCHED_FIFO {'on' if fifo else 'off'})")
+    print(f"pacing: {st}")
+    print(f"deadlines met within half a step ({0.5e6 * h / args.rtf:.0f} us): {100.0 * half:.2f} %")
+    print(f"metrics.json pacing: {res.metrics.get('pacing')}")
+    print(f"bench: {out['bench']}")
+    print(f"final theta1 = {th[-1]:.3e} rad ({'upright' if res.metrics.get('upright') else 'NOT upright'})")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=30.0, help="simulated (= wall at RTF 1) time [s]")
     ap.add_argument("--step", type=float, default=1e-3, help="communication step [s] (1 ms = 1 kHz)")
     ap.add_argument("--rtf", type=float, default=1.0, help="target real-time factor")
-    ap.add_argument("--via", choices=("fmu", "client"), default="fmu")
+    ap.add_argument("--via", choices=("fmu", "client", "master"), default="fmu")
+    ap.add_argument("--scenario", default="paper_dostw", help="scenario of --via master")
     ap.add_argument("--rt-priority", type=int, default=10,
                     help="SCHED_FIFO priority for the loop and the bench (best effort; 0 = normal scheduling)")
     ap.add_argument("--stale-after", type=float, default=1.5, help="gateway stale threshold and reply wait [ms]")
@@ -96,6 +174,8 @@ def main(argv=None) -> int:
 
     tmp = tempfile.TemporaryDirectory(prefix="rt_key_")
     key_file = P.write_key(Path(tmp.name) / "bench.key")
+    if args.via == "master":
+        return run_master(args, key_file, Path(tmp.name))
     h, n = args.step, round(args.duration / args.step)
     x0 = (0.05, 0.0, 0.0, 0.0)
     ctrl = STWController(ControllerConfig(gains=PRESETS["paper-torque"], use_observer=True))

@@ -17,6 +17,13 @@ Sampling semantics are those of :mod:`iwip_fmu.reference` (the two agree to roun
 The observer's ``tau_lag`` is set from the scheme (0 Gauss-Seidel, 1 Jacobi) and the
 controller's sample time ``h`` to the communication step, unless the scenario sets them.
 
+Speed: the step loop runs natively (:data:`_CSTEP_SOURCE`, compiled once with the system C
+compiler and loaded with ``ctypes.PyDLL``: the GIL stays held across the FMI calls, so the
+pythonfmu FMUs' ``PyGILState_Ensure`` is cheap) in segments between event breakpoints and
+flushes; ``IWIP_MASTER_NATIVE=0`` or no C compiler -> the generated Python step (same bits).
+A ``pacer`` (:class:`orchestration.pacing.Pacer`) makes it wait for each step's absolute
+deadline; its lateness statistics go into ``metrics.json`` (``"pacing"``).
+
 Results: row ``k`` of ``results.csv`` holds the outputs at ``t_k`` and the inputs applied
 over ``[t_k, t_k+1)`` (as in the reference); rows are flushed every ``chunk`` steps, so a
 failed or interrupted run leaves everything before the failing step on disk.
@@ -930,11 +937,16 @@ class _Run:
             step = _compile_step(order, gs, sig, h, self._raise, self._check_finite)
             pacer = self.pacer
             wait = pacer.wait if pacer is not None else None
-            native = _Native.get() if wait is None else None
+            native = _Native.get()
+            if pacer is not None:  # flush in pieces that fit into a step's slack (~8 us a row)
+                ws = getattr(pacer, "wall_step", None)
+                if ws:
+                    chunk = self.chunk = max(1, min(chunk, int(0.4 * ws / 8e-6)))
+                    next_flush = chunk
             t0 = _time.perf_counter()
             c0 = _time.process_time()
             if native is not None:  # the same loop in C, between events and flushes
-                k, next_bp = self._native_loop(native, order, gs, sig, data, h, n, apply_events, bp, next_bp, bar)
+                k, next_bp = self._native_loop(native, order, gs, sig, data, h, n, apply_events, bp, next_bp, bar, wait)
                 nrec = k
             for k in range(k, n) if native is None else ():
                 if wait is not None:
@@ -1017,10 +1029,10 @@ class _Run:
         return RunResult(results, metrics, self.out, t_loop, n, sc, c_loop, pacing)
 
     def _native_loop(self, lib, order: list[_Instance], gs: bool, sig, data: np.ndarray, h: float, n: int,
-                     apply_events, bp, next_bp: int, bar) -> tuple[int, int]:
+                     apply_events, bp, next_bp: int, bar, wait=None) -> tuple[int, int]:
         """Steps ``0..n-1`` in :data:`_CSTEP_SOURCE`'s ``iwip_run``, in segments between the
         event breakpoints and the flush points (events and flushes in Python, as in the
-        Python loop). Returns ``(n, next breakpoint)``; a failing step raises as the generated
+        Python loop); with a pacer (``wait``) one step at a time, ``wait(k)`` first. Returns ``(n, next breakpoint)``; a failing step raises as the generated
         step does (``self._nrec`` = rows recorded)."""
         units, keep = _Native.units(order)
         fail = (ctypes.c_int * 3)()
@@ -1030,6 +1042,8 @@ class _Run:
         k = 0
         self._nrec = 0
         while k < n:
+            if wait is not None:
+                wait(k)
             if k == next_bp:
                 apply_events(k)
                 next_bp = next(bp)
@@ -1038,7 +1052,7 @@ class _Run:
                 next_flush += chunk
                 if bar is not None:
                     bar.update(chunk)
-            stop = min(n, next_bp, next_flush)
+            stop = min(n, next_bp, next_flush) if wait is None else k + 1
             r = lib.iwip_run(units, len(order), 1 if gs else 0, sig_p, ncol, data_p, k, stop, h, fail)
             if r != stop:  # step r failed: row r is recorded
                 self._nrec = r + 1

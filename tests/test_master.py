@@ -474,3 +474,68 @@ def test_forked_child_does_not_share_the_writer(master, tmp_path, monkeypatch):
     assert (tmp_path / "child" / "results.csv").read_text() == a
     master.run(sc, out_dir=tmp_path / "again", figure=False)
     assert (tmp_path / "again" / "results.csv").read_text() == a
+
+
+def test_realtime_paced_run_takes_wall_time_and_reports_stats(master, tmp_path):
+    """A 1 s run paced at RTF 1 (orchestration.pacing.Pacer): >= 1 s of wall time, stats in metrics.json."""
+    import time
+
+    from orchestration.pacing import Pacer
+
+    sc = short("paper_dostw", stop=1.0)
+    pacer = Pacer(sc.step, rtf=1.0)
+    t0 = time.perf_counter()
+    res = master.run(sc, out_dir=tmp_path, figure=False, pacer=pacer)
+    wall = time.perf_counter() - t0
+    assert wall >= 1.0 and res.wall_time >= (sc.n_steps - 1) * sc.step
+    st = json.loads((tmp_path / "metrics.json").read_text())["pacing"]
+    assert st == res.pacing == res.metrics["pacing"]
+    assert st["steps"] == sc.n_steps == 1000 and st["rtf"] == 1.0
+    assert 0.0 <= st["mean_s"] <= st["p99_s"] <= st["max_s"] and 0 <= st["missed"] <= st["steps"]
+    print(f"paced 1 s: wall {wall:.3f} s, lateness mean {st['mean_s'] * 1e6:.1f} us, p99 {st['p99_s'] * 1e6:.1f} us, "
+          f"max {st['max_s'] * 1e6:.1f} us, missed {st['missed']}")
+    # pacing does not change the results
+    free = master.run(sc, figure=False)
+    for c in free.results:
+        np.testing.assert_array_equal(res.results[c], free.results[c], err_msg=c)
+
+
+def test_cli_realtime_flag(fmu_dir, tmp_path, capsys):
+    sc = tmp_path / "s.toml"
+    sc.write_text("\n".join([
+        'description = "paced"', "[simulation]", "stop_time = 0.3", "step = 1e-3",
+        "[plant]", "theta1_0 = 0.05", "[controller]", 'preset = "paper-torque"']) + "\n")
+    assert main(["run", str(sc), "--fmu-dir", str(fmu_dir), "--out", str(tmp_path / "o"), "--no-figure",
+                 "--realtime", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "pacing at RTF 2" in out and "deadlines" in out
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m["pacing"]["steps"] == 300 and m["pacing"]["rtf"] == 2.0
+
+
+def test_native_and_python_loops_agree(master, tmp_path, monkeypatch):
+    """The native step loop (C) and the generated Python step give the same bits, both schemes."""
+    from orchestration.master import _Native
+
+    if _Native.get() is None:
+        pytest.skip("no native stepper on this machine")
+    for scheme in ("gauss-seidel", "jacobi"):
+        sc = replace(short("paper_dostw", stop=1.0), scheme=scheme)
+        a = master.run(sc, out_dir=tmp_path / "c", figure=False)
+        monkeypatch.setenv("IWIP_MASTER_NATIVE", "0")
+        b = master.run(sc, out_dir=tmp_path / "py", figure=False)
+        monkeypatch.delenv("IWIP_MASTER_NATIVE")
+        for c in a.results:
+            np.testing.assert_array_equal(a.results[c], b.results[c], err_msg=f"{scheme} {c}")
+        assert (tmp_path / "c" / "results.csv").read_bytes() == (tmp_path / "py" / "results.csv").read_bytes()
+
+
+def test_native_csv_formatting_is_repr():
+    from orchestration.master import _format_rows
+
+    rng = np.random.default_rng(1)
+    data = np.concatenate([rng.standard_normal((200, 6)) * 10.0 ** rng.integers(-320, 300, (200, 6)),
+                           np.array([[0.0, -0.0, 0.1, float("inf"), float("-inf"), float("nan")]] * 2)])
+    want = "".join(",".join(repr(float(x)) for x in row) + "\n" for row in data)
+    assert _format_rows(data, 0, len(data)) == want
+    assert _format_rows(data, 5, 9) == "".join(want.splitlines(True)[5:9])
