@@ -188,14 +188,28 @@ def instance_opened(unzip_dir: str) -> None:
 
 
 def instance_freed(unzip_dir: str) -> None:
-    """Uncount one instance (after ``fmi2FreeInstance``); drop its resources from ``sys.path`` with the last."""
+    """Uncount one instance (after ``fmi2FreeInstance``); drop its resources from ``sys.path`` with the last.
+
+    While other instances of ``unzip_dir`` live (e.g. a master's pool), one entry stays: each
+    ``fmi2Instantiate`` inserts another, so the duplicates are dropped here.
+    """
     unzip_dir = str(unzip_dir)
     with _lock:
         _live[unzip_dir] -= 1
+        res = os.path.normpath(os.path.join(unzip_dir, "resources"))
         if _live[unzip_dir] <= 0:
             del _live[unzip_dir]
-            res = os.path.normpath(os.path.join(unzip_dir, "resources"))
             sys.path[:] = [p for p in sys.path if os.path.normpath(p) != res]
+        else:
+            seen = False
+            kept = []
+            for p in sys.path:
+                if os.path.normpath(p) == res:
+                    if seen:
+                        continue
+                    seen = True
+                kept.append(p)
+            sys.path[:] = kept
 
 
 def open_slave(
