@@ -388,10 +388,10 @@ def main(argv=None) -> int:
     for tool in ("ecos CLI", "ecospy", "libcosim"):
         if tool in med:
             print(f"  fmpy GS / {tool:10s} = {ratio('fmpy GS', tool)};  fmpy Jacobi / {tool:10s} = {ratio('fmpy Jacobi', tool)}")
-    print(f"  overhead / loop (GS)  = {ow / loop[0]:.2f} / {oc / loop[1]:.2f}")
+    print(f"  overhead / loop (GS)  = {ow / loop[0]:.2f} / {oc / loop[1]:.2f}  (results.csv formatted in the loop)")
     for k in ("fmpy GS (no csv)", "fmpy GS (csv child)"):
-        if k in med:
-            print(f"  overhead / loop ({k[8:-1]}) = {(med[k][0] - fw) / med[k][0]:.2f} / {(med[k][1] - fc) / med[k][1]:.2f}"
+        if k in med:  # label: "GS, no csv" / "GS, csv child"
+            print(f"  overhead / loop (GS, {k[9:-1]}) = {(med[k][0] - fw) / med[k][0]:.2f} / {(med[k][1] - fc) / med[k][1]:.2f}"
                   + ("  (the child's CPU is not counted)" if "child" in k else ""))
     print(f"  floor / loop (GS)     = {fw / loop[0]:.2f} / {fc / loop[1]:.2f}")
     def med_split(sp):

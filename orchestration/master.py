@@ -592,10 +592,12 @@ class _WriterProcess:
 
     @classmethod
     def get(cls) -> subprocess.Popen | None:
+        mode = os.environ.get("IWIP_CSV_WRITER", "auto")
+        if mode == "inline":  # also when a child was started before under another setting
+            return None
         p = cls._proc
         if p is not None and p.poll() is None:
             return p
-        mode = os.environ.get("IWIP_CSV_WRITER", "auto")
         if cls._failed or not sys.executable or mode == "inline" or (mode != "process" and not cls.idle_core()):
             return None
         try:
@@ -1032,8 +1034,10 @@ class _Run:
                      apply_events, bp, next_bp: int, bar, wait=None) -> tuple[int, int]:
         """Steps ``0..n-1`` in :data:`_CSTEP_SOURCE`'s ``iwip_run``, in segments between the
         event breakpoints and the flush points (events and flushes in Python, as in the
-        Python loop); with a pacer (``wait``) one step at a time, ``wait(k)`` first. Returns ``(n, next breakpoint)``; a failing step raises as the generated
-        step does (``self._nrec`` = rows recorded)."""
+        Python loop); with a pacer (``wait``) one step at a time, ``wait(k)`` first.
+        Returns ``(n, next breakpoint)``; a failing step raises as the generated step does
+        (``self._nrec`` = rows recorded). The GIL is held during a segment (up to ``chunk``
+        steps): other Python threads of the process wait that long."""
         units, keep = _Native.units(order)
         fail = (ctypes.c_int * 3)()
         sig_p, data_p, ncol = ctypes.addressof(sig), data.ctypes.data, data.shape[1]
