@@ -539,3 +539,57 @@ def test_native_csv_formatting_is_repr():
     want = "".join(",".join(repr(float(x)) for x in row) + "\n" for row in data)
     assert _format_rows(data, 0, len(data)) == want
     assert _format_rows(data, 5, 9) == "".join(want.splitlines(True)[5:9])
+
+
+def test_native_step_order_status_and_finiteness():
+    """iwip_run (C) on fake FMI functions (ctypes callbacks): order, failing status, non-finite output."""
+    import ctypes
+
+    from orchestration.master import _Instance, _Native
+
+    lib = _Native.get()
+    if lib is None:
+        pytest.skip("no native stepper on this machine")
+    SR = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+                          ctypes.POINTER(ctypes.c_double))
+    DS = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+    sig = (ctypes.c_double * 4)(0.0, 1.0, 2.0, 0.0)
+    data = np.zeros((5, 4))
+    calls, keep = [], []
+
+    def unit(name, gather, out_off, do_status=0, out_value=1.5, fail_at=None):
+        u = _Instance()
+        u.name, u.component, u.n_in, u.n_out = name, 1, len(gather), 1
+        u.in_vr, u.in_buf = (ctypes.c_uint * 2)(0, 1), (ctypes.c_double * 2)()
+        u.out_vr = (ctypes.c_uint * 1)(0)
+        u.out_view = (ctypes.c_double * 1).from_buffer(sig, 8 * out_off)
+        u.out_names, u.gather, u.log = ["y0"], tuple(enumerate(gather)), []
+        u.setReal = SR(lambda c, vr, n, buf: calls.append((name, "set", buf[0])) or 0)
+        u.doStep = DS(lambda c, t, h, f: calls.append((name, "step", round(t, 9))) or
+                      (do_status if fail_at is None or round(t / h) == fail_at else 0))
+
+        def get(c, vr, n, view):
+            view[0] = out_value
+            return 0
+        u.getReal = SR(get)
+        keep.extend([u.setReal, u.doStep, u.getReal])
+        return u
+
+    def run(units, gs, k0, k1):
+        arr, _k = _Native.units(units)
+        fail = (ctypes.c_int * 3)()
+        r = lib.iwip_run(arr, len(units), int(gs), ctypes.addressof(sig), 4, data.ctypes.data, k0, k1, 1e-3, fail)
+        return r, list(fail)
+
+    a, b = unit("a", [3], 1), unit("b", [1], 3, out_value=7.0)
+    assert run([a, b], True, 0, 1) == (1, [0, 0, 0])
+    assert calls == [("a", "set", 0.0), ("a", "step", 0.0), ("b", "set", 1.5), ("b", "step", 0.0)]  # Gauss-Seidel
+    assert list(data[0]) == [0.0, 1.0, 2.0, 0.0]  # row k recorded before the step
+    calls.clear()
+    sig[1], sig[3] = 5.0, 6.0
+    assert run([a, b], False, 1, 2)[0] == 2
+    assert calls == [("a", "set", 6.0), ("a", "step", 0.001), ("b", "set", 5.0), ("b", "step", 0.001)]  # Jacobi
+    assert data[1, 0] == 1e-3 and list(sig) == [1e-3, 1.5, 2.0, 7.0]
+    assert run([unit("c", [1], 2, out_value=float("nan"))], True, 2, 5) == (2, [0, 3, 0])  # non-finite at k = 2
+    assert run([unit("d", [1], 2, do_status=3, fail_at=3)], True, 2, 5) == (3, [0, 1, 3])  # doStep Error at k = 3
+    assert run([unit("e", [1], 2, do_status=1)], True, 0, 5)[0] == 5  # Warning is not a failure
