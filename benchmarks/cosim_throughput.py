@@ -16,10 +16,13 @@ the table shows the median over the repetitions. Cases:
   ``RunResult.cpu_time``), not loading or initialisation. ``fmpy GS (no csv)``: nothing recorded
   to disk; ``fmpy GS (csv child)``: ``IWIP_CSV_WRITER=process`` (the formatting in a child
   process on the other core; its CPU time is not in the CPU column).
-* ``FMU floor`` -- the FMI calls the loop needs, on the FMUs alone: per FMU a tight loop of the
-  raw ``fmi2SetReal`` (its connected inputs, replayed from a recorded run) / ``fmi2DoStep`` /
-  ``fmi2GetReal`` (its outputs) over prebuilt ctypes buffers, summed over the three FMUs.
-  Also split per call (set/get loops alone; doStep = rest).
+* ``FMU floor`` -- the FMI calls the loop needs, on the FMUs alone (uncoupled): per step and
+  FMU, in the loop's order, the raw ``fmi2SetReal`` (its connected inputs, replayed from a
+  recorded run) / ``fmi2DoStep`` / ``fmi2GetReal`` (its outputs), called from C
+  (``iwip_replay_all``, the master's native stepper, GIL held as in the loop). Also each FMU
+  alone in a tight loop, split per call (set/get loops alone; doStep = rest): running one FMU
+  alone is cheaper (warm caches) than the three in turn. ``FMU floor (ctypes)``: each FMU
+  alone called from a Python loop through ctypes (what a pure-Python master pays at least).
 * ``master overhead`` = loop - floor (time the master spends outside FMI calls: gathering
   inputs, status/NaN checks, events, the row copy and results.csv).
 * ``ecos CLI`` -- the native ``ecos simulate`` (ecospy's binary) on the ``.ssp``, as a
@@ -153,21 +156,44 @@ class FloorCase:
                 gr(c_, ov, nout, ob)
         return time.perf_counter() - w0, time.process_time() - c0
 
+    def _interleaved(self) -> tuple[float, float]:
+        """All FMUs in turn per step (the loop's order and cache behaviour), natively."""
+        from orchestration.master import _Native
+
+        if not hasattr(self, "_all"):
+            self._all, self._keep = _Native.units(self.units)
+            self._rows = (ctypes.c_void_p * len(self.units))(*[u.rows.ctypes.data for u in self.units])
+        w0, c0 = time.perf_counter(), time.process_time()
+        r = self.lib.iwip_replay_all(self._all, len(self.units), self._rows, self.n, self.h)
+        w, c = time.perf_counter() - w0, time.process_time() - c0
+        if r != self.n:
+            raise RuntimeError(f"FMI call failed at step {r} of the interleaved replay")
+        return w, c
+
+    def _reset(self):
+        for u in self.units:
+            u.slave.fmu.reset()
+            u.slave.initialize(0.0, **dict(self.starts.get(u.name, {})))
+
     def __call__(self):
         total_w = total_c = 0.0
         n = self.n
+        if self.native:  # the floor: the loop's calls in the loop's order; then each FMU alone (split)
+            total_w, total_c = self._interleaved()
+            self._reset()
         for u in self.units:
             w, c = self._timed(u, 7)
-            total_w += w
-            total_c += c
+            if not self.native:
+                total_w += w
+                total_c += c
             # set and get alone (stateless); doStep = the rest
             ws, _ = self._timed(u, 1)
             wg, _ = self._timed(u, 4)
             self.split[u.name] = {"set_us": 1e6 * ws / n, "get_us": 1e6 * wg / n,
                                   "step_us": 1e6 * (w - ws - wg) / n, "total_us": 1e6 * w / n}
-            # the next repetition replays from the start again
-            u.slave.fmu.reset()
-            u.slave.initialize(0.0, **dict(self.starts.get(u.name, {})))
+        self._reset()  # the next repetition replays from the start again
+        if self.native:
+            self.alone_us = sum(v["total_us"] for v in self.split.values())
         return total_w, total_c, n
 
     def close(self):
@@ -340,7 +366,7 @@ def main(argv=None) -> int:
 
         names = list(cases)
         samples: dict[str, list[tuple[float, float]]] = {k: [] for k in names}
-        splits, splits_py = [], []
+        splits, splits_py, alone = [], [], []
         n = gs.n_steps
         for rep in range(a.repeat):
             order = names[rep % len(names):] + names[: rep % len(names)]
@@ -352,6 +378,8 @@ def main(argv=None) -> int:
                     continue
                 samples[name].append((1e6 * w / nn, 1e6 * c / nn))
             splits.append({u: dict(v) for u, v in floor.split.items()})
+            if hasattr(floor, "alone_us"):
+                alone.append(floor.alone_us)
             splits_py.append({u: dict(v) for u, v in floor_py.split.items()})
             print(f"repetition {rep + 1}/{a.repeat}: " + ", ".join(
                 f"{k} {samples[k][-1][0]:.1f}" for k in names if samples[k]) + " us/step (wall)", file=sys.stderr, flush=True)
@@ -398,6 +426,9 @@ def main(argv=None) -> int:
         return {u: {k: statistics.median(s_[u][k] for s_ in sp) for k in sp[0][u]} for u in sp[0]} if sp else {}
 
     split, split_py = med_split(splits), med_split(splits_py)
+    if alone:
+        print(f"FMU floor, each FMU alone (tight loop per FMU, summed): {statistics.median(alone):.1f} us/step wall "
+              f"(the interleaved floor above: {fw:.1f})")
     for label, sp in (("native", split), ("ctypes", split_py)):
         print(f"FMU floor ({label}) per FMU [us/step, wall]: " + "; ".join(
             f"{u} {v['total_us']:.1f} (setReal {v['set_us']:.1f}, doStep {v['step_us']:.1f}, getReal {v['get_us']:.1f})"

@@ -1165,6 +1165,22 @@ long iwip_replay(unit_t *p, const double *rows, long n, double h, int mode)
     return n;
 }
 
+/* The same calls for several FMUs in turn per step (the loop's order, no coupling): unit i
+   sets row k of rows[i]. Returns n, or the failing k. */
+long iwip_replay_all(unit_t *u, int nu, const double **rows, long n, double h)
+{
+    for (long k = 0; k < n; k++) {
+        double t = (double)k * h;
+        for (int i = 0; i < nu; i++) {
+            unit_t *p = u + i;
+            if (p->n_in && ((sr_t)p->sr)(p->c, p->in_vr, (size_t)p->n_in, rows[i] + k * p->n_in) > 1) return k;
+            if (((ds_t)p->ds)(p->c, t, h, 1) > 1) return k;
+            if (p->n_out && ((gr_t)p->gr)(p->c, p->out_vr, (size_t)p->n_out, p->out) > 1) return k;
+        }
+    }
+    return n;
+}
+
 /* Python's repr(float) is PyOS_double_to_string(x, 'r', 0, Py_DTSF_ADD_DOT_0, NULL). */
 extern char *PyOS_double_to_string(double val, char format_code, int precision, int flags, int *type);
 extern void PyMem_Free(void *p);
@@ -1258,6 +1274,9 @@ class _Native:
                                  ctypes.POINTER(ctypes.c_int)]
         lib.iwip_replay.restype = ctypes.c_long
         lib.iwip_replay.argtypes = [ctypes.POINTER(_Unit), ctypes.c_void_p, ctypes.c_long, ctypes.c_double, ctypes.c_int]
+        lib.iwip_replay_all.restype = ctypes.c_long
+        lib.iwip_replay_all.argtypes = [ctypes.POINTER(_Unit), ctypes.c_int, ctypes.POINTER(ctypes.c_void_p), ctypes.c_long,
+                                        ctypes.c_double]
         lib.iwip_format.restype = ctypes.c_long
         lib.iwip_format.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_char_p,
                                     ctypes.c_long]
