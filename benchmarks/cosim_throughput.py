@@ -25,8 +25,9 @@ the table shows the median over the repetitions. Cases:
   alone called from a Python loop through ctypes (what a pure-Python master pays at least).
 * ``master overhead`` = loop - floor (time the master spends outside FMI calls: gathering
   inputs, status/NaN checks, events, the row copy and results.csv).
-* ``ecos CLI`` -- the native ``ecos simulate`` (ecospy's binary) on the ``.ssp``, as a
-  subprocess, writing its CSV; per step = (full run - a 100-step run) / (n - 100), which
+* ``ecos CLI`` (``--noParallel``) -- the native ``ecos simulate`` (ecospy's binary) on the
+  ``.ssp``, as a subprocess, writing its CSV (default: the FMUs step in parallel, TBB threads,
+  which contend for the one interpreter of the pythonfmu FMUs); per step = (full run - a 100-step run) / (n - 100), which
   removes process start, loading and initialisation. CPU from ``RUSAGE_CHILDREN``.
 * ``ecospy`` -- the same engine in this process (``EcosSimulation``), pushes as a native
   scenario, native CSV writer; time = ``step(n)`` only.
@@ -204,8 +205,9 @@ class FloorCase:
 
 
 class EcosCliCase:
-    def __init__(self, ssp_zip: Path, set_name: str, sc, actions, out: Path):
+    def __init__(self, ssp_zip: Path, set_name: str, sc, actions, out: Path, parallel: bool = True):
         self.args = (ssp_zip, set_name, sc, actions, out)
+        self.parallel = parallel
 
     def _run(self, n):
         from iwip_fmu.interop.tools import run_ecos
@@ -213,7 +215,7 @@ class EcosCliCase:
         ssp, set_name, sc, actions, out = self.args
         acts = [a for a in actions if a.k < n]
         c0, w0 = _children_cpu(), time.perf_counter()
-        r = run_ecos(ssp, sc.step, n, out, acts, extra_args=["--parameterSet", set_name])
+        r = run_ecos(ssp, sc.step, n, out, acts, parallel=self.parallel, extra_args=["--parameterSet", set_name])
         w, c = time.perf_counter() - w0, _children_cpu() - c0
         if r.returncode != 0 or len(r.time) != n + 1:
             raise RuntimeError(f"ecos rc={r.returncode}, {len(r.time)} rows: {r.stderr[-400:]}")
@@ -299,7 +301,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", default="paper_dostw")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--fmu-dir", type=Path, default=None, help="built FMUs (default fmus/build; built if missing)")
-    ap.add_argument("--skip", default="", help="comma-separated cases to skip: ecos, ecospy, libcosim, nocsv, child")
+    ap.add_argument("--skip", default="", help="comma-separated cases to skip: ecos, ecos-serial, ecospy, libcosim, nocsv, child")
     ap.add_argument("--json", type=Path, default=None, help="also write the medians as JSON here")
     a = ap.parse_args(argv)
     skip = {s.strip() for s in a.skip.split(",") if s.strip()}
@@ -346,7 +348,10 @@ def main(argv=None) -> int:
 
                 ecos_executable()
                 (tmp / "ecos").mkdir()
-                cases["ecos CLI"] = EcosCliCase(_pack_ssp_zip(folder), set_name, jac, actions, tmp / "ecos")
+                z = _pack_ssp_zip(folder)
+                cases["ecos CLI"] = EcosCliCase(z, set_name, jac, actions, tmp / "ecos")
+                if "ecos-serial" not in skip:
+                    cases["ecos CLI --noParallel"] = EcosCliCase(z, set_name, jac, actions, tmp / "ecos", parallel=False)
             except Exception as e:
                 tools_note["ecos CLI"] = str(e)
         if "ecospy" not in skip:
@@ -413,9 +418,9 @@ def main(argv=None) -> int:
     def ratio(x, y):
         return f"{med[x][0] / med[y][0]:.2f} / {med[x][1] / med[y][1]:.2f}"
 
-    for tool in ("ecos CLI", "ecospy", "libcosim"):
+    for tool in ("ecos CLI", "ecos CLI --noParallel", "ecospy", "libcosim"):
         if tool in med:
-            print(f"  fmpy GS / {tool:10s} = {ratio('fmpy GS', tool)};  fmpy Jacobi / {tool:10s} = {ratio('fmpy Jacobi', tool)}")
+            print(f"  fmpy GS / {tool:21s} = {ratio('fmpy GS', tool)};  fmpy Jacobi / {tool:21s} = {ratio('fmpy Jacobi', tool)}")
     print(f"  overhead / loop (GS)  = {ow / loop[0]:.2f} / {oc / loop[1]:.2f}  (results.csv formatted in the loop)")
     for k in ("fmpy GS (no csv)", "fmpy GS (csv child)"):
         if k in med:  # label: "GS, no csv" / "GS, csv child"
