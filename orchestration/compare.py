@@ -266,9 +266,7 @@ def _variant_results(case: Case) -> dict[str, np.ndarray]:
     """The reference loop (Gauss-Seidel, :mod:`iwip_fmu.reference` semantics) with the paper's
     printed (22) or (28) in the controller; stops one sample after the pendulum falls."""
     from iwip_fmu.controller import STWController, alpha_beta, strict_feedback, super_twisting
-    from iwip_fmu.events import pulse_table, pulse_value
-    from iwip_fmu.observer import DisturbanceObserver
-    from iwip_fmu.plant import Plant
+    from iwip_fmu.reference import simulate
 
     from .crosscheck import to_loop_config
     from .scenario import STATIC_INTERFACE, Scenario
@@ -298,27 +296,10 @@ def _variant_results(case: Case) -> dict[str, np.ndarray]:
 
     sc = Scenario.from_dict(replace(case, variant="").scenario_dict(), source=f"compare: {case.label()}",
                             interface=STATIC_INTERFACE)
-    cfg = to_loop_config(sc)
-    h, n = cfg.step, cfg.n_steps
-    plant = Plant(cfg.plant, cfg.x0)
-    obs = DisturbanceObserver(cfg.observer)
-    ctrl = PrintedController(cfg.controller)
-    table = pulse_table(list(cfg.pulses), h)
-    out = np.zeros((n + 1, len(COLUMNS)))
-    y = plant.measurement()
-    obs.reset(y[1], y[3])
-    dh = (0.0, 0.0)
-    tau = ctrl.step(y[0], y[1], y[3], 0.0, 0.0, h)
-    k = 0
-    for k in range(n + 1):
-        d1 = pulse_value(table, "plant.d1", k)
-        out[k] = (k * h, y[0], y[1], y[3], tau, dh[0], dh[1], d1)
-        if k == n or abs(y[0]) >= FALL_ANGLE:
-            break
-        y = plant.step(tau, d1, 0.0, h)
-        dh = obs.step(y[0], y[1], y[3], tau, h)
-        tau = ctrl.step(y[0], y[1], y[3], dh[0], dh[1], h)
-    return {c: out[:k + 1, i].copy() for i, c in enumerate(COLUMNS)}
+    r = simulate(to_loop_config(sc), controller_cls=PrintedController, fall_angle=FALL_ANGLE)
+    names = {"time": "time", "plant.theta1": "theta1", "plant.dtheta1": "dtheta1", "plant.dtheta2": "dtheta2",
+             "controller.tau": "tau", "observer.d1_hat": "d1_hat", "observer.d2_hat": "d2_hat", "plant.d1": "d1"}
+    return {c: r[names[c]] for c in COLUMNS}
 
 
 # --------------------------------------------------------------------------- metrics

@@ -62,18 +62,29 @@ class LoopConfig:
         return round(self.stop_time / self.step)
 
 
-def simulate(cfg: LoopConfig) -> dict[str, np.ndarray]:
+def simulate(cfg: LoopConfig, controller_cls: type[STWController] = STWController,
+             fall_angle: float | None = None) -> dict[str, np.ndarray]:
     """Run the closed loop and return one array per column of :data:`COLUMNS`.
 
     Row ``k`` holds the outputs of all components at ``t_k = k h`` and the disturbance
     inputs applied over ``[t_k, t_k+1)``.
+
+    Parameters
+    ----------
+    cfg : LoopConfig
+        The run.
+    controller_cls : type, optional
+        A :class:`~iwip_fmu.controller.STWController` (sub)class, e.g. one with the paper's
+        printed equations for a sensitivity study.
+    fall_angle : float, optional
+        Stop after the first sample with ``|theta1| >= fall_angle`` [rad] (the arrays end there).
     """
     if cfg.scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {cfg.scheme!r}")
     h, n = cfg.step, cfg.n_steps
     plant = Plant(cfg.plant, cfg.x0)
     obs = DisturbanceObserver(cfg.observer)
-    ctrl = STWController(cfg.controller)
+    ctrl = controller_cls(cfg.controller)
     table = pulse_table(list(cfg.pulses), h)
     out = np.empty((n + 1, len(COLUMNS)))
 
@@ -82,10 +93,13 @@ def simulate(cfg: LoopConfig) -> dict[str, np.ndarray]:
     dh = (0.0, 0.0)
     tau = ctrl.step(y[0], y[1], y[3], dh[0], dh[1], h)
     gs = cfg.scheme == "gauss-seidel"
-    for k in range(n):
+    k = 0
+    for k in range(n + 1):
         d1 = pulse_value(table, "plant.d1", k)
         d2 = pulse_value(table, "plant.d2", k)
         out[k] = (k * h, *y, tau, *dh, d1, d2)
+        if k == n or (fall_angle is not None and abs(y[0]) >= fall_angle):
+            break
         y_new = plant.step(tau, d1, d2, h)
         if gs:
             dh = obs.step(y_new[0], y_new[1], y_new[3], tau, h)
@@ -95,5 +109,4 @@ def simulate(cfg: LoopConfig) -> dict[str, np.ndarray]:
             tau = ctrl.step(y[0], y[1], y[3], dh[0], dh[1], h)
             dh = dh_new
         y = y_new
-    out[n] = (n * h, *y, tau, *dh, pulse_value(table, "plant.d1", n), pulse_value(table, "plant.d2", n))
-    return {c: out[:, i] for i, c in enumerate(COLUMNS)}
+    return {c: out[: k + 1, i].copy() for i, c in enumerate(COLUMNS)}
