@@ -198,16 +198,24 @@ class Scenario:
         _check_names(self, interface)
 
 
-def scenario_path(name_or_path: str | Path) -> Path:
-    """A scenario file path from a path or the name of a shipped scenario (with or without ``.toml``)."""
+def shipped_path(name_or_path: str | Path, folder: Path, kind: str, error: type[Exception]) -> Path:
+    """A file from a path or the name of a shipped ``kind`` file in ``folder`` (``.toml`` optional).
+
+    Raises ``error`` listing the shipped names when neither exists.
+    """
     p = Path(name_or_path)
     if p.is_file():
         return p
-    for cand in (SCENARIO_DIR / p.name, SCENARIO_DIR / f"{p.name}.toml"):
+    for cand in (folder / p.name, folder / f"{p.name}.toml"):
         if cand.is_file():
             return cand
-    shipped = ", ".join(sorted(q.stem for q in SCENARIO_DIR.glob("*.toml")))
-    raise ScenarioError(f"{name_or_path}: no such scenario file or shipped scenario (shipped: {shipped})")
+    shipped = ", ".join(sorted(q.stem for q in folder.glob("*.toml")))
+    raise error(f"{name_or_path}: no such {kind} file or shipped {kind} (shipped: {shipped})")
+
+
+def scenario_path(name_or_path: str | Path) -> Path:
+    """A scenario file path from a path or the name of a shipped scenario (with or without ``.toml``)."""
+    return shipped_path(name_or_path, SCENARIO_DIR, "scenario", ScenarioError)
 
 
 def list_scenarios() -> list[str]:

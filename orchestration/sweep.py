@@ -451,14 +451,9 @@ def _default_start(comp: str, var: str) -> float | None:
 
 def campaign_path(name_or_path: str | Path) -> Path:
     """A campaign file from a path or a shipped campaign's name (with or without ``.toml``)."""
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    for cand in (CAMPAIGN_DIR / p.name, CAMPAIGN_DIR / f"{p.name}.toml"):
-        if cand.is_file():
-            return cand
-    shipped = ", ".join(list_campaigns())
-    raise CampaignError(f"{name_or_path}: no such campaign file or shipped campaign (shipped: {shipped})")
+    from .scenario import shipped_path
+
+    return shipped_path(name_or_path, CAMPAIGN_DIR, "campaign", CampaignError)
 
 
 def list_campaigns() -> list[str]:
