@@ -649,3 +649,29 @@ def test_start_values_equal_the_core_defaults_exactly(built_fmus, name):
     starts = {v.name: v.start for v in read_model_description(str(built_fmus[name])).modelVariables}
     for p, value in DEFAULT.as_dict().items():
         assert float(starts[p]) == value and starts[p] == repr(value)
+
+
+def test_fast_real_access_keeps_type_checks_and_provisional_outputs(built_fmus):
+    """The adapter's cached get_real/set_real: a non-Real reference still fails; outputs in
+    Initialization Mode are still the provisional ones; values after a step as before."""
+    from iwip_fmu.fmi import close_slave, open_slave
+    from iwip_fmu.plant import Plant, PlantConfig
+
+    s = open_slave(built_fmus["IWIPPlant"], "fastpath")
+    try:
+        fmu, vr = s.fmu, s.vr
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.setReal([vr["theta1_0"]], [0.07])
+        assert fmu.getReal([vr["theta1"], vr["dtheta1"]]) == [0.07, 0.0]  # provisional, before exit
+        fmu.exitInitializationMode()
+        assert fmu.getReal([vr["theta1"]]) == [0.07]
+        fmu.setReal([vr["tau"], vr["d1"]], [0.01, 0.02])
+        assert fmu.getReal([vr["d1"], vr["tau"]]) == [0.02, 0.01]
+        fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)
+        expect = Plant(PlantConfig(), (0.07, 0.0, 0.0, 0.0)).step(0.01, 0.02, 0.0, 1e-3)
+        assert fmu.getReal([vr["theta1"], vr["dtheta1"], vr["theta2"], vr["dtheta2"]]) == list(expect)
+        with pytest.raises(Exception):
+            fmu.getReal([vr["substeps"]])  # an Integer
+    finally:
+        close_slave(s)

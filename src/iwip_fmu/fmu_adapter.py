@@ -35,6 +35,7 @@ the current parameters and inputs without advancing any state.
 from __future__ import annotations
 
 import math
+import operator
 from typing import ClassVar
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
@@ -92,6 +93,38 @@ class AdapterSlave(Fmi2Slave):
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.start_time = float(start_time)
+
+    # Fast Real access: pythonfmu's get_real/set_real call an isinstance check and a lambda
+    # per value reference; one cached attrgetter per value-reference list halves the cost.
+    # Before exit_initialization_mode the provisional getters (and pythonfmu's checks) apply.
+
+    def _real_names(self) -> dict[int, str]:
+        names = self.__dict__.get("_real_vr")
+        if names is None:
+            names = self._real_vr = {vr: v.name for vr, v in self.vars.items() if isinstance(v, Real)}
+            self._real_get = {}
+        return names
+
+    def get_real(self, vrs):
+        if self.initialized():
+            key = tuple(vrs)
+            get = self.__dict__.get("_real_get", {}).get(key)
+            if get is None:
+                names = self._real_names()
+                if not all(vr in names for vr in key):
+                    return super().get_real(vrs)  # raises pythonfmu's TypeError naming the reference
+                get = self._real_get[key] = operator.attrgetter(*(names[vr] for vr in key))
+            return [float(v) for v in get(self)] if len(key) > 1 else [float(get(self))]
+        return super().get_real(vrs)
+
+    def set_real(self, vrs, values):
+        names = self._real_names()
+        d = self.__dict__
+        try:
+            for vr, v in zip(vrs, values):
+                d[names[vr]] = v
+        except KeyError:
+            super().set_real(vrs, values)
 
     def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
         """pythonfmu's ``log`` with ``%`` doubled (the loader formats the message like printf)."""
