@@ -213,6 +213,17 @@ def shipped_path(name_or_path: str | Path, folder: Path, kind: str, error: type[
     raise error(f"{name_or_path}: no such {kind} file or shipped {kind} (shipped: {shipped})")
 
 
+def read_toml(path: Path, error: type[Exception]) -> dict:
+    """Parse a TOML file; syntax and read errors raise ``error`` naming the file."""
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: TOML syntax error: {e}") from None
+    except OSError as e:
+        raise error(f"{path}: cannot read: {e}") from None
+
+
 def scenario_path(name_or_path: str | Path) -> Path:
     """A scenario file path from a path or the name of a shipped scenario (with or without ``.toml``)."""
     return shipped_path(name_or_path, SCENARIO_DIR, "scenario", ScenarioError)
@@ -234,13 +245,7 @@ def load_scenario(path: str | Path, interface: Interface | None = None,
         file, the key and what was expected).
     """
     p = scenario_path(path)
-    try:
-        with open(p, "rb") as f:
-            d = tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{p}: TOML syntax error: {e}") from None
-    except OSError as e:
-        raise ScenarioError(f"{p}: cannot read: {e}") from None
+    d = read_toml(p, ScenarioError)
     return Scenario.from_dict(d, source=str(p), base_dir=p.parent, interface=interface, fmu_dir=fmu_dir)
 
 

@@ -468,14 +468,10 @@ def load_campaign(path: str | Path, interface: Interface | None = None, fmu_dir:
     ``fmu_dir`` or ``fmus/build`` when built, else the static interface).
     Raises :class:`CampaignError` naming the file, the key and what was expected.
     """
+    from .scenario import read_toml
+
     p = campaign_path(path)
-    try:
-        with open(p, "rb") as f:
-            d = tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-        raise CampaignError(f"{p}: TOML syntax error: {e}") from None
-    except OSError as e:
-        raise CampaignError(f"{p}: cannot read: {e}") from None
+    d = read_toml(p, CampaignError)
     return campaign_from_dict(d, source=str(p), base_dir=p.parent, interface=interface, fmu_dir=fmu_dir)
 
 
