@@ -302,6 +302,20 @@ _CHANGE_KEYS = ("time", "target", "value")
 _OUTPUT_KEYS = ("extra",)
 
 
+def _event_tables(src: str, d: dict, name: str, keys):
+    """``(label, table)`` of each ``[[name]]`` entry, checked to have exactly ``keys``."""
+    for i, t in enumerate(_array(src, name, d.get(name, []))):
+        w = f"[[{name}]] #{i + 1}"
+        _table(src, w, t)
+        for k in t:
+            if k not in keys:
+                raise _unknown(src, w, k, keys)
+        for k in keys:
+            if k not in t:
+                raise ScenarioError(f"{src}: {w}: missing key {k!r} (expected {', '.join(keys)})")
+        yield w, t
+
+
 def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None, fmu_dir=None) -> Scenario:
     _table(src, "top level", d)
     sim = _table(src, "[simulation]", d.get("simulation", {}))
@@ -358,29 +372,13 @@ def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None, fmu_d
         start_values[comp] = vals
 
     pulses = []
-    for i, pd in enumerate(_array(src, "pulse", d.get("pulse", []))):
-        w = f"[[pulse]] #{i + 1}"
-        _table(src, w, pd)
-        for k in pd:
-            if k not in _PULSE_KEYS:
-                raise _unknown(src, w, k, _PULSE_KEYS)
-        for k in _PULSE_KEYS:
-            if k not in pd:
-                raise ScenarioError(f"{src}: {w}: missing key {k!r} (expected {', '.join(_PULSE_KEYS)})")
+    for w, pd in _event_tables(src, d, "pulse", _PULSE_KEYS):
         pulses.append(Pulse(_string(src, f"{w} target", pd["target"]),
                             _number(src, f"{w} start", pd["start"], nonneg=True),
                             _number(src, f"{w} duration", pd["duration"], positive=True),
                             _number(src, f"{w} magnitude", pd["magnitude"])))
     changes = []
-    for i, cd in enumerate(_array(src, "change", d.get("change", []))):
-        w = f"[[change]] #{i + 1}"
-        _table(src, w, cd)
-        for k in cd:
-            if k not in _CHANGE_KEYS:
-                raise _unknown(src, w, k, _CHANGE_KEYS)
-        for k in _CHANGE_KEYS:
-            if k not in cd:
-                raise ScenarioError(f"{src}: {w}: missing key {k!r} (expected {', '.join(_CHANGE_KEYS)})")
+    for w, cd in _event_tables(src, d, "change", _CHANGE_KEYS):
         t = _number(src, f"{w} time", cd["time"], nonneg=True)
         target = _string(src, f"{w} target", cd["target"])
         v = cd["value"]
