@@ -1,7 +1,7 @@
 """Third-party FMI tools: native-host loading, ecos and libcosim against the fmpy master, FMI Cross-Check files.
 
 ecos (ecospy) and libcosim (libcosimpy) are installed by CI (.ci/run); a test skips, with
-the reason, only when its tool is not installed.
+the reason, only when its tool is not installed, and fails instead under CI=true.
 """
 from __future__ import annotations
 
@@ -18,26 +18,37 @@ import pytest
 pytestmark = pytest.mark.interop
 
 
+def _missing(reason: str):
+    """Skip when a third-party tool is missing, except in CI (CI=true), which installs them all:
+    there a missing tool is a broken install step, not a reason to pass."""
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        pytest.fail(f"in CI every interop tool must be installed: {reason}")
+    pytest.skip(reason)
+
+
 def _ecos_or_skip() -> Path:
     from iwip_fmu.interop.tools import ToolMissing, ecos_executable
 
     try:
         exe = ecos_executable()
     except ToolMissing as e:
-        pytest.skip(str(e))
+        _missing(str(e))
     proc = subprocess.run([str(exe), "--version"], capture_output=True, text=True)
     if proc.returncode != 0:  # e.g. libtbb.so.12 missing
-        pytest.skip(f"ecos does not start: {proc.stderr.strip()[:200]} (apt-get install libtbb12)")
+        _missing(f"ecos does not start: {proc.stderr.strip()[:200]} (apt-get install libtbb12)")
     return exe
 
 
 def _libcosim_or_skip() -> None:
-    pytest.importorskip("libcosimpy", reason="libcosimpy is not installed (pip install libcosimpy)")
+    try:
+        import libcosimpy  # noqa: F401
+    except ImportError:
+        _missing("libcosimpy is not installed (pip install libcosimpy)")
 
 
 def _cc_or_skip() -> None:
     if not (shutil.which("gcc") or shutil.which("cc")):
-        pytest.skip("no C compiler: the native-host loader is compiled at build time")
+        _missing("no C compiler: the native-host loader is compiled at build time")
 
 
 # --------------------------------------------------------------------------- a trivial FMU
@@ -206,7 +217,7 @@ def xc_report(project_fmus, tmp_path_factory):
         _ecos_or_skip()
         tools += ["ecos", "ecospy"]
     except pytest.skip.Exception:
-        pass
+        pass  # (in CI _ecos_or_skip fails instead)
     if libcosim_available():
         tools.append("libcosim")
     out = tmp_path_factory.mktemp("xc")
@@ -217,7 +228,7 @@ def _assert_matches(rep, tool: str) -> None:
     from iwip_fmu.interop.crosscheck import SIGNALS, format_report
 
     if tool not in rep.tools:
-        pytest.skip(f"{tool} is not installed")
+        _missing(f"{tool} is not installed")
     r = rep.tools[tool]
     assert r.ok, f"{tool} run failed: {r.note}"
     over = {s: rep.diffs[tool][s]["max_abs"] for s in SIGNALS if not rep.diffs[tool][s]["max_abs"] <= rep.tol}
