@@ -95,3 +95,34 @@ def test_bench_dying_mid_scenario_stops_master_with_partial_results(loop_dir, ke
         rows = list(csv.reader(f))
     assert len(rows) - 1 == 1000  # t = 0 .. 0.999 s, every step before the failing one
     assert float(rows[-1][0]) == pytest.approx(0.999)
+
+
+def test_shipped_gateway_ssd_differs_from_the_plant_ssd_in_one_line():
+    a = SSD.read_text().splitlines()
+    b = (ROOT / "orchestration" / "SystemStructure_gateway.ssd").read_text().splitlines()
+    assert len(a) == len(b)
+    diff = [(x, y) for x, y in zip(a, b) if x != y]
+    assert len(diff) == 1 and "IWIPPlant.fmu" in diff[0][0] and "HardwareGateway.fmu" in diff[0][1]
+
+
+def test_shipped_hil_scenario_runs_against_a_bench(loop_dir, key_file, tmp_path):
+    """`paper_dostw_gateway` (the shipped SSD variant, lockstep) equals `paper_dostw` on the plant FMU.
+
+    Shortened to 2 s and pointed at a bench on a free port with a test key; otherwise as shipped.
+    """
+    from orchestration.master import Master
+    from orchestration.scenario import load_scenario
+
+    sc = load_scenario("paper_dostw_gateway", fmu_dir=loop_dir)
+    assert sc.system is not None and sc.system.name == "SystemStructure_gateway.ssd"
+    assert sc.value("plant", "mode") == 0 and sc.value("plant", "key_file") == "bench.key"
+    plant_sc = load_scenario("paper_dostw", fmu_dir=loop_dir)
+    assert sc.pulses == plant_sc.pulses
+    short = dict(stop_time=2.0)
+    want = Master(SSD, loop_dir).run(dataclasses.replace(plant_sc, **short), figure=False).results
+    with BenchProcess(key_file) as bench:
+        got = Master(sc.system, loop_dir).run(
+            with_gateway(dataclasses.replace(sc, **short), key_file, bench.port), figure=False).results
+        bench.stop()
+    for col in want:
+        np.testing.assert_array_equal(got[col], want[col], err_msg=col)
