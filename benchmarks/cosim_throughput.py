@@ -46,7 +46,6 @@ import os
 import resource
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -258,41 +257,12 @@ class LibcosimCase:
         self.args = (folder, sc, actions, variables)
 
     def __call__(self):
-        from libcosimpy.CosimEnums import CosimVariableType
-        from libcosimpy.CosimExecution import CosimExecution
-        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-        from libcosimpy.CosimManipulator import CosimManipulator
-        from libcosimpy.CosimObserver import CosimObserver
+        from iwip_fmu.interop.tools import run_libcosim
 
         folder, sc, actions, variables = self.args
-        log_output_level(CosimLogLevel.ERROR)
-        n = sc.n_steps
-        ex = CosimExecution.from_ssp_file(str(folder), step_size=round(sc.step * 1e9))
-        index = {i.name.decode(): i.index for i in ex.slave_infos()}
-        refs = {f"{inst}.{v.name.decode()}": (idx, v.reference) for inst, idx in index.items() for v in ex.slave_variables(idx)}
-        obs = CosimObserver.create_time_series(buffer_size=n + 10)
-        ex.add_observer(obs)
-        for v in variables:
-            obs.start_time_series(refs[v][0], value_reference=refs[v][1], variable_type=CosimVariableType.REAL)
-        manip = CosimManipulator.create_override()
-        ex.add_manipulator(manip)
-        by_k: dict[int, list] = {}
-        for a in actions:
-            by_k.setdefault(a.k, []).append(a)
-        ks = sorted(k for k in by_k if k < n) + [n]
-        w0, c0 = time.perf_counter(), time.process_time()
-        k = 0
-        for kk in ks:
-            if kk > k:
-                if not ex.step(kk - k):
-                    raise RuntimeError(f"libcosim: step failed before {kk}")
-                k = kk
-            for a in by_k.get(kk, ()) if kk < n else ():
-                idx, ref = refs[a.target]
-                manip.slave_real_values(idx, [ref], [float(a.value)])
-        w, c = time.perf_counter() - w0, time.process_time() - c0
-        del ex
-        return w, c, n
+        timing: dict = {}
+        run_libcosim(folder, sc.step, sc.n_steps, variables, actions, timing=timing)
+        return timing["wall"], timing["cpu"], sc.n_steps
 
 
 # --------------------------------------------------------------------------- main

@@ -19,6 +19,7 @@ import os
 import shutil
 import stat
 import subprocess
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
@@ -161,12 +162,13 @@ def libcosim_version() -> str:
 
 
 def run_libcosim(ssp_dir: str | os.PathLike, h: float, n_steps: int, variables: list[str],
-                 actions: list[SetAction] = ()) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+                 actions: list[SetAction] = (), timing: dict | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Run the SSP folder (holding ``SystemStructure.ssd``) in libcosim, fixed step ``h``.
 
     libcosim counts time in integer nanoseconds: ``h`` must be a whole number of ns.
     Returns the grid times and ``{"inst.var": values}`` for ``k = 0..n``, read from a
-    time-series observer (full double precision).
+    time-series observer (full double precision). ``timing``, if given, receives the wall
+    and CPU seconds of the stepping alone (``"wall"``, ``"cpu"``).
     """
     if not libcosim_available():
         raise ToolMissing("libcosimpy is not installed (pip install libcosimpy)")
@@ -201,13 +203,20 @@ def run_libcosim(ssp_dir: str | os.PathLike, h: float, n_steps: int, variables: 
     by_k: dict[int, list[SetAction]] = {}
     for a in actions:
         by_k.setdefault(a.k, []).append(a)
-    # Step 0 initialises the execution; actions at k = 0 must be in before it.
-    for k in range(n_steps):
-        for a in by_k.get(k, []):
+    # Step 0 initialises the execution; actions at k = 0 must be in before it. Between
+    # actions the steps go in one call.
+    w0, c0 = time.perf_counter(), time.process_time()
+    k = 0
+    for kk in sorted(x for x in by_k if x < n_steps) + [n_steps]:
+        if kk > k:
+            if not ex.step(kk - k):
+                raise RuntimeError(f"libcosim: a step between {k} and {kk} failed")
+            k = kk
+        for a in by_k.get(kk, []) if kk < n_steps else ():
             idx, ref = refs[a.target]
             manip.slave_real_values(idx, [ref], [float(a.value)])
-        if not ex.step(1):
-            raise RuntimeError(f"libcosim: step {k} failed")
+    if timing is not None:
+        timing.update(wall=time.perf_counter() - w0, cpu=time.process_time() - c0)
     out = {}
     t = np.arange(n_steps + 1) * h
     for v in variables:
