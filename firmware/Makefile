@@ -1,0 +1,69 @@
+# IWGP/2 bench in C.
+#   make            build/iwip-bench (the Linux bench) and build/libiwip_plant.so (ctypes, tests)
+#   make check      the same with AddressSanitizer + UndefinedBehaviorSanitizer under build/asan/,
+#                   then run the C unit tests (test vectors, replay rules, parser edge cases, bounds)
+#   make sizes      size(1) of the protocol core for this host (and Cortex-M if arm-none-eabi-gcc exists)
+#   make clean
+# Only the system C compiler and libc/libm. -ffp-contract=off and no -ffast-math: the simulated
+# plant must round exactly like the Python core (bit-identical lockstep runs).
+
+CC      ?= cc
+OPT     ?= -O2
+WARN    := -Wall -Wextra -Wpedantic -Wshadow -Wstrict-prototypes -Wmissing-prototypes
+FP      := -ffp-contract=off -fno-fast-math -fexcess-precision=standard
+CSTD    := -std=c99
+CPPFLAGS += -Iinclude
+CFLAGS  ?=
+CFLAGS  += $(CSTD) $(OPT) $(WARN) $(FP)
+PORT_CPPFLAGS := -D_POSIX_C_SOURCE=200809L
+SAN     := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g
+
+CORE    := src/sha256.c src/wire.c src/bench.c
+SIM     := src/plant.c
+PORT    := port/linux/main.c port/linux/keyfile.c
+HDRS    := $(wildcard include/iwip/*.h) $(wildcard port/linux/*.h)
+UNIT    := tests/unit.c
+
+B := build
+A := build/asan
+
+.PHONY: all check asan sizes clean
+all: $(B)/iwip-bench $(B)/libiwip_plant.so
+
+$(B) $(A):
+	mkdir -p $@
+
+$(B)/iwip-bench: $(CORE) $(SIM) $(PORT) $(HDRS) | $(B)
+	$(CC) $(CPPFLAGS) $(PORT_CPPFLAGS) $(CFLAGS) -o $@ $(CORE) $(SIM) $(PORT) -lm
+
+$(B)/libiwip_plant.so: $(SIM) tests/plant_ffi.c $(HDRS) | $(B)
+	$(CC) $(CPPFLAGS) $(CFLAGS) -shared -fPIC -o $@ $(SIM) tests/plant_ffi.c -lm
+
+asan: $(A)/iwip-bench $(A)/unit
+
+$(A)/iwip-bench: $(CORE) $(SIM) $(PORT) $(HDRS) | $(A)
+	$(CC) $(CPPFLAGS) $(PORT_CPPFLAGS) $(CFLAGS) $(SAN) -o $@ $(CORE) $(SIM) $(PORT) -lm
+
+$(A)/unit: $(CORE) $(SIM) port/linux/keyfile.c $(UNIT) $(HDRS) | $(A)
+	$(CC) $(CPPFLAGS) $(PORT_CPPFLAGS) $(CFLAGS) $(SAN) -Iport/linux -o $@ $(CORE) $(SIM) port/linux/keyfile.c $(UNIT) -lm
+
+check: all asan
+	./$(A)/unit
+
+# RAM/flash of the protocol core (sha256 + wire + bench; no plant, no port).
+ARM_CC ?= arm-none-eabi-gcc
+sizes: | $(B)
+	$(CC) $(CPPFLAGS) $(CSTD) -Os $(FP) -ffunction-sections -fdata-sections -c src/sha256.c -o $(B)/sha256.o
+	$(CC) $(CPPFLAGS) $(CSTD) -Os $(FP) -ffunction-sections -fdata-sections -c src/wire.c -o $(B)/wire.o
+	$(CC) $(CPPFLAGS) $(CSTD) -Os $(FP) -ffunction-sections -fdata-sections -c src/bench.c -o $(B)/bench.o
+	size $(B)/sha256.o $(B)/wire.o $(B)/bench.o
+	@if command -v $(ARM_CC) >/dev/null 2>&1; then \
+	  for f in sha256 wire bench; do \
+	    $(ARM_CC) $(CPPFLAGS) $(CSTD) -Os $(FP) -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 \
+	      -ffunction-sections -fdata-sections -c src/$$f.c -o $(B)/$$f.m4.o || exit 1; \
+	  done; \
+	  arm-none-eabi-size $(B)/sha256.m4.o $(B)/wire.m4.o $(B)/bench.m4.o; \
+	else echo "no $(ARM_CC): Cortex-M sizes skipped"; fi
+
+clean:
+	rm -rf $(B)
