@@ -2,9 +2,13 @@
 
 :func:`compute_metrics` accepts the master's component-qualified columns
 (``plant.theta1``, ``plant.dtheta2``, ``controller.tau``) and also the reference
-simulation's bare names (``theta1``, ``dtheta2``, ``tau``).
+simulation's bare names (``theta1``, ``dtheta2``, ``tau``). :func:`settling_time` and
+:func:`recovery` are the one implementation of "|y| returns below tol after t0 and stays
+there to the end", used by compute_metrics, the sweep's success criterion and compare.
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
@@ -32,6 +36,61 @@ def _trapezoid(y: np.ndarray, x: np.ndarray) -> float:
 
 def _f(x) -> float:
     return float(x)
+
+
+#: Slack on ``t >= t0`` [s], so that a sample at t0 written with rounding error counts as after t0.
+T0_SLACK = 1e-12
+
+
+def _return_index(t: np.ndarray, a: np.ndarray, t0: float, tol: float, slack: float) -> tuple[np.ndarray, int | None]:
+    """(indices of the samples at or after ``t0``, index of the return below ``tol`` or None).
+
+    The return is the first sample from which ``a`` stays below ``tol`` to the end; a NaN
+    sample counts as not below.
+    """
+    idx = np.flatnonzero(t >= t0 - slack)
+    if idx.size == 0 or not a[-1] < tol:
+        return idx, None
+    outside = np.flatnonzero(~(a[idx] < tol))
+    return idx, int(idx[0] if outside.size == 0 else idx[outside[-1] + 1])
+
+
+def settling_time(t, y, t0: float, tol: float, *, slack: float = T0_SLACK) -> float | None:
+    """Time after ``t0`` from which ``|y|`` stays below ``tol`` up to the last sample [s].
+
+    Only the samples with ``t >= t0 - slack`` count. Returns ``t[k] - t0`` for the first such
+    sample ``k`` from which ``|y| < tol`` holds to the end (NaN counts as not below), or None
+    when ``|y|`` at the last sample is not below ``tol`` or no sample lies after ``t0``.
+    """
+    t = np.asarray(t, dtype=float)
+    _idx, k = _return_index(t, np.abs(np.asarray(y, dtype=float)), t0, tol, slack)
+    return None if k is None else _f(t[k]) - t0
+
+
+class Recovery(NamedTuple):
+    """What :func:`recovery` returns."""
+
+    success: bool  #: returned below tol and stayed there for at least ``hold`` seconds to the end
+    recovery_time: float | None  #: time from t0 to the return [s] (None unless success)
+    peak: float | None  #: peak |y| over the samples after t0 (None if there are none)
+
+
+def recovery(t, y, t0: float, tol: float, hold: float, *, slack: float = T0_SLACK) -> Recovery:
+    """Success of a recovery after ``t0``: ``|y|`` returns below ``tol`` and stays below it to
+    the end, and the end is at least ``hold`` seconds after that return (the DFKI robustness
+    benchmark's convention; :func:`settling_time` gives the return).
+    """
+    t = np.asarray(t, dtype=float)
+    a = np.abs(np.asarray(y, dtype=float))
+    idx, k = _return_index(t, a, t0, tol, slack)
+    if idx.size == 0:
+        return Recovery(False, None, None)
+    peak = float(a[idx].max())
+    if k is None:
+        return Recovery(False, None, peak)
+    t_ret = float(t[k])
+    ok = float(t[-1]) - t_ret >= hold - 1e-9
+    return Recovery(bool(ok), (t_ret - t0) if ok else None, peak)
 
 
 def compute_metrics(results: dict[str, np.ndarray], event_times=(), tol: float = UPRIGHT_TOL) -> dict:
@@ -79,12 +138,8 @@ def compute_metrics(results: dict[str, np.ndarray], event_times=(), tol: float =
             peaks.append({"time": te, "peak_abs_theta1": None, "at": None})
     out["peak_abs_theta1_after_event"] = peaks
     t_ref = ev[-1] if ev else float(t[0])
-    after = t >= t_ref - 1e-12
-    idx = np.flatnonzero(after)
-    settled_at = None
-    if idx.size and a[-1] < tol:
-        above = idx[a[idx] >= tol]
-        settled_at = _f(t[idx[0]]) if above.size == 0 else _f(t[above[-1] + 1])
+    _idx, k = _return_index(t, a, t_ref, tol, T0_SLACK)
+    settled_at = None if k is None else _f(t[k])
     out["settling_time"] = None if settled_at is None else settled_at - t_ref
     out["settled_at"] = settled_at
     out["settling_reference_time"] = t_ref
