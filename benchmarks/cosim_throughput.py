@@ -4,13 +4,13 @@
                                           [--skip ecos,ecospy,libcosim] [--json PATH]
 
 Everything is measured in one process run, on one set of FMU files (``fmus/build`` staged
-into a temporary folder and made native-loadable for ecos, ``iwip_fmu.interop.native``) and
+into a temporary folder and made native-loadable for ecos, ``iwip_fmu.build.loader``) and
 one SSP (the project's ``SystemStructure.ssd`` with the scenario's parameters as an SSV set,
 as ``iwip-fmu crosscheck`` does). The measurements are interleaved: every repetition runs
 each case once, in a rotated order, so slow phases of a shared machine hit every case alike;
 the table shows the median over the repetitions. Cases:
 
-* ``fmpy GS`` / ``fmpy Jacobi`` -- :class:`orchestration.Master` on the scenario, writing
+* ``fmpy GS`` / ``fmpy Jacobi`` -- :class:`iwip_fmu.orchestration.Master` on the scenario, writing
   ``results.csv`` (12 columns, exact ``repr`` floats) into a temporary folder, the formatting
   in this process (``IWIP_CSV_WRITER=inline``); time = the step loop (``RunResult.wall_time``,
   ``RunResult.cpu_time``), not loading or initialisation. ``fmpy GS (no csv)``: nothing recorded
@@ -92,8 +92,8 @@ class FloorCase:
 
         from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
-        from iwip_fmu.fmi import open_slave
-        from orchestration.master import _defaults, _Native
+        from iwip_fmu.host.fmu import open_slave
+        from iwip_fmu.orchestration.master import _defaults, _Native
 
         self.native = native
         self.lib = _Native.get() if native else None
@@ -158,7 +158,7 @@ class FloorCase:
 
     def _interleaved(self) -> tuple[float, float]:
         """All FMUs in turn per step (the loop's order and cache behaviour), natively."""
-        from orchestration.master import _Native
+        from iwip_fmu.orchestration.master import _Native
 
         if not hasattr(self, "_all"):
             self._all, self._keep = _Native.units(self.units)
@@ -197,7 +197,7 @@ class FloorCase:
         return total_w, total_c, n
 
     def close(self):
-        from iwip_fmu.fmi import close_slave
+        from iwip_fmu.host.fmu import close_slave
 
         for u in self.units:
             close_slave(u.slave)
@@ -209,7 +209,7 @@ class EcosCliCase:
         self.parallel = parallel
 
     def _run(self, n):
-        from iwip_fmu.interop.tools import run_ecos
+        from iwip_fmu.orchestration.studies.interop.tools import run_ecos
 
         ssp, set_name, sc, actions, out = self.args
         acts = [a for a in actions if a.k < n]
@@ -257,7 +257,7 @@ class LibcosimCase:
         self.args = (folder, sc, actions, variables)
 
     def __call__(self):
-        from iwip_fmu.interop.tools import run_libcosim
+        from iwip_fmu.orchestration.studies.interop.tools import run_libcosim
 
         folder, sc, actions, variables = self.args
         timing: dict = {}
@@ -276,11 +276,11 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     skip = {s.strip() for s in a.skip.split(",") if s.strip()}
 
-    from iwip_fmu.interop.crosscheck import (EXTRA_SIGNALS, SIGNALS, _pack_ssp_zip, _stage_fmus, make_scenario_ssp,
+    from iwip_fmu.orchestration.studies.interop.crosscheck import (EXTRA_SIGNALS, SIGNALS, _pack_ssp_zip, _stage_fmus, make_scenario_ssp,
                                              scenario_actions)
-    from iwip_fmu.interop.native import make_all_native_loadable
-    from orchestration.master import Master, _defaults
-    from orchestration.scenario import load_scenario
+    from iwip_fmu.build.loader import make_all_native_loadable
+    from iwip_fmu.orchestration.master import Master, _defaults
+    from iwip_fmu.orchestration.scenario import load_scenario
 
     tmp = Path(tempfile.mkdtemp(prefix="cosim_throughput_"))
     try:
@@ -314,7 +314,7 @@ def main(argv=None) -> int:
         tools_note = {}
         if "ecos" not in skip:
             try:
-                from iwip_fmu.interop.tools import ecos_executable
+                from iwip_fmu.orchestration.studies.interop.tools import ecos_executable
 
                 ecos_executable()
                 (tmp / "ecos").mkdir()

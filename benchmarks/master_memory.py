@@ -1,4 +1,4 @@
-"""1 000 consecutive scenario runs through one orchestration.Master: no crash, flat RSS.
+"""1 000 consecutive scenario runs through one iwip_fmu.orchestration.Master: no crash, flat RSS.
 
     python benchmarks/master_memory.py [--runs 1000] [--stop 0.05] [--fmu-dir fmus/build] [--fresh]
 
@@ -33,8 +33,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fresh", action="store_true", help="re-instantiate every run instead of fmi2Reset")
     a = ap.parse_args(argv)
 
-    from orchestration import Master, Scenario
-    from orchestration.cli import ensure_fmus
+    from iwip_fmu.orchestration import Master, Scenario
+    from iwip_fmu.orchestration.fmus import ensure_fmus
 
     ensure_fmus(None, a.fmu_dir)
     with open(ROOT / "orchestration" / "scenarios" / "paper_dostw.toml", "rb") as f:

@@ -33,8 +33,8 @@ def main(argv=None) -> int:
 
         os.environ["IWIP_MASTER_NATIVE"] = "0"
 
-    from orchestration import Master, load_scenario
-    from orchestration.cli import ensure_fmus
+    from iwip_fmu.orchestration import Master, load_scenario
+    from iwip_fmu.orchestration.fmus import ensure_fmus
 
     ensure_fmus(None, a.fmu_dir)
     sc = load_scenario(a.scenario, fmu_dir=a.fmu_dir)

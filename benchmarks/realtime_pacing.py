@@ -1,7 +1,7 @@
 """Real-time pacing benchmark: the closed loop at 1 kHz against the virtual bench in real-time mode.
 
 The bench (``iwip-fmu bench``, a subprocess on 127.0.0.1) runs the plant on its own 1 kHz
-clock; this process paces the loop with :class:`orchestration.pacing.Pacer` (absolute
+clock; this process paces the loop with :class:`iwip_fmu.orchestration.pacing.Pacer` (absolute
 deadlines ``t0 + k h / rtf``) and each step sends the torque through the HardwareGateway FMU
 (``--via fmu``, default) or the bare :class:`GatewayClient` (``--via client``), then runs the
 core observer and STW controller on the returned measurement (Gauss-Seidel order).
@@ -10,7 +10,7 @@ Prints the pacer's lateness statistics (mean, p99, max, missed deadlines, % met)
 gateway's view (stale replies, data age) and the bench's counts (late ticks, watchdog).
 
 ``--via master``: the paper scenario (``--scenario``, default ``paper_dostw``) through the
-fmpy master itself (:class:`orchestration.Master` with ``pacer=Pacer(h, rtf)``), the plant
+fmpy master itself (:class:`iwip_fmu.orchestration.Master` with ``pacer=Pacer(h, rtf)``), the plant
 swapped for the HardwareGateway FMU in a copy of the SSD (the one ``source`` attribute, as in
 ``tests/test_gateway_master.py``), the observer and controller FMUs, ``results.csv`` written
 as the run goes; the bench in real-time mode. ``--duration`` shortens the scenario.
@@ -33,12 +33,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "src"), str(ROOT)]
 
-from iwip_fmu.controller import PRESETS, ControllerConfig, STWController  # noqa: E402
+from iwip_fmu.model.controller import PRESETS, ControllerConfig, STWController  # noqa: E402
 from iwip_fmu.gateway import protocol as P  # noqa: E402
 from iwip_fmu.gateway.benchproc import BenchProcess  # noqa: E402
 from iwip_fmu.gateway.client import GatewayClient  # noqa: E402
-from iwip_fmu.observer import DisturbanceObserver, ObserverConfig  # noqa: E402
-from orchestration.pacing import Pacer, set_realtime_priority  # noqa: E402
+from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig  # noqa: E402
+from iwip_fmu.orchestration.pacing import Pacer, set_realtime_priority  # noqa: E402
 
 
 class ClientPlant:
@@ -60,8 +60,8 @@ class ClientPlant:
 
 class FmuPlant:
     def __init__(self, port, key_file, x0, stale_after):
-        from iwip_fmu.build import build_fmu
-        from iwip_fmu.fmi import open_slave
+        from iwip_fmu.build.fmus import build_fmu
+        from iwip_fmu.host.fmu import open_slave
 
         self.tmp = tempfile.TemporaryDirectory(prefix="rt_bench_")
         fmu = build_fmu("HardwareGateway", ROOT / "fmus" / "hardware_gateway.py", Path(self.tmp.name))
@@ -82,7 +82,7 @@ class FmuPlant:
         return tuple(y), f.getInteger(self.vr_status)[0], age
 
     def close(self):
-        from iwip_fmu.fmi import close_slave
+        from iwip_fmu.host.fmu import close_slave
 
         close_slave(self.s)
         self.tmp.cleanup()
@@ -93,10 +93,10 @@ def run_master(args, key_file: Path, tmp: Path) -> int:
     """The scenario through the fmpy master, plant = HardwareGateway + the bench in real-time mode."""
     import dataclasses
 
-    from iwip_fmu.build import build_fmu, build_fmus
-    from orchestration.master import Master
-    from orchestration.pacing import Pacer
-    from orchestration.scenario import load_scenario
+    from iwip_fmu.build.fmus import build_fmu, build_fmus
+    from iwip_fmu.orchestration.master import Master
+    from iwip_fmu.orchestration.pacing import Pacer
+    from iwip_fmu.orchestration.scenario import load_scenario
 
     d = tmp / "fmus"
     built = build_fmus(d)

@@ -8,7 +8,7 @@ noise and delays over STW and DO-STW (``--cases`` cases of ``--stop-time`` s eac
 processes). Per measurement: a fresh ``LocalCluster`` as ``iwip-fmu sweep`` makes it
 (worker processes, one thread each); the FMUs written and
 loaded on every worker (``Client.run``; cluster start and FMU loading are not timed); then
-the campaign through :func:`orchestration.sweep.run_campaign` into a fresh folder (case
+the campaign through :func:`iwip_fmu.orchestration.studies.sweep.run_campaign` into a fresh folder (case
 expansion, FMU bundle, Dask scheduling, journal writes), timed to the last journaled case.
 
 Prints cases/s, the speed-up and the parallel efficiency ``rate(N) / (N * rate(1))``
@@ -29,8 +29,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from orchestration.cli import ensure_fmus  # noqa: E402
-from orchestration.sweep import _make_client, campaign_from_dict, fmu_bundle, materialize_bundle, run_campaign  # noqa: E402
+from iwip_fmu.orchestration.fmus import ensure_fmus  # noqa: E402
+from iwip_fmu.orchestration.studies.sweep import _make_client, campaign_from_dict, fmu_bundle, materialize_bundle, run_campaign  # noqa: E402
 
 
 def campaign(n_cases: int, stop_time: float):
@@ -50,7 +50,7 @@ def campaign(n_cases: int, stop_time: float):
 
 
 def _warm(bundle):
-    from orchestration.master import get_master
+    from iwip_fmu.orchestration.master import get_master
 
     ssd, fmu_dir = materialize_bundle(bundle)
     get_master(ssd, fmu_dir)

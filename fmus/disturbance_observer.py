@@ -1,12 +1,12 @@
 """DisturbanceObserver: pythonfmu co-simulation slave of the disturbance observer (31).
 
-A thin adapter over ``iwip_fmu.observer.DisturbanceObserver``: ``L1 = diag(phi, phi)``,
+A thin adapter over ``iwip_fmu.model.observer.DisturbanceObserver``: ``L1 = diag(phi, phi)``,
 accelerations by differencing the measured velocities over the communication step,
 ``tau`` the torque applied over the last step (``tau_lag = 0``, Gauss-Seidel order
 plant -> observer -> controller) or one sample newer (``tau_lag = 1``, Jacobi).
 
 ``exit_initialization_mode`` calls ``reset(dtheta1, dtheta2)`` with the current inputs
-(``d_hat = 0``; the torque before the start time is 0, as in ``iwip_fmu.reference``: the
+(``d_hat = 0``; the torque before the start time is 0, as in ``iwip_fmu.model.reference``: the
 ``tau`` input is not read there, so a master that exchanges provisional outputs in
 Initialization Mode, e.g. ecos, libcosim or fmpy's container, initialises the observer as
 the fmpy master does); every ``do_step`` calls ``step`` with the current inputs and the
@@ -17,11 +17,11 @@ the loop's dependency graph acyclic.
 """
 import importlib
 
-CORE = "iwip_fmu"  # rewritten by iwip_fmu.build to the vendored core package
+CORE = "iwip_fmu"  # rewritten by iwip_fmu.build.fmus to the vendored core package
 
-_adapter = importlib.import_module(CORE + ".fmu_adapter")
-_params = importlib.import_module(CORE + ".params")
-_observer = importlib.import_module(CORE + ".observer")
+_adapter = importlib.import_module(CORE + ".fmu.adapter")
+_params = importlib.import_module(CORE + ".model.params")
+_observer = importlib.import_module(CORE + ".model.observer")
 
 
 class DisturbanceObserver(_adapter.AdapterSlave):

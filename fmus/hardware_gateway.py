@@ -16,16 +16,16 @@ Extra outputs: ``status`` (bit field, see ``protocol.Status``) and ``data_age`` 
 The handshake happens in ``fmi2ExitInitializationMode``; a wrong key, an unreachable bench,
 a refused configuration or a lost reply after the bounded retries fail the FMI call with
 a logged ``fmi2Error`` message naming the cause; the call returns ``fmi2Error`` (see
-``iwip_fmu.fmu_adapter``).
+``iwip_fmu.fmu.adapter``).
 """
 import importlib
 import math
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, String
 
-CORE = "iwip_fmu"  # rewritten by iwip_fmu.build to the vendored core package
+CORE = "iwip_fmu"  # rewritten by iwip_fmu.build.fmus to the vendored core package
 
-_adapter = importlib.import_module(CORE + ".fmu_adapter")
+_adapter = importlib.import_module(CORE + ".fmu.adapter")
 P = importlib.import_module(CORE + ".gateway.protocol")
 _client = importlib.import_module(CORE + ".gateway.client")
 GatewayClient, GatewayError = _client.GatewayClient, _client.GatewayError

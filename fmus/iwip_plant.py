@@ -1,9 +1,9 @@
 """IWIPPlant: pythonfmu co-simulation slave of the inertia wheel inverted pendulum.
 
-A thin adapter over ``iwip_fmu.plant.Plant`` (eq. (12) with the disturbances of (29),
+A thin adapter over ``iwip_fmu.model.plant.Plant`` (eq. (12) with the disturbances of (29),
 RK4 with ``substeps`` sub-steps per communication step). ``iwip-fmu build`` bundles the
 core under a vendored name and rewrites the ``CORE = ...`` line below to it, so the FMU
-runs the core it was built with (see ``iwip_fmu.build``).
+runs the core it was built with (see ``iwip_fmu.build.fmus``).
 
 Outputs depend on no input (direct feedthrough free): the measurement after a step only
 depends on the inputs held over that step. In Initialization Mode they are the initial
@@ -15,11 +15,11 @@ against it (relative 1e-6) and advances by ``h``.
 """
 import importlib
 
-CORE = "iwip_fmu"  # rewritten by iwip_fmu.build to the vendored core package
+CORE = "iwip_fmu"  # rewritten by iwip_fmu.build.fmus to the vendored core package
 
-_adapter = importlib.import_module(CORE + ".fmu_adapter")
-_params = importlib.import_module(CORE + ".params")
-_plant = importlib.import_module(CORE + ".plant")
+_adapter = importlib.import_module(CORE + ".fmu.adapter")
+_params = importlib.import_module(CORE + ".model.params")
+_plant = importlib.import_module(CORE + ".model.plant")
 
 _STATE_PARAMETERS = ("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0")
 

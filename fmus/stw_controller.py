@@ -1,7 +1,7 @@
 """STWController: pythonfmu co-simulation slave of the super-twisting controller.
 
-A thin adapter over ``iwip_fmu.controller.STWController`` (eqs. (13)-(15), (21)-(22),
-(26)-(28), (8)-(10)). Sampling semantics as in ``iwip_fmu.reference``:
+A thin adapter over ``iwip_fmu.model.controller.STWController`` (eqs. (13)-(15), (21)-(22),
+(26)-(28), (8)-(10)). Sampling semantics as in ``iwip_fmu.model.reference``:
 
 * ``exit_initialization_mode`` processes the current inputs once with the sample time
   ``h`` (parameter; the master sets it to its communication step) to give ``tau0``;
@@ -19,11 +19,11 @@ A thin adapter over ``iwip_fmu.controller.STWController`` (eqs. (13)-(15), (21)-
 """
 import importlib
 
-CORE = "iwip_fmu"  # rewritten by iwip_fmu.build to the vendored core package
+CORE = "iwip_fmu"  # rewritten by iwip_fmu.build.fmus to the vendored core package
 
-_adapter = importlib.import_module(CORE + ".fmu_adapter")
-_params = importlib.import_module(CORE + ".params")
-_controller = importlib.import_module(CORE + ".controller")
+_adapter = importlib.import_module(CORE + ".fmu.adapter")
+_params = importlib.import_module(CORE + ".model.params")
+_controller = importlib.import_module(CORE + ".model.controller")
 
 _PRESET = _controller.PRESETS["paper-torque"]
 _INPUT_NAMES = ("theta1", "dtheta1", "dtheta2", "d1_hat", "d2_hat")

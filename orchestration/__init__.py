@@ -2,7 +2,7 @@
 
 Public API::
 
-    from orchestration import load_scenario, Scenario, run_scenario, Master
+    from iwip_fmu.orchestration import load_scenario, Scenario, run_scenario, Master
     sc = load_scenario("paper_dostw")                 # a path or a shipped scenario name
     res = run_scenario(sc, out_dir="out/x")            # -> RunResult(.results, .metrics, .out_dir)
     sc2 = Scenario.from_dict({...}, source="sweep #3")  # scenarios built in code (sweeps)

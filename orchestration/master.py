@@ -1,6 +1,6 @@
 """The co-simulation master: fmpy's low-level FMI 2.0 API wired by the SSP file.
 
-Sampling semantics are those of :mod:`iwip_fmu.reference` (the two agree to rounding):
+Sampling semantics are those of :mod:`iwip_fmu.model.reference` (the two agree to rounding):
 
 * **initialisation**, per FMU in Gauss-Seidel order: ``fmi2SetupExperiment``,
   ``fmi2EnterInitializationMode``, its inputs from the upstream outputs already
@@ -21,7 +21,7 @@ Speed: the step loop runs natively (:data:`_CSTEP_SOURCE`, compiled once with th
 compiler and loaded with ``ctypes.PyDLL``: the GIL stays held across the FMI calls, so the
 pythonfmu FMUs' ``PyGILState_Ensure`` is cheap) in segments between event breakpoints and
 flushes; ``IWIP_MASTER_NATIVE=0`` or no C compiler -> the generated Python step (same bits).
-A ``pacer`` (:class:`orchestration.pacing.Pacer`) makes it wait for each step's absolute
+A ``pacer`` (:class:`iwip_fmu.orchestration.pacing.Pacer`) makes it wait for each step's absolute
 deadline; its lateness statistics go into ``metrics.json`` (``"pacing"``).
 
 Results: row ``k`` of ``results.csv`` holds the outputs at ``t_k`` and the inputs applied
@@ -33,7 +33,7 @@ master's pool and the next run reuses them after ``fmi2Reset`` (pythonfmu 0.7.0 
 the slave module on every ``fmi2Instantiate`` and never frees the class); failed ones get
 ``fmi2FreeInstance``. The shared libraries are never unloaded (fmpy's ``freeInstance``
 dlcloses, fmpy #147; pythonfmu's embedded interpreter must be finalised before the C++
-runtime, PythonFMU #222/#229, which :mod:`iwip_fmu.fmi` does at exit): a loaded FMU is
+runtime, PythonFMU #222/#229, which :mod:`iwip_fmu.host.fmu` does at exit): a loaded FMU is
 cached per process. :meth:`Master.close` frees the pool.
 """
 from __future__ import annotations
@@ -58,8 +58,8 @@ from typing import Any
 
 import numpy as np
 
-from iwip_fmu.events import pulse_table, pulse_value
-from iwip_fmu.params import IwipError
+from iwip_fmu.model.events import pulse_table, pulse_value
+from iwip_fmu.errors import IwipError
 
 from .scenario import Interface, Scenario, ScenarioError, VarInfo
 from .ssp import SSD_PATH, SspError, SystemStructure, read_ssd
@@ -124,14 +124,11 @@ def _make_callbacks():
 
 
 def _fmi_helpers():
-    """:mod:`iwip_fmu.fmi` (shared extraction cache, atexit finalisation of the pythonfmu
+    """:mod:`iwip_fmu.host.fmu` (shared extraction cache, atexit finalisation of the pythonfmu
     libraries, sys.path bookkeeping), or None if unavailable."""
-    try:
-        from iwip_fmu import fmi
+    from iwip_fmu.host import fmu as fmi
 
-        return fmi
-    except Exception:  # pragma: no cover
-        return None
+    return fmi
 
 
 # --------------------------------------------------------------------------- loading FMUs
@@ -192,7 +189,7 @@ def load_fmu(path: str | Path, component: str = "") -> LoadedFMU:
         raise FmuLoadError(f"{who}{p}: not an FMI 2.0 co-simulation FMU (fmiVersion {md.fmiVersion})")
     fmi = _fmi_helpers()
     try:
-        # one extraction per file and process, shared with iwip_fmu.fmi: every new unzip
+        # one extraction per file and process, shared with iwip_fmu.host.fmu: every new unzip
         # folder would map one more copy of pythonfmu's library with its own static state
         unzip = Path(fmi.shared_unzip_dir(p) if fmi is not None else extract(str(p)))
         slave = FMU2Slave(guid=md.guid, unzipDirectory=str(unzip),
@@ -224,7 +221,7 @@ class RunResult:
     results : dict
         ``{column: ndarray}``, the columns of ``results.csv`` (see :attr:`Master.columns`).
     metrics : dict
-        :func:`orchestration.metrics.compute_metrics` of the results.
+        :func:`iwip_fmu.orchestration.metrics.compute_metrics` of the results.
     out_dir : Path or None
         Where ``results.csv``, ``metrics.json`` and ``figure.png`` were written.
     wall_time : float
@@ -306,9 +303,9 @@ def _free_instance(inst: _Instance) -> None:
     """fmi2Terminate (if initialised and not failed) and fmi2FreeInstance, never dlclose.
 
     A fatal pythonfmu instance is freed without fmi2Terminate: the IWIP slaves keep the
-    references pythonfmu releases twice (iwip_fmu.fmu_adapter), so freeing is safe. The
+    references pythonfmu releases twice (iwip_fmu.fmu.adapter), so freeing is safe. The
     resources folder each fmi2Instantiate puts on sys.path leaves it with the last
-    instance of its unzip folder (bookkeeping shared with iwip_fmu.fmi).
+    instance of its unzip folder (bookkeeping shared with iwip_fmu.host.fmu).
     """
     if inst.component is None:
         return
@@ -456,7 +453,7 @@ class Master:
             has at least 10 000 steps.
         chunk : int
             Rows written (and flushed) at a time.
-        pacer : orchestration.pacing.Pacer, optional
+        pacer : iwip_fmu.orchestration.pacing.Pacer, optional
             Real-time pacing: ``pacer.wait(k)`` is called at the start of every step ``k``
             (absolute deadlines from the step counter, no drift); its statistics go into
             ``metrics["pacing"]`` (``metrics.json``) and :attr:`RunResult.pacing`.
@@ -535,7 +532,7 @@ def get_master(ssd: str | Path | None = None, fmu_dir: str | Path | None = None)
 
 def make_pacer(realtime, step: float):
     """``realtime`` as a pacer: None/False -> None, True -> RTF 1, a number -> that RTF, a
-    :class:`orchestration.pacing.Pacer` (or any object with ``wait(k)`` and ``stats()``) as is."""
+    :class:`iwip_fmu.orchestration.pacing.Pacer` (or any object with ``wait(k)`` and ``stats()``) as is."""
     if realtime is None or realtime is False:
         return None
     if hasattr(realtime, "wait"):
@@ -553,7 +550,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     The FMUs are loaded once per process (see :func:`get_master`); ``ssd`` defaults to the
     scenario's ``simulation.system`` or the shipped ``SystemStructure.ssd``. ``realtime``:
     None (as fast as possible), a target real-time factor (``1.0`` = wall clock) or a
-    :class:`orchestration.pacing.Pacer` (see :func:`make_pacer`); the lateness statistics
+    :class:`iwip_fmu.orchestration.pacing.Pacer` (see :func:`make_pacer`); the lateness statistics
     go into ``metrics.json`` under ``"pacing"``.
     """
     from .scenario import load_scenario
@@ -583,7 +580,7 @@ def _defaults(master: Master, sc: Scenario) -> dict[str, dict[str, Any]]:
 
 
 class _WriterProcess:
-    """The process-wide CSV formatting child (:mod:`orchestration._csvwriter`), started lazily."""
+    """The process-wide CSV formatting child (:mod:`iwip_fmu.orchestration._csvwriter`), started lazily."""
 
     _HDR = struct.Struct("<BQ")
     _proc: subprocess.Popen | None = None
@@ -647,7 +644,7 @@ class _CsvSink:
 
     Formatting floats with ``repr`` costs ~0.45 us a value (~5.5 us a step for 12
     columns, a fifth of a macro step). ``IWIP_CSV_WRITER`` chooses who does it:
-    ``process`` -- a formatting child process (:mod:`orchestration._csvwriter`) on another
+    ``process`` -- a formatting child process (:mod:`iwip_fmu.orchestration._csvwriter`) on another
     core, the master only pipes raw rows; ``inline`` -- this process; ``auto`` (default) --
     the child when a core is idle (>= 2 CPUs, 1-minute load average <= CPUs - 1), else
     inline (on a saturated machine the child only competes for the same cores). Both write
@@ -1380,7 +1377,7 @@ def _jsonable(x):
     return x
 
 
-# iwip_fmu.fmi registers its atexit finaliser on import; ours, registered after it, runs
+# iwip_fmu.host.fmu registers its atexit finaliser on import; ours, registered after it, runs
 # before it (atexit is LIFO): idle instances are freed while the libraries are intact.
 _fmi_helpers()
 atexit.register(_close_all_masters)

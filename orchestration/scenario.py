@@ -13,7 +13,7 @@ which extra variables to record::
     [plant]                         # start values by FMU variable name (initial state too)
     theta1_0 = 0.05
     [controller]
-    preset = "paper-torque"         # iwip_fmu.controller.PRESETS -> k1, k2, alpha1, reading
+    preset = "paper-torque"         # iwip_fmu.model.controller.PRESETS -> k1, k2, alpha1, reading
     use_observer = true
     [observer]
     phi = 5.0
@@ -34,7 +34,7 @@ as ``"torque"`` / ``"acceleration"`` or as the integer 0 / 1. The master sets th
 controller's sample time ``h`` to the communication step and the observer's ``tau_lag`` to
 0 for Gauss-Seidel, 1 for Jacobi, unless the scenario sets them.
 
-Event times are mapped to steps by ``round(t / step)`` (:mod:`iwip_fmu.events`).
+Event times are mapped to steps by ``round(t / step)`` (:mod:`iwip_fmu.model.events`).
 Every error is one :class:`ScenarioError` naming the file, the key and what was expected.
 Variable names are checked against the FMUs' modelDescriptions when the FMUs are
 available (always at run time, by the master) and otherwise against
@@ -49,9 +49,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from iwip_fmu.controller import PRESETS, READINGS
-from iwip_fmu.events import Pulse
-from iwip_fmu.params import IwipError
+from iwip_fmu.model.controller import PRESETS, READINGS
+from iwip_fmu.model.events import Pulse
+from iwip_fmu.errors import IwipError
 
 SCHEMES = ("gauss-seidel", "jacobi")
 #: Folder of the shipped scenarios.

@@ -1,6 +1,6 @@
 """Reading and packing the SSP 1.0 system structure (``SystemStructure.ssd``).
 
-The SSD is the single source of the wiring: the fmpy master (:mod:`orchestration.master`)
+The SSD is the single source of the wiring: the fmpy master (:mod:`iwip_fmu.orchestration.master`)
 reads its components and connections from here, and third-party SSP importers (ecos,
 libcosim) load the same file, either from a folder holding ``SystemStructure.ssd`` and
 ``resources/*.fmu`` or from an ``.ssp`` zip made by :func:`pack_ssp`.
@@ -17,13 +17,12 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from iwip_fmu.params import IwipError
+from iwip_fmu.errors import IwipError
 
 #: The shipped system structure.
 SSD_PATH = Path(__file__).resolve().parent / "SystemStructure.ssd"
-#: Repository root (``orchestration/..``) and the default FMU folder in it.
-REPO_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_FMU_DIR = REPO_ROOT / "fmus" / "build"
+#: Default folder of the built FMUs: ``fmus/build`` under the current folder (as ``iwip-fmu build``).
+DEFAULT_FMU_DIR = Path("fmus") / "build"
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",

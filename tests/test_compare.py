@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from orchestration.compare import (CLAIMS, FAILS, HOLDS, MIXED, NA, PRESETS_COMPARED, SCHEMES, TIMINGS, Runner,
+from iwip_fmu.orchestration.studies.compare import (CLAIMS, FAILS, HOLDS, MIXED, NA, PRESETS_COMPARED, SCHEMES, TIMINGS, Runner,
                                    _jsonable, claim_verdicts, hysteresis_crossings, main_case, verdict_lines)
-from orchestration.ssp import REPO_ROOT
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 pytestmark = pytest.mark.integration
 
@@ -27,7 +27,7 @@ PUSHES = (0, 1)
 @pytest.fixture(scope="module")
 def generated(fmu_dir, tmp_path_factory) -> Path:
     """``iwip-fmu compare --quick --out TMP --fmu-dir <session FMUs>`` through the CLI entry point."""
-    from iwip_fmu.cli import main
+    from iwip_fmu.orchestration.cli import main
 
     out = tmp_path_factory.mktemp("compare")
     assert main(["compare", "--quick", "--quiet", "--out", str(out), "--fmu-dir", str(fmu_dir)]) == 0

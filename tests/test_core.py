@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from iwip_fmu.controller import (
+from iwip_fmu.model.controller import (
     PRESETS,
     ControllerConfig,
     STWController,
@@ -19,11 +19,11 @@ from iwip_fmu.controller import (
     levant_gains,
     super_twisting,
 )
-from iwip_fmu.events import Pulse, pulse_table, pulse_value
-from iwip_fmu.observer import DisturbanceObserver, ObserverConfig
-from iwip_fmu.params import DEFAULT, IWIPParams, ParameterError
-from iwip_fmu.plant import Plant, PlantConfig, derivatives, energy, quantise, rk4_step
-from iwip_fmu.reference import LoopConfig, simulate
+from iwip_fmu.model.events import Pulse, pulse_table, pulse_value
+from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig
+from iwip_fmu.model.params import DEFAULT, IWIPParams, ParameterError
+from iwip_fmu.model.plant import Plant, PlantConfig, derivatives, energy, quantise, rk4_step
+from iwip_fmu.model.reference import LoopConfig, simulate
 
 pytestmark = pytest.mark.core
 P = DEFAULT
@@ -241,7 +241,7 @@ def test_levant_preset_meets_levant_condition_along_a_recovery():
 
 def _generic_rk4(x, tau, d1, d2, h, cfg):
     """Textbook RK4 on `derivatives` (the hot-path `rk4_step` is written out in scalars)."""
-    from iwip_fmu.plant import joint_torque
+    from iwip_fmu.model.plant import joint_torque
 
     def f(s):
         return derivatives(s, joint_torque(tau, s[3], cfg.tau_max, cfg.b_visc, cfg.tau_coulomb), d1, d2, cfg.params)

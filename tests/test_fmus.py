@@ -12,12 +12,12 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
-from iwip_fmu.build import CORE_PREFIX, validate_fmus
-from iwip_fmu.controller import PRESETS, ControllerConfig, STWController, STWGains
-from iwip_fmu.fmi import close_slave, open_slave, opened
-from iwip_fmu.observer import DisturbanceObserver, ObserverConfig
-from iwip_fmu.params import DEFAULT
-from iwip_fmu.plant import Plant, PlantConfig
+from iwip_fmu.build.fmus import CORE_PREFIX, validate_fmus
+from iwip_fmu.model.controller import PRESETS, ControllerConfig, STWController, STWGains
+from iwip_fmu.host.fmu import close_slave, open_slave, opened
+from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig
+from iwip_fmu.model.params import DEFAULT
+from iwip_fmu.model.plant import Plant, PlantConfig
 
 pytestmark = pytest.mark.fmu
 
@@ -84,9 +84,12 @@ def test_zip_bundles_vendored_core(built_fmus):
         cores = {f.split("/")[1] for f in files if f.startswith(f"resources/{CORE_PREFIX}")}
         assert len(cores) == 1
         (core,) = cores
-        assert f"resources/{core}/plant.py" in files and f"resources/{core}/fmu_adapter.py" in files
+        assert f"resources/{core}/model/plant.py" in files and f"resources/{core}/fmu/adapter.py" in files
         assert f"resources/{core}/gateway/protocol.py" in files  # the gateway FMU imports it
-        assert not any(f.startswith((f"resources/{core}/interop/", f"resources/{core}/native/")) for f in files)
+        vendored = {f.split("/", 2)[2] for f in files if f.startswith(f"resources/{core}/")}
+        # the allowlist only: no CLI, build, host (fmpy), reference loop, bench or native sources
+        assert not any(v.startswith(("build/", "host/", "native/", "orchestration/")) for v in vendored), vendored
+        assert not {"gateway/bench.py", "gateway/benchproc.py", "model/reference.py"} & vendored
         assert f"binaries/linux64/{name}_pythonfmu.so" in files  # the native loader took the binary's name
         assert f'CORE = "{core}"' in script
         assert module != module.split("_")[0] and module.rsplit("_", 1)[1].isalnum()
@@ -225,7 +228,7 @@ def test_bad_parameter_fails_initialisation(built_fmus, name, param, value, text
         with pytest.raises(FMICallException) as exc:
             s.initialize(**{param: value})
         assert exc.value.function == "fmi2ExitInitializationMode"
-        assert exc.value.status == 3  # fmi2Error (the native loader, see iwip_fmu.fmu_adapter)
+        assert exc.value.status == 3  # fmi2Error (the native loader, see iwip_fmu.fmu.adapter)
         assert (3, "logStatusError", f"{name} 'bad': {text}") in s.messages
         assert s.state == "failed"
     finally:
@@ -440,15 +443,15 @@ def test_fmu_ignores_a_different_host_iwip_fmu(built_fmus, monkeypatch):
     ref = _plant_run(built_fmus["IWIPPlant"])
     fake = types.ModuleType("iwip_fmu")
     fake.__path__ = []
-    fake_plant = types.ModuleType("iwip_fmu.plant")
+    fake_plant = types.ModuleType("iwip_fmu.model.plant")
 
     class Plant:  # would give zeros
         def __init__(self, *a, **k):
             raise AssertionError("the FMU used the host's iwip_fmu")
 
     fake_plant.Plant = Plant
-    for name, mod in (("iwip_fmu", fake), ("iwip_fmu.plant", fake_plant), ("iwip_fmu.params", fake),
-                      ("iwip_fmu.fmu_adapter", fake)):
+    for name, mod in (("iwip_fmu", fake), ("iwip_fmu.model.plant", fake_plant), ("iwip_fmu.model.params", fake),
+                      ("iwip_fmu.fmu.adapter", fake)):
         monkeypatch.setitem(sys.modules, name, mod)
     assert _plant_run(built_fmus["IWIPPlant"]) == ref
     assert not any(m.startswith(CORE_PREFIX) for m in sys.modules if sys.modules[m] is fake)
@@ -480,7 +483,7 @@ def test_many_instantiate_free_cycles(built_fmus):
 
 CYCLES = r"""
 import sys
-from iwip_fmu.fmi import opened, open_slave, close_slave
+from iwip_fmu.host.fmu import opened, open_slave, close_slave
 paths = sys.argv[1:]
 for i in range(50):
     for p in paths:
@@ -516,7 +519,7 @@ def test_many_cycles_and_interpreter_exit_in_subprocess(built_fmus):
     """50 cycles of each FMU, 30 failed and 10 fatal instances of each, then interpreter exit: exit code 0.
 
     Failed instances (fmi2Error) are freed by pythonfmu's fmi2FreeInstance as usual; without the
-    atexit finalisation in ``iwip_fmu.fmi`` the exit reads freed memory (PythonFMU #229).
+    atexit finalisation in ``iwip_fmu.host.fmu`` the exit reads freed memory (PythonFMU #229).
     """
     r = subprocess.run(
         [sys.executable, "-c", CYCLES, *(str(built_fmus[n]) for n in NAMES)],
@@ -529,10 +532,10 @@ def test_many_cycles_and_interpreter_exit_in_subprocess(built_fmus):
 
 ISOLATION = r"""
 import sys, types, math
-from iwip_fmu.fmi import opened
+from iwip_fmu.host.fmu import opened
 path, expected = sys.argv[1], float(sys.argv[2])
 # a different `iwip_fmu` in the host, before any FMU is instantiated
-for name in ("iwip_fmu", "iwip_fmu.plant", "iwip_fmu.params", "iwip_fmu.fmu_adapter", "iwip_fmu.controller"):
+for name in ("iwip_fmu", "iwip_fmu.model.plant", "iwip_fmu.model.params", "iwip_fmu.fmu.adapter", "iwip_fmu.model.controller"):
     sys.modules[name] = types.ModuleType(name)
 with opened(path, "iso") as s:
     s.initialize(theta1_0=0.05)
@@ -554,24 +557,18 @@ def test_fmu_ignores_a_different_host_iwip_fmu_before_first_load(built_fmus):
     assert r.returncode == 0, r.stdout + r.stderr[-2000:]
 
 
-def test_cli_hooks(built_fmus, fmu_dir, tmp_path, capsys):
-    import argparse
+def test_cli_build_and_validate(built_fmus, fmu_dir, tmp_path, capsys):
+    from iwip_fmu.orchestration.cli import main
 
-    from iwip_fmu.build import add_build_arguments, add_validate_arguments, run_build, run_validate
-
-    p = argparse.ArgumentParser()
-    add_validate_arguments(p)
-    assert run_validate(p.parse_args([str(fmu_dir)])) == 0
+    assert main(["validate", str(fmu_dir)]) == 0
     assert "IWIPPlant.fmu: 0 problem(s)" in capsys.readouterr().out
-    p = argparse.ArgumentParser()
-    add_build_arguments(p)
-    assert run_build(p.parse_args(["--out", str(tmp_path), "--only", "DisturbanceObserver"])) == 0
+    assert main(["build", "--out", str(tmp_path), "--only", "DisturbanceObserver"]) == 0
     assert (tmp_path / "DisturbanceObserver.fmu").is_file()
     assert f"DisturbanceObserver: {tmp_path / 'DisturbanceObserver.fmu'}" in capsys.readouterr().out
 
 
 def test_fix_model_description_keeps_other_entries(built_fmus, tmp_path):
-    from iwip_fmu.build import fix_model_description
+    from iwip_fmu.build.fmus import fix_model_description
 
     src = built_fmus["DisturbanceObserver"]
     dest = tmp_path / "copy.fmu"
@@ -611,11 +608,11 @@ def test_two_builds_with_different_cores_in_one_process(built_fmus, tmp_path, mo
     """Each FMU runs the core it was built with, side by side in one process."""
     import shutil
 
-    import iwip_fmu.build as build
+    import iwip_fmu.build.fmus as build
 
     core = tmp_path / "iwip_fmu"
     shutil.copytree(build.CORE_DIR, core, ignore=shutil.ignore_patterns("__pycache__"))
-    params = core / "params.py"
+    params = core / "model" / "params.py"
     text = params.read_text()
     assert "g: float = 9.8\n" in text
     params.write_text(text.replace("g: float = 9.8\n", "g: float = 9.81\n"))
@@ -644,7 +641,7 @@ def test_start_values_equal_the_core_defaults_exactly(built_fmus, name):
     """pythonfmu writes 17 digits (9.8 -> 9.800000000000001); the build rewrites them."""
     from fmpy import read_model_description
 
-    from iwip_fmu.params import DEFAULT
+    from iwip_fmu.model.params import DEFAULT
 
     starts = {v.name: v.start for v in read_model_description(str(built_fmus[name])).modelVariables}
     for p, value in DEFAULT.as_dict().items():
@@ -654,8 +651,8 @@ def test_start_values_equal_the_core_defaults_exactly(built_fmus, name):
 def test_fast_real_access_keeps_type_checks_and_provisional_outputs(built_fmus):
     """The adapter's cached get_real/set_real: a non-Real reference still fails; outputs in
     Initialization Mode are still the provisional ones; values after a step as before."""
-    from iwip_fmu.fmi import close_slave, open_slave
-    from iwip_fmu.plant import Plant, PlantConfig
+    from iwip_fmu.host.fmu import close_slave, open_slave
+    from iwip_fmu.model.plant import Plant, PlantConfig
 
     s = open_slave(built_fmus["IWIPPlant"], "fastpath")
     try:

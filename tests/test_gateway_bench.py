@@ -1,6 +1,6 @@
 """Gateway + virtual bench on 127.0.0.1: exactness, faults, hostile traffic, wrong key, real time.
 
-The bench always runs as a real subprocess (``python -m iwip_fmu.cli bench --port 0``, see
+The bench always runs as a real subprocess (``python -m iwip_fmu.orchestration.cli bench --port 0``, see
 ``iwip_fmu.gateway.benchproc``); every test is bounded in time and datagram count.
 """
 from __future__ import annotations
@@ -16,14 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from iwip_fmu import reference
-from iwip_fmu.controller import ControllerConfig, PRESETS
-from iwip_fmu.events import Pulse
+from iwip_fmu.model import reference
+from iwip_fmu.model.controller import ControllerConfig, PRESETS
+from iwip_fmu.model.events import Pulse
 from iwip_fmu.gateway import protocol as P
 from iwip_fmu.gateway.benchproc import BenchProcess
 from iwip_fmu.gateway.client import GatewayClient, GatewayError, GatewayTimeout
-from iwip_fmu.observer import ObserverConfig
-from iwip_fmu.plant import Plant, PlantConfig
+from iwip_fmu.model.observer import ObserverConfig
+from iwip_fmu.model.plant import Plant, PlantConfig
 
 pytestmark = pytest.mark.network
 
@@ -43,7 +43,7 @@ def wrong_key_file(tmp_path_factory):
 @pytest.fixture(scope="module")
 def gateway_fmu(tmp_path_factory):
     """HardwareGateway.fmu built the way ``iwip-fmu build`` builds every FMU (vendored core)."""
-    build = pytest.importorskip("iwip_fmu.build")
+    build = pytest.importorskip("iwip_fmu.build.fmus")
     out = tmp_path_factory.mktemp("fmus")
     return build.build_fmu("HardwareGateway", ROOT / "fmus" / "hardware_gateway.py", out)
 
@@ -52,10 +52,10 @@ def gateway_fmu(tmp_path_factory):
 
 
 class GatewaySlave:
-    """The HardwareGateway FMU through ``iwip_fmu.fmi`` (fmpy), with the Plant interface of the core."""
+    """The HardwareGateway FMU through ``iwip_fmu.host.fmu`` (fmpy), with the Plant interface of the core."""
 
     def __init__(self, fmu: Path, port: int, key_file, x0=(0.0, 0.0, 0.0, 0.0), **params):
-        from iwip_fmu.fmi import open_slave
+        from iwip_fmu.host.fmu import open_slave
 
         self.slave = sl = open_slave(fmu, "plant")
         self.s = sl.fmu
@@ -87,7 +87,7 @@ class GatewaySlave:
         return (self.s.getInteger if self.types[name] == "Integer" else self.s.getReal)([self.vr[name]])[0]
 
     def close(self):
-        from iwip_fmu.fmi import close_slave
+        from iwip_fmu.host.fmu import close_slave
 
         close_slave(self.slave)
 
@@ -384,7 +384,7 @@ def test_flood_of_bad_datagrams_is_counted_and_harmless(key_file, wrong_key_file
 
 
 def test_realtime_mode_pacing_watchdog_and_age(key_file):
-    from orchestration.pacing import Pacer
+    from iwip_fmu.orchestration.pacing import Pacer
 
     with BenchProcess(key_file, "--watchdog", "150") as bench:
         # generous stale_after: this test checks flags and clocks, not latency (benchmarks/realtime_pacing.py does)
@@ -470,13 +470,13 @@ def test_cli_help_and_gen_key(tmp_path):
     from iwip_fmu.gateway.benchproc import _pythonpath
 
     env = dict(os.environ, PYTHONPATH=_pythonpath())
-    r = subprocess.run([sys.executable, "-m", "iwip_fmu.cli", "bench", "--help"], capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "iwip_fmu.orchestration.cli", "bench", "--help"], capture_output=True, text=True,
                        env=env, timeout=60)
     assert r.returncode == 0 and "--stop-after" in r.stdout and "--tau-limit" in r.stdout
     k = tmp_path / "new.key"
     with BenchProcess(k, "--gen-key", "--exit-after", "0.2") as bench:
         bench.proc.wait(10)
     assert len(P.load_key(k)) == 32 and (k.stat().st_mode & 0o777) == 0o600
-    r = subprocess.run([sys.executable, "-m", "iwip_fmu.cli", "bench", "--key-file", str(tmp_path / "none"), "--port", "0"],
+    r = subprocess.run([sys.executable, "-m", "iwip_fmu.orchestration.cli", "bench", "--key-file", str(tmp_path / "none"), "--port", "0"],
                        capture_output=True, text=True, env=env, timeout=60)
     assert r.returncode == 1 and "cannot read key file" in r.stderr and "Traceback" not in r.stderr

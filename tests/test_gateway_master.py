@@ -25,7 +25,7 @@ SSD = ROOT / "orchestration" / "SystemStructure.ssd"
 @pytest.fixture(scope="module")
 def loop_dir(tmp_path_factory):
     """A folder with the three loop FMUs, HardwareGateway.fmu and the gateway copy of the SSD."""
-    build = pytest.importorskip("iwip_fmu.build")
+    build = pytest.importorskip("iwip_fmu.build.fmus")
     d = tmp_path_factory.mktemp("gateway_loop")
     built = build.build_fmus(d)
     if "HardwareGateway" not in built:  # registered in iwip_fmu.build.FMUS; built by hand otherwise
@@ -50,8 +50,8 @@ def with_gateway(sc, key_file, port, **extra):
 
 
 def test_paper_scenario_gateway_equals_plant_fmu(loop_dir, key_file, tmp_path):
-    from orchestration.master import Master
-    from orchestration.scenario import load_scenario
+    from iwip_fmu.orchestration.master import Master
+    from iwip_fmu.orchestration.scenario import load_scenario
 
     sc = load_scenario(ROOT / "orchestration" / "scenarios" / "paper_dostw.toml")
     want = Master(SSD, loop_dir).run(sc, out_dir=tmp_path / "plant", figure=False).results
@@ -78,8 +78,8 @@ def test_paper_scenario_gateway_equals_plant_fmu(loop_dir, key_file, tmp_path):
 
 def test_bench_dying_mid_scenario_stops_master_with_partial_results(loop_dir, key_file, tmp_path):
     """The bench process exits at bench time 1 s: the master stops with the gateway's message, rows kept."""
-    from orchestration.master import CosimError, Master
-    from orchestration.scenario import load_scenario
+    from iwip_fmu.orchestration.master import CosimError, Master
+    from iwip_fmu.orchestration.scenario import load_scenario
 
     sc = dataclasses.replace(load_scenario(ROOT / "orchestration" / "scenarios" / "paper_dostw.toml"), stop_time=3.0)
     out = tmp_path / "run"
@@ -110,8 +110,8 @@ def test_shipped_hil_scenario_runs_against_a_bench(loop_dir, key_file, tmp_path)
 
     Shortened to 2 s and pointed at a bench on a free port with a test key; otherwise as shipped.
     """
-    from orchestration.master import Master
-    from orchestration.scenario import load_scenario
+    from iwip_fmu.orchestration.master import Master
+    from iwip_fmu.orchestration.scenario import load_scenario
 
     sc = load_scenario("paper_dostw_gateway", fmu_dir=loop_dir)
     assert sc.system is not None and sc.system.name == "SystemStructure_gateway.ssd"

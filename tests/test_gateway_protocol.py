@@ -8,7 +8,7 @@ import struct
 import pytest
 
 from iwip_fmu.gateway import protocol as P
-from orchestration.pacing import Pacer
+from iwip_fmu.orchestration.pacing import Pacer
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))

@@ -27,7 +27,7 @@ def _missing(reason: str):
 
 
 def _ecos_or_skip() -> Path:
-    from iwip_fmu.interop.tools import ToolMissing, ecos_executable
+    from iwip_fmu.orchestration.studies.interop.tools import ToolMissing, ecos_executable
 
     try:
         exe = ecos_executable()
@@ -76,7 +76,7 @@ def gain_fmu(tmp_path_factory) -> Path:
     _cc_or_skip()
     from pythonfmu import FmuBuilder
 
-    from iwip_fmu.interop.native import make_native_loadable
+    from iwip_fmu.build.loader import make_native_loadable
 
     d = tmp_path_factory.mktemp("gain")
     script = d / "xgain.py"
@@ -87,7 +87,7 @@ def gain_fmu(tmp_path_factory) -> Path:
 
 
 def test_loader_patch_is_idempotent(gain_fmu, tmp_path):
-    from iwip_fmu.interop.native import is_native_loadable, make_native_loadable
+    from iwip_fmu.build.loader import is_native_loadable, make_native_loadable
 
     before = gain_fmu.read_bytes()
     assert is_native_loadable(gain_fmu)
@@ -108,8 +108,8 @@ def test_patched_fmu_runs_in_ecos_as_a_plain_process(gain_fmu, tmp_path, preload
     """``ecos simulate --path X.fmu`` with no LD_PRELOAD and a minimal environment (the python3
     first on that PATH, if any, is not the build interpreter); also with libpython preloaded."""
     exe = _ecos_or_skip()
-    from iwip_fmu.interop.native import python_runtime
-    from iwip_fmu.interop.tools import read_ecos_csv
+    from iwip_fmu.build.loader import python_runtime
+    from iwip_fmu.orchestration.studies.interop.tools import read_ecos_csv
 
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}  # nothing Python-specific
     if preload:
@@ -129,7 +129,7 @@ def test_patched_fmu_runs_in_ecos_as_a_plain_process(gain_fmu, tmp_path, preload
 def test_loader_failure_is_reported_not_a_crash(gain_fmu, tmp_path):
     """No libpython to be found: a message naming what is missing (ecos itself ignores the NULL instance)."""
     exe = _ecos_or_skip()
-    from iwip_fmu.interop.native import PythonRuntime, compile_loader, make_native_loadable
+    from iwip_fmu.build.loader import PythonRuntime, compile_loader, make_native_loadable
 
     bad = tmp_path / "Bad.fmu"
     with zipfile.ZipFile(gain_fmu) as zin, zipfile.ZipFile(bad, "w") as zout:
@@ -180,8 +180,8 @@ def test_patched_fmu_runs_in_libcosim(gain_fmu):
 def project_fmus(tmp_path_factory) -> Path:
     """The three FMUs, built and made native-loadable."""
     _cc_or_skip()
-    from iwip_fmu.build import build_fmus
-    from iwip_fmu.interop.native import is_native_loadable, make_all_native_loadable
+    from iwip_fmu.build.fmus import build_fmus
+    from iwip_fmu.build.loader import is_native_loadable, make_all_native_loadable
 
     d = tmp_path_factory.mktemp("fmus")
     built = build_fmus(d)
@@ -191,9 +191,9 @@ def project_fmus(tmp_path_factory) -> Path:
 
 
 def test_parameter_set_leaves_the_wiring_alone(tmp_path):
-    from orchestration.ssp import SSD_PATH, read_ssd
+    from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
 
-    from iwip_fmu.interop.crosscheck import add_parameter_set
+    from iwip_fmu.orchestration.studies.interop.crosscheck import add_parameter_set
 
     text = add_parameter_set(SSD_PATH.read_text(), "t", {"plant": {"theta1_0": 0.05, "substeps": 2},
                                                          "controller": {"use_observer": True}})
@@ -209,8 +209,8 @@ def test_parameter_set_leaves_the_wiring_alone(tmp_path):
 @pytest.fixture(scope="module")
 def xc_report(project_fmus, tmp_path_factory):
     """The paper scenario (Jacobi) in the fmpy master and every installed third-party tool."""
-    from iwip_fmu.interop.crosscheck import crosscheck
-    from iwip_fmu.interop.tools import libcosim_available
+    from iwip_fmu.orchestration.studies.interop.crosscheck import crosscheck
+    from iwip_fmu.orchestration.studies.interop.tools import libcosim_available
 
     tools = []
     try:
@@ -225,7 +225,7 @@ def xc_report(project_fmus, tmp_path_factory):
 
 
 def _assert_matches(rep, tool: str) -> None:
-    from iwip_fmu.interop.crosscheck import SIGNALS, format_report
+    from iwip_fmu.orchestration.studies.interop.crosscheck import SIGNALS, format_report
 
     if tool not in rep.tools:
         _missing(f"{tool} is not installed")
@@ -237,14 +237,14 @@ def _assert_matches(rep, tool: str) -> None:
 
 def test_fmus_have_the_properties_the_match_needs(project_fmus):
     """Outputs valid in Initialization Mode, nominal step (docs/interop.md): no problem found."""
-    from iwip_fmu.interop.crosscheck import fmu_shaping_problems
+    from iwip_fmu.orchestration.studies.interop.crosscheck import fmu_shaping_problems
 
     assert fmu_shaping_problems(project_fmus) == []
 
 
 def test_ecos_cli_on_the_ssp_matches_fmpy_jacobi(xc_report):
     """ecos run as a subprocess on the .ssp, no LD_PRELOAD; its CSV matches (as printed, 6 decimals)."""
-    from iwip_fmu.interop.native import native_env
+    from iwip_fmu.build.loader import native_env
 
     assert "LD_PRELOAD" not in native_env()
     if "ecos" in xc_report.tools:
@@ -253,7 +253,7 @@ def test_ecos_cli_on_the_ssp_matches_fmpy_jacobi(xc_report):
     if "ecos" in xc_report.tools and "ecospy" in xc_report.tools and xc_report.tools["ecos"].ok:
         # the native process computes what the same engine computes in a Python host, to the
         # last printed digit
-        from iwip_fmu.interop.crosscheck import SIGNALS, compare
+        from iwip_fmu.orchestration.studies.interop.crosscheck import SIGNALS, compare
 
         d = compare(xc_report.tools["ecospy"].data, xc_report.tools["ecos"].data, SIGNALS, printed=True)
         assert max(v["max_abs"] for v in d.values()) <= 1e-9, d
@@ -271,9 +271,9 @@ def test_libcosim_matches_fmpy_jacobi(xc_report):
 def test_crosscheck_cli(project_fmus, tmp_path, capsys):
     """``iwip-fmu crosscheck`` on a short variant of the paper scenario; exit code = signals over tolerance."""
     _libcosim_or_skip()
-    from orchestration.scenario import SCENARIO_DIR
+    from iwip_fmu.orchestration.scenario import SCENARIO_DIR
 
-    from iwip_fmu.cli import main
+    from iwip_fmu.orchestration.cli import main
 
     src = (SCENARIO_DIR / "paper_dostw.toml").read_text()
     short = src.replace("stop_time = 30.0", "stop_time = 1.0").replace("start = 10.5", "start = 0.3").replace(
@@ -285,7 +285,7 @@ def test_crosscheck_cli(project_fmus, tmp_path, capsys):
                "--tools", "libcosim"])
     out = capsys.readouterr().out
     assert "max |tool - fmpy master|" in out and "controller.tau" in out
-    from iwip_fmu.interop.crosscheck import SIGNALS
+    from iwip_fmu.orchestration.studies.interop.crosscheck import SIGNALS
 
     flagged = [ln for ln in out.splitlines() if ln.split()[:1] and ln.split()[0] in SIGNALS and ln.rstrip().endswith("!")]
     assert rc == len(flagged)
@@ -294,7 +294,7 @@ def test_crosscheck_cli(project_fmus, tmp_path, capsys):
 
 # --------------------------------------------------------------------------- FMI Cross-Check files
 def test_fmi_cross_check_files(project_fmus, tmp_path):
-    from iwip_fmu.interop.fmi_xc import MAX_BYTES, check_cross_check_folder, read_xc_csv, write_cross_check_files
+    from iwip_fmu.orchestration.studies.interop.fmi_xc import MAX_BYTES, check_cross_check_folder, read_xc_csv, write_cross_check_files
 
     written = write_cross_check_files(tmp_path, fmu_dir=project_fmus)
     folders = sorted({p.parent for p in written})
@@ -327,7 +327,7 @@ def test_fmi_cross_check_files(project_fmus, tmp_path):
 
 
 def test_fmi_xc_csv_rules(tmp_path):
-    from iwip_fmu.interop.fmi_xc import write_xc_csv
+    from iwip_fmu.orchestration.studies.interop.fmi_xc import write_xc_csv
 
     p = write_xc_csv(tmp_path / "a.csv", {"time": np.array([0.0, 0.5]), "y": np.array([1.0, -2.5e-7])})
     assert p.read_text() == textwrap.dedent('''\
@@ -348,8 +348,8 @@ def test_closed_loop_container_fmu(project_fmus, tmp_path):
     fmi2ExitInitializationMode (docs/interop.md); with the FMUs' outputs valid there and the
     observer starting with the torque before the start = 0 it computes the same loop bit for bit.
     """
-    from iwip_fmu.interop.container import compare_closed_loop
-    from iwip_fmu.interop.crosscheck import TOL
+    from iwip_fmu.orchestration.studies.interop.container import compare_closed_loop
+    from iwip_fmu.orchestration.studies.interop.crosscheck import TOL
 
     d = compare_closed_loop(project_fmus, tmp_path)
     assert max(d.values()) <= TOL, d
@@ -363,9 +363,9 @@ def test_closed_loop_container_fmu(project_fmus, tmp_path):
 def test_build_closed_loop_cli(tmp_path, capsys):
     """``iwip-fmu build --closed-loop paper_dostw``: IWIPClosedLoop.fmu next to the FMUs, simulate_fmu matches the master."""
     _cc_or_skip()
-    from iwip_fmu.cli import main
-    from iwip_fmu.interop.container import compare_closed_loop
-    from iwip_fmu.interop.crosscheck import TOL
+    from iwip_fmu.orchestration.cli import main
+    from iwip_fmu.orchestration.studies.interop.container import compare_closed_loop
+    from iwip_fmu.orchestration.studies.interop.crosscheck import TOL
 
     assert main(["build", "--out", str(tmp_path), "--closed-loop", "paper_dostw"]) == 0
     fmu = tmp_path / "IWIPClosedLoop.fmu"

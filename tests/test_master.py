@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from iwip_fmu.cli import main
-from orchestration import (CosimError, FmuLoadError, Master, Scenario, ScenarioError, SspError, load_scenario,
+from iwip_fmu.orchestration.cli import main
+from iwip_fmu.orchestration import (CosimError, FmuLoadError, Master, Scenario, ScenarioError, SspError, load_scenario,
                            pack_ssp, run_scenario, write_ssp_folder)
-from orchestration.crosscheck import reference_results
-from orchestration.scenario import SCENARIO_DIR
-from orchestration.ssp import SSD_PATH
+from iwip_fmu.orchestration.reference_adapter import reference_results
+from iwip_fmu.orchestration.scenario import SCENARIO_DIR
+from iwip_fmu.orchestration.ssp import SSD_PATH
 
 pytestmark = pytest.mark.integration
 
@@ -333,7 +333,7 @@ def test_many_consecutive_runs_do_not_grow_memory(master):
 
 def test_csv_writer_process_option(master, tmp_path, monkeypatch):
     """IWIP_CSV_WRITER=process: same file; a failing run still leaves its rows; a dead child is survived."""
-    from orchestration.master import _WriterProcess
+    from iwip_fmu.orchestration.master import _WriterProcess
 
     monkeypatch.setenv("IWIP_CSV_WRITER", "process")
     monkeypatch.setattr(_WriterProcess, "_failed", False)
@@ -367,7 +367,7 @@ def test_generated_step_checks_status_and_finiteness():
     """The unrolled step: a non-finite output or a failing status stops with the instance, call and time."""
     import ctypes
 
-    from orchestration.master import _compile_step, _Instance, _Run
+    from iwip_fmu.orchestration.master import _compile_step, _Instance, _Run
 
     sig = (ctypes.c_double * 4)(0.0, 1.0, 2.0, 0.0)
     calls = []
@@ -412,7 +412,7 @@ def test_generated_step_checks_status_and_finiteness():
 
 
 def test_interrupted_run_keeps_rows_and_frees_instances(master, tmp_path, monkeypatch, capsys):
-    import orchestration.master as mm
+    import iwip_fmu.orchestration.master as mm
 
     real = mm.pulse_value
 
@@ -449,7 +449,7 @@ def test_interrupted_run_keeps_rows_and_frees_instances(master, tmp_path, monkey
 def test_forked_child_does_not_share_the_writer(master, tmp_path, monkeypatch):
     import os
 
-    from orchestration.master import _WriterProcess
+    from iwip_fmu.orchestration.master import _WriterProcess
 
     monkeypatch.setenv("IWIP_CSV_WRITER", "process")
     monkeypatch.setattr(_WriterProcess, "_failed", False)
@@ -477,10 +477,10 @@ def test_forked_child_does_not_share_the_writer(master, tmp_path, monkeypatch):
 
 
 def test_realtime_paced_run_takes_wall_time_and_reports_stats(master, tmp_path):
-    """A 1 s run paced at RTF 1 (orchestration.pacing.Pacer): >= 1 s of wall time, stats in metrics.json."""
+    """A 1 s run paced at RTF 1 (iwip_fmu.orchestration.pacing.Pacer): >= 1 s of wall time, stats in metrics.json."""
     import time
 
-    from orchestration.pacing import Pacer
+    from iwip_fmu.orchestration.pacing import Pacer
 
     sc = short("paper_dostw", stop=1.0)
     pacer = Pacer(sc.step, rtf=1.0)
@@ -515,7 +515,7 @@ def test_cli_realtime_flag(fmu_dir, tmp_path, capsys):
 
 def test_native_and_python_loops_agree(master, tmp_path, monkeypatch):
     """The native step loop (C) and the generated Python step give the same bits, both schemes."""
-    from orchestration.master import _Native
+    from iwip_fmu.orchestration.master import _Native
 
     if _Native.get() is None:
         pytest.skip("no native stepper on this machine")
@@ -531,7 +531,7 @@ def test_native_and_python_loops_agree(master, tmp_path, monkeypatch):
 
 
 def test_native_csv_formatting_is_repr():
-    from orchestration.master import _format_rows
+    from iwip_fmu.orchestration.master import _format_rows
 
     rng = np.random.default_rng(1)
     data = np.concatenate([rng.standard_normal((200, 6)) * 10.0 ** rng.integers(-320, 300, (200, 6)),
@@ -545,7 +545,7 @@ def test_native_step_order_status_and_finiteness():
     """iwip_run (C) on fake FMI functions (ctypes callbacks): order, failing status, non-finite output."""
     import ctypes
 
-    from orchestration.master import _Instance, _Native
+    from iwip_fmu.orchestration.master import _Instance, _Native
 
     lib = _Native.get()
     if lib is None:

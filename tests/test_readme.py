@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from iwip_fmu.build import io_table
+from iwip_fmu.build.fmus import io_table
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()

@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from iwip_fmu.controller import PRESETS
-from iwip_fmu.params import IwipError
-from orchestration import Scenario, ScenarioError, list_scenarios, load_scenario, read_ssd
-from orchestration.crosscheck import reference_results, to_loop_config
-from orchestration.metrics import compute_metrics
-from orchestration.scenario import SCENARIO_DIR, STATIC_INTERFACE
-from orchestration.ssp import SSD_PATH, SspError
+from iwip_fmu.model.controller import PRESETS
+from iwip_fmu.errors import IwipError
+from iwip_fmu.orchestration import Scenario, ScenarioError, list_scenarios, load_scenario, read_ssd
+from iwip_fmu.orchestration.reference_adapter import reference_results, to_loop_config
+from iwip_fmu.orchestration.metrics import compute_metrics
+from iwip_fmu.orchestration.scenario import SCENARIO_DIR, STATIC_INTERFACE
+from iwip_fmu.orchestration.ssp import SSD_PATH, SspError
 
 S = STATIC_INTERFACE
 PAPER = ("paper_stw", "paper_dostw", "paper_stw_levant", "paper_dostw_levant")
@@ -80,7 +80,7 @@ def test_defaults():
 
 
 def test_mismatch_is_plus_20_percent():
-    from iwip_fmu.params import DEFAULT
+    from iwip_fmu.model.params import DEFAULT
 
     sc = load_scenario("mismatch", interface=S)
     for comp in ("controller", "observer"):

@@ -20,7 +20,7 @@ pd = pytest.importorskip("pandas")
 pytest.importorskip("pyarrow")
 distributed = pytest.importorskip("distributed")
 
-from orchestration.sweep import (CampaignError, campaign_from_dict, journal_path, largest_recoverable,  # noqa: E402
+from iwip_fmu.orchestration.studies.sweep import (CampaignError, campaign_from_dict, journal_path, largest_recoverable,  # noqa: E402
                                  load_campaign, read_journal, recoverable_push, run_campaign)
 
 pytestmark = pytest.mark.integration
@@ -148,7 +148,7 @@ def test_sigint_cli_then_resume(tmp_path, dask_run, campaign, client, fmu_dir):
     """Ctrl-C on ``iwip-fmu sweep``: exit 130, every journal entry readable, the resume runs the rest."""
     out = tmp_path / "sigint"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    p = subprocess.Popen([sys.executable, "-m", "iwip_fmu.cli", "sweep", SMOKE, "--out", str(out), "--workers", "2",
+    p = subprocess.Popen([sys.executable, "-m", "iwip_fmu.orchestration.cli", "sweep", SMOKE, "--out", str(out), "--workers", "2",
                           "--fmu-dir", str(fmu_dir), "--no-figures"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, env=env)
     t0 = time.monotonic()
@@ -240,8 +240,8 @@ def test_largest_recoverable_push_definition():
 
 
 def test_targets_presets_relative_and_integers(tmp_path, fmu_dir):
-    from iwip_fmu.controller import PRESETS
-    from iwip_fmu.params import DEFAULT
+    from iwip_fmu.model.controller import PRESETS
+    from iwip_fmu.model.params import DEFAULT
 
     d = {"base": "paper_dostw", "seed": 5, "samples": 3,
          "overrides": {"plant.tau_max": 5.0, "simulation.stop_time": 25.0},
@@ -277,7 +277,7 @@ def test_case_that_kills_its_worker_is_a_crashed_row_rerun_on_resume(tmp_path, c
     import dask
     from distributed import Client, LocalCluster
 
-    from orchestration.sweep import fmu_bundle
+    from iwip_fmu.orchestration.studies.sweep import fmu_bundle
 
     d = {"base": "paper_dostw", "seed": 4, "success_hold": 0.1, "scenario": {"pulse": []},
          "axis": [{"name": "simulation.stop_time", "values": [0.2, 10.0]}]}
@@ -337,7 +337,7 @@ def test_one_coordinator_per_out_folder(tmp_path, campaign, fmu_dir):
 
 
 def test_cli_exit_codes_and_list(tmp_path, fmu_dir, capsys):
-    from iwip_fmu.cli import main
+    from iwip_fmu.orchestration.cli import main
 
     out = tmp_path / "cli"
     assert main(["sweep", SMOKE, "--list", "--fmu-dir", str(fmu_dir)]) == 0

@@ -2,7 +2,7 @@
 
 * :mod:`.protocol` - datagram layouts, HMAC-SHA256 tags, anti-replay window, counters, keys;
 * :mod:`.client` - :class:`~.client.GatewayClient`, used by the ``HardwareGateway`` FMU;
-* :mod:`.bench` - ``iwip-fmu bench``, the virtual bench serving the core :class:`~iwip_fmu.plant.Plant`.
+* :mod:`.bench` - ``iwip-fmu bench``, the virtual bench serving the core :class:`~iwip_fmu.model.plant.Plant`.
 
 See ``docs/gateway-protocol.md``.
 """

@@ -39,8 +39,9 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-from ..params import PARAM_INFO, IwipError, ParameterError
-from ..plant import Plant, PlantConfig
+from ..errors import IwipError, ParameterError
+from ..model.params import PARAM_INFO
+from ..model.plant import Plant, PlantConfig
 from . import protocol as P
 from .plantcfg import PLANT_OPTIONS, X0_NAMES, plant_from_config
 

@@ -23,20 +23,12 @@ def _pythonpath() -> str:
 
 
 def default_entry() -> str:
-    """``iwip_fmu.cli`` once every module it registers exists, else ``iwip_fmu.gateway.bench`` (same CLI)."""
-    import importlib.util
-
-    from .. import cli
-
-    try:
-        ok = all(importlib.util.find_spec(mod) is not None for mod, _ in cli.SUBCOMMANDS.values())
-    except ImportError:
-        ok = False
-    return "iwip_fmu.cli" if ok else "iwip_fmu.gateway.bench"
+    """The module run as ``python -m`` to start a bench: the ``iwip-fmu`` CLI."""
+    return "iwip_fmu.orchestration.cli"
 
 
 class BenchProcess:
-    """``python -m iwip_fmu.cli bench --port 0 --key-file KEY ARGS...`` with the port read from its ready line.
+    """``python -m iwip_fmu.orchestration.cli bench --port 0 --key-file KEY ARGS...`` with the port read from its ready line.
 
     Use as a context manager; :meth:`stop` sends SIGTERM and returns the parsed exit counts.
     """
@@ -45,7 +37,7 @@ class BenchProcess:
                  entry: str | None = None):
         entry = entry or default_entry()
         cmd = [sys.executable, "-u", "-m", entry]
-        if entry == "iwip_fmu.cli":
+        if entry == "iwip_fmu.orchestration.cli":
             cmd.append("bench")
         cmd += ["--port", "0", "--key-file", str(key_file), *args]
         env = dict(os.environ, PYTHONPATH=_pythonpath())

@@ -21,7 +21,7 @@ import socket
 import time
 from dataclasses import dataclass
 
-from ..params import IwipError
+from ..errors import IwipError
 from . import protocol as P
 from .plantcfg import complete_config
 

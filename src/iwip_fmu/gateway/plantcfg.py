@@ -1,8 +1,8 @@
 """The plant configuration a HELLO carries, as a flat ``{name: value}`` dict of the plant FMU's names."""
 from __future__ import annotations
 
-from ..params import DEFAULT, PARAM_INFO
-from ..plant import PlantConfig
+from ..model.params import DEFAULT, PARAM_INFO
+from ..model.plant import PlantConfig
 
 #: plant options settable from the command line and from a HELLO (name -> type)
 PLANT_OPTIONS = {"substeps": int, "tau_max": float, "b_visc": float, "tau_coulomb": float,

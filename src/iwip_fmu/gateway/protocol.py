@@ -24,7 +24,7 @@ from dataclasses import dataclass, fields
 from enum import IntEnum
 from pathlib import Path
 
-from ..params import IwipError
+from ..errors import IwipError
 
 MAGIC = b"IWGP"
 VERSION = 1

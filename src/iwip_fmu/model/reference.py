@@ -74,7 +74,7 @@ def simulate(cfg: LoopConfig, controller_cls: type[STWController] = STWControlle
     cfg : LoopConfig
         The run.
     controller_cls : type, optional
-        A :class:`~iwip_fmu.controller.STWController` (sub)class, e.g. one with the paper's
+        A :class:`~iwip_fmu.model.controller.STWController` (sub)class, e.g. one with the paper's
         printed equations for a sensitivity study.
     fall_angle : float, optional
         Stop after the first sample with ``|theta1| >= fall_angle`` [rad] (the arrays end there).

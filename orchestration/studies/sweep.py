@@ -1,7 +1,7 @@
 """Robustness campaigns on Dask: grid sweeps and Monte Carlo over scenarios (``iwip-fmu sweep``).
 
 A **campaign** (TOML, ``orchestration/campaigns/``) expands a base scenario into cases; every
-case is one run of the fmpy master (:mod:`orchestration.master`), executed on a Dask cluster
+case is one run of the fmpy master (:mod:`iwip_fmu.orchestration.master`), executed on a Dask cluster
 (a local cluster of worker processes by default, an existing scheduler with ``--scheduler``)
 or serially in-process (``--workers 0``). Results: one table (Parquet + CSV), one row per case.
 
@@ -96,7 +96,7 @@ raised, ``crashed``: the worker died running it), ``success``, ``recovery_time``
 ``peak_abs_theta1_after_last_event``, ``error`` (the one-line message of a failed case),
 ``wall_time`` and ``cpu_time`` of the case on its worker [s] (the only columns that differ
 between two runs of a campaign); then ``metrics.*``, the metrics of ``iwip-fmu run``
-(:func:`orchestration.metrics.compute_metrics`) flattened: nested keys joined with ``.``,
+(:func:`iwip_fmu.orchestration.metrics.compute_metrics`) flattened: nested keys joined with ``.``,
 list items numbered from 1 (``metrics.peak_abs_theta1_after_event.1.peak_abs_theta1``).
 ``OUT/summary.json``: per scheme the success rate, the rate per axis value or bin and the
 largest recoverable push per bin; figures ``success_vs_axes.png``, ``largest_push.png``
@@ -107,7 +107,7 @@ Execution and resume
 The FMUs (and the SSD) are read as bytes once and broadcast to the workers with
 ``Client.scatter``; each worker process writes them under its temp folder (a folder per
 content hash, files created atomically), then loads them once through
-:func:`orchestration.master.get_master` and re-instantiates them per case. No ctypes object
+:func:`iwip_fmu.orchestration.master.get_master` and re-instantiates them per case. No ctypes object
 crosses a process boundary (fmpy #26). Finished cases are collected with ``as_completed``
 and each is written at once, atomically, as ``OUT/journal/case-NNNNNN.json`` holding the
 row and the case's key (a hash of its scenario, success settings and the FMUs' content).
@@ -147,12 +147,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .scenario import (STATIC_INTERFACE, Interface, Scenario, ScenarioError, _number, _split, _string, _table,
+from ..scenario import (STATIC_INTERFACE, Interface, Scenario, ScenarioError, _number, _split, _string, _table,
                        _unknown, scenario_path)
-from .ssp import REPO_ROOT, SSD_PATH, read_ssd
+from ..ssp import SSD_PATH, read_ssd
 
 #: Folder of the shipped campaigns.
-CAMPAIGN_DIR = Path(__file__).resolve().parent / "campaigns"
+CAMPAIGN_DIR = Path(__file__).resolve().parents[1] / "campaigns"
 
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 _TOP_KEYS = ("description", "base", "seed", "samples", "success_tol", "success_hold", "seed_target",
@@ -433,12 +433,12 @@ def _base_value(d: dict, target: str, interface: Interface, src: str, axis: str)
 def _default_start(comp: str, var: str) -> float | None:
     """Default of ``comp.var``: Table I for the model parameters (every FMU's default), else
     the start value in the built FMU's modelDescription (None if unknown)."""
-    from iwip_fmu.params import DEFAULT, PARAM_INFO
+    from iwip_fmu.model.params import DEFAULT, PARAM_INFO
 
     if var in PARAM_INFO:
         return getattr(DEFAULT, var)
     try:
-        from .master import load_fmu
+        from ..master import load_fmu
 
         st = load_fmu(read_ssd(SSD_PATH).resolve_source(comp), comp).variables[var].start
         return float(st) if st not in (None, "") else None
@@ -451,7 +451,7 @@ def _default_start(comp: str, var: str) -> float | None:
 
 def campaign_path(name_or_path: str | Path) -> Path:
     """A campaign file from a path or a shipped campaign's name (with or without ``.toml``)."""
-    from .scenario import shipped_path
+    from ..scenario import shipped_path
 
     return shipped_path(name_or_path, CAMPAIGN_DIR, "campaign", CampaignError)
 
@@ -468,7 +468,7 @@ def load_campaign(path: str | Path, interface: Interface | None = None, fmu_dir:
     ``fmu_dir`` or ``fmus/build`` when built, else the static interface).
     Raises :class:`CampaignError` naming the file, the key and what was expected.
     """
-    from .scenario import read_toml
+    from ..scenario import read_toml
 
     p = campaign_path(path)
     d = read_toml(p, CampaignError)
@@ -512,7 +512,7 @@ def _overrides(src: str, where: str, v: Any, interface: Interface) -> dict:
 def _fmu_interface(system: str | Path | None, fmu_dir: str | Path | None) -> Interface:
     """The FMUs' interface if they are built, else :data:`STATIC_INTERFACE` (the master re-checks)."""
     try:
-        from .master import interface_of_fmus
+        from ..master import interface_of_fmus
 
         return interface_of_fmus(system, fmu_dir)
     except Exception:
@@ -735,7 +735,7 @@ def fmu_bundle(ssd: str | Path | None = None, fmu_dir: str | Path | None = None)
     for c in s.components:
         p = s.resolve_source(c, fmu_dir)
         if not p.is_file():
-            from .master import FmuLoadError
+            from ..master import FmuLoadError
 
             raise FmuLoadError(f"{c}: {p}: FMU not found (build the FMUs with `iwip-fmu build` or pass --fmu-dir)")
         data = p.read_bytes()
@@ -834,9 +834,9 @@ def run_case(spec: dict, bundle: dict) -> dict:
 
     ``spec``: ``{"case", "key", "scenario" (Scenario, system None), "tol", "hold"}``.
     The FMUs come from ``bundle`` (:func:`fmu_bundle`), written once per process folder and
-    loaded once per process through :func:`orchestration.master.get_master`.
+    loaded once per process through :func:`iwip_fmu.orchestration.master.get_master`.
     """
-    from .master import get_master
+    from ..master import get_master
 
     row: dict[str, Any] = {"case": spec["case"], "status": "ok", "success": False, "recovery_time": None,
                            "peak_abs_theta1_after_last_event": None, "error": None}
@@ -1428,7 +1428,7 @@ def add_sweep_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_sweep(args: argparse.Namespace) -> int:
     """Run the campaign; 0 when every case has a result, 2 when some are missing."""
-    from .cli import ensure_fmus
+    from ..fmus import ensure_fmus
 
     camp = load_campaign(args.campaign, fmu_dir=args.fmu_dir)
     ssd = args.ssd or camp.base_dict.get("simulation", {}).get("system")
@@ -1437,7 +1437,7 @@ def run_sweep(args: argparse.Namespace) -> int:
             print(c.case, c.scheme, json.dumps(_jsonable({**c.inputs, **c.derived})))
         return 0
     ensure_fmus(ssd, args.fmu_dir)
-    out = args.out if args.out is not None else REPO_ROOT / "out" / "sweeps" / camp.name
+    out = args.out if args.out is not None else Path("out") / "sweeps" / camp.name
     if args.workers is not None and args.workers < 0:
         raise CampaignError("--workers: expected an integer >= 0")
     try:

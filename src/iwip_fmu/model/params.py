@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields, replace
 
+from ..errors import IwipError, ParameterError  # noqa: F401  (re-exported for the slave scripts)
+
 #: name -> (unit, description); the order is Table I's.
 PARAM_INFO: dict[str, tuple[str, str]] = {
     "i1": ("kg.m2", "inertia of the pendulum body"),
@@ -19,14 +21,6 @@ PARAM_INFO: dict[str, tuple[str, str]] = {
     "M": ("kg", "wheel mass"),
     "g": ("m/s2", "gravitational acceleration"),
 }
-
-
-class IwipError(Exception):
-    """Base of the errors the CLI reports as one line (no traceback)."""
-
-
-class ParameterError(IwipError, ValueError):
-    """A parameter value is not physical; the message names the parameter and value."""
 
 
 def check_positive(name: str, value: float) -> float:

@@ -29,7 +29,7 @@ Teardown pattern (pythonfmu 0.7.0, fmpy 0.3.32, Linux), and why
 
 Errors: a slave's reported error (bad parameter, non-finite input, wrong step size) makes
 the call return ``fmi2Error`` (the native loader of every built FMU, see
-:mod:`iwip_fmu.fmu_adapter`); fmpy raises ``fmpy.fmi1.FMICallException`` (``.function``,
+:mod:`iwip_fmu.fmu.adapter`); fmpy raises ``fmpy.fmi1.FMICallException`` (``.function``,
 ``.status == 3``). The slave's message (``"<Model> '<instance>': parameter 'i2' must be
 finite and > 0, got -1.0"``) reaches the logger with status 3, category ``logStatusError``,
 and is collected in ``slave.messages`` (error and warning messages also with

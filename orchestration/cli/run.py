@@ -1,22 +1,26 @@
 """``iwip-fmu run SCENARIO [--out DIR] [--fmu-dir DIR]``: run a scenario through the fmpy master.
 
 SCENARIO is a path to a TOML file or the name of a shipped scenario
-(``orchestration/scenarios/``). Missing FMUs are built first (``iwip_fmu.build``).
+(``orchestration/scenarios/``). Missing FMUs are built first (``iwip_fmu.build.fmus``).
 Writes ``results.csv``, ``metrics.json`` and ``figure.png`` into ``--out``
-(default ``out/<scenario name>/`` in the current folder). Errors are :class:`iwip_fmu.params.IwipError`
-subclasses, printed as one line by ``iwip_fmu.cli``.
+(default ``out/<scenario name>/`` in the current folder). Errors are :class:`iwip_fmu.errors.IwipError`
+subclasses, printed as one line by ``iwip_fmu.orchestration.cli``.
 """
 from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
-from .scenario import list_scenarios, load_scenario
-from .ssp import DEFAULT_FMU_DIR, SSD_PATH, read_ssd
+from iwip_fmu.errors import IwipError
+
+from ..scenario import list_scenarios, load_scenario
+from ..fmus import ensure_fmus
+from ..master import get_master, make_pacer
 
 
-def add_run_arguments(p: argparse.ArgumentParser) -> None:
+def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``iwip-fmu run``."""
     p.add_argument("scenario", help=f"scenario TOML file or shipped scenario name ({', '.join(list_scenarios())})")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: out/<scenario name>/)")
@@ -32,31 +36,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
 
 
-def ensure_fmus(ssd: str | Path | None = None, fmu_dir: str | Path | None = None) -> None:
-    """Build the FMUs into ``fmu_dir`` (default ``fmus/build``) if any the SSD needs is missing.
-
-    Only the default build folder or an explicit ``fmu_dir`` is built; FMUs resolved next
-    to an SSD (``resources/``) are never built.
-    """
-    s = read_ssd(ssd or SSD_PATH)
-    missing = [c for c in s.components if not s.resolve_source(c, fmu_dir).is_file()]
-    if not missing:
-        return
-    target = Path(fmu_dir) if fmu_dir is not None else DEFAULT_FMU_DIR
-    if any(s.resolve_source(c, fmu_dir).parent.resolve() != target.resolve() for c in missing):
-        return  # not ours to build: the master reports the missing file
-    from iwip_fmu.build import build_fmus
-
-    print(f"iwip-fmu run: building the FMUs into {target} ...", file=sys.stderr)
-    build_fmus(target)
-
-
-def run_run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     """Run the scenario; return 0 (errors raise IwipError)."""
-    from dataclasses import replace
-
-    from .master import get_master, make_pacer
-
     sc = load_scenario(args.scenario, fmu_dir=args.fmu_dir)
     if args.scheme:
         sc = replace(sc, scheme=args.scheme)
@@ -66,8 +47,6 @@ def run_run(args: argparse.Namespace) -> int:
     progress = sys.stderr.isatty() and sc.n_steps >= 5000
     rt = getattr(args, "realtime", None)
     if rt is not None and not rt > 0.0:
-        from iwip_fmu.params import IwipError
-
         raise IwipError(f"--realtime: the real-time factor must be > 0, got {rt!r}")
     res = get_master(ssd, args.fmu_dir).run(sc, out_dir=out, progress=progress, figure=not args.no_figure,
                                             pacer=make_pacer(rt, sc.step))

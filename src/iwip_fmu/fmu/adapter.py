@@ -9,13 +9,13 @@ and declares its variables once, as class attributes::
     output_dependencies  = {"theta1": (), ...}          # ModelStructure/Outputs
     initial_dependencies = {"theta1": ("theta1_0",), ...}  # ModelStructure/InitialUnknowns
 
-``iwip_fmu.build`` reads the two dependency maps to write the ModelStructure that
+``iwip_fmu.build.fmus`` reads the two dependency maps to write the ModelStructure that
 pythonfmu 0.7.0 omits (PythonFMU #131).
 
 Errors (see :meth:`AdapterSlave.fail`): pythonfmu 0.7.0 turns a Python exception into
 ``fmi2Fatal``, ignores the return value of ``exit_initialization_mode`` and maps
 ``do_step() -> False`` to ``fmi2Discard``. Every FMU the project builds therefore has the
-loader of :mod:`iwip_fmu.interop.native` as its binary, which wraps each instance: a call
+loader of :mod:`iwip_fmu.build.loader` as its binary, which wraps each instance: a call
 during which the slave logs a message with status ``fmi2Error`` and category
 ``logStatusError`` returns ``fmi2Error``, and the instance stays in the error state
 (FMI 2.0: only getters, ``fmi2Reset`` and ``fmi2FreeInstance`` are then accepted).
@@ -41,7 +41,7 @@ from typing import ClassVar
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-from .params import DEFAULT, PARAM_INFO
+from ..model.params import DEFAULT, PARAM_INFO
 
 _KINDS = {"real": Real, "integer": Integer, "boolean": Boolean}
 _CASTS = {"real": float, "integer": int, "boolean": bool}

@@ -37,19 +37,18 @@ slave class's ``output_dependencies`` / ``initial_dependencies`` and sets
 
 Native loader
 -------------
-Every FMU built here gets the loader of :mod:`iwip_fmu.interop.native` as its Linux binary
+Every FMU built here gets the loader of :mod:`iwip_fmu.build.loader` as its Linux binary
 (``make_native_loadable``; needs ``gcc``): it loads in native hosts (ecos as a plain
 process) and turns a slave's logged error into a real ``fmi2Error`` (see
-:mod:`iwip_fmu.fmu_adapter`).
+:mod:`iwip_fmu.fmu.adapter`).
 
 ``iwip-fmu build --closed-loop [SCENARIO]`` also writes ``IWIPClosedLoop.fmu``, the three
-loop FMUs in one container FMU (:mod:`iwip_fmu.interop.container`).
+loop FMUs in one container FMU (:mod:`iwip_fmu.orchestration.studies.interop.container`).
 
-Running the FMUs in one process: see :mod:`iwip_fmu.fmi` (``open_slave``/``close_slave``).
+Running the FMUs in one process: see :mod:`iwip_fmu.host.fmu` (``open_slave``/``close_slave``).
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import inspect
 import re
@@ -60,27 +59,32 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-#: Repository root (``src/iwip_fmu/build.py`` -> ``.``).
-ROOT = Path(__file__).resolve().parents[2]
-#: The core package that gets vendored into every FMU.
-CORE_DIR = Path(__file__).resolve().parent
-#: Default output folder of ``iwip-fmu build``: the repository's ``fmus/build`` (git-ignored).
-DEFAULT_OUT = ROOT / "fmus" / "build"
+import iwip_fmu.fmus as _slaves
 
-#: model name -> slave script (relative to the repository root, or absolute).
+#: The package whose allowlisted parts are vendored into every FMU (``src/iwip_fmu``).
+CORE_DIR = Path(__file__).resolve().parents[1]
+#: Folder of the slave scripts (the ``iwip_fmu.fmus`` package data; ``fmus/`` in the source tree).
+SLAVE_DIR = Path(_slaves.__file__).resolve().parent
+#: Default output folder of ``iwip-fmu build``: ``fmus/build`` under the current folder.
+DEFAULT_OUT = Path("fmus") / "build"
+
+#: model name -> slave script (relative to :data:`SLAVE_DIR`, or absolute).
 FMUS: dict[str, Path] = {
-    "IWIPPlant": Path("fmus/iwip_plant.py"),
-    "STWController": Path("fmus/stw_controller.py"),
-    "DisturbanceObserver": Path("fmus/disturbance_observer.py"),
-    "HardwareGateway": Path("fmus/hardware_gateway.py"),
+    "IWIPPlant": Path("iwip_plant.py"),
+    "STWController": Path("stw_controller.py"),
+    "DisturbanceObserver": Path("disturbance_observer.py"),
+    "HardwareGateway": Path("hardware_gateway.py"),
 }
 
 #: The line of a slave script naming the core package; rewritten to the vendored name.
 CORE_LINE = re.compile(r'^CORE = "iwip_fmu"(?P<rest>.*)$', re.MULTILINE)
 #: Prefix of the vendored core package name.
 CORE_PREFIX = "iwip_fmu_core_"
-#: Subpackages of the core not copied into the FMUs (no slave script imports them).
-NOT_VENDORED = ("interop", "native")
+#: What of the core is copied into the FMUs (relative to :data:`CORE_DIR`): what a slave
+#: script imports, nothing else (no CLI, build, host or orchestration code).
+VENDORED = ("__init__.py", "errors.py", "model/__init__.py", "model/params.py", "model/plant.py",
+            "model/controller.py", "model/observer.py", "model/events.py", "model/variables.py", "fmu",
+            "gateway/__init__.py", "gateway/protocol.py", "gateway/client.py", "gateway/plantcfg.py")
 
 
 class BuildError(Exception):
@@ -88,15 +92,15 @@ class BuildError(Exception):
 
 
 def _script_path(script: Path) -> Path:
-    return script if script.is_absolute() else ROOT / script
+    return script if script.is_absolute() else SLAVE_DIR / script
 
 
 def _core_files() -> list[Path]:
-    return sorted(
-        f for f in CORE_DIR.rglob("*")
-        if f.is_file() and "__pycache__" not in f.parts and f.suffix not in (".pyc", ".pyo")
-        and f.relative_to(CORE_DIR).parts[0] not in NOT_VENDORED
-    )
+    files = set()
+    for entry in VENDORED:
+        path = CORE_DIR / entry
+        files.update(path.rglob("*.py") if path.is_dir() else [path] if path.is_file() else [])
+    return sorted(f for f in files if "__pycache__" not in f.parts)
 
 
 def core_hash() -> str:
@@ -144,7 +148,7 @@ def build_fmu(name: str, script: Path, out_dir: Path, loader: Path | None = None
 
     script = _script_path(Path(script))
     if not script.is_file():
-        raise BuildError(f"{name}: slave script {script} not found (iwip-fmu build needs the source tree: pip install -e .)")
+        raise BuildError(f"{name}: slave script {script} not found ")
     source = script.read_text()
     shash = hashlib.sha256((core_hash() + "\0" + name + "\0" + source).encode()).hexdigest()[:10]
     core_name = CORE_PREFIX + shash
@@ -176,7 +180,7 @@ def build_fmu(name: str, script: Path, out_dir: Path, loader: Path | None = None
         starts.update({row[0]: row[1] for row in getattr(cls, "inputs", ())})
         fix_model_description(fmu, target, getattr(cls, "output_dependencies", None),
                               getattr(cls, "initial_dependencies", None), starts)
-    from .interop.native import make_native_loadable
+    from .loader import make_native_loadable
 
     make_native_loadable(target, loader)
     return target
@@ -186,13 +190,13 @@ def build_fmus(out_dir: Path = DEFAULT_OUT, names: list[str] | None = None) -> d
     """Build the FMUs of :data:`FMUS` (or only ``names``) into ``out_dir``; returns name -> path.
 
     A relative ``out_dir`` is taken relative to the current directory; the default is
-    the repository's ``fmus/build``.
+    ``fmus/build`` under the current folder.
     """
     names = list(FMUS) if names is None else list(names)
     unknown = [n for n in names if n not in FMUS]
     if unknown:
         raise BuildError(f"unknown FMU(s) {unknown}; known: {sorted(FMUS)}")
-    from .interop.native import compile_loader
+    from .loader import compile_loader
 
     with tempfile.TemporaryDirectory(prefix="iwip_fmu_loader_") as tmp:
         loader = compile_loader(Path(tmp) / "loader.so")
@@ -274,64 +278,6 @@ def validate_fmus(fmu_dir: Path = DEFAULT_OUT) -> dict[str, list[str]]:
     if not fmu_dir.is_dir():
         raise FileNotFoundError(f"no such folder: {fmu_dir}")
     return {f.name: list(validate_fmu(str(f))) for f in sorted(fmu_dir.glob("*.fmu"))}
-
-
-# --- CLI hooks (registered by iwip_fmu.cli) -----------------------------------------
-
-def add_build_arguments(p: argparse.ArgumentParser) -> None:
-    """Arguments of ``iwip-fmu build``."""
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: the repository's fmus/build/)")
-    p.add_argument("--only", nargs="+", metavar="NAME", choices=sorted(FMUS), help="build only these FMUs")
-    p.add_argument("--closed-loop", nargs="?", const="", default=None, metavar="SCENARIO",
-                   help="also write IWIPClosedLoop.fmu: plant, controller and observer in one container FMU "
-                        "(fmpy's container_fmu, wired as the SSD); with SCENARIO (name or .toml) the start values "
-                        "of its Jacobi run are baked in, else only the observer's tau_lag = 1")
-
-
-def run_build(args: argparse.Namespace) -> int:
-    """``iwip-fmu build``: build the FMUs (and the closed loop) and print one line per file written."""
-    from .interop.native import NativeLoaderError
-
-    closed = getattr(args, "closed_loop", None)
-    try:
-        built = build_fmus(args.out, args.only)
-    except (BuildError, NativeLoaderError) as e:
-        print(f"iwip-fmu build: error: {e}", file=sys.stderr)
-        return 1
-    for name, path in built.items():
-        print(f"{name}: {path}")
-    if closed is not None:
-        from .interop.container import CLOSED_LOOP_NAME, build_closed_loop, closed_loop_start_values
-
-        out = Path(args.out)
-        try:
-            values, step = closed_loop_start_values(closed or None, out)
-            path = build_closed_loop(out, out / CLOSED_LOOP_NAME, step, values)
-        except Exception as e:  # a missing component FMU (--only), an unknown scenario, fmpy's container
-            print(f"iwip-fmu build: error: --closed-loop: {type(e).__name__}: {e}", file=sys.stderr)
-            return 1
-        print(f"IWIPClosedLoop: {path}")
-    return 0
-
-
-def add_validate_arguments(p: argparse.ArgumentParser) -> None:
-    """Arguments of ``iwip-fmu validate``."""
-    p.add_argument("dir", nargs="?", type=Path, default=DEFAULT_OUT, help="folder of .fmu files (default: the repository's fmus/build/)")
-
-
-def run_validate(args: argparse.Namespace) -> int:
-    """``iwip-fmu validate``: print the problems per FMU; returns their total number."""
-    results = validate_fmus(args.dir)
-    if not results:
-        print(f"no .fmu files in {args.dir}")
-        return 1
-    total = 0
-    for name, problems in results.items():
-        total += len(problems)
-        print(f"{name}: {len(problems)} problem(s)")
-        for pr in problems:
-            print(f"  - {pr}")
-    return total
 
 
 def io_table(fmu_path: Path) -> str:

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree
 
-from ..params import IwipError
+from ..errors import IwipError
 
 #: the C source of the loader
 LOADER_SOURCE = Path(__file__).resolve().parent.parent / "native" / "pyhost_loader.c"

@@ -59,7 +59,7 @@ def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
     from fmpy.container_fmu.cli import create_container_fmu
     from fmpy.container_fmu.config import Component, Connection
     from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, ModelVariable
-    from orchestration.ssp import SSD_PATH, read_ssd
+    from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
 
     ssd = read_ssd(SSD_PATH)
     start_values = start_values or {}
@@ -152,7 +152,7 @@ def closed_loop_start_values(scenario: str | None, fmu_dir: str | Path) -> tuple
         return {"observer": {"tau_lag": 1}}, 1e-3
     from dataclasses import replace
 
-    from orchestration.scenario import load_scenario
+    from iwip_fmu.orchestration.scenario import load_scenario
 
     from .crosscheck import scenario_start_values
 
@@ -172,8 +172,8 @@ def compare_closed_loop(fmu_dir: str | Path, out: str | Path, scenario: str = "p
 
     import numpy as np
     from fmpy import simulate_fmu
-    from orchestration.master import run_scenario
-    from orchestration.scenario import load_scenario
+    from iwip_fmu.orchestration.master import run_scenario
+    from iwip_fmu.orchestration.scenario import load_scenario
 
     from .crosscheck import SIGNALS, scenario_actions, scenario_start_values
 

@@ -1,7 +1,7 @@
 """``iwip-fmu crosscheck``: the paper scenario in the fmpy master (Jacobi), ecos and libcosim.
 
 One set of FMU files (built, then made native-loadable by :mod:`.native`) and one SSP
-(:func:`orchestration.ssp.pack_ssp`: ``SystemStructure.ssd`` + ``resources/*.fmu``) go to
+(:func:`iwip_fmu.orchestration.ssp.pack_ssp`: ``SystemStructure.ssd`` + ``resources/*.fmu``) go to
 every master. What the scenario adds to the SSP is carried by standard means only:
 
 - the start values (scenario tables, the controller preset, the master's ``h`` and the
@@ -53,7 +53,7 @@ def scenario_start_values(sc, fmu_dir: Path) -> dict[str, dict[str, Any]]:
     The master's own values first (``h`` = step on every component that has it, observer ``tau_lag`` = 0 for
     Gauss-Seidel / 1 for Jacobi), then the scenario's tables (preset expanded).
     """
-    from orchestration.master import _defaults, get_master
+    from iwip_fmu.orchestration.master import _defaults, get_master
 
     m = get_master(sc.system, fmu_dir)
     return _defaults(m, sc)
@@ -65,7 +65,7 @@ def scenario_actions(sc) -> list[SetAction]:
     Same arithmetic as the master: ``k = round(t / h)``, value = the input's start value (0)
     plus the sum of the pulses active during step ``k``.
     """
-    from iwip_fmu.events import pulse_table, pulse_value
+    from iwip_fmu.model.events import pulse_table, pulse_value
 
     if sc.changes:
         raise ValueError(f"{sc.source}: [[change]] events are not mapped to third-party tools")
@@ -124,12 +124,12 @@ def add_parameter_set(ssd_text: str, name: str, values: dict[str, dict[str, Any]
 def make_scenario_ssp(sc, fmu_dir: Path, out_dir: Path, values: dict[str, dict[str, Any]]) -> tuple[Path, Path, str]:
     """Pack the project's SSP and its scenario variant; returns (plain .ssp, scenario .ssp folder, set name).
 
-    The plain one is :func:`orchestration.ssp.pack_ssp` unchanged; the scenario one is the
+    The plain one is :func:`iwip_fmu.orchestration.ssp.pack_ssp` unchanged; the scenario one is the
     same SSD plus the parameter set (see :func:`add_parameter_set`), as a folder and a zip.
     """
     import zipfile
 
-    from orchestration.ssp import SSD_PATH, pack_ssp
+    from iwip_fmu.orchestration.ssp import SSD_PATH, pack_ssp
 
     ssd = Path(sc.system) if sc.system else SSD_PATH
     if ssd.is_dir():
@@ -270,7 +270,7 @@ def fmu_shaping_problems(fmu_dir: Path) -> list[str]:
 
     Returns one line per problem found (empty when all hold).
     """
-    from iwip_fmu.fmi import close_slave, open_slave
+    from iwip_fmu.host.fmu import close_slave, open_slave
 
     problems: list[str] = []
     plant = Path(fmu_dir) / "IWIPPlant.fmu"
@@ -373,10 +373,10 @@ class CrosscheckReport:
 def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_dir: Path | None = None,
                tools: tuple[str, ...] = TOOLS, tol: float = TOL, parallel: bool = True) -> CrosscheckReport:
     """Run the scenario (Jacobi) in the fmpy master and the third-party tools and compare."""
-    from orchestration.master import run_scenario
-    from orchestration.scenario import load_scenario
+    from iwip_fmu.orchestration.master import run_scenario
+    from iwip_fmu.orchestration.scenario import load_scenario
 
-    from .native import make_all_native_loadable
+    from iwip_fmu.build.loader import make_all_native_loadable
 
     out = Path(out or "out/crosscheck").resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -421,7 +421,7 @@ def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_di
 
 def _stage_fmus(fmu_dir: Path | None, dest: Path) -> None:
     """Copy the built FMUs (default ``fmus/build``; built there if missing) into ``dest``."""
-    from orchestration.ssp import DEFAULT_FMU_DIR, SSD_PATH, read_ssd
+    from iwip_fmu.orchestration.ssp import DEFAULT_FMU_DIR, SSD_PATH, read_ssd
 
     src = Path(fmu_dir) if fmu_dir else DEFAULT_FMU_DIR
     names = [Path(c.source).name for c in read_ssd(SSD_PATH).components.values()]
@@ -429,7 +429,7 @@ def _stage_fmus(fmu_dir: Path | None, dest: Path) -> None:
         if fmu_dir is not None:
             missing = [n for n in names if not (src / n).is_file()]
             raise FileNotFoundError(f"{src}: missing {', '.join(missing)}")
-        from iwip_fmu.build import build_fmus
+        from iwip_fmu.build.fmus import build_fmus
 
         print(f"iwip-fmu crosscheck: building the FMUs into {src} ...", file=sys.stderr)
         build_fmus(src)

@@ -87,8 +87,8 @@ def read_xc_csv(path: Path) -> dict[str, np.ndarray]:
 
 def reference_signals(fmu_dir: Path, out: Path):
     """Run :data:`XC_SCENARIO` in the fmpy master; returns (scenario, results, input sources)."""
-    from orchestration.master import get_master, run_scenario
-    from orchestration.scenario import Scenario
+    from iwip_fmu.orchestration.master import get_master, run_scenario
+    from iwip_fmu.orchestration.scenario import Scenario
 
     sc = Scenario.from_dict(XC_SCENARIO, source="fmi-cross-check")
     res = run_scenario(sc, out_dir=out, fmu_dir=fmu_dir)
@@ -122,7 +122,7 @@ def write_cross_check_files(dest: str | os.PathLike, fmu_dir: str | os.PathLike 
     from iwip_fmu import __version__
 
     from .crosscheck import _stage_fmus
-    from .native import make_all_native_loadable
+    from iwip_fmu.build.loader import make_all_native_loadable
 
     dest = Path(dest).resolve()
     work = dest / "_work"
@@ -169,7 +169,7 @@ def write_cross_check_files(dest: str | os.PathLike, fmu_dir: str | os.PathLike 
 
 
 def _component_model(comp: str, fmus: Path) -> str:
-    from orchestration.ssp import SSD_PATH, read_ssd
+    from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
 
     src = read_ssd(SSD_PATH).components[comp].source
     return _model_io(fmus / Path(src).name)[0]

@@ -1,0 +1,1 @@
+"""The pythonfmu slave scripts, one per FMU; ``iwip-fmu build`` reads them as package data."""

@@ -1,0 +1,38 @@
+"""``iwip-fmu build [--out DIR] [--only NAME...] [--closed-loop [SCENARIO]]``."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from iwip_fmu.build.fmus import DEFAULT_OUT, FMUS, build_fmus
+from iwip_fmu.errors import IwipError
+
+from ..studies.interop.container import CLOSED_LOOP_NAME, build_closed_loop, closed_loop_start_values
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``iwip-fmu build``."""
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: fmus/build/ in the current folder)")
+    p.add_argument("--only", nargs="+", metavar="NAME", choices=sorted(FMUS), help="build only these FMUs")
+    p.add_argument("--closed-loop", nargs="?", const="", default=None, metavar="SCENARIO",
+                   help="also write IWIPClosedLoop.fmu: plant, controller and observer in one container FMU "
+                        "(fmpy's container_fmu, wired as the SSD); with SCENARIO (name or .toml) the start values "
+                        "of its Jacobi run are baked in, else only the observer's tau_lag = 1")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the FMUs (and the closed loop) and print one line per file written."""
+    built = build_fmus(args.out, args.only)
+    for name, path in built.items():
+        print(f"{name}: {path}")
+    if args.closed_loop is not None:
+        out = Path(args.out)
+        try:
+            values, step = closed_loop_start_values(args.closed_loop or None, out)
+            path = build_closed_loop(out, out / CLOSED_LOOP_NAME, step, values)
+        except IwipError:
+            raise
+        except Exception as e:  # a missing component FMU (--only), fmpy's container builder
+            raise IwipError(f"--closed-loop: {type(e).__name__}: {e}") from None
+        print(f"IWIPClosedLoop: {path}")
+    return 0

@@ -1,0 +1,1 @@
+"""Third-party FMI tools (ecos, libcosim, fmpy's container) running the project's FMUs."""

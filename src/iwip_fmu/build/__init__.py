@@ -1,0 +1,1 @@
+"""Build-time tooling: building, vendoring and validating the FMUs, and their native loader."""

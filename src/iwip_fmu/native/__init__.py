@@ -1,0 +1,1 @@
+"""C sources (package data): the FMUs' native loader."""
