@@ -6,7 +6,7 @@ condition asks ``b k2 > C``. Usage: ``python benchmarks/levant_bound.py``.
 """
 from iwip_fmu.model.controller import LEVANT_C, PRESETS, ControllerConfig, drift_rate_bound
 from iwip_fmu.model.params import DEFAULT as P
-from iwip_fmu.model.reference import LoopConfig, simulate
+from iwip_fmu.reference import LoopConfig, simulate
 
 g = PRESETS["levant-acceleration"]
 b = P.i2 / (P.I + P.i2)

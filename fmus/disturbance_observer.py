@@ -6,7 +6,7 @@ accelerations by differencing the measured velocities over the communication ste
 plant -> observer -> controller) or one sample newer (``tau_lag = 1``, Jacobi).
 
 ``exit_initialization_mode`` calls ``reset(dtheta1, dtheta2)`` with the current inputs
-(``d_hat = 0``; the torque before the start time is 0, as in ``iwip_fmu.model.reference``: the
+(``d_hat = 0``; the torque before the start time is 0, as in ``iwip_fmu.reference``: the
 ``tau`` input is not read there, so a master that exchanges provisional outputs in
 Initialization Mode, e.g. ecos, libcosim or fmpy's container, initialises the observer as
 the fmpy master does); every ``do_step`` calls ``step`` with the current inputs and the

@@ -1,7 +1,7 @@
 """STWController: pythonfmu co-simulation slave of the super-twisting controller.
 
 A thin adapter over ``iwip_fmu.model.controller.STWController`` (eqs. (13)-(15), (21)-(22),
-(26)-(28), (8)-(10)). Sampling semantics as in ``iwip_fmu.model.reference``:
+(26)-(28), (8)-(10)). Sampling semantics as in ``iwip_fmu.reference``:
 
 * ``exit_initialization_mode`` processes the current inputs once with the sample time
   ``h`` (parameter; the master sets it to its communication step) to give ``tau0``;

@@ -1,6 +1,6 @@
 """The co-simulation master: fmpy's low-level FMI 2.0 API wired by the SSP file.
 
-Sampling semantics are those of :mod:`iwip_fmu.model.reference` (the two agree to rounding):
+Sampling semantics are those of :mod:`iwip_fmu.reference` (the two agree to rounding):
 
 * **initialisation**, per FMU in Gauss-Seidel order: ``fmi2SetupExperiment``,
   ``fmi2EnterInitializationMode``, its inputs from the upstream outputs already

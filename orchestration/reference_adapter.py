@@ -1,6 +1,6 @@
-"""Scenario -> reference :class:`iwip_fmu.model.reference.LoopConfig` (for tests and cross-checks only).
+"""Scenario -> reference :class:`iwip_fmu.reference.LoopConfig` (for tests and cross-checks only).
 
-The monolithic reference (:func:`iwip_fmu.model.reference.simulate`) has the master's sampling
+The monolithic reference (:func:`iwip_fmu.reference.simulate`) has the master's sampling
 semantics; running it on the same configuration gives the numbers the co-simulation must
 reproduce to rounding. Its columns are renamed to the master's qualified names by
 :func:`reference_results`.
@@ -15,7 +15,7 @@ from iwip_fmu.model.controller import READINGS, ControllerConfig, STWGains
 from iwip_fmu.model.observer import ObserverConfig
 from iwip_fmu.model.params import DEFAULT
 from iwip_fmu.model.plant import PlantConfig
-from iwip_fmu.model.reference import LoopConfig, simulate
+from iwip_fmu.reference import LoopConfig, simulate
 
 from .scenario import Scenario
 

@@ -23,7 +23,7 @@ from iwip_fmu.model.events import Pulse, pulse_table, pulse_value
 from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig
 from iwip_fmu.model.params import DEFAULT, IWIPParams, ParameterError
 from iwip_fmu.model.plant import Plant, PlantConfig, derivatives, energy, quantise, rk4_step
-from iwip_fmu.model.reference import LoopConfig, simulate
+from iwip_fmu.reference import LoopConfig, simulate
 
 pytestmark = pytest.mark.core
 P = DEFAULT

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from iwip_fmu.model import reference
+from iwip_fmu import reference
 from iwip_fmu.model.controller import ControllerConfig, PRESETS
 from iwip_fmu.model.events import Pulse
 from iwip_fmu.gateway import protocol as P

@@ -262,10 +262,10 @@ def _error_time(err: str) -> float | None:
 
 
 def _variant_results(case: Case) -> dict[str, np.ndarray]:
-    """The reference loop (Gauss-Seidel, :mod:`iwip_fmu.model.reference` semantics) with the paper's
+    """The reference loop (Gauss-Seidel, :mod:`iwip_fmu.reference` semantics) with the paper's
     printed (22) or (28) in the controller; stops one sample after the pendulum falls."""
     from iwip_fmu.model.controller import STWController, alpha_beta, strict_feedback, super_twisting
-    from iwip_fmu.model.reference import simulate
+    from iwip_fmu.reference import simulate
 
     from ..reference_adapter import to_loop_config
     from ..scenario import STATIC_INTERFACE, Scenario

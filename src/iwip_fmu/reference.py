@@ -17,10 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .controller import ControllerConfig, STWController
-from .events import Pulse, pulse_table, pulse_value
-from .observer import DisturbanceObserver, ObserverConfig
-from .plant import Plant, PlantConfig, State
+from .model.controller import ControllerConfig, STWController
+from .model.events import Pulse, pulse_table, pulse_value
+from .model.observer import DisturbanceObserver, ObserverConfig
+from .model.plant import Plant, PlantConfig, State
 
 SCHEMES = ("gauss-seidel", "jacobi")
 #: Columns of :func:`simulate`'s result, in order.
