@@ -11,11 +11,18 @@ Readings chosen where the paper is unclear (see README, "Paper readings"):
   ``reading = "torque"`` it is a torque [N.m] added to ``beta``: ``tau = v + beta``,
   i.e. ``u = v/alpha``. The printed gains K1 = 1.2, K2 = 0.15 stabilise only the torque
   reading (:data:`PRESETS`).
+
+The update is the pure function :func:`controller_update` (python-control style: state in,
+state out); :class:`STWController` only holds the state between samples. The paper's
+printed (22) and (28) exist as :func:`desired_trajectory_printed` and
+:func:`sliding_variable_printed`, injectable into :func:`controller_update` (the FMUs use
+the corrected readings).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 from .params import DEFAULT, IWIPParams, ParameterError, check_nonnegative, check_positive
 
@@ -46,6 +53,26 @@ def sliding_variable(theta1: float, dtheta1: float, theta1d: float, dtheta1d: fl
     ``sigma = (dtheta1d - dtheta1) + alpha1 (theta1d - theta1)`` [rad/s].
     """
     return (dtheta1d - dtheta1) + alpha1 * (theta1d - theta1)
+
+
+def desired_trajectory_printed(z1: float, dz1: float) -> tuple[float, float]:
+    """Eqs. (21)-(22) as printed: ``theta1d = -arctan(z1)``, ``dtheta1d = +dz1 / (1 + z1^2)``.
+
+    The sign of (22) is not the derivative of (21); the loop falls with it
+    (``docs/paper-reproduction.md``, "Ambiguities"). For :func:`controller_update`'s
+    ``desired_rate`` only; not used by the FMUs.
+    """
+    return -math.atan(z1), dz1 / (1.0 + z1 * z1)
+
+
+def sliding_variable_printed(theta1: float, dtheta1: float, theta1d: float, dtheta1d: float, alpha1: float) -> float:
+    """Eq. (28) as printed: ``sigma = (theta1d - theta1) + alpha1 (theta1d - theta1)``.
+
+    Both terms are the angle error (``dtheta1``, ``dtheta1d`` unused), so sigma has
+    relative degree 2 and the STW cannot hold it at 0. For :func:`controller_update`'s
+    ``sliding`` only; not used by the FMUs.
+    """
+    return (theta1d - theta1) + alpha1 * (theta1d - theta1)
 
 
 def sign(x: float) -> float:
@@ -187,17 +214,75 @@ class ControllerConfig:
         return self
 
 
+#: ``desired_rate(z1, dz1) -> (theta1d, dtheta1d)``: eqs. (21)-(22).
+DesiredRate = Callable[[float, float], "tuple[float, float]"]
+#: ``sliding(theta1, dtheta1, theta1d, dtheta1d, alpha1) -> sigma``: eq. (28).
+Sliding = Callable[[float, float, float, float, float], float]
+
+
+def controller_update(w: float, y: tuple[float, float, float], d_hat: tuple[float, float], cfg: ControllerConfig,
+                      h: float, desired_rate: DesiredRate = desired_trajectory,
+                      sliding: Sliding = sliding_variable) -> tuple[float, float, float, float]:
+    """One sample of the STW controller as a pure function: ``(w_next, tau, sigma, theta1d)``.
+
+    Implements (13)-(15), (21)-(22), (28), (26)-(27) and (8)-(10).
+
+    Parameters
+    ----------
+    w : float
+        The super-twisting integral state of (27) before the sample.
+    y : (theta1, dtheta1, dtheta2)
+        The measurement [rad, rad/s, rad/s].
+    d_hat : (d1_hat, d2_hat)
+        Disturbance estimates [N.m]; ignored (taken as 0) unless ``cfg.use_observer``.
+    cfg : ControllerConfig
+        Gains, reading, model and torque limit (not validated here: see
+        :meth:`ControllerConfig.validated`).
+    h : float
+        The sample time [s] by which the integral ``w`` advances (forward Euler).
+    desired_rate, sliding : callable, optional
+        The readings of (22) and (28); the defaults are the corrected ones
+        (:func:`desired_trajectory`, :func:`sliding_variable`), the printed ones are
+        :func:`desired_trajectory_printed` and :func:`sliding_variable_printed`.
+
+    Returns
+    -------
+    (w_next, tau, sigma, theta1d) : tuple of float
+        ``tau`` [N.m] is the command held until the next sample.
+    """
+    p, g = cfg.params, cfg.gains
+    theta1, dtheta1, dtheta2 = y
+    d1_hat, d2_hat = d_hat if cfg.use_observer else (0.0, 0.0)
+    z1, _, _ = strict_feedback(theta1, dtheta1, dtheta2, p)
+    th1d, dth1d = desired_rate(z1, p.m0 * p.g * math.sin(theta1) + d1_hat)
+    sigma = sliding(theta1, dtheta1, th1d, dth1d, g.alpha1)
+    v, w = super_twisting(sigma, w, g.k1, g.k2, h)
+    alpha, beta = alpha_beta(theta1, p, d1_hat, d2_hat)
+    tau = (alpha * v if g.reading == "acceleration" else v) + beta
+    if cfg.tau_max > 0.0:
+        tau = min(max(tau, -cfg.tau_max), cfg.tau_max)
+    return w, tau, sigma, th1d
+
+
 class STWController:
     """Sampled STW controller: one call of :meth:`step` per sample.
+
+    Holds the state of :func:`controller_update` between samples: the integral ``w`` and,
+    for the outputs, the last ``sigma`` and ``theta1d``.
 
     Parameters
     ----------
     cfg : ControllerConfig
         Configuration (validated here).
+    desired_rate, sliding : callable, optional
+        Passed to :func:`controller_update` (the paper's printed readings, for studies).
     """
 
-    def __init__(self, cfg: ControllerConfig = ControllerConfig()):
+    def __init__(self, cfg: ControllerConfig = ControllerConfig(), *, desired_rate: DesiredRate = desired_trajectory,
+                 sliding: Sliding = sliding_variable):
         self.cfg = cfg.validated()
+        self.desired_rate = desired_rate
+        self.sliding = sliding
         self.w = 0.0
         self.sigma = 0.0
         self.theta1d = 0.0
@@ -205,20 +290,9 @@ class STWController:
     def step(self, theta1: float, dtheta1: float, dtheta2: float, d1_hat: float, d2_hat: float, h: float) -> float:
         """Process one sample and return the torque command ``tau`` [N.m] held until the next.
 
-        Implements (13)-(15), (21)-(22), (28), (26)-(27) and (8)-(10); the integral state
-        ``w`` advances by ``h``.
+        :func:`controller_update` with this controller's state; the integral ``w``
+        advances by ``h``.
         """
-        c = self.cfg
-        p, g = c.params, c.gains
-        if not c.use_observer:
-            d1_hat = d2_hat = 0.0
-        z1, _, _ = strict_feedback(theta1, dtheta1, dtheta2, p)
-        th1d, dth1d = desired_trajectory(z1, p.m0 * p.g * math.sin(theta1) + d1_hat)
-        self.theta1d = th1d
-        self.sigma = sigma = sliding_variable(theta1, dtheta1, th1d, dth1d, g.alpha1)
-        v, self.w = super_twisting(sigma, self.w, g.k1, g.k2, h)
-        alpha, beta = alpha_beta(theta1, p, d1_hat, d2_hat)
-        tau = (alpha * v if g.reading == "acceleration" else v) + beta
-        if c.tau_max > 0.0:
-            tau = min(max(tau, -c.tau_max), c.tau_max)
+        self.w, tau, self.sigma, self.theta1d = controller_update(
+            self.w, (theta1, dtheta1, dtheta2), (d1_hat, d2_hat), self.cfg, h, self.desired_rate, self.sliding)
         return tau

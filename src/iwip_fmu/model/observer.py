@@ -4,11 +4,15 @@
 accelerations come from differencing the measured velocities over one sample, as in the
 paper, and the first-order filter is discretised exactly (zero-order hold), so for a
 constant disturbance the estimation error decays as ``exp(-phi t)`` (33) at the samples.
+
+The update is the pure function :func:`observer_update` (state in, state out);
+:class:`DisturbanceObserver` only holds the :class:`ObserverState` between samples.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Optional
 
 from .params import DEFAULT, IWIPParams, ParameterError, check_positive
 
@@ -52,8 +56,51 @@ class ObserverConfig:
         return self
 
 
+#: The observer's state between samples, a plain tuple (cheap to make at every sample):
+#: ``(d1_hat, d2_hat, prev_dtheta1, prev_dtheta2, tau_prev)`` -- the estimates [N.m], the
+#: previous sample's velocities [rad/s] and ``tau`` input [N.m] (used when ``tau_lag = 1``).
+#: ``None`` before the first sample: the first sample then differences to itself.
+ObserverState = Optional[tuple[float, float, float, float, float]]
+
+
+def observer_update(state: ObserverState, y: tuple[float, float, float], tau: float, cfg: ObserverConfig,
+                    h: float) -> tuple[tuple[float, float, float, float, float], tuple[float, float]]:
+    """One sample of the observer (29)-(31) as a pure function: ``(state_next, (d1_hat, d2_hat))``.
+
+    ``a = (dtheta - dtheta_prev) / h``; ``d_meas`` from (30) with the ``tau`` that acted
+    over the interval (``cfg.tau_lag``); ``d_hat += (1 - exp(-phi h)) (d_meas - d_hat)``.
+
+    Parameters
+    ----------
+    state : ObserverState
+        The state before the sample (:data:`ObserverState`; None: no sample yet).
+    y : (theta1, dtheta1, dtheta2)
+        The measurement [rad, rad/s, rad/s].
+    tau : float
+        The ``tau`` input at this sample [N.m].
+    cfg : ObserverConfig
+        Gain, model and input lag (not validated here: see :meth:`ObserverConfig.validated`).
+    h : float
+        The sample time [s]: the differencing interval and the filter's step.
+    """
+    theta1, dtheta1, dtheta2 = y
+    if state is None:
+        d1_hat = d2_hat = tau_prev = 0.0
+        p1, p2 = dtheta1, dtheta2
+    else:
+        d1_hat, d2_hat, p1, p2, tau_prev = state
+    a1 = (dtheta1 - p1) / h
+    a2 = (dtheta2 - p2) / h
+    tau_used = tau if cfg.tau_lag == 0 else tau_prev
+    m1, m2 = disturbance_measurement(theta1, a1, a2, tau_used, cfg.params)
+    gain = -math.expm1(-cfg.phi * h)
+    d1_hat += gain * (m1 - d1_hat)
+    d2_hat += gain * (m2 - d2_hat)
+    return (d1_hat, d2_hat, dtheta1, dtheta2, tau), (d1_hat, d2_hat)
+
+
 class DisturbanceObserver:
-    """Sampled disturbance observer (31).
+    """Sampled disturbance observer (31): holds the :data:`ObserverState` of :func:`observer_update`.
 
     Parameters
     ----------
@@ -63,32 +110,23 @@ class DisturbanceObserver:
 
     def __init__(self, cfg: ObserverConfig = ObserverConfig()):
         self.cfg = cfg.validated()
-        self.d1_hat = self.d2_hat = 0.0
-        self._prev: tuple[float, float] | None = None
-        self._tau_prev = 0.0
+        self.state: ObserverState = None
+
+    @property
+    def d1_hat(self) -> float:
+        """The current estimate of the disturbance on the body [N.m]."""
+        return 0.0 if self.state is None else self.state[0]
+
+    @property
+    def d2_hat(self) -> float:
+        """The current estimate of the disturbance on the wheel [N.m]."""
+        return 0.0 if self.state is None else self.state[1]
 
     def reset(self, dtheta1: float, dtheta2: float, tau: float = 0.0) -> None:
         """Start from ``d_hat = 0`` with the given velocities as the previous sample."""
-        self.d1_hat = self.d2_hat = 0.0
-        self._prev = (dtheta1, dtheta2)
-        self._tau_prev = tau
+        self.state = (0.0, 0.0, dtheta1, dtheta2, tau)
 
     def step(self, theta1: float, dtheta1: float, dtheta2: float, tau: float, h: float) -> tuple[float, float]:
-        """Take one sample and return ``(d1_hat, d2_hat)`` [N.m].
-
-        ``a = (dtheta - dtheta_prev) / h``; ``d_meas`` from (30);
-        ``d_hat += (1 - exp(-phi h)) (d_meas - d_hat)``.
-        """
-        c = self.cfg
-        if self._prev is None:
-            self._prev = (dtheta1, dtheta2)
-        a1 = (dtheta1 - self._prev[0]) / h
-        a2 = (dtheta2 - self._prev[1]) / h
-        self._prev = (dtheta1, dtheta2)
-        tau_used = tau if c.tau_lag == 0 else self._tau_prev
-        self._tau_prev = tau
-        m1, m2 = disturbance_measurement(theta1, a1, a2, tau_used, c.params)
-        gain = -math.expm1(-c.phi * h)
-        self.d1_hat += gain * (m1 - self.d1_hat)
-        self.d2_hat += gain * (m2 - self.d2_hat)
-        return self.d1_hat, self.d2_hat
+        """Take one sample and return ``(d1_hat, d2_hat)`` [N.m] (:func:`observer_update`)."""
+        self.state, d_hat = observer_update(self.state, (theta1, dtheta1, dtheta2), tau, self.cfg, h)
+        return d_hat
