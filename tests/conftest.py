@@ -21,3 +21,19 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
 def fmu_dir(built_fmus) -> Path:
     """The folder holding :func:`built_fmus`."""
     return next(iter(built_fmus.values())).parent
+
+
+#: The test tiers; every test carries at least one (pyproject.toml's markers).
+TIERS = ("core", "fmu", "integration", "interop", "network", "slow")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Fail every test that carries no tier marker, so a marker selection never drops it."""
+    for item in items:
+        if not any(item.get_closest_marker(t) for t in TIERS):
+            item.add_marker(pytest.mark.unmarked_tier)
+
+
+def pytest_runtest_setup(item):
+    if item.get_closest_marker("unmarked_tier"):
+        pytest.fail(f"{item.nodeid}: no tier marker (one of {', '.join(TIERS)}); add pytestmark", pytrace=False)

@@ -8,6 +8,8 @@ import pytest
 
 from iwip_fmu.build.fmus import io_table
 
+pytestmark = pytest.mark.core
+
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 

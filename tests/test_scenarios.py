@@ -17,6 +17,8 @@ from iwip_fmu.orchestration.metrics import compute_metrics
 from iwip_fmu.orchestration.scenario import SCENARIO_DIR, STATIC_INTERFACE
 from iwip_fmu.orchestration.ssp import SSD_PATH, SspError
 
+pytestmark = pytest.mark.core
+
 S = STATIC_INTERFACE
 PAPER = ("paper_stw", "paper_dostw", "paper_stw_levant", "paper_dostw_levant")
 SHIPPED = ("paper_stw", "paper_dostw", "paper_stw_levant", "paper_dostw_levant", "tilt_recovery", "mismatch", "encoder_noise")
