@@ -1,10 +1,11 @@
 """Print the bound C on |da/dt| of the sliding dynamics behind the ``levant-acceleration`` preset.
 
 Runs the reference loop with that preset from initial tilts and prints, per tilt, the
-largest |da/dt| met (``iwip_fmu.model.controller.drift_rate_bound``) against ``b k2``; Levant's
+largest |da/dt| met (``iwip_fmu.reference.drift_rate_bound``) against ``b k2``; Levant's
 condition asks ``b k2 > C``. Usage: ``python benchmarks/levant_bound.py``.
 """
-from iwip_fmu.model.controller import LEVANT_C, PRESETS, ControllerConfig, drift_rate_bound
+from iwip_fmu.model.controller import LEVANT_C, PRESETS, ControllerConfig
+from iwip_fmu.reference import drift_rate_bound
 from iwip_fmu.model.params import DEFAULT as P
 from iwip_fmu.reference import LoopConfig, simulate
 

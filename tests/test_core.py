@@ -15,7 +15,6 @@ from iwip_fmu.model.controller import (
     STWGains,
     alpha_beta,
     desired_trajectory,
-    drift_rate_bound,
     levant_gains,
     super_twisting,
 )
@@ -23,7 +22,7 @@ from iwip_fmu.model.events import Pulse, pulse_table, pulse_value
 from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig
 from iwip_fmu.model.params import DEFAULT, IWIPParams, ParameterError
 from iwip_fmu.model.plant import Plant, PlantConfig, derivatives, energy, quantise, rk4_step
-from iwip_fmu.reference import LoopConfig, simulate
+from iwip_fmu.reference import LoopConfig, drift_rate_bound, simulate
 
 pytestmark = pytest.mark.core
 P = DEFAULT

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import subprocess
 import sys
 import venv
@@ -39,7 +40,15 @@ def _tree(folder: Path) -> dict[str, int]:
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("wheel")
-    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", tmp / "dist", ROOT], cwd=tmp)
+    src = tmp / "src"  # a copy: an in-tree build would leave build/ in the checkout
+    skip = {ROOT / "build", ROOT / "fmus" / "build", ROOT / "out", ROOT / "results", ROOT / ".git"}
+
+    def ignore(folder, names):
+        return [n for n in names if Path(folder) / n in skip or n in ("__pycache__", ".pytest_cache")
+                or n.endswith((".egg-info", ".fmu"))]
+
+    shutil.copytree(ROOT, src, ignore=ignore)
+    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", tmp / "dist", src], cwd=tmp)
     (wheel,) = (tmp / "dist").glob("iwip_fmu-*.whl")
     env_dir = tmp / "venv"
     venv.EnvBuilder(system_site_packages=True, with_pip=False, symlinks=True).create(env_dir)

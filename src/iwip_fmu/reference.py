@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .model.controller import ControllerConfig, STWController
+from .model.controller import ControllerConfig, STWController, STWGains
 from .model.events import Pulse, pulse_table, pulse_value
 from .model.observer import DisturbanceObserver, ObserverConfig
+from .model.params import DEFAULT, IWIPParams
 from .model.plant import Plant, PlantConfig, State
 
 SCHEMES = ("gauss-seidel", "jacobi")
@@ -110,3 +111,23 @@ def simulate(cfg: LoopConfig, controller_cls: type[STWController] = STWControlle
             dh = dh_new
         y = y_new
     return {c: out[: k + 1, i].copy() for i, c in enumerate(COLUMNS)}
+
+
+def drift_rate_bound(theta1, dtheta1, dtheta2, tau, gains: STWGains, p: IWIPParams = DEFAULT, h: float = 1e-3) -> float:
+    """Largest ``|da/dt|`` of the sliding dynamics ``dsigma/dt = a + b u`` along a sampled run.
+
+    ``sigma_k`` is recomputed from the samples, ``u_k = (tau_k - beta_k) / alpha``
+    (``tau_k`` acts over ``[t_k, t_k+1)``), ``a_k = (sigma_k+1 - sigma_k)/h - b u_k``;
+    the first five samples (start-up transient of the differences) are skipped.
+    Arrays of equal length; no disturbance estimates.
+    """
+    th1, w1, w2, tau = (np.asarray(v, dtype=float) for v in (theta1, dtheta1, dtheta2, tau))
+    m11 = p.I + p.i2
+    z1 = m11 * w1 + p.i2 * w2
+    dz1 = p.m0 * p.g * np.sin(th1)
+    th1d, dth1d = -np.arctan(z1), -dz1 / (1.0 + z1 * z1)
+    sigma = (dth1d - w1) + gains.alpha1 * (th1d - th1)
+    alpha = p.i2 * p.I / m11
+    u = (tau - p.i2 * dz1 / m11) / alpha
+    a = np.diff(sigma) / h - (p.i2 / m11) * u[:-1]
+    return float(np.abs(np.diff(a) / h)[5:].max())

@@ -148,28 +148,6 @@ def levant_gains(C: float, alpha1: float, p: IWIPParams = DEFAULT) -> STWGains:
     return STWGains(1.5 * math.sqrt(C) / b, 1.1 * C / b, alpha1, "acceleration")
 
 
-def drift_rate_bound(theta1, dtheta1, dtheta2, tau, gains: STWGains, p: IWIPParams = DEFAULT, h: float = 1e-3) -> float:
-    """Largest ``|da/dt|`` of the sliding dynamics ``dsigma/dt = a + b u`` along a sampled run.
-
-    ``sigma_k`` is recomputed from the samples, ``u_k = (tau_k - beta_k) / alpha``
-    (``tau_k`` acts over ``[t_k, t_k+1)``), ``a_k = (sigma_k+1 - sigma_k)/h - b u_k``;
-    the first five samples (start-up transient of the differences) are skipped.
-    Arrays of equal length; no disturbance estimates.
-    """
-    import numpy as np
-
-    th1, w1, w2, tau = (np.asarray(v, dtype=float) for v in (theta1, dtheta1, dtheta2, tau))
-    m11 = p.I + p.i2
-    z1 = m11 * w1 + p.i2 * w2
-    dz1 = p.m0 * p.g * np.sin(th1)
-    th1d, dth1d = -np.arctan(z1), -dz1 / (1.0 + z1 * z1)
-    sigma = (dth1d - w1) + gains.alpha1 * (th1d - th1)
-    alpha = p.i2 * p.I / m11
-    u = (tau - p.i2 * dz1 / m11) / alpha
-    a = np.diff(sigma) / h - (p.i2 / m11) * u[:-1]
-    return float(np.abs(np.diff(a) / h)[5:].max())
-
-
 #: Bound on |da/dt| used for the ``levant-acceleration`` preset [rad/s3]. Along recoveries
 #: with alpha1 = 1 the largest value met is 12.0 from a 0.05 rad tilt, 18.4 from 0.08 rad and
 #: 23.2 from 0.1 rad (``benchmarks/levant_bound.py``): 20 covers tilts up to about 0.09 rad.
