@@ -9,3 +9,15 @@ if ! ldconfig -p 2>/dev/null | grep -q libtbb.so.12; then
   apt-get install -y -qq libtbb12 >/dev/null   # ecos (ecospy's native CLI) links it
 fi
 python3 -m pip install -q --disable-pip-version-check -e '.[test,interop,sweep]'
+# Portable FMUs (tests/test_portability.py): the win64 loader is cross-compiled with mingw-w64, checked under wine
+if ! command -v x86_64-w64-mingw32-gcc >/dev/null || ! command -v wine >/dev/null; then
+  apt-get update -qq
+  apt-get install -y -qq --no-install-recommends gcc-mingw-w64-x86-64 wine wine64 >/dev/null
+fi
+# pyenv's CPython 3.10, 3.12, 3.13 host the FMUs in the matrix: numpy and fmpy (fmpy leg), tomli (the master on 3.10)
+for d in "${PYENV_ROOT:-$HOME/.pyenv}"/versions/3.1[023].*; do
+  [ -x "$d/bin/python3" ] || continue
+  pkgs="numpy fmpy==0.3.32"; mods="numpy, fmpy"
+  case "$(basename "$d")" in 3.10.*) pkgs="$pkgs tomli"; mods="$mods, tomli";; esac
+  "$d/bin/python3" -c "import $mods" 2>/dev/null || "$d/bin/python3" -m pip install -q --disable-pip-version-check $pkgs
+done

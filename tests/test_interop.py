@@ -143,8 +143,10 @@ def test_loader_failure_is_reported_not_a_crash(gain_fmu, tmp_path):
                                                             "/nonexistent/python3", "3.99"))
     assert make_native_loadable(bad, loader=lib)
     proc = subprocess.run([str(exe), "simulate", "--path", str(bad), "--stepSize", "0.1", "--stopTime", "1.05", "-l", "warn"],
-                          cwd=tmp_path, env={"PATH": "/usr/bin:/bin"}, capture_output=True, text=True, timeout=120)
-    assert "needs the shared library libpython3.99.so.1.0" in proc.stderr
+                          cwd=tmp_path, env={"PATH": "/usr/bin:/bin", "IWIP_FMU_LIBPYTHON": "/nonexistent/libpython3.99.so.1.0"},
+                          capture_output=True, text=True, timeout=120)
+    # a set IWIP_FMU_LIBPYTHON that cannot be loaded stops the search (tests/test_portability.py masks the rest)
+    assert "found none it can use" in proc.stderr and "IWIP_FMU_LIBPYTHON: /nonexistent/libpython3.99.so.1.0" in proc.stderr
     assert proc.returncode != -11  # no segfault
 
 

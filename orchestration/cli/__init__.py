@@ -24,6 +24,7 @@ SUBCOMMANDS: dict[str, str] = {
     "crosscheck": "paper scenario in the fmpy master, ecos and libcosim; exit code = signals over tolerance",
     "bench": "serve the plant over the gateway protocol (virtual test bench)",
     "compare": "STW vs DO-STW through the master: paper Figs. 3-5, claim verdicts, report",
+    "doctor": "can this machine run the FMUs (platforms, Python, glibc); exit code = number of problems",
 }
 
 

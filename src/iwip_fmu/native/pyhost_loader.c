@@ -1,5 +1,6 @@
 /*
- * pyhost_loader.c - FMI 2.0 binary that makes a pythonfmu FMU loadable in a native host.
+ * pyhost_loader.c - FMI 2.0 binary that makes a pythonfmu FMU run in any host that has a
+ * CPython 3.10-3.13 within reach, found at run time.
  *
  * pythonfmu's Linux binary uses the Python C API but does not link libpython
  * (PythonFMU #192/#187/#202).  In a Python host (fmpy, libcosimpy) the symbols are
@@ -8,47 +9,31 @@
  * DT_NEEDED the Python extension modules (numpy, ...) that the FMU imports do not
  * find the C API, because those look in the process's *global* symbol scope.
  *
- * This file is compiled at FMU build time into binaries/linux64/<id>.so; the original
- * pythonfmu binary is renamed to <id>_pythonfmu.so next to it.  On the first FMI call:
- *   1. if the process already has the Python C API in its global scope
- *      (dlsym(RTLD_DEFAULT, "Py_IsInitialized")), nothing is loaded: a Python host's
- *      interpreter is used, as pythonfmu intends;
- *   2. otherwise libpython is dlopen'ed RTLD_NOW|RTLD_GLOBAL from, in order:
- *      $IWIP_FMU_LIBPYTHON, the build machine's path (IWIP_LIBPYTHON_PATH), the soname
- *      (IWIP_LIBPYTHON_SONAME, through the ordinary library search path);
- *      if no interpreter is running yet (also when the host preloaded libpython), its
- *      program name is set to the build machine's executable ($IWIP_FMU_PYTHON overrides;
- *      not when PYTHONHOME is set) so that its standard library and site-packages (numpy)
- *      are found rather than those of the first python3 on PATH;
- *   3. the real binary is dlopen'ed RTLD_NOW|RTLD_LOCAL and every fmi2* call forwarded
- *      (and pythonfmu's finalizePythonInterpreter, once the real binary is loaded).
- * Every instance is wrapped (see "the instance record" below) so that a slave's logged
- * error becomes a real fmi2Error, which pythonfmu 0.7.0 cannot return itself.
- * A failure is reported on stderr and through the FMI logger of fmi2Instantiate, which returns NULL.
+ * This file is compiled at FMU build time into binaries/linux64/<id>.so (with
+ * pyfind_posix.c) and binaries/win64/<id>.dll (with pyfind_win32.c, mingw-w64); the
+ * original pythonfmu binary is renamed <id>_pythonfmu.so / .dll next to it.  On the first
+ * FMI call that needs Python (fmi2Instantiate) the platform part finds a CPython (the
+ * order is in pyfind_posix.c / pyfind_win32.c and docs/portability.md), makes its C API
+ * reachable, points a not yet started interpreter at its own standard library, and loads
+ * the real binary; every fmi2* call is then forwarded (and pythonfmu's
+ * finalizePythonInterpreter).  fmi2GetVersion and fmi2GetTypesPlatform answer without
+ * Python.  Every instance is wrapped (see "the instance record" below) so that a slave's
+ * logged error becomes a real fmi2Error, which pythonfmu 0.7.0 cannot return itself.
+ * No Python found: fmi2Instantiate returns NULL after one message (stderr and the FMI
+ * logger) saying what was searched, what was found and how to fix it.
  */
+#ifndef _WIN32
 #define _GNU_SOURCE
-#include <dlfcn.h>
-#include <pthread.h>
+#endif
+#include "pyhost.h"
+
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <wchar.h>
 
-#ifndef IWIP_LIBPYTHON_PATH
-#define IWIP_LIBPYTHON_PATH ""
-#endif
-#ifndef IWIP_LIBPYTHON_SONAME
-#define IWIP_LIBPYTHON_SONAME "libpython3.so"
-#endif
-#ifndef IWIP_PYTHON_EXECUTABLE
-#define IWIP_PYTHON_EXECUTABLE ""
-#endif
-#define IWIP_REAL_SUFFIX "_pythonfmu.so"
-/* Recognised by iwip_fmu.interop.native (bump when the loader changes). */
-__attribute__((used)) static const char iwip_loader_id[] = "iwip pyhost_loader 4";
-
-#define EXPORT __attribute__((visibility("default")))
+/* Recognised by iwip_fmu.build.loader (bump when the loader changes). */
+__attribute__((used)) static const char iwip_loader_id[] = "iwip pyhost_loader 5";
 
 typedef void *fmi2Component;
 typedef void *fmi2ComponentEnvironment;
@@ -73,86 +58,58 @@ typedef struct {
     fmi2ComponentEnvironment componentEnvironment;
 } fmi2CallbackFunctions;
 
-static pthread_once_t g_once = PTHREAD_ONCE_INIT;
 static void *g_real = NULL;
-static char g_error[4096] = "";
+static char g_error[16384] = "";
+static IwipChoice g_choice;
+static char g_python[16384] = ""; /* what iwip_loader_python() reports */
 
-static void set_error(const char *fmt, const char *a, const char *b)
+void iwip_append(char *buf, size_t n, const char *fmt, ...)
 {
-    snprintf(g_error, sizeof g_error, fmt, a ? a : "", b ? b : "");
-}
-
-static void *try_libpython(const char *path, char *tried, size_t n)
-{
-    void *h;
-    if (!path || !*path) return NULL;
-    h = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
-    if (!h) {
-        const char *e = dlerror();
-        size_t len = strlen(tried);
-        snprintf(tried + len, n - len, "%s%s", len ? "; " : "", e ? e : path);
+    size_t len = strlen(buf);
+    va_list ap;
+    if (len + 3 >= n) return;
+    if (len) {
+        memcpy(buf + len, "; ", 3);
+        len += 2;
     }
-    return h;
+    va_start(ap, fmt);
+    vsnprintf(buf + len, n - len, fmt, ap);
+    va_end(ap);
 }
 
 static void load_everything(void)
 {
-    Dl_info info;
-    char real[4096];
-    char tried[2048] = "";
-    size_t len;
-
-    if (!dladdr((void *)&load_everything, &info) || !info.dli_fname) {
-        set_error("pyhost_loader: cannot find its own path (dladdr failed)%s%s", NULL, NULL);
-        return;
-    }
-    len = strlen(info.dli_fname);
-    if (len < 3 || len + sizeof IWIP_REAL_SUFFIX >= sizeof real || strcmp(info.dli_fname + len - 3, ".so") != 0) {
-        set_error("pyhost_loader: unexpected binary path %s%s", info.dli_fname, NULL);
-        return;
-    }
-    memcpy(real, info.dli_fname, len - 3);
-    strcpy(real + len - 3, IWIP_REAL_SUFFIX);
-
-    {
-        void *py = NULL;
-        int (*is_init)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-        if (!is_init) {
-            /* A native host: bring the Python C API into the global scope. */
-            py = try_libpython(getenv("IWIP_FMU_LIBPYTHON"), tried, sizeof tried);
-            if (!py) py = try_libpython(IWIP_LIBPYTHON_PATH, tried, sizeof tried);
-            if (!py) py = try_libpython(IWIP_LIBPYTHON_SONAME, tried, sizeof tried);
-            if (!py) {
-                set_error("this FMU embeds Python and needs the shared library " IWIP_LIBPYTHON_SONAME
-                          " (built against " IWIP_LIBPYTHON_PATH "), with numpy installed; none could be loaded "
-                          "(set IWIP_FMU_LIBPYTHON to its path): %s%s", tried, NULL);
-                return;
-            }
-            is_init = (int (*)(void))dlsym(py, "Py_IsInitialized");
-        }
-        /* No interpreter running yet (we loaded libpython, or the host preloaded/links it):
-         * pythonfmu will start one; point it at the build machine's interpreter so that its
-         * standard library and site-packages (numpy) are found, not those of whatever
-         * python3 comes first on PATH. */
-        if (is_init && !is_init() && getenv("PYTHONHOME") == NULL) {
-            void (*set_name)(const wchar_t *) =
-                (void (*)(const wchar_t *))dlsym(py ? py : RTLD_DEFAULT, "Py_SetProgramName");
-            const char *exe = getenv("IWIP_FMU_PYTHON");
-            if (!exe || !*exe) exe = IWIP_PYTHON_EXECUTABLE;
-            if (set_name && *exe) {
-                static wchar_t wexe[4096];
-                if (mbstowcs(wexe, exe, sizeof wexe / sizeof wexe[0] - 1) != (size_t)-1) set_name(wexe);
-            }
-        }
-    }
-    g_real = dlopen(real, RTLD_NOW | RTLD_LOCAL);
-    if (!g_real) set_error("pyhost_loader: cannot load the pythonfmu binary: %s%s", dlerror(), NULL);
+    g_real = iwip_load(&g_choice, g_error, sizeof g_error);
+    if (g_real)
+        snprintf(g_python, sizeof g_python, "CPython %s from %s (found via %s)%s%s%s%s", g_choice.version,
+                 g_choice.lib[0] ? g_choice.lib : "the host process", g_choice.via,
+                 g_choice.program[0] ? ", program name " : "", g_choice.program,
+                 g_choice.home[0] ? ", home " : "", g_choice.home);
 }
 
 static void *sym(const char *name)
 {
-    pthread_once(&g_once, load_everything);
-    return g_real ? dlsym(g_real, name) : NULL;
+    iwip_once(load_everything);
+    return iwip_sym(g_real, name);
+}
+
+/* The Python this FMU runs in, once loaded ("" before the first fmi2Instantiate). */
+EXPORT const char *iwip_loader_python(void)
+{
+    return g_python;
+}
+
+/* `iwip-fmu doctor`: the same search, loading nothing. Writes "key=value" lines (found,
+ * version, lib, via, program, home, searched) into `out`; returns 1 if a Python was found. */
+EXPORT int iwip_loader_probe(char *out, size_t n)
+{
+    IwipChoice c;
+    static char report[16384];
+    int found = iwip_probe(&c, report, sizeof report);
+    snprintf(out, n, "found=%d\nversion=%s\nlib=%s\nvia=%s\nprogram=%s\nhome=%s\nrange=%s\nsearched=%s\n", found,
+             found ? c.version : "", found ? c.lib : "", found ? c.via : "", found ? c.program : "",
+             found ? c.home : "", IWIP_RANGE, report);
+    return found;
 }
 
 /* ------------------------------------------------------------------ the instance record
@@ -160,7 +117,7 @@ static void *sym(const char *name)
  * the host's callbacks with our logger and the record as componentEnvironment (pythonfmu
  * 0.7.0 keeps a pointer to that struct, so it lives in the record).  Our logger formats
  * the message, forwards it to the host, and counts messages of status fmi2Error with
- * category "logStatusError" (iwip_fmu.fmu_adapter.AdapterSlave.fail): a call during which
+ * category "logStatusError" (iwip_fmu.fmu.adapter.AdapterSlave.fail): a call during which
  * one arrives returns fmi2Error, and the instance stays in the error state (FMI 2.0:
  * then only getters, fmi2Reset and fmi2FreeInstance are allowed; the others return
  * fmi2Error without reaching pythonfmu).  After fmi2Fatal (a Python exception: pythonfmu's
@@ -184,6 +141,7 @@ typedef struct {
     int in_error;
     int fatal;
     char first_error[2048];
+    char last_problem[2048]; /* last message of status Error or Fatal (any category) */
 } Instance;
 
 static Instance *rec(fmi2Component c)
@@ -254,6 +212,7 @@ static void loader_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Sta
     format_message(buf, sizeof buf, message, ap);
     va_end(ap);
     if (!r) return;
+    if (status >= 3) snprintf(r->last_problem, sizeof r->last_problem, "%s", buf);
     if (status == 3 && category && strcmp(category, "logStatusError") == 0) {
         r->n_errors++;
         if (!r->in_error) {
@@ -291,16 +250,16 @@ static void free_record(Instance *r)
     free(r);
 }
 
+/* The constants of fmi2TypesPlatform.h / fmi2Functions.h (what pythonfmu returns too):
+ * asking them needs no Python. */
 EXPORT const char *fmi2GetTypesPlatform(void)
 {
-    const char *(*fn)(void) = (const char *(*)(void))sym("fmi2GetTypesPlatform");
-    return fn ? fn() : "default";
+    return "default";
 }
 
 EXPORT const char *fmi2GetVersion(void)
 {
-    const char *(*fn)(void) = (const char *(*)(void))sym("fmi2GetVersion");
-    return fn ? fn() : "2.0";
+    return "2.0";
 }
 
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String guid,
@@ -313,11 +272,11 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
         (fmi2Component(*)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions *,
                           fmi2Boolean, fmi2Boolean))sym("fmi2Instantiate");
     if (!fn) {
-        if (!g_error[0]) set_error("pyhost_loader: fmi2Instantiate missing in the pythonfmu binary%s%s", NULL, NULL);
+        if (!g_error[0]) snprintf(g_error, sizeof g_error, "pyhost_loader: fmi2Instantiate missing in the pythonfmu binary");
         /* stderr too: not every host shows FMI log messages (ecos does not) */
         fprintf(stderr, "[%s] fmi2Instantiate failed: %s\n", instanceName ? instanceName : "FMU", g_error);
         if (functions && functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName, 4, "logStatusFatal", "%s", g_error);
+            functions->logger(functions->componentEnvironment, instanceName, 3, "logStatusError", "%s", g_error);
         return NULL;
     }
     r = (Instance *)calloc(1, sizeof *r);
@@ -336,17 +295,23 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     r->logging_on = loggingOn != 0;
     /* pythonfmu forwards messages only with loggingOn: always on, the loader filters */
     r->real = fn(instanceName, fmuType, guid, resourceLocation, &r->mine, visible, 1);
-    if (!r->real) {
+    if (!r->real) { /* Python was found, the FMU's Python code did not start in it */
+        char buf[IWIP_MSG];
+        snprintf(buf, sizeof buf, "fmi2Instantiate failed in %s: %s (does that Python have numpy? `iwip-fmu doctor FMU` checks)",
+                 g_python, r->last_problem[0] ? r->last_problem : "pythonfmu gave no reason");
+        fprintf(stderr, "[%s] %s\n", r->name, buf);
+        forward(r, r->name, 3, "logStatusError", buf);
         free_record(r);
         return NULL;
     }
+    forward(r, r->name, 0, "logAll", g_python); /* with the host's loggingOn only */
     return r;
 }
 
 /* pythonfmu's own export: iwip_fmu.fmi calls it from an atexit hook (PythonFMU #229). */
 EXPORT void finalizePythonInterpreter(void)
 {
-    void (*fn)(void) = g_real ? (void (*)(void))dlsym(g_real, "finalizePythonInterpreter") : NULL;
+    void (*fn)(void) = (void (*)(void))iwip_sym(g_real, "finalizePythonInterpreter");
     if (fn) fn();
 }
 
