@@ -1,4 +1,4 @@
-"""HardwareGateway: the IWIPPlant interface, served by a bench over IWGP/1 (docs/gateway-protocol.md).
+"""HardwareGateway: the IWIPPlant interface, served by a bench over IWGP/2 (docs/gateway-protocol.md).
 
 Same inputs (``tau``, ``d1``, ``d2`` [N.m]), outputs (``theta1``, ``dtheta1``, ``theta2``,
 ``dtheta2``) and plant parameters as ``IWIPPlant``, so swapping plant and gateway is one line
@@ -78,7 +78,7 @@ class HardwareGateway(_adapter.AdapterSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.description = ("Hardware gateway with the IWIPPlant interface: each step sends tau (d1, d2) to a "
-                            "test bench over IWGP/1 (UDP, HMAC-SHA256) and returns its measurements")
+                            "test bench over IWGP/2 (UDP, HMAC-SHA256) and returns its measurements")
         self.host = "127.0.0.1"
         self.key_file = ""
         self.status = 0
@@ -102,6 +102,7 @@ class HardwareGateway(_adapter.AdapterSlave):
         self._initial_outputs()
 
     def exit_initialization_mode(self):
+        self._close()  # a re-initialised instance opens a new session (one GatewayClient per session)
         if not self.key_file:
             return self.fail("parameter 'key_file' is empty: set it to the path of the key file shared with the bench")
         try:

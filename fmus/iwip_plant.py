@@ -109,7 +109,10 @@ class IWIPPlant(_adapter.AdapterSlave):
         s = tau + d1 + d2
         if s - s != 0.0:  # NaN or inf among the inputs
             return self.bad_inputs(current_time)
-        y = self._plant.step(tau, d1, d2, self.h)
+        try:
+            y = self._plant.step(tau, d1, d2, self.h)
+        except _params.ParameterError as e:  # the core's bounds (|tau|, |d1|, |d2| <= 1000 N.m, h <= 1 s)
+            return self.fail(f"fmi2DoStep at t={current_time!r} s: {e}")
         s = y[0] + y[1] + y[2] + y[3]
         if s - s != 0.0:
             return self.bad_outputs(current_time, y)

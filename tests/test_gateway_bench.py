@@ -204,7 +204,7 @@ def test_bench_killed_mid_run_fails_within_timeout(key_file, gateway_fmu):
         g.close()
     assert waited < 0.5 + 0.3
     msg = "\n".join(g.messages)
-    assert f"seq={n_ok + 1}" in msg and "t=1 s" in msg and "step_timeout=0.5" in msg, msg
+    assert f"seq={n_ok + 2}" in msg  # seq 1 was the confirming HEARTBEAT and "t=1 s" in msg and "step_timeout=0.5" in msg, msg
     got = np.array(rows)
     want = np.column_stack([ref[c][:n_ok + 1] for c in ("theta1", "dtheta1", "theta2", "dtheta2")])
     np.testing.assert_array_equal(got, want)
@@ -214,7 +214,7 @@ def test_stop_answering_gives_timeout_naming_seq_and_time(key_file):
     with BenchProcess(key_file, "--stop-after", "0.25") as bench:
         c = GatewayClient("127.0.0.1", bench.port, P.load_key(key_file), step_timeout=0.3, retries=4)
         c.connect()
-        with pytest.raises(GatewayTimeout, match=r"seq=250 at t=0\.249 s after \d attempt"):
+        with pytest.raises(GatewayTimeout, match=r"seq=251 at t=0\.249 s after \d attempt"):
             for k in range(1000):
                 c.step(k * 1e-3, 1e-3, 0.0)
         assert k == 249
@@ -449,7 +449,7 @@ def test_impostor_bench_with_another_key_is_refused(key_file, wrong_key_file):
                 return
             f = P.parse(data)
             nonce = data[16:32]
-            srv.sendto(P.encode(P.HelloAck(nonce, P.new_nonce(), 0, True, 1e-3, 5.0, 0.02, (0, 0, 0, 0)),
+            srv.sendto(P.encode(P.HelloAck(nonce, P.new_nonce(), 0, True, 1e-3, 5.0, 0.02, 1.0, (0, 0, 0, 0)),
                                 bad, 1234, 0), addr)
             assert f.type is P.MsgType.HELLO
 

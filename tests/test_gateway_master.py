@@ -90,7 +90,7 @@ def test_bench_dying_mid_scenario_stops_master_with_partial_results(loop_dir, ke
         bench.proc.wait(5)
         assert bench.proc.returncode == 3
     msg = str(e.value)
-    assert "plant" in msg and "fmi2DoStep" in msg and "seq=1000" in msg and "t=0.999 s" in msg, msg
+    assert "plant" in msg and "fmi2DoStep" in msg and "seq=1001" in msg and "t=0.999 s" in msg, msg
     with open(out / "results.csv") as f:
         rows = list(csv.reader(f))
     assert len(rows) - 1 == 1000  # t = 0 .. 0.999 s, every step before the failing one

@@ -1,28 +1,40 @@
-"""IWGP/1 protocol unit tests: layouts, round trips, rejection reasons, anti-replay window, keys, pacing."""
+"""IWGP/2 protocol unit tests: layouts, round trips, rejection reasons, sequence windows, test vectors
+(against the code and against ``openssl dgst -mac HMAC``), key files, pacing, the in-process bench."""
 from __future__ import annotations
 
 import math
+import os
 import random
+import re
+import shutil
 import struct
+import subprocess
+from pathlib import Path
 
 import pytest
 
 from iwip_fmu.gateway import protocol as P
+from iwip_fmu.gateway.plantcfg import config_dict
 from iwip_fmu.orchestration.pacing import Pacer
+
+pytestmark = pytest.mark.core
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))
+DOC = Path(__file__).resolve().parents[1] / "docs" / "gateway-protocol.md"
 
 MESSAGES = [
     P.Hello(b"n" * 16, P.Mode.LOCKSTEP, 1e-3, None),
     P.Hello(b"m" * 16, P.Mode.REALTIME, 2e-3, {**{k: float(i) + 0.5 for i, k in enumerate(P.CONFIG_F64)},
                                                **{k: i + 1 for i, k in enumerate(P.CONFIG_U32)}}),
-    P.HelloAck(b"n" * 16, b"b" * 16, 1, True, 1e-3, 5.0, 0.02, (0.05, -0.1, 1.5, 2.5)),
+    P.Hello(b"s" * 16, P.Mode.LOCKSTEP, 1e-3, {**{k: 1.0 for k in P.CONFIG_F64}, **{k: 3 for k in P.CONFIG_U32},
+                                               "seed": -7}),
+    P.HelloAck(b"n" * 16, b"b" * 16, 1, True, 1e-3, 5.0, 0.02, 0.5, (0.05, -0.1, 1.5, 2.5)),
     P.Command(0.123, 1e-3, -0.25, 0.5, -0.125),
     P.Reply(7, P.Status.CLAMPED | P.Status.WATCHDOG, 1.0, 0.1, 0.2, 0.3, 0.4, 0.5, 1e-4),
     P.Heartbeat(2.5, 3, 9),
     P.Bye(2),
-    P.Error(P.ErrorCode.CONFIG, 3, "parameter 'i1' must be finite and > 0"),
+    P.Error(P.ErrorCode.CONFIG, b"n" * 16, "parameter 'i1' must be finite and > 0"),
 ]
 
 
@@ -38,12 +50,33 @@ def test_round_trip_fixed_size(msg):
 
 def test_header_layout_is_little_endian_and_documented():
     d = P.encode(P.Command(1.0, 1e-3, 2.0), KEY, 0x01020304, 0x0A0B0C0D)
-    assert d[:4] == b"IWGP" and d[4] == 1 and d[5] == P.MsgType.COMMAND
+    assert d[:4] == b"IWGP" and d[4] == 2 and d[5] == P.MsgType.COMMAND and d[6:8] == b"\0\0"
     assert d[8:12] == bytes([4, 3, 2, 1]) and d[12:16] == bytes([0x0D, 0x0C, 0x0B, 0x0A])
     assert struct.unpack_from("<5d", d, 16) == (1.0, 1e-3, 2.0, 0.0, 0.0)
     # sizes in docs/gateway-protocol.md
     assert {t.name: s for t, s in P.SIZE.items()} == {
-        "HELLO": 212, "HELLO_ACK": 140, "COMMAND": 88, "REPLY": 112, "HEARTBEAT": 64, "BYE": 56, "ERROR": 104}
+        "HELLO": 212, "HELLO_ACK": 148, "COMMAND": 88, "REPLY": 112, "HEARTBEAT": 64, "BYE": 56, "ERROR": 120}
+    text = DOC.read_text()
+    for t, s in P.SIZE.items():
+        assert re.search(rf"\| {t.name} \|.*\| {s} \|", text), t.name
+    # the seed is a signed int32 at offset 172 of HELLO; the ERROR's nonce at offset 24
+    h = P.encode(MESSAGES[2], KEY, 0, 0)
+    assert struct.unpack_from("<i", h, 172) == (-7,)
+    e = P.encode(MESSAGES[-1], KEY, 0, 0)
+    assert e[24:40] == b"n" * 16 and e[87] == 0
+
+
+def test_error_text_is_printable_ascii_and_nul_terminated():
+    raw = P.encode_text("é" + "x" * 100 + "\x07")
+    assert len(raw) == 48 and raw[47] == 0 and raw[0:1] == b"?"
+    assert P.decode_text(b"ab\x01c" + bytes(44)) == "ab?c"
+    assert P.decode_text(b"z" * 48) == "z" * 48  # no NUL: read 48 bytes, never past them
+
+
+def test_sequence_numbers_are_never_masked():
+    with pytest.raises(ValueError, match="sequence number"):
+        P.encode(P.Bye(0), KEY, 1, P.SEQ_MAX + 1)
+    assert P.parse(P.encode(P.Bye(0), KEY, 1, P.SEQ_MAX)).seq == P.SEQ_MAX
 
 
 def _reason(data, key=KEY):
@@ -59,14 +92,23 @@ def test_rejections_per_reason():
     assert _reason(good + b"\0") == "oversized"
     assert _reason(good + bytes(2000)) == "oversized"
     assert _reason(b"XXXX" + good[4:]) == "bad_magic"
-    assert _reason(good[:4] + b"\x02" + good[5:]) == "bad_version"
+    assert _reason(good[:4] + b"\x01" + good[5:]) == "bad_version"  # IWGP/1 is refused
+    assert _reason(good[:4] + b"\x03" + good[5:]) == "bad_version"
     assert _reason(good[:5] + b"\x63" + good[6:]) == "bad_type"
     assert _reason(good, OTHER) == "auth"
     flipped = bytearray(good)
     flipped[30] ^= 1
     assert _reason(bytes(flipped)) == "auth"
-    # a changed header field (e.g. the sequence number) breaks the tag too
+    # a changed header field (the sequence number, the reserved flags) breaks the tag too
     assert _reason(good[:12] + struct.pack("<I", 2) + good[16:]) == "auth"
+    assert _reason(good[:6] + b"\x01\x00" + good[8:]) == "auth"
+    with pytest.raises(P.Rejected, match="IWGP/1, this side speaks IWGP/2"):
+        P.parse(good[:4] + b"\x01" + good[5:])
+
+
+def test_reasons_are_listed_in_check_order():
+    assert P.REASONS.index("unexpected") < P.REASONS.index("session") < P.REASONS.index("auth") \
+        < P.REASONS.index("replayed") < P.REASONS.index("peer")
 
 
 def test_random_bytes_never_accepted():
@@ -78,37 +120,45 @@ def test_random_bytes_never_accepted():
 
 
 def test_zero_tag_advisory_is_unauthenticated():
-    d = P.encode(P.Error(P.ErrorCode.AUTH, 0, "wrong key"), None, 0, 0)
+    d = P.encode(P.Error(P.ErrorCode.AUTH, b"q" * 16, "wrong key"), None, 0, 0)
     f = P.parse(d)
+    assert f.zero_tag
     with pytest.raises(P.Rejected):
         f.verify(KEY)
-    assert f.unauthenticated().code == P.ErrorCode.AUTH
+    err = f.unauthenticated()
+    assert err.code == P.ErrorCode.AUTH and err.nonce == b"q" * 16
 
 
-def test_session_keys_differ_per_nonce_and_session():
-    a = P.session_key(KEY, b"c" * 16, b"b" * 16, 1)
-    assert a != P.session_key(KEY, b"c" * 16, b"b" * 16, 2)
-    assert a != P.session_key(KEY, b"d" * 16, b"b" * 16, 1)
-    assert a != P.session_key(OTHER, b"c" * 16, b"b" * 16, 1)
-    # a datagram of one session does not verify in another
-    d = P.encode(P.Command(0, 1e-3, 0), a, 1, 1)
-    assert _reason(d, P.session_key(KEY, b"c" * 16, b"x" * 16, 1)) == "auth"
+def test_session_keys_differ_per_direction_nonce_and_session():
+    c2b, b2c = P.session_keys(KEY, b"c" * 16, b"b" * 16, 1)
+    assert c2b != b2c
+    assert c2b != P.session_keys(KEY, b"c" * 16, b"b" * 16, 2)[0]
+    assert c2b != P.session_keys(KEY, b"d" * 16, b"b" * 16, 1)[0]
+    assert c2b != P.session_keys(OTHER, b"c" * 16, b"b" * 16, 1)[0]
+    # a datagram of one direction does not verify in the other, nor in another session
+    d = P.encode(P.Command(0, 1e-3, 0), c2b, 1, 1)
+    assert _reason(d, b2c) == "auth"
+    assert _reason(d, P.session_keys(KEY, b"c" * 16, b"x" * 16, 1)[0]) == "auth"
+    assert len(P.kdf_input(P.LABEL_C2B, b"c" * 16, b"b" * 16, 1)) == 46 and len(P.LABEL_C2B) == 10
 
 
-def test_seq_window_replay_and_out_of_order():
+def test_seq_window_accepts_only_higher_and_classifies_drops():
     w = P.SeqWindow()
+    assert w.check(0) == "latest"  # seq 0 is never accepted
     for s in (1, 2, 3, 5):
         assert w.check(s) == "new"
         w.accept(s)
     assert w.check(5) == "latest"
     assert w.check(3) == "replayed"
-    assert w.check(4) == "out_of_order"  # older than the newest, never seen: late
-    w.accept(4)
-    assert w.check(4) == "replayed"
+    assert w.check(4) == "out_of_order"  # older than the newest, never seen: late, still dropped
+    with pytest.raises(ValueError):
+        w.accept(4)  # an older seq is never accepted (not "IPsec style")
     w.accept(200)
-    assert w.check(100) == "replayed" and w.check(5) == "replayed"  # beyond the window: taken as replays
+    assert w.check(100) == "replayed" and w.check(5) == "replayed"  # 64 or more below: replays
     assert w.check(199) == "out_of_order"
     assert w.check(200) == "latest" and w.check(201) == "new"
+    w.accept(200 + 64)  # d = 64: the bitmap is reset, no shift by >= 64
+    assert w.bits == 1 and w.check(200) == "replayed"
 
 
 def test_counters_summary():
@@ -120,26 +170,194 @@ def test_counters_summary():
     assert "rejected.auth=2" in c.summary()
 
 
-def test_key_file(tmp_path):
+def test_fault_cause_in_status_bits():
+    s = P.Status.FAULT | (P.FaultCause.STEP << P.FAULT_CAUSE_SHIFT)
+    assert P.fault_cause(s) == 2 and "step h" in P.describe_fault(s)
+    assert P.BENCH_STATUS_MASK & P.Status.STALE == 0
+
+
+# ---------------------------------------------------------------------- test vectors (docs)
+
+
+def doc_vectors() -> dict[str, str]:
+    """The ``name = hex`` lines of the test-vector block of docs/gateway-protocol.md."""
+    text = DOC.read_text()
+    block = text.split("<!-- iwgp2-test-vectors -->", 1)[1].split("```", 2)[1]
+    out = {}
+    for line in block.strip().splitlines():
+        name, value = (s.strip() for s in line.split("=", 1))
+        out[name] = value
+    return out
+
+
+VEC_MESSAGES = {
+    "HELLO": (lambda nc, nb: P.Hello(nc, 0, 1e-3, {**config_dict(), "theta1_0": 0.05, "seed": -1}), "K", 0, 0),
+    "HELLO_ACK": (lambda nc, nb: P.HelloAck(nc, nb, 0, True, 1e-3, 5.0, 0.02, 1.0, (0.05, 0.0, 0.0, 0.0)),
+                  "K", None, 0),
+    "ERROR_CONFIG": (lambda nc, nb: P.Error(P.ErrorCode.CONFIG, nc, "parameter 'i1' must be finite and > 0"),
+                     "K", 0, 0),
+    "ERROR_AUTH": (lambda nc, nb: P.Error(P.ErrorCode.AUTH, nc, "HELLO tag does not verify: wrong key"), None, 0, 0),
+    "HEARTBEAT_c2b": (lambda nc, nb: P.Heartbeat(0.0, 0, 0), "K_c2b", None, 1),
+    "HEARTBEAT_b2c": (lambda nc, nb: P.Heartbeat(0.0, 0, 1), "K_b2c", None, 1),
+    "COMMAND": (lambda nc, nb: P.Command(0.0, 1e-3, 0.25, 0.0, 0.0), "K_c2b", None, 2),
+    "REPLY": (lambda nc, nb: P.Reply(2, 0, 1e-3, 0.05, 0.0, 0.5, -0.25, 0.25, 0.0), "K_b2c", None, 2),
+    "BYE_c2b": (lambda nc, nb: P.Bye(0), "K_c2b", None, 3),
+    "BYE_b2c": (lambda nc, nb: P.Bye(0), "K_b2c", None, 3),
+}
+
+
+def _vec_keys(v):
+    K, nc, nb = bytes.fromhex(v["K"]), bytes.fromhex(v["nonce_c"]), bytes.fromhex(v["nonce_b"])
+    S = int(v["session"], 16)
+    c2b, b2c = P.session_keys(K, nc, nb, S)
+    return K, nc, nb, S, {"K": K, "K_c2b": c2b, "K_b2c": b2c, None: None}
+
+
+def test_vectors_match_code():
+    """Every vector of the spec is what this implementation computes, byte for byte (and decodes back)."""
+    v = doc_vectors()
+    K, nc, nb, S, keys = _vec_keys(v)
+    assert v["K_c2b"] == keys["K_c2b"].hex() and v["K_b2c"] == keys["K_b2c"].hex()
+    assert v["kdf_c2b"] == P.kdf_input(P.LABEL_C2B, nc, nb, S).hex()
+    assert v["kdf_b2c"] == P.kdf_input(P.LABEL_B2C, nc, nb, S).hex()
+    assert v["key_id"] == P.key_id(K)
+    assert set(VEC_MESSAGES) | {n + ".tag" for n in VEC_MESSAGES} <= set(v)
+    for name, (make, kname, session, seq) in VEC_MESSAGES.items():
+        d = P.encode(make(nc, nb), keys[kname], S if session is None else session, seq)
+        assert d[:-32].hex() == v[name], name
+        assert d[-32:].hex() == v[name + ".tag"], name
+        f = P.parse(d)
+        msg = f.unauthenticated() if kname is None else f.verify(keys[kname])
+        assert msg == make(nc, nb) or name == "HELLO", name
+    # the two BYEs: same bytes, different tags (direction keys)
+    assert v["BYE_c2b"] == v["BYE_b2c"] and v["BYE_c2b.tag"] != v["BYE_b2c.tag"]
+
+
+def _openssl_hmac(hexkey: str, data: bytes) -> str:
+    exe = shutil.which("openssl")
+    if exe is None:
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail("openssl is required in CI (Debian package 'openssl')")
+        pytest.skip("openssl not installed")
+    r = subprocess.run([exe, "dgst", "-sha256", "-mac", "HMAC", "-macopt", f"hexkey:{hexkey}"], input=data,
+                       capture_output=True, timeout=30, check=True)
+    return r.stdout.decode().strip().rsplit(" ", 1)[-1]
+
+
+def test_vectors_match_openssl():
+    """The spec's session keys and tags, recomputed from the spec's bytes by an independent HMAC (OpenSSL)."""
+    v = doc_vectors()
+    keyhex = {"K": v["K"], "K_c2b": v["K_c2b"], "K_b2c": v["K_b2c"]}
+    assert _openssl_hmac(v["K"], bytes.fromhex(v["kdf_c2b"])) == v["K_c2b"]
+    assert _openssl_hmac(v["K"], bytes.fromhex(v["kdf_b2c"])) == v["K_b2c"]
+    assert bytes.fromhex(v["kdf_c2b"])[:10] == b"IWGP/2 c2b" and len(bytes.fromhex(v["kdf_b2c"])) == 46
+    for name, (_, kname, _, _) in VEC_MESSAGES.items():
+        if kname is None:
+            assert v[name + ".tag"] == "00" * 32
+            continue
+        assert _openssl_hmac(keyhex[kname], bytes.fromhex(v[name])) == v[name + ".tag"], name
+    import hashlib
+    assert hashlib.sha256(b"IWGP/1 key-id" + bytes.fromhex(v["K"])).hexdigest()[:8] == v["key_id"]
+
+
+# ---------------------------------------------------------------------- key files
+
+
+def test_key_file_round_trip_and_mode(tmp_path):
     k = P.write_key(tmp_path / "k")
     assert (k.stat().st_mode & 0o777) == 0o600
-    key = P.load_key(k)
-    assert len(key) == 32
-    raw = tmp_path / "raw"
-    raw.write_bytes(b"\x00\xff" * 10)
-    assert P.load_key(raw) == b"\x00\xff" * 10
-    short = tmp_path / "short"
-    short.write_text("abcd")
-    with pytest.raises(P.KeyFileError, match="at least 16"):
-        P.load_key(short)
+    text = k.read_bytes()
+    assert len(text) == 65 and text.endswith(b"\n") and re.fullmatch(rb"[0-9a-f]{64}\n", text)
+    assert P.load_key(k) == bytes.fromhex(text.decode())
+    crlf = tmp_path / "crlf"
+    crlf.write_bytes(text[:-1] + b"\r\n")
+    crlf.chmod(0o600)
+    assert P.load_key(crlf) == P.load_key(k)
+
+
+@pytest.mark.parametrize("content", [b"ab" * 16 + b"\n", b"ab" * 31 + b"a\n", b"ab" * 31 + b"aO\n",
+                                     b" " + b"ab" * 32, b"ab" * 32 + b"\n\n", b"ab" * 33, b"passwordpassword",
+                                     b"\x00\xff" * 16, b""],
+                         ids=["32hex", "63hex", "typo", "leading-space", "two-newlines", "66hex", "password", "raw",
+                              "empty"])
+def test_key_file_format_is_exact(tmp_path, content):
+    """L5: only 64 hex digits and an optional newline; every other content is an error, never a raw key."""
+    p = tmp_path / "bad.key"
+    p.write_bytes(content)
+    p.chmod(0o600)
+    with pytest.raises(P.KeyFileError, match="is not 64 hex digits") as e:
+        P.load_key(p)
+    assert content.decode("latin-1").strip() not in str(e.value) or not content.strip()
+
+
+def test_key_file_loading_checks(tmp_path):
+    """M4: a regular file, no group/other bits, size capped; a FIFO does not hang; names the file only."""
+    good = P.write_key(tmp_path / "good.key")
+    secret = good.read_text().strip()
+    loose = tmp_path / "loose.key"
+    loose.write_text(secret + "\n")
+    for mode in (0o644, 0o640, 0o604, 0o660, 0o602):
+        loose.chmod(mode)
+        with pytest.raises(P.KeyFileError, match=r"accessible by group/others \(mode 0%o\)" % mode) as e:
+            P.load_key(loose)
+        assert secret[:16] not in str(e.value)
+    with pytest.raises(P.KeyFileError, match="not a regular file"):
+        P.load_key(tmp_path)
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo, 0o600)
+    with pytest.raises(P.KeyFileError, match="not a regular file"):
+        P.load_key(fifo)  # opened non-blocking: no hang waiting for a writer
+    big = tmp_path / "big.key"
+    big.write_bytes(b"0" * 5000)
+    big.chmod(0o600)
+    with pytest.raises(P.KeyFileError, match="more than 4096"):
+        P.load_key(big)
     with pytest.raises(P.KeyFileError, match="cannot read key file"):
         P.load_key(tmp_path / "missing")
-    # messages never carry key material
-    secret = tmp_path / "secret"
-    secret.write_text("00" * 8)
-    with pytest.raises(P.KeyFileError) as e:
-        P.load_key(secret)
-    assert "00000000" not in str(e.value)
+    link = tmp_path / "link.key"
+    link.symlink_to(good)
+    assert P.load_key(link) == P.load_key(good)  # links are followed on load, the target is checked
+
+
+def test_gen_key_never_overwrites_or_follows_links(tmp_path):
+    """M4: O_EXCL|O_NOFOLLOW: an existing file (even 0644) or a link is refused; --force replaces the link itself."""
+    existing = tmp_path / "prod.key"
+    existing.write_text("keep me\n")
+    existing.chmod(0o644)
+    with pytest.raises(P.KeyFileError, match="exists; refusing to overwrite"):
+        P.write_key(existing)
+    assert existing.read_text() == "keep me\n" and existing.stat().st_mode & 0o777 == 0o644
+    target = tmp_path / "target.key"
+    target.write_text("target\n")
+    link = tmp_path / "link.key"
+    link.symlink_to(target)
+    with pytest.raises(P.KeyFileError, match="exists"):
+        P.write_key(link)
+    dangling = tmp_path / "dangling.key"
+    dangling.symlink_to(tmp_path / "nowhere")
+    with pytest.raises(P.KeyFileError, match="exists"):
+        P.write_key(dangling)
+    assert not (tmp_path / "nowhere").exists()
+    # --force: a new 0600 file renamed over the path; the link's target is untouched
+    P.write_key(link, force=True)
+    assert not link.is_symlink() and link.stat().st_mode & 0o777 == 0o600 and len(P.load_key(link)) == 32
+    assert target.read_text() == "target\n"
+    P.write_key(existing, force=True)
+    assert existing.stat().st_mode & 0o777 == 0o600 and len(P.load_key(existing)) == 32
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling.key", "link.key", "prod.key", "target.key"]
+
+
+def test_key_material_not_in_reprs():
+    """L11: BenchConfig and Session reprs carry no key."""
+    from iwip_fmu.gateway.bench import BenchConfig, Session
+    from iwip_fmu.model.plant import Plant
+
+    cfg = BenchConfig(key=KEY)
+    assert KEY.hex() not in repr(cfg) and repr(KEY) not in repr(cfg)
+    kc, kb = P.session_keys(KEY, b"c" * 16, b"b" * 16, 5)
+    s = Session(5, kc, kb, ("127.0.0.1", 1), 0, b"c" * 16, Plant(), b"ack")
+    for k in (kc, kb):
+        assert repr(k) not in repr(s) and k.hex() not in repr(s)
 
 
 # ---------------------------------------------------------------------- pacing
@@ -184,77 +402,3 @@ def test_pacer_rtf_and_missed_deadlines():
     assert math.isclose(st.p99, sorted(p.lateness)[98])
     with pytest.raises(ValueError):
         Pacer(0.0)
-
-
-# ---------------------------------------------------------------------- bench receive path, in process
-
-
-@pytest.fixture
-def bench_and_peer():
-    import socket
-
-    from iwip_fmu.gateway.bench import Bench, BenchConfig
-
-    b = Bench(BenchConfig(key=KEY))
-    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    peer.bind(("127.0.0.1", 0))
-    peer.settimeout(2.0)
-    yield b, peer
-    peer.close()
-    b.close()
-
-
-def _handshake(b, peer, mode=P.Mode.LOCKSTEP):
-    addr = peer.getsockname()
-    nonce = P.new_nonce()
-    b.handle(P.encode(P.Hello(nonce, mode, 1e-3, None), KEY, 0, 0), addr, 0.0)
-    f, ack = P.decode(peer.recv(4096), KEY)
-    assert f.type is P.MsgType.HELLO_ACK and ack.nonce == nonce
-    return addr, f.session, P.session_key(KEY, nonce, ack.bench_nonce, f.session), nonce
-
-
-@pytest.mark.network
-def test_bench_drops_out_of_order_replayed_wrong_peer_and_session(bench_and_peer):
-    b, peer = bench_and_peer
-    addr, sid, ks, nonce = _handshake(b, peer)
-    other = ("127.0.0.1", 9)  # never answered: every datagram from there is dropped before any reply
-
-    def cmd(seq, tau=0.1, session=sid, key=ks):
-        return P.encode(P.Command((seq - 1) * 1e-3, 1e-3, tau), key, session, seq)
-
-    def reply():
-        f, r = P.decode(peer.recv(4096), ks)
-        return f, r
-
-    b.handle(cmd(1), addr, 0.0)
-    f1, r1 = reply()
-    assert r1.echo_seq == 1
-    b.handle(cmd(3), addr, 0.0)  # gap in lockstep
-    b.handle(cmd(1), other, 0.0)  # captured datagram replayed from elsewhere
-    b.handle(cmd(2), ("127.0.0.1", 9), 0.0)  # next seq, but not from the session's address
-    b.handle(cmd(2, session=sid ^ 1), addr, 0.0)  # unknown session
-    b.handle(cmd(2, key=OTHER), addr, 0.0)  # wrong key
-    b.handle(P.encode(P.Reply(1, 0, 0, 0, 0, 0, 0, 0, 0), ks, sid, 9), addr, 0.0)  # a type the bench never takes
-    b.handle(P.encode(P.Hello(nonce, 0, 1e-3, None), KEY, 0, 0), other, 0.0)  # HELLO replayed from elsewhere
-    b.handle(cmd(1), addr, 0.0)  # the client's retry: cached reply, no second step
-    f1b, r1b = reply()
-    assert f1b.data == f1.data
-    b.handle(cmd(2), addr, 0.0)
-    _, r2 = reply()
-    assert r2.echo_seq == 2 and r2.bench_time == pytest.approx(2e-3)
-    b.handle(cmd(1), addr, 0.0)  # a late duplicate of an older command from the client itself
-    c = b.counters
-    assert c["accepted.COMMAND"] == 2 and c["retransmit.REPLY"] == 1
-    assert {k: v for k, v in c.items() if k.startswith("rejected.")} == {
-        "rejected.out_of_order": 1, "rejected.replayed": 2, "rejected.peer": 1, "rejected.session": 1,
-        "rejected.auth": 1, "rejected.unexpected": 1, "rejected.duplicate": 1}
-
-
-@pytest.mark.network
-def test_bench_realtime_takes_newest_and_drops_late_commands(bench_and_peer):
-    b, peer = bench_and_peer
-    addr, sid, ks, _ = _handshake(b, peer, P.Mode.REALTIME)
-    for seq in (1, 5, 3):  # 3 arrives after 5: late, not seen, inside the window
-        b.handle(P.encode(P.Command(0.0, 1e-3, 0.01 * seq), ks, sid, seq), addr, 0.0)
-    assert b.counters["accepted.COMMAND"] == 2 and b.counters["rejected.out_of_order"] == 1
-    assert b.session.cmd[0] == pytest.approx(0.05)

@@ -1,27 +1,34 @@
-"""``iwip-fmu bench``: the virtual test bench, a UDP server of the core plant speaking IWGP/1.
+"""``iwip-fmu bench``: the virtual test bench, a UDP server of the core plant speaking IWGP/2.
 
-It runs the same :class:`iwip_fmu.plant.Plant` as the ``IWIPPlant`` FMU, so a lockstep run
-through the ``HardwareGateway`` FMU equals the plant-FMU run bit for bit. One session at a
-time (a new authenticated HELLO with a fresh nonce takes the bench over; the old session's
-torque drops to 0).
+It runs the same :class:`iwip_fmu.model.plant.Plant` as the ``IWIPPlant`` FMU, so a lockstep
+run through the ``HardwareGateway`` FMU equals the plant-FMU run bit for bit. One active
+session at a time; a new session is *pending* until its first session datagram (rule R25
+of ``docs/gateway-protocol.md``), so a replayed HELLO never ends a live session.
 
 Modes (chosen by the client's HELLO, ``--mode`` restricts them):
 
 * **lockstep**: one communication step per COMMAND, with the COMMAND's ``h``, ``tau``,
-  ``d1``, ``d2``; a COMMAND repeating the latest sequence number gets the cached REPLY
-  datagram again without stepping (that is what makes the client's retries exact).
-* **real-time**: the bench's own clock (``--period``, default 1 ms) steps the plant with
-  the latest command; every COMMAND is answered at once with the latest sample and its
-  age; no valid COMMAND for ``--watchdog`` ms → torque 0 and the WATCHDOG flag.
+  ``d1``, ``d2``; a COMMAND repeating the seq of the last one answered gets the cached
+  REPLY datagram again without stepping (that is what makes the client's retries exact).
+* **real-time**: the bench's own clock (``--period``, default 1 ms) steps the plant, each
+  tick ``t0 + k*period`` with the command in force and the watchdog as of that tick's time
+  (``--watchdog`` ms without a COMMAND → torque 0 and WATCHDOG), even when the bench
+  catches up after a stall; every COMMAND is answered at once with the latest sample.
 
-Safety: ``--tau-limit`` clamps the applied torque (CLAMPED flag); a non-finite command or
-state → torque 0 and the FAULT flag. Unauthenticated, malformed, replayed or out-of-order
-datagrams are dropped and counted per reason; on exit (SIGTERM/SIGINT, ``--exit-after``)
-the counts are logged as one ``bench: counts {json}`` line on stderr (and ``--stats``).
+Safety (R45, R50): ``--tau-limit`` clamps the applied torque (CLAMPED); non-finite or
+out-of-bound values, a non-finite state and any failure while handling an authenticated
+datagram latch FAULT for the session (torque 0, cause in status bits 8-15). The process
+never dies from a datagram. Dropped datagrams are counted per reason; on exit
+(SIGTERM/SIGINT, ``--exit-after``) the counts are logged as one ``bench: counts {json}``
+line on stderr (and ``--stats``).
 
 Fault injection: ``--drop P`` drops each received and each sent datagram with probability
 P (seeded by ``--fault-seed``), ``--latency``/``--jitter`` [ms] delay the replies,
-``--stop-after T`` stops answering once the bench time reaches T seconds.
+``--stop-after T`` stops answering once the bench time reaches T seconds,
+``--crash-after T`` exits at once (code 3).
+
+The library API is :class:`BenchConfig` and :class:`Bench`; the command line is
+:func:`add_bench_arguments`, :func:`bench_config_from_args` and :func:`run_bench`.
 """
 from __future__ import annotations
 
@@ -45,11 +52,22 @@ from ..model.plant import Plant, PlantConfig
 from . import protocol as P
 from .plantcfg import PLANT_OPTIONS, X0_NAMES, plant_from_config
 
+#: an unconfirmed pending session is discarded after this long [s] (R26)
+PENDING_TIMEOUT = 10.0
+#: AUTH advisories: at most one per source address per this interval [s], at most this many per second (R33)
+ADVISORY_INTERVAL = 0.1
+ADVISORY_PER_SECOND = 100
+ADVISORY_SOURCES = 256
+
+
 @dataclass
 class BenchConfig:
-    """Everything the bench needs; see ``iwip-fmu bench --help`` for the meaning of each field."""
+    """Everything the bench needs; see ``iwip-fmu bench --help`` for the meaning of each field.
 
-    key: bytes
+    Times in seconds. :meth:`validated` checks the operator limits of R45.
+    """
+
+    key: bytes = field(repr=False)
     host: str = "127.0.0.1"
     port: int = 0
     modes: tuple[int, ...] = (P.Mode.LOCKSTEP, P.Mode.REALTIME)
@@ -57,9 +75,11 @@ class BenchConfig:
     x0: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     accept_config: bool = True
     tau_limit: float = 5.0
+    max_step: float = 1.0
     watchdog: float = 0.020
     period: float = 1e-3
     session_timeout: float = 60.0
+    pending_timeout: float = PENDING_TIMEOUT
     drop: float = 0.0
     latency: float = 0.0
     jitter: float = 0.0
@@ -68,37 +88,83 @@ class BenchConfig:
     crash_after: float = math.inf
     exit_after: float = math.inf
 
+    def validated(self) -> "BenchConfig":
+        """Return ``self`` after checking every limit; raises :class:`ParameterError` naming the option."""
+        def within(name, v, lo, hi, lo_open=False, unit=" s"):
+            ok = (lo < v if lo_open else lo <= v) and v <= hi  # False for NaN
+            if not ok:
+                raise ParameterError(f"bench option --{name.replace('_', '-')} must be in "
+                                     f"{'(' if lo_open else '['}{lo:g}, {hi:g}]{unit}, got {v!r}{unit}")
+        within("tau_limit", self.tau_limit, 0.0, P.TORQUE_BOUND, unit=" N.m")
+        within("max_step", self.max_step, 0.0, P.STEP_BOUND, lo_open=True)
+        within("watchdog", self.watchdog, 0.0, 10.0, lo_open=True)
+        within("period", self.period, 1e-4, 1.0)
+        within("session_timeout", self.session_timeout, 0.0, 86400.0, lo_open=True)
+        within("pending_timeout", self.pending_timeout, 0.0, PENDING_TIMEOUT, lo_open=True)
+        within("drop", self.drop, 0.0, 0.999, unit="")
+        within("latency", self.latency, 0.0, 60e3, unit=" ms")
+        within("jitter", self.jitter, 0.0, 60e3, unit=" ms")
+        for name in ("stop_after", "crash_after", "exit_after"):
+            v = getattr(self, name)
+            if not v >= 0.0:  # inf = never
+                raise ParameterError(f"bench option --{name.replace('_', '-')} must be >= 0, got {v!r}")
+        if not self.modes or any(m not in (P.Mode.LOCKSTEP, P.Mode.REALTIME) for m in self.modes):
+            raise ParameterError(f"bench option 'modes' must be a non-empty subset of (0, 1), got {self.modes!r}")
+        if len(self.key) != P.KEY_SIZE:
+            raise ParameterError(f"the bench key must be {P.KEY_SIZE} bytes")
+        self.plant.validated()
+        plant_from_config(dict(zip(X0_NAMES, self.x0)))  # x0 bounds
+        return self
+
 
 @dataclass
 class Session:
+    """One session slot (active or pending) of the bench."""
+
     id: int
-    key: bytes
+    k_c2b: bytes = field(repr=False)
+    k_b2c: bytes = field(repr=False)
     peer: tuple
     mode: int
     client_nonce: bytes
     plant: Plant
-    ack: bytes  #: the HELLO_ACK datagram, re-sent for a repeated HELLO
+    ack: bytes = field(repr=False)  #: the HELLO_ACK datagram, re-sent for a retried HELLO
+    created: float = 0.0
+    ack_retransmits: int = 0
     rx: P.SeqWindow = field(default_factory=P.SeqWindow)
     tx_seq: int = 0
     last_rx: float = 0.0
-    cached_reply: bytes | None = None
+    cached_reply: bytes | None = field(default=None, repr=False)
+    cached_seq: int = 0  #: seq of the last COMMAND answered (lockstep)
+    retransmits: int = 0  #: of the cached REPLY
     bench_time: float = 0.0
+    status: int = 0  #: latched WATCHDOG / FAULT bits
+    fault_cause: int = 0
     # real-time state
     started: bool = False
     t0: float = 0.0
     ticks: int = 0
-    cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    last_cmd: float = 0.0
-    sample_wall: float = 0.0
-    status: int = 0
-    watchdog_tripped: bool = False
+    cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: command in force (validated, clamped)
+    cmd_clamped: bool = False
+    cmd_arrival: float = 0.0
+    last_tick_time: float = 0.0  #: t_k of the latest sample
+    in_trip: bool = False
+
+    def status_word(self, clamped: bool = False) -> int:
+        s = self.status | (P.Status.CLAMPED if clamped else 0)
+        if s & P.Status.FAULT:
+            s |= self.fault_cause << P.FAULT_CAUSE_SHIFT
+        return s
 
 
 class Bench:
-    """The virtual bench; :meth:`serve` runs until :meth:`stop` (or a signal, ``exit_after``)."""
+    """The virtual bench; :meth:`serve` runs until :meth:`stop` (or a signal, ``exit_after``).
+
+    :meth:`handle` processes one datagram with its arrival time (public for tests).
+    """
 
     def __init__(self, cfg: BenchConfig, log=None):
-        self.cfg = cfg
+        self.cfg = cfg.validated()
         self.log = log or (lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -106,16 +172,23 @@ class Bench:
         self.sock.setblocking(False)
         self.address = self.sock.getsockname()
         self.counters = P.Counters()
-        self.session: Session | None = None
-        self._seen_nonces: dict[bytes, None] = {}
+        self.active: Session | None = None
+        self.pending: Session | None = None
         self._rng = random.Random(cfg.fault_seed)
         self._txq: list[tuple[float, int, bytes, tuple]] = []
         self._txn = 0
         self._stop = False
         self._stopped_answering = False
-        self._last_auth_advisory = 0.0
+        self._advisory_src: dict[tuple, float] = {}
+        self._advisory_window = (0.0, 0)
+        self._v1_logged = -math.inf
         # the physics of the bench's own configuration, used when a HELLO brings none
         self._own = (cfg.plant.validated(), cfg.x0)
+
+    @property
+    def session(self) -> Session | None:
+        """The active session (None without one)."""
+        return self.active
 
     # ------------------------------------------------------------------ plumbing
     def stop(self, *_):
@@ -148,19 +221,31 @@ class Bench:
             _, _, data, addr = heapq.heappop(self._txq)
             self._sendto(data, addr)
 
-    def _to_session(self, s: Session, msg) -> bytes:
+    def _to_session(self, s: Session, msg) -> bytes | None:
+        """``msg`` tagged with ``K_b2c`` and the next tx seq; None once the seqs are used up (R36)."""
+        if s.tx_seq + 1 >= P.SEQ_MAX:
+            self._sendto(P.encode(P.Bye(P.ByeReason.SEQ_EXHAUSTED), s.k_b2c, s.id, P.SEQ_MAX), s.peer)
+            self._end(s, "sequence numbers used up")
+            return None
         s.tx_seq += 1
-        return P.encode(msg, s.key, s.id, s.tx_seq)
+        return P.encode(msg, s.k_b2c, s.id, s.tx_seq)
 
-    def _end_session(self, why: str) -> None:
-        s = self.session
-        if s is not None:
+    def _end(self, s: Session, why: str, bye: int | None = None) -> None:
+        """End session ``s`` (active or pending), with a BYE ``bye`` to its peer unless None."""
+        if bye is not None and s.tx_seq + 1 < P.SEQ_MAX:
+            s.tx_seq += 1
+            self._sendto(P.encode(P.Bye(bye), s.k_b2c, s.id, s.tx_seq), s.peer)
+        if s is self.active:
+            self.active = None
             self.log(f"session {s.id:08x} ended ({why}); bench time {s.bench_time:.6f} s")
-            self.session = None
+            self.counters["session.ended"] += 1
+        elif s is self.pending:
+            self.pending = None
+            self.counters["session.pending_discarded"] += 1
 
     # ------------------------------------------------------------------ receive path
     def handle(self, data: bytes, addr, now: float) -> None:
-        """Process one received datagram (public for tests)."""
+        """Process one datagram that arrived at ``now`` (``time.perf_counter`` seconds). Never raises."""
         c = self.cfg
         if c.drop > 0.0 and self._rng.random() < c.drop:
             self.counters["injected.drop_rx"] += 1
@@ -169,208 +254,299 @@ class Bench:
             self.counters["ignored.stopped"] += 1
             return
         try:
+            a = self.active
+            if a is not None and a.mode == P.Mode.REALTIME and a.started:
+                self._rt_ticks(a, now)  # every tick due before this arrival, as of its own time (R42)
             f = P.parse(data)
+            if f.type not in P.BENCH_ACCEPTS:
+                raise P.Rejected("unexpected", f.type.name)
             if f.type is P.MsgType.HELLO:
                 self._hello(f, addr, now)
-            elif f.type in (P.MsgType.COMMAND, P.MsgType.HEARTBEAT, P.MsgType.BYE):
-                self._in_session(f, addr, now)
             else:
-                raise P.Rejected("unexpected", f.type.name)
+                self._in_session(f, addr, now)
         except P.Rejected as r:
             self.counters.reject(r.reason)
+            if r.reason == "bad_version" and len(data) == 212 and data[4] == 1 and data[5] == 1 \
+                    and now - self._v1_logged > 10.0:
+                self._v1_logged = now
+                self.log(f"IWGP/1 HELLO from {addr[0]}:{addr[1]} refused: this bench speaks IWGP/{P.VERSION}")
+        except Exception as e:  # pragma: no cover - last resort; the handlers latch FAULT themselves
+            self.counters["safety.exception"] += 1
+            self.log(f"internal error while handling a datagram from {addr[0]}:{addr[1]}: {type(e).__name__}: {e}")
+
+    def _advisory_allowed(self, addr, now: float) -> bool:
+        last = self._advisory_src.get(addr)
+        if last is not None and now - last < ADVISORY_INTERVAL:
+            return False
+        start, n = self._advisory_window
+        if now - start >= 1.0:
+            start, n = now, 0
+        if n >= ADVISORY_PER_SECOND:
+            return False
+        if len(self._advisory_src) >= ADVISORY_SOURCES:
+            self._advisory_src.clear()
+        self._advisory_src[addr] = now
+        self._advisory_window = (start, n + 1)
+        return True
 
     def _hello(self, f: P.Frame, addr, now: float) -> None:
         c = self.cfg
         try:
             msg = f.verify(c.key)
         except P.Rejected:
-            # unauthenticated advisory so that a client with the wrong key fails fast and clearly;
-            # rate-limited (10/s), same size as the request: no amplification
-            if now - self._last_auth_advisory > 0.1:
-                self._last_auth_advisory = now
-                self._sendto(P.encode(P.Error(P.ErrorCode.AUTH, f.seq, "HELLO tag does not verify: wrong key"),
+            # unauthenticated advisory so that a client with the wrong key fails clearly (R33)
+            if self._advisory_allowed(addr, now):
+                nonce = f.data[P.HEADER.size:P.HEADER.size + P.NONCE_SIZE]
+                self._sendto(P.encode(P.Error(P.ErrorCode.AUTH, nonce, "HELLO tag does not verify: wrong key"),
                                       None, 0, 0), addr)
             raise
-        s = self.session
-        if msg.nonce in self._seen_nonces:
-            if s is not None and msg.nonce == s.client_nonce and addr == s.peer:
-                self.counters["retransmit.HELLO_ACK"] += 1
-                self._send(s.ack, addr)
-                return
-            raise P.Rejected("replayed", "HELLO nonce already used")
-        self._seen_nonces[msg.nonce] = None
-        if len(self._seen_nonces) > 4096:
-            self._seen_nonces.pop(next(iter(self._seen_nonces)))
+        pend, act = self.pending, self.active
+        if pend is not None and msg.nonce == pend.client_nonce:  # R23: a retry of the pending HELLO
+            if addr != pend.peer:
+                raise P.Rejected("replayed", "HELLO of the pending session from another address")
+            if pend.ack_retransmits >= P.RETRANSMIT_MAX:
+                raise P.Rejected("duplicate", "HELLO retried too often")
+            pend.ack_retransmits += 1
+            self.counters["retransmit.HELLO_ACK"] += 1
+            self._send(pend.ack, addr)
+            return
+        if act is not None and msg.nonce == act.client_nonce:
+            raise P.Rejected("duplicate" if addr == act.peer else "replayed", "HELLO of the active session")
         self.counters.accept(f.type)
 
         def refuse(code, text):
-            self._send(P.encode(P.Error(code, f.seq, text), c.key, 0, 0), addr)
+            self.counters["refused.HELLO"] += 1
+            self._send(P.encode(P.Error(code, msg.nonce, text), c.key, 0, 0), addr)
             self.log(f"HELLO from {addr[0]}:{addr[1]} refused: {text}")
 
         if msg.mode not in c.modes:
             return refuse(P.ErrorCode.MODE, f"mode {msg.mode} not offered (bench offers {list(c.modes)})")
         applied = False
         pc, x0 = self._own
-        if msg.config is not None and c.accept_config:
-            try:
+        try:
+            if msg.config is not None and c.accept_config:
                 pc, x0 = plant_from_config(msg.config)
                 applied = True
-            except (ParameterError, ValueError, OverflowError) as e:
-                return refuse(P.ErrorCode.CONFIG, str(e))
-        if s is not None:
-            self._end_session("taken over by a new HELLO")
+            plant = Plant(pc, x0)
+            y0 = plant.measurement()
+        except (ParameterError, ValueError, OverflowError, TypeError) as e:
+            return refuse(P.ErrorCode.CONFIG, str(e))
+        except Exception as e:  # never exit because of a datagram
+            self.counters["safety.exception"] += 1
+            return refuse(P.ErrorCode.CONFIG, f"internal error: {type(e).__name__}")
+        taken = {s.id for s in (act, pend) if s is not None}
         sid = 0
-        while sid == 0:
+        while sid == 0 or sid in taken:
             sid = int.from_bytes(P.new_nonce()[:4], "little")
         bnonce = P.new_nonce()
-        plant = Plant(pc, x0)
-        y0 = plant.measurement()
-        ack = P.encode(P.HelloAck(msg.nonce, bnonce, msg.mode, applied, c.period, c.tau_limit, c.watchdog, y0),
-                       c.key, sid, 0)
-        self.session = Session(sid, P.session_key(c.key, msg.nonce, bnonce, sid), addr, msg.mode, msg.nonce,
-                               plant, ack, last_rx=now)
-        self.log(f"session {sid:08x} opened by {addr[0]}:{addr[1]}: mode={P.Mode(msg.mode).name.lower()} "
-                 f"config={'from HELLO' if applied else 'bench'}")
+        ack = P.encode(P.HelloAck(msg.nonce, bnonce, msg.mode, applied, c.period, c.tau_limit, c.watchdog,
+                                  c.max_step, y0), c.key, sid, 0)
+        k_c2b, k_b2c = P.session_keys(c.key, msg.nonce, bnonce, sid)
+        if pend is not None:
+            self._end(pend, "replaced by a new pending session")
+        self.pending = Session(sid, k_c2b, k_b2c, addr, msg.mode, msg.nonce, plant, ack, created=now, last_rx=now)
+        self.counters["session.pending"] += 1
+        self.log(f"session {sid:08x} offered to {addr[0]}:{addr[1]}: mode={P.Mode(msg.mode).name.lower()} "
+                 f"config={'from HELLO' if applied else 'bench'} (pending until its first datagram)")
         self._send(ack, addr)
 
     def _in_session(self, f: P.Frame, addr, now: float) -> None:
-        s = self.session
-        if s is None or f.session != s.id:
+        a, pend = self.active, self.pending
+        s = a if a is not None and f.session == a.id else pend if pend is not None and f.session == pend.id else None
+        if s is None:
             raise P.Rejected("session", f"{f.session:08x}")
-        msg = f.verify(s.key)
-        w = s.rx.check(f.seq)
-        if w == "latest" and addr == s.peer and f.type is P.MsgType.COMMAND \
-                and s.mode == P.Mode.LOCKSTEP and s.cached_reply is not None:
+        msg = f.verify(s.k_c2b)
+        if f.type is P.MsgType.COMMAND and s.mode == P.Mode.LOCKSTEP and s.cached_reply is not None \
+                and f.seq == s.cached_seq and addr == s.peer:  # R38: a retry of the last COMMAND answered
+            if s.retransmits >= P.RETRANSMIT_MAX:
+                raise P.Rejected("duplicate", f"seq={f.seq} retried more than {P.RETRANSMIT_MAX} times")
+            s.retransmits += 1
             self.counters["retransmit.REPLY"] += 1
-            s.last_rx = now
             self._send(s.cached_reply, addr)
             return
+        w = s.rx.check(f.seq)
         if w in ("latest", "replayed"):
-            raise P.Rejected("duplicate" if addr == s.peer else "replayed", f"seq={f.seq}")
+            own = addr == s.peer and s.rx.highest - f.seq < P.SeqWindow.WIDTH
+            raise P.Rejected("duplicate" if own else "replayed", f"seq={f.seq}")
         if w == "out_of_order":
             raise P.Rejected("out_of_order", f"seq={f.seq} highest={s.rx.highest}")
         if addr != s.peer:
             raise P.Rejected("peer", f"{addr}")
-        if f.type is P.MsgType.COMMAND and s.mode == P.Mode.LOCKSTEP and f.seq != s.rx.highest + 1:
-            raise P.Rejected("out_of_order", f"lockstep gap: seq={f.seq} highest={s.rx.highest}")
         s.rx.accept(f.seq)
         s.last_rx = now
         self.counters.accept(f.type)
-        if f.type is P.MsgType.COMMAND:
-            if s.mode == P.Mode.LOCKSTEP:
-                self._lockstep(s, f.seq, msg, addr)
-            else:
-                self._rt_command(s, f.seq, msg, addr, now)
-        elif f.type is P.MsgType.HEARTBEAT:
-            self._send(self._to_session(s, P.Heartbeat(s.bench_time, s.status, f.seq)), addr)
-        else:  # BYE
-            self._send(self._to_session(s, P.Bye(0)), addr, delay=False)
-            self._end_session("BYE")
+        if s is pend:
+            self._promote(s)
+        try:
+            if f.type is P.MsgType.COMMAND:
+                if s.mode == P.Mode.LOCKSTEP:
+                    self._lockstep(s, f.seq, msg, addr)
+                else:
+                    self._rt_command(s, f.seq, msg, addr, now)
+            elif f.type is P.MsgType.HEARTBEAT:
+                d = self._to_session(s, P.Heartbeat(s.bench_time, s.status_word(s.cmd_clamped), f.seq))
+                if d is not None:
+                    self._send(d, addr)
+            else:  # BYE
+                d = self._to_session(s, P.Bye(P.ByeReason.NORMAL))
+                if d is not None:
+                    self._send(d, addr, delay=False)
+                    self._end(s, "BYE")
+        except Exception as e:  # R50: never die from a datagram; latch FAULT and say so
+            self.counters["safety.exception"] += 1
+            self.log(f"session {s.id:08x}: internal error on {f.type.name} seq={f.seq}: {type(e).__name__}: {e}")
+            self._fault(s, P.FaultCause.INTERNAL)
+            if f.type is not P.MsgType.BYE and s is self.active:
+                y = s.plant.measurement()
+                d = self._to_session(s, P.Reply(f.seq, s.status_word(), s.bench_time, y[0], y[2], y[1], y[3],
+                                                0.0, 0.0))
+                if d is not None:
+                    self._send(d, addr)
 
-    def _safe_torque(self, tau: float, d1: float, d2: float) -> tuple[float, float, float, int]:
-        """Bench-side safety: non-finite → 0 and FAULT; |tau| > limit → clamp and CLAMPED."""
-        status = 0
-        if not (math.isfinite(tau) and math.isfinite(d1) and math.isfinite(d2)):
-            return 0.0, 0.0, 0.0, P.Status.FAULT
-        lim = self.cfg.tau_limit
+    def _promote(self, s: Session) -> None:
+        """R25: the pending session's first datagram was accepted; it replaces the active one."""
+        old = self.active
+        self.pending = None
+        if old is not None:
+            self.counters["session.taken_over"] += 1
+            self._end(old, f"taken over by session {s.id:08x}", bye=P.ByeReason.TAKEN_OVER)
+        self.active = s
+        self.counters["session.opened"] += 1
+        self.log(f"session {s.id:08x} active with {s.peer[0]}:{s.peer[1]}")
+
+    def _fault(self, s: Session, cause: int) -> None:
+        if not s.status & P.Status.FAULT:
+            s.fault_cause = int(cause)
+            self.log(f"session {s.id:08x}: FAULT ({P.describe_fault(int(cause) << P.FAULT_CAUSE_SHIFT)}); torque 0")
+        s.status |= P.Status.FAULT
+        self.counters["safety.fault"] += 1
+
+    def _check_command(self, cmd: P.Command) -> tuple[float, float, float, bool, int]:
+        """R45: ``(tau, d1, d2, clamped, cause)``; ``cause`` 0 when the command is within bounds."""
+        if not P.finite(cmd.t, cmd.h, cmd.tau, cmd.d1, cmd.d2):
+            return 0.0, 0.0, 0.0, False, P.FaultCause.NONFINITE
+        if not 0.0 < cmd.h <= self.cfg.max_step:
+            return 0.0, 0.0, 0.0, False, P.FaultCause.STEP
+        tau, clamped, lim = cmd.tau, False, self.cfg.tau_limit
         if lim > 0.0 and abs(tau) > lim:
-            tau = math.copysign(lim, tau)
-            status |= P.Status.CLAMPED
+            tau, clamped = math.copysign(lim, tau), True
             self.counters["safety.clamped"] += 1
-        return tau, d1, d2, status
+        b = P.TORQUE_BOUND
+        if abs(tau) > b or abs(cmd.d1) > b or abs(cmd.d2) > b:
+            return 0.0, 0.0, 0.0, clamped, P.FaultCause.TORQUE
+        return tau, cmd.d1, cmd.d2, clamped, 0
 
     def _lockstep(self, s: Session, seq: int, cmd: P.Command, addr) -> None:
-        tau, d1, d2, status = self._safe_torque(cmd.tau, cmd.d1, cmd.d2)
-        if not (math.isfinite(cmd.h) and cmd.h > 0.0):
-            status |= P.Status.FAULT
-        if status & P.Status.FAULT or s.status & P.Status.FAULT:
-            tau = 0.0
-            s.status |= P.Status.FAULT
-            self.counters["safety.fault"] += 1
+        tau, d1, d2, clamped, cause = self._check_command(cmd)
+        if cause:
+            self._fault(s, cause)
+        if s.status & P.Status.FAULT:
+            tau, clamped = 0.0, False
+            if not cause:
+                self.counters["safety.fault"] += 1
             y = s.plant.measurement()
         else:
             y = s.plant.step(tau, d1, d2, cmd.h)
             s.bench_time = cmd.t + cmd.h
-            if not all(map(math.isfinite, y)):
-                s.status |= P.Status.FAULT
-        rep = P.Reply(seq, status | s.status, s.bench_time, y[0], y[2], y[1], y[3], tau, 0.0)
+            if not P.finite(*y):
+                self._fault(s, P.FaultCause.STATE)
+        rep = P.Reply(seq, s.status_word(clamped), s.bench_time, y[0], y[2], y[1], y[3], tau, 0.0)
         self._check_faults(s.bench_time)
         if self._stopped_answering:  # the step reaching --stop-after is computed but never answered
             return
-        s.cached_reply = self._to_session(s, rep)
-        self._send(s.cached_reply, addr)
+        d = self._to_session(s, rep)
+        if d is not None:
+            s.cached_reply, s.cached_seq, s.retransmits = d, seq, 0
+            self._send(d, addr)
 
     def _check_faults(self, bench_time: float) -> None:
-        if bench_time >= self.cfg.crash_after - 1e-9:
+        c = self.cfg
+        if not math.isfinite(bench_time):
+            return
+        if math.isfinite(c.crash_after) and bench_time >= c.crash_after - 1e-9:
             self.log(f"fault injection: crashing at bench time {bench_time:.6f} s (no exit log)")
             sys.stderr.flush()
             os._exit(3)
-        if bench_time >= self.cfg.stop_after - 1e-9:
-            self._stop_answering()
-
-    def _stop_answering(self) -> None:
-        if not self._stopped_answering:
+        if math.isfinite(c.stop_after) and bench_time >= c.stop_after - 1e-9 and not self._stopped_answering:
             self._stopped_answering = True
-            self.log(f"fault injection: stopped answering at bench time "
-                     f"{self.session.bench_time if self.session else 0.0:.6f} s")
+            self.log(f"fault injection: stopped answering at bench time {bench_time:.6f} s")
 
     # ------------------------------------------------------------------ real time
     def _rt_command(self, s: Session, seq: int, cmd: P.Command, addr, now: float) -> None:
         if not s.started:
-            s.started, s.t0, s.sample_wall = True, now, now
-        s.cmd = (cmd.tau, cmd.d1, cmd.d2)
-        s.last_cmd = now
+            s.started, s.t0, s.last_tick_time = True, now, now
+        tau, d1, d2, clamped, cause = self._check_command(cmd)
+        if cause:
+            self._fault(s, cause)  # R43: this very REPLY carries FAULT
+        if s.status & P.Status.FAULT:
+            tau, d1, d2, clamped = 0.0, 0.0, 0.0, False
+        s.cmd, s.cmd_clamped, s.cmd_arrival = (tau, d1, d2), clamped, now
         y = s.plant.measurement()
-        tau = self._safe_torque(*s.cmd)[0]
-        # the WATCHDOG bit is latched until it has been reported once
-        rep = P.Reply(seq, s.status, s.bench_time, y[0], y[2], y[1], y[3], tau, max(0.0, now - s.sample_wall))
-        if s.watchdog_tripped:
-            s.watchdog_tripped = False
-            s.status &= ~P.Status.WATCHDOG
-        self._send(self._to_session(s, rep), addr)
+        rep = P.Reply(seq, s.status_word(clamped), s.bench_time, y[0], y[2], y[1], y[3], tau,
+                      max(0.0, now - s.last_tick_time))
+        d = self._to_session(s, rep)
+        if d is None:
+            return
+        s.status &= ~P.Status.WATCHDOG  # latched until reported once in a REPLY (R44)
+        self._send(d, addr)
 
     def _rt_ticks(self, s: Session, now: float) -> None:
-        """Advance the real-time plant to wall time, one ``period`` per tick (catching up if late)."""
+        """Run every tick ``t_k = t0 + k*period <= now``, each with the command and watchdog as of ``t_k``."""
         c = self.cfg
         due = int((now - s.t0) / c.period)
         if due - s.ticks > 1:
             self.counters["rt.late_ticks"] += due - s.ticks - 1
-        while s.ticks < due:
-            if now - s.last_cmd > c.watchdog:
-                if not s.watchdog_tripped:
-                    s.watchdog_tripped = True
-                    self.counters["safety.watchdog_trips"] += 1
-                s.status |= P.Status.WATCHDOG
-                tau = d1 = d2 = 0.0
-                flags = 0
-            else:
-                tau, d1, d2, flags = self._safe_torque(*s.cmd)
-            s.status = (s.status & ~P.Status.CLAMPED) | (flags & P.Status.CLAMPED)
-            if flags & P.Status.FAULT:
-                s.status |= P.Status.FAULT
-            if s.status & P.Status.FAULT:
-                tau = d1 = d2 = 0.0
-            y = s.plant.step(tau, d1, d2, c.period)
-            if not all(map(math.isfinite, y)):
-                s.status |= P.Status.FAULT
-            s.ticks += 1
-            s.bench_time = s.ticks * c.period
-            self.counters["rt.ticks"] += 1
-        s.sample_wall = now
+        try:
+            while s.ticks < due:
+                k = s.ticks + 1
+                t_k = s.t0 + k * c.period
+                if s.status & P.Status.FAULT:
+                    tau = d1 = d2 = 0.0
+                elif t_k - s.cmd_arrival > c.watchdog:
+                    if not s.in_trip:
+                        s.in_trip = True
+                        self.counters["safety.watchdog_trips"] += 1
+                    s.status |= P.Status.WATCHDOG
+                    tau = d1 = d2 = 0.0
+                else:
+                    s.in_trip = False
+                    tau, d1, d2 = s.cmd
+                y = s.plant.step(tau, d1, d2, c.period)
+                if not P.finite(*y):
+                    self._fault(s, P.FaultCause.STATE)
+                s.ticks, s.bench_time, s.last_tick_time = k, k * c.period, t_k
+                self.counters["rt.ticks"] += 1
+        except Exception as e:  # R50
+            self.counters["safety.exception"] += 1
+            self.log(f"session {s.id:08x}: internal error in a tick: {type(e).__name__}: {e}")
+            self._fault(s, P.FaultCause.INTERNAL)
+            s.ticks = due
         self._check_faults(s.bench_time)
 
     # ------------------------------------------------------------------ main loop
+    def poll(self, now: float) -> None:
+        """Timers: real-time ticks, queued replies, idle and pending expiry (called by :meth:`serve`)."""
+        c = self.cfg
+        self._flush_tx(now)
+        s = self.active
+        if s is not None:
+            if s.mode == P.Mode.REALTIME and s.started and not self._stopped_answering:
+                self._rt_ticks(s, now)
+            if now - s.last_rx > c.session_timeout:
+                self._end(s, f"idle for more than {c.session_timeout:g} s", bye=P.ByeReason.IDLE)
+        p = self.pending
+        if p is not None and now - p.created > c.pending_timeout:
+            self._end(p, "not confirmed")
+
     def serve(self) -> P.Counters:
-        """Serve until stopped; returns the counters."""
+        """Serve until stopped; sends BYE SHUTDOWN to the active peer and returns the counters."""
         c = self.cfg
         t_start = time.perf_counter()
-        buf = 4096
         while not self._stop:
             now = time.perf_counter()
-            s = self.session
-            rt = s is not None and s.mode == P.Mode.REALTIME and s.started and not self._stopped_answering
+            s = self.active
             timeout = 0.05
-            if rt:
+            if s is not None and s.mode == P.Mode.REALTIME and s.started and not self._stopped_answering:
                 timeout = min(timeout, max(0.0, s.t0 + (s.ticks + 1) * c.period - now))
             if self._txq:
                 timeout = min(timeout, max(0.0, self._txq[0][0] - now))
@@ -379,9 +555,9 @@ class Bench:
             except InterruptedError:  # pragma: no cover - PEP 475 retries, kept for safety
                 r = []
             if r:
-                for _ in range(256):
+                for _ in range(64):
                     try:
-                        data, addr = self.sock.recvfrom(buf)
+                        data, addr = self.sock.recvfrom(4096)
                     except (BlockingIOError, InterruptedError):
                         break
                     except OSError:  # ICMP errors surfacing on the socket
@@ -389,29 +565,27 @@ class Bench:
                         break
                     self.handle(data, addr, time.perf_counter())
             now = time.perf_counter()
-            self._flush_tx(now)
-            s = self.session
-            if s is not None:
-                if s.mode == P.Mode.REALTIME and s.started and not self._stopped_answering:
-                    self._rt_ticks(s, now)
-                if now - s.last_rx > c.session_timeout:
-                    self._end_session(f"idle for more than {c.session_timeout:g} s")
+            self.poll(now)
             if now - t_start > c.exit_after:
                 self.log(f"exit after {c.exit_after:g} s")
                 break
         self._flush_tx(math.inf)
+        if self.active is not None and not self._stopped_answering:
+            self._end(self.active, "bench stopping", bye=P.ByeReason.SHUTDOWN)
         return self.counters
 
     def close(self) -> None:
         self.sock.close()
 
 
-# ---------------------------------------------------------------------- CLI
+# ---------------------------------------------------------------------- CLI (iwip-fmu bench)
 
 def add_bench_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``iwip-fmu bench``."""
-    p.add_argument("--key-file", required=True, help="shared key file (hex or raw, >= 16 bytes); never logged")
-    p.add_argument("--gen-key", action="store_true", help="write a new random key to --key-file (mode 0600) first")
+    p.add_argument("--key-file", required=True, help="shared key file (64 hex digits, mode 0600); never logged")
+    p.add_argument("--gen-key", action="store_true",
+                   help="first write a new random key to --key-file (mode 0600; refuses an existing file)")
+    p.add_argument("--force", action="store_true", help="with --gen-key: replace an existing key file")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=47800, help="UDP port (0 = any free one; see the 'ready' line)")
     p.add_argument("--mode", choices=("any", "lockstep", "realtime"), default="any",
@@ -426,10 +600,11 @@ def add_bench_arguments(p: argparse.ArgumentParser) -> None:
     for name, t in PLANT_OPTIONS.items():
         g.add_argument(f"--{name.replace('_', '-')}", dest=name, type=t, default=getattr(PlantConfig(), name))
     g = p.add_argument_group("safety and timing")
-    g.add_argument("--tau-limit", type=float, default=5.0, help="bench torque clamp [N.m], 0 = none (default 5)")
+    g.add_argument("--tau-limit", type=float, default=5.0, help="torque clamp [N.m], 0 = none, at most 1000 (default 5)")
+    g.add_argument("--max-step", type=float, default=1.0, help="largest COMMAND step h [s], at most 1 (default 1)")
     g.add_argument("--watchdog", type=float, default=20.0, help="real time: no command for this long → torque 0 [ms]")
-    g.add_argument("--period", type=float, default=1.0, help="real-time clock period [ms] (default 1 = 1 kHz)")
-    g.add_argument("--session-timeout", type=float, default=60.0, help="idle session expiry [s]")
+    g.add_argument("--period", type=float, default=1.0, help="real-time clock period [ms], 0.1 .. 1000 (default 1)")
+    g.add_argument("--session-timeout", type=float, default=60.0, help="idle session expiry [s] (default 60)")
     g = p.add_argument_group("fault injection")
     g.add_argument("--drop", type=float, default=0.0, help="probability of dropping each datagram, both ways")
     g.add_argument("--latency", type=float, default=0.0, help="added reply latency [ms]")
@@ -445,30 +620,24 @@ def add_bench_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def bench_config_from_args(args: argparse.Namespace) -> BenchConfig:
-    """Translate parsed arguments into a :class:`BenchConfig` (reads the key file)."""
+    """Translate parsed arguments into a validated :class:`BenchConfig` (writes/reads the key file)."""
+    if args.force and not args.gen_key:
+        raise ParameterError("--force only goes with --gen-key")
     if args.gen_key:
-        P.write_key(args.key_file)
+        P.write_key(args.key_file, force=args.force)
     key = P.load_key(args.key_file)
     own = {k: getattr(args, f"p_{k}") for k in PARAM_INFO if getattr(args, f"p_{k}") is not None}
     own.update({k: getattr(args, k) for k in PLANT_OPTIONS})
     own.update({k: getattr(args, k) for k in X0_NAMES})
     pc, x0 = plant_from_config(own)
-    if not 0.0 <= args.drop < 1.0:
-        raise ParameterError(f"--drop must be in [0, 1), got {args.drop!r}")
-    for name in ("latency", "jitter", "tau_limit"):
-        if not (getattr(args, name) >= 0.0):
-            raise ParameterError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)!r}")
-    for name in ("watchdog", "period"):
-        if not (getattr(args, name) > 0.0):
-            raise ParameterError(f"--{name} must be > 0, got {getattr(args, name)!r}")
     modes = {"any": (P.Mode.LOCKSTEP, P.Mode.REALTIME), "lockstep": (P.Mode.LOCKSTEP,),
              "realtime": (P.Mode.REALTIME,)}[args.mode]
     return BenchConfig(key=key, host=args.host, port=args.port, modes=modes, plant=pc, x0=x0,
-                       accept_config=not args.ignore_config, tau_limit=args.tau_limit,
+                       accept_config=not args.ignore_config, tau_limit=args.tau_limit, max_step=args.max_step,
                        watchdog=args.watchdog / 1000.0, period=args.period / 1000.0,
                        session_timeout=args.session_timeout, drop=args.drop, latency=args.latency,
-                       jitter=args.jitter, fault_seed=args.fault_seed, stop_after=args.stop_after, crash_after=args.crash_after,
-                       exit_after=args.exit_after)
+                       jitter=args.jitter, fault_seed=args.fault_seed, stop_after=args.stop_after,
+                       crash_after=args.crash_after, exit_after=args.exit_after).validated()
 
 
 def run_bench(args: argparse.Namespace) -> int:

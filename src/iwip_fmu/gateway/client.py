@@ -1,7 +1,9 @@
-"""IWGP/1 client: the gateway side of the protocol (used by the ``HardwareGateway`` FMU).
+"""IWGP/2 client: the gateway side of the protocol (used by the ``HardwareGateway`` FMU).
 
-:class:`GatewayClient` does the handshake (:meth:`~GatewayClient.connect`), one exchange per
+:class:`GatewayClient` does the handshake (:meth:`~GatewayClient.connect`: HELLO until a valid
+HELLO_ACK, then a HEARTBEAT that makes the bench switch to the new session), one exchange per
 communication step (:meth:`~GatewayClient.step`) and the goodbye (:meth:`~GatewayClient.close`).
+Rule numbers (R..) refer to ``docs/gateway-protocol.md``.
 
 Lockstep: a COMMAND is sent and re-sent with the *same* sequence number until the matching
 REPLY arrives; the bench steps once per sequence number, so retries never change the result.
@@ -27,7 +29,7 @@ from .plantcfg import complete_config
 
 
 class GatewayError(IwipError):
-    """The gateway cannot go on (handshake refused, wrong key, bench fault...)."""
+    """The gateway cannot go on (handshake refused, wrong key, bench fault, session ended...)."""
 
 
 class GatewayTimeout(GatewayError):
@@ -48,21 +50,27 @@ class Measurement:
     attempts: int = 1
 
 
+_BYE_TEXT = {P.ByeReason.NORMAL: "normal end", P.ByeReason.TAKEN_OVER: "taken over by another session",
+             P.ByeReason.IDLE: "idle timeout", P.ByeReason.SHUTDOWN: "the bench is shutting down",
+             P.ByeReason.SEQ_EXHAUSTED: "sequence numbers used up"}
+_I32 = (-(1 << 31), (1 << 31) - 1)
+
+
 class GatewayClient:
-    """One IWGP/1 session with a bench.
+    """One IWGP/2 session with a bench (one :meth:`connect` per object, R30).
 
     Parameters
     ----------
     host, port : str, int
         Bench address.
     key : bytes
-        Shared key (read it with :func:`protocol.load_key`); kept in memory only.
+        Shared 32-byte key (read it with :func:`protocol.load_key`); kept in memory only.
     mode : int
         0 lockstep, 1 real time.
     step_timeout : float
         Lockstep: time budget of one step including all retries [s]; real time: longest
         time without a valid reply [s]. The handshake gets ``retries + 1`` attempts of
-        ``max(step_timeout, 0.5)`` s each.
+        ``max(step_timeout, 0.5)`` s each, and as many for the confirming HEARTBEAT.
     retries : int
         Lockstep: resends of a COMMAND (and of the HELLO) after the first attempt.
     config : dict or None
@@ -82,25 +90,32 @@ class GatewayClient:
             raise GatewayError(f"parameter 'mode' must be 0 (lockstep) or 1 (real time), got {mode!r}")
         if not (step_timeout > 0.0 and math.isfinite(step_timeout)):
             raise GatewayError(f"parameter 'step_timeout' must be finite and > 0, got {step_timeout!r}")
-        if int(retries) != retries or retries < 0:
-            raise GatewayError(f"parameter 'retries' must be an integer >= 0, got {retries!r}")
+        if int(retries) != retries or not 0 <= retries <= 1000:
+            raise GatewayError(f"parameter 'retries' must be an integer in 0..1000, got {retries!r}")
         if not 0 < int(port) < 65536:
             raise GatewayError(f"parameter 'port' must be in 1..65535, got {port!r}")
+        if not (stale_after > 0.0 and math.isfinite(stale_after)):
+            raise GatewayError(f"parameter 'stale_after' must be finite and > 0, got {stale_after!r}")
+        if len(key) != P.KEY_SIZE:
+            raise GatewayError(f"the key in {key_label} must be {P.KEY_SIZE} bytes")
         self.host, self.port = host, int(port)
         self._key = key
         self.key_label = key_label
         self.mode = int(mode)
         self.step_timeout = float(step_timeout)
         self.retries = int(retries)
-        self.config = complete_config(config) if config is not None else None
-        self.step_size = step
-        self.stale_after = stale_after
-        self.min_rto = min_rto
+        self.config = self._wire_config(config) if config is not None else None
+        self.step_size = float(step) if math.isfinite(step) else 0.0
+        self.stale_after = float(stale_after)
+        self.min_rto = float(min_rto)
         self.counters = P.Counters()
         self.session = 0
-        self._skey: bytes | None = None
+        self._k_c2b: bytes | None = None
+        self._k_b2c: bytes | None = None
         self._seq = 0
         self._rx = P.SeqWindow()
+        self._used = False
+        self.ended: str | None = None  #: why the bench ended the session (its BYE), if it did
         self.ack: P.HelloAck | None = None
         self.last: Measurement | None = None
         self._last_rx_wall = 0.0
@@ -108,6 +123,20 @@ class GatewayClient:
         self._srtt: float | None = None
         self._rttvar = 0.0
         self.sock: socket.socket | None = None
+
+    def __repr__(self) -> str:
+        return f"GatewayClient({self.where}, mode={self.mode}, session={self.session:08x})"
+
+    @staticmethod
+    def _wire_config(config: dict) -> dict:
+        """The complete configuration, with the integer fields checked against their wire types."""
+        cfg = complete_config(config)
+        for name in P.CONFIG_U32:
+            v = cfg[name]
+            lo, hi = _I32 if name == "seed" else (0, P.SEQ_MAX)
+            if int(v) != v or not lo <= v <= hi:
+                raise GatewayError(f"parameter '{name}' must be an integer in {lo}..{hi} to be sent, got {v!r}")
+        return cfg
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -142,8 +171,22 @@ class GatewayClient:
         except OSError:  # e.g. ECONNREFUSED from an earlier ICMP port-unreachable
             self.counters["send_errors"] += 1
 
-    def _recv(self, deadline: float):
-        """Next authenticated in-session datagram before ``deadline``, or None on timeout."""
+    def _next_seq(self) -> int:
+        """The next tx seq for a COMMAND/HEARTBEAT; ends the session before 2^32 - 1 (R36)."""
+        if self._seq + 1 >= P.SEQ_MAX:
+            self._send(P.encode(P.Bye(P.ByeReason.SEQ_EXHAUSTED), self._k_c2b, self.session, P.SEQ_MAX))
+            self._end_session("sequence numbers used up")
+            raise GatewayError(f"the sequence numbers of session {self.session:08x} are used up "
+                               f"({P.SEQ_MAX - 1} datagrams): start a new session")
+        self._seq += 1
+        return self._seq
+
+    def _end_session(self, why: str) -> None:
+        self.ended = why
+        self._k_c2b = self._k_b2c = None
+
+    def _recv_frame(self, deadline: float) -> P.Frame | None:
+        """Next well-framed datagram (checks 1-5) before ``deadline``, or None on timeout."""
         while True:
             left = deadline - time.perf_counter()
             if left <= 0.0:
@@ -161,108 +204,195 @@ class GatewayClient:
                 self.counters["recv_errors"] += 1
                 continue
             try:
-                f = P.parse(data)
-                if f.type is P.MsgType.ERROR and f.session == 0:
-                    return f  # advisory (HELLO refused); authenticated or not, the caller decides
-                if f.type is P.MsgType.HELLO_ACK:
-                    return f
-                if self._skey is None or f.session != self.session:
-                    raise P.Rejected("session", f"{f.session:08x}")
-                msg = f.verify(self._skey)
-                w = self._rx.check(f.seq)
-                if w != "new":
-                    raise P.Rejected("duplicate" if w in ("latest", "replayed") else "out_of_order", f"seq={f.seq}")
-                self._rx.accept(f.seq)
-                self.counters.accept(f.type)
-                return f, msg
+                return P.parse(data)
             except P.Rejected as r:
                 self.counters.reject(r.reason)
 
+    def _recv(self, deadline: float):
+        """Next accepted session datagram ``(frame, message)`` before ``deadline``, or None (checks 6-9).
+
+        A BYE from the bench ends the session: :class:`GatewayError` naming its reason (R47).
+        """
+        while True:
+            f = self._recv_frame(deadline)
+            if f is None:
+                return None
+            try:
+                if f.type not in P.CLIENT_SESSION_ACCEPTS:
+                    raise P.Rejected("unexpected", f.type.name)
+                if self._k_b2c is None or f.session != self.session:
+                    raise P.Rejected("session", f"{f.session:08x}")
+                msg = f.verify(self._k_b2c)
+                w = self._rx.check(f.seq)
+                if w != "new":
+                    raise P.Rejected("out_of_order" if w == "out_of_order" else
+                                     "duplicate" if self._rx.highest - f.seq < P.SeqWindow.WIDTH else "replayed",
+                                     f"seq={f.seq}")
+                self._rx.accept(f.seq)
+                self.counters.accept(f.type)
+            except P.Rejected as r:
+                self.counters.reject(r.reason)
+                continue
+            if f.type is P.MsgType.BYE:
+                why = _BYE_TEXT.get(msg.reason, f"reason {msg.reason}")
+                self._end_session(f"the bench ended session {self.session:08x}: {why}")
+                raise GatewayError(f"bench at {self.where}: {self.ended}")
+            return f, msg
+
     # ------------------------------------------------------------------ session
     def connect(self) -> P.HelloAck:
-        """Handshake: HELLO (long-term key, fresh nonce) until an authenticated HELLO_ACK echoes the nonce.
+        """Handshake: HELLO (long-term key, fresh nonce) until a valid HELLO_ACK echoes the nonce (R27-R29,
+        R34), then a HEARTBEAT in the new session until the bench answers it (the session is then active).
 
         Raises
         ------
         GatewayError
             Wrong key (the bench's advisory, or an ACK whose tag does not verify with ours), a
-            refused mode or configuration, or no answer after ``retries + 1`` attempts.
+            refused mode or configuration, an invalid HELLO_ACK, no answer after ``retries + 1``
+            attempts, or a second call on the same object.
         """
+        if self._used:
+            raise GatewayError("connect() was already called on this GatewayClient: use a new one per session")
+        self._used = True
         self._open()
         nonce = P.new_nonce()
         hello = P.encode(P.Hello(nonce, self.mode, self.step_size, self.config), self._key, 0, 0)
         per_attempt = max(self.step_timeout, 0.5)
-        wrong_key = False
+        wrong_key = auth_hint = False
+        ack = None
         for attempt in range(self.retries + 1):
             t_sent = time.perf_counter()
             self._send(hello)
-            deadline = t_sent + per_attempt
-            while True:
-                got = self._recv(deadline)
-                if got is None:
-                    break
-                f = got if isinstance(got, P.Frame) else got[0]
+            got = self._await_ack(nonce, t_sent + per_attempt)
+            if isinstance(got, tuple):
+                f, ack = got
+                self._rtt_sample(time.perf_counter() - t_sent)
+                break
+            wrong_key |= got == "ack_auth"
+            auth_hint |= got == "auth_hint"
+            if auth_hint:  # R34: a valid ACK could have come until the end of this attempt; none did
+                raise GatewayError(
+                    f"bench at {self.where} rejected the HELLO's HMAC tag: the key in {self.key_label} "
+                    f"(key id {P.key_id(self._key)}) is not the bench's key; nothing was actuated")
+        if ack is None:
+            if wrong_key:
+                raise GatewayError(f"the bench at {self.where} answered but its HELLO_ACK does not verify with the "
+                                   f"key in {self.key_label} (key id {P.key_id(self._key)}): wrong key; nothing was "
+                                   f"actuated")
+            raise GatewayError(f"no authenticated answer from a bench at {self.where} to {self.retries + 1} HELLO(s) "
+                               f"in {(self.retries + 1) * per_attempt:g} s: is the bench running, on that port, "
+                               f"speaking IWGP/{P.VERSION} (an IWGP/1 bench does not answer), with the key in "
+                               f"{self.key_label}? nothing was actuated")
+        self.session = f.session
+        self._k_c2b, self._k_b2c = P.session_keys(self._key, nonce, ack.bench_nonce, f.session)
+        self.ack = ack
+        self._confirm(per_attempt)
+        y = ack.y0
+        self.last = Measurement(y[0], y[1], y[2], y[3], 0, 0.0, 0.0)
+        self._last_rx_wall = self._last_sample_wall = time.perf_counter()
+        return ack
+
+    def _await_ack(self, nonce: bytes, deadline: float):
+        """``(frame, ack)`` for a valid HELLO_ACK, else why the attempt ended: "ack_auth", "auth_hint", None."""
+        result = None
+        while True:
+            f = self._recv_frame(deadline)
+            if f is None:
+                return result
+            try:
+                if f.type not in P.CLIENT_HANDSHAKE_ACCEPTS:
+                    raise P.Rejected("unexpected", f.type.name)
                 if f.type is P.MsgType.ERROR:
-                    try:
-                        err = f.verify(self._key)
-                    except P.Rejected:
+                    if f.zero_tag:
                         err = f.unauthenticated()
-                        if err.code == P.ErrorCode.AUTH:
-                            raise GatewayError(
-                                f"bench at {self.where} rejected the HELLO's HMAC tag: the key in {self.key_label} "
-                                f"(key id {P.key_id(self._key)}) is not the bench's key; nothing was actuated") from None
-                        self.counters.reject("auth")
+                        if err.code != P.ErrorCode.AUTH or err.nonce != nonce:
+                            raise P.Rejected("auth", "zero-tag ERROR that is not this HELLO's AUTH advisory")
+                        self.counters["auth_hint"] += 1
+                        result = "auth_hint"  # R34: a hint; keep waiting for a valid ACK
                         continue
+                    err = f.verify(self._key)
+                    if err.nonce != nonce:
+                        raise P.Rejected("replayed", "ERROR for another HELLO")
+                    self.counters.accept(f.type)
                     raise GatewayError(f"bench at {self.where} refused the session: {err.text}")
-                if f.type is not P.MsgType.HELLO_ACK:
-                    continue
                 try:
                     ack = f.verify(self._key)
                 except P.Rejected:
-                    wrong_key = True
-                    self.counters.reject("auth")
-                    continue
+                    result = result or "ack_auth"
+                    raise
                 if ack.nonce != nonce:
-                    self.counters.reject("replayed")
-                    continue
-                self._rtt_sample(time.perf_counter() - t_sent)
-                self.counters.accept(f.type)
-                self.session = f.session
-                self._skey = P.session_key(self._key, nonce, ack.bench_nonce, f.session)
-                self.ack = ack
-                y = ack.y0
-                self.last = Measurement(y[0], y[1], y[2], y[3], 0, 0.0, 0.0)
-                self._last_rx_wall = self._last_sample_wall = time.perf_counter()
-                return ack
-        if wrong_key:
-            raise GatewayError(f"the bench at {self.where} answered but its HELLO_ACK does not verify with the key "
-                               f"in {self.key_label} (key id {P.key_id(self._key)}): wrong key; nothing was actuated")
-        raise GatewayError(f"no authenticated answer from a bench at {self.where} to {self.retries + 1} HELLO(s) "
-                           f"in {(self.retries + 1) * per_attempt:g} s: is the bench running, on that port, "
-                           f"with the key in {self.key_label}? nothing was actuated")
+                    raise P.Rejected("replayed", "HELLO_ACK for another HELLO")
+            except P.Rejected as r:
+                self.counters.reject(r.reason)
+                continue
+            self.counters.accept(f.type)
+            self._check_ack(f, ack)
+            return f, ack
+
+    def _check_ack(self, f: P.Frame, ack: P.HelloAck) -> None:
+        """R28: an authentic HELLO_ACK that breaks the rules fails the handshake, naming the field."""
+        bad = None
+        if ack.mode != self.mode:
+            bad = f"mode {ack.mode} instead of the requested {self.mode}"
+        elif f.session == 0:
+            bad = "session id 0"
+        elif not (math.isfinite(ack.period) and ack.period > 0.0):
+            bad = f"period {ack.period!r}"
+        elif not 0.0 <= ack.tau_limit <= P.TORQUE_BOUND:
+            bad = f"tau_limit {ack.tau_limit!r}"
+        elif not (math.isfinite(ack.watchdog) and ack.watchdog > 0.0):
+            bad = f"watchdog {ack.watchdog!r}"
+        elif not 0.0 < ack.max_step <= P.STEP_BOUND:
+            bad = f"max_step {ack.max_step!r}"
+        elif not P.finite(*ack.y0):
+            bad = f"y0 {ack.y0!r}"
+        if bad:
+            raise GatewayError(f"bench at {self.where} sent an invalid HELLO_ACK ({bad}); nothing was actuated")
+
+    def _confirm(self, per_attempt: float) -> None:
+        """R27: HEARTBEATs in the new session until one is answered (the bench then switches to it)."""
+        for _ in range(self.retries + 1):
+            seq = self._next_seq()
+            t0 = time.perf_counter()
+            self._send(P.encode(P.Heartbeat(0.0, 0, 0), self._k_c2b, self.session, seq))
+            end = t0 + per_attempt
+            while True:
+                got = self._recv(end)
+                if got is None:
+                    break
+                if got[0].type is P.MsgType.HEARTBEAT and got[1].echo_seq == seq:
+                    self._rtt_sample(time.perf_counter() - t0)
+                    return
+        raise GatewayError(f"bench at {self.where} sent a HELLO_ACK but did not answer in session "
+                           f"{self.session:08x} within {(self.retries + 1) * per_attempt:g} s; nothing was actuated")
+
+    def _check_step(self, t: float, h: float, tau: float, d1: float, d2: float) -> None:
+        """The bounds of R45 the bench would FAULT on, refused here with a clear message instead."""
+        if not P.finite(t, h, tau, d1, d2):
+            raise GatewayError(f"COMMAND at t={t!r} s not sent: t, h, tau, d1 and d2 must be finite, "
+                               f"got h={h!r}, tau={tau!r}, d1={d1!r}, d2={d2!r}")
+        if not 0.0 < h <= self.ack.max_step:
+            raise GatewayError(f"COMMAND at t={t!r} s not sent: step size h={h!r} s outside (0, "
+                               f"{self.ack.max_step:g}] s (the bench's max_step)")
+        for name, v in (("d1", d1), ("d2", d2)):
+            if abs(v) > P.TORQUE_BOUND:
+                raise GatewayError(f"COMMAND at t={t!r} s not sent: input '{name}' = {v!r} N.m outside "
+                                   f"+-{P.TORQUE_BOUND:g} N.m")
 
     def step(self, t: float, h: float, tau: float, d1: float = 0.0, d2: float = 0.0) -> Measurement:
         """Send the command for the step ``[t, t+h)`` and return the measurement the gateway outputs."""
-        if self._skey is None:
-            raise GatewayError("step before a successful handshake")
-        self._seq += 1
-        seq = self._seq
-        data = P.encode(P.Command(t, h, tau, d1, d2), self._skey, self.session, seq)
+        if self._k_c2b is None:
+            raise GatewayError(self.ended or "step before a successful handshake")
+        self._check_step(t, h, tau, d1, d2)
+        seq = self._next_seq()
+        data = P.encode(P.Command(t, h, tau, d1, d2), self._k_c2b, self.session, seq)
         if self.mode == P.Mode.LOCKSTEP:
             return self._step_lockstep(seq, data, t)
         return self._step_realtime(seq, data, t)
 
-    def _accept_reply(self, f, msg, seq: int, t_sent: float, first_send: bool) -> bool:
-        if f.type is P.MsgType.ERROR:
-            raise GatewayError(f"bench at {self.where} refused COMMAND seq={seq}: {msg.text}")
-        if f.type is not P.MsgType.REPLY:
-            return False
-        if msg.echo_seq != seq:
-            self.counters.reject("stale_reply")
-            return False
-        if first_send:  # Karn's rule: only unambiguous samples
-            self._rtt_sample(time.perf_counter() - t_sent)
-        return True
+    def _fault(self, status: int, seq: int, t: float) -> GatewayError:
+        return GatewayError(f"bench fault reported in the reply to COMMAND seq={seq} at t={t:.9g} s "
+                            f"(status 0x{status:x}, {P.describe_fault(status)}); torque set to 0 by the bench")
 
     def _step_lockstep(self, seq: int, data: bytes, t: float) -> Measurement:
         start = time.perf_counter()
@@ -280,17 +410,21 @@ class GatewayClient:
                 got = self._recv(deadline)
                 if got is None:
                     break
-                if isinstance(got, P.Frame):
-                    continue
                 f, msg = got
-                if self._accept_reply(f, msg, seq, now, attempt == 0):
-                    if msg.status & P.Status.FAULT:
-                        raise GatewayError(f"bench fault reported in the reply to COMMAND seq={seq} at t={t:.9g} s "
-                                           f"(status 0x{msg.status:x}); torque set to 0 by the bench")
-                    self.last = Measurement(msg.theta1, msg.dtheta1, msg.theta2, msg.dtheta2, msg.status,
-                                            msg.bench_time, 0.0, attempt + 1)
-                    self._last_rx_wall = time.perf_counter()
-                    return self.last
+                if f.type is not P.MsgType.REPLY:
+                    continue
+                if msg.echo_seq != seq:
+                    self.counters["stale_reply"] += 1
+                    continue
+                if attempt == 0:  # Karn's rule: only unambiguous samples
+                    self._rtt_sample(time.perf_counter() - now)
+                status = msg.status & P.BENCH_STATUS_MASK
+                if status & P.Status.FAULT:
+                    raise self._fault(status, seq, t)
+                self.last = Measurement(msg.theta1, msg.dtheta1, msg.theta2, msg.dtheta2, status,
+                                        msg.bench_time, 0.0, attempt + 1)
+                self._last_rx_wall = time.perf_counter()
+                return self.last
             rto *= 2.0
         raise GatewayTimeout(f"no reply from the bench at {self.where} to COMMAND seq={seq} at t={t:.9g} s after "
                              f"{attempt + 1} attempt(s) within step_timeout={self.step_timeout:g} s")
@@ -304,18 +438,15 @@ class GatewayClient:
             got = self._recv(deadline)
             if got is None:
                 break
-            if isinstance(got, P.Frame):
-                continue
             f, msg = got
-            if f.type is P.MsgType.ERROR:
-                raise GatewayError(f"bench at {self.where} reported an error: {msg.text}")
             if f.type is not P.MsgType.REPLY or msg.bench_time < (self.last.bench_time if self.last else 0.0):
                 continue
             now = time.perf_counter()
             rtt = now - t_sent
             self._last_sample_wall = now - rtt / 2.0 - msg.sample_age if msg.echo_seq == seq else \
                 now - msg.sample_age
-            self.last = Measurement(msg.theta1, msg.dtheta1, msg.theta2, msg.dtheta2, msg.status, msg.bench_time)
+            self.last = Measurement(msg.theta1, msg.dtheta1, msg.theta2, msg.dtheta2,
+                                    msg.status & P.BENCH_STATUS_MASK, msg.bench_time)
             self._last_rx_wall = now
             if msg.echo_seq == seq:
                 self._rtt_sample(rtt)
@@ -333,22 +464,22 @@ class GatewayClient:
             raise GatewayTimeout(f"no reply from the bench at {self.where} for {now - self._last_rx_wall:.3f} s "
                                  f"(step_timeout={self.step_timeout:g} s) at COMMAND seq={seq}, t={t:.9g} s")
         if m.status & P.Status.FAULT:
-            raise GatewayError(f"bench fault reported at COMMAND seq={seq}, t={t:.9g} s (status 0x{m.status:x})")
+            raise self._fault(m.status, seq, t)
         return m
 
     def heartbeat(self, timeout: float = 0.5) -> float | None:
         """Send a HEARTBEAT and return the round-trip time [s], or None without an answer."""
-        if self._skey is None:
+        if self._k_c2b is None:
             return None
-        self._seq += 1
+        seq = self._next_seq()
         t0 = time.perf_counter()
-        self._send(P.encode(P.Heartbeat(0.0, 0, 0), self._skey, self.session, self._seq))
+        self._send(P.encode(P.Heartbeat(0.0, 0, 0), self._k_c2b, self.session, seq))
         end = t0 + timeout
         while True:
             got = self._recv(end)
             if got is None:
                 return None
-            if not isinstance(got, P.Frame) and got[0].type is P.MsgType.HEARTBEAT and got[1].echo_seq == self._seq:
+            if got[0].type is P.MsgType.HEARTBEAT and got[1].echo_seq == seq:
                 return time.perf_counter() - t0
 
     def close(self, wait: float = 0.05) -> None:
@@ -356,16 +487,17 @@ class GatewayClient:
         if self.sock is None:
             return
         try:
-            if self._skey is not None:
+            if self._k_c2b is not None and self._seq + 1 < P.SEQ_MAX:
                 self._seq += 1
-                self._send(P.encode(P.Bye(0), self._skey, self.session, self._seq))
+                self._send(P.encode(P.Bye(P.ByeReason.NORMAL), self._k_c2b, self.session, self._seq))
                 end = time.perf_counter() + wait
-                while True:
-                    got = self._recv(end)
-                    if got is None or (not isinstance(got, P.Frame) and got[0].type is P.MsgType.BYE):
-                        break
+                try:
+                    while self._recv(end) is not None:
+                        pass
+                except GatewayError:  # the bench's BYE: done
+                    pass
         finally:
-            self._skey = None
+            self._k_c2b = self._k_b2c = None
             self.sock.close()
             self.sock = None
             self._key = b""

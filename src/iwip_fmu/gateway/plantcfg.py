@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 from ..model.params import DEFAULT, PARAM_INFO
-from ..model.plant import PlantConfig
+from ..errors import ParameterError
+from ..model.plant import STATE_BOUND, PlantConfig
 
 #: plant options settable from the command line and from a HELLO (name -> type)
 PLANT_OPTIONS = {"substeps": int, "tau_max": float, "b_visc": float, "tau_coulomb": float,
@@ -13,12 +14,16 @@ X0_NAMES = ("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0")
 def plant_from_config(cfg: dict) -> tuple[PlantConfig, tuple[float, float, float, float]]:
     """Build a validated :class:`PlantConfig` and ``x0`` from a flat ``{name: value}`` dict.
 
-    Missing names take the core defaults; raises :class:`ParameterError` naming the parameter.
+    Missing names take the core defaults; raises :class:`ParameterError` naming the parameter
+    (the core's checks and bounds, and finite ``|x0| <= STATE_BOUND``).
     """
     params = DEFAULT.with_(**{k: float(cfg[k]) for k in PARAM_INFO if k in cfg})
     opts = {k: t(cfg[k]) for k, t in PLANT_OPTIONS.items() if k in cfg}
     pc = PlantConfig(params=params, **opts).validated()
     x0 = tuple(float(cfg.get(k, 0.0)) for k in X0_NAMES)
+    for name, v in zip(X0_NAMES, x0):
+        if not abs(v) <= STATE_BOUND:  # NaN too
+            raise ParameterError(f"parameter '{name}' must be finite and within +-{STATE_BOUND:g}, got {v!r}")
     return pc, x0  # type: ignore[return-value]
 
 

@@ -16,6 +16,15 @@ from .params import DEFAULT, IWIPParams, ParameterError, check_finite, check_non
 
 State = tuple[float, float, float, float]
 
+#: Bounds that keep the arithmetic finite and the work per step bounded (the gateway protocol,
+#: docs/gateway-protocol.md R45, uses the same): |tau| after saturation, |d1|, |d2| [N.m];
+#: step h [s]; RK4 sub-steps; delay [steps]; |initial state| [rad, rad/s].
+TORQUE_BOUND = 1000.0
+STEP_BOUND = 1.0
+SUBSTEPS_MAX = 1000
+DELAY_STEPS_MAX = 10_000
+STATE_BOUND = 1.0e6
+
 
 def joint_torque(tau: float, dtheta2: float, tau_max: float, b_visc: float, tau_coulomb: float) -> float:
     """Torque acting on the wheel joint: saturated motor torque minus friction [N.m].
@@ -108,12 +117,16 @@ class PlantConfig:
         self.params.validated()
         if int(self.substeps) != self.substeps or self.substeps < 1:
             raise ParameterError(f"parameter 'substeps' must be an integer >= 1, got {self.substeps!r}")
+        if self.substeps > SUBSTEPS_MAX:
+            raise ParameterError(f"parameter 'substeps' must be <= {SUBSTEPS_MAX}, got {self.substeps!r}")
         for name in ("tau_max", "b_visc", "tau_coulomb", "noise_std"):
             check_nonnegative(name, getattr(self, name))
         for name in ("encoder_cpr", "delay_steps"):
             v = getattr(self, name)
             if int(v) != v or v < 0:
                 raise ParameterError(f"parameter '{name}' must be an integer >= 0, got {v!r}")
+        if self.delay_steps > DELAY_STEPS_MAX:
+            raise ParameterError(f"parameter 'delay_steps' must be <= {DELAY_STEPS_MAX}, got {self.delay_steps!r}")
         return self
 
 
@@ -171,6 +184,13 @@ def quantise(angle: float, cpr: int) -> float:
     return round(angle / q) * q
 
 
+def _bad_step(tau: float, ta: float, d1: float, d2: float, h: float) -> ParameterError:
+    for name, v, shown in (("tau", ta, tau), ("d1", d1, d1), ("d2", d2, d2)):
+        if not -TORQUE_BOUND <= v <= TORQUE_BOUND:
+            return ParameterError(f"input '{name}' must be finite and within +-{TORQUE_BOUND:g} N.m, got {shown!r}")
+    return ParameterError(f"step size h must be in (0, {STEP_BOUND:g}] s, got {h!r}")
+
+
 class Plant:
     """Stateful IWIP plant: integrates eq. (12) and produces measurements.
 
@@ -185,7 +205,8 @@ class Plant:
     def __init__(self, cfg: PlantConfig = PlantConfig(), x0: State = (0.0, 0.0, 0.0, 0.0)):
         self.cfg = cfg.validated()
         for name, v in zip(("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0"), x0):
-            check_finite(name, v)
+            if abs(check_finite(name, v)) > STATE_BOUND:
+                raise ParameterError(f"parameter '{name}' must be within +-{STATE_BOUND:g}, got {v!r}")
         self.x: State = tuple(float(v) for v in x0)  # type: ignore[assignment]
         self._rng = random.Random(int(cfg.seed))
         self._delay: deque[State] = deque(maxlen=int(cfg.delay_steps) + 1)
@@ -201,7 +222,17 @@ class Plant:
         return (th1, w1, th2, w2)
 
     def step(self, tau: float, d1: float, d2: float, h: float) -> State:
-        """Advance one communication step of length ``h`` and return the new measurement."""
+        """Advance one communication step of length ``h`` and return the new measurement.
+
+        Raises :class:`ParameterError` naming the input unless ``0 < h <= STEP_BOUND`` and
+        ``|tau|`` (after the ``tau_max`` saturation), ``|d1|``, ``|d2|`` are at most ``TORQUE_BOUND``
+        (NaN fails every comparison, so it is refused too).
+        """
+        tm = self.cfg.tau_max
+        ta = min(max(tau, -tm), tm) if tm > 0.0 else tau
+        if not (-TORQUE_BOUND <= ta <= TORQUE_BOUND and -TORQUE_BOUND <= d1 <= TORQUE_BOUND
+                and -TORQUE_BOUND <= d2 <= TORQUE_BOUND and 0.0 < h <= STEP_BOUND):
+            raise _bad_step(tau, ta, d1, d2, h)
         self.x = rk4_step(self.x, tau, d1, d2, h, self.cfg)
         self._delay.append(self._sense(self.x))
         return self._delay[0]
