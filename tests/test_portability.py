@@ -105,7 +105,8 @@ def _system_pythons() -> list[str]:
 
 def masked(keep: str | None, cmd: list[str], env: dict[str, str], tmp: Path, extra: str = "",
            timeout: float = 600) -> subprocess.CompletedProcess:
-    """Run ``cmd`` in a private mount namespace where only pyenv's ``keep`` (None: no Python) is reachable."""
+    """Run ``cmd`` in a private mount namespace where only pyenv's ``keep`` (None: no Python;
+    ``"system"``: only the Debian one in /usr) is reachable."""
     _unshare_or_skip()
     keep_dir = _interpreters().get(keep) if keep else None
     empty = tmp / "empty"
@@ -116,7 +117,7 @@ def masked(keep: str | None, cmd: list[str], env: dict[str, str], tmp: Path, ext
             lines.append(f"mount -t tmpfs tmpfs '{d}'")
     if (PYENV / "shims").is_dir():
         lines.append(f"mount -t tmpfs tmpfs '{PYENV / 'shims'}'")
-    for f in _system_pythons():
+    for f in _system_pythons() if keep != "system" else ():
         lines.append(f"mount --bind '{empty}' '{f}'")
     lines.append(extra)
     lines.append('exec "$@"')
@@ -277,6 +278,21 @@ def test_paper_scenario_in_ecos_is_identical_with_each_python(paper_ecos, paper_
     args, stem, _n = paper_ecos
     d = _interpreter(version)
     proc = masked(version, [str(ecos), *args], {"PATH": f"{d / 'bin'}:/usr/bin:/bin", "HOME": str(tmp_path)}, tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (tmp_path / f"{stem}.csv").read_bytes() == paper_ecos_reference
+
+
+@pytest.mark.slow
+def test_paper_scenario_in_ecos_with_debians_python_only(paper_ecos, paper_ecos_reference, ecos, tmp_path):
+    """The distribution's Python (apt's python3 and libpython3.X, no numpy, no pip packages) is enough
+    for the project's FMUs: they import no numpy at run time."""
+    import glob as _glob
+
+    libs = _glob.glob("/usr/lib/x86_64-linux-gnu/libpython3.1[0-3].so.1.0")
+    if not (Path("/usr/bin/python3").is_file() and libs):
+        _missing("no Debian python3 with its shared libpython3.1X (apt-get install python3 libpython3.11)")
+    args, stem, _n = paper_ecos
+    proc = masked("system", [str(ecos), *args], {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}, tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (tmp_path / f"{stem}.csv").read_bytes() == paper_ecos_reference
 

@@ -8,7 +8,7 @@ For the machine and each FMU it reports
   (``iwip_loader_probe``, the loader's search run without loading anything, see
   docs/portability.md), so the answer is the loader's, not a copy of its rules;
 * whether that Python can import the FMU's module (its ``resources/slavemodule.txt``, run
-  in that interpreter as a child process: numpy, pythonfmu and the vendored core);
+  in that interpreter as a child process: pythonfmu, the vendored core and what they import);
 * the glibc (and libstdc++) versions each Linux binary requires, read from its ELF
   ``.gnu.version_r`` section, against the ones present;
 * what to do about anything missing.
@@ -243,8 +243,8 @@ def diagnose_fmu(path: str | os.PathLike, glibc: str | None = None, glibcxx: str
         d.python = probe(so)
         if d.python.get("found") != "1":
             d.problems.append((f"no CPython {SUPPORTED} a native host could load; searched: {d.python.get('searched', '?')}",
-                               f"install CPython {SUPPORTED} with its shared library and numpy and put its python3 on "
-                               "PATH, or set IWIP_FMU_LIBPYTHON to its libpython3.X.so.1.0 or python3"))
+                               f"install CPython {SUPPORTED} with its shared library (apt-get install python3 libpython3.11) "
+                               "and put its python3 on PATH, or set IWIP_FMU_LIBPYTHON to its libpython3.X.so.1.0 or python3"))
             return d
         exe = _interpreter(d.python)
         if exe is None:
@@ -261,7 +261,8 @@ def diagnose_fmu(path: str | os.PathLike, glibc: str | None = None, glibcxx: str
         d.imports = import_check(exe, res, module)
         if d.imports != "yes":
             d.problems.append((f"{exe} cannot import the FMU's module {module}: {d.imports[4:]}",
-                               f"{exe} -m pip install numpy (or point IWIP_FMU_LIBPYTHON at a Python that has it)"))
+                               f"install what is missing into it ({exe} -m pip install ...), or point IWIP_FMU_LIBPYTHON "
+                               "at a Python that has it"))
     return d
 
 

@@ -69,7 +69,7 @@ SUPPORTED = f"3.{PY_MIN}-3.{PY_MAX}"
 #: the mingw-w64 cross compiler (Debian gcc-mingw-w64-x86-64)
 MINGW_CC = "x86_64-w64-mingw32-gcc"
 #: appended to each FMU's modelDescription description by :func:`make_native_loadable`
-DESCRIPTION_NOTE = (f"Runs its model in a CPython {SUPPORTED} with numpy found on the importing machine at run "
+DESCRIPTION_NOTE = (f"Runs its model in a CPython {SUPPORTED} found on the importing machine at run "
                     "time (Linux x86_64 with glibc 2.32 and GCC 12's libstdc++ or newer; Windows x64 with its Python side untested; "
                     "docs/portability.md).")
 

@@ -442,9 +442,9 @@ static int search(Search *s)
 static void set_failure(char *err, size_t n, const char *searched)
 {
     snprintf(err, n,
-             "this FMU runs its model in CPython " IWIP_RANGE " (a shared libpython3.X.so.1.0, with numpy) and found none "
-             "it can use. Searched: %s. Fix: install CPython " IWIP_RANGE " with its shared library and numpy "
-             "(Debian/Ubuntu: apt-get install libpython3.11 python3-numpy; pyenv: PYTHON_CONFIGURE_OPTS=--enable-shared) "
+             "this FMU runs its model in CPython " IWIP_RANGE " (a shared libpython3.X.so.1.0) and found none it can use. "
+             "Searched: %s. Fix: install CPython " IWIP_RANGE " with its shared library (Debian/Ubuntu: apt-get install "
+             "python3 libpython3.11; pyenv: PYTHON_CONFIGURE_OPTS=--enable-shared) "
              "and put its python3 on PATH, or set IWIP_FMU_LIBPYTHON to its libpython3.X.so.1.0 or its python3; "
              "`iwip-fmu doctor FMU` checks a machine",
              searched);

@@ -268,9 +268,9 @@ static void configure(HMODULE py, const IwipChoice *c)
 static void set_failure(char *err, size_t n, const char *searched)
 {
     snprintf(err, n,
-             "this FMU runs its model in CPython " IWIP_RANGE " (64-bit python3X.dll and python3.dll, with numpy) and "
-             "found none it can use. Searched: %s. Fix: install a 64-bit CPython " IWIP_RANGE " from python.org with "
-             "numpy (pip install numpy), or set IWIP_FMU_LIBPYTHON to its python3X.dll",
+             "this FMU runs its model in CPython " IWIP_RANGE " (64-bit python3X.dll and python3.dll) and found none "
+             "it can use. Searched: %s. Fix: install a 64-bit CPython " IWIP_RANGE " from python.org, or set "
+             "IWIP_FMU_LIBPYTHON to its python3X.dll",
              searched);
 }
 

@@ -297,7 +297,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     r->real = fn(instanceName, fmuType, guid, resourceLocation, &r->mine, visible, 1);
     if (!r->real) { /* Python was found, the FMU's Python code did not start in it */
         char buf[IWIP_MSG];
-        snprintf(buf, sizeof buf, "fmi2Instantiate failed in %s: %s (does that Python have numpy? `iwip-fmu doctor FMU` checks)",
+        snprintf(buf, sizeof buf, "fmi2Instantiate failed in %s: %s (can that Python import what the FMU imports? `iwip-fmu doctor FMU` checks)",
                  g_python, r->last_problem[0] ? r->last_problem : "pythonfmu gave no reason");
         fprintf(stderr, "[%s] %s\n", r->name, buf);
         forward(r, r->name, 3, "logStatusError", buf);
