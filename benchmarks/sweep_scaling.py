@@ -3,7 +3,7 @@
     python benchmarks/sweep_scaling.py [--cases 48] [--stop-time 8] [--workers 1 2] [--repeat 2]
 
 One run measures every worker count on the same campaign, a Monte Carlo of random pushes,
-noise and delays over STW and DO-STW (``--cases`` cases of ``--stop-time`` s each),
+noise and delays over the variants STW and DO-STW (``--cases`` cases of ``--stop-time`` s each),
 ``--repeat`` times interleaved, keeping each count's best (damps transient load from other
 processes). Per measurement: a fresh ``LocalCluster`` as ``iwip-fmu sweep`` makes it
 (worker processes, one thread each); the FMUs written and
@@ -30,7 +30,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from iwip_fmu.orchestration.fmus import ensure_fmus  # noqa: E402
-from iwip_fmu.orchestration.studies.sweep import _make_client, campaign_from_dict, fmu_bundle, materialize_bundle, run_campaign  # noqa: E402
+from iwip_fmu.orchestration.studies.sweep import bundle_master, campaign_from_dict, fmu_bundle, make_client, run_campaign  # noqa: E402
 
 
 def campaign(n_cases: int, stop_time: float):
@@ -40,7 +40,7 @@ def campaign(n_cases: int, stop_time: float):
         "success_hold": 0.5,
         "scenario": {"simulation": {"stop_time": stop_time},
                      "pulse": [{"target": "plant.d1", "start": 1.0, "duration": 0.05, "magnitude": 2.0}]},
-        "scheme": [{"name": "STW", "overrides": {"controller.use_observer": False}},
+        "variant": [{"name": "STW", "overrides": {"controller.use_observer": False}},
                    {"name": "DO-STW", "overrides": {"controller.use_observer": True}}],
         "axis": [{"name": "push.magnitude", "dist": "uniform", "low": 0.5, "high": 8.0},
                  {"name": "plant.noise_std", "dist": "uniform", "low": 0.0, "high": 0.1},
@@ -50,16 +50,13 @@ def campaign(n_cases: int, stop_time: float):
 
 
 def _warm(bundle):
-    from iwip_fmu.orchestration.master import get_master
-
-    ssd, fmu_dir = materialize_bundle(bundle)
-    get_master(ssd, fmu_dir)
+    bundle_master(bundle)
     return os.getpid()
 
 
 def measure(camp, n_workers: int, root: Path) -> dict:
     """cases/s, seconds, CPU s per case and worker utilisation on a fresh LocalCluster of ``n_workers``."""
-    client, cluster = _make_client(n_workers, None)  # the cluster `iwip-fmu sweep --workers N` makes
+    client, cluster = make_client(n_workers)  # the cluster `iwip-fmu sweep --workers N` makes
     try:
         client.run(_warm, fmu_bundle())  # FMUs written and loaded on every worker: not timed
         last = [0.0]

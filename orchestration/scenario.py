@@ -42,8 +42,7 @@ available (always at run time, by the master) and otherwise against
 """
 from __future__ import annotations
 
-import difflib
-import math
+import functools
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +51,8 @@ from typing import Any
 from iwip_fmu.model.controller import PRESETS, READINGS
 from iwip_fmu.model.events import Pulse
 from iwip_fmu.errors import IwipError
+
+from . import checks
 
 SCHEMES = ("gauss-seidel", "jacobi")
 #: Folder of the shipped scenarios.
@@ -252,41 +253,17 @@ def load_scenario(path: str | Path, interface: Interface | None = None,
 # --------------------------------------------------------------------------- parsing
 
 
-def _suggest(key: str, allowed) -> str:
-    close = difflib.get_close_matches(key, list(allowed), n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+# the typed-value checks (checks.py), raising ScenarioError
+_suggest = checks.suggest
+_unknown = functools.partial(checks.unknown, error=ScenarioError)
+_number = functools.partial(checks.number, error=ScenarioError)
+_string = functools.partial(checks.string, error=ScenarioError)
+_table = functools.partial(checks.table, error=ScenarioError)
+_array = functools.partial(checks.array, error=ScenarioError)
+_split = functools.partial(checks.split_target, error=ScenarioError)
 
 
-def _unknown(src: str, where: str, key: str, allowed) -> ScenarioError:
-    return ScenarioError(f"{src}: {where}: unknown key {key!r}{_suggest(key, allowed)}; expected one of: {', '.join(allowed)}")
-
-
-def _number(src: str, where: str, v: Any, *, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ScenarioError(f"{src}: {where}: expected a number, got {type(v).__name__} {v!r}")
-    x = float(v)
-    if not math.isfinite(x):
-        raise ScenarioError(f"{src}: {where}: expected a finite number, got {v!r}")
-    if positive and x <= 0.0:
-        raise ScenarioError(f"{src}: {where}: expected a number > 0, got {v!r}")
-    if nonneg and x < 0.0:
-        raise ScenarioError(f"{src}: {where}: expected a number >= 0, got {v!r}")
-    return x
-
-
-def _string(src: str, where: str, v: Any) -> str:
-    if not isinstance(v, str):
-        raise ScenarioError(f"{src}: {where}: expected a string, got {type(v).__name__} {v!r}")
-    return v
-
-
-def _table(src: str, where: str, v: Any) -> dict:
-    if not isinstance(v, dict):
-        raise ScenarioError(f"{src}: {where}: expected a table, got {type(v).__name__} {v!r}")
-    return v
-
-
-def _default_interface(system: Path | None, fmu_dir: str | Path | None = None) -> Interface:
+def default_interface(system: Path | None, fmu_dir: str | Path | None = None) -> Interface:
     """The FMUs' interface if they are built (``fmu_dir`` or the default folder), else the static one."""
     try:
         from .master import interface_of_fmus
@@ -337,7 +314,7 @@ def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None, fmu_d
             raise ScenarioError(f"{src}: [simulation] system: expected an existing .ssd, folder or .ssp, got {sim['system']!r} ({system})")
 
     if interface is None:
-        interface = _default_interface(system, fmu_dir)
+        interface = default_interface(system, fmu_dir)
     top_keys = ("description", "simulation", "output", "pulse", "change") + tuple(interface)
     for k in d:
         if k not in top_keys:
@@ -407,23 +384,6 @@ def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None, fmu_d
                   tuple(pulses), tuple(changes), extra)
     _check_names(sc, interface)
     return sc
-
-
-def _array(src: str, key: str, v: Any) -> list:
-    if not isinstance(v, list):
-        raise ScenarioError(f"{src}: {key}: expected an array of tables ([[{key}]]), got {type(v).__name__}")
-    return v
-
-
-def _split(src: str, where: str, target: str, interface: Interface) -> tuple[str, str, VarInfo]:
-    comp, dot, var = target.partition(".")
-    if not dot or not comp or not var:
-        raise ScenarioError(f"{src}: {where}: expected \"component.variable\", got {target!r}")
-    if comp not in interface:
-        raise ScenarioError(f"{src}: {where}: unknown component {comp!r}{_suggest(comp, interface)}; expected one of: {', '.join(interface)}")
-    if var not in interface[comp]:
-        raise ScenarioError(f"{src}: {where}: component {comp!r} has no variable {var!r}{_suggest(var, interface[comp])}")
-    return comp, var, interface[comp][var]
 
 
 def _check_value(src: str, where: str, info: VarInfo, v: Any) -> None:
