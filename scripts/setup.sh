@@ -8,6 +8,11 @@ if ! ldconfig -p 2>/dev/null | grep -q libtbb.so.12; then
   apt-get update -qq
   apt-get install -y -qq libtbb12 >/dev/null   # ecos (ecospy's native CLI) links it
 fi
+# openssl: tests/test_gateway_protocol.py checks the IWGP/2 test vectors with an independent HMAC
+if ! command -v openssl >/dev/null; then
+  apt-get update -qq
+  apt-get install -y -qq openssl >/dev/null
+fi
 python3 -m pip install -q --disable-pip-version-check -e '.[test,interop,sweep]'
 # Portable FMUs (tests/test_portability.py): the win64 loader is cross-compiled with mingw-w64, checked under wine
 if ! command -v x86_64-w64-mingw32-gcc >/dev/null || ! command -v wine >/dev/null; then

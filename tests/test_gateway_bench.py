@@ -20,7 +20,7 @@ from iwip_fmu import reference
 from iwip_fmu.model.controller import ControllerConfig, PRESETS
 from iwip_fmu.model.events import Pulse
 from iwip_fmu.gateway import protocol as P
-from iwip_fmu.gateway.benchproc import BenchProcess
+from iwip_fmu.gateway.benchproc import BenchProcess, Relay
 from iwip_fmu.gateway.client import GatewayClient, GatewayError, GatewayTimeout
 from iwip_fmu.model.observer import ObserverConfig
 from iwip_fmu.model.plant import Plant, PlantConfig
@@ -179,6 +179,74 @@ def test_drops_and_latency_still_exact(key_file, gateway_fmu):
     assert counts["retransmit.REPLY"] >= counts["injected.drop_tx"] - 5
     assert counts["accepted.COMMAND"] == cfg.n_steps
     assert elapsed < 60
+
+
+def test_hostile_relay_lockstep_still_exact(key_file, gateway_fmu):
+    """Through an on-path relay that duplicates, replays old datagrams (of this and an earlier session),
+    flips bits, reflects datagrams to their sender and replays an earlier session's HELLO mid-run: the
+    closed loop through the HardwareGateway FMU still equals the reference (= plant FMU) run byte for byte,
+    and the live session is never displaced."""
+    cfg = loop_config(stop_time=2.0)
+    ref = reference.simulate(cfg)
+    rng = random.Random(7)
+    armed = threading.Event()
+    hist = {"c2b": [], "b2c": []}
+    n = {"c2b": 0, "b2c": 0}
+    recorded = {}
+
+    def tamper(d, side):
+        if not armed.is_set():
+            if P.parse(d).type is P.MsgType.HELLO:
+                recorded.setdefault("hello", d)
+            return [d]
+        n[side] += 1
+        k, h = n[side], hist[side]
+        out = []
+        if k % 13 == 0:  # a copy with one bit flipped, before the genuine datagram
+            f = bytearray(d)
+            f[rng.randrange(len(f))] ^= 1 << rng.randrange(8)
+            out.append(bytes(f))
+        out.append(d)
+        if k % 7 == 0:
+            out.append(d)  # duplicate
+        if k % 11 == 0 and len(h) > 20:
+            out.append(h[rng.randrange(len(h) - 10)])  # replay of an older datagram
+        if k % 17 == 0:  # reflection to the sender
+            (relay.inject_to_client if side == "c2b" else relay.inject_to_bench)(d)
+        if side == "c2b" and k == 700:
+            out.append(recorded["hello"])  # the earlier session's HELLO, replayed mid-run
+        h.append(d)
+        return out
+
+    with BenchProcess(key_file) as bench:
+        relay = Relay(bench.port, c2b=lambda d: tamper(d, "c2b"), b2c=lambda d: tamper(d, "b2c"))
+        try:
+            early = GatewayClient("127.0.0.1", relay.port, P.load_key(key_file))  # an earlier session
+            early.connect()
+            early.step(0.0, 1e-3, 0.1)
+            early.close()
+            hist["c2b"].extend(relay.seen_c2b)  # its datagrams get replayed later too
+            armed.set()
+            slaves = []
+
+            def make(pc, x0):
+                slaves.append(GatewaySlave(gateway_fmu, relay.port, key_file, x0, step_timeout=2.0, retries=8))
+                return slaves[-1]
+
+            res = simulate_through(make, cfg)
+            slaves[0].close()
+        finally:
+            relay.close()
+        counts = bench.stop()
+    for col in reference.COLUMNS:
+        np.testing.assert_array_equal(res[col], ref[col], err_msg=col)
+    assert counts["accepted.COMMAND"] == cfg.n_steps + 1  # + the earlier session's one
+    assert counts.get("session.taken_over", 0) == 0 and counts["session.opened"] == 2  # never displaced
+    assert counts["session.pending"] == 3 and counts["retransmit.REPLY"] > 50
+    for reason in ("auth", "duplicate", "unexpected", "session"):
+        assert counts.get(f"rejected.{reason}", 0) > 0, (reason, counts)
+    assert sum(n.values()) > 2 * cfg.n_steps
+    print("hostile relay: bench counts", {k: v for k, v in sorted(counts.items()) if v})
 
 
 # --------------------------------------------------------------------------- dying bench
@@ -467,9 +535,9 @@ def test_cli_help_and_gen_key(tmp_path):
     import subprocess
     import sys
 
-    from iwip_fmu.gateway.benchproc import _pythonpath
+    from iwip_fmu.gateway.benchproc import pythonpath
 
-    env = dict(os.environ, PYTHONPATH=_pythonpath())
+    env = dict(os.environ, PYTHONPATH=pythonpath())
     r = subprocess.run([sys.executable, "-m", "iwip_fmu.orchestration.cli", "bench", "--help"], capture_output=True, text=True,
                        env=env, timeout=60)
     assert r.returncode == 0 and "--stop-after" in r.stdout and "--tau-limit" in r.stdout

@@ -18,7 +18,7 @@ import pytest
 from iwip_fmu.errors import ParameterError
 from iwip_fmu.gateway import protocol as P
 from iwip_fmu.gateway.bench import Bench, BenchConfig
-from iwip_fmu.gateway.benchproc import BenchProcess, _pythonpath
+from iwip_fmu.gateway.benchproc import BenchProcess, Relay, pythonpath
 from iwip_fmu.gateway.client import GatewayClient, GatewayError
 from iwip_fmu.gateway.plantcfg import config_dict
 from iwip_fmu.model.plant import Plant, PlantConfig
@@ -121,65 +121,6 @@ def stop_thread(b: Bench, th) -> None:
     b.stop()
     th.join(5)
     assert not th.is_alive()
-
-
-class Relay:
-    """A UDP relay on 127.0.0.1 between one client and a bench: ``c2b``/``b2c`` map each datagram to the
-    list of datagrams to forward (tamper there); ``inject_to_bench``/``inject_to_client`` add datagrams."""
-
-    def __init__(self, bench_port: int, c2b=None, b2c=None):
-        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.front.bind(("127.0.0.1", 0))
-        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.back.bind(("127.0.0.1", 0))
-        self.back.connect(("127.0.0.1", bench_port))
-        self.port = self.front.getsockname()[1]
-        self.c2b, self.b2c = c2b or (lambda d: [d]), b2c or (lambda d: [d])
-        self.client = None
-        self.seen_c2b: list[bytes] = []
-        self.seen_b2c: list[bytes] = []
-        self._stop = False
-        self._th = threading.Thread(target=self._run, daemon=True)
-        self._th.start()
-
-    def inject_to_bench(self, d: bytes) -> None:
-        self.back.send(d)
-
-    def inject_to_client(self, d: bytes) -> None:
-        if self.client is not None:
-            self.front.sendto(d, self.client)
-
-    def _run(self):
-        import select
-
-        while not self._stop:
-            r, _, _ = select.select([self.front, self.back], [], [], 0.05)
-            for s in r:
-                try:
-                    d, addr = s.recvfrom(4096)
-                except OSError:
-                    continue
-                if s is self.front:
-                    self.client = addr
-                    self.seen_c2b.append(d)
-                    for x in self.c2b(d):
-                        try:
-                            self.back.send(x)
-                        except OSError:
-                            pass
-                else:
-                    self.seen_b2c.append(d)
-                    for x in self.b2c(d):
-                        if isinstance(x, float):
-                            time.sleep(x)
-                        else:
-                            self.front.sendto(x, self.client)
-
-    def close(self):
-        self._stop = True
-        self._th.join(5)
-        self.front.close()
-        self.back.close()
 
 
 # --------------------------------------------------------------------------- H1: a bench that fails safe
@@ -490,7 +431,7 @@ def test_m3_max_step_option(bench):
 
 
 def _cli(*args, timeout=60):
-    env = dict(os.environ, PYTHONPATH=_pythonpath())
+    env = dict(os.environ, PYTHONPATH=pythonpath())
     return subprocess.run([sys.executable, "-m", "iwip_fmu.orchestration.cli", "bench", *args], capture_output=True,
                           text=True, env=env, timeout=timeout)
 

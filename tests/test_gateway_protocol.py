@@ -402,3 +402,18 @@ def test_pacer_rtf_and_missed_deadlines():
     assert math.isclose(st.p99, sorted(p.lateness)[98])
     with pytest.raises(ValueError):
         Pacer(0.0)
+
+
+def test_conformance_checklist_names_existing_tests():
+    """Every test the spec's conformance checklist names exists in tests/test_gateway_*.py."""
+    import fnmatch
+
+    text = DOC.read_text()
+    checklist = text.split("## Conformance checklist", 1)[1].split("\n## ", 1)[0]
+    named = set(re.findall(r"`(test_[a-z0-9_*]+)`", checklist))
+    assert len(named) > 20
+    defined = set()
+    for f in DOC.parents[1].joinpath("tests").glob("test_gateway_*.py"):
+        defined |= set(re.findall(r"^def (test_\w+)", f.read_text(), re.M))
+    missing = [n for n in named if not fnmatch.filter(defined, n)]
+    assert missing == []

@@ -1,20 +1,24 @@
-"""Start ``iwip-fmu bench`` as a real subprocess on 127.0.0.1 and read its exit counts (tests, benchmarks)."""
+"""Start ``iwip-fmu bench`` as a real subprocess on 127.0.0.1 and read its exit counts; a UDP relay for fault
+injection between a gateway and a bench (tests, benchmarks)."""
 from __future__ import annotations
 
 import json
 import os
 import re
+import select
 import signal
+import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 _READY = re.compile(r"^bench: ready host=(\S+) port=(\d+)")
 _COUNTS = re.compile(r"^bench: counts (\{.*\})\s*$", re.M)
 
 
-def _pythonpath() -> str:
+def pythonpath() -> str:
     """PYTHONPATH with this source tree first (works without an installed package)."""
     src = str(Path(__file__).resolve().parents[2])
     root = str(Path(src).parent)
@@ -40,7 +44,7 @@ class BenchProcess:
         if entry == "iwip_fmu.orchestration.cli":
             cmd.append("bench")
         cmd += ["--port", "0", "--key-file", str(key_file), *args]
-        env = dict(os.environ, PYTHONPATH=_pythonpath())
+        env = dict(os.environ, PYTHONPATH=pythonpath())
         self.cmd = cmd
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         self.stderr_lines: list[str] = []
@@ -104,3 +108,66 @@ class BenchProcess:
                 f.close()
             except Exception:
                 pass
+
+
+class Relay:
+    """A UDP relay on 127.0.0.1 between one gateway and a bench, for fault injection in tests.
+
+    The gateway talks to ``127.0.0.1:relay.port``; the bench sees the relay's address as its peer.
+    ``c2b(datagram)`` / ``b2c(datagram)`` return the list of datagrams to forward in that direction
+    (tamper, duplicate or drop there; a float in the ``b2c`` list is a pause in seconds);
+    :meth:`inject_to_bench` / :meth:`inject_to_client` send extra datagrams. ``seen_c2b`` /
+    ``seen_b2c`` keep every datagram received. :meth:`close` stops the thread.
+    """
+
+    def __init__(self, bench_port: int, c2b=None, b2c=None):
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", 0))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.bind(("127.0.0.1", 0))
+        self.back.connect(("127.0.0.1", bench_port))
+        self.port = self.front.getsockname()[1]
+        self.c2b, self.b2c = c2b or (lambda d: [d]), b2c or (lambda d: [d])
+        self.client = None
+        self.seen_c2b: list[bytes] = []
+        self.seen_b2c: list[bytes] = []
+        self._stop = False
+        self._th = threading.Thread(target=self._run, daemon=True)
+        self._th.start()
+
+    def inject_to_bench(self, d: bytes) -> None:
+        self.back.send(d)
+
+    def inject_to_client(self, d: bytes) -> None:
+        if self.client is not None:
+            self.front.sendto(d, self.client)
+
+    def _run(self):
+        while not self._stop:
+            r, _, _ = select.select([self.front, self.back], [], [], 0.05)
+            for s in r:
+                try:
+                    d, addr = s.recvfrom(4096)
+                except OSError:
+                    continue
+                if s is self.front:
+                    self.client = addr
+                    self.seen_c2b.append(d)
+                    for x in self.c2b(d):
+                        try:
+                            self.back.send(x)
+                        except OSError:
+                            pass
+                else:
+                    self.seen_b2c.append(d)
+                    for x in self.b2c(d):
+                        if isinstance(x, float):
+                            time.sleep(x)
+                        else:
+                            self.front.sendto(x, self.client)
+
+    def close(self):
+        self._stop = True
+        self._th.join(5)
+        self.front.close()
+        self.back.close()
