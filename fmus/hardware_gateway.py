@@ -21,75 +21,24 @@ a logged ``fmi2Error`` message naming the cause; the call returns ``fmi2Error`` 
 import importlib
 import math
 
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, String
-
 CORE = "iwip_fmu"  # rewritten by iwip_fmu.build.fmus to the vendored core package
 
 _adapter = importlib.import_module(CORE + ".fmu.adapter")
+_vars = importlib.import_module(CORE + ".model.variables")
 P = importlib.import_module(CORE + ".gateway.protocol")
 _client = importlib.import_module(CORE + ".gateway.client")
 GatewayClient, GatewayError = _client.GatewayClient, _client.GatewayError
 
-_PLANT = (
-    ("theta1_0", "real", 0.0, "[rad] initial pendulum angle (sent to the bench)"),
-    ("dtheta1_0", "real", 0.0, "[rad/s] initial pendulum rate (sent to the bench)"),
-    ("theta2_0", "real", 0.0, "[rad] initial wheel angle (sent to the bench)"),
-    ("dtheta2_0", "real", 0.0, "[rad/s] initial wheel rate (sent to the bench)"),
-    ("substeps", "integer", 1, "[-] RK4 sub-steps per communication step (sent to the bench)"),
-    ("tau_max", "real", 0.0, "[N.m] motor torque saturation, 0 = none (sent to the bench)"),
-    ("b_visc", "real", 0.0, "[N.m.s/rad] wheel viscous friction (sent to the bench)"),
-    ("tau_coulomb", "real", 0.0, "[N.m] wheel Coulomb friction (sent to the bench)"),
-    ("encoder_cpr", "integer", 0, "[-] encoder counts per revolution, 0 = ideal (sent to the bench)"),
-    ("noise_std", "real", 0.0, "[rad/s] velocity noise standard deviation (sent to the bench)"),
-    ("seed", "integer", 0, "[-] seed of the velocity noise (sent to the bench)"),
-    ("delay_steps", "integer", 0, "[-] measurement delay in steps (sent to the bench)"),
-)
-_GATEWAY = (
-    ("port", "integer", 47800, "[-] UDP port of the bench"),
-    ("mode", "integer", 0, "[-] 0 lockstep (bench steps once per command), 1 real time (bench clock)"),
-    ("step_timeout", "real", 1.0, "[s] lockstep: budget of one step incl. retries; real time: link-loss timeout"),
-    ("retries", "integer", 5, "[-] lockstep: resends of a command (same sequence number) within step_timeout"),
-    ("stale_after", "real", 0.002, "[s] real time: longest wait for a reply; older data is flagged stale"),
-    ("send_config", "boolean", True, "[-] send the plant parameters to the bench in HELLO"),
-)
 _CONFIG_NAMES = tuple(P.CONFIG_F64 + P.CONFIG_U32)
 
 
 class HardwareGateway(_adapter.AdapterSlave):
     """Gateway to a test bench (real or ``iwip-fmu bench``) with the IWIPPlant interface."""
 
-    parameters = _adapter.MODEL_PARAMETERS + _PLANT + _GATEWAY
-    inputs = (
-        ("tau", 0.0, "[N.m] motor torque command, sent to the bench"),
-        ("d1", 0.0, "[N.m] external torque on the body (applied by the virtual bench, ignored by a real one)"),
-        ("d2", 0.0, "[N.m] external torque on the wheel (applied by the virtual bench, ignored by a real one)"),
-    )
-    outputs = (
-        ("theta1", "[rad] pendulum angle from the upright vertical, measured by the bench"),
-        ("dtheta1", "[rad/s] pendulum angular rate, measured by the bench"),
-        ("theta2", "[rad] wheel angle relative to the body, measured by the bench"),
-        ("dtheta2", "[rad/s] wheel angular rate relative to the body, measured by the bench"),
-        ("data_age", "[s] real time: age of the measurement (0 in lockstep)"),
-    )
-    output_dependencies = {"theta1": (), "dtheta1": (), "theta2": (), "dtheta2": (), "data_age": (), "status": ()}
-    initial_dependencies = {**{name: ("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0", "encoder_cpr", "noise_std", "seed")
-                               for name in ("theta1", "dtheta1", "theta2", "dtheta2")}, "data_age": (), "status": ()}
+    spec = _vars.GATEWAY
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.description = ("Hardware gateway with the IWIPPlant interface: each step sends tau (d1, d2) to a "
-                            "test bench over IWGP/2 (UDP, HMAC-SHA256) and returns its measurements")
-        self.host = "127.0.0.1"
-        self.key_file = ""
-        self.status = 0
-        for name, text in (("host", "bench address (default 127.0.0.1)"),
-                           ("key_file", "path of the shared key file (read at initialisation, never stored)")):
-            self.register_variable(String(name, causality=Fmi2Causality.parameter,
-                                          variability=Fmi2Variability.fixed, description=text))
-        self.register_variable(Integer("status", causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
-                                       initial=Fmi2Initial.calculated,
-                                       description="[-] status bits: 1 watchdog, 2 torque clamped, 4 fault, "
-                                                   "8 stale, 16 stopped"))
         self._client: GatewayClient | None = None
         self._initial_outputs()
 
@@ -99,9 +48,10 @@ class HardwareGateway(_adapter.AdapterSlave):
         self.data_age = 0.0
 
     def enter_initialization_mode(self):
-        self._initial_outputs()
+        if super().enter_initialization_mode() is not False:
+            self._initial_outputs()
 
-    def exit_initialization_mode(self):
+    def initialize(self):
         self._close()  # a re-initialised instance opens a new session (one GatewayClient per session)
         if not self.key_file:
             return self.fail("parameter 'key_file' is empty: set it to the path of the key file shared with the bench")
@@ -126,8 +76,9 @@ class HardwareGateway(_adapter.AdapterSlave):
         self.log(f"{self.instance_name}: session {client.session:08x} with bench {client.where}, "
                  f"mode {P.Mode(self.mode).name.lower()}, tau limit {ack.tau_limit:g} N.m, "
                  f"watchdog {ack.watchdog * 1e3:g} ms")
+        return True
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         tau, d1, d2 = self.tau, self.d1, self.d2
         if not (math.isfinite(tau) and math.isfinite(d1) and math.isfinite(d2)):
             return self.bad_inputs(current_time)
@@ -141,7 +92,7 @@ class HardwareGateway(_adapter.AdapterSlave):
         self.status, self.data_age = int(m.status), float(m.data_age)
         return True
 
-    def terminate(self):
+    def on_terminate(self):
         self._close()
 
     def _close(self):

@@ -15,14 +15,14 @@ from iwip_fmu.model.controller import READINGS, ControllerConfig, STWGains
 from iwip_fmu.model.observer import ObserverConfig
 from iwip_fmu.model.params import DEFAULT
 from iwip_fmu.model.plant import PlantConfig
+from iwip_fmu.model.variables import MODEL_NAMES, PLANT, PLANT_OPTIONS, X0_NAMES
 from iwip_fmu.reference import LoopConfig, simulate
 
 from .scenario import Scenario
 
-_MODEL = ("i1", "i2", "l", "L", "m", "M", "g")
-_X0 = ("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0")
-_PLANT_OPTS = {"substeps": int, "tau_max": float, "b_visc": float, "tau_coulomb": float,
-               "encoder_cpr": int, "noise_std": float, "seed": int, "delay_steps": int}
+_MODEL = MODEL_NAMES
+_X0 = X0_NAMES
+_PLANT_OPTS = PLANT_OPTIONS
 
 #: reference column -> master column
 COLUMN_MAP = {"time": "time", "theta1": "plant.theta1", "dtheta1": "plant.dtheta1", "theta2": "plant.theta2",
@@ -51,7 +51,7 @@ def to_loop_config(sc: Scenario) -> LoopConfig:
 
     pparams = DEFAULT.with_(**take(pv, _MODEL))
     x0 = tuple(float(pv.pop(n, 0.0)) for n in _X0)
-    popts = {n: cast(pv.pop(n)) for n, cast in _PLANT_OPTS.items() if n in pv}
+    popts = {n: cast(pv.pop(n, PLANT.var(n).start)) for n, cast in _PLANT_OPTS.items()}  # the FMU's defaults
     if pv:
         raise ValueError(f"{sc.source}: [plant] {', '.join(pv)} have no reference equivalent")
     plant = PlantConfig(params=pparams, **popts)

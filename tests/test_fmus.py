@@ -57,7 +57,9 @@ def test_model_structure(built_fmus, name, deps):
     assert outs == deps
     assert {u.variable.name for u in md.initialUnknowns} == set(deps)
     for v in md.modelVariables:
-        assert v.description and v.description.startswith("["), f"{name}.{v.name} lacks a unit in its description"
+        assert v.description and not v.description.startswith("["), f"{name}.{v.name}: bracket prefix left"
+        if v.type == "Real":
+            assert v.unit, f"{name}.{v.name} has no unit"
     with zipfile.ZipFile(built_fmus[name]) as z:
         raw = z.read("modelDescription.xml").decode()
     assert 'needsExecutionTool="false"' in raw
@@ -209,6 +211,7 @@ def test_model_parameter_copies_are_independent(built_fmus):
         ("IWIPPlant", "m", float("nan"), "parameter 'm' must be finite and > 0, got nan"),
         ("IWIPPlant", "L", float("inf"), "parameter 'L' must be finite and > 0, got inf"),
         ("IWIPPlant", "substeps", 0, "parameter 'substeps' must be an integer >= 1, got 0"),
+        ("IWIPPlant", "max_step", 1e-9, "parameter 'max_step' must be 0 (no limit) or in [1e-06, 1] s, got 1e-09"),
         ("IWIPPlant", "tau_max", -0.5, "parameter 'tau_max' must be finite and >= 0, got -0.5"),
         ("IWIPPlant", "theta1_0", float("nan"), "parameter 'theta1_0' must be finite, got nan"),
         ("IWIPPlant", "encoder_cpr", -4, "parameter 'encoder_cpr' must be an integer >= 0, got -4"),
@@ -229,7 +232,7 @@ def test_bad_parameter_fails_initialisation(built_fmus, name, param, value, text
             s.initialize(**{param: value})
         assert exc.value.function == "fmi2ExitInitializationMode"
         assert exc.value.status == 3  # fmi2Error (the native loader, see iwip_fmu.fmu.adapter)
-        assert (3, "logStatusError", f"{name} 'bad': {text}") in s.messages
+        assert (3, "logStatusError", f"{name} 'bad': fmi2ExitInitializationMode: {text}") in s.messages
         assert s.state == "failed"
     finally:
         close_slave(s)
@@ -266,15 +269,6 @@ def test_non_finite_input_at_initialisation(built_fmus):
         assert any("input 'theta1' must be finite, got nan at t=0.0 s" in m for m in s.errors())
 
 
-def test_controller_rejects_other_step_size(built_fmus):
-    with opened(built_fmus["STWController"], "c") as s:
-        s.initialize(h=H)
-        s.do_step(0.0, H)
-        with pytest.raises(FMICallException):
-            s.do_step(H, 2 * H)
-        assert any("step size 0.002 s at t=0.001 s differs from parameter 'h' = 0.001 s" in m for m in s.errors())
-
-
 def test_message_reaches_plain_fmpy_logger(built_fmus):
     """Without the helpers: FMU2Slave + instantiate(loggingOn=True) + a ctypes logger callback."""
     path = str(built_fmus["IWIPPlant"])
@@ -294,7 +288,8 @@ def test_message_reaches_plain_fmpy_logger(built_fmus):
             fmu.exitInitializationMode()
     finally:
         fmu.freeInstance()
-    assert (3, b"logStatusError", b"IWIPPlant 'raw': parameter 'i2' must be finite and > 0, got -1.0") in got
+    assert (3, b"logStatusError",
+            b"IWIPPlant 'raw': fmi2ExitInitializationMode: parameter 'i2' must be finite and > 0, got -1.0") in got
 
 
 def test_error_state_refuses_further_calls_until_reset(built_fmus):
@@ -304,7 +299,7 @@ def test_error_state_refuses_further_calls_until_reset(built_fmus):
         with pytest.raises(FMICallException) as exc:
             s.initialize(substeps=0)
         assert exc.value.status == 3
-        first = "IWIPPlant 'e': parameter 'substeps' must be an integer >= 1, got 0"
+        first = "IWIPPlant 'e': fmi2ExitInitializationMode: parameter 'substeps' must be an integer >= 1, got 0"
         for call in (lambda: s.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=H),
                      lambda: s.fmu.setReal([s.vr["tau"]], [0.1]), lambda: s.fmu.terminate()):
             with pytest.raises(FMICallException) as exc:
@@ -323,12 +318,13 @@ def test_error_state_refuses_further_calls_until_reset(built_fmus):
 
 
 def test_unexpected_exception_stays_fatal(built_fmus):
-    """A Python exception that is not a reported error (a bug, here doStep before initialisation) is fmi2Fatal."""
+    """A Python exception that is not a reported error (here pythonfmu's own JSON decoding of a
+    garbage FMU state in fmi2DeSerializeFMUstate) is fmi2Fatal."""
     s = open_slave(built_fmus["IWIPPlant"], "f")
     try:
         s.fmu.setupExperiment(startTime=0.0)
         with pytest.raises(FMICallException) as exc:
-            s.do_step(0.0, H)
+            s.fmu.deSerializeFMUstate(b"not a state")
         assert exc.value.status == 4
         assert any(st == 4 and "Fatal py exception encountered" in m for st, _, m in s.messages)
         with pytest.raises(FMICallException) as exc:  # nothing reaches pythonfmu any more
@@ -345,7 +341,8 @@ def test_errors_are_logged_without_logging_on(built_fmus):
         with pytest.raises(FMICallException) as exc:
             s.initialize(k2=-1.0)
         assert exc.value.status == 3
-        assert s.messages == [(3, "logStatusError", "STWController 'q': parameter 'k2' must be finite and > 0, got -1.0")]
+        assert s.messages == [(3, "logStatusError",
+                               "STWController 'q': fmi2ExitInitializationMode: parameter 'k2' must be finite and > 0, got -1.0")]
     finally:
         close_slave(s)
 
@@ -356,32 +353,31 @@ def test_percent_in_a_message_arrives_verbatim(built_fmus):
     try:
         with pytest.raises(FMICallException):
             s.initialize(i1=float("nan"))
-        assert (3, "logStatusError", "IWIPPlant '100%s %d': parameter 'i1' must be finite and > 0, got nan") in s.messages
+        assert (3, "logStatusError",
+                "IWIPPlant '100%s %d': fmi2ExitInitializationMode: parameter 'i1' must be finite and > 0, got nan") in s.messages
     finally:
         close_slave(s)
 
 
 @pytest.mark.parametrize("name", ["IWIPPlant", "DisturbanceObserver", "STWController"])
-def test_step_size_is_checked_against_h_and_jitter_ignored(built_fmus, name):
-    """libcosim's 1 ms steps as integer-ns differences: the same outputs; another step: fmi2Error naming 'h'."""
+def test_jitter_snaps_to_h_and_another_step_is_taken_as_given(built_fmus, name):
+    """libcosim's 1 ms steps as integer-ns differences: the same outputs as 1 ms exactly; a step
+    off by 1e-3 relative is not snapped (it gives other outputs), and no step is refused."""
     inputs = {"IWIPPlant": {"tau": 0.3}, "DisturbanceObserver": {"theta1": 0.05, "dtheta1": 0.1, "tau": 0.3},
               "STWController": {"theta1": 0.05, "dtheta1": 0.1}}[name]
     params = {"IWIPPlant": {"theta1_0": 0.05}}.get(name, {})
     outs = []
-    for h in (H, 0.0009999999999994458, 0.001000000000000334):
+    for h in (H, 0.0009999999999994458, 0.001000000000000334, 1.001e-3):
         with opened(built_fmus[name], "j") as s:
             s.initialize(h=H, **params)
             s.set(**inputs)
             s.do_step(0.0, h)
+            s.set(**{k: 2 * v for k, v in inputs.items()})
             s.do_step(h, h)
             outs.append(s.get(*[v.name for v in s.model_description.modelVariables if v.causality == "output"]))
+            assert not s.errors()
     assert outs[0] == outs[1] == outs[2]
-    with opened(built_fmus[name], "j") as s:
-        s.initialize(h=H, **params)
-        with pytest.raises(FMICallException) as exc:
-            s.do_step(0.0, 1.001e-3)
-        assert exc.value.status == 3
-        assert any("step size 0.001001 s at t=0.0 s differs from parameter 'h' = 0.001 s" in m for m in s.errors())
+    assert outs[3] != outs[0]
 
 
 def test_plant_outputs_in_initialization_mode(built_fmus):
@@ -501,12 +497,12 @@ for i in range(30):  # failed instances (fmi2Error)
             pass
         close_slave(s)
         gc.collect()
-for i in range(10):  # unexpected exceptions (fmi2Fatal): doStep before initialisation
+for i in range(10):  # unexpected exceptions (fmi2Fatal): pythonfmu decoding a garbage FMU state
     for p in paths:
         s = open_slave(p, "fatal%d" % i)
         s.fmu.setupExperiment(startTime=0.0)
         try:
-            s.do_step(0.0, 1e-3)
+            s.fmu.deSerializeFMUstate(b"garbage")
         except Exception as e:
             assert e.status == 4, e
         close_slave(s)
@@ -565,23 +561,6 @@ def test_cli_build_and_validate(built_fmus, fmu_dir, tmp_path, capsys):
     assert main(["build", "--out", str(tmp_path), "--only", "DisturbanceObserver"]) == 0
     assert (tmp_path / "DisturbanceObserver.fmu").is_file()
     assert f"DisturbanceObserver: {tmp_path / 'DisturbanceObserver.fmu'}" in capsys.readouterr().out
-
-
-def test_fix_model_description_keeps_other_entries(built_fmus, tmp_path):
-    from iwip_fmu.build.fmus import fix_model_description
-
-    src = built_fmus["DisturbanceObserver"]
-    dest = tmp_path / "copy.fmu"
-    fix_model_description(src, dest, {"d1_hat": ()}, None)
-    with zipfile.ZipFile(src) as a, zipfile.ZipFile(dest) as b:
-        assert a.namelist() == b.namelist()
-        for ia, ib in zip(a.infolist(), b.infolist()):
-            assert ia.compress_type == ib.compress_type
-            if ia.filename != "modelDescription.xml":
-                assert a.read(ia) == b.read(ib), ia.filename
-    md = read_model_description(str(dest))
-    deps = {u.variable.name: u.dependencies for u in md.outputs}
-    assert deps["d1_hat"] == [] and deps["d2_hat"] is None  # missing from the map: depends on all
 
 
 SIMULATE = r"""

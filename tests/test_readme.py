@@ -1,4 +1,4 @@
-"""The README documents what the code does: I/O tables, the two fresh-machine commands, CI."""
+"""The README documents what the code does: the two fresh-machine commands, CI; fmus/README.md the FMUs' I/O tables."""
 from __future__ import annotations
 
 import re
@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from iwip_fmu.build.fmus import io_table
+from iwip_fmu.build.docs import fmus_readme, io_table
+from iwip_fmu.model.variables import SPECS
 
 pytestmark = pytest.mark.core
 
@@ -14,11 +15,26 @@ ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 
 
-@pytest.mark.fmu
-@pytest.mark.parametrize("name", ["IWIPPlant", "STWController", "DisturbanceObserver", "HardwareGateway"])
-def test_readme_has_the_io_table_of_each_fmu(built_fmus, name):
-    table = io_table(built_fmus[name])
-    assert table in README, f"README's I/O table of {name} is out of date; expected:\n{table}"
+FMUS_README = ROOT / "fmus" / "README.md"
+
+
+def test_fmus_readme_is_the_generated_one():
+    """fmus/README.md is exactly what ``python -m iwip_fmu.build.docs`` writes from the tables."""
+    assert FMUS_README.read_text() == fmus_readme(), "fmus/README.md is out of date: run python -m iwip_fmu.build.docs"
+
+
+@pytest.mark.parametrize("name", sorted(SPECS))
+def test_fmus_readme_has_one_row_per_variable_with_its_unit(name):
+    table = io_table(SPECS[name])
+    assert table in FMUS_README.read_text()
+    for v in SPECS[name].variables:
+        row = next(line for line in table.splitlines() if line.startswith(f"| `{v.name}` |"))
+        assert f"| {v.unit or '-'} |" in row and v.description in row
+
+
+def test_readme_holds_no_generated_io_table():
+    assert "| variable | causality |" not in README
+    assert "fmus/README.md" in README, "the README should link the FMUs' I/O tables"
 
 
 def test_readme_has_the_two_commands_and_ci_runs_the_test_command():

@@ -30,12 +30,11 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+from iwip_fmu.model.variables import CONTROLLER, OBSERVER, PLANT
+
 #: container variable -> (component, variable), outputs
-OUTPUTS = {
-    "theta1": ("plant", "theta1"), "dtheta1": ("plant", "dtheta1"), "theta2": ("plant", "theta2"),
-    "dtheta2": ("plant", "dtheta2"), "tau": ("controller", "tau"), "sigma": ("controller", "sigma"),
-    "theta1d": ("controller", "theta1d"), "d1_hat": ("observer", "d1_hat"), "d2_hat": ("observer", "d2_hat"),
-}
+OUTPUTS = {name: (comp, name) for comp, spec in (("plant", PLANT), ("controller", CONTROLLER), ("observer", OBSERVER))
+           for name in spec.names("output")}
 INPUTS = {"d1": ("plant", "d1"), "d2": ("plant", "d2")}
 #: file name of the container FMU written by ``iwip-fmu build --closed-loop``
 CLOSED_LOOP_NAME = "IWIPClosedLoop.fmu"

@@ -28,12 +28,13 @@ imports of core modules in slave code).
 
 Same sources give the same names, so two builds of identical code may share modules.
 
-ModelStructure
---------------
-pythonfmu 0.7.0 writes ``ModelStructure/Outputs`` without dependencies and no
-``InitialUnknowns`` (PythonFMU #131); :func:`fix_model_description` rewrites both from the
-slave class's ``output_dependencies`` / ``initial_dependencies`` and sets
-``needsExecutionTool="false"``. The rest of the zip is copied entry by entry.
+modelDescription
+----------------
+The slave classes write their whole ``modelDescription.xml`` from their declaration table
+(``iwip_fmu.model.variables``; ``iwip_fmu.fmu.adapter.AdapterSlave.to_xml``, which
+pythonfmu's builder calls): units, ``UnitDefinitions``, min/max, ``ModelStructure`` with
+dependencies and ``InitialUnknowns``, ``DefaultExperiment``, ``needsExecutionTool="false"``.
+The build does not rewrite the zip.
 
 Native loader
 -------------
@@ -55,8 +56,6 @@ import re
 import shutil
 import sys
 import tempfile
-import xml.etree.ElementTree as ET
-import zipfile
 from pathlib import Path
 
 import iwip_fmu.fmus as _slaves
@@ -168,7 +167,7 @@ def build_fmu(name: str, script: Path, out_dir: Path, loader: Path | None = None
         _forget_modules(module_name, core_name)
         saved_path = list(sys.path)
         try:
-            fmu = Path(FmuBuilder.build_FMU(slave, dest=tmp, project_files=[core], needsExecutionTool="false"))
+            fmu = Path(FmuBuilder.build_FMU(slave, dest=tmp, project_files=[core]))
             cls = _slave_class(sys.modules[module_name])
         finally:
             sys.path[:] = saved_path
@@ -176,10 +175,9 @@ def build_fmu(name: str, script: Path, out_dir: Path, loader: Path | None = None
         if cls.__name__ != name:
             raise BuildError(f"{script}: the slave class is {cls.__name__!r}, the registry says {name!r}")
         target = out_dir / f"{name}.fmu"
-        starts = {row[0]: row[2] for row in getattr(cls, "parameters", ())}
-        starts.update({row[0]: row[1] for row in getattr(cls, "inputs", ())})
-        fix_model_description(fmu, target, getattr(cls, "output_dependencies", None),
-                              getattr(cls, "initial_dependencies", None), starts)
+        part = target.with_name(target.name + ".part")
+        shutil.copyfile(fmu, part)
+        part.replace(target)
     from .loader import make_native_loadable
 
     make_native_loadable(target, loader)
@@ -203,73 +201,6 @@ def build_fmus(out_dir: Path = DEFAULT_OUT, names: list[str] | None = None) -> d
         return {n: build_fmu(n, FMUS[n], Path(out_dir), loader) for n in names}
 
 
-def _dep_indices(deps, index: dict[str, int], where: str) -> str:
-    try:
-        return " ".join(str(index[d]) for d in sorted(set(deps), key=index.__getitem__))
-    except KeyError as e:
-        raise BuildError(f"{where}: dependency on unknown variable {e.args[0]!r}") from None
-
-
-def fix_model_description(src: Path, dest: Path, output_deps: dict | None, initial_deps: dict | None,
-                          starts: dict[str, object] | None = None) -> None:
-    """Copy the FMU ``src`` to ``dest`` with a completed ``modelDescription.xml``.
-
-    ``ModelStructure`` gets ``Outputs`` (every output, with ``dependencies`` from
-    ``output_deps`` = output name -> input names) and ``InitialUnknowns`` (every output
-    with ``initial`` approx/calculated, with ``dependencies`` from ``initial_deps``);
-    an output missing from a map gets no ``dependencies`` attribute (= depends on all).
-    ``CoSimulation`` gets ``needsExecutionTool="false"``. Real ``start`` values named in
-    ``starts`` are rewritten as Python's shortest round-trip ``repr`` (pythonfmu writes 17
-    significant digits, so ``9.8`` would read back as ``9.800000000000001``). Other
-    entries are copied as they are.
-    """
-    output_deps = output_deps or {}
-    initial_deps = initial_deps or {}
-    with zipfile.ZipFile(src) as zin:
-        root = ET.fromstring(zin.read("modelDescription.xml"))
-        cs = root.find("CoSimulation")
-        if cs is None:
-            raise BuildError(f"{src}: no CoSimulation element")
-        cs.set("needsExecutionTool", "false")
-        variables = root.find("ModelVariables")
-        svs = list(variables)
-        for sv in svs:
-            real = sv.find("Real")
-            if starts and sv.get("name") in starts and real is not None and real.get("start") is not None:
-                real.set("start", repr(float(starts[sv.get("name")])))
-        index = {sv.get("name"): i + 1 for i, sv in enumerate(svs)}
-        outputs = [sv for sv in svs if sv.get("causality") == "output"]
-        old = root.find("ModelStructure")
-        pos = list(root).index(old)
-        root.remove(old)
-        ms = ET.Element("ModelStructure")
-        root.insert(pos, ms)
-        if outputs:
-            node = ET.SubElement(ms, "Outputs")
-            for sv in outputs:
-                u = ET.SubElement(node, "Unknown", index=str(index[sv.get("name")]))
-                if sv.get("name") in output_deps:
-                    u.set("dependencies", _dep_indices(output_deps[sv.get("name")], index, f"{src}: output {sv.get('name')}"))
-            initial = [  # FMI 2 default of `initial` for outputs: exact if constant, else calculated
-                sv for sv in outputs
-                if sv.get("initial", "exact" if sv.get("variability") == "constant" else "calculated") in ("approx", "calculated")
-            ]
-            if initial:
-                node = ET.SubElement(ms, "InitialUnknowns")
-                for sv in initial:
-                    u = ET.SubElement(node, "Unknown", index=str(index[sv.get("name")]))
-                    if sv.get("name") in initial_deps:
-                        u.set("dependencies", _dep_indices(initial_deps[sv.get("name")], index, f"{src}: initial unknown {sv.get('name')}"))
-        ET.indent(root)
-        xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
-        tmp = Path(dest).with_name(Path(dest).name + ".part")
-        with zipfile.ZipFile(tmp, "w") as zout:
-            for info in zin.infolist():
-                data = xml if info.filename == "modelDescription.xml" else zin.read(info)
-                zout.writestr(info, data)
-    tmp.replace(dest)
-
-
 def validate_fmus(fmu_dir: Path = DEFAULT_OUT) -> dict[str, list[str]]:
     """``fmpy.validation.validate_fmu`` of every ``*.fmu`` in ``fmu_dir``: file name -> problems."""
     from fmpy.validation import validate_fmu
@@ -278,22 +209,3 @@ def validate_fmus(fmu_dir: Path = DEFAULT_OUT) -> dict[str, list[str]]:
     if not fmu_dir.is_dir():
         raise FileNotFoundError(f"no such folder: {fmu_dir}")
     return {f.name: list(validate_fmu(str(f))) for f in sorted(fmu_dir.glob("*.fmu"))}
-
-
-def io_table(fmu_path: Path) -> str:
-    """The README's I/O table of one FMU (Markdown), from its modelDescription.
-
-    One row per variable, grouped inputs, outputs, parameters; the unit is the bracketed
-    prefix of the description. ``tests/test_readme.py`` checks the README holds it verbatim.
-    """
-    from fmpy import read_model_description
-
-    md = read_model_description(str(fmu_path))
-    rows = [f"**{md.modelName}**", "", "| variable | causality | type | start | unit | description |", "|---|---|---|---|---|---|"]
-    order = {"input": 0, "output": 1, "parameter": 2}
-    for v in sorted(md.modelVariables, key=lambda v: order.get(v.causality, 3)):
-        desc = v.description or ""
-        unit, _, text = desc[1:].partition("] ") if desc.startswith("[") else ("", "", desc)
-        start = "" if v.start is None else str(v.start)
-        rows.append(f"| `{v.name}` | {v.causality} | {v.type} | {start} | {unit} | {text} |")
-    return "\n".join(rows) + "\n"

@@ -4,11 +4,11 @@ from __future__ import annotations
 from ..model.params import DEFAULT, PARAM_INFO
 from ..errors import ParameterError
 from ..model.plant import STATE_BOUND, PlantConfig
+from ..model.variables import GATEWAY_PLANT_OPTIONS, X0_NAMES
 
-#: plant options settable from the command line and from a HELLO (name -> type)
-PLANT_OPTIONS = {"substeps": int, "tau_max": float, "b_visc": float, "tau_coulomb": float,
-                 "encoder_cpr": int, "noise_std": float, "seed": int, "delay_steps": int}
-X0_NAMES = ("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0")
+#: plant options settable from the command line and from a HELLO (name -> type); from the
+#: declaration table (``iwip_fmu.model.variables``)
+PLANT_OPTIONS = GATEWAY_PLANT_OPTIONS
 
 
 def plant_from_config(cfg: dict) -> tuple[PlantConfig, tuple[float, float, float, float]]:

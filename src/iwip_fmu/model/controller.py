@@ -242,6 +242,27 @@ def controller_update(w: float, y: tuple[float, float, float], d_hat: tuple[floa
     return w, tau, sigma, th1d
 
 
+def controller_sample(w: float, sigma: float, dt: float | None, y: tuple[float, float, float],
+                      d_hat: tuple[float, float], cfg: ControllerConfig) -> tuple[float, float, float, float]:
+    """A sample taken ``dt`` after the previous one, for any (variable) sample interval.
+
+    First the integral of (27) advances over the interval just ended, forward Euler with
+    the previous sample's ``sigma``: ``w += -dt k2 sign(sigma)`` (skipped at the first
+    sample, ``dt = None``); then :func:`controller_update` gives the new outputs. With a
+    constant interval ``h`` this equals calling :func:`controller_update` with ``h`` at
+    every sample, bit for bit (the same expression, evaluated one sample later).
+
+    Returns
+    -------
+    (w, tau, sigma, theta1d) : tuple of float
+        ``w`` is the integral at this sample (before its own interval).
+    """
+    if dt is not None:
+        w = super_twisting(sigma, w, cfg.gains.k1, cfg.gains.k2, dt)[1]
+    _, tau, sigma, th1d = controller_update(w, y, d_hat, cfg, 0.0)
+    return w, tau, sigma, th1d
+
+
 class STWController:
     """Sampled STW controller: one call of :meth:`step` per sample.
 

@@ -22,6 +22,8 @@ State = tuple[float, float, float, float]
 TORQUE_BOUND = 1000.0
 STEP_BOUND = 1.0
 SUBSTEPS_MAX = 1000
+#: shortest ``max_step`` [s] (bounds the sub-steps of one step to STEP_BOUND / MAX_STEP_MIN)
+MAX_STEP_MIN = 1e-6
 DELAY_STEPS_MAX = 10_000
 STATE_BOUND = 1.0e6
 
@@ -85,7 +87,12 @@ class PlantConfig:
     params : IWIPParams
         Physical parameters (Table I).
     substeps : int
-        RK4 sub-steps per communication step (>= 1).
+        Least number of RK4 sub-steps per communication step (>= 1).
+    max_step : float
+        Longest RK4 sub-step [s]: a step ``h`` takes ``max(substeps, ceil(h / max_step))``
+        equal sub-steps (:func:`n_substeps`), so any communication step is integrated to the
+        same accuracy; 0 = no limit (``substeps`` sub-steps, what the C plant of ``firmware/``
+        does). The plant FMU's default is 1 ms (``iwip_fmu.model.variables.PLANT``).
     tau_max : float
         Motor torque saturation [N.m]; 0 = none.
     b_visc : float
@@ -104,6 +111,7 @@ class PlantConfig:
 
     params: IWIPParams = field(default_factory=lambda: DEFAULT)
     substeps: int = 1
+    max_step: float = 0.0
     tau_max: float = 0.0
     b_visc: float = 0.0
     tau_coulomb: float = 0.0
@@ -119,6 +127,9 @@ class PlantConfig:
             raise ParameterError(f"parameter 'substeps' must be an integer >= 1, got {self.substeps!r}")
         if self.substeps > SUBSTEPS_MAX:
             raise ParameterError(f"parameter 'substeps' must be <= {SUBSTEPS_MAX}, got {self.substeps!r}")
+        if not (self.max_step == 0.0 or MAX_STEP_MIN <= self.max_step <= STEP_BOUND):  # NaN too
+            raise ParameterError(f"parameter 'max_step' must be 0 (no limit) or in [{MAX_STEP_MIN:g}, {STEP_BOUND:g}] s, "
+                                 f"got {self.max_step!r}")
         for name in ("tau_max", "b_visc", "tau_coulomb", "noise_std"):
             check_nonnegative(name, getattr(self, name))
         for name in ("encoder_cpr", "delay_steps"):
@@ -130,15 +141,26 @@ class PlantConfig:
         return self
 
 
+def n_substeps(h: float, cfg: PlantConfig) -> int:
+    """RK4 sub-steps for a step ``h``: ``max(substeps, ceil(h / max_step))`` (``substeps`` if ``max_step = 0``).
+
+    A quotient within 1e-9 above an integer (rounding: ``0.003 / 0.001``) counts as that integer.
+    """
+    if cfg.max_step <= 0.0:
+        return int(cfg.substeps)
+    q = h / cfg.max_step
+    return max(int(cfg.substeps), math.ceil(q - 1e-9 * q))
+
+
 def rk4_step(x: State, tau: float, d1: float, d2: float, h: float, cfg: PlantConfig) -> State:
     """Advance the state over one communication step ``h`` with inputs held (zero-order hold).
 
-    Classical fourth-order Runge-Kutta on :func:`derivatives` with ``cfg.substeps`` equal
+    Classical fourth-order Runge-Kutta on :func:`derivatives` with :func:`n_substeps` equal
     sub-steps; friction is re-evaluated in every stage, saturation applies to the commanded
     torque. Written out in scalars: this is the co-simulation's hot path.
     """
     p = cfg.params
-    n = int(cfg.substeps)
+    n = n_substeps(h, cfg)
     dt = h / n
     half, sixth = 0.5 * dt, dt / 6.0
     inv_I, inv_i2 = 1.0 / p.I, 1.0 / p.i2
