@@ -238,6 +238,26 @@ def test_h1_real_bench_process_survives_every_trigger(tmp_path):
     assert "Traceback" not in bp.stderr
 
 
+def test_h1_gateway_refuses_to_send_out_of_bound_commands():
+    """The gateway side of R45: a 1e308 N.m push (the review's scenario) fails the step with a clear
+    message and is never sent; the session stays usable."""
+    srv = Bench(BenchConfig(key=KEY, max_step=0.5), log=lambda m: None)
+    th = serve_in_thread(srv)
+    try:
+        c = GatewayClient("127.0.0.1", srv.address[1], KEY)
+        c.connect()
+        for kw, text in ((dict(d1=1e308), "input 'd1' = 1e\\+308 N.m outside \\+-1000"),
+                         (dict(d2=-2000.0), "input 'd2'"), (dict(h=0.6), "h=0.6 s outside \\(0, 0.5\\]"),
+                         (dict(t=INF), "must be finite"), (dict(tau=NAN), "must be finite")):
+            with pytest.raises(GatewayError, match="not sent: .*" + text):
+                c.step(**{"t": 0.0, "h": 1e-3, "tau": 0.0, **kw})
+        assert c.step(0.0, 1e-3, 0.1).status == 0
+        c.close()
+    finally:
+        stop_thread(srv, th)
+    assert srv.counters["accepted.COMMAND"] == 1 and srv.counters.get("safety.fault", 0) == 0
+
+
 @pytest.mark.core
 def test_h1_plant_core_has_the_same_bounds():
     """The core refuses what the bench refuses (the plant FMU turns it into fmi2Error)."""

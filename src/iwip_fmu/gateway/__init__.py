@@ -1,4 +1,4 @@
-"""Hardware gateway: the IWGP/1 wire protocol, a client for it and the virtual test bench.
+"""Hardware gateway: the IWGP/2 wire protocol, a client for it and the virtual test bench.
 
 * :mod:`.protocol` - datagram layouts, HMAC-SHA256 tags, anti-replay window, counters, keys;
 * :mod:`.client` - :class:`~.client.GatewayClient`, used by the ``HardwareGateway`` FMU;

@@ -163,8 +163,11 @@ class Relay:
                     for x in self.b2c(d):
                         if isinstance(x, float):
                             time.sleep(x)
-                        else:
-                            self.front.sendto(x, self.client)
+                        elif self.client is not None:
+                            try:
+                                self.front.sendto(x, self.client)
+                            except OSError:
+                                pass
 
     def close(self):
         self._stop = True
