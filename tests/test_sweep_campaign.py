@@ -127,6 +127,11 @@ def test_relative_axis_without_fmus_uses_table_i(tmp_path):
     d = {"base": "paper_dostw", "seed": 9, "axis": [{"name": "plant.m", "relative": True, "values": [0.5, 2.0]}]}
     camp = campaign_from_dict(d, source=str(tmp_path / "r.toml"), base_dir=tmp_path, fmu_dir=tmp_path / "no_fmus")
     assert [c.scenario.value("plant", "m") for c in camp.cases()] == [0.5 * DEFAULT.m, 2.0 * DEFAULT.m]
+    # not a Table I parameter and not set by the base scenario: the declared start value (max_step = 1 ms)
+    d2 = {**d, "axis": [{"name": "plant.max_step", "relative": True, "values": [0.5]}]}
+    camp = campaign_from_dict(d2, source=str(tmp_path / "r.toml"), base_dir=tmp_path, fmu_dir=tmp_path / "no_fmus")
+    assert "max_step" not in camp.base_dict.get("plant", {})
+    assert camp.cases()[0].scenario.value("plant", "max_step") == 0.5 * 1e-3
     bad = {"base": "paper_dostw", "seed": 9, "axis": [{"name": "controller.preset", "relative": True, "values": [1.0]}]}
     with pytest.raises(CampaignError, match="relative = true needs numeric targets"):
         campaign_from_dict(bad, source=str(tmp_path / "r.toml"), base_dir=tmp_path, fmu_dir=tmp_path / "no_fmus")

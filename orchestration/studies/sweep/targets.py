@@ -14,6 +14,7 @@ from typing import Any
 from fmpy import read_model_description
 
 from iwip_fmu.model.params import DEFAULT, PARAM_INFO
+from iwip_fmu.model.variables import SPECS
 
 from ... import checks
 from ...scenario import Interface, ScenarioError
@@ -123,18 +124,24 @@ def base_value(d: dict, target: str, interface: Interface, src: str, axis: str,
 @functools.lru_cache(maxsize=None)
 def default_start(comp: str, var: str, ssd: str | None = None, fmu_dir: str | None = None) -> float | None:
     """Default of ``comp.var``: Table I for the model parameters (every FMU's default), else
-    the start value in the modelDescription of the component's FMU (read as XML, the FMU is
-    not loaded); None if unknown (no FMU built, no start value)."""
+    the start value in the declaration table of the component's FMU
+    (:data:`iwip_fmu.model.variables.SPECS`, by the SSD source's model name), else in the
+    built FMU's modelDescription (read as XML, the FMU is not loaded); None if unknown."""
     if var in PARAM_INFO:
         return getattr(DEFAULT, var)
     try:
-        md = read_model_description(str(read_ssd(ssd or SSD_PATH).resolve_source(comp, fmu_dir)), validate=False)
-    except Exception:  # not built or unreadable: the caller names what is missing
+        source = read_ssd(ssd or SSD_PATH).resolve_source(comp, fmu_dir)
+    except Exception:  # unreadable SSD or unknown component: the caller names the target
         return None
-    for v in md.modelVariables:
-        if v.name == var:
-            try:
-                return float(v.start) if v.start not in (None, "") else None
-            except (TypeError, ValueError):
-                return None
-    return None
+    spec = SPECS.get(source.stem)
+    if spec is not None:
+        starts = [v.start for v in spec.variables if v.name == var]
+    else:
+        try:
+            starts = [v.start for v in read_model_description(str(source), validate=False).modelVariables if v.name == var]
+        except Exception:  # not built or unreadable
+            return None
+    try:
+        return float(starts[0]) if starts and starts[0] not in (None, "") and not isinstance(starts[0], bool) else None
+    except (TypeError, ValueError):
+        return None
