@@ -14,8 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from iwip_fmu.orchestration.studies.compare import (CLAIMS, FAILS, HOLDS, MIXED, NA, PRESETS_COMPARED, SCHEMES, TIMINGS, Runner,
-                                   _jsonable, claim_verdicts, hysteresis_crossings, main_case, verdict_lines)
+from iwip_fmu._io import jsonable
+from iwip_fmu.orchestration.cli import main
+from iwip_fmu.orchestration.studies.compare import (CLAIMS, FAILS, HOLDS, MIXED, PRESETS_COMPARED, TIMINGS, VARIANTS,
+                                                    Runner, main_case, verdict_lines)
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 pytestmark = pytest.mark.integration
@@ -27,8 +29,6 @@ PUSHES = (0, 1)
 @pytest.fixture(scope="module")
 def generated(fmu_dir, tmp_path_factory) -> Path:
     """``iwip-fmu compare --quick --out TMP --fmu-dir <session FMUs>`` through the CLI entry point."""
-    from iwip_fmu.orchestration.cli import main
-
     out = tmp_path_factory.mktemp("compare")
     assert main(["compare", "--quick", "--quiet", "--out", str(out), "--fmu-dir", str(fmu_dir)]) == 0
     return out
@@ -39,8 +39,8 @@ def data(generated) -> dict:
     return json.loads((generated / "paper-reproduction.json").read_text())
 
 
-def metrics(data: dict, preset: str, timing: str, scheme: str) -> dict:
-    return data["main"][f"{preset}|{timing}|{scheme}"]["metrics"]
+def metrics(data: dict, preset: str, timing: str, variant: str) -> dict:
+    return data["main"][f"{preset}|{timing}|{variant}"]["metrics"]
 
 
 def pair(data, preset, timing):
@@ -174,29 +174,38 @@ def test_c5_d1_hat_peaks_at_the_pushes_d2_hat_does_not(data, preset, timing):
     assert claims["C5a"]["verdict"] == HOLDS and claims["C5b"]["verdict"] == FAILS
 
 
-def test_paper_timing_and_equal_timing_share_the_stw_run(data):
+def test_paper_timing_and_equal_timing_share_the_stw_run(data, fmu_dir):
+    """The two timings differ only in DO-STW's push times: STW's paper-timing run, rerun on a
+    runner of its own (no shared outcome cache), gives the equal-timing STW numbers; the
+    DO-STW runs of the two timings differ."""
+    r = Runner(fmu_dir)
     for preset in PRESETS_COMPARED:
-        assert metrics(data, preset, "paper", "STW") == metrics(data, preset, "equal", "STW")
+        paper_stw = json.loads(json.dumps(jsonable(r.run(main_case(preset, "STW", "paper")).metrics)))
+        assert paper_stw == metrics(data, preset, "equal", "STW")
+        do_paper, do_equal = metrics(data, preset, "paper", "DO-STW"), metrics(data, preset, "equal", "DO-STW")
+        assert [p["time"] for p in do_paper["pushes"]] == [10.5, 21.0]
+        assert [p["time"] for p in do_equal["pushes"]] == [10.0, 20.5]
+        assert do_paper["ise_theta1"] != do_equal["ise_theta1"]
 
 
 def test_printed_readings_fall(data):
     amb = data["ambiguities"]
-    for scheme in SCHEMES:
-        assert amb[f"printed-gains-acceleration|{scheme}"]["fell_at"] < 1.0
+    for variant in VARIANTS:
+        assert amb[f"printed-gains-acceleration|{variant}"]["fell_at"] < 1.0
         for preset in PRESETS_COMPARED:
-            for variant in ("eq22-printed", "eq28-printed"):
-                assert amb[f"{variant}|{preset}|{scheme}"]["fell_at"] < 5.0
+            for printed in ("eq22-printed", "eq28-printed"):
+                assert amb[f"{printed}|{preset}|{variant}"]["fell_at"] < 5.0
 
 
 def test_robustness_and_bisection_rows(data):
     rob = data["robustness"]["encoder-noise"]
     for preset in PRESETS_COMPARED:
-        for scheme in SCHEMES:
-            m = rob[preset]["metrics"][scheme]
+        for variant in VARIANTS:
+            m = rob[preset]["metrics"][variant]
             assert m["fell_at"] is None and m["final_abs_theta1"] < 2e-3
     for preset in PRESETS_COMPARED:
-        for scheme in SCHEMES:
-            b = data["bisection"][f"{preset}|{scheme}"]
+        for variant in VARIANTS:
+            b = data["bisection"][f"{preset}|{variant}"]
             assert b["largest_recovered"] >= 0.5  # the default push is recoverable
             assert b["smallest_failed"] > b["largest_recovered"]
             assert all(t["recovered"] == (t["magnitude"] <= b["largest_recovered"]) for t in b["tried"])
@@ -206,54 +215,20 @@ def test_robustness_and_bisection_rows(data):
 
 
 def test_rerun_gives_identical_numbers(data, fmu_dir):
-    """Fresh FMU instances, same numbers to the last bit (the velocity noise is seeded)."""
+    """A new runner (no outcome cache; the master's pooled FMU instances are reset), same numbers
+    to the last bit (the velocity noise is seeded); another seed gives other numbers."""
     r = Runner(fmu_dir)
     cases = [
         ("main", "paper-torque|equal|DO-STW", main_case("paper-torque", "DO-STW", "equal")),
         ("main", "levant-acceleration|paper|STW", main_case("levant-acceleration", "STW", "paper")),
     ]
     for kind, key, case in cases:
-        again = json.loads(json.dumps(_jsonable(r.run(case).metrics)))
+        again = json.loads(json.dumps(jsonable(r.run(case).metrics)))
         assert again == data[kind][key]["metrics"]
-    for scheme in SCHEMES:
-        case = main_case("levant-acceleration", scheme, "equal", encoder_cpr=4096, noise_std=0.002, seed=1)
-        again = json.loads(json.dumps(_jsonable(r.run(case).metrics)))
-        assert again == data["robustness"]["encoder-noise"]["levant-acceleration"]["metrics"][scheme]
-    other = json.loads(json.dumps(_jsonable(r.run(main_case("levant-acceleration", "STW", "equal", encoder_cpr=4096,
+    for variant in VARIANTS:
+        case = main_case("levant-acceleration", variant, "equal", encoder_cpr=4096, noise_std=0.002, seed=1)
+        again = json.loads(json.dumps(jsonable(r.run(case).metrics)))
+        assert again == data["robustness"]["encoder-noise"]["levant-acceleration"]["metrics"][variant]
+    other = json.loads(json.dumps(jsonable(r.run(main_case("levant-acceleration", "STW", "equal", encoder_cpr=4096,
                                                                    noise_std=0.002, seed=2)).metrics)))
     assert other != data["robustness"]["encoder-noise"]["levant-acceleration"]["metrics"]["STW"]
-
-
-# --------------------------------------------------------------------------- metric and verdict helpers
-
-
-def test_hysteresis_crossings():
-    import numpy as np
-
-    t = np.linspace(0, 1, 1001)
-    assert hysteresis_crossings(np.sin(2 * np.pi * 3 * t), 0.1) == 5
-    assert hysteresis_crossings(1e-5 * np.sin(2 * np.pi * 50 * t), 1e-4) == 0  # chatter inside the band
-    assert hysteresis_crossings(np.array([1.0, 0.05, -0.05, 0.05, -1.0]), 0.1) == 1
-    assert hysteresis_crossings(np.array([]), 0.1) == 0
-
-
-def _push(settle, peak, dstd=0.01, cross=2, ratio=0.5, d1=0.1, d2=0.0, t=10.0):
-    return {"time": t, "settling_time": settle, "peak_abs_theta1": peak, "ise_theta1": peak ** 2, "crossings_theta1": cross,
-            "crossings_dtheta1": cross, "swing_ratio": ratio, "swing_along": 1.0, "swing_against": ratio, "dtau_std": dstd,
-            "tau_tv": 10 * dstd, "peak_abs_d1_hat": d1, "peak_d1_hat_at": t + 0.05, "peak_abs_d2_hat": d2, "peak_d2_hat_at": t + 0.05}
-
-
-def test_claim_verdicts_rules():
-    stw = {"fell_at": None, "dtau_std": 0.02, "d1_hat_quiet": 1e-6, "d2_hat_quiet": 1e-17,
-           "pushes": [_push(None, 0.01), _push(5.0, 0.01, t=20.5)]}
-    do = {"fell_at": None, "dtau_std": 0.01, "d1_hat_quiet": 1e-6, "d2_hat_quiet": 1e-17,
-          "pushes": [_push(2.0, 0.02, dstd=0.005, ratio=0.4), _push(6.0, 0.005, dstd=0.02, cross=3, d2=1e-16, t=20.5)]}
-    v = claim_verdicts(stw, do)
-    assert v["C1"]["verdict"] == MIXED and v["C1"]["per_push"] == [True, False]  # None = not settled = worst
-    assert v["C2"]["per_push"] == [True, False]  # (2, 0.4) < (2, 0.5); (3, .) > (2, .)
-    assert v["C3"]["per_push"] == [False, True]
-    assert v["C4"]["per_push"] == [True, False]
-    assert v["C5a"]["verdict"] == HOLDS
-    assert v["C5b"]["verdict"] == FAILS  # 1e-16 N.m is rounding, below the 1e-6 N.m floor
-    fallen = dict(do, fell_at=1.2)
-    assert {x["verdict"] for x in claim_verdicts(stw, fallen).values()} == {NA}

@@ -1,0 +1,63 @@
+"""Worker processes for the sensitivity, robustness and bisection runs.
+
+Why a process pool here and not the sweep's Dask runner: the comparison is part of the base
+install (Dask is the optional ``[sweep]`` extra), its units of work are heterogeneous (a
+pair of cases, or a bisection whose next magnitude depends on the last run) and it runs on
+one host. Each worker builds its own :class:`~.runner.Runner` (a master of its own, loaded
+once per process, spawned so that no ctypes object is inherited). Every run is independent
+and deterministic, so the numbers do not depend on the number of workers.
+"""
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import Future, ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from .runner import Runner, bisect_push
+
+#: A unit of work: ``("cases", (Case, ...))`` -> list of metrics, or
+#: ``("bisect", preset, variant, iterations)`` -> :func:`~.runner.bisect_push`'s dict.
+Task = tuple
+
+_WORKER: Runner | None = None
+
+
+def run_task(runner: Runner, task: Task) -> tuple[Any, int, float]:
+    """Run one task on ``runner``: (result, runs made, simulated seconds)."""
+    n0, s0 = runner.n_runs, runner.sim_seconds
+    if task[0] == "cases":
+        res: Any = [runner.run(c).metrics for c in task[1]]
+    elif task[0] == "bisect":
+        res = bisect_push(runner, *task[1:])
+    else:
+        raise ValueError(f"unknown task kind {task[0]!r}")
+    return res, runner.n_runs - n0, runner.sim_seconds - s0
+
+
+def _init_worker(fmu_dir: str | Path | None) -> None:
+    global _WORKER
+    _WORKER = Runner(fmu_dir)
+
+
+def _worker_task(task: Task) -> tuple[Any, int, float]:
+    return run_task(_WORKER, task)
+
+
+class WorkerPool:
+    """``jobs`` spawned worker processes, each with its own :class:`Runner` on ``fmu_dir``
+    (a context manager; leaving it cancels what has not started)."""
+
+    def __init__(self, jobs: int, fmu_dir: str | Path | None):
+        self._ex = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
+                                       initializer=_init_worker, initargs=(fmu_dir,))
+
+    def submit(self, task: Task) -> Future:
+        """Queue ``task``; the future gives :func:`run_task`'s triple."""
+        return self._ex.submit(_worker_task, task)
+
+    def __enter__(self) -> "WorkerPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._ex.shutdown(wait=True, cancel_futures=True)
