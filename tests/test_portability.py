@@ -397,6 +397,17 @@ def test_doctor_on_a_good_machine(built_fmus):
     assert "IWIPPlant_pythonfmu.so: needs glibc 2.32, libstdc++ GLIBCXX_3.4.30" in text
 
 
+def test_each_fmu_states_the_supported_range(built_fmus):
+    from fmpy import read_model_description
+
+    from iwip_fmu.build.loader import DESCRIPTION_NOTE, make_native_loadable
+
+    for fmu in built_fmus.values():
+        desc = read_model_description(str(fmu)).description
+        assert desc.endswith(DESCRIPTION_NOTE) and desc.count("CPython 3.10-3.13") == 1, desc
+        assert make_native_loadable(fmu) is False  # idempotent: patched once, note once
+
+
 def test_doctor_counts_an_old_glibc_as_a_problem(built_fmus):
     from iwip_fmu.build.doctor import diagnose_fmu
 
@@ -432,6 +443,7 @@ def test_doctor_cli_exit_code_is_the_number_of_problems(built_fmus, probe_fmu, t
 WIN_HOST = r'''
 #include <stdio.h>
 #include <stdarg.h>
+#include <string.h>
 #include <windows.h>
 typedef void (*logger_t)(void *, const char *, int, const char *, const char *, ...);
 typedef struct { logger_t logger; void *alloc; void *free_; void *step; void *env; } callbacks_t;
@@ -451,6 +463,12 @@ int main(int argc, char **argv)
     HMODULE h = LoadLibraryA(argv[1]);
     int i, missing = 0;
     if (!h) { printf("LOADFAIL %lu\n", GetLastError()); return 2; }
+    if (argc > 2 && strcmp(argv[2], "--probe") == 0) { /* the doctor's dry run of the search */
+        static char buf[65536];
+        int (*probe)(char *, size_t) = (int (*)(char *, size_t))GetProcAddress(h, "iwip_loader_probe");
+        printf("PROBE %d\n%s", probe ? probe(buf, sizeof buf) : -1, buf);
+        return 0;
+    }
     for (i = 2; i < argc; i++)
         if (!GetProcAddress(h, argv[i])) { printf("MISSING %s\n", argv[i]); missing++; }
     printf("EXPORTS %d/%d\n", argc - 2 - missing, argc - 2);
@@ -466,6 +484,15 @@ int main(int argc, char **argv)
     }
     return 0;
 }
+'''
+
+
+FAKE_PYTHON = r'''
+#include <windows.h>
+/* stands in for python3X.dll in the search test: what the loader asks before loading pythonfmu's DLL */
+__declspec(dllexport) const char *Py_GetVersion(void) { return "3.12.9 (fake)"; }
+__declspec(dllexport) int Py_IsInitialized(void) { return 0; }
+__declspec(dllexport) void Py_SetPythonHome(const wchar_t *home) { (void)home; }
 '''
 
 
@@ -516,3 +543,53 @@ def test_win64_loader_under_wine(probe_fmu, tmp_path):
     for part in ("CPython 3.10-3.13", "python3X.dll", "IWIP_FMU_LIBPYTHON: not set", "the folders of PATH: none",
                  "PythonCore", "Fix:"):
         assert part in log, (part, log)
+
+
+def test_win64_search_steps_under_wine(probe_fmu, tmp_path):
+    """PATH, the PEP 514 registry key and IWIP_FMU_LIBPYTHON each lead the win64 loader's search to a
+    python312.dll (a stand-in exporting Py_GetVersion: no Windows CPython exists here), seen through
+    the dry run ``iwip_loader_probe``; the real load then goes through the stand-in and pythonfmu's
+    DLL up to pythonfmu's first Python call. Running Python on Windows stays untested."""
+    cc = shutil.which("x86_64-w64-mingw32-gcc")
+    wine = shutil.which("wine") or shutil.which("wine64")
+    if not cc or not wine:
+        _missing("no x86_64-w64-mingw32-gcc or wine (apt-get install gcc-mingw-w64-x86-64 wine)")
+    with zipfile.ZipFile(probe_fmu) as zf:
+        for n in ("binaries/win64/PyProbe.dll", "binaries/win64/PyProbe_pythonfmu.dll"):
+            (tmp_path / Path(n).name).write_bytes(zf.read(n))
+    fake = tmp_path / "fakepy"
+    fake.mkdir()
+    (tmp_path / "fake.c").write_text(FAKE_PYTHON)
+    (tmp_path / "host.c").write_text(WIN_HOST)
+    for out in ("python312.dll", "python3.dll"):
+        subprocess.run([cc, "-shared", "-o", str(fake / out), str(tmp_path / "fake.c")], check=True)
+    subprocess.run([cc, "-O1", "-o", str(tmp_path / "host.exe"), str(tmp_path / "host.c")], check=True)
+    winfake = "Z:" + str(fake).replace("/", "\\")
+    base = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "WINEPREFIX": str(tmp_path / "wineprefix"),
+            "WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml="}
+
+    def run(extra: dict[str, str], *args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([wine, str(tmp_path / "host.exe"), "PyProbe.dll", *args], cwd=tmp_path,
+                              env={**base, **extra}, capture_output=True, text=True, timeout=600)
+
+    def probe(extra: dict[str, str]) -> dict[str, str]:
+        proc = run(extra, "--probe")
+        assert proc.returncode == 0 and "PROBE 1" in proc.stdout, proc.stdout + proc.stderr[-2000:]
+        return dict(ln.split("=", 1) for ln in proc.stdout.splitlines()[1:] if "=" in ln)
+
+    found = probe({"WINEPATH": winfake})
+    assert (found["version"], found["via"]) == ("3.12", "the folders of PATH"), found
+    assert found["lib"].lower() == (winfake + "\\python312.dll").lower(), found
+    found = probe({"IWIP_FMU_LIBPYTHON": winfake + "\\python312.dll"})
+    assert found["via"] == "IWIP_FMU_LIBPYTHON", found
+    proc = run({})
+    assert "found none it can use" in proc.stdout, proc.stdout
+    subprocess.run([wine, "reg", "add", "HKCU\\Software\\Python\\PythonCore\\3.12\\InstallPath", "/ve", "/d", winfake,
+                    "/f"], cwd=tmp_path, env=base, capture_output=True, text=True, timeout=300, check=True)
+    found = probe({})
+    assert found["via"] == "the registry (HKCU PythonCore\\3.12)", found
+    # The real load: the stand-in python312.dll and the python3.dll beside it are loaded, pythonfmu's DLL
+    # loads against that python3.dll and fmi2Instantiate reaches it: its first Python call is a
+    # function the stand-in lacks (wine stops there). So the chain up to Python is exercised.
+    proc = run({})
+    assert "python3.dll.Py_Initialize" in proc.stderr, proc.stdout + proc.stderr[-2000:]

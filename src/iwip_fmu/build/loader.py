@@ -194,7 +194,8 @@ def _with_note(xml: bytes) -> bytes:
     if DESCRIPTION_NOTE in desc:
         return xml
     desc = re.sub(r"\s*Runs its model in a CPython .*?docs/portability\.md\)\.", "", desc)  # an older note
-    new = f"{desc.rstrip()} {DESCRIPTION_NOTE}".strip()
+    desc = desc.rstrip()
+    new = f"{desc}{' ' if desc.endswith('.') else '. '}{DESCRIPTION_NOTE}" if desc else DESCRIPTION_NOTE
     head, sep, rest = xml.partition(b"<fmiModelDescription")
     m = re.match(rb'([^>]*?\sdescription=)("[^"]*"|\'[^\']*\')', rest)
     value = quoteattr(new).encode()

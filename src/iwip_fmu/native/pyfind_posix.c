@@ -520,7 +520,9 @@ void *iwip_load(IwipChoice *c, char *err, size_t n)
         configure(s.handle, c);
     }
     module = dlopen(real, RTLD_NOW | RTLD_LOCAL);
-    if (!module) snprintf(err, n, "pyhost_loader: cannot load the pythonfmu binary: %s", dlerror());
+    if (!module)
+        snprintf(err, n, "pyhost_loader: found CPython %s (%s, via %s) but cannot load the pythonfmu binary: %s",
+                 c->version, c->lib[0] ? c->lib : "the host process", c->via, dlerror());
     return module;
 }
 

@@ -308,8 +308,8 @@ void *iwip_load(IwipChoice *c, char *err, size_t n)
     if (!module) {
         char a[WPATH];
         narrow(real, a, sizeof a);
-        snprintf(err, n, "pyhost_loader: cannot load the pythonfmu binary %s (error %lu)", a,
-                 (unsigned long)GetLastError());
+        snprintf(err, n, "pyhost_loader: found CPython %s (%s, via %s) but cannot load the pythonfmu binary %s (error %lu)",
+                 c->version, c->lib[0] ? c->lib : "?", c->via, a, (unsigned long)GetLastError());
     }
     return (void *)module;
 }
