@@ -181,6 +181,7 @@ def test_drops_and_latency_still_exact(key_file, gateway_fmu):
     assert elapsed < 60
 
 
+@pytest.mark.integration
 def test_hostile_relay_lockstep_still_exact(key_file, gateway_fmu):
     """Through an on-path relay that duplicates, replays old datagrams (of this and an earlier session),
     flips bits, reflects datagrams to their sender and replays an earlier session's HELLO mid-run: the
