@@ -51,8 +51,10 @@ from typing import Any
 from iwip_fmu.model.controller import PRESETS, READINGS
 from iwip_fmu.model.events import Pulse
 from iwip_fmu.errors import IwipError
+from iwip_fmu.host.fmu import VarInfo, interface_of_fmus
 
 from . import checks
+from .ssp import SSD_PATH, read_ssd
 
 SCHEMES = ("gauss-seidel", "jacobi")
 #: Folder of the shipped scenarios.
@@ -61,15 +63,6 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
 class ScenarioError(IwipError):
     """A scenario is invalid; the message names the file, the key and what was expected."""
-
-
-@dataclass(frozen=True)
-class VarInfo:
-    """What the scenario checks need to know about an FMU variable."""
-
-    causality: str  # parameter, input, output, local, calculatedParameter, independent
-    variability: str  # constant, fixed, tunable, discrete, continuous
-    type: str  # Real, Integer, Boolean, String, Enumeration
 
 
 #: ``{component: {variable: VarInfo}}``; the components' interfaces as specified (issue 2).
@@ -266,9 +259,8 @@ _split = functools.partial(checks.split_target, error=ScenarioError)
 def default_interface(system: Path | None, fmu_dir: str | Path | None = None) -> Interface:
     """The FMUs' interface if they are built (``fmu_dir`` or the default folder), else the static one."""
     try:
-        from .master import interface_of_fmus
-
-        return interface_of_fmus(system, fmu_dir)
+        s = read_ssd(system or SSD_PATH)
+        return interface_of_fmus({c: s.resolve_source(c, fmu_dir) for c in s.components})
     except Exception:  # FMUs not built (or unreadable): the master re-checks at run time
         return STATIC_INTERFACE
 

@@ -17,7 +17,7 @@ from iwip_fmu.errors import IwipError
 
 from ..scenario import list_scenarios, load_scenario
 from ..fmus import ensure_fmus
-from ..master import get_master, make_pacer
+from ..master import RECORDERS, STEPPERS, get_master, make_pacer
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -33,6 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--realtime", nargs="?", type=float, const=1.0, default=None, metavar="RTF",
                    help="pace the loop to wall time at real-time factor RTF (default 1.0; absolute deadlines, "
                         "lateness statistics in metrics.json)")
+    p.add_argument("--stepper", choices=STEPPERS, default="auto",
+                   help="step loop: native (compiled at install), python (generated step; same results) or auto "
+                        "(native if built, else python with a warning); recorded in metrics.json")
+    p.add_argument("--recorder", choices=RECORDERS, default="auto",
+                   help="who formats results.csv: inline (this process), process (a child process on another core), "
+                        "auto (the child when a core is idle) or none (no results.csv); recorded in metrics.json")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
 
 
@@ -49,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
     if rt is not None and not rt > 0.0:
         raise IwipError(f"--realtime: the real-time factor must be > 0, got {rt!r}")
     res = get_master(ssd, args.fmu_dir).run(sc, out_dir=out, progress=progress, figure=not args.no_figure,
-                                            pacer=make_pacer(rt, sc.step))
+                                            pacer=make_pacer(rt, sc.step), stepper=args.stepper,
+                                            recorder=args.recorder)
     if not args.quiet:
         m = res.metrics
         st = m.get("settling_time")
@@ -62,5 +69,6 @@ def run(args: argparse.Namespace) -> int:
             print(f"pacing at RTF {pc['rtf']:g}: lateness mean {pc['mean_s'] * 1e6:.1f} us, p99 {pc['p99_s'] * 1e6:.1f} us, "
                   f"max {pc['max_s'] * 1e6:.1f} us; missed {pc['missed']} of {pc['steps']} deadlines "
                   f"({100.0 * pc['met_fraction']:.2f} % met)")
-        print(f"results: {res.out_dir}/results.csv, metrics.json" + ("" if args.no_figure else ", figure.png"))
+        files = ("results.csv, " if res.recorder != "none" else "") + "metrics.json" + ("" if args.no_figure else ", figure.png")
+        print(f"results: {res.out_dir}/{files} (stepper {res.stepper}, recorder {res.recorder})")
     return 0

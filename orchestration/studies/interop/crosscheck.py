@@ -53,10 +53,10 @@ def scenario_start_values(sc, fmu_dir: Path) -> dict[str, dict[str, Any]]:
     The master's own values first (``h`` = step on every component that has it, observer ``tau_lag`` = 0 for
     Gauss-Seidel / 1 for Jacobi), then the scenario's tables (preset expanded).
     """
-    from iwip_fmu.orchestration.master import _defaults, get_master
+    from iwip_fmu.orchestration.master import get_master, start_values
 
     m = get_master(sc.system, fmu_dir)
-    return _defaults(m, sc)
+    return start_values(m, sc)
 
 
 def scenario_actions(sc) -> list[SetAction]:

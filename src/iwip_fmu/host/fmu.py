@@ -27,6 +27,13 @@ Teardown pattern (pythonfmu 0.7.0, fmpy 0.3.32, Linux), and why
   only its own record, not pythonfmu's dead instance (whose references pythonfmu's exception
   handler has already released), so freeing is safe either way.
 
+Master side (used by :mod:`iwip_fmu.orchestration.master`): :func:`load_fmu` (the per-process
+cache of extracted, loaded FMUs), :func:`interface_of_fmus`, :class:`Instance` with
+:func:`instantiate` / :func:`reset_instance` / :func:`terminate_instance` / :func:`free_instance`
+(raw FMI calls through fmpy's ``_functions``, one process-wide logger callback dispatched by
+``componentEnvironment``) and :func:`before_finalize` for hooks that must run at exit while the
+libraries are intact. This is the only module that touches fmpy internals.
+
 Errors: a slave's reported error (bad parameter, non-finite input, wrong step size) makes
 the call return ``fmi2Error`` (the native loader of every built FMU, see
 :mod:`iwip_fmu.fmu.adapter`); fmpy raises ``fmpy.fmi1.FMICallException`` (``.function``,
@@ -43,23 +50,41 @@ import ctypes
 import os
 import sys
 import threading
-from collections import Counter
+from collections import Counter, deque
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Any, Callable, Iterator, Mapping
 
-from fmpy import extract, read_model_description
+from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE,
+                       fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CoSimulation,
+                       fmi2False, fmi2Integer, fmi2Real, fmi2String, fmi2True, fmi2ValueReference)
+
+from iwip_fmu.errors import IwipError
 
 __all__ = [
     "Slave", "open_slave", "close_slave", "opened", "FMICallException", "STATUS",
     "shared_unzip_dir", "keep_loaded", "instance_opened", "instance_freed",
+    "OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING", "STATUS_NAMES", "CosimError", "FmuLoadError",
+    "VarInfo", "LoadedFMU", "load_fmu", "interface_of_fmus", "Instance", "instantiate", "reset_instance",
+    "terminate_instance", "free_instance", "before_finalize", "setter_of", "set_args", "Interface",
 ]
 
 #: FMI 2 status codes -> names.
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+#: FMI 2 status codes, and their names as in ``fmi2Error``.
+OK, WARNING, DISCARD, ERROR, FATAL, PENDING = range(6)
+STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+
+
+class CosimError(IwipError):
+    """An FMU failed during the run: the message names the instance, the FMI call and the time."""
+
+
+class FmuLoadError(IwipError):
+    """A ``.fmu`` is missing, corrupt or not a co-simulation FMU 2.0 (before any step)."""
 
 _lock = threading.Lock()
 _extracted: dict[tuple[str, int, int], str] = {}  # (fmu path, size, mtime_ns) -> unzip dir
@@ -144,7 +169,21 @@ class Slave:
         return [m for s, _, m in self.messages if s >= 3]
 
 
+_before_finalize: list[Callable[[], None]] = []
+
+
+def before_finalize(hook: Callable[[], None]) -> None:
+    """Run ``hook`` at interpreter exit before the pythonfmu libraries are finalised (e.g. a
+    master freeing its idle instances while the libraries are intact); last registered first."""
+    _before_finalize.append(hook)
+
+
 def _finalize_libraries() -> None:
+    for hook in reversed(_before_finalize):
+        try:
+            hook()
+        except Exception:  # pragma: no cover
+            pass
     # PythonFMU #229: reset the library's interpreter state while the C++ runtime is alive.
     for lib in _libraries.values():
         try:
@@ -297,3 +336,258 @@ def opened(fmu_path: str | os.PathLike, instance_name: str | None = None, **kwar
         yield slave
     finally:
         close_slave(slave)
+
+
+# --- the master side: loaded FMUs, raw instances ---------------------------------------
+
+@dataclass(frozen=True)
+class VarInfo:
+    """What the scenario checks need to know about an FMU variable."""
+
+    causality: str  # parameter, input, output, local, calculatedParameter, independent
+    variability: str  # constant, fixed, tunable, discrete, continuous
+    type: str  # Real, Integer, Boolean, String, Enumeration
+
+
+#: ``{component: {variable: VarInfo}}``
+Interface = dict[str, dict[str, VarInfo]]
+
+
+@dataclass
+class LoadedFMU:
+    """An extracted FMU with its library loaded (cached per file for the process)."""
+
+    path: Path
+    model_description: Any
+    unzip_dir: Path
+    slave: Any  # fmpy.fmi2.FMU2Slave, library loaded, not instantiated through fmpy
+    variables: dict[str, Any]
+    stamp: tuple
+
+    def interface(self) -> dict[str, VarInfo]:
+        """``{variable: VarInfo}`` from the modelDescription."""
+        return {n: VarInfo(v.causality, v.variability, v.type) for n, v in self.variables.items()}
+
+    def feedthrough(self) -> dict[str, set[str] | None]:
+        """``{output: inputs it depends on}`` (None = all, attribute missing)."""
+        md = self.model_description
+        deps: dict[str, set[str] | None] = {}
+        for u in md.outputs:
+            deps[u.variable.name] = None if u.dependencies is None else {v.name for v in u.dependencies}
+        for n, v in self.variables.items():
+            if v.causality == "output" and n not in deps:
+                deps[n] = None
+        return deps
+
+    def is_current(self) -> bool:
+        """The file still has the size and mtime it was loaded with."""
+        try:
+            st = self.path.stat()
+        except OSError:
+            return False
+        return (st.st_size, st.st_mtime_ns) == self.stamp
+
+
+_FMU_CACHE: dict[Path, LoadedFMU] = {}
+
+
+def load_fmu(path: str | Path, component: str = "") -> LoadedFMU:
+    """Read, extract and load an FMU (cached while its size and mtime do not change).
+
+    One extraction per file and process (:func:`shared_unzip_dir`): every new unzip folder
+    would map one more copy of pythonfmu's library with its own static state. Raises
+    :class:`FmuLoadError` naming the component and file.
+    """
+    p = Path(path).resolve()
+    who = f"{component}: " if component else ""
+    if not p.is_file():
+        raise FmuLoadError(f"{who}{p}: FMU not found (build the FMUs with `iwip-fmu build` or pass --fmu-dir)")
+    st = p.stat()
+    stamp = (st.st_size, st.st_mtime_ns)
+    hit = _FMU_CACHE.get(p)
+    if hit is not None and hit.stamp == stamp:
+        return hit
+    try:
+        md = read_model_description(str(p), validate=False)
+    except Exception as e:
+        raise FmuLoadError(f"{who}{p}: not a readable FMU: {e}") from None
+    if not str(md.fmiVersion).startswith("2.") or md.coSimulation is None:
+        raise FmuLoadError(f"{who}{p}: not an FMI 2.0 co-simulation FMU (fmiVersion {md.fmiVersion})")
+    try:
+        unzip = Path(shared_unzip_dir(p))
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=str(unzip),
+                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=component or None)
+        keep_loaded(slave.dll._name)  # keep the library mapped and finalise it at exit (PythonFMU #229)
+    except Exception as e:
+        raise FmuLoadError(f"{who}{p}: cannot extract or load the FMU's library: {e}") from None
+    lf = LoadedFMU(p, md, unzip, slave, {v.name: v for v in md.modelVariables}, stamp)
+    _FMU_CACHE[p] = lf
+    return lf
+
+
+def interface_of_fmus(sources: Mapping[str, str | Path]) -> Interface:
+    """``{component: {variable: VarInfo}}`` from the modelDescriptions of ``{component: .fmu path}``."""
+    return {c: load_fmu(p, c).interface() for c, p in sources.items()}
+
+
+# One process-wide logger callback, dispatched by componentEnvironment (a per-instance id):
+# fmpy's native proxy (fmpy.logging.addLoggerProxy) keeps a single static Python target, so
+# per-instance Python loggers behind it overwrite each other (and a freed one would be
+# called). pythonfmu passes its messages preformatted, so no proxy is needed.
+_LOGS: dict[int, deque] = {}
+_NEXT_ENV = [1]
+_CALLBACKS: list = []  # the ctypes callback objects, alive for the process
+
+
+def _log_callback(env, instance, status, category, message):  # pragma: no cover - called from C
+    try:
+        msg = message.decode("utf-8", "replace") if message else ""
+        q = _LOGS.get(env or 0)
+        if q is not None:
+            q.append((status, msg))
+    except Exception:
+        pass
+
+
+def _make_callbacks():
+    """Callbacks struct with a fresh componentEnvironment id and its log queue."""
+    if not _CALLBACKS:
+        _CALLBACKS.extend([fmi2CallbackLoggerTYPE(_log_callback), fmi2CallbackAllocateMemoryTYPE(calloc),
+                           fmi2CallbackFreeMemoryTYPE(free)])
+    cb = fmi2CallbackFunctions()
+    cb.logger, cb.allocateMemory, cb.freeMemory = _CALLBACKS
+    env = _NEXT_ENV[0]
+    _NEXT_ENV[0] += 1
+    cb.componentEnvironment = env
+    q: deque = deque(maxlen=50)
+    _LOGS[env] = q
+    return cb, env, q
+
+
+class Instance:
+    """One instantiated FMU (raw ``fmi2Component``), its log and the master's prebuilt buffers.
+
+    ``doStep``, ``getReal`` and ``setReal`` are the FMU's ctypes functions (called with
+    ``component`` first); the buffer slots (``in_vr`` ... ``out_offset``) are filled by the
+    master's run. ``log`` holds the last 50 ``(status, message)`` of this instance.
+    """
+
+    __slots__ = ("name", "fmu", "component", "callbacks", "env", "log", "doStep", "getReal", "setReal",
+                 "in_vr", "in_buf", "n_in", "out_vr", "out_view", "n_out", "gather", "out_names",
+                 "out_offset", "initialized", "fatal", "failed")
+
+    def __init__(self, name: str = "", fmu: LoadedFMU | None = None):
+        self.name, self.fmu, self.component = name, fmu, None
+        self.initialized = self.fatal = self.failed = False
+        self.log: Any = deque(maxlen=50)
+
+    def last_log(self) -> str:
+        """The most recent Error message (else Warning-or-worse, else any), first line only.
+
+        pythonfmu reports a Python exception as fmi2Fatal with a traceback; the adapters
+        log their own one-line message with status Error just before, which is preferred.
+        """
+        for want in (lambda s: s == ERROR, lambda s: s >= WARNING, lambda s: True):
+            msgs = [m for s, m in self.log if want(s) and m.strip()]
+            if msgs:
+                return msgs[-1].strip().splitlines()[0]
+        return ""
+
+    def call(self, function: str, *args) -> int:
+        """``function(component, *args)`` (e.g. ``"fmi2SetupExperiment"``); the FMI status."""
+        return self.fmu.slave._functions[function](self.component, *args)
+
+    def set_value(self, var: str, value: Any) -> int:
+        """Set one variable by name (type from the modelDescription, see :func:`setter_of`); the FMI status."""
+        v = self.fmu.variables[var]
+        return self.call(setter_of(v.type), *set_args(v, value))
+
+
+def setter_of(vartype: str) -> str:
+    """The FMI function setting a variable of ``vartype`` (``"Real"`` -> ``"fmi2SetReal"``, ...)."""
+    return {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Enumeration": "fmi2SetInteger",
+            "Boolean": "fmi2SetBoolean"}.get(vartype, "fmi2SetString")
+
+
+def set_args(v: Any, value: Any) -> tuple:
+    """``(vr, 1, values)`` for the :func:`setter_of` call setting the ScalarVariable ``v`` to ``value``."""
+    vr = (fmi2ValueReference * 1)(v.valueReference)
+    if v.type == "Real":
+        return vr, 1, (fmi2Real * 1)(float(value))
+    if v.type in ("Integer", "Enumeration"):
+        return vr, 1, (fmi2Integer * 1)(int(value))
+    if v.type == "Boolean":
+        return vr, 1, (fmi2Boolean * 1)(1 if value else 0)
+    return vr, 1, (fmi2String * 1)(str(value).encode())
+
+
+def instantiate(f: LoadedFMU, name: str) -> Instance:
+    """fmi2Instantiate ``f`` as ``name`` (co-simulation, loggingOn, the dispatching logger).
+
+    Raises :class:`CosimError` naming the instance, the file and the FMU's last log message.
+    """
+    inst = Instance(name, f)
+    inst.callbacks, inst.env, inst.log = _make_callbacks()
+    rl = Path(f.unzip_dir, "resources").as_uri()
+    fn = f.slave._functions
+    try:
+        c = fn["fmi2Instantiate"](name.encode(), fmi2CoSimulation, f.model_description.guid.encode(), rl.encode(),
+                                  ctypes.byref(inst.callbacks), fmi2False, fmi2True)
+    except Exception as e:
+        c, _ = None, inst.log.append((FATAL, f"{type(e).__name__}: {e}"))
+    if not c:
+        _LOGS.pop(inst.env, None)
+        m = inst.last_log()
+        raise CosimError(f"{name}: fmi2Instantiate failed ({f.path.name}){': ' + m if m else ''}")
+    inst.component = c
+    instance_opened(str(f.unzip_dir))
+    inst.doStep, inst.getReal, inst.setReal = fn["fmi2DoStep"], fn["fmi2GetReal"], fn["fmi2SetReal"]
+    return inst
+
+
+def reset_instance(inst: Instance) -> bool:
+    """fmi2Reset for reuse (log cleared, flags reset); False if the FMU refused."""
+    inst.log.clear()
+    try:
+        st = inst.call("fmi2Reset")
+    except Exception:
+        st = ERROR
+    if st in (OK, WARNING):
+        inst.initialized = inst.fatal = inst.failed = False
+        return True
+    return False
+
+
+def terminate_instance(inst: Instance) -> bool:
+    """fmi2Terminate if initialised (the instance stays allocated); False if the call failed."""
+    st = ERROR
+    try:
+        st = inst.call("fmi2Terminate") if inst.initialized else OK
+    except Exception:
+        pass
+    inst.initialized = False
+    return st in (OK, WARNING)
+
+
+def free_instance(inst: Instance) -> None:
+    """fmi2Terminate (if initialised and not failed) and fmi2FreeInstance, never dlclose.
+
+    A fatal pythonfmu instance is freed without fmi2Terminate: the IWIP slaves keep the
+    references pythonfmu releases twice (iwip_fmu.fmu.adapter), so freeing is safe. The
+    resources folder each fmi2Instantiate puts on sys.path leaves it with the last
+    instance of its unzip folder (:func:`instance_freed`).
+    """
+    if inst.component is None:
+        return
+    try:
+        if inst.initialized and not inst.fatal:
+            inst.call("fmi2Terminate")
+    except Exception:
+        pass
+    try:
+        inst.call("fmi2FreeInstance")
+    except Exception:
+        pass
+    inst.component = None
+    _LOGS.pop(inst.env, None)
+    instance_freed(str(inst.fmu.unzip_dir))

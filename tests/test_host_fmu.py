@@ -1,0 +1,94 @@
+"""The master side of the FMI host (iwip_fmu.host.fmu): the loaded-FMU cache, raw instances
+with their log, reset/terminate/free and the sys.path bookkeeping."""
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+from iwip_fmu.host.fmu import (ERROR, OK, WARNING, CosimError, FmuLoadError, Instance, VarInfo, free_instance,
+                               instantiate, interface_of_fmus, load_fmu, reset_instance, setter_of,
+                               terminate_instance)
+
+pytestmark = pytest.mark.fmu
+
+
+def _resources_on_path(unzip_dir) -> int:
+    res = str(Path(unzip_dir, "resources"))
+    return sum(1 for p in sys.path if p.rstrip("/") == res.rstrip("/"))
+
+
+def test_load_fmu_is_cached_until_the_file_changes(built_fmus, tmp_path):
+    p = tmp_path / "IWIPPlant.fmu"
+    shutil.copyfile(built_fmus["IWIPPlant"], p)
+    a = load_fmu(p, "plant")
+    assert load_fmu(p, "plant") is a and a.is_current()
+    assert a.interface()["theta1"] == VarInfo("output", "continuous", "Real")
+    assert a.feedthrough()["theta1"] is not None  # declared dependencies (none for the plant's states)
+    p.write_bytes(p.read_bytes())  # same content, new mtime
+    assert not a.is_current()
+    b = load_fmu(p, "plant")
+    assert b is not a and b.is_current()
+
+
+def test_load_errors_name_the_component_and_file(tmp_path):
+    with pytest.raises(FmuLoadError, match=r"^plant: .*nothing.fmu: FMU not found"):
+        load_fmu(tmp_path / "nothing.fmu", "plant")
+    bad = tmp_path / "bad.fmu"
+    bad.write_bytes(b"PK\x03\x04 not a zip")
+    with pytest.raises(FmuLoadError, match=r"^ctrl: .*bad.fmu: not a readable FMU"):
+        load_fmu(bad, "ctrl")
+
+
+def test_interface_of_fmus(built_fmus):
+    itf = interface_of_fmus({"plant": built_fmus["IWIPPlant"], "observer": built_fmus["DisturbanceObserver"]})
+    assert set(itf) == {"plant", "observer"}
+    assert itf["observer"]["tau_lag"] == VarInfo("parameter", "fixed", "Integer")
+
+
+def test_instance_lifecycle_and_sys_path(built_fmus):
+    f = load_fmu(built_fmus["DisturbanceObserver"], "observer")
+    before = _resources_on_path(f.unzip_dir)
+    a, b = instantiate(f, "obs_a"), instantiate(f, "obs_b")
+    assert a.component and b.component and a.env != b.env
+    assert _resources_on_path(f.unzip_dir) >= 1
+    # initialise a, then terminate and reset it for reuse
+    assert a.call("fmi2SetupExperiment", 0, 0.0, 0.0, 1, 1.0) == OK
+    assert a.call("fmi2EnterInitializationMode") == OK
+    a.initialized = True
+    assert a.call("fmi2ExitInitializationMode") == OK
+    assert terminate_instance(a) and not a.initialized
+    assert reset_instance(a) and not (a.failed or a.fatal)
+    free_instance(a)
+    assert a.component is None
+    free_instance(a)  # idempotent
+    free_instance(b)
+    assert _resources_on_path(f.unzip_dir) == min(before, 1)
+
+
+def test_an_fmu_error_is_logged_for_the_instance(built_fmus):
+    f = load_fmu(built_fmus["STWController"], "controller")
+    inst = instantiate(f, "ctrl_bad")
+    try:
+        inst.call("fmi2SetupExperiment", 0, 0.0, 0.0, 1, 1.0)
+        inst.call("fmi2EnterInitializationMode")
+        inst.initialized = True
+        v = f.variables["h"]
+        st = inst.set_value("h", -1.0)
+        st = inst.call("fmi2ExitInitializationMode") if st in (OK, WARNING) else st
+        assert st == ERROR
+        assert "'h'" in inst.last_log() and "\n" not in inst.last_log()
+        assert setter_of(v.type) == "fmi2SetReal"
+    finally:
+        inst.failed = True
+        free_instance(inst)
+
+
+@pytest.mark.core
+def test_last_log_prefers_the_error_line():
+    inst = Instance("x")
+    inst.log.extend([(0, "ok"), (1, "a warning"), (3, "x: parameter 'k1' must be > 0\nmore"), (4, "Fatal py exception")])
+    assert inst.last_log() == "x: parameter 'k1' must be > 0"
+    assert Instance("y").last_log() == ""
