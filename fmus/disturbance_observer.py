@@ -46,7 +46,7 @@ class DisturbanceObserver(_adapter.AdapterSlave):
         b, c = self.dtheta1, self.dtheta2
         s = self.theta1 + b + c + self.tau
         if s - s != 0.0:
-            return self.bad_inputs(self.start_time)
+            return self.bad_inputs(self.start_time, "fmi2ExitInitializationMode")
         self._cfg = cfg
         self._state = (0.0, 0.0, b, c, 0.0)  # DisturbanceObserver.reset(dtheta1, dtheta2)
         self.d1_hat = self.d2_hat = 0.0

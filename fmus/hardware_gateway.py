@@ -54,11 +54,11 @@ class HardwareGateway(_adapter.AdapterSlave):
     def initialize(self):
         self._close()  # a re-initialised instance opens a new session (one GatewayClient per session)
         if not self.key_file:
-            return self.fail("parameter 'key_file' is empty: set it to the path of the key file shared with the bench")
+            return self.fail("fmi2ExitInitializationMode: parameter 'key_file' is empty: set it to the path of the key file shared with the bench")
         try:
             key = P.load_key(self.key_file)
         except P.KeyFileError as e:
-            return self.fail(str(e))
+            return self.fail(f"fmi2ExitInitializationMode: {e}")
         config = {k: getattr(self, k) for k in _CONFIG_NAMES} if self.send_config else None
         try:
             client = GatewayClient(self.host, self.port, key, mode=self.mode, step_timeout=self.step_timeout,
@@ -67,7 +67,7 @@ class HardwareGateway(_adapter.AdapterSlave):
             del key
             ack = client.connect()
         except GatewayError as e:
-            return self.fail(f"handshake failed: {e}")
+            return self.fail(f"fmi2ExitInitializationMode: handshake failed: {e}")
         self._client = client
         self.theta1, self.dtheta1, self.theta2, self.dtheta2 = ack.y0
         self.status = 0
@@ -83,11 +83,11 @@ class HardwareGateway(_adapter.AdapterSlave):
         if not (math.isfinite(tau) and math.isfinite(d1) and math.isfinite(d2)):
             return self.bad_inputs(current_time)
         if self._client is None:
-            return self.fail(f"doStep at t={current_time!r} s without a bench session")
+            return self.fail(f"fmi2DoStep at t={current_time!r} s without a bench session")
         try:
             m = self._client.step(current_time, step_size, tau, d1, d2)
         except GatewayError as e:
-            return self.fail(str(e))
+            return self.fail(f"fmi2DoStep at t={current_time!r} s: {e}")
         self.theta1, self.dtheta1, self.theta2, self.dtheta2 = m.theta1, m.dtheta1, m.theta2, m.dtheta2
         self.status, self.data_age = int(m.status), float(m.data_age)
         return True

@@ -66,17 +66,17 @@ class STWController(_adapter.AdapterSlave):
             return self.fail(f"fmi2ExitInitializationMode: {e}")
         self._cfg = cfg
         self._w = 0.0
-        return self._sample(self.start_time, None)
+        return self._sample(self.start_time, None, "fmi2ExitInitializationMode")
 
-    def _sample(self, t, dt):
+    def _sample(self, t, dt, call="fmi2DoStep"):
         a, b, c, d, e = self.theta1, self.dtheta1, self.dtheta2, self.d1_hat, self.d2_hat
         s = a + b + c + d + e
         if s - s != 0.0:  # NaN or inf among the inputs
-            return self.bad_inputs(t)
+            return self.bad_inputs(t, call)
         w, tau, sigma, th1d = _controller.controller_sample(self._w, self.sigma, dt, (a, b, c), (d, e), self._cfg)
         s = tau + sigma + th1d
         if s - s != 0.0:
-            return self.bad_outputs(t, (tau, sigma, th1d))
+            return self.bad_outputs(t, (tau, sigma, th1d), call)
         self._w, self.tau, self.sigma, self.theta1d = w, tau, sigma, th1d
         return True
 

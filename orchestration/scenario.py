@@ -52,6 +52,7 @@ from iwip_fmu.model.controller import PRESETS, READINGS
 from iwip_fmu.model.events import Pulse
 from iwip_fmu.errors import IwipError
 from iwip_fmu.host.fmu import VarInfo, interface_of_fmus
+from iwip_fmu.model.variables import SPECS
 
 from . import checks
 from .ssp import SSD_PATH, read_ssd
@@ -68,31 +69,37 @@ class ScenarioError(IwipError):
 #: ``{component: {variable: VarInfo}}``; the components' interfaces as specified (issue 2).
 Interface = dict[str, dict[str, VarInfo]]
 
-_MODEL = ("i1", "i2", "l", "L", "m", "M", "g")
+#: component -> FMU model name of the shipped SSD (the fallback when no SSD can be read)
+_SHIPPED_MODELS = {"plant": "IWIPPlant", "controller": "STWController", "observer": "DisturbanceObserver"}
 
 
-def _static_interface() -> Interface:
-    def p(t: str = "Real", var: str = "fixed") -> VarInfo:
-        return VarInfo("parameter", var, t)
+def spec_interface(models: dict[str, str]) -> Interface:
+    """``{component: FMU model name}`` -> the interface declared in :data:`iwip_fmu.model.variables.SPECS`.
 
-    inp, out = VarInfo("input", "continuous", "Real"), VarInfo("output", "continuous", "Real")
-    plant = {n: p() for n in _MODEL + ("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0", "tau_max", "b_visc", "tau_coulomb", "noise_std")}
-    plant.update({n: p("Integer") for n in ("substeps", "encoder_cpr", "seed", "delay_steps")})
-    plant.update({n: inp for n in ("tau", "d1", "d2")})
-    plant.update({n: out for n in ("theta1", "dtheta1", "theta2", "dtheta2")})
-    ctrl = {n: p() for n in _MODEL + ("k1", "k2", "alpha1", "tau_max", "h")}
-    ctrl.update(reading=p("Integer"), use_observer=p("Boolean"))
-    ctrl.update({n: inp for n in ("theta1", "dtheta1", "dtheta2", "d1_hat", "d2_hat")})
-    ctrl.update({n: out for n in ("tau", "sigma", "theta1d")})
-    obs = {n: p() for n in _MODEL + ("phi",)}
-    obs.update(tau_lag=p("Integer"))
-    obs.update({n: inp for n in ("theta1", "dtheta1", "dtheta2", "tau")})
-    obs.update({n: out for n in ("d1_hat", "d2_hat")})
-    return {"plant": plant, "controller": ctrl, "observer": obs}
+    Needs no built FMU. A component whose model has no declaration table is left out.
+    """
+    return {comp: {v.name: VarInfo(v.causality, v.variability, v.type) for v in SPECS[model].variables}
+            for comp, model in models.items() if model in SPECS}
 
 
-#: Fallback interface when the FMUs are not built (the master re-checks against the FMUs).
-STATIC_INTERFACE: Interface = _static_interface()
+def static_interface(system: str | Path | None = None) -> Interface:
+    """The declared interface of the FMUs that ``system`` (default: the shipped SSD) names.
+
+    Each component maps to the declaration table of the FMU its SSD ``source`` names (the
+    file stem is the model name), so the gateway SSD gives the ``HardwareGateway``
+    interface without built FMUs.
+    """
+    try:
+        s = read_ssd(system or SSD_PATH)
+        models = {c: Path(comp.source).stem for c, comp in s.components.items()}
+    except Exception:  # unreadable SSD: the shipped components (the master re-checks at run time)
+        models = _SHIPPED_MODELS
+    return spec_interface(models)
+
+
+#: Fallback interface of the shipped SSD when the FMUs are not built (the master re-checks
+#: against the FMUs); derived from the declaration tables.
+STATIC_INTERFACE: Interface = spec_interface(_SHIPPED_MODELS)
 
 #: Integer variables that also accept a name: ``{(component, variable): {name: value}}``.
 ALIASES: dict[tuple[str, str], dict[str, int]] = {("controller", "reading"): {r: i for i, r in enumerate(READINGS)}}
@@ -262,7 +269,7 @@ def default_interface(system: Path | None, fmu_dir: str | Path | None = None) ->
         s = read_ssd(system or SSD_PATH)
         return interface_of_fmus({c: s.resolve_source(c, fmu_dir) for c in s.components})
     except Exception:  # FMUs not built (or unreadable): the master re-checks at run time
-        return STATIC_INTERFACE
+        return static_interface(system)
 
 
 _SIM_KEYS = ("stop_time", "step", "scheme", "system")

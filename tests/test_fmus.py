@@ -12,7 +12,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
-from iwip_fmu.build.fmus import CORE_PREFIX, validate_fmus
+from iwip_fmu.build.fmus import CORE_PREFIX
+from iwip_fmu.build.validate import validate_fmus
 from iwip_fmu.model.controller import PRESETS, ControllerConfig, STWController, STWGains
 from iwip_fmu.host.fmu import close_slave, open_slave, opened
 from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig
@@ -257,7 +258,7 @@ def test_non_finite_input_fails_step(built_fmus, name, inputs, bad, text):
         with pytest.raises(FMICallException) as exc:
             s.do_step(5 * H, H)
         assert exc.value.function == "fmi2DoStep" and exc.value.status == 3
-        assert (3, "logStatusError", f"{name} 'x': {text} at t={5 * H!r} s") in s.messages
+        assert (3, "logStatusError", f"{name} 'x': fmi2DoStep: {text} at t={5 * H!r} s") in s.messages
     finally:
         close_slave(s)
 
@@ -266,7 +267,7 @@ def test_non_finite_input_at_initialisation(built_fmus):
     with opened(built_fmus["STWController"], "c") as s:
         with pytest.raises(FMICallException):
             s.initialize(theta1=float("nan"))
-        assert any("input 'theta1' must be finite, got nan at t=0.0 s" in m for m in s.errors())
+        assert any("fmi2ExitInitializationMode: input 'theta1' must be finite, got nan at t=0.0 s" in m for m in s.errors())
 
 
 def test_message_reaches_plain_fmpy_logger(built_fmus):

@@ -346,21 +346,21 @@ class AdapterSlave(Fmi2Slave):
         self.log(f"{self.modelName} '{self.instance_name}': {message}", status=Fmi2Status.error, category="logStatusError")
         return False
 
-    def bad_inputs(self, t: float) -> bool:
-        """Fail naming the first non-finite input (slow path, only after a cheap check failed)."""
+    def bad_inputs(self, t: float, call: str = "fmi2DoStep") -> bool:
+        """Fail naming ``call`` and the first non-finite input (slow path, after a cheap check failed)."""
         for name in self.input_names:
             v = getattr(self, name)
             if not math.isfinite(v):
-                return self.fail(f"input '{name}' must be finite, got {v!r} at t={t!r} s")
-        return self.fail(f"non-finite input at t={t!r} s")
+                return self.fail(f"{call}: input '{name}' must be finite, got {v!r} at t={t!r} s")
+        return self.fail(f"{call}: non-finite input at t={t!r} s")
 
-    def bad_outputs(self, t: float, values) -> bool:
-        """Fail naming the first non-finite value of ``values`` (in :attr:`output_names` order)."""
+    def bad_outputs(self, t: float, values, call: str = "fmi2DoStep") -> bool:
+        """Fail naming ``call`` and the first non-finite value of ``values`` (:attr:`output_names` order)."""
         for name, v in zip(self.output_names, values):
             if not math.isfinite(v):
-                return self.fail(f"output '{name}' would become {v!r} at t={t!r} s from finite inputs "
+                return self.fail(f"{call}: output '{name}' would become {v!r} at t={t!r} s from finite inputs "
                                  "(check parameters and step size)")
-        return self.fail(f"non-finite output at t={t!r} s")
+        return self.fail(f"{call}: non-finite output at t={t!r} s")
 
 
 def _unknown(node: Element, index: dict[str, int], name: str, deps: dict) -> None:
