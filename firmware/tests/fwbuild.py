@@ -31,3 +31,71 @@ def make(*targets: str, timeout: float = 300.0) -> None:
     r = subprocess.run(["make", "-C", str(FIRMWARE), *targets], capture_output=True, text=True, timeout=timeout)
     if r.returncode != 0:
         pytest.fail(f"make -C firmware {' '.join(targets)} failed (rc={r.returncode}):\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")
+
+
+def c_bench_class(exe: Path = BENCH):
+    """A :class:`iwip_fmu.gateway.benchproc.BenchProcess` that runs the C bench ``exe`` instead of ``iwip-fmu bench``.
+
+    Same command line (``--port 0 --key-file KEY ARGS...``), same ready line, same exit counts.
+    """
+    import subprocess
+    import threading
+
+    from iwip_fmu.gateway.benchproc import BenchProcess
+
+    class CBenchProcess(BenchProcess):
+        started = 0  #: C benches started through this class
+
+        def __init__(self, key_file, *args: str, ready_timeout: float = 15.0, entry=None):
+            type(self).started += 1
+            self.cmd = [str(exe), "--port", "0", "--key-file", str(key_file), *args]
+            self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            self.stderr_lines: list[str] = []
+            self._err = threading.Thread(target=self._drain_err, daemon=True)
+            self._err.start()
+            self.port = self._wait_ready(ready_timeout)
+            self.host = "127.0.0.1"
+
+    CBenchProcess.__name__ = CBenchProcess.__qualname__ = f"CBenchProcess[{exe.name}]"
+    return CBenchProcess
+
+
+def rerun_with_c_bench(module, names, namespace: dict, exe: Path = BENCH, prefix: str = "test_c_") -> None:
+    """Define ``prefix + name`` in ``namespace`` for every test ``name`` of ``module``: the same test, with the
+    ``BenchProcess`` the module uses swapped for the C bench while it runs (marks and fixtures kept).
+
+    The C bench is built first (``make -C firmware``); the swap is undone after each call.
+    """
+    import functools
+
+    for name in names:
+        fn = getattr(module, name)
+
+        def make(fn=fn):
+            @functools.wraps(fn)
+            def wrapper(*a, **kw):
+                make_bench(exe)
+                orig = module.BenchProcess
+                module.BenchProcess = cls = c_bench_class(exe)
+                try:
+                    result = fn(*a, **kw)
+                finally:
+                    module.BenchProcess = orig
+                assert cls.started > 0, f"{fn.__name__} started no C bench"
+                return result
+
+            wrapper.__name__ = prefix + name[len("test_"):] if name.startswith("test_") else prefix + name
+            return wrapper
+
+        namespace[make().__name__] = make()
+
+
+_built: set[str] = set()
+
+
+def make_bench(exe: Path = BENCH) -> None:
+    """Build ``exe`` once per test session (``build/iwip-bench`` or the sanitizer build ``build/asan/iwip-bench``)."""
+    target = str(exe.relative_to(FIRMWARE))
+    if target not in _built:
+        make(target)
+        _built.add(target)
