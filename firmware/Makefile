@@ -15,7 +15,7 @@ CSTD    := -std=c99
 CPPFLAGS += -Iinclude
 CFLAGS  ?=
 CFLAGS  += $(CSTD) $(OPT) $(WARN) $(FP)
-PORT_CPPFLAGS := -D_POSIX_C_SOURCE=200809L
+PORT_CPPFLAGS := -D_DEFAULT_SOURCE
 SAN     := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g
 
 CORE    := src/sha256.c src/wire.c src/bench.c
@@ -48,7 +48,7 @@ $(A)/unit: $(CORE) $(SIM) port/linux/keyfile.c $(UNIT) $(HDRS) | $(A)
 	$(CC) $(CPPFLAGS) $(PORT_CPPFLAGS) $(CFLAGS) $(SAN) -Iport/linux -o $@ $(CORE) $(SIM) port/linux/keyfile.c $(UNIT) -lm
 
 check: all asan
-	./$(A)/unit
+	./$(A)/unit ../docs/gateway-protocol.md
 
 # RAM/flash of the protocol core (sha256 + wire + bench; no plant, no port).
 ARM_CC ?= arm-none-eabi-gcc

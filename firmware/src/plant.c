@@ -22,10 +22,10 @@ static void mt_init_genrand(iwip_mt *r, uint32_t s)
     r->index = 624;
 }
 
-/* random.Random(seed) for 0 <= seed < 2**32: init_by_array with the one 32-bit word of |seed|. */
-void iwip_mt_seed(iwip_mt *r, uint32_t seed)
+/* random.Random(seed) for an int32 seed: init_by_array with the one 32-bit word of |seed|. */
+void iwip_mt_seed(iwip_mt *r, int32_t seed)
 {
-    const uint32_t key[1] = {seed};
+    const uint32_t key[1] = {seed < 0 ? 0u - (uint32_t)seed : (uint32_t)seed};
     const int n = 624, klen = 1;
     int i = 1, j = 0, k;
     mt_init_genrand(r, 19650218u);
@@ -171,9 +171,12 @@ int iwip_plant_validate(const iwip_plant_config *c, const double x0[4], char *er
                      (unsigned)IWIP_PLANT_MAX_DELAY, (unsigned long)c->delay_steps);
         return -1;
     }
-    for (i = 0; x0 && i < 4; i++)
+    for (i = 0; x0 && i < 4; i++) {
         if (!isfinite(x0[i]))
             return fail(err, errlen, xnames[i], "finite", x0[i]);
+        if (fabs(x0[i]) > IWIP_PLANT_STATE_BOUND)
+            return fail(err, errlen, xnames[i], "within +-1e+06", x0[i]);
+    }
     return 0;
 }
 
@@ -315,9 +318,14 @@ void iwip_plant_measurement(const iwip_plant *pl, double y[4])
     memcpy(y, pl->ring[pl->head], 4 * sizeof(double));
 }
 
-void iwip_plant_step(iwip_plant *pl, double tau, double d1, double d2, double h, double y[4])
+int iwip_plant_step(iwip_plant *pl, double tau, double d1, double d2, double h, double y[4])
 {
+    const double b = IWIP_PLANT_TORQUE_BOUND, tm = pl->cfg.tau_max;
+    const double ta = tm > 0.0 ? clamp_py(tau, tm) : tau;
+    if (!(-b <= ta && ta <= b && -b <= d1 && d1 <= b && -b <= d2 && d2 <= b && 0.0 < h && h <= IWIP_PLANT_STEP_BOUND))
+        return -1;
     iwip_rk4_step(pl->x, tau, d1, d2, h, &pl->cfg);
     push(pl);
     iwip_plant_measurement(pl, y);
+    return 0;
 }

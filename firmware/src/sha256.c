@@ -36,7 +36,7 @@ static void compress(uint32_t h[8], const uint8_t *p)
     h[0] += a; h[1] += b; h[2] += c; h[3] += d; h[4] += e; h[5] += f; h[6] += g; h[7] += hh;
 }
 
-void iwip_sha256_init(iwip_sha256 *c)
+void iwip_sha256_init(iwip_sha256_ctx *c)
 {
     static const uint32_t iv[8] = {0x6a09e667u, 0xbb67ae85u, 0x3c6ef372u, 0xa54ff53au,
                                    0x510e527fu, 0x9b05688cu, 0x1f83d9abu, 0x5be0cd19u};
@@ -45,7 +45,7 @@ void iwip_sha256_init(iwip_sha256 *c)
     c->nbuf = 0;
 }
 
-void iwip_sha256_update(iwip_sha256 *c, const void *data, size_t n)
+void iwip_sha256_update(iwip_sha256_ctx *c, const void *data, size_t n)
 {
     const uint8_t *p = (const uint8_t *)data;
     c->len += n;
@@ -73,7 +73,7 @@ void iwip_sha256_update(iwip_sha256 *c, const void *data, size_t n)
     }
 }
 
-void iwip_sha256_final(iwip_sha256 *c, uint8_t out[IWIP_SHA256_SIZE])
+void iwip_sha256_final(iwip_sha256_ctx *c, uint8_t out[IWIP_SHA256_SIZE])
 {
     uint64_t bits = c->len * 8u;
     int i;
@@ -100,7 +100,7 @@ void iwip_sha256_final(iwip_sha256 *c, uint8_t out[IWIP_SHA256_SIZE])
 
 void iwip_sha256(const void *data, size_t n, uint8_t out[IWIP_SHA256_SIZE])
 {
-    iwip_sha256 c;
+    iwip_sha256_ctx c;
     iwip_sha256_init(&c);
     iwip_sha256_update(&c, data, n);
     iwip_sha256_final(&c, out);
@@ -127,9 +127,9 @@ void iwip_hmac_prepare(iwip_hmac_key *k, const uint8_t *key, size_t keylen)
 }
 
 void iwip_hmac_2(const iwip_hmac_key *k, const void *a, size_t na, const void *b, size_t nb,
-                 uint8_t tag[IWIP_SHA256_SIZE])
+                 uint8_t *tag)
 {
-    iwip_sha256 c = k->inner;
+    iwip_sha256_ctx c = k->inner;
     uint8_t ih[IWIP_SHA256_SIZE];
     iwip_sha256_update(&c, a, na);
     if (nb)

@@ -4,9 +4,9 @@
 #include <string.h>
 
 int ffi_plant_init(const double f[15], const uint32_t u[4], char *err, int errlen);
-void ffi_plant_step(double tau, double d1, double d2, double h, double y[4]);
+int ffi_plant_step(double tau, double d1, double d2, double h, double y[4]);
 void ffi_plant_state(double x[4]);
-double ffi_mt_gauss(uint32_t seed, int n);
+double ffi_mt_gauss(int32_t seed, int n);
 
 static iwip_plant the_plant;
 
@@ -17,13 +17,13 @@ int ffi_plant_init(const double f[15], const uint32_t u[4], char *err, int errle
     iwip_plant_config c;
     c.p.i1 = f[0]; c.p.i2 = f[1]; c.p.l = f[2]; c.p.L = f[3]; c.p.m = f[4]; c.p.M = f[5]; c.p.g = f[6];
     c.tau_max = f[11]; c.b_visc = f[12]; c.tau_coulomb = f[13]; c.noise_std = f[14];
-    c.substeps = u[0]; c.encoder_cpr = u[1]; c.seed = u[2]; c.delay_steps = u[3];
+    c.substeps = u[0]; c.encoder_cpr = u[1]; c.seed = (int32_t)u[2]; c.delay_steps = u[3];
     return iwip_plant_init(&the_plant, &c, f + 7, err, (size_t)errlen);
 }
 
-void ffi_plant_step(double tau, double d1, double d2, double h, double y[4])
+int ffi_plant_step(double tau, double d1, double d2, double h, double y[4])
 {
-    iwip_plant_step(&the_plant, tau, d1, d2, h, y);
+    return iwip_plant_step(&the_plant, tau, d1, d2, h, y);
 }
 
 void ffi_plant_state(double x[4])
@@ -31,7 +31,7 @@ void ffi_plant_state(double x[4])
     memcpy(x, the_plant.x, sizeof the_plant.x);
 }
 
-double ffi_mt_gauss(uint32_t seed, int n)
+double ffi_mt_gauss(int32_t seed, int n)
 {
     static iwip_mt r;
     double z = 0.0;

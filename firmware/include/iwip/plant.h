@@ -15,30 +15,17 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "iwip/config.h"
+
 #ifndef IWIP_PLANT_MAX_DELAY
 #define IWIP_PLANT_MAX_DELAY 10000u /* largest delay_steps (IWGP/2 bound) */
 #endif
+#define IWIP_PLANT_TORQUE_BOUND 1000.0 /* |tau| after saturation, |d1|, |d2| per step [N.m] */
+#define IWIP_PLANT_STEP_BOUND 1.0      /* largest h [s] */
+#define IWIP_PLANT_STATE_BOUND 1.0e6   /* largest |x0| */
 #ifndef IWIP_PLANT_MAX_SUBSTEPS
 #define IWIP_PLANT_MAX_SUBSTEPS 1000u /* largest substeps (IWGP/2 bound) */
 #endif
-
-/* Table I of the paper, SI units. */
-typedef struct {
-    double i1, i2, l, L, m, M, g;
-} iwip_params;
-
-/* PlantConfig of the Python core; every non-ideal effect is off when zero. */
-typedef struct {
-    iwip_params p;
-    uint32_t substeps;    /* RK4 sub-steps per communication step, >= 1 */
-    double tau_max;       /* motor saturation [N.m], 0 = none */
-    double b_visc;        /* wheel viscous friction [N.m.s/rad] */
-    double tau_coulomb;   /* wheel Coulomb friction [N.m] */
-    uint32_t encoder_cpr; /* encoder counts per revolution, 0 = ideal */
-    double noise_std;     /* velocity noise [rad/s], 0 = none */
-    uint32_t seed;        /* noise seed */
-    uint32_t delay_steps; /* measurement delay [steps] */
-} iwip_plant_config;
 
 /* Python's random.Random: MT19937 with init_by_array seeding, random() of 53 bits, gauss(). */
 typedef struct {
@@ -64,8 +51,10 @@ void iwip_plant_default_config(iwip_plant_config *c);
 int iwip_plant_validate(const iwip_plant_config *c, const double x0[4], char *err, size_t errlen);
 /* Validate, then reset the plant to x0; 0 on success, -1 (plant untouched) otherwise. */
 int iwip_plant_init(iwip_plant *pl, const iwip_plant_config *c, const double x0[4], char *err, size_t errlen);
-/* One communication step h with tau, d1, d2 held (Plant.step); y = the new measurement. */
-void iwip_plant_step(iwip_plant *pl, double tau, double d1, double d2, double h, double y[4]);
+/* One communication step h with tau, d1, d2 held (Plant.step); y = the new measurement.
+ * Returns -1 and leaves the plant untouched unless 0 < h <= 1 and |tau| after the tau_max
+ * saturation, |d1|, |d2| <= 1000 (NaN included), as the Python core. */
+int iwip_plant_step(iwip_plant *pl, double tau, double d1, double d2, double h, double y[4]);
 /* The current (quantised, noisy, delayed) measurement (Plant.measurement). */
 void iwip_plant_measurement(const iwip_plant *pl, double y[4]);
 /* rk4_step of the Python core: x advanced over h with cfg.substeps equal sub-steps. */
@@ -73,7 +62,7 @@ void iwip_rk4_step(double x[4], double tau, double d1, double d2, double h, cons
 /* The quantised angle of an encoder with cpr counts per revolution (quantise()). */
 double iwip_quantise(double angle, uint32_t cpr);
 
-void iwip_mt_seed(iwip_mt *r, uint32_t seed);
+void iwip_mt_seed(iwip_mt *r, int32_t seed); /* random.Random(seed): init_by_array with |seed| */
 double iwip_mt_random(iwip_mt *r);
 double iwip_mt_gauss(iwip_mt *r, double mu, double sigma);
 

@@ -19,22 +19,21 @@ typedef struct {
     uint64_t len;            /* bytes hashed so far */
     uint8_t buf[IWIP_SHA256_BLOCK];
     size_t nbuf;
-} iwip_sha256;
+} iwip_sha256_ctx;
 
-void iwip_sha256_init(iwip_sha256 *c);
-void iwip_sha256_update(iwip_sha256 *c, const void *data, size_t n);
-void iwip_sha256_final(iwip_sha256 *c, uint8_t out[IWIP_SHA256_SIZE]);
+void iwip_sha256_init(iwip_sha256_ctx *c);
+void iwip_sha256_update(iwip_sha256_ctx *c, const void *data, size_t n);
+void iwip_sha256_final(iwip_sha256_ctx *c, uint8_t out[IWIP_SHA256_SIZE]);
 void iwip_sha256(const void *data, size_t n, uint8_t out[IWIP_SHA256_SIZE]);
 
 /* A key prepared for HMAC: the SHA-256 states after the inner and the outer padded key block. */
 typedef struct {
-    iwip_sha256 inner, outer;
+    iwip_sha256_ctx inner, outer;
 } iwip_hmac_key;
 
 void iwip_hmac_prepare(iwip_hmac_key *k, const uint8_t *key, size_t keylen);
 /* tag = HMAC(key, a || b); b may be NULL with nb = 0. */
-void iwip_hmac_2(const iwip_hmac_key *k, const void *a, size_t na, const void *b, size_t nb,
-                 uint8_t tag[IWIP_SHA256_SIZE]);
+void iwip_hmac_2(const iwip_hmac_key *k, const void *a, size_t na, const void *b, size_t nb, uint8_t *tag);
 void iwip_hmac(const uint8_t *key, size_t keylen, const void *data, size_t n, uint8_t tag[IWIP_SHA256_SIZE]);
 /* Constant-time comparison: 1 if equal. */
 int iwip_ct_equal(const uint8_t *a, const uint8_t *b, size_t n);
