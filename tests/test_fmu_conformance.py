@@ -423,3 +423,23 @@ def test_reset_gives_a_fresh_instance_run(built_fmus, name):
     with opened(built_fmus[name], "fresh") as s:
         fresh = run(s)
     assert first == second == fresh
+
+
+CONTAINER = r"""
+import sys, fmpy
+from fmpy.validation import validate_fmu
+from iwip_fmu.orchestration.studies.interop.container import build_closed_loop
+p = build_closed_loop(sys.argv[1], sys.argv[2])
+problems = validate_fmu(str(p))
+assert problems == [], problems
+r = fmpy.simulate_fmu(str(p))
+assert len(r) > 100 and r["time"][-1] > 29.9, (len(r), r["time"][-1])
+print("ok")
+"""
+
+
+def test_closed_loop_container_validates_and_simulates_with_no_options(built_fmus, fmu_dir, tmp_path):
+    """The container carries the components' units (UnitDefinitions) and its InitialUnknowns."""
+    r = subprocess.run([sys.executable, "-c", CONTAINER, str(fmu_dir), str(tmp_path / "IWIPClosedLoop.fmu")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stdout[-2000:] + r.stderr[-2000:]

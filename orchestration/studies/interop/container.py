@@ -105,9 +105,15 @@ def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
     md.coSimulation.fixedInternalStepSize = step
     md.defaultExperiment = DefaultExperiment(startTime="0", stopTime="30", stepSize=repr(step))
     md.modelVariables = variables
+    units = {}  # the components' UnitDefinitions (their variables' unit attributes refer to them)
+    for c in comps.values():
+        for u in c.modelDescription.unitDefinitions:
+            units.setdefault(u.name, u)
+    md.unitDefinitions = [units[n] for n in sorted(units)]
     from fmpy.model_description import Unknown
 
     md.outputs = [Unknown(index=i + 1, variable=v) for i, v in enumerate(variables) if v.causality == "output"]
+    md.initialUnknowns = [Unknown(index=i + 1, variable=v) for i, v in enumerate(variables) if v.causality == "output"]
     config = Configuration(parallelDoStep=parallel, modelDescription=md, components=list(comps.values()),
                            connections=connections, variableMappings=mappings)
     out = Path(out)
