@@ -64,6 +64,14 @@ def test_wheel_is_what_imports(installed, tmp_path):
     assert site.is_relative_to(env_dir), f"iwip_fmu imports from {site}, not the wheel in {env_dir}"
     assert (site / "orchestration" / "scenarios" / "paper_dostw.toml").is_file()
     assert (site / "fmus" / "iwip_plant.py").is_file()
+    # every package of the source tree is in the wheel (pyproject's list is explicit)
+    sources = {"src/iwip_fmu": site, "orchestration": site / "orchestration", "fmus": site / "fmus"}
+    for rel, dest in sources.items():
+        for init in (ROOT / rel).rglob("__init__.py"):
+            if "build" in init.relative_to(ROOT / rel).parts[:-1] and rel != "src/iwip_fmu":
+                continue
+            sub = init.parent.relative_to(ROOT / rel)
+            assert (dest / sub / "__init__.py").is_file(), f"package {rel}/{sub} is missing from the wheel"
     r = subprocess.run([py, "-c", "import orchestration"], cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode != 0 and "No module named 'orchestration'" in r.stderr
 
