@@ -3,9 +3,12 @@
 Why a process pool here and not the sweep's Dask runner: the comparison is part of the base
 install (Dask is the optional ``[sweep]`` extra), its units of work are heterogeneous (a
 pair of cases, or a bisection whose next magnitude depends on the last run) and it runs on
-one host. Each worker builds its own :class:`~.runner.Runner` (a master of its own, loaded
-once per process, spawned so that no ctypes object is inherited). Every run is independent
-and deterministic, so the numbers do not depend on the number of workers.
+one host. The workers do load their FMUs as the sweep's do: the coordinator reads the FMU
+bundle once (:func:`~iwip_fmu.orchestration.studies.sweep.bundle.fmu_bundle`) and each
+spawned worker writes it once and loads its own master from it
+(:func:`~iwip_fmu.orchestration.studies.sweep.bundle.bundle_master`), so no ctypes object
+crosses a process boundary. Every run is independent and deterministic, so the numbers do
+not depend on the number of workers.
 """
 from __future__ import annotations
 
@@ -14,6 +17,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from ..sweep.bundle import bundle_master, fmu_bundle
 from .runner import Runner, bisect_push
 
 #: A unit of work: ``("cases", (Case, ...))`` -> list of metrics, or
@@ -35,9 +39,9 @@ def run_task(runner: Runner, task: Task) -> tuple[Any, int, float]:
     return res, runner.n_runs - n0, runner.sim_seconds - s0
 
 
-def _init_worker(fmu_dir: str | Path | None) -> None:
+def _init_worker(bundle: dict) -> None:
     global _WORKER
-    _WORKER = Runner(fmu_dir)
+    _WORKER = Runner(master=bundle_master(bundle))
 
 
 def _worker_task(task: Task) -> tuple[Any, int, float]:
@@ -45,12 +49,12 @@ def _worker_task(task: Task) -> tuple[Any, int, float]:
 
 
 class WorkerPool:
-    """``jobs`` spawned worker processes, each with its own :class:`Runner` on ``fmu_dir``
-    (a context manager; leaving it cancels what has not started)."""
+    """``jobs`` spawned worker processes, each with its own :class:`Runner` on the FMUs of
+    ``fmu_dir`` (sent as a bundle; a context manager: leaving it cancels what has not started)."""
 
     def __init__(self, jobs: int, fmu_dir: str | Path | None):
         self._ex = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_init_worker, initargs=(fmu_dir,))
+                                       initializer=_init_worker, initargs=(fmu_bundle(None, fmu_dir),))
 
     def submit(self, task: Task) -> Future:
         """Queue ``task``; the future gives :func:`run_task`'s triple."""
