@@ -46,9 +46,10 @@ class IWIPPlant(_adapter.AdapterSlave):
         key = tuple(getattr(self, n) for n in self._params)
         if self._provisional[0] != key:
             try:
-                y = self._make_plant().measurement()
+                plant = self._make_plant()
+                y = plant.measurement() + plant.motor_output()
             except _params.ParameterError:  # reported by exit_initialization_mode
-                y = tuple(float(getattr(self, n)) for n in _vars.X0_NAMES)
+                y = tuple(float(getattr(self, n)) for n in _vars.X0_NAMES) + (0.0, 0.0)
             self._provisional = (key, y)
         return self._provisional[1]
 
@@ -60,6 +61,7 @@ class IWIPPlant(_adapter.AdapterSlave):
             return self.fail(f"fmi2ExitInitializationMode: {e}")
         self._plant = plant
         self.theta1, self.dtheta1, self.theta2, self.dtheta2 = plant.measurement()
+        self.tau_m, self.i_m = plant.motor_output()
         return True
 
     def step(self, t, dt):
@@ -75,4 +77,5 @@ class IWIPPlant(_adapter.AdapterSlave):
         if s - s != 0.0:
             return self.bad_outputs(t, y)
         self.theta1, self.dtheta1, self.theta2, self.dtheta2 = y
+        self.tau_m, self.i_m = self._plant.motor_output()
         return True

@@ -15,6 +15,11 @@ semantics as in ``iwip_fmu.reference``:
 ``reading`` (Integer): 0 = torque (the STW output ``v`` [N.m] is added to ``beta``:
 ``tau = v + beta``), 1 = acceleration (``v`` is ``u = ddtheta2`` [rad/s2]:
 ``tau = alpha v + beta``). Default gains: ``PRESETS["paper-torque"]``.
+
+``anti_windup`` (Boolean, default false): conditional integration of (27) from the input
+``tau_m``, the torque the actuator delivered over the interval just ended (wire
+``plant.tau_m`` to it: ``orchestration/SystemStructure_motor.ssd``; unwired it stays 0);
+``iwip_fmu.model.controller.integral_held``, docs/actuator.md.
 """
 import importlib
 
@@ -43,7 +48,8 @@ class STWController(_adapter.AdapterSlave):
             raise _params.ParameterError(f"parameter 'reading' must be 0 (torque) or 1 (acceleration), got {self.reading!r}")
         p = _params.IWIPParams(**{n: getattr(self, n) for n in _vars.MODEL_NAMES})
         gains = _controller.STWGains(self.k1, self.k2, self.alpha1, _controller.READINGS[self.reading])
-        return _controller.ControllerConfig(gains, p, bool(self.use_observer), self.tau_max).validated()
+        return _controller.ControllerConfig(gains, p, bool(self.use_observer), self.tau_max,
+                                            bool(self.anti_windup)).validated()
 
     def provisional_outputs(self):
         key = tuple(getattr(self, n) for n in self._params + self.input_names)
@@ -73,7 +79,14 @@ class STWController(_adapter.AdapterSlave):
         s = a + b + c + d + e
         if s - s != 0.0:  # NaN or inf among the inputs
             return self.bad_inputs(t, call)
-        w, tau, sigma, th1d = _controller.controller_sample(self._w, self.sigma, dt, (a, b, c), (d, e), self._cfg)
+        if self._cfg.anti_windup:  # the delivered torque over the interval just ended
+            tm = self.tau_m
+            if tm - tm != 0.0:
+                return self.bad_inputs(t, call)
+            w, tau, sigma, th1d = _controller.controller_sample(self._w, self.sigma, dt, (a, b, c), (d, e), self._cfg,
+                                                                self.tau, tm)
+        else:
+            w, tau, sigma, th1d = _controller.controller_sample(self._w, self.sigma, dt, (a, b, c), (d, e), self._cfg)
         s = tau + sigma + th1d
         if s - s != 0.0:
             return self.bad_outputs(t, (tau, sigma, th1d), call)

@@ -98,14 +98,18 @@ def connection_sources(system: SystemStructure) -> dict[str, str]:
 def layout(system: SystemStructure, fmus: dict[str, LoadedFMU], comp: str,
            scenario: Scenario | None) -> tuple[list[str], list[str]]:
     """Columns of ``comp`` as qualified names: (read variables = connected outputs + the
-    scenario's extras, in the SSD's connector order, other extras after; unconnected Real inputs)."""
+    scenario's extras, in the SSD's connector order, other extras after; unconnected Real inputs
+    that the SSD declares as connectors of ``comp`` (all of them if it declares none) or that an
+    event of the scenario targets; any other input keeps its start value)."""
     starts = {c.start for c in system.connections}
     ends = {c.end for c in system.connections}
     f = fmus[comp]
     declared = list(system.components[comp].connectors) or list(f.variables)
     extra = [e for e in (scenario.extra_outputs if scenario is not None else ()) if e.startswith(comp + ".")]
+    targets = ({p.target for p in scenario.pulses} | {c.target for c in scenario.changes}) if scenario is not None else set()
     ins = [f"{comp}.{n}" for n, v in f.variables.items()
-           if v.causality == "input" and v.type == "Real" and f"{comp}.{n}" not in ends]
+           if v.causality == "input" and v.type == "Real" and f"{comp}.{n}" not in ends
+           and (n in declared or f"{comp}.{n}" in targets)]
     want = starts | set(extra)
     outs = [f"{comp}.{n}" for n in declared if f"{comp}.{n}" in want and f"{comp}.{n}" not in ins]
     outs += [f"{comp}.{n}" for n, v in f.variables.items()

@@ -173,12 +173,16 @@ class ControllerConfig:
         Use the disturbance estimates ``d1_hat``, ``d2_hat``; if false they are taken as 0.
     tau_max : float
         Output torque limit [N.m]; 0 = none.
+    anti_windup : bool
+        Conditional integration of (27) (:func:`integral_held`): hold the integral while the
+        delivered torque falls short of the command in the direction the integral moves.
     """
 
     gains: STWGains = field(default_factory=STWGains)
     params: IWIPParams = field(default_factory=lambda: DEFAULT)
     use_observer: bool = False
     tau_max: float = 0.0
+    anti_windup: bool = False
 
     def validated(self) -> "ControllerConfig":
         """Return ``self`` after checking; raises :class:`ParameterError` naming the parameter."""
@@ -242,8 +246,25 @@ def controller_update(w: float, y: tuple[float, float, float], d_hat: tuple[floa
     return w, tau, sigma, th1d
 
 
+#: Shortfall below which the delivered torque counts as the command [N.m per N.m of command, plus 1 N.m].
+WINDUP_TOL = 1e-9
+
+
+def integral_held(sigma: float, shortfall: float, tau: float) -> bool:
+    """Conditional integration (anti-windup of (27)): True when the integral must not advance.
+
+    ``shortfall = tau - tau_m`` is the command held over the interval just ended minus the
+    torque the actuator delivered (``plant.tau_m``). The integral step ``-dt k2 sign(sigma)``
+    moves the command the same way in both readings (``alpha > 0``), so it is held when
+    ``|shortfall| > WINDUP_TOL (1 + |tau|)`` and the step has the sign of the shortfall (it
+    would drive the command further into the limit); a step back out of the limit is taken.
+    """
+    return abs(shortfall) > WINDUP_TOL * (1.0 + abs(tau)) and -sign(sigma) * shortfall > 0.0
+
+
 def controller_sample(w: float, sigma: float, dt: float | None, y: tuple[float, float, float],
-                      d_hat: tuple[float, float], cfg: ControllerConfig) -> tuple[float, float, float, float]:
+                      d_hat: tuple[float, float], cfg: ControllerConfig, tau: float = 0.0,
+                      tau_m: float | None = None) -> tuple[float, float, float, float]:
     """A sample taken ``dt`` after the previous one, for any (variable) sample interval.
 
     First the integral of (27) advances over the interval just ended, forward Euler with
@@ -252,12 +273,16 @@ def controller_sample(w: float, sigma: float, dt: float | None, y: tuple[float, 
     constant interval ``h`` this equals calling :func:`controller_update` with ``h`` at
     every sample, bit for bit (the same expression, evaluated one sample later).
 
+    With ``cfg.anti_windup``, ``tau`` (the previous sample's command) and ``tau_m`` (the
+    torque delivered over the interval; None = as commanded) decide whether the integral
+    is held instead (:func:`integral_held`).
+
     Returns
     -------
     (w, tau, sigma, theta1d) : tuple of float
         ``w`` is the integral at this sample (before its own interval).
     """
-    if dt is not None:
+    if dt is not None and not (cfg.anti_windup and tau_m is not None and integral_held(sigma, tau - tau_m, tau)):
         w = super_twisting(sigma, w, cfg.gains.k1, cfg.gains.k2, dt)[1]
     _, tau, sigma, th1d = controller_update(w, y, d_hat, cfg, 0.0)
     return w, tau, sigma, th1d

@@ -26,6 +26,12 @@ SUBSTEPS_MAX = 1000
 MAX_STEP_MIN = 1e-6
 DELAY_STEPS_MAX = 10_000
 STATE_BOUND = 1.0e6
+#: The motor parameters of :class:`PlantConfig` (``motor_kt = 0``: ideal actuator).
+MOTOR_OPTIONS = ("motor_kt", "motor_R", "motor_V_max", "motor_I_max")
+#: Largest torque constant [N.m/A] and smallest resistance with a voltage limit [Ohm]: keep
+#: ``kt i`` and ``V / R`` finite and far from overflow.
+MOTOR_KT_MAX = 1000.0
+MOTOR_R_MIN = 1e-6
 
 
 def joint_torque(tau: float, dtheta2: float, tau_max: float, b_visc: float, tau_coulomb: float) -> float:
@@ -41,6 +47,31 @@ def joint_torque(tau: float, dtheta2: float, tau_max: float, b_visc: float, tau_
     if tau_coulomb and dtheta2:
         tau -= math.copysign(tau_coulomb, dtheta2)
     return tau
+
+
+def motor_current(tau: float, dtheta2: float, kt: float, R: float, V_max: float, I_max: float) -> float:
+    """Current delivered by a current-controlled DC motor drive [A] (``docs/actuator.md``).
+
+    The command ``tau`` asks for ``i* = tau / kt``; the drive delivers
+    ``i = clamp(i*, i_lo, i_hi)`` with ``i_hi = min(I_max, (V_max - kt dtheta2) / R)`` and
+    ``i_lo = max(-I_max, (-V_max - kt dtheta2) / R)``, ``clamp(x, lo, hi) = min(max(x, lo), hi)``;
+    ``kt`` is the torque constant [N.m/A] and the back-EMF constant [V.s/rad].
+    ``V_max = 0`` means no voltage limit, ``I_max = 0`` no current limit. Needs ``kt > 0``.
+    """
+    i = tau / kt
+    lo, hi = -math.inf, math.inf
+    if I_max > 0.0:
+        lo, hi = -I_max, I_max
+    if V_max > 0.0:
+        emf = kt * dtheta2
+        hi = min(hi, (V_max - emf) / R)
+        lo = max(lo, (-V_max - emf) / R)
+    return min(max(i, lo), hi)
+
+
+def motor_torque(tau: float, dtheta2: float, kt: float, R: float, V_max: float, I_max: float) -> float:
+    """Delivered motor torque ``tau_m = kt i`` [N.m], ``i`` from :func:`motor_current`."""
+    return kt * motor_current(tau, dtheta2, kt, R, V_max, I_max)
 
 
 def derivatives(x: State, tau_j: float, d1: float, d2: float, p: IWIPParams) -> State:
@@ -107,6 +138,14 @@ class PlantConfig:
         Seed of the velocity noise.
     delay_steps : int
         Measurement delay in communication steps (0 = none).
+    motor_kt : float
+        Motor torque (= back-EMF) constant [N.m/A]; 0 = ideal actuator (:func:`motor_current`).
+    motor_R : float
+        Motor winding resistance [Ohm]; > 0 when ``motor_V_max > 0``.
+    motor_V_max : float
+        Supply voltage limit [V]; 0 = none.
+    motor_I_max : float
+        Drive current limit [A]; 0 = none.
     """
 
     params: IWIPParams = field(default_factory=lambda: DEFAULT)
@@ -119,6 +158,10 @@ class PlantConfig:
     noise_std: float = 0.0
     seed: int = 0
     delay_steps: int = 0
+    motor_kt: float = 0.0
+    motor_R: float = 0.0
+    motor_V_max: float = 0.0
+    motor_I_max: float = 0.0
 
     def validated(self) -> "PlantConfig":
         """Return ``self`` after checking every option; raises :class:`ParameterError` naming it."""
@@ -130,8 +173,13 @@ class PlantConfig:
         if not (self.max_step == 0.0 or MAX_STEP_MIN <= self.max_step <= STEP_BOUND):  # NaN too
             raise ParameterError(f"parameter 'max_step' must be 0 (no limit) or in [{MAX_STEP_MIN:g}, {STEP_BOUND:g}] s, "
                                  f"got {self.max_step!r}")
-        for name in ("tau_max", "b_visc", "tau_coulomb", "noise_std"):
+        for name in ("tau_max", "b_visc", "tau_coulomb", "noise_std") + MOTOR_OPTIONS:
             check_nonnegative(name, getattr(self, name))
+        if self.motor_kt > MOTOR_KT_MAX:
+            raise ParameterError(f"parameter 'motor_kt' must be <= {MOTOR_KT_MAX:g} N.m/A, got {self.motor_kt!r}")
+        if self.motor_kt > 0.0 and self.motor_V_max > 0.0 and not self.motor_R >= MOTOR_R_MIN:
+            raise ParameterError(f"parameter 'motor_R' must be >= {MOTOR_R_MIN:g} Ohm when motor_V_max > 0, "
+                                 f"got {self.motor_R!r}")
         for name in ("encoder_cpr", "delay_steps"):
             v = getattr(self, name)
             if int(v) != v or v < 0:
@@ -156,8 +204,9 @@ def rk4_step(x: State, tau: float, d1: float, d2: float, h: float, cfg: PlantCon
     """Advance the state over one communication step ``h`` with inputs held (zero-order hold).
 
     Classical fourth-order Runge-Kutta on :func:`derivatives` with :func:`n_substeps` equal
-    sub-steps; friction is re-evaluated in every stage, saturation applies to the commanded
-    torque. Written out in scalars: this is the co-simulation's hot path.
+    sub-steps; the motor limits (:func:`motor_current`, state-dependent through the back-EMF)
+    and friction are re-evaluated in every stage, the ``tau_max`` saturation applies to the
+    commanded torque. Written out in scalars: this is the co-simulation's hot path.
     """
     p = cfg.params
     n = n_substeps(h, cfg)
@@ -169,26 +218,35 @@ def rk4_step(x: State, tau: float, d1: float, d2: float, h: float, cfg: PlantCon
     if tm > 0.0:
         tau = min(max(tau, -tm), tm)
     friction = bool(bv or tc)
+    nonideal = friction or cfg.motor_kt > 0.0
+    if cfg.motor_kt > 0.0:
+        km, rm, vm, im = cfg.motor_kt, cfg.motor_R, cfg.motor_V_max, cfg.motor_I_max
+
+        def joint(w: float) -> float:
+            return joint_torque(motor_torque(tau, w, km, rm, vm, im), w, 0.0, bv, tc)
+    else:
+        def joint(w: float) -> float:
+            return joint_torque(tau, w, 0.0, bv, tc)
     sin = math.sin
     th1, w1, th2, w2 = x
     for _ in range(n):
         # stage 1
-        tj = joint_torque(tau, w2, 0.0, bv, tc) if friction else tau
+        tj = joint(w2) if nonideal else tau
         a1 = (mg * sin(th1) + d1 - tj - d2) * inv_I
         b1 = (tj + d2) * inv_i2 - a1
         # stage 2
         t_, u_, v_ = th1 + half * w1, w1 + half * a1, w2 + half * b1
-        tj = joint_torque(tau, v_, 0.0, bv, tc) if friction else tau
+        tj = joint(v_) if nonideal else tau
         a2 = (mg * sin(t_) + d1 - tj - d2) * inv_I
         b2 = (tj + d2) * inv_i2 - a2
         # stage 3
         t3, u3, v3 = th1 + half * u_, w1 + half * a2, w2 + half * b2
-        tj = joint_torque(tau, v3, 0.0, bv, tc) if friction else tau
+        tj = joint(v3) if nonideal else tau
         a3 = (mg * sin(t3) + d1 - tj - d2) * inv_I
         b3 = (tj + d2) * inv_i2 - a3
         # stage 4
         t4, u4, v4 = th1 + dt * u3, w1 + dt * a3, w2 + dt * b3
-        tj = joint_torque(tau, v4, 0.0, bv, tc) if friction else tau
+        tj = joint(v4) if nonideal else tau
         a4 = (mg * sin(t4) + d1 - tj - d2) * inv_I
         b4 = (tj + d2) * inv_i2 - a4
         th1 += sixth * (w1 + 2.0 * u_ + 2.0 * u3 + u4)
@@ -233,6 +291,7 @@ class Plant:
         self._rng = random.Random(int(cfg.seed))
         self._delay: deque[State] = deque(maxlen=int(cfg.delay_steps) + 1)
         self._delay.append(self._sense(self.x))
+        self._tau = 0.0  # the held command after tau_max (for motor_output)
 
     def _sense(self, x: State) -> State:
         c = self.cfg
@@ -256,8 +315,23 @@ class Plant:
                 and -TORQUE_BOUND <= d2 <= TORQUE_BOUND and 0.0 < h <= STEP_BOUND):
             raise _bad_step(tau, ta, d1, d2, h)
         self.x = rk4_step(self.x, tau, d1, d2, h, self.cfg)
+        self._tau = ta
         self._delay.append(self._sense(self.x))
         return self._delay[0]
+
+    def motor_output(self) -> tuple[float, float]:
+        """``(tau_m, i_m)``: delivered motor torque [N.m] and motor current [A] at the end of the last step.
+
+        From the true final state (not the measurement) and the command held over the step
+        (after ``tau_max``; 0 before the first step). Ideal actuator (``motor_kt = 0``):
+        ``tau_m`` is that command and ``i_m = 0``; else ``tau_m = motor_kt * i_m``
+        (:func:`motor_current`).
+        """
+        c = self.cfg
+        if c.motor_kt <= 0.0:
+            return self._tau, 0.0
+        i = motor_current(self._tau, self.x[3], c.motor_kt, c.motor_R, c.motor_V_max, c.motor_I_max)
+        return c.motor_kt * i, i
 
     def measurement(self) -> State:
         """Current (possibly quantised, noisy, delayed) ``(theta1, dtheta1, theta2, dtheta2)``."""

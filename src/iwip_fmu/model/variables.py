@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 from .controller import PRESETS, READINGS
 from .params import DEFAULT, PARAM_INFO
-from .plant import DELAY_STEPS_MAX, MAX_STEP_MIN, STEP_BOUND, SUBSTEPS_MAX
+from .plant import DELAY_STEPS_MAX, MAX_STEP_MIN, MOTOR_KT_MAX, MOTOR_OPTIONS, STEP_BOUND, SUBSTEPS_MAX
 
 CAUSALITIES = ("parameter", "input", "output")
 TYPES = ("Real", "Integer", "Boolean", "String")
@@ -36,6 +36,10 @@ UNITS: dict[str, dict[str, int] | None] = {
     "m/s2": {"m": 1, "s": -2},
     "s": {"s": 1},
     "1/s": {"s": -1},
+    "A": {"A": 1},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "Ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
+    "N.m/A": {"kg": 1, "m": 2, "s": -2, "A": -1},
 }
 
 
@@ -167,8 +171,18 @@ PLANT_OPTION_VARS: tuple[Var, ...] = (
     _par("seed", "Integer", 0, "", "seed of the velocity noise"),
     _par("delay_steps", "Integer", 0, "", "measurement delay in communication steps; 0 = none", 0, DELAY_STEPS_MAX),
 )
+#: The current-controlled DC motor of the plant (``PlantConfig.motor_*``, docs/actuator.md);
+#: declared after the plant's outputs so that the older variables keep their value references.
+MOTOR_VARS: tuple[Var, ...] = (
+    _par("motor_kt", "Real", 0.0, "N.m/A", "motor torque constant = back-EMF constant [V.s/rad]; "
+         "0 = ideal actuator (delivers the command at any wheel speed)", 0.0, MOTOR_KT_MAX),
+    _par("motor_R", "Real", 0.0, "Ohm", "motor winding resistance (> 0 when motor_V_max > 0)", 0.0),
+    _par("motor_V_max", "Real", 0.0, "V", "supply voltage limit of the drive; 0 = none", 0.0),
+    _par("motor_I_max", "Real", 0.0, "A", "current limit of the drive; 0 = none", 0.0),
+)
+assert tuple(v.name for v in MOTOR_VARS) == MOTOR_OPTIONS
 #: plant option -> Python type (``PlantConfig`` keyword arguments)
-PLANT_OPTIONS: dict[str, type] = {v.name: {"Real": float, "Integer": int}[v.type] for v in PLANT_OPTION_VARS}
+PLANT_OPTIONS: dict[str, type] = {v.name: {"Real": float, "Integer": int}[v.type] for v in PLANT_OPTION_VARS + MOTOR_VARS}
 
 _Y = ("theta1", "dtheta1", "theta2", "dtheta2")
 
@@ -189,9 +203,14 @@ PLANT = FmuSpec(
         _out("dtheta1", "rad/s", "measured pendulum rate"),
         _out("theta2", "rad", "measured wheel angle relative to the body"),
         _out("dtheta2", "rad/s", "measured wheel rate relative to the body"),
+    ) + MOTOR_VARS + (
+        _out("tau_m", "N.m", "delivered motor torque at the end of the step (final state, held command; "
+             "ideal actuator: the command after tau_max)"),
+        _out("i_m", "A", "motor current at the end of the step (tau_m = motor_kt i_m; 0 with the ideal actuator)"),
     ),
-    output_dependencies={y: () for y in _Y},
-    initial_dependencies={y: X0_NAMES + ("encoder_cpr", "noise_std", "seed") for y in _Y},
+    output_dependencies={y: () for y in _Y + ("tau_m", "i_m")},
+    initial_dependencies={**{y: X0_NAMES + ("encoder_cpr", "noise_std", "seed") for y in _Y},
+                          **{y: ("dtheta2_0",) + MOTOR_OPTIONS for y in ("tau_m", "i_m")}},
     stop_time=1.0,
 )
 
@@ -221,8 +240,13 @@ CONTROLLER = FmuSpec(
         _out("tau", "N.m", "torque command for the wheel motor, held until the next sample"),
         _out("sigma", "rad/s", "sliding variable (28) at the last sample"),
         _out("theta1d", "rad", "desired pendulum angle (21) at the last sample"),
+        # after the older variables (their value references stay); docs/actuator.md
+        _par("anti_windup", "Boolean", False, "", "conditional integration: hold the integral of (27) while the "
+             "delivered torque tau_m falls short of the command in the integral's direction"),
+        _in("tau_m", "N.m", "torque the actuator delivered over the last interval (plant.tau_m); "
+            "used only with anti_windup"),
     ),
-    output_dependencies={o: _CTRL_IN for o in ("tau", "sigma", "theta1d")},
+    output_dependencies={o: _CTRL_IN + ("tau_m",) for o in ("tau", "sigma", "theta1d")},
     initial_dependencies={o: _CTRL_IN + tuple(v.name for v in _CTRL_PARAMS + MODEL) for o in ("tau", "sigma", "theta1d")},
     stop_time=1.0,
 )
@@ -250,7 +274,10 @@ OBSERVER = FmuSpec(
 
 #: The plant options a HELLO carries (docs/gateway-protocol.md): all but ``max_step``, which
 #: the bench does not take (it sub-steps each commanded step with its own configuration).
-GATEWAY_PLANT_OPTIONS: dict[str, type] = {k: t for k, t in PLANT_OPTIONS.items() if k != "max_step"}
+#: Nor the motor (``MOTOR_OPTIONS``): IWGP/2's HELLO has no field for it; the virtual bench's motor is its own
+#: (``iwip-fmu bench --motor-kt ...``; ideal unless configured, docs/actuator.md).
+GATEWAY_PLANT_OPTIONS: dict[str, type] = {k: t for k, t in PLANT_OPTIONS.items()
+                                          if k != "max_step" and k not in MOTOR_OPTIONS}
 
 
 def _sent(v: Var) -> Var:
