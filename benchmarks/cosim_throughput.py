@@ -12,14 +12,16 @@ the table shows the median over the repetitions. Cases:
 
 * ``fmpy GS`` / ``fmpy Jacobi`` -- :class:`iwip_fmu.orchestration.Master` on the scenario, writing
   ``results.csv`` (12 columns, exact ``repr`` floats) into a temporary folder, the formatting
-  in this process (``IWIP_CSV_WRITER=inline``); time = the step loop (``RunResult.wall_time``,
+  in this process (``recorder="inline"``), the native stepper (``stepper="native"``,
+  ``--stepper`` to change); time = the step loop (``RunResult.wall_time``,
   ``RunResult.cpu_time``), not loading or initialisation. ``fmpy GS (no csv)``: nothing recorded
-  to disk; ``fmpy GS (csv child)``: ``IWIP_CSV_WRITER=process`` (the formatting in a child
+  to disk; ``fmpy GS (csv child)``: ``recorder="process"`` (the formatting in a child
   process on the other core; its CPU time is not in the CPU column).
 * ``FMU floor`` -- the FMI calls the loop needs, on the FMUs alone (uncoupled): per step and
   FMU, in the loop's order, the raw ``fmi2SetReal`` (its connected inputs, replayed from a
   recorded run) / ``fmi2DoStep`` / ``fmi2GetReal`` (its outputs), called from C
-  (``iwip_replay_all``, the master's native stepper, GIL held as in the loop). Also each FMU
+  (``iwip_replay_all`` of ``benchmarks/replay.c``, compiled here with the system C compiler over the
+  master's unit struct ``iwip_fmu/native/cstep.h``, GIL held as in the loop). Also each FMU
   alone in a tight loop, split per call (set/get loops alone; doStep = rest): running one FMU
   alone is cheaper (warm caches) than the three in turn. ``FMU floor (ctypes)``: each FMU
   alone called from a Python loop through ctypes (what a pure-Python master pays at least).
@@ -41,22 +43,22 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import importlib.resources
 import json
 import os
 import resource
 import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT / "src"), str(ROOT)]
-os.environ.setdefault("IWIP_CSV_WRITER", "inline")
+import numpy as np
 
-import numpy as np  # noqa: E402
+HERE = Path(__file__).resolve().parent
 
 
 def _children_cpu() -> float:
@@ -65,17 +67,34 @@ def _children_cpu() -> float:
 
 
 # --------------------------------------------------------------------------- cases
+def compile_replay(tmp: Path) -> ctypes.PyDLL:
+    """``benchmarks/replay.c`` compiled into ``tmp`` (system C compiler) and loaded, GIL held."""
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        raise RuntimeError("no C compiler (cc/gcc) for benchmarks/replay.c")
+    inc = importlib.resources.files("iwip_fmu.native")
+    so = tmp / "replay.so"
+    r = subprocess.run([cc, "-O2", "-shared", "-fPIC", f"-I{inc}", "-o", str(so), str(HERE / "replay.c")],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"compiling benchmarks/replay.c failed: {r.stderr.strip()}")
+    lib = ctypes.PyDLL(str(so))
+    from iwip_fmu.host.native import Unit
+
+    lib.iwip_replay.restype = ctypes.c_long
+    lib.iwip_replay.argtypes = [ctypes.POINTER(Unit), ctypes.c_void_p, ctypes.c_long, ctypes.c_double, ctypes.c_int]
+    lib.iwip_replay_all.restype = ctypes.c_long
+    lib.iwip_replay_all.argtypes = [ctypes.POINTER(Unit), ctypes.c_int, ctypes.POINTER(ctypes.c_void_p), ctypes.c_long,
+                                    ctypes.c_double]
+    return lib
+
+
 class FmpyCase:
-    def __init__(self, master, sc, out: Path | None, writer: str = "inline"):
-        self.m, self.sc, self.out, self.writer = master, sc, out, writer
+    def __init__(self, master, sc, out: Path | None, recorder: str = "inline", stepper: str = "native"):
+        self.m, self.sc, self.out, self.recorder, self.stepper = master, sc, out, recorder, stepper
 
     def __call__(self):
-        old = os.environ.get("IWIP_CSV_WRITER")
-        os.environ["IWIP_CSV_WRITER"] = self.writer
-        try:
-            r = self.m.run(self.sc, out_dir=self.out, figure=False)
-        finally:
-            os.environ["IWIP_CSV_WRITER"] = old if old is not None else "inline"
+        r = self.m.run(self.sc, out_dir=self.out, figure=False, recorder=self.recorder, stepper=self.stepper)
         return r.wall_time, r.cpu_time, r.n_steps
 
 
@@ -87,25 +106,24 @@ class FloorCase:
     (what a pure-Python master pays at least).
     """
 
-    def __init__(self, master, sc, results: dict[str, np.ndarray], native: bool = True):
+    def __init__(self, master, sc, results: dict[str, np.ndarray], lib=None):
         from types import SimpleNamespace
 
         from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
         from iwip_fmu.host.fmu import open_slave
-        from iwip_fmu.orchestration.master import _defaults, _Native
+        from iwip_fmu.host.native import unit_array
+        from iwip_fmu.orchestration.master import start_values
 
-        self.native = native
-        self.lib = _Native.get() if native else None
-        if native and self.lib is None:
-            raise RuntimeError("no native stepper (C compiler missing or IWIP_MASTER_NATIVE=0)")
+        native = lib is not None
+        self.native, self.lib = native, lib
         self.sc, self.n, self.h = sc, sc.n_steps, sc.step
-        self.starts = starts = _defaults(master, sc)
+        self.starts = starts = start_values(master, sc)
         col = set(master.columns(sc))
         self.units = []
         for comp in master.order:
             f = master.fmus[comp]
-            outs, _ = master._layout(comp, sc)
+            outs, _ = master.layout(comp, sc)
             inputs = [x for x, v in f.variables.items() if v.causality == "input" and v.type == "Real"
                       and (f"{comp}.{x}" in master.sources or f"{comp}.{x}" in col)]
             src = [master.sources.get(f"{comp}.{x}", f"{comp}.{x}") for x in inputs]
@@ -123,7 +141,7 @@ class FloorCase:
                                                                       for o in outs]),
                                 out_view=(fmi2Real * nout)(), rows=rows, big=big)
             if native:
-                u.unit, u.keep = _Native.units([u])
+                u.unit, u.keep = unit_array([u])
             else:
                 u.views = [(fmi2Real * nin).from_buffer(big, 8 * nin * k) for k in range(self.n)]
             self.units.append(u)
@@ -158,10 +176,10 @@ class FloorCase:
 
     def _interleaved(self) -> tuple[float, float]:
         """All FMUs in turn per step (the loop's order and cache behaviour), natively."""
-        from iwip_fmu.orchestration.master import _Native
+        from iwip_fmu.host.native import unit_array
 
         if not hasattr(self, "_all"):
-            self._all, self._keep = _Native.units(self.units)
+            self._all, self._keep = unit_array(self.units)
             self._rows = (ctypes.c_void_p * len(self.units))(*[u.rows.ctypes.data for u in self.units])
         w0, c0 = time.perf_counter(), time.process_time()
         r = self.lib.iwip_replay_all(self._all, len(self.units), self._rows, self.n, self.h)
@@ -273,13 +291,14 @@ def main(argv=None) -> int:
     ap.add_argument("--fmu-dir", type=Path, default=None, help="built FMUs (default fmus/build; built if missing)")
     ap.add_argument("--skip", default="", help="comma-separated cases to skip: ecos, ecos-serial, ecospy, libcosim, nocsv, child")
     ap.add_argument("--json", type=Path, default=None, help="also write the medians as JSON here")
+    ap.add_argument("--stepper", choices=("native", "python"), default="native", help="the master's step loop")
     a = ap.parse_args(argv)
     skip = {s.strip() for s in a.skip.split(",") if s.strip()}
 
     from iwip_fmu.orchestration.studies.interop.crosscheck import (EXTRA_SIGNALS, SIGNALS, _pack_ssp_zip, _stage_fmus, make_scenario_ssp,
                                              scenario_actions)
     from iwip_fmu.build.loader import make_all_native_loadable
-    from iwip_fmu.orchestration.master import Master, _defaults
+    from iwip_fmu.orchestration.master import Master, start_values
     from iwip_fmu.orchestration.scenario import load_scenario
 
     tmp = Path(tempfile.mkdtemp(prefix="cosim_throughput_"))
@@ -290,27 +309,28 @@ def main(argv=None) -> int:
         make_all_native_loadable(sorted(fmus.glob("*.fmu")))
         sc0 = load_scenario(a.scenario)
         gs, jac = replace(sc0, scheme="gauss-seidel"), replace(sc0, scheme="jacobi")
-        m = Master(fmu_dir=fmus)
+        m = Master(fmu_dir=fmus, stepper=a.stepper, recorder="inline")
         ref = m.run(gs, figure=False)  # warm-up; its rows feed the floor's replay
         m.run(jac, figure=False)
+        replay = compile_replay(tmp)
         (tmp / "gs").mkdir()
         (tmp / "jac").mkdir()
         cases: dict[str, object] = {
-            "fmpy GS": FmpyCase(m, gs, tmp / "gs"),
-            "fmpy Jacobi": FmpyCase(m, jac, tmp / "jac"),
+            "fmpy GS": FmpyCase(m, gs, tmp / "gs", stepper=a.stepper),
+            "fmpy Jacobi": FmpyCase(m, jac, tmp / "jac", stepper=a.stepper),
         }
         if "nocsv" not in skip:
-            cases["fmpy GS (no csv)"] = FmpyCase(m, gs, None)
+            cases["fmpy GS (no csv)"] = FmpyCase(m, gs, None, stepper=a.stepper)
         if "child" not in skip:
             (tmp / "gs_child").mkdir()
-            cases["fmpy GS (csv child)"] = FmpyCase(m, gs, tmp / "gs_child", writer="process")
-        floor = FloorCase(m, gs, ref.results, native=True)
+            cases["fmpy GS (csv child)"] = FmpyCase(m, gs, tmp / "gs_child", recorder="process", stepper=a.stepper)
+        floor = FloorCase(m, gs, ref.results, lib=replay)
         cases["FMU floor"] = floor
-        floor_py = FloorCase(m, gs, ref.results, native=False)
+        floor_py = FloorCase(m, gs, ref.results, lib=None)
         cases["FMU floor (ctypes)"] = floor_py
         signals = [s for s in SIGNALS + EXTRA_SIGNALS if s in ref.results]
         actions = scenario_actions(jac)
-        _, folder, set_name = make_scenario_ssp(jac, fmus, tmp, _defaults(m, jac))
+        _, folder, set_name = make_scenario_ssp(jac, fmus, tmp, start_values(m, jac))
         tools_note = {}
         if "ecos" not in skip:
             try:

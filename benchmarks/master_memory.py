@@ -14,8 +14,6 @@ import time
 import tomllib
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-
 
 def rss_mb() -> float:
     with open("/proc/self/status") as f:
@@ -35,15 +33,17 @@ def main(argv=None) -> int:
 
     from iwip_fmu.orchestration import Master, Scenario
     from iwip_fmu.orchestration.fmus import ensure_fmus
+    from iwip_fmu.orchestration.scenario import SCENARIO_DIR
 
     ensure_fmus(None, a.fmu_dir)
-    with open(ROOT / "orchestration" / "scenarios" / "paper_dostw.toml", "rb") as f:
+    with open(SCENARIO_DIR / "paper_dostw.toml", "rb") as f:
         d = tomllib.load(f)
     d["simulation"]["stop_time"] = a.stop
     d["pulse"] = [{"target": "plant.d1", "start": a.stop / 2, "duration": a.stop / 10, "magnitude": 0.5}]
     sc = Scenario.from_dict(d, source="memory-benchmark")
     m = Master(fmu_dir=a.fmu_dir)
     m.reuse_instances = not a.fresh
+    print(f"stepper: {m.run(sc).stepper}")
     for _ in range(20):
         m.run(sc)
     r0 = rss_mb()

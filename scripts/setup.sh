@@ -13,6 +13,11 @@ if ! command -v openssl >/dev/null; then
   apt-get update -qq
   apt-get install -y -qq openssl >/dev/null
 fi
+# a C compiler: the master's native stepper (setup.py extension iwip_fmu.native._cstep) and the FMUs' loader
+if ! command -v cc >/dev/null; then
+  apt-get update -qq
+  apt-get install -y -qq gcc libc6-dev >/dev/null
+fi
 python3 -m pip install -q --disable-pip-version-check -e '.[test,interop,sweep]'
 # Portable FMUs (tests/test_portability.py): the win64 loader is cross-compiled with mingw-w64, checked under wine
 if ! command -v x86_64-w64-mingw32-gcc >/dev/null || ! command -v wine >/dev/null; then
