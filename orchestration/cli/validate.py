@@ -1,27 +1,43 @@
-"""``iwip-fmu validate [DIR]``: the problems of every FMU in a folder; exit code = their number (capped at 100)."""
+"""``iwip-fmu validate [DIR]``: fmpy's validation, ``fmutool -check`` and the FMI state-machine probes of every FMU.
+
+Exit code = the number of problems, capped at :data:`MAX_EXIT` so that it never wraps modulo 256.
+"""
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from iwip_fmu.build.fmus import DEFAULT_OUT, validate_fmus
+from iwip_fmu.build.fmus import DEFAULT_OUT
+from iwip_fmu.build.validate import CHECKS, validate_fmus
+from iwip_fmu.errors import IwipError
+
+_PREFIX = {"fmpy": "fmpy:", "fmutool": "fmutool:", "probes": "probe ", "shaping": "shaping:"}
+#: the largest exit code (an exit status is taken modulo 256)
+MAX_EXIT = 100
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``iwip-fmu validate``."""
     p.add_argument("dir", nargs="?", type=Path, default=DEFAULT_OUT, help="folder of .fmu files (default: fmus/build/ in the current folder)")
+    p.add_argument("--checks", default=",".join(CHECKS),
+                   help=f"comma-separated subset of {','.join(CHECKS)} (default: all)")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Print the problems per FMU; returns their total number (at most 100, so it never wraps)."""
-    results = validate_fmus(args.dir)
+    """Print per FMU the problems of each judge; returns their total number (at most :data:`MAX_EXIT`)."""
+    checks = tuple(c.strip() for c in args.checks.split(",") if c.strip())
+    bad = [c for c in checks if c not in CHECKS]
+    if bad or not checks:
+        raise IwipError(f"--checks: unknown check(s) {', '.join(bad) or '(none given)'}; known: {', '.join(CHECKS)}")
+    results = validate_fmus(args.dir, checks)
     if not results:
         print(f"no .fmu files in {args.dir}")
         return 1
     total = 0
     for name, problems in results.items():
         total += len(problems)
-        print(f"{name}: {len(problems)} problem(s)")
+        counts = ", ".join(f"{c} {sum(1 for p in problems if p.startswith(_PREFIX[c]))}" for c in checks)
+        print(f"{name}: {len(problems)} problem(s) ({counts})")
         for pr in problems:
             print(f"  - {pr}")
-    return min(total, 100)
+    return min(total, MAX_EXIT)

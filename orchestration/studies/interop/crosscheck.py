@@ -1,4 +1,4 @@
-"""``iwip-fmu crosscheck``: the paper scenario in the fmpy master (Jacobi), ecos and libcosim.
+"""``iwip-fmu crosscheck``: the paper scenario in the fmpy master (Jacobi), ecos, libcosim and fmucontainer.
 
 One set of FMU files (built, then made native-loadable by :mod:`.native`) and one SSP
 (:func:`iwip_fmu.orchestration.ssp.pack_ssp`: ``SystemStructure.ssd`` + ``resources/*.fmu``) go to
@@ -11,6 +11,13 @@ every master. What the scenario adds to the SSP is carried by standard means onl
 - the pushes on ``plant.d1`` as each tool's timed actions: an ecos ``--scenarioConfig``
   XML, a libcosim override manipulator set before the step.
 
+fmu-manipulation-toolbox's ``fmucontainer`` (:mod:`.fmutoolbox`) reads the same ``IWIP.ssp``
+but ignores parameter bindings: it gets the start values as container start values and
+the pushes as a container input; fmpy runs the container.
+
+The step is the scenario's, or ``step`` (``iwip-fmu crosscheck --step``): the master, ecos,
+libcosim and the container all run at it (``h`` = that step on every component).
+
 Per signal the max absolute difference to the fmpy master is printed; the exit code is the
 number of (tool, signal) pairs over the tolerance. ecos's CLI writes its CSV with
 ``std::to_string`` (6 decimals), so its CLI run is judged with that rounding taken into
@@ -19,7 +26,6 @@ in-process through ecospy (the same libecos).  See docs/interop.md.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import sys
@@ -31,6 +37,9 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from iwip_fmu.build.validate import fmu_shaping_problems
+from iwip_fmu.errors import IwipError
+
 from .tools import SetAction, ToolMissing
 
 #: signals compared, with the target tolerance
@@ -41,7 +50,7 @@ TOL = 1e-9
 #: half a unit of the 6th decimal that ecos's CSV prints
 ECOS_CSV_QUANTUM = 5e-7
 DEFAULT_SCENARIO = "paper_dostw"
-TOOLS = ("ecos", "ecospy", "libcosim")
+TOOLS = ("ecos", "ecospy", "libcosim", "fmucontainer")
 
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 
@@ -245,79 +254,21 @@ def run_libcosim_tool(ssp_folder: Path, sc, actions: list[SetAction], variables:
     return ToolResult("libcosim", libcosim_version(), ok, data, wall, "" if ok else "missing samples")
 
 
-# --------------------------------------------------------------------------- FMU properties the match needs
-#: a communication step as libcosim passes it (its time is integer ns; 4.001 s -> 4.002 s)
-JITTERED_STEP = 0.0009999999999994458
+def run_fmucontainer_tool(plain_ssp: Path, sc, values: dict[str, dict[str, Any]], actions: list[SetAction],
+                          variables: list[str], out: Path) -> ToolResult:
+    """fmu-manipulation-toolbox's container FMU built from the plain ``IWIP.ssp``, run by fmpy (:mod:`.fmutoolbox`)."""
+    from .fmutoolbox import build_toolbox_container, run_toolbox_container, toolbox_version
 
-
-def fmu_shaping_problems(fmu_dir: Path) -> list[str]:
-    """What keeps third-party masters from reproducing the fmpy master bit for bit.
-
-    1. Initialisation: ecos and libcosim set parameters and read outputs *in*
-       Initialization Mode (ecos applies its parameter set after
-       ``fmi2EnterInitializationMode`` and then iterates get/transfer/set; every FMU
-       leaves Initialization Mode afterwards). The plant's outputs must therefore be
-       valid there (initial unknowns, FMI 2.0 section 3.2.3), i.e. follow ``theta1_0``.
-    2. Step size: libcosim counts time in integer nanoseconds and passes
-       ``communicationStepSize`` as a difference of doubles (0.001 s comes as
-       0.0009999999999994458, 0.001000000000000334, ...). The sliding-mode loop
-       amplifies such last-bit differences to O(1e-5 .. 1e-1) in 30 s, so an FMU must
-       advance by its nominal step whatever the last bits of the step it is given.
-    3. Observer start: in those rounds the observer's ``tau`` input already holds the
-       controller's provisional first sample (the fmpy master initialises the observer
-       before the controller, so it sees 0 there). The observer must start the same
-       whatever that value (the torque before the start time is 0).
-
-    Returns one line per problem found (empty when all hold).
-    """
-    from iwip_fmu.host.fmu import close_slave, open_slave
-
-    problems: list[str] = []
-    plant = Path(fmu_dir) / "IWIPPlant.fmu"
-    s = open_slave(plant, "xc_init_probe")
     try:
-        s.fmu.setupExperiment(startTime=0.0)
-        s.fmu.enterInitializationMode()
-        s.set(theta1_0=0.05)
-        got = s.get("theta1")[0]
-        s.fmu.exitInitializationMode()
-        if got != 0.05:
-            problems.append(f"IWIPPlant: theta1 read in Initialization Mode after setting theta1_0 = 0.05 is {got!r} "
-                            "(ecos/libcosim initialise the controller from it; the fmpy master reads it after "
-                            "fmi2ExitInitializationMode)")
-    finally:
-        close_slave(s)
-    for model, params, inputs in (("IWIPPlant", {"theta1_0": 0.05}, {"tau": 0.3}),
-                                  ("DisturbanceObserver", {}, {"theta1": 0.05, "dtheta1": 0.1, "tau": 0.3})):
-        outs = []
-        for i, h in enumerate((1e-3, JITTERED_STEP)):
-            s = open_slave(Path(fmu_dir) / f"{model}.fmu", f"xc_step_probe{i}")
-            try:
-                s.initialize(**params)
-                s.set(**inputs)
-                s.do_step(0.0, h)
-                names = [v.name for v in s.model_description.modelVariables if v.causality == "output"]
-                outs.append(s.get(*names))
-            finally:
-                close_slave(s)
-        if outs[0] != outs[1]:
-            problems.append(f"{model}: a step of {JITTERED_STEP!r} s (libcosim's 1 ms at t = 4.001 s) gives other "
-                            f"outputs than 0.001 s: {outs[1]} vs {outs[0]}")
-    outs = []
-    for i, tau0 in enumerate((0.0, 0.4)):
-        s = open_slave(Path(fmu_dir) / "DisturbanceObserver.fmu", f"xc_obs_probe{i}")
-        try:
-            s.initialize(tau_lag=1, theta1=0.05, dtheta1=0.1, tau=tau0)
-            s.set(tau=0.4)
-            s.do_step(0.0, 1e-3)
-            outs.append(s.get("d1_hat", "d2_hat"))
-        finally:
-            close_slave(s)
-    if outs[0] != outs[1]:
-        problems.append(f"DisturbanceObserver: its first estimate depends on the tau input in Initialization Mode "
-                        f"({outs[1]} with 0.4 vs {outs[0]} with 0): ecos/libcosim pass the controller's provisional "
-                        "first sample there, the fmpy master 0")
-    return problems
+        version = toolbox_version()
+    except ToolMissing as e:
+        return ToolResult("fmucontainer", "-", False, note=str(e))
+    t0 = time.perf_counter()
+    fmu = build_toolbox_container(plain_ssp, out / "IWIPToolboxContainer.fmu", sc.step, values, variables)
+    data = run_toolbox_container(fmu, sc.n_steps, sc.step, actions, variables)
+    wall = time.perf_counter() - t0
+    ok = all(len(a) == sc.n_steps + 1 and np.isfinite(a).all() for a in data.values())
+    return ToolResult("fmucontainer", version, ok, data, wall, "" if ok else "missing samples", [str(fmu)])
 
 
 # --------------------------------------------------------------------------- comparison
@@ -371,8 +322,13 @@ class CrosscheckReport:
 
 
 def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_dir: Path | None = None,
-               tools: tuple[str, ...] = TOOLS, tol: float = TOL, parallel: bool = True) -> CrosscheckReport:
-    """Run the scenario (Jacobi) in the fmpy master and the third-party tools and compare."""
+               tools: tuple[str, ...] = TOOLS, tol: float = TOL, parallel: bool = True,
+               step: float | None = None) -> CrosscheckReport:
+    """Run the scenario (Jacobi) in the fmpy master and the third-party tools and compare.
+
+    ``step``: the communication step of every run (default: the scenario's); the scenario's
+    stop time and pulse times stay, so they must be multiples of it.
+    """
     from iwip_fmu.orchestration.master import run_scenario
     from iwip_fmu.orchestration.scenario import load_scenario
 
@@ -386,6 +342,11 @@ def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_di
     make_all_native_loadable(sorted(fmus.glob("*.fmu")))
 
     sc = replace(load_scenario(scenario), scheme="jacobi")
+    if step is not None:
+        sc = _at_step(sc, step)
+    unknown = [t for t in tools if t not in TOOLS]
+    if unknown:
+        raise IwipError(f"unknown tool(s) {', '.join(unknown)}; known: {', '.join(TOOLS)}")
     t0 = time.perf_counter()
     ref = run_scenario(sc, out_dir=out / "fmpy", fmu_dir=fmus)
     fmpy_wall = time.perf_counter() - t0
@@ -393,7 +354,7 @@ def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_di
     signals = [s for s in SIGNALS + EXTRA_SIGNALS if s in ref_data]
     values = scenario_start_values(sc, fmus)
     actions = scenario_actions(sc)
-    _, folder, set_name = make_scenario_ssp(sc, fmus, out, values)
+    plain, folder, set_name = make_scenario_ssp(sc, fmus, out, values)
     (out / "ecos_scenario_actions.json").write_text(json.dumps([a.__dict__ for a in actions], indent=1))
 
     results: dict[str, ToolResult] = {}
@@ -405,7 +366,7 @@ def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_di
         elif tool == "libcosim":
             results[tool] = run_libcosim_tool(folder, sc, actions, signals)
         else:
-            raise ValueError(f"unknown tool {tool!r}; known: {', '.join(TOOLS)}")
+            results[tool] = run_fmucontainer_tool(plain, sc, values, actions, signals, out / "fmucontainer")
     diffs = {t: compare(ref_data, r.data, signals, printed=(t == "ecos")) for t, r in results.items() if r.ok}
     failures = 0
     for t, r in results.items():
@@ -417,6 +378,17 @@ def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_di
     rep = CrosscheckReport(sc.name, sc.n_steps, sc.step, fmpy_wall, results, diffs, tol, failures, problems)
     (out / "crosscheck.json").write_text(json.dumps(rep.as_dict(), indent=2) + "\n")
     return rep
+
+
+def _at_step(sc, step: float):
+    """The scenario at communication step ``step`` (stop time and pulse times must be multiples of it)."""
+    if not (step > 0.0 and np.isfinite(step)):
+        raise IwipError(f"--step must be a positive number of seconds, got {step!r}")
+    for what, t in [("stop_time", sc.stop_time)] + [(f"pulse at {p.start!r} s", p.start) for p in sc.pulses] + \
+            [(f"pulse end at {p.start + p.duration!r} s", p.start + p.duration) for p in sc.pulses]:
+        if abs(t / step - round(t / step)) > 1e-9:
+            raise IwipError(f"{sc.source}: {what} is not a multiple of the step {step!r} s")
+    return replace(sc, step=step)
 
 
 def _stage_fmus(fmu_dir: Path | None, dest: Path) -> None:
@@ -462,29 +434,3 @@ def format_report(rep: CrosscheckReport) -> str:
     if rep.fmu_problems:
         lines += ["", "FMU properties the match needs (docs/interop.md):"] + [f"  - {p}" for p in rep.fmu_problems]
     return "\n".join(lines)
-
-
-# --------------------------------------------------------------------------- CLI
-def add_crosscheck_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", type=Path, default=Path("out/crosscheck"), help="output folder (default out/crosscheck/)")
-    p.add_argument("--fmu-dir", type=Path, default=None, help="built FMUs (default fmus/build/, built if missing)")
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO, help=f"scenario (default {DEFAULT_SCENARIO}); run with Jacobi")
-    p.add_argument("--tools", default=",".join(TOOLS), help=f"comma-separated subset of {','.join(TOOLS)}")
-    p.add_argument("--tol", type=float, default=TOL, help=f"tolerance on the max abs difference (default {TOL:g})")
-    p.add_argument("--no-parallel", action="store_true", help="run ecos with --noParallel")
-    p.add_argument("--fmi-files", type=Path, default=None, metavar="DIR",
-                   help="only write the FMI Cross-Check files (<Model>_ref.csv/_ref.opt/_in.csv) into DIR")
-
-
-def run_crosscheck(args: argparse.Namespace) -> int:
-    if args.fmi_files is not None:
-        from .fmi_xc import write_cross_check_files
-
-        written = write_cross_check_files(args.fmi_files, fmu_dir=args.fmu_dir, scenario=args.scenario)
-        for p in written:
-            print(p)
-        return 0
-    tools = tuple(t.strip() for t in args.tools.split(",") if t.strip())
-    rep = crosscheck(args.scenario, args.out, args.fmu_dir, tools, args.tol, parallel=not args.no_parallel)
-    print(format_report(rep))
-    return rep.failures

@@ -13,13 +13,19 @@ FMI-CROSS-CHECK-RULES.md, v4.1, section 9.1.4 and appendix B)::
 CSV rules: comma separator, quoted variable names in the first line, ``time`` first and
 increasing, numbers as C floating-point literals, at most 1 MB.
 
-How the files are made: the FMUs are run in closed loop by the fmpy master (Jacobi) on a
-short scenario with every FMU at its default start values plus one push on ``plant.d1``
-(:data:`XC_SCENARIO`); each FMU's inputs in that run, sampled at the communication
-points, become its ``_in.csv``; its ``_ref.csv`` is what ``fmpy.simulate_fmu`` computes
-for that FMU alone from that ``_in.csv`` at its default start values, i.e. exactly what an
-importer is asked to reproduce. A CS FMU reads its inputs at each communication point, so
-the linear interpolation of the ``_in.csv`` is only ever evaluated at its own samples.
+How the files are made (:func:`core_references`, NOT from the FMUs): the reference core
+(:func:`iwip_fmu.reference.simulate`) runs the closed loop (Jacobi, every component at the
+FMU defaults of :mod:`iwip_fmu.model.variables`, one 0.5 N.m push on ``plant.d1`` at
+0.1 s, :data:`XC_STOP` s at 1 ms); each FMU's inputs in that run, sampled at the
+communication points, become its ``_in.csv``; its ``_ref.csv`` is the core component
+(``Plant``, ``STWController``, ``DisturbanceObserver`` of :mod:`iwip_fmu.model`) alone, fed
+those inputs with the sampling an FMI importer gives a CS FMU (``fmpy.simulate_fmu``): the
+inputs at ``t_k`` set before ``fmi2DoStep(t_k, h)``, the outputs read after it (row 0:
+after initialisation). A CS FMU reads its inputs at each communication point, so the linear
+interpolation of the ``_in.csv`` is only evaluated at its own samples.
+
+``tests/data/xc/`` ships these files (``scripts/make_xc_reference.py`` writes them); the
+test runs every FMU with fmpy from them (:func:`check_against_reference`).
 """
 from __future__ import annotations
 
@@ -30,12 +36,12 @@ from xml.etree import ElementTree
 
 import numpy as np
 
-#: the closed loop whose signals drive the FMUs: FMU defaults, one push, 5 s at 1 ms
-XC_SCENARIO = {
-    "description": "FMI Cross-Check inputs: every FMU at its default start values, a 0.5 N.m push on plant.d1 at 1 s",
-    "simulation": {"stop_time": 5.0, "step": 1e-3, "scheme": "jacobi"},
-    "pulse": [{"target": "plant.d1", "start": 1.0, "duration": 0.05, "magnitude": 0.5}],
-}
+#: the closed loop whose signals drive the FMUs: 0.4 s at 1 ms (401 rows), one push
+XC_STOP = 0.4
+XC_STEP = 1e-3
+XC_PUSH = {"target": "plant.d1", "start": 0.1, "duration": 0.05, "magnitude": 0.5}
+#: the FMUs with a reference (HardwareGateway needs a bench: none)
+XC_MODELS = ("IWIPPlant", "STWController", "DisturbanceObserver")
 REL_TOL = 1e-4
 MAX_BYTES = 1_000_000
 TOOL_NAME = "iwip-fmu"
@@ -85,20 +91,117 @@ def read_xc_csv(path: Path) -> dict[str, np.ndarray]:
     return {n: data[:, i] for i, n in enumerate(names)}
 
 
-def reference_signals(fmu_dir: Path, out: Path):
-    """Run :data:`XC_SCENARIO` in the fmpy master; returns (scenario, results, input sources)."""
-    from iwip_fmu.orchestration.master import get_master, run_scenario
-    from iwip_fmu.orchestration.scenario import Scenario
+def _defaults(model: str) -> dict:
+    from iwip_fmu.model.variables import SPECS
 
-    sc = Scenario.from_dict(XC_SCENARIO, source="fmi-cross-check")
-    res = run_scenario(sc, out_dir=out, fmu_dir=fmu_dir)
-    m = get_master(None, fmu_dir)
-    return sc, res.results, dict(m.sources)
+    return {v.name: v.start for v in SPECS[model].variables if v.causality == "parameter"}
+
+
+def core_configs():
+    """``(PlantConfig, x0, ControllerConfig, ObserverConfig)`` at the FMUs' default start values."""
+    from iwip_fmu.model.controller import READINGS, ControllerConfig, STWGains
+    from iwip_fmu.model.observer import ObserverConfig
+    from iwip_fmu.model.params import IWIPParams
+    from iwip_fmu.model.plant import PlantConfig
+    from iwip_fmu.model.variables import MODEL_NAMES, PLANT_OPTIONS, X0_NAMES
+
+    pl, ct, ob = _defaults("IWIPPlant"), _defaults("STWController"), _defaults("DisturbanceObserver")
+    plant = PlantConfig(params=IWIPParams(**{n: pl[n] for n in MODEL_NAMES}), **{n: pl[n] for n in PLANT_OPTIONS})
+    x0 = tuple(float(pl[n]) for n in X0_NAMES)
+    ctrl = ControllerConfig(STWGains(ct["k1"], ct["k2"], ct["alpha1"], READINGS[ct["reading"]]),
+                            IWIPParams(**{n: ct[n] for n in MODEL_NAMES}), bool(ct["use_observer"]), ct["tau_max"])
+    obs = ObserverConfig(ob["phi"], IWIPParams(**{n: ob[n] for n in MODEL_NAMES}), ob["tau_lag"])
+    return plant, x0, ctrl, obs
+
+
+def core_loop() -> dict[str, np.ndarray]:
+    """The closed loop of the reference core that drives the FMUs (see the module docstring)."""
+    from iwip_fmu.model.events import Pulse
+    from iwip_fmu.reference import LoopConfig, simulate
+
+    plant, x0, ctrl, obs = core_configs()
+    cfg = LoopConfig(plant=plant, controller=ctrl, observer=obs, x0=x0, stop_time=XC_STOP, step=XC_STEP,
+                     scheme="jacobi", pulses=(Pulse(**XC_PUSH),))
+    return simulate(cfg)
+
+
+def core_references() -> dict[str, tuple[dict[str, np.ndarray], dict[str, np.ndarray]]]:
+    """``{model: (inputs, outputs)}``: each FMU's inputs and the core component alone on them.
+
+    Both dicts start with ``"time"``; ``inputs`` in the modelDescription's input order,
+    ``outputs`` in its output order (:mod:`iwip_fmu.model.variables`). The closed loop's
+    columns have the FMU inputs' names (``tau``, ``d1``, ``theta1``, ``d1_hat``, ...).
+    """
+    from iwip_fmu.model.controller import STWController
+    from iwip_fmu.model.observer import DisturbanceObserver
+    from iwip_fmu.model.plant import Plant
+    from iwip_fmu.model.variables import SPECS
+
+    plant_cfg, x0, ctrl_cfg, obs_cfg = core_configs()
+    loop = core_loop()
+    n, h = len(loop["time"]) - 1, XC_STEP
+    t = np.arange(n + 1) * h
+    # an input the loop has no column for (the controller's tau_m, read only with anti_windup) stays at its start
+    ins = {m: {"time": t, **{v.name: loop[v.name] if v.name in loop else np.full(n + 1, float(v.start))
+                             for v in SPECS[m].variables if v.causality == "input"}} for m in XC_MODELS}
+
+    rows: dict[str, list[tuple[float, ...]]] = {}
+    p = Plant(plant_cfg, x0)
+    u = ins["IWIPPlant"]
+    motor = "tau_m" in SPECS["IWIPPlant"].names("output")  # measurement, then the actuator's (tau_m, i_m)
+    r = [tuple(p.measurement()) + (tuple(p.motor_output()) if motor else ())]
+    for k in range(n):
+        y = tuple(p.step(u["tau"][k], u["d1"][k], u["d2"][k], h))
+        r.append(y + (tuple(p.motor_output()) if motor else ()))
+    rows["IWIPPlant"] = r
+    c = STWController(ctrl_cfg)
+    u = ins["STWController"]
+    r = []
+    for k in [0] + list(range(n)):  # the first sample at fmi2ExitInitializationMode, then one per fmi2DoStep(t_k)
+        tau = c.step(u["theta1"][k], u["dtheta1"][k], u["dtheta2"][k], u["d1_hat"][k], u["d2_hat"][k], h)
+        r.append((tau, c.sigma, c.theta1d))
+    rows["STWController"] = r
+    o = DisturbanceObserver(obs_cfg)
+    u = ins["DisturbanceObserver"]
+    o.reset(u["dtheta1"][0], u["dtheta2"][0])
+    rows["DisturbanceObserver"] = [(0.0, 0.0)] + [o.step(u["theta1"][k], u["dtheta1"][k], u["dtheta2"][k], u["tau"][k], h)
+                                                  for k in range(n)]
+    out = {}
+    for m in XC_MODELS:
+        arr = np.array(rows[m], float)
+        out[m] = (ins[m], {"time": t, **{nm: arr[:, j] for j, nm in enumerate(SPECS[m].names("output"))}})
+    return out
+
+
+def ref_opt_text(stop: float = XC_STOP, h: float = XC_STEP) -> str:
+    """The ``_ref.opt`` of the references (cross-check rules appendix B)."""
+    return (f"StartTime, 0.0\nStopTime, {stop!r}\nStepSize, {h!r}\nRelTol, {REL_TOL!r}\n"
+            f"OutputIntervalLength, {h!r}\n")
+
+
+def write_reference_files(dest: str | os.PathLike) -> list[Path]:
+    """``dest/<Model>/<Model>_in.csv, _ref.csv, _ref.opt`` for :data:`XC_MODELS`, from the core."""
+    written = []
+    for model, (inputs, outputs) in core_references().items():
+        folder = Path(dest) / model
+        folder.mkdir(parents=True, exist_ok=True)
+        written.append(write_xc_csv(folder / f"{model}_in.csv", inputs))
+        written.append(write_xc_csv(folder / f"{model}_ref.csv", outputs))
+        opt = folder / f"{model}_ref.opt"
+        opt.write_text(ref_opt_text())
+        written.append(opt)
+    return written
 
 
 def simulate_alone(fmu: Path, inputs: dict[str, np.ndarray] | None, stop: float, h: float, outputs: list[str]):
-    """``fmpy.simulate_fmu`` of one FMU from its inputs (default start values): ``{name: values}``."""
-    from fmpy import simulate_fmu
+    """``fmpy.simulate_fmu`` of one FMU from its inputs (default start values): ``{name: values}``.
+
+    The FMU is extracted once per process and its library kept loaded
+    (:mod:`iwip_fmu.host.fmu`): ``simulate_fmu`` on the ``.fmu`` itself would unload each
+    pythonfmu library after its run, and three such unloads corrupt the heap at exit.
+    """
+    from fmpy import platform, read_model_description, sharedLibraryExtension, simulate_fmu
+    from iwip_fmu.host.fmu import keep_loaded, shared_unzip_dir
 
     sig = None
     if inputs:
@@ -107,22 +210,25 @@ def simulate_alone(fmu: Path, inputs: dict[str, np.ndarray] | None, stop: float,
         sig = np.zeros(len(inputs["time"]), dtype=dtype)
         for n in inputs:
             sig[n] = inputs[n]
-    r = simulate_fmu(str(fmu), start_time=0.0, stop_time=stop, step_size=h, output_interval=h,
+    unzip = shared_unzip_dir(fmu)
+    ident = read_model_description(str(fmu)).coSimulation.modelIdentifier
+    keep_loaded(os.path.join(unzip, "binaries", platform, ident + sharedLibraryExtension))
+    r = simulate_fmu(unzip, start_time=0.0, stop_time=stop, step_size=h, output_interval=h,
                      input=sig, output=outputs, validate=False)
     return {n: np.asarray(r[n], float) for n in r.dtype.names}
 
 
-def write_cross_check_files(dest: str | os.PathLike, fmu_dir: str | os.PathLike | None = None,
-                            scenario: str | None = None) -> list[Path]:
-    """Write the cross-check folders of the three FMUs under ``dest``; returns the files written.
+def write_cross_check_files(dest: str | os.PathLike, fmu_dir: str | os.PathLike | None = None) -> list[Path]:
+    """Write the cross-check folders of :data:`XC_MODELS` under ``dest``; returns the files written.
 
-    ``scenario`` is accepted for the CLI's sake and ignored: the cross-check inputs come
-    from :data:`XC_SCENARIO` (FMU defaults), since ``_ref.opt`` cannot carry start values.
+    Each folder gets the FMU (native-loadable), the core's reference files
+    (:func:`write_reference_files`) and a ReadMe; the inputs are at every FMU's defaults,
+    since ``_ref.opt`` cannot carry start values.
     """
     from iwip_fmu import __version__
+    from iwip_fmu.build.loader import make_all_native_loadable
 
     from .crosscheck import _stage_fmus
-    from iwip_fmu.build.loader import make_all_native_loadable
 
     dest = Path(dest).resolve()
     work = dest / "_work"
@@ -130,49 +236,48 @@ def write_cross_check_files(dest: str | os.PathLike, fmu_dir: str | os.PathLike 
     fmus.mkdir(parents=True, exist_ok=True)
     _stage_fmus(Path(fmu_dir) if fmu_dir else None, fmus)
     make_all_native_loadable(sorted(fmus.glob("*.fmu")))
-    sc, res, sources = reference_signals(fmus, work / "loop")
-    n, h = sc.n_steps, sc.step
-    t = np.arange(n + 1) * h
-    written: list[Path] = []
-    for fmu in sorted(fmus.glob("*.fmu")):
-        model, ins, outs = _model_io(fmu)
-        comp = next(c for c in ("plant", "controller", "observer") if _component_model(c, fmus) == model)
-        folder = dest / "fmus" / "2.0" / "cs" / "linux64" / TOOL_NAME / __version__ / model
-        folder.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(fmu, folder / f"{model}.fmu")
+    root = dest / "fmus" / "2.0" / "cs" / "linux64" / TOOL_NAME / __version__
+    written: list[Path] = write_reference_files(root)
+    for model in XC_MODELS:
+        folder = root / model
+        shutil.copyfile(fmus / f"{model}.fmu", folder / f"{model}.fmu")
         written.append(folder / f"{model}.fmu")
-        inputs = None
-        if ins:
-            inputs = {"time": t}
-            for i in ins:
-                src = sources.get(f"{comp}.{i}", f"{comp}.{i}")
-                inputs[i] = np.asarray(res[src], float) if src in res else np.zeros(n + 1)
-            written.append(write_xc_csv(folder / f"{model}_in.csv", inputs))
-        ref = simulate_alone(fmu, inputs, n * h, h, outs[:10])
-        written.append(write_xc_csv(folder / f"{model}_ref.csv", {"time": ref["time"], **{o: ref[o] for o in outs[:10]}}))
-        opt = folder / f"{model}_ref.opt"
-        opt.write_text(f"StartTime, 0.0\nStopTime, {n * h!r}\nStepSize, {h!r}\nRelTol, {REL_TOL!r}\n"
-                       f"OutputIntervalLength, {h!r}\n")
-        written.append(opt)
         readme = folder / "ReadMe.md"
         readme.write_text(
             f"# {model}\n\nFMI 2.0 co-simulation FMU exported by {TOOL_NAME} {__version__} (pythonfmu 0.7.0) for linux64.\n\n"
             "The binary embeds CPython: the importing machine needs the Python the FMU was built with "
             "(same minor version, shared libpython) with numpy; see docs/interop.md.\n\n"
-            f"`{model}_in.csv`: the FMU's inputs in a closed-loop run of the three IWIP FMUs (fmpy master, Jacobi, "
-            "all FMUs at default start values, a 0.5 N.m push on the pendulum at 1 s).\n"
-            f"`{model}_ref.csv`: `fmpy.simulate_fmu` of this FMU alone, default start values, fixed step "
-            f"{h!r} s, inputs from `{model}_in.csv` (read at each communication point).\n")
+            f"`{model}_in.csv`: the FMU's inputs in a closed-loop run of the reference core (Jacobi, "
+            "all components at the FMU defaults, a 0.5 N.m push on the pendulum at 0.1 s).\n"
+            f"`{model}_ref.csv`: the reference core's {model} component alone on those inputs, default start values, "
+            f"fixed step {XC_STEP!r} s (inputs read at each communication point); not the FMU's own output.\n")
         written.append(readme)
     shutil.rmtree(work, ignore_errors=True)
     return written
 
 
-def _component_model(comp: str, fmus: Path) -> str:
-    from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
+def check_against_reference(fmu: str | os.PathLike, ref_dir: str | os.PathLike) -> dict[str, float]:
+    """Run ``fmu`` with fmpy from ``ref_dir/<Model>_in.csv`` and ``_ref.opt``; max |result - ref| per output.
 
-    src = read_ssd(SSD_PATH).components[comp].source
-    return _model_io(fmus / Path(src).name)[0]
+    Also the key ``"fmpy.validate_result"``: fmpy's cross-check judgement
+    (``fmpy.util.validate_result``, the largest fraction of samples outside its tube; 0 = pass).
+    """
+    from fmpy.util import validate_result
+
+    ref_dir = Path(ref_dir)
+    model = ref_dir.name
+    opt = dict(line.split(",", 1) for line in (ref_dir / f"{model}_ref.opt").read_text().splitlines() if "," in line)
+    stop, h = float(opt["StopTime"]), float(opt["StepSize"])
+    ref = read_xc_csv(ref_dir / f"{model}_ref.csv")
+    in_path = ref_dir / f"{model}_in.csv"
+    inputs = read_xc_csv(in_path) if in_path.exists() else None
+    outs = [c for c in ref if c != "time"]
+    got = simulate_alone(Path(fmu), inputs, stop, h, outs)
+    diffs = {o: float(np.max(np.abs(got[o] - ref[o]))) if len(got[o]) == len(ref[o]) else float("inf") for o in outs}
+    as_struct = [np.array(list(zip(*(d[c] for c in ["time"] + outs))), dtype=[(c, float) for c in ["time"] + outs])
+                 for d in (got, ref)]
+    diffs["fmpy.validate_result"] = float(validate_result(as_struct[0], as_struct[1], stop_time=stop))
+    return diffs
 
 
 def check_cross_check_folder(folder: Path) -> dict[str, float]:

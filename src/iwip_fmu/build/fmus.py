@@ -1,4 +1,4 @@
-"""Build and validate the IWIP FMUs (``iwip-fmu build`` / ``iwip-fmu validate``).
+"""Build the IWIP FMUs (``iwip-fmu build``; validation: :mod:`iwip_fmu.build.validate`).
 
 Vendoring and isolation
 -----------------------
@@ -199,13 +199,3 @@ def build_fmus(out_dir: Path = DEFAULT_OUT, names: list[str] | None = None) -> d
     with tempfile.TemporaryDirectory(prefix="iwip_fmu_loader_") as tmp:
         loader = compile_loader(Path(tmp) / "loader.so")
         return {n: build_fmu(n, FMUS[n], Path(out_dir), loader) for n in names}
-
-
-def validate_fmus(fmu_dir: Path = DEFAULT_OUT) -> dict[str, list[str]]:
-    """``fmpy.validation.validate_fmu`` of every ``*.fmu`` in ``fmu_dir``: file name -> problems."""
-    from fmpy.validation import validate_fmu
-
-    fmu_dir = Path(fmu_dir)
-    if not fmu_dir.is_dir():
-        raise FileNotFoundError(f"no such folder: {fmu_dir}")
-    return {f.name: list(validate_fmu(str(f))) for f in sorted(fmu_dir.glob("*.fmu"))}

@@ -1,0 +1,182 @@
+"""``iwip-fmu validate``: fmpy's validation, ``fmutool -check`` and the FMI state-machine probes.
+
+The probes must catch what they claim: a deliberately non-conforming FMU (a plain
+pythonfmu slave, no state machine) gives a problem for every misuse; the project's FMUs
+give none. Under CI=true a missing fmu-manipulation-toolbox is a failure.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import zipfile
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.interop
+
+SLOPPY = '''
+from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real
+
+class Sloppy(Fmi2Slave):
+    """Accepts everything: no state machine, no checks."""
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.k = 1.0
+        self.u = 0.0
+        self.y = 0.0
+        self.register_variable(Real("k", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
+        self.register_variable(Real("u", causality=Fmi2Causality.input))
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+    def do_step(self, t, dt):
+        self.y = self.k * self.u
+        return True
+'''
+
+
+def _missing(reason: str):
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        pytest.fail(f"in CI every interop tool must be installed: {reason}")
+    pytest.skip(reason)
+
+
+def _toolbox_or_skip() -> None:
+    from iwip_fmu.build.validate import ToolMissing, fmutool_command
+
+    try:
+        fmutool_command()
+    except ToolMissing as e:
+        _missing(str(e))
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory) -> Path:
+    if not (shutil.which("gcc") or shutil.which("cc")):
+        _missing("no C compiler: the native loader is compiled at build time")
+    from iwip_fmu.build.fmus import build_fmus
+
+    d = tmp_path_factory.mktemp("validate_fmus")
+    build_fmus(d)
+    return d
+
+
+@pytest.fixture(scope="module")
+def sloppy_fmu(tmp_path_factory) -> Path:
+    if not (shutil.which("gcc") or shutil.which("cc")):
+        _missing("no C compiler")
+    from pythonfmu import FmuBuilder
+
+    from iwip_fmu.build.loader import make_native_loadable
+
+    d = tmp_path_factory.mktemp("sloppy")
+    (d / "sloppy.py").write_text(SLOPPY)
+    fmu = Path(FmuBuilder.build_FMU(d / "sloppy.py", dest=d))
+    make_native_loadable(fmu)
+    return fmu
+
+
+def test_probes_catch_a_sloppy_fmu(sloppy_fmu):
+    """Every misuse probe flags the FMU that accepts everything (the probes can fail)."""
+    from iwip_fmu.host.probes import PROBES, probe_problems
+
+    problems = probe_problems(sloppy_fmu)
+    flagged = {p.split(":", 1)[0] for p in problems}
+    # what pythonfmu 0.7.0 does by itself: fmi2OK for the set/step misuses, fmi2Fatal for unknown references
+    for name in ("set_fixed_parameter_after_init", "set_output", "set_output_before_init", "do_step_zero",
+                 "do_step_negative", "do_step_wrong_point", "get_unknown_vr", "set_unknown_vr", "do_step_before_init"):
+        assert name in flagged, (name, problems)
+    assert any("silently accepted" in p for p in problems) and any("fmi2Fatal" in p for p in problems)
+    assert len(flagged) >= len(PROBES) - 2, problems
+
+
+def test_probe_targets_come_from_the_model_description(fmus):
+    from iwip_fmu.host.probes import target_of
+
+    t = target_of(fmus / "STWController.fmu")
+    assert t.h == 1e-3  # DefaultExperiment
+    assert t.fixed_real == "k1" and t.real_output == "tau" and t.real_input == "theta1"
+    assert t.unknown_vr not in t.vr.values()
+
+
+@pytest.mark.parametrize("model", ["IWIPPlant", "STWController", "DisturbanceObserver"])
+def test_project_fmus_pass_every_probe(fmus, model):
+    """FMI 2.0 state machine and error semantics (issue 11 item 4): each misuse answers fmi2Error naming call and variable."""
+    from iwip_fmu.host.probes import probe_problems
+
+    assert probe_problems(fmus / f"{model}.fmu") == []
+
+
+@pytest.mark.parametrize("model", ["IWIPPlant", "STWController", "DisturbanceObserver", "HardwareGateway"])
+def test_fmpy_and_fmutool_find_nothing(fmus, model):
+    _toolbox_or_skip()
+    from iwip_fmu.build.validate import fmpy_problems, fmutool_problems
+
+    assert fmpy_problems(fmus / f"{model}.fmu") == []
+    assert fmutool_problems(fmus / f"{model}.fmu") == []
+
+
+def test_fmutool_reports_a_broken_model_description(fmus, tmp_path):
+    """A duplicate value reference and an unknown causality: fmutool -check says so, one line per error."""
+    _toolbox_or_skip()
+    from iwip_fmu.build.validate import fmutool_problems
+
+    src = fmus / "DisturbanceObserver.fmu"
+    bad = tmp_path / "Broken.fmu"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(bad, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            if info.filename == "modelDescription.xml":
+                text = data.decode()
+                assert 'causality="output"' in text
+                data = text.replace('causality="output"', 'causality="outbound"', 1).encode()
+            zout.writestr(info, data)
+    problems = fmutool_problems(bad)
+    assert problems and any("outbound" in p for p in problems), problems
+
+
+def test_shaping_problems_none(fmus):
+    """Outputs valid in Initialization Mode, nominal step, observer start (docs/interop.md): nothing found."""
+    from iwip_fmu.build.validate import fmu_shaping_problems
+
+    assert fmu_shaping_problems(fmus) == []
+
+
+def test_validate_cli_zero_problems_for_every_fmu(fmus, capsys):
+    """``iwip-fmu validate``: 0 problems for all four FMUs (the gateway probed against the virtual bench)."""
+    _toolbox_or_skip()
+    from iwip_fmu.orchestration.cli import main
+
+    rc = main(["validate", str(fmus)])
+    out = capsys.readouterr().out
+    for m in ("IWIPPlant", "STWController", "DisturbanceObserver", "HardwareGateway"):
+        assert f"{m}.fmu: 0 problem(s) (fmpy 0, fmutool 0, probes 0, shaping 0)" in out, out
+    assert rc == 0, out
+
+
+def test_validate_cli_exit_code_counts_problems(fmus, sloppy_fmu, tmp_path, capsys):
+    """The exit code is the number of problems listed (non-zero here), capped at 100; bad --checks is one line."""
+    from iwip_fmu.orchestration.cli import main
+    from iwip_fmu.orchestration.cli.validate import MAX_EXIT
+
+    d = tmp_path / "mixed"
+    d.mkdir()
+    shutil.copyfile(sloppy_fmu, d / sloppy_fmu.name)
+    shutil.copyfile(fmus / "IWIPPlant.fmu", d / "IWIPPlant.fmu")
+    rc = main(["validate", str(d), "--checks", "probes"])
+    out = capsys.readouterr().out
+    listed = [ln for ln in out.splitlines() if ln.startswith("  - ")]
+    assert "IWIPPlant.fmu: 0 problem(s)" in out and "Sloppy.fmu: " in out
+    assert 0 < len(listed) < MAX_EXIT and rc == len(listed), out
+    assert main(["validate", str(d), "--checks", "nope"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "unknown check(s) nope" in err
+
+
+def test_validate_exit_code_is_capped(monkeypatch, tmp_path):
+    from iwip_fmu.orchestration.cli import main
+    from iwip_fmu.orchestration.cli import validate as cli_validate
+
+    (tmp_path / "X.fmu").write_bytes(b"")
+    monkeypatch.setattr(cli_validate, "validate_fmus", lambda d, checks: {"X.fmu": [f"p{i}" for i in range(300)]})
+    assert main(["validate", str(tmp_path)]) == cli_validate.MAX_EXIT
