@@ -18,6 +18,7 @@ as the run goes; the bench in real-time mode. ``--duration`` shortens the scenar
     python benchmarks/realtime_pacing.py                 # 30 s, 1 kHz, via the FMU
     python benchmarks/realtime_pacing.py --duration 5 --via client
     python benchmarks/realtime_pacing.py --via master    # the paper scenario in the master
+    python benchmarks/realtime_pacing.py --via client --bench both   # Python bench, then the C bench
 """
 from __future__ import annotations
 
@@ -169,6 +170,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rt-priority", type=int, default=10,
                     help="SCHED_FIFO priority for the loop and the bench (best effort; 0 = normal scheduling)")
     ap.add_argument("--stale-after", type=float, default=1.5, help="gateway stale threshold and reply wait [ms]")
+    ap.add_argument("--bench", choices=("python", "c", "both"), default="python",
+                    help="bench implementation: iwip-fmu bench, the C bench (firmware/, built with make), or both "
+                         "one after the other in this run, with a comparison table")
     ap.add_argument("--json", default=None, help="also write the numbers as JSON here")
     args = ap.parse_args(argv)
 
@@ -176,6 +180,38 @@ def main(argv=None) -> int:
     key_file = P.write_key(Path(tmp.name) / "bench.key")
     if args.via == "master":
         return run_master(args, key_file, Path(tmp.name))
+    benches = {"python": BenchProcess}
+    if args.bench in ("c", "both"):
+        sys.path.insert(0, str(ROOT / "firmware" / "tests"))
+        from cbench import build, c_bench_class
+
+        benches["c"] = c_bench_class(build())
+    names = ["python", "c"] if args.bench == "both" else [args.bench]
+    outs = [run_loop(args, key_file, benches[name], name) for name in names]
+    if len(outs) > 1:
+        print_table(outs)
+    if args.json:
+        Path(args.json).write_text(json.dumps(outs[0] if len(outs) == 1 else outs, indent=2) + "\n")
+    return 0
+
+
+def print_table(outs: list[dict]) -> None:
+    """The benches side by side (one run of this script, the same loop, machine and settings)."""
+    tol = outs[0]["pacing"]["tolerance_s"]
+    print(f"\n| Bench | Deadlines met (<= {1e6 * tol:.0f} us late) | within half a step | lateness mean / p99 / max "
+          f"[us] | stale steps | data age median / p99 [us] | bench late ticks | work per step median [us] |")
+    print("|---|---:|---:|---|---:|---|---:|---:|")
+    for o in outs:
+        pc = o["pacing"]
+        print(f"| {o['bench_impl']} | {100.0 * pc['met_fraction']:.2f} % | {100.0 * o['met_within_half_step']:.2f} % | "
+              f"{1e6 * pc['mean_s']:.0f} / {1e6 * pc['p99_s']:.0f} / {1e6 * pc['max_s']:.0f} | "
+              f"{o['stale_steps']} ({100.0 * o['stale_steps'] / max(1, o['steps']):.2f} %) | "
+              f"{o['data_age_us']['median']:.0f} / {o['data_age_us']['p99']:.0f} | {o['bench']['rt.late_ticks']} | "
+              f"{o['work_per_step_us']['median']:.0f} |")
+
+
+def run_loop(args, key_file: Path, bench_cls, name: str) -> dict:
+    """The paced closed loop against one bench implementation (``bench_cls``: a ``BenchProcess`` class)."""
     h, n = args.step, round(args.duration / args.step)
     x0 = (0.05, 0.0, 0.0, 0.0)
     ctrl = STWController(ControllerConfig(gains=PRESETS["paper-torque"], use_observer=True))
@@ -183,7 +219,7 @@ def main(argv=None) -> int:
     bench_args = ["--mode", "realtime", "--period", str(args.step * 1e3 / args.rtf)]
     if args.rt_priority > 0:
         bench_args += ["--rt-priority", str(args.rt_priority)]
-    with BenchProcess(key_file, *bench_args) as bench:
+    with bench_cls(key_file, *bench_args) as bench:
         plant = (FmuPlant if args.via == "fmu" else ClientPlant)(bench.port, key_file, x0, args.stale_after * 1e-3)
         fifo = set_realtime_priority(args.rt_priority)
         gc.collect()
@@ -212,7 +248,7 @@ def main(argv=None) -> int:
     ages.sort()
     work.sort()
     out = {
-        "via": args.via, "sched_fifo": fifo, "steps": n, "step_s": h, "rtf": args.rtf, "wall_s": wall,
+        "via": args.via, "bench_impl": name, "sched_fifo": fifo, "steps": n, "step_s": h, "rtf": args.rtf, "wall_s": wall,
         "pacing": st.as_dict(),
         "met_within_half_step": sum(1 for x in pacer.lateness if x <= 0.5 * h / args.rtf) / max(1, n),
         "work_per_step_us": {"median": 1e6 * statistics.median(work), "p99": 1e6 * work[int(0.99 * (n - 1))],
@@ -224,7 +260,7 @@ def main(argv=None) -> int:
                                                   "accepted.COMMAND", "rejected")},
         "client": {k: v for k, v in client_counts.items() if k.startswith(("rt.", "rejected"))},
     }
-    print(f"real-time loop via {args.via}: {n} steps of {h * 1e3:g} ms at RTF {args.rtf:g} in {wall:.3f} s wall"
+    print(f"[{name} bench] real-time loop via {args.via}: {n} steps of {h * 1e3:g} ms at RTF {args.rtf:g} in {wall:.3f} s wall"
           f" (SCHED_FIFO {'on' if fifo else 'off'})")
     print(f"pacing: {st}")
     half = sum(1 for x in pacer.lateness if x <= 0.5 * h / args.rtf) / max(1, len(pacer.lateness))
@@ -235,9 +271,7 @@ def main(argv=None) -> int:
           f"max {out['data_age_us']['max']:.0f} us; stale steps {stale} ({100.0 * stale / n:.2f} %)")
     print(f"bench: {out['bench']}")
     print(f"final theta1 = {y[0]:.3e} rad")
-    if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
-    return 0
+    return out
 
 
 if __name__ == "__main__":

@@ -42,10 +42,10 @@ def lib():
     so.ffi_plant_init.argtypes = [ctypes.c_double * 15, ctypes.c_uint32 * 4, ctypes.c_char_p, ctypes.c_int]
     so.ffi_plant_init.restype = ctypes.c_int
     so.ffi_plant_step.argtypes = [ctypes.c_double] * 4 + [d4]
-    so.ffi_plant_step.restype = None
+    so.ffi_plant_step.restype = ctypes.c_int
     so.ffi_plant_state.argtypes = [d4]
     so.ffi_plant_state.restype = None
-    so.ffi_mt_gauss.argtypes = [ctypes.c_uint32, ctypes.c_int]
+    so.ffi_mt_gauss.argtypes = [ctypes.c_int32, ctypes.c_int]
     so.ffi_mt_gauss.restype = ctypes.c_double
     return so
 
@@ -58,14 +58,15 @@ class CPlant:
     def __init__(self, lib, cfg: dict):
         self.lib = lib
         f = (ctypes.c_double * 15)(*(float(cfg.get(k, 0.0)) for k in F64))
-        u = (ctypes.c_uint32 * 4)(*(int(cfg.get(k, 0)) for k in U32))
+        u = (ctypes.c_uint32 * 4)(*(int(cfg.get(k, 0)) & 0xFFFFFFFF for k in U32))  # seed: i32 bits
         err = ctypes.create_string_buffer(200)
         self.rc = lib.ffi_plant_init(f, u, err, 200)
         self.err = err.value.decode()
 
     def step(self, tau, d1, d2, h):
         y = (ctypes.c_double * 4)()
-        self.lib.ffi_plant_step(tau, d1, d2, h, y)
+        if self.lib.ffi_plant_step(tau, d1, d2, h, y) != 0:
+            raise ValueError("refused")
         return tuple(y)
 
     @property
@@ -98,7 +99,9 @@ CASES = {
     "saturation": {"theta1_0": 0.3, "tau_max": 0.2},
     "encoder": {"theta1_0": 0.1, "encoder_cpr": 4096},
     "noise_seed0": {"theta1_0": 0.05, "noise_std": 0.01},
-    "noise_seed_max": {"theta1_0": 0.05, "noise_std": 0.5, "seed": 2**32 - 1},
+    "noise_seed_max": {"theta1_0": 0.05, "noise_std": 0.5, "seed": 2**31 - 1},
+    "noise_seed_negative": {"theta1_0": 0.05, "noise_std": 0.1, "seed": -1},
+    "noise_seed_min": {"theta1_0": 0.05, "noise_std": 0.1, "seed": -2**31},
     "delay": {"theta1_0": 0.05, "delay_steps": 7},
     "substeps": {"theta1_0": 0.05, "substeps": 4},
     "everything": {"theta1_0": 0.5, "dtheta1_0": -1.0, "theta2_0": 3.0, "dtheta2_0": 40.0, "tau_max": 0.3,
@@ -126,7 +129,7 @@ def test_c_plant_equals_python_plant_bit_for_bit(lib, name):
 
 
 def test_gauss_stream_equals_python_random(lib):
-    for seed in (0, 1, 42, 2**31, 2**32 - 1):
+    for seed in (0, 1, 42, 2**31 - 1, -1, -42, -2**31):
         r = random.Random(seed)
         for n in (1, 2, 3, 624, 1001):
             r.seed(seed)
@@ -149,9 +152,40 @@ def test_invalid_configuration_is_refused_naming_the_parameter(lib, bad, name):
         py_plant(cfg)
 
 
+@pytest.mark.parametrize("tau,d1,d2,h", [
+    (1000.0, 0.0, 0.0, 1e-3), (-1000.0, 1000.0, -1000.0, 1.0),  # on the bounds: accepted
+    (1000.5, 0.0, 0.0, 1e-3), (0.0, 1e3 + 1e-9, 0.0, 1e-3), (0.0, 0.0, -2e3, 1e-3), (float("nan"), 0.0, 0.0, 1e-3),
+    (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, -1e-3), (0.0, 0.0, 0.0, 1.0 + 1e-12), (0.0, 0.0, 0.0, float("nan")),
+    (0.0, float("inf"), 0.0, 1e-3),
+])
+@pytest.mark.parametrize("tau_max", [0.0, 2000.0, 0.5])
+def test_step_bounds_equal_python(lib, tau, d1, d2, h, tau_max):
+    """Per-step bounds (R45; the core refuses them too): the C plant refuses exactly what the Python core refuses."""
+    cfg = full({"theta1_0": 0.05, "tau_max": tau_max})
+    py, c = py_plant(cfg), CPlant(lib, cfg)
+    try:
+        yp = py.step(tau, d1, d2, h)
+    except ParameterError:
+        yp = None
+    try:
+        yc = c.step(tau, d1, d2, h)
+    except ValueError:
+        yc = None
+    assert (yp is None) == (yc is None), (tau, d1, d2, h, tau_max, yp, yc)
+    if yp is not None:
+        assert bits(yc) == bits(yp)
+    assert bits(c.x) == bits(py.x)  # a refused step leaves the state alone
+
+
 def test_bounds_of_substeps_and_delay(lib):
     assert CPlant(lib, full({"substeps": 1000, "delay_steps": 10000})).rc == 0
     c = CPlant(lib, full({"substeps": 1001}))
     assert c.rc == -1 and "'substeps'" in c.err and "1001" in c.err
     c = CPlant(lib, full({"delay_steps": 10001}))
     assert c.rc == -1 and "'delay_steps'" in c.err and "10001" in c.err
+    for name in ("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0"):
+        assert CPlant(lib, full({name: -1e6})).rc == 0
+        c = CPlant(lib, full({name: 1.0000001e6}))
+        assert c.rc == -1 and f"'{name}'" in c.err
+        with pytest.raises(ParameterError, match=name):
+            py_plant(full({name: 1.0000001e6}))

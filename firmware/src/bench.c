@@ -365,7 +365,7 @@ static void on_hello(iwip_bench *b, const uint8_t *d, const iwip_addr *from, uin
         return;
     }
     b->counts[IWIP_C_ACC_HELLO]++;
-    if (mode > 1 || !(b->cfg.modes & (1u << mode))) {
+    if (mode > 1 || !(b->cfg.modes & (1u << mode)) || (mode == IWGP_LOCKSTEP && !b->hal->advance)) {
         b->counts[IWIP_C_REFUSED_HELLO]++;
         send_error(b, IWGP_ERR_MODE, nonce,
                    mode > 1 ? "unknown mode (0 lockstep, 1 real time)"
@@ -589,7 +589,7 @@ static void lockstep_command(iwip_bench *b, iwip_session *s, uint32_t echo, cons
     } else {
         double h = iwgp_get_f64(d + C_H);
         b->hal->apply_torque(b->hal->ctx, c[0], c[1], c[2]);
-        if (b->hal->advance && b->hal->advance(b->hal->ctx, h) != 0) {
+        if (b->hal->advance(b->hal->ctx, h) != 0) {
             b->counts[IWIP_C_SAFETY_EXCEPTION]++;
             fault(b, s, IWIP_CAUSE_INTERNAL);
             c[0] = 0.0;
@@ -602,8 +602,7 @@ static void lockstep_command(iwip_bench *b, iwip_session *s, uint32_t echo, cons
             fault(b, s, IWIP_CAUSE_STATE);
             c[0] = 0.0;
         }
-        if (!b->hal->advance) /* R40: a physical bench actuates for at most h, then holds 0 */
-            stop_actuating(b);
+        stop_actuating(b); /* R40: actuate for h (inside advance), then hold 0 until the next COMMAND */
     }
     seq = next_seq(b, s);
     if (!seq)

@@ -34,30 +34,10 @@ def make(*targets: str, timeout: float = 300.0) -> None:
 
 
 def c_bench_class(exe: Path = BENCH):
-    """A :class:`iwip_fmu.gateway.benchproc.BenchProcess` that runs the C bench ``exe`` instead of ``iwip-fmu bench``.
+    """:func:`cbench.c_bench_class` (a ``BenchProcess`` running the C bench ``exe``)."""
+    from cbench import c_bench_class as cls
 
-    Same command line (``--port 0 --key-file KEY ARGS...``), same ready line, same exit counts.
-    """
-    import subprocess
-    import threading
-
-    from iwip_fmu.gateway.benchproc import BenchProcess
-
-    class CBenchProcess(BenchProcess):
-        started = 0  #: C benches started through this class
-
-        def __init__(self, key_file, *args: str, ready_timeout: float = 15.0, entry=None):
-            type(self).started += 1
-            self.cmd = [str(exe), "--port", "0", "--key-file", str(key_file), *args]
-            self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            self.stderr_lines: list[str] = []
-            self._err = threading.Thread(target=self._drain_err, daemon=True)
-            self._err.start()
-            self.port = self._wait_ready(ready_timeout)
-            self.host = "127.0.0.1"
-
-    CBenchProcess.__name__ = CBenchProcess.__qualname__ = f"CBenchProcess[{exe.name}]"
-    return CBenchProcess
+    return cls(exe)
 
 
 def rerun_with_c_bench(module, names, namespace: dict, exe: Path = BENCH, prefix: str = "test_c_") -> None:

@@ -733,6 +733,25 @@ static void test_realtime_watchdog_at_tick_time(void)
     CHECK(F.applied[F.nadv - 1] == 0.0 && F.applied[F.nadv - 5] == 0.0);
 }
 
+/* R40: a port without advance() (a rig that cannot hold a torque for h) offers no lockstep; with it,
+ * the torque goes back to 0 after every lockstep step */
+static void test_lockstep_needs_advance(void)
+{
+    client c;
+    iwip_hal no_adv = HAL;
+    no_adv.advance = NULL;
+    reset(3);
+    CHECK(connect_(&c, IWGP_LOCKSTEP, NULL, NULL) == 0);
+    CHECK(command(&c, 1, 0.0, 1e-3, 0.7, 0, 0, NULL, NULL) == 0 && F.applied[0] == 0.7 && F.tau == 0.0);
+    B.hal = &no_adv;
+    CHECK(connect_(&c, IWGP_LOCKSTEP, NULL, NULL) == -1 && iwgp_get_u32(F.out[0] + 16) == IWGP_ERR_MODE);
+    CHECK(connect_(&c, IWGP_REALTIME, NULL, NULL) == 0);
+    CHECK(command(&c, 1, 0.0, 1e-3, 0.7, 0, 0, NULL, NULL) == 0);
+    F.now += 3000;
+    iwip_bench_poll(&B);
+    CHECK(F.tau == 0.7 && cnt(IWIP_C_RT_TICKS) == 3);
+}
+
 static void test_bye_and_expiry(void)
 {
     client c;
@@ -1036,6 +1055,7 @@ int main(int argc, char **argv)
     test_bounds_clamp_and_fault_latch();
     test_realtime_watchdog_at_tick_time();
     test_bye_and_expiry();
+    test_lockstep_needs_advance();
     test_key_files();
     test_plant_bounds();
     printf("unit: %d checks, %d failures\n", checks, failures);

@@ -37,9 +37,11 @@ typedef struct iwip_hal {
     /* Command the motor: tau [N.m], after the core's clamp. d1, d2: pushes [N.m] (simulation only;
      * a real rig ignores them). Also called with zeros to stop actuating. */
     void (*apply_torque)(void *ctx, double tau, double d1, double d2);
-    /* Simulation: integrate h seconds with the torque last applied; 0 on success, -1 if the plant
-     * refuses (the core then latches FAULT, cause INTERNAL). A real rig sets this to NULL: time
-     * passes by itself (in lockstep the core then sets torque 0 after each step, R40). */
+    /* Let h seconds pass with the torque last applied; 0 on success, -1 on failure (the core then
+     * latches FAULT, cause INTERNAL). Simulation: integrate the plant over h. Real rig: hold the
+     * torque for h (a blocking wait on the control timer), so that one lockstep COMMAND actuates for
+     * exactly h; the core sets torque 0 afterwards (R40). NULL: lockstep is not offered (HELLOs for
+     * mode 0 get ERROR MODE); real time never calls it with a NULL pointer. */
     int (*advance)(void *ctx, double h);
     /* Read the sensors: theta1, dtheta1, theta2, dtheta2 [rad, rad/s, rad, rad/s]. */
     void (*read_sensors)(void *ctx, double y[4]);
