@@ -29,9 +29,17 @@ except ImportError:  # before the redesign moved them
 
 pytestmark = pytest.mark.core
 
+try:
+    from iwip_fmu.model.actuator import MOTOR_PRESETS
+    MOTOR = {k: v.plant_options() for k, v in MOTOR_PRESETS.items()}
+except ImportError:  # before issue 14
+    MOTOR = {"gimbal-gm4108": {"motor_kt": 0.354, "motor_R": 11.1, "motor_V_max": 12.0, "motor_I_max": 0.415},
+             "neo550-vesc": {"motor_kt": 0.0104, "motor_R": 0.12, "motor_V_max": 12.0, "motor_I_max": 20.0}}
+
 F64 = ("i1", "i2", "l", "L", "m", "M", "g", "theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0",
        "tau_max", "b_visc", "tau_coulomb", "noise_std")
 U32 = ("substeps", "encoder_cpr", "seed", "delay_steps")
+EXTRA = ("max_step", "motor_kt", "motor_R", "motor_V_max", "motor_I_max")  # not in a HELLO
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +47,8 @@ def lib():
     fwbuild.make("build/libiwip_plant.so")
     so = ctypes.CDLL(str(fwbuild.PLANT_SO))
     d4 = ctypes.c_double * 4
-    so.ffi_plant_init.argtypes = [ctypes.c_double * 15, ctypes.c_uint32 * 4, ctypes.c_char_p, ctypes.c_int]
+    so.ffi_plant_init.argtypes = [ctypes.c_double * 15, ctypes.c_uint32 * 4, ctypes.c_double * 5, ctypes.c_char_p,
+                                  ctypes.c_int]
     so.ffi_plant_init.restype = ctypes.c_int
     so.ffi_plant_step.argtypes = [ctypes.c_double] * 4 + [d4]
     so.ffi_plant_step.restype = ctypes.c_int
@@ -59,8 +68,9 @@ class CPlant:
         self.lib = lib
         f = (ctypes.c_double * 15)(*(float(cfg.get(k, 0.0)) for k in F64))
         u = (ctypes.c_uint32 * 4)(*(int(cfg.get(k, 0)) & 0xFFFFFFFF for k in U32))  # seed: i32 bits
+        x = (ctypes.c_double * 5)(*(float(cfg.get(k, 0.0)) for k in EXTRA))
         err = ctypes.create_string_buffer(200)
-        self.rc = lib.ffi_plant_init(f, u, err, 200)
+        self.rc = lib.ffi_plant_init(f, u, x, err, 200)
         self.err = err.value.decode()
 
     def step(self, tau, d1, d2, h):
@@ -87,7 +97,7 @@ def full(cfg: dict) -> dict:
 def py_plant(cfg: dict) -> Plant:
     params = DEFAULT.with_(**{k: cfg[k] for k in DEFAULT.as_dict()})
     pc = PlantConfig(params=params, **{k: cfg[k] for k in ("substeps", "tau_max", "b_visc", "tau_coulomb",
-                                                          "encoder_cpr", "noise_std", "seed", "delay_steps")
+                                                          "encoder_cpr", "noise_std", "seed", "delay_steps") + EXTRA
                                       if k in cfg})
     return Plant(pc, tuple(cfg.get(k, 0.0) for k in ("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0")))
 
@@ -107,6 +117,13 @@ CASES = {
     "everything": {"theta1_0": 0.5, "dtheta1_0": -1.0, "theta2_0": 3.0, "dtheta2_0": 40.0, "tau_max": 0.3,
                    "b_visc": 2e-4, "tau_coulomb": 1e-3, "encoder_cpr": 2000, "noise_std": 0.02, "seed": 12345,
                    "delay_steps": 3, "substeps": 3},
+    # issue 14: the current-controlled DC motor (presets of iwip_fmu.model.actuator), and max_step sub-stepping
+    "motor_gimbal": {"theta1_0": 0.3, "dtheta2_0": 20.0, **MOTOR["gimbal-gm4108"]},
+    "motor_neo550_friction": {"theta1_0": -0.2, "b_visc": 1e-4, "tau_coulomb": 1e-3, **MOTOR["neo550-vesc"]},
+    "motor_current_limit_only": {"theta1_0": 0.1, "motor_kt": 0.05, "motor_I_max": 2.0},
+    "motor_voltage_limit_only": {"theta1_0": 0.1, "dtheta2_0": 100.0, "motor_kt": 0.2, "motor_R": 1.5,
+                                 "motor_V_max": 12.0},
+    "max_step": {"theta1_0": 0.05, "max_step": 3e-4, "substeps": 2},
     "other_params": {"i1": 0.05, "i2": 1e-3, "l": 0.1, "L": 0.08, "m": 1.5, "M": 0.4, "g": 9.81, "theta1_0": 1.0},
 }
 
@@ -141,7 +158,9 @@ def test_gauss_stream_equals_python_random(lib):
 @pytest.mark.parametrize("bad,name", [
     ({"i1": -1.0}, "i1"), ({"g": float("nan")}, "g"), ({"M": 0.0}, "M"), ({"substeps": 0}, "substeps"),
     ({"tau_max": -0.1}, "tau_max"), ({"noise_std": float("inf")}, "noise_std"), ({"theta1_0": float("nan")}, "theta1_0"),
-    ({"dtheta2_0": float("-inf")}, "dtheta2_0"),
+    ({"dtheta2_0": float("-inf")}, "dtheta2_0"), ({"max_step": 2.0}, "max_step"), ({"max_step": 1e-7}, "max_step"),
+    ({"motor_kt": -1.0}, "motor_kt"), ({"motor_kt": 1001.0}, "motor_kt"),
+    ({"motor_kt": 0.1, "motor_V_max": 12.0, "motor_R": 0.0}, "motor_R"), ({"motor_I_max": float("nan")}, "motor_I_max"),
 ])
 def test_invalid_configuration_is_refused_naming_the_parameter(lib, bad, name):
     cfg = full(bad)

@@ -316,6 +316,7 @@ static void read_config(const uint8_t *d, iwip_plant_config *pc, double x0[4])
 {
     const uint8_t *f = d + H_F64, *u = d + H_U32;
     int i;
+    memset(pc, 0, sizeof *pc); /* max_step and the motor are not in a HELLO: 0 (R45 table) */
     pc->p.i1 = iwgp_get_f64(f + 0);
     pc->p.i2 = iwgp_get_f64(f + 8);
     pc->p.l = iwgp_get_f64(f + 16);

@@ -150,8 +150,10 @@ int iwip_plant_validate(const iwip_plant_config *c, const double x0[4], char *er
     static const char *pnames[7] = {"i1", "i2", "l", "L", "m", "M", "g"};
     static const char *xnames[4] = {"theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0"};
     const double pv[7] = {c->p.i1, c->p.i2, c->p.l, c->p.L, c->p.m, c->p.M, c->p.g};
-    const char *nn_names[4] = {"tau_max", "b_visc", "tau_coulomb", "noise_std"};
-    const double nn[4] = {c->tau_max, c->b_visc, c->tau_coulomb, c->noise_std};
+    const char *nn_names[8] = {"tau_max", "b_visc", "tau_coulomb", "noise_std",
+                               "motor_kt", "motor_R", "motor_V_max", "motor_I_max"};
+    const double nn[8] = {c->tau_max, c->b_visc, c->tau_coulomb, c->noise_std,
+                          c->motor_kt, c->motor_R, c->motor_V_max, c->motor_I_max};
     int i;
     for (i = 0; i < 7; i++)
         if (!(isfinite(pv[i]) && pv[i] > 0.0))
@@ -162,9 +164,15 @@ int iwip_plant_validate(const iwip_plant_config *c, const double x0[4], char *er
                      (unsigned)IWIP_PLANT_MAX_SUBSTEPS, (unsigned long)c->substeps);
         return -1;
     }
-    for (i = 0; i < 4; i++)
+    if (!(c->max_step == 0.0 || (IWIP_PLANT_MAX_STEP_MIN <= c->max_step && c->max_step <= IWIP_PLANT_STEP_BOUND)))
+        return fail(err, errlen, "max_step", "0 (no limit) or in [1e-06, 1] s", c->max_step);
+    for (i = 0; i < 8; i++)
         if (!(isfinite(nn[i]) && nn[i] >= 0.0))
             return fail(err, errlen, nn_names[i], "finite and >= 0", nn[i]);
+    if (c->motor_kt > IWIP_MOTOR_KT_MAX)
+        return fail(err, errlen, "motor_kt", "<= 1000 N.m/A", c->motor_kt);
+    if (c->motor_kt > 0.0 && c->motor_V_max > 0.0 && !(c->motor_R >= IWIP_MOTOR_R_MIN))
+        return fail(err, errlen, "motor_R", ">= 1e-06 Ohm when motor_V_max > 0", c->motor_R);
     if (c->delay_steps > IWIP_PLANT_MAX_DELAY) {
         if (err && errlen)
             snprintf(err, errlen, "parameter 'delay_steps' must be an integer in 0..%u, got %lu",
@@ -204,18 +212,42 @@ static double clamp_py(double t, double m)
     return (m < t) ? m : t;
 }
 
+/* Python's min(a, b) and max(a, b): the first argument unless the second compares smaller/larger. */
+static double py_min(double a, double b) { return b < a ? b : a; }
+static double py_max(double a, double b) { return b > a ? b : a; }
+
+/* motor_current (issue 14, docs/actuator.md): i* = tau / kt clamped to the current limit and to
+ * the voltage limit left by the back-EMF kt*dtheta2; V_max = 0 / I_max = 0: no such limit. */
+double iwip_motor_current(double tau, double dtheta2, double kt, double R, double V_max, double I_max)
+{
+    double i = tau / kt, lo = -INFINITY, hi = INFINITY;
+    if (I_max > 0.0) {
+        lo = -I_max;
+        hi = I_max;
+    }
+    if (V_max > 0.0) {
+        double emf = kt * dtheta2;
+        hi = py_min(hi, (V_max - emf) / R);
+        lo = py_max(lo, (-V_max - emf) / R);
+    }
+    return py_min(py_max(i, lo), hi);
+}
+
 /* Constants of the right-hand side, computed once per step as rk4_step does. */
 typedef struct {
-    double mg, inv_I, inv_i2, bv, tc;
-    int friction;
+    double mg, inv_I, inv_i2, bv, tc, km, rm, vm, im;
+    int friction, motor;
 } rhs_k;
 
 /* The right-hand side of eq. (12) with eq. (29), the only copy: accelerations (a, b) =
- * (ddtheta1, ddtheta2) at pendulum angle th1 and wheel rate w2 for the (saturated) motor
- * torque tau. Friction (joint_torque with tau_max = 0) acts on the wheel joint. */
+ * (ddtheta1, ddtheta2) at pendulum angle th1 and wheel rate w2 for the (saturated) command tau.
+ * The joint torque is the motor's delivered torque kt*i (issue 14; the command itself for the
+ * ideal actuator) minus the wheel friction (joint_torque with tau_max = 0). */
 static void rhs(const rhs_k *k, double th1, double w2, double tau, double d1, double d2, double *a, double *b)
 {
     double tj = tau;
+    if (k->motor)
+        tj = k->km * iwip_motor_current(tau, w2, k->km, k->rm, k->vm, k->im);
     if (k->friction) {
         if (k->bv != 0.0)
             tj -= k->bv * w2;
@@ -226,10 +258,20 @@ static void rhs(const rhs_k *k, double th1, double w2, double tau, double d1, do
     *b = (tj + d2) * k->inv_i2 - *a;
 }
 
+uint32_t iwip_n_substeps(double h, const iwip_plant_config *c)
+{
+    double q, n;
+    if (c->max_step <= 0.0)
+        return c->substeps;
+    q = h / c->max_step;
+    n = ceil(q - 1e-9 * q); /* a quotient within 1e-9 above an integer counts as that integer */
+    return n > (double)c->substeps ? (uint32_t)n : c->substeps; /* h <= 1, max_step >= 1e-6: n <= 1e6 */
+}
+
 void iwip_rk4_step(double x[4], double tau, double d1, double d2, double h, const iwip_plant_config *c)
 {
     const iwip_params *p = &c->p;
-    const uint32_t n = c->substeps;
+    const uint32_t n = iwip_n_substeps(h, c);
     const double dt = h / (double)n;
     const double half = 0.5 * dt, sixth = dt / 6.0;
     /* I = m l^2 + M L^2 + i1, m0 = m l + M L (Sec. III); pow as Python's ** */
@@ -244,6 +286,11 @@ void iwip_rk4_step(double x[4], double tau, double d1, double d2, double h, cons
     k.bv = c->b_visc;
     k.tc = c->tau_coulomb;
     k.friction = (k.bv != 0.0 || k.tc != 0.0);
+    k.motor = c->motor_kt > 0.0;
+    k.km = c->motor_kt;
+    k.rm = c->motor_R;
+    k.vm = c->motor_V_max;
+    k.im = c->motor_I_max;
     if (c->tau_max > 0.0)
         tau = clamp_py(tau, c->tau_max);
     for (s = 0; s < n; s++) {

@@ -20,6 +20,12 @@ typedef struct {
     double noise_std;     /* velocity noise [rad/s], 0 = none */
     int32_t seed;         /* noise seed (i32 on the wire; Python's Random seeds with |seed|) */
     uint32_t delay_steps; /* measurement delay [steps] */
+    /* not carried by an IWGP/2 HELLO (0 there): */
+    double max_step;      /* longest RK4 sub-step [s], 0 = no limit (n = substeps) */
+    double motor_kt;      /* DC motor torque = back-EMF constant [N.m/A], 0 = ideal actuator */
+    double motor_R;       /* winding resistance [Ohm] */
+    double motor_V_max;   /* supply voltage limit [V], 0 = none */
+    double motor_I_max;   /* drive current limit [A], 0 = none */
 } iwip_plant_config;
 
 #endif

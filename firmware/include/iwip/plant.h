@@ -23,6 +23,9 @@
 #define IWIP_PLANT_TORQUE_BOUND 1000.0 /* |tau| after saturation, |d1|, |d2| per step [N.m] */
 #define IWIP_PLANT_STEP_BOUND 1.0      /* largest h [s] */
 #define IWIP_PLANT_STATE_BOUND 1.0e6   /* largest |x0| */
+#define IWIP_PLANT_MAX_STEP_MIN 1e-6   /* shortest max_step [s] */
+#define IWIP_MOTOR_KT_MAX 1000.0       /* largest motor_kt [N.m/A] */
+#define IWIP_MOTOR_R_MIN 1e-6          /* smallest motor_R with a voltage limit [Ohm] */
 #ifndef IWIP_PLANT_MAX_SUBSTEPS
 #define IWIP_PLANT_MAX_SUBSTEPS 1000u /* largest substeps (IWGP/2 bound) */
 #endif
@@ -57,7 +60,11 @@ int iwip_plant_init(iwip_plant *pl, const iwip_plant_config *c, const double x0[
 int iwip_plant_step(iwip_plant *pl, double tau, double d1, double d2, double h, double y[4]);
 /* The current (quantised, noisy, delayed) measurement (Plant.measurement). */
 void iwip_plant_measurement(const iwip_plant *pl, double y[4]);
-/* rk4_step of the Python core: x advanced over h with cfg.substeps equal sub-steps. */
+/* n_substeps of the Python core: max(substeps, ceil(h / max_step)) (substeps if max_step = 0). */
+uint32_t iwip_n_substeps(double h, const iwip_plant_config *c);
+/* motor_current of the Python core: the current a current-controlled DC drive delivers [A]. */
+double iwip_motor_current(double tau, double dtheta2, double kt, double R, double V_max, double I_max);
+/* rk4_step of the Python core: x advanced over h with iwip_n_substeps equal sub-steps. */
 void iwip_rk4_step(double x[4], double tau, double d1, double d2, double h, const iwip_plant_config *c);
 /* The quantised angle of an encoder with cpr counts per revolution (quantise()). */
 double iwip_quantise(double angle, uint32_t cpr);
