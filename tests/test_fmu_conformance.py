@@ -443,3 +443,39 @@ def test_closed_loop_container_validates_and_simulates_with_no_options(built_fmu
     r = subprocess.run([sys.executable, "-c", CONTAINER, str(fmu_dir), str(tmp_path / "IWIPClosedLoop.fmu")],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stdout[-2000:] + r.stderr[-2000:]
+
+
+GATEWAY_SESSION_CASES = [case for case, (state, _, _) in _misuse_cases("HardwareGateway").items()
+                         if state in ("step", "terminated")]
+
+
+@pytest.mark.network
+def test_gateway_misuse_in_a_bench_session_answers_fmi2error(built_fmus, tmp_path):
+    """The gateway's step-mode and terminated cases of the matrix, against a virtual bench on 127.0.0.1."""
+    from iwip_fmu.gateway import protocol as P
+    from iwip_fmu.gateway.benchproc import BenchProcess
+
+    key = P.write_key(tmp_path / "bench.key")
+    cases = _misuse_cases("HardwareGateway")
+    with BenchProcess(key) as bench:
+        for case in GATEWAY_SESSION_CASES:
+            state, call, text = cases[case]
+            s = open_slave(built_fmus["HardwareGateway"], "m")
+            try:
+                text = text.replace("{vr}", str(s.vr["tau" if "Integer" in text else "m"]))
+                s.fmu.setupExperiment(startTime=0.0)
+                s.fmu.enterInitializationMode()
+                s.fmu.setString([s.vr["key_file"]], [str(key)])
+                s.set(port=bench.port)
+                s.fmu.exitInitializationMode()
+                if state == "terminated":
+                    s.fmu.terminate()
+                with pytest.raises(FMICallException) as exc:
+                    call(s)
+                assert exc.value.status == 3, case
+                assert s.errors()[-1] == f"HardwareGateway 'm': {text}", (case, s.errors())
+                s.get("theta1")  # getters still work
+                s.fmu.reset()
+            finally:
+                close_slave(s)
+    assert len(GATEWAY_SESSION_CASES) >= 12
