@@ -195,18 +195,31 @@ def main(argv=None) -> int:
     return 0
 
 
+def process_cpu_s(pid: int) -> float:
+    """User + system CPU time of process ``pid`` so far [s] (Linux /proc; NaN elsewhere)."""
+    import os
+
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
 def print_table(outs: list[dict]) -> None:
     """The benches side by side (one run of this script, the same loop, machine and settings)."""
     tol = outs[0]["pacing"]["tolerance_s"]
     print(f"\n| Bench | Deadlines met (<= {1e6 * tol:.0f} us late) | within half a step | lateness mean / p99 / max "
-          f"[us] | stale steps | data age median / p99 [us] | bench late ticks | work per step median [us] |")
-    print("|---|---:|---:|---|---:|---|---:|---:|")
+          f"[us] | stale steps | data age median / p99 [us] | bench late ticks | bench CPU [% of one core] | "
+          f"work per step median [us] |")
+    print("|---|---:|---:|---|---:|---|---:|---:|---:|")
     for o in outs:
         pc = o["pacing"]
         print(f"| {o['bench_impl']} | {100.0 * pc['met_fraction']:.2f} % | {100.0 * o['met_within_half_step']:.2f} % | "
               f"{1e6 * pc['mean_s']:.0f} / {1e6 * pc['p99_s']:.0f} / {1e6 * pc['max_s']:.0f} | "
               f"{o['stale_steps']} ({100.0 * o['stale_steps'] / max(1, o['steps']):.2f} %) | "
               f"{o['data_age_us']['median']:.0f} / {o['data_age_us']['p99']:.0f} | {o['bench']['rt.late_ticks']} | "
+              f"{100.0 * o['bench_cpu_s'] / o['wall_s']:.1f} | "
               f"{o['work_per_step_us']['median']:.0f} |")
 
 
@@ -243,6 +256,7 @@ def run_loop(args, key_file: Path, bench_cls, name: str) -> dict:
         wall = time.perf_counter() - t_start
         gc.enable()
         client_counts = plant.close()
+        bench_cpu = process_cpu_s(bench.proc.pid)
         counts = bench.stop()
     st = pacer.stats()
     ages.sort()
@@ -255,7 +269,7 @@ def run_loop(args, key_file: Path, bench_cls, name: str) -> dict:
                              "max": 1e6 * work[-1]},
         "data_age_us": {"median": 1e6 * statistics.median(ages), "p99": 1e6 * ages[int(0.99 * (n - 1))],
                         "max": 1e6 * ages[-1]},
-        "stale_steps": stale, "final_theta1": y[0],
+        "stale_steps": stale, "final_theta1": y[0], "bench_cpu_s": bench_cpu,
         "bench": {k: counts.get(k, 0) for k in ("rt.ticks", "rt.late_ticks", "safety.watchdog_trips",
                                                   "accepted.COMMAND", "rejected")},
         "client": {k: v for k, v in client_counts.items() if k.startswith(("rt.", "rejected"))},

@@ -18,6 +18,11 @@ if ! command -v cc >/dev/null; then
   apt-get update -qq
   apt-get install -y -qq gcc libc6-dev >/dev/null
 fi
+# make: firmware/ (the C bench) is built with make -C firmware
+if ! command -v make >/dev/null; then
+  apt-get update -qq
+  apt-get install -y -qq make >/dev/null
+fi
 python3 -m pip install -q --disable-pip-version-check -e '.[test,interop,sweep]'
 # Portable FMUs (tests/test_portability.py): the win64 loader is cross-compiled with mingw-w64, checked under wine
 if ! command -v x86_64-w64-mingw32-gcc >/dev/null || ! command -v wine >/dev/null; then

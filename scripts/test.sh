@@ -4,4 +4,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 python3 scripts/lint_imports.py
+make -C firmware         # the C bench (firmware/README.md): build/iwip-bench, system cc only
+make -C firmware check   # the same with ASan + UBSan, then the C unit tests
 python3 -m pytest -q "$@"
