@@ -16,6 +16,7 @@ from iwip_fmu.model.params import DEFAULT
 from .cases import (BISECT_PUSH_AT, BISECT_START, BISECT_STOP, CLAIM_TEXT, CLAIMS, FAILS, HOLDS, MIXED, NA,
                     PRESETS_COMPARED, PUSH_DURATION, PUSH_MAGNITUDE, RECOVER_LAST, RECOVER_TOL, THETA1_0, TIMING_LABEL,
                     TIMINGS, VARIANTS, WINDOW)
+from .actuator import actuator_lines
 from .claims import c1_tolerance_rows
 from .figures import plot_figures
 from .fmt import num, seconds_short, table
@@ -297,6 +298,8 @@ def render_report(data: dict, figures: dict[str, list[str]]) -> str:
                  "peak \\|θ1\\| there [rad]", "peak \\|θ̇2\\| there [rad/s]", "peak \\|τ\\| there [N·m]"], rows)
     L += [""]
     L += _discussion(data)
+    if "actuator" in data:
+        L += actuator_lines(data)
     # -- summary
     L += ["## Summary", ""]
     for preset in PRESETS_COMPARED:

@@ -104,14 +104,16 @@ class Runner:
         return RunOutcome(case, res if keep else None, m)
 
 
-def bisect_push(runner: Runner, preset: str, variant: str, iterations: int) -> dict:
+def bisect_push(runner: Runner, preset: str, variant: str, iterations: int, base: Case | None = None) -> dict:
     """Largest recoverable push magnitude (single push at 10 s, run to 20 s).
 
     Magnitudes doubled from ``BISECT_START`` until a failure (or above ``BISECT_MAX``),
     then ``iterations`` bisection steps. Returns ``largest_recovered``, ``smallest_failed``,
-    ``at_largest`` (the metrics there) and every ``tried`` magnitude.
+    ``at_largest`` (the metrics there) and every ``tried`` magnitude. ``base``: the case whose
+    magnitude is varied (default: ``preset``/``variant``'s single push at 10 s, run to 20 s).
     """
-    base = Case(preset, variant == "DO-STW", (BISECT_PUSH_AT,), stop_time=BISECT_STOP)
+    if base is None:
+        base = Case(preset, variant == "DO-STW", (BISECT_PUSH_AT,), stop_time=BISECT_STOP)
     tried: list[dict] = []
 
     def ok(mag: float) -> bool:

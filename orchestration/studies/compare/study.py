@@ -13,6 +13,7 @@ from typing import Any, Callable
 
 from .cases import (PRESETS_COMPARED, PRINTED_READINGS, TIMINGS, VARIANTS, changes_of, main_case, perturbed_cases,
                     robustness_rows, sensitivity_rows)
+from .actuator import run_actuator_study
 from .claims import claim_verdicts
 from .pool import Task, WorkerPool, run_task
 from .runner import RunOutcome, Runner
@@ -26,6 +27,8 @@ class CompareConfig:
     fmu_dir: Path | None = None
     figures: bool = True
     jobs: int = 1
+    #: the actuator section (:mod:`.actuator`; its runs are not counted in ``n_runs``)
+    actuator: bool = True
 
 
 def study_plan(quick: bool) -> list[tuple[str, str, str, Task]]:
@@ -114,5 +117,7 @@ def run_compare_study(cfg: CompareConfig, log: Callable[[str], None] | None = No
     data["n_runs"] = n_runs
     data["simulated_seconds"] = sim_s
     data["jobs"] = cfg.jobs
+    if cfg.actuator:
+        data["actuator"] = run_actuator_study(cfg.fmu_dir, cfg.quick, say)
     data["run_time"] = time.perf_counter() - t_start
     return data
