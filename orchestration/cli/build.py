@@ -1,9 +1,10 @@
-"""``iwip-fmu build [--out DIR] [--only NAME...] [--closed-loop [SCENARIO]]``."""
+"""``iwip-fmu build [--out DIR] [--only NAME...] [--fmi-version 2|3|both] [--closed-loop [SCENARIO]]``."""
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
+from iwip_fmu.build.fmi3 import build_fmus3
 from iwip_fmu.build.fmus import DEFAULT_OUT, FMUS, build_fmus
 from iwip_fmu.errors import IwipError
 
@@ -14,6 +15,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``iwip-fmu build``."""
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: fmus/build/ in the current folder)")
     p.add_argument("--only", nargs="+", metavar="NAME", choices=sorted(FMUS), help="build only these FMUs")
+    p.add_argument("--fmi-version", choices=("2", "3", "both"), default="2",
+                   help="FMI 2.0 (default), FMI 3.0 (pythonfmu3, docs/fmi3.md) or both, into the sub-folders "
+                        "fmi2/ and fmi3/ of --out (same file names)")
     p.add_argument("--closed-loop", nargs="?", const="", default=None, metavar="SCENARIO",
                    help="also write IWIPClosedLoop.fmu: plant, controller and observer in one container FMU "
                         "(fmpy's container_fmu, wired as the SSD); with SCENARIO (name or .toml) the start values "
@@ -22,9 +26,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Build the FMUs (and the closed loop) and print one line per file written."""
-    built = build_fmus(args.out, args.only)
-    for name, path in built.items():
-        print(f"{name}: {path}")
+    version = getattr(args, "fmi_version", "2")
+    if args.closed_loop is not None and version != "2":
+        raise IwipError("--closed-loop is built for FMI 2.0 only (fmpy's container_fmu); use --fmi-version 2")
+    if version == "both":
+        targets = [("2", Path(args.out) / "fmi2"), ("3", Path(args.out) / "fmi3")]
+    else:
+        targets = [(version, Path(args.out))]
+    for v, out in targets:
+        built = (build_fmus3 if v == "3" else build_fmus)(out, args.only)
+        for name, path in built.items():
+            print(f"{name}: {path}")
     if args.closed_loop is not None:
         out = Path(args.out)
         try:
