@@ -393,15 +393,18 @@ static void on_hello(iwip_bench *b, const uint8_t *d, const iwip_addr *from, uin
         logline(b, "HELLO refused: ", 0, err);
         return;
     }
+    /* prepare() has replaced the pending slot's plant: from here on the old pending session is gone */
     for (tries = 0; sid == 0 || (a->used && sid == a->id) || (p->used && sid == p->id); tries++) {
         if (tries > 64 || b->hal->random(b->hal->ctx, sidb, 4) != 0) {
             b->counts[IWIP_C_SAFETY_EXCEPTION]++;
+            end_session(b, p, -1, "no random bytes for a new session");
             return;
         }
         sid = iwgp_get_u32(sidb);
     }
     if (b->hal->random(b->hal->ctx, bnonce, IWGP_NONCE) != 0) {
         b->counts[IWIP_C_SAFETY_EXCEPTION]++;
+        end_session(b, p, -1, "no random bytes for a new session");
         return;
     }
     if (p->used)

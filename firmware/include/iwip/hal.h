@@ -26,7 +26,8 @@ typedef struct iwip_hal {
     void *ctx;
 
     /* ---- plant ---- */
-    /* Prepare the plant of a new (pending) session without disturbing the running one.
+    /* Prepare the plant of a new (pending) session without disturbing the running one; it replaces
+     * whatever an earlier, unconfirmed pending session had prepared (one pending slot).
      * cfg: the HELLO's configuration, or NULL for the bench's own; x0: initial state (cfg only).
      * Writes the initial measurement to y0. Returns 1 if cfg was applied, 0 if the bench used its
      * own physics (a real rig always returns 0), -1 if cfg is refused (message in err). */

@@ -15,6 +15,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/prctl.h>
 #include <sys/random.h>
 #include <sys/socket.h>
 #include <time.h>
@@ -565,6 +566,7 @@ int main(int argc, char **argv)
     iwip_key_id(key, sizeof key, kid);
     iwip_wipe(key, sizeof key);
 
+    prctl(PR_SET_TIMERSLACK, 1000UL); /* 1 us instead of 50 us: ticks wake up on time (best effort) */
     if (o.rt_priority > 0) {
         struct sched_param sp;
         sp.sched_priority = o.rt_priority;
@@ -583,6 +585,8 @@ int main(int argc, char **argv)
     sigaddset(&block, SIGTERM);
     sigaddset(&block, SIGINT);
     sigprocmask(SIG_BLOCK, &block, &orig);
+    sigdelset(&orig, SIGTERM); /* the wait mask: both signals deliverable even if inherited blocked */
+    sigdelset(&orig, SIGINT);
 
     {
         char host[INET_ADDRSTRLEN];
