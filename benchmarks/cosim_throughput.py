@@ -295,7 +295,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     skip = {s.strip() for s in a.skip.split(",") if s.strip()}
 
-    from iwip_fmu.orchestration.studies.interop.crosscheck import (EXTRA_SIGNALS, SIGNALS, _pack_ssp_zip, _stage_fmus, make_scenario_ssp,
+    from iwip_fmu.orchestration.studies.interop.crosscheck import (EXTRA_SIGNALS, SIGNALS, pack_ssp_zip, stage_fmus, make_scenario_ssp,
                                              scenario_actions)
     from iwip_fmu.build.loader import make_all_native_loadable
     from iwip_fmu.orchestration.master import Master, start_values
@@ -305,7 +305,7 @@ def main(argv=None) -> int:
     try:
         fmus = tmp / "fmus"
         fmus.mkdir()
-        _stage_fmus(a.fmu_dir, fmus)
+        stage_fmus(a.fmu_dir, fmus)
         make_all_native_loadable(sorted(fmus.glob("*.fmu")))
         sc0 = load_scenario(a.scenario)
         gs, jac = replace(sc0, scheme="gauss-seidel"), replace(sc0, scheme="jacobi")
@@ -338,7 +338,7 @@ def main(argv=None) -> int:
 
                 ecos_executable()
                 (tmp / "ecos").mkdir()
-                z = _pack_ssp_zip(folder)
+                z = pack_ssp_zip(folder)
                 cases["ecos CLI"] = EcosCliCase(z, set_name, jac, actions, tmp / "ecos")
                 if "ecos-serial" not in skip:
                     cases["ecos CLI --noParallel"] = EcosCliCase(z, set_name, jac, actions, tmp / "ecos", parallel=False)

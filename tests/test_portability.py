@@ -241,7 +241,7 @@ def paper_ecos(built_fmus, tmp_path_factory):
     """The paper scenario (Jacobi) as an SSP with its parameter set and an ecos command line."""
     from iwip_fmu.orchestration.scenario import load_scenario
     from iwip_fmu.orchestration.studies.interop.crosscheck import (
-        _pack_ssp_zip, make_scenario_ssp, scenario_actions, scenario_start_values)
+        pack_ssp_zip, make_scenario_ssp, scenario_actions, scenario_start_values)
     from iwip_fmu.orchestration.studies.interop.tools import write_ecos_scenario
 
     out = tmp_path_factory.mktemp("paper_ecos")
@@ -252,7 +252,7 @@ def paper_ecos(built_fmus, tmp_path_factory):
     sc = replace(load_scenario("paper_dostw"), scheme="jacobi")
     values = scenario_start_values(sc, fmus)
     _, folder, set_name = make_scenario_ssp(sc, fmus, out, values)
-    ssp = _pack_ssp_zip(folder)
+    ssp = pack_ssp_zip(folder)
     xml = write_ecos_scenario(scenario_actions(sc), sc.step, out / "ecos_scenario.xml")
     args = ["simulate", "--path", str(ssp), "--stepSize", repr(sc.step), "--stopTime", repr((sc.n_steps + 0.5) * sc.step),
             "-l", "warn", "--parameterSet", set_name, "--scenarioConfig", str(xml)]
@@ -362,7 +362,7 @@ def test_probe_fmu_in_fmpy_under_each_python(probe_fmu, tmp_path, version):
 # --------------------------------------------------------------------------- glibc
 def test_loader_needs_no_newer_glibc_than_pythonfmu(built_fmus):
     """The loader's floor (symbol versions) is at most pythonfmu's; the ELF reader agrees with objdump -T."""
-    from iwip_fmu.build.doctor import _version_key, required
+    from iwip_fmu.build.doctor import version_key, required
 
     fmu = built_fmus["IWIPPlant"]
     with zipfile.ZipFile(fmu) as zf:
@@ -370,7 +370,7 @@ def test_loader_needs_no_newer_glibc_than_pythonfmu(built_fmus):
         real = zf.read("binaries/linux64/IWIPPlant_pythonfmu.so")
     need_loader, need_real = required(loader), required(real)
     assert need_real == "GLIBC_2.32"  # pythonfmu 0.7.0's binary (measured; the docs quote it)
-    assert _version_key(need_loader) <= _version_key(need_real), (need_loader, need_real)
+    assert version_key(need_loader) <= version_key(need_real), (need_loader, need_real)
     assert need_loader == "GLIBC_2.17", need_loader  # clock_gettime@GLIBC_2.17; dlopen & co. pinned to 2.2.5
     if shutil.which("objdump"):
         for data, need in ((loader, need_loader), (real, need_real)):
@@ -381,7 +381,7 @@ def test_loader_needs_no_newer_glibc_than_pythonfmu(built_fmus):
             finally:
                 f.unlink()
             versions = set(re.findall(r"\((GLIBC_[\d.]+)\)", dump)) | set(re.findall(r"\s(GLIBC_[\d.]+)\s", dump))
-            assert max(versions, key=_version_key) == need
+            assert max(versions, key=version_key) == need
 
 
 # --------------------------------------------------------------------------- doctor

@@ -11,6 +11,7 @@ from pathlib import Path
 from iwip_fmu.errors import IwipError
 
 from ..studies.interop.crosscheck import DEFAULT_SCENARIO, TOL, TOOLS, crosscheck, format_report
+from ..studies.interop.fmi_xc import write_cross_check_files
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -35,7 +36,6 @@ def run(args: argparse.Namespace) -> int:
         if given:
             raise IwipError(f"--fmi-files cannot take {' or '.join(given)}: the FMI Cross-Check files are the FMUs "
                             "alone at their default start values (a _ref.opt carries no start values)")
-        from ..studies.interop.fmi_xc import write_cross_check_files
 
         for p in write_cross_check_files(args.fmi_files, fmu_dir=args.fmu_dir):
             print(p)

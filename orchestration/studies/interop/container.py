@@ -31,6 +31,11 @@ from pathlib import Path
 from typing import Any
 
 from iwip_fmu.model.variables import CONTROLLER, OBSERVER, PLANT
+from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
+from iwip_fmu.orchestration.scenario import load_scenario
+from .crosscheck import scenario_start_values
+from iwip_fmu.orchestration.master import run_scenario
+from .crosscheck import SIGNALS, scenario_actions, scenario_start_values
 
 #: container variable -> (component, variable), outputs
 OUTPUTS = {name: (comp, name) for comp, spec in (("plant", PLANT), ("controller", CONTROLLER), ("observer", OBSERVER))
@@ -58,7 +63,6 @@ def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
     from fmpy.container_fmu.cli import create_container_fmu
     from fmpy.container_fmu.config import Component, Connection
     from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, ModelVariable
-    from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
 
     ssd = read_ssd(SSD_PATH)
     start_values = start_values or {}
@@ -157,9 +161,7 @@ def closed_loop_start_values(scenario: str | None, fmu_dir: str | Path) -> tuple
         return {"observer": {"tau_lag": 1}}, 1e-3
     from dataclasses import replace
 
-    from iwip_fmu.orchestration.scenario import load_scenario
 
-    from .crosscheck import scenario_start_values
 
     sc = replace(load_scenario(scenario), scheme="jacobi")
     return scenario_start_values(sc, Path(fmu_dir)), sc.step
@@ -177,10 +179,7 @@ def compare_closed_loop(fmu_dir: str | Path, out: str | Path, scenario: str = "p
 
     import numpy as np
     from fmpy import simulate_fmu
-    from iwip_fmu.orchestration.master import run_scenario
-    from iwip_fmu.orchestration.scenario import load_scenario
 
-    from .crosscheck import SIGNALS, scenario_actions, scenario_start_values
 
     out = Path(out)
     sc = replace(load_scenario(scenario), scheme="jacobi")

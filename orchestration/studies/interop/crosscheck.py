@@ -41,6 +41,17 @@ from iwip_fmu.build.validate import fmu_shaping_problems
 from iwip_fmu.errors import IwipError
 
 from .tools import SetAction, ToolMissing
+from iwip_fmu.orchestration.master import get_master, start_values
+from iwip_fmu.model.events import pulse_table, pulse_value
+from iwip_fmu.orchestration.ssp import SSD_PATH, pack_ssp
+from .tools import ecos_executable, ecos_version, run_ecos
+from .tools import libcosim_available, libcosim_version, run_libcosim
+from .fmutoolbox import build_toolbox_container, run_toolbox_container, toolbox_version
+from iwip_fmu.orchestration.master import run_scenario
+from iwip_fmu.orchestration.scenario import load_scenario
+from iwip_fmu.build.loader import make_all_native_loadable
+from iwip_fmu.orchestration.ssp import DEFAULT_FMU_DIR, SSD_PATH, read_ssd
+from iwip_fmu.build.fmus import build_fmus
 
 #: signals compared, with the target tolerance
 SIGNALS = ("plant.theta1", "plant.dtheta1", "plant.dtheta2", "controller.tau", "observer.d1_hat", "observer.d2_hat")
@@ -62,7 +73,6 @@ def scenario_start_values(sc, fmu_dir: Path) -> dict[str, dict[str, Any]]:
     The master's own values first (``h`` = step on every component that has it, observer ``tau_lag`` = 0 for
     Gauss-Seidel / 1 for Jacobi), then the scenario's tables (preset expanded).
     """
-    from iwip_fmu.orchestration.master import get_master, start_values
 
     m = get_master(sc.system, fmu_dir)
     return start_values(m, sc)
@@ -74,7 +84,6 @@ def scenario_actions(sc) -> list[SetAction]:
     Same arithmetic as the master: ``k = round(t / h)``, value = the input's start value (0)
     plus the sum of the pulses active during step ``k``.
     """
-    from iwip_fmu.model.events import pulse_table, pulse_value
 
     if sc.changes:
         raise ValueError(f"{sc.source}: [[change]] events are not mapped to third-party tools")
@@ -138,7 +147,6 @@ def make_scenario_ssp(sc, fmu_dir: Path, out_dir: Path, values: dict[str, dict[s
     """
     import zipfile
 
-    from iwip_fmu.orchestration.ssp import SSD_PATH, pack_ssp
 
     ssd = Path(sc.system) if sc.system else SSD_PATH
     if ssd.is_dir():
@@ -167,7 +175,7 @@ class ToolResult:
     cmd: list[str] = field(default_factory=list)
 
 
-def _pack_ssp_zip(folder: Path) -> Path:
+def pack_ssp_zip(folder: Path) -> Path:
     import zipfile
 
     z = folder.with_suffix(".ssp")
@@ -181,13 +189,12 @@ def _pack_ssp_zip(folder: Path) -> Path:
 def run_ecos_cli(ssp_folder: Path, set_name: str, sc, actions: list[SetAction], out: Path,
                  parallel: bool = True) -> ToolResult:
     """ecos CLI as a plain subprocess on the scenario ``.ssp`` (zip), no LD_PRELOAD."""
-    from .tools import ecos_executable, ecos_version, run_ecos
 
     try:
         ecos_executable()
     except ToolMissing as e:
         return ToolResult("ecos", "-", False, note=str(e))
-    ssp = _pack_ssp_zip(ssp_folder)
+    ssp = pack_ssp_zip(ssp_folder)
     t0 = time.perf_counter()
     r = run_ecos(ssp, sc.step, sc.n_steps, out, actions, parallel=parallel, extra_args=["--parameterSet", set_name])
     wall = time.perf_counter() - t0
@@ -243,7 +250,6 @@ def run_ecospy(ssp_folder: Path, set_name: str, sc, actions: list[SetAction], va
 
 
 def run_libcosim_tool(ssp_folder: Path, sc, actions: list[SetAction], variables: list[str]) -> ToolResult:
-    from .tools import libcosim_available, libcosim_version, run_libcosim
 
     if not libcosim_available():
         return ToolResult("libcosim", "-", False, note="libcosimpy not installed")
@@ -257,7 +263,6 @@ def run_libcosim_tool(ssp_folder: Path, sc, actions: list[SetAction], variables:
 def run_fmucontainer_tool(plain_ssp: Path, sc, values: dict[str, dict[str, Any]], actions: list[SetAction],
                           variables: list[str], out: Path) -> ToolResult:
     """fmu-manipulation-toolbox's container FMU built from the plain ``IWIP.ssp``, run by fmpy (:mod:`.fmutoolbox`)."""
-    from .fmutoolbox import build_toolbox_container, run_toolbox_container, toolbox_version
 
     try:
         version = toolbox_version()
@@ -329,16 +334,13 @@ def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_di
     ``step``: the communication step of every run (default: the scenario's); the scenario's
     stop time and pulse times stay, so they must be multiples of it.
     """
-    from iwip_fmu.orchestration.master import run_scenario
-    from iwip_fmu.orchestration.scenario import load_scenario
 
-    from iwip_fmu.build.loader import make_all_native_loadable
 
     out = Path(out or "out/crosscheck").resolve()
     out.mkdir(parents=True, exist_ok=True)
     fmus = out / "fmus"
     fmus.mkdir(exist_ok=True)
-    _stage_fmus(fmu_dir, fmus)
+    stage_fmus(fmu_dir, fmus)
     make_all_native_loadable(sorted(fmus.glob("*.fmu")))
 
     sc = replace(load_scenario(scenario), scheme="jacobi")
@@ -391,9 +393,8 @@ def _at_step(sc, step: float):
     return replace(sc, step=step)
 
 
-def _stage_fmus(fmu_dir: Path | None, dest: Path) -> None:
+def stage_fmus(fmu_dir: Path | None, dest: Path) -> None:
     """Copy the built FMUs (default ``fmus/build``; built there if missing) into ``dest``."""
-    from iwip_fmu.orchestration.ssp import DEFAULT_FMU_DIR, SSD_PATH, read_ssd
 
     src = Path(fmu_dir) if fmu_dir else DEFAULT_FMU_DIR
     names = [Path(c.source).name for c in read_ssd(SSD_PATH).components.values()]
@@ -401,7 +402,6 @@ def _stage_fmus(fmu_dir: Path | None, dest: Path) -> None:
         if fmu_dir is not None:
             missing = [n for n in names if not (src / n).is_file()]
             raise FileNotFoundError(f"{src}: missing {', '.join(missing)}")
-        from iwip_fmu.build.fmus import build_fmus
 
         print(f"iwip-fmu crosscheck: building the FMUs into {src} ...", file=sys.stderr)
         build_fmus(src)

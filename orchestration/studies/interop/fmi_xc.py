@@ -35,6 +35,21 @@ from pathlib import Path
 from xml.etree import ElementTree
 
 import numpy as np
+from iwip_fmu.model.variables import SPECS
+from iwip_fmu.model.controller import READINGS, ControllerConfig, STWGains
+from iwip_fmu.model.observer import ObserverConfig
+from iwip_fmu.model.params import IWIPParams
+from iwip_fmu.model.plant import PlantConfig
+from iwip_fmu.model.variables import MODEL_NAMES, PLANT_OPTIONS, X0_NAMES
+from iwip_fmu.model.events import Pulse
+from iwip_fmu.reference import LoopConfig, simulate
+from iwip_fmu.model.controller import STWController
+from iwip_fmu.model.observer import DisturbanceObserver
+from iwip_fmu.model.plant import Plant
+from iwip_fmu.host.fmu import keep_loaded, shared_unzip_dir
+from iwip_fmu import __version__
+from iwip_fmu.build.loader import make_all_native_loadable
+from .crosscheck import stage_fmus
 
 #: the closed loop whose signals drive the FMUs: 0.4 s at 1 ms (401 rows), one push
 XC_STOP = 0.4
@@ -92,18 +107,12 @@ def read_xc_csv(path: Path) -> dict[str, np.ndarray]:
 
 
 def _defaults(model: str) -> dict:
-    from iwip_fmu.model.variables import SPECS
 
     return {v.name: v.start for v in SPECS[model].variables if v.causality == "parameter"}
 
 
 def core_configs():
     """``(PlantConfig, x0, ControllerConfig, ObserverConfig)`` at the FMUs' default start values."""
-    from iwip_fmu.model.controller import READINGS, ControllerConfig, STWGains
-    from iwip_fmu.model.observer import ObserverConfig
-    from iwip_fmu.model.params import IWIPParams
-    from iwip_fmu.model.plant import PlantConfig
-    from iwip_fmu.model.variables import MODEL_NAMES, PLANT_OPTIONS, X0_NAMES
 
     pl, ct, ob = _defaults("IWIPPlant"), _defaults("STWController"), _defaults("DisturbanceObserver")
     plant = PlantConfig(params=IWIPParams(**{n: pl[n] for n in MODEL_NAMES}), **{n: pl[n] for n in PLANT_OPTIONS})
@@ -116,8 +125,6 @@ def core_configs():
 
 def core_loop() -> dict[str, np.ndarray]:
     """The closed loop of the reference core that drives the FMUs (see the module docstring)."""
-    from iwip_fmu.model.events import Pulse
-    from iwip_fmu.reference import LoopConfig, simulate
 
     plant, x0, ctrl, obs = core_configs()
     cfg = LoopConfig(plant=plant, controller=ctrl, observer=obs, x0=x0, stop_time=XC_STOP, step=XC_STEP,
@@ -132,10 +139,6 @@ def core_references() -> dict[str, tuple[dict[str, np.ndarray], dict[str, np.nda
     ``outputs`` in its output order (:mod:`iwip_fmu.model.variables`). The closed loop's
     columns have the FMU inputs' names (``tau``, ``d1``, ``theta1``, ``d1_hat``, ...).
     """
-    from iwip_fmu.model.controller import STWController
-    from iwip_fmu.model.observer import DisturbanceObserver
-    from iwip_fmu.model.plant import Plant
-    from iwip_fmu.model.variables import SPECS
 
     plant_cfg, x0, ctrl_cfg, obs_cfg = core_configs()
     loop = core_loop()
@@ -201,7 +204,6 @@ def simulate_alone(fmu: Path, inputs: dict[str, np.ndarray] | None, stop: float,
     pythonfmu library after its run, and three such unloads corrupt the heap at exit.
     """
     from fmpy import platform, read_model_description, sharedLibraryExtension, simulate_fmu
-    from iwip_fmu.host.fmu import keep_loaded, shared_unzip_dir
 
     sig = None
     if inputs:
@@ -225,16 +227,13 @@ def write_cross_check_files(dest: str | os.PathLike, fmu_dir: str | os.PathLike 
     (:func:`write_reference_files`) and a ReadMe; the inputs are at every FMU's defaults,
     since ``_ref.opt`` cannot carry start values.
     """
-    from iwip_fmu import __version__
-    from iwip_fmu.build.loader import make_all_native_loadable
 
-    from .crosscheck import _stage_fmus
 
     dest = Path(dest).resolve()
     work = dest / "_work"
     fmus = work / "fmus"
     fmus.mkdir(parents=True, exist_ok=True)
-    _stage_fmus(Path(fmu_dir) if fmu_dir else None, fmus)
+    stage_fmus(Path(fmu_dir) if fmu_dir else None, fmus)
     make_all_native_loadable(sorted(fmus.glob("*.fmu")))
     root = dest / "fmus" / "2.0" / "cs" / "linux64" / TOOL_NAME / __version__
     written: list[Path] = write_reference_files(root)

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from .tools import SetAction, ToolMissing
+from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
 
 #: container input -> the plant input it drives (unconnected in the SSD)
 CONTAINER_INPUTS = {"d1": ("plant", "d1"), "d2": ("plant", "d2")}
@@ -65,7 +66,6 @@ def build_toolbox_container(ssp: str | os.PathLike, out: str | os.PathLike, step
     """
     toolbox_version()
     from fmu_manipulation_toolbox.assembly import Assembly
-    from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
 
     out = Path(out).resolve()
     work = out.parent / (out.stem + ".build")

@@ -30,7 +30,7 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .loader import LOADER_FAMILY, LOADER_MARKER, SUPPORTED, _model_identifier
+from .loader import LOADER_FAMILY, LOADER_MARKER, SUPPORTED, model_identifier
 
 SHT_GNU_VERDEF = 0x6FFFFFFD
 SHT_GNU_VERNEED = 0x6FFFFFFE
@@ -98,14 +98,15 @@ def elf_version_defs(data: bytes) -> set[str]:
     return defs
 
 
-def _version_key(v: str) -> tuple[int, ...]:
+def version_key(v: str) -> tuple[int, ...]:
+    """A sortable key of a dotted version such as ``"2.17"`` or ``"3.4.30"``."""
     return tuple(int(x) for x in re.findall(r"\d+", v.split("_", 1)[-1]))
 
 
 def newest(versions, prefix: str) -> str | None:
     """The highest ``PREFIX_x.y[.z]`` among ``versions`` (``newest(v, "GLIBC")`` -> ``"GLIBC_2.32"``)."""
     mine = [v for v in versions if re.fullmatch(rf"{prefix}_\d+(\.\d+)*", v)]
-    return max(mine, key=_version_key) if mine else None
+    return max(mine, key=version_key) if mine else None
 
 
 def required(data: bytes, prefix: str = "GLIBC") -> str | None:
@@ -205,7 +206,7 @@ def diagnose_fmu(path: str | os.PathLike, glibc: str | None = None, glibcxx: str
     glibc = glibc if glibc is not None else glibc_present()
     glibcxx = glibcxx if glibcxx is not None else libstdcxx_present()
     with tempfile.TemporaryDirectory(prefix="iwip_doctor_") as tmp, zipfile.ZipFile(path) as zf:
-        ident = _model_identifier(zf)
+        ident = model_identifier(zf)
         names = zf.namelist()
         for plat in sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2}):
             parts = []
@@ -226,11 +227,11 @@ def diagnose_fmu(path: str | os.PathLike, glibc: str | None = None, glibcxx: str
             d.problems.append(("no binaries/linux64 binary", "rebuild the FMU on Linux with `iwip-fmu build`"))
             return d
         for n, need in d.glibc.items():
-            if need and glibc and _version_key(need) > _version_key(glibc):
+            if need and glibc and version_key(need) > version_key(glibc):
                 d.problems.append((f"{n} needs {need}, this machine has {glibc}",
                                    "run on a newer Linux (glibc >= %s)" % need.split("_")[1]))
         for n, need in d.glibcxx.items():
-            if need and glibcxx and _version_key(need) > _version_key(glibcxx):
+            if need and glibcxx and version_key(need) > version_key(glibcxx):
                 d.problems.append((f"{n} needs libstdc++ {need}, this machine has {glibcxx}",
                                    "install a newer libstdc++6 (GCC 12 or later)"))
         if LOADER_MARKER not in zf.read(loader):

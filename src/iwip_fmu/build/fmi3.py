@@ -36,8 +36,8 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
 
-from .fmus import CORE_LINE, CORE_PREFIX, FMUS, BuildError, _forget_modules, _script_path, core_hash, vendor_core
-from .loader import NATIVE_DIR, NativeLoaderError, _c_string, _run_cc, python_runtime
+from .fmus import CORE_LINE, CORE_PREFIX, FMUS, BuildError, forget_modules, script_path, core_hash, vendor_core
+from .loader import NATIVE_DIR, NativeLoaderError, c_string, run_cc, python_runtime
 
 #: the pythonfmu3 version this build is verified with (pyproject pins it)
 PYTHONFMU3_VERSION = "0.3.4"
@@ -81,15 +81,15 @@ def compile_loader3(out: Path, cc: str | None = None) -> Path:
     headers = pythonfmu3_dir() / "pythonfmu-export" / "src" / "fmi"
     cmd = [cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", "-Wno-format-truncation",
            f"-I{NATIVE_DIR}", f"-I{headers}",
-           f"-DIWIP_LIBPYTHON_PATH={_c_string(rt.libpython_path)}",
-           f"-DIWIP_PYTHON_EXECUTABLE={_c_string(rt.executable)}",
+           f"-DIWIP_LIBPYTHON_PATH={c_string(rt.libpython_path)}",
+           f"-DIWIP_PYTHON_EXECUTABLE={c_string(rt.executable)}",
            "-o", str(out), *map(str, LOADER3_SOURCES),
            "-Wl,--no-as-needed", "-l:libdl.so.2", "-l:libpthread.so.0", "-Wl,--as-needed"]
-    _run_cc(cmd, "FMI 3.0 Linux")
+    run_cc(cmd, "FMI 3.0 Linux")
     return out
 
 
-def _model_identifier(zf: zipfile.ZipFile) -> str:
+def model_identifier(zf: zipfile.ZipFile) -> str:
     root = ElementTree.fromstring(zf.read("modelDescription.xml"))
     cs = root.find("CoSimulation")
     if cs is None or not root.get("fmiVersion", "").startswith("3."):
@@ -100,7 +100,7 @@ def _model_identifier(zf: zipfile.ZipFile) -> str:
 def is_native_loadable3(fmu_path: str | os.PathLike) -> bool:
     """True when the FMU's Linux binary is this version of the FMI 3.0 loader."""
     with zipfile.ZipFile(fmu_path) as zf:
-        ident = _model_identifier(zf)
+        ident = model_identifier(zf)
         names = set(zf.namelist())
         return (f"{PLATFORM_DIR3}/{ident}{REAL_SUFFIX3}" in names
                 and LOADER3_MARKER in zf.read(f"{PLATFORM_DIR3}/{ident}.so"))
@@ -116,7 +116,7 @@ def make_native_loadable3(fmu_path: str | os.PathLike, loader: str | os.PathLike
         payload = lib.read_bytes()
         out = Path(tmp) / fmu_path.name
         with zipfile.ZipFile(fmu_path) as zin, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout:
-            ident = _model_identifier(zin)
+            ident = model_identifier(zin)
             binary = f"{PLATFORM_DIR3}/{ident}.so"
             real_name = f"{PLATFORM_DIR3}/{ident}{REAL_SUFFIX3}"
             names = zin.namelist()
@@ -154,7 +154,7 @@ def build_fmu3(name: str, script: Path, out_dir: Path, loader: Path | None = Non
     pythonfmu3_dir()
     from pythonfmu3 import FmuBuilder
 
-    script = _script_path(Path(script))
+    script = script_path(Path(script))
     if not script.is_file():
         raise BuildError(f"{name}: slave script {script} not found")
     source = fmi3_source(script.read_text(), script)
@@ -173,7 +173,7 @@ def build_fmu3(name: str, script: Path, out_dir: Path, loader: Path | None = Non
         slave = stage / f"{module_name}.py"
         slave.write_text(source)
         core = vendor_core(stage, core_name)
-        _forget_modules(module_name, core_name)
+        forget_modules(module_name, core_name)
         saved_path = list(sys.path)
         try:
             fmu = Path(FmuBuilder.build_FMU(slave, dest=tmp, project_files=[core]))
@@ -181,7 +181,7 @@ def build_fmu3(name: str, script: Path, out_dir: Path, loader: Path | None = Non
             cls_name = _slave_class3(mod).__name__ if mod is not None else fmu.stem
         finally:
             sys.path[:] = saved_path
-            _forget_modules(module_name, core_name)
+            forget_modules(module_name, core_name)
         if cls_name != name or fmu.stem != name:
             raise BuildError(f"{script}: the FMI 3.0 slave class is {cls_name!r}, the registry says {name!r}")
         target = out_dir / f"{name}.fmu"

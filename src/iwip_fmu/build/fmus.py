@@ -59,6 +59,8 @@ import tempfile
 from pathlib import Path
 
 import iwip_fmu.fmus as _slaves
+from .loader import make_native_loadable
+from .loader import compile_loader
 
 #: The package whose allowlisted parts are vendored into every FMU (``src/iwip_fmu``).
 CORE_DIR = Path(__file__).resolve().parents[1]
@@ -90,7 +92,7 @@ class BuildError(Exception):
     """A slave script or a built FMU is not as expected."""
 
 
-def _script_path(script: Path) -> Path:
+def script_path(script: Path) -> Path:
     return script if script.is_absolute() else SLAVE_DIR / script
 
 
@@ -132,7 +134,7 @@ def _slave_class(module) -> type:
     return classes[0]
 
 
-def _forget_modules(*prefixes: str) -> None:
+def forget_modules(*prefixes: str) -> None:
     for name in list(sys.modules):
         if any(name == p or name.startswith(p + ".") for p in prefixes):
             del sys.modules[name]
@@ -145,7 +147,7 @@ def build_fmu(name: str, script: Path, out_dir: Path, loader: Path | None = None
     """
     from pythonfmu import FmuBuilder
 
-    script = _script_path(Path(script))
+    script = script_path(Path(script))
     if not script.is_file():
         raise BuildError(f"{name}: slave script {script} not found ")
     source = script.read_text()
@@ -164,21 +166,20 @@ def build_fmu(name: str, script: Path, out_dir: Path, loader: Path | None = None
         slave = stage / f"{module_name}.py"
         slave.write_text(source)
         core = vendor_core(stage, core_name)
-        _forget_modules(module_name, core_name)
+        forget_modules(module_name, core_name)
         saved_path = list(sys.path)
         try:
             fmu = Path(FmuBuilder.build_FMU(slave, dest=tmp, project_files=[core]))
             cls = _slave_class(sys.modules[module_name])
         finally:
             sys.path[:] = saved_path
-            _forget_modules(module_name, core_name)
+            forget_modules(module_name, core_name)
         if cls.__name__ != name:
             raise BuildError(f"{script}: the slave class is {cls.__name__!r}, the registry says {name!r}")
         target = out_dir / f"{name}.fmu"
         part = target.with_name(target.name + ".part")
         shutil.copyfile(fmu, part)
         part.replace(target)
-    from .loader import make_native_loadable
 
     make_native_loadable(target, loader)
     return target
@@ -194,7 +195,6 @@ def build_fmus(out_dir: Path = DEFAULT_OUT, names: list[str] | None = None) -> d
     unknown = [n for n in names if n not in FMUS]
     if unknown:
         raise BuildError(f"unknown FMU(s) {unknown}; known: {sorted(FMUS)}")
-    from .loader import compile_loader
 
     with tempfile.TemporaryDirectory(prefix="iwip_fmu_loader_") as tmp:
         loader = compile_loader(Path(tmp) / "loader.so")

@@ -103,11 +103,11 @@ def python_runtime() -> PythonRuntime:
     return PythonRuntime(path, soname, os.path.realpath(sys.executable), ver)
 
 
-def _c_string(s: str) -> str:
+def c_string(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def _run_cc(cmd: list[str], what: str) -> None:
+def run_cc(cmd: list[str], what: str) -> None:
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise NativeLoaderError(f"compiling the {what} loader failed ({' '.join(cmd)}): {proc.stderr.strip()}")
@@ -144,12 +144,12 @@ def compile_loader(out: Path, runtime: PythonRuntime | None = None, cc: str | No
     cmd = [
         cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", "-Wno-format-truncation",
         f"-I{NATIVE_DIR}",
-        f"-DIWIP_LIBPYTHON_PATH={_c_string(rt.libpython_path)}",
-        f"-DIWIP_PYTHON_EXECUTABLE={_c_string(rt.executable)}",
+        f"-DIWIP_LIBPYTHON_PATH={c_string(rt.libpython_path)}",
+        f"-DIWIP_PYTHON_EXECUTABLE={c_string(rt.executable)}",
         "-o", str(out), *map(str, LOADER_SOURCES["linux64"]),
         "-Wl,--no-as-needed", "-l:libdl.so.2", "-l:libpthread.so.0", "-Wl,--as-needed",
     ]
-    _run_cc(cmd, "Linux")
+    run_cc(cmd, "Linux")
     if win64 or (win64 is None and mingw_compiler()):
         compile_win64_loader(win64_loader_path(out))
     return out
@@ -165,11 +165,12 @@ def compile_win64_loader(out: Path, cc: str | None = None) -> Path:
         raise NativeLoaderError(f"no {MINGW_CC} for the win64 loader (apt-get install gcc-mingw-w64-x86-64)")
     cmd = [cc, "-shared", "-O2", "-Wall", "-Wno-format-truncation", f"-I{NATIVE_DIR}", "-o", str(out),
            *map(str, LOADER_SOURCES["win64"]), "-static-libgcc", "-s", "-ladvapi32"]
-    _run_cc(cmd, "win64")
+    run_cc(cmd, "win64")
     return out
 
 
-def _model_identifier(zf: zipfile.ZipFile) -> str:
+def model_identifier(zf: zipfile.ZipFile) -> str:
+    """The co-simulation ``modelIdentifier`` of the FMU open as ``zf``."""
     root = ElementTree.fromstring(zf.read("modelDescription.xml"))
     cs = root.find("CoSimulation")
     if cs is None:
@@ -180,7 +181,7 @@ def _model_identifier(zf: zipfile.ZipFile) -> str:
 def is_native_loadable(fmu_path: str | os.PathLike) -> bool:
     """True when the FMU's Linux binary is this version of the loader (already patched)."""
     with zipfile.ZipFile(fmu_path) as zf:
-        ident = _model_identifier(zf)
+        ident = model_identifier(zf)
         names = set(zf.namelist())
         if f"{PLATFORM_DIR}/{ident}{REAL_SUFFIX}" not in names:
             return False
@@ -230,7 +231,7 @@ def make_native_loadable(fmu_path: str | os.PathLike, loader: str | os.PathLike 
             payloads["win64"] = win.read_bytes()
         out = Path(tmp) / fmu_path.name
         with zipfile.ZipFile(fmu_path) as zin:
-            ident = _model_identifier(zin)
+            ident = model_identifier(zin)
             names = zin.namelist()
             plan = {}  # binary entry -> (real entry, platform, keep the existing real entry)
             for plat, payload in payloads.items():

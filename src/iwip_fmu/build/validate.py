@@ -29,6 +29,10 @@ from pathlib import Path
 from typing import Any
 
 from .fmus import DEFAULT_OUT
+from iwip_fmu.host.fmu import close_slave, open_slave
+from iwip_fmu.host.probes import probe_problems
+from iwip_fmu.gateway.benchproc import BenchProcess
+from iwip_fmu.gateway.protocol import write_key
 
 #: the judges, in the order they run (``iwip-fmu validate --checks``)
 CHECKS = ("fmpy", "fmutool", "probes", "shaping")
@@ -93,7 +97,6 @@ def fmu_shaping_problems(fmu_dir: str | os.PathLike) -> list[str]:
 
     Returns one line per problem found, each starting with the model name (empty when all hold).
     """
-    from iwip_fmu.host.fmu import close_slave, open_slave
 
     problems: list[str] = []
     plant = Path(fmu_dir) / "IWIPPlant.fmu"
@@ -166,7 +169,6 @@ def validate_fmu(fmu: str | os.PathLike, checks: tuple[str, ...] = CHECKS,
         except ToolMissing as e:
             out.append(f"fmutool: {e}")
     if "probes" in checks:
-        from iwip_fmu.host.probes import probe_problems
 
         out += [f"probe {p}" for p in probe_problems(fmu, start_values)]
     return out
@@ -195,8 +197,6 @@ def validate_fmus(fmu_dir: str | os.PathLike = DEFAULT_OUT, checks: tuple[str, .
 
 
 def _validate_with_bench(fmu: Path, checks: tuple[str, ...]) -> list[str]:
-    from iwip_fmu.gateway.benchproc import BenchProcess
-    from iwip_fmu.gateway.protocol import write_key
 
     with tempfile.TemporaryDirectory(prefix="iwip_validate_") as tmp:
         key = write_key(Path(tmp) / "bench.key")

@@ -434,7 +434,7 @@ def interface_of_fmus(sources: Mapping[str, str | Path]) -> Interface:
 # fmpy's native proxy (fmpy.logging.addLoggerProxy) keeps a single static Python target, so
 # per-instance Python loggers behind it overwrite each other (and a freed one would be
 # called). pythonfmu passes its messages preformatted, so no proxy is needed.
-_LOGS: dict[int, deque] = {}
+LOGS: dict[int, deque] = {}
 _NEXT_ENV = [1]
 _CALLBACKS: list = []  # the ctypes callback objects, alive for the process
 
@@ -442,7 +442,7 @@ _CALLBACKS: list = []  # the ctypes callback objects, alive for the process
 def _log_callback(env, instance, status, category, message):  # pragma: no cover - called from C
     try:
         msg = message.decode("utf-8", "replace") if message else ""
-        q = _LOGS.get(env or 0)
+        q = LOGS.get(env or 0)
         if q is not None:
             q.append((status, msg))
     except Exception:
@@ -460,7 +460,7 @@ def _make_callbacks():
     _NEXT_ENV[0] += 1
     cb.componentEnvironment = env
     q: deque = deque(maxlen=50)
-    _LOGS[env] = q
+    LOGS[env] = q
     return cb, env, q
 
 
@@ -536,7 +536,7 @@ def instantiate(f: LoadedFMU, name: str) -> Instance:
     except Exception as e:
         c, _ = None, inst.log.append((FATAL, f"{type(e).__name__}: {e}"))
     if not c:
-        _LOGS.pop(inst.env, None)
+        LOGS.pop(inst.env, None)
         m = inst.last_log()
         raise CosimError(f"{name}: fmi2Instantiate failed ({f.path.name}){': ' + m if m else ''}")
     inst.component = c
@@ -589,5 +589,5 @@ def free_instance(inst: Instance) -> None:
     except Exception:
         pass
     inst.component = None
-    _LOGS.pop(inst.env, None)
+    LOGS.pop(inst.env, None)
     instance_freed(str(inst.fmu.unzip_dir))
