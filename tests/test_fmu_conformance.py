@@ -85,7 +85,7 @@ def test_plant_and_gateway_share_their_plant_rows():
             assert v.description.startswith(p.description), v.name
     assert gw.var("encoder_cpr").unit == plant.var("encoder_cpr").unit == "1/rev"
     assert set(plant.names("input")) == set(gw.names("input"))
-    assert set(plant.names("output")) <= set(gw.names("output"))
+    assert set(Y) <= set(gw.names("output"))  # the measurement (the plant's motor outputs have no bench source)
 
 
 def test_validate_fmu_gives_no_problem(built_fmus):
@@ -97,20 +97,15 @@ def test_validate_fmu_gives_no_problem(built_fmus):
 
 # --- fmpy.simulate_fmu with no options -----------------------------------------------------
 
-SIMULATE_DEFAULTS = r"""
-import sys, fmpy
-for path in sys.argv[1:]:
-    r = fmpy.simulate_fmu(path)
-    assert r["time"][0] == 0.0 and abs(r["time"][-1] - 1.0) < 1e-12, r["time"][-1]
-    assert len(r) == 1001, len(r)
-print("ok")
-"""
+@pytest.mark.parametrize("name", LOOP)
+def test_simulate_fmu_with_no_options(built_fmus, name):
+    """``fmpy.simulate_fmu(X.fmu)``: its DefaultExperiment (0..1 s, 1 ms) and any step it picks work."""
+    import fmpy
 
-
-def test_simulate_fmu_with_no_options(built_fmus):
-    r = subprocess.run([sys.executable, "-c", SIMULATE_DEFAULTS, *(str(built_fmus[n]) for n in LOOP)],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    r = fmpy.simulate_fmu(str(built_fmus[name]))
+    assert r["time"][0] == 0.0 and abs(r["time"][-1] - 1.0) < 1e-12 and len(r) == 1001
+    r = fmpy.simulate_fmu(str(built_fmus[name]), step_size=7e-3, output_interval=7e-3, stop_time=0.7)
+    assert len(r) == 101 and abs(r["time"][-1] - 0.7) < 1e-9
 
 
 def test_gateway_without_a_bench_fails_with_one_clear_error(built_fmus):

@@ -19,6 +19,7 @@ from iwip_fmu.host.fmu import close_slave, open_slave, opened
 from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig
 from iwip_fmu.model.params import DEFAULT
 from iwip_fmu.model.plant import Plant, PlantConfig
+from iwip_fmu.model.variables import SPECS
 
 pytestmark = pytest.mark.fmu
 
@@ -42,20 +43,17 @@ def test_validation_gives_zero_problems(built_fmus, fmu_dir):
         assert results[f"{name}.fmu"] == [], name
 
 
-@pytest.mark.parametrize(
-    "name, deps",
-    [
-        ("IWIPPlant", {y: [] for y in Y}),
-        ("STWController", {o: ["theta1", "dtheta1", "dtheta2", "d1_hat", "d2_hat"] for o in ("tau", "sigma", "theta1d")}),
-        ("DisturbanceObserver", {o: ["theta1", "dtheta1", "dtheta2"] for o in ("d1_hat", "d2_hat")}),
-    ],
-)
-def test_model_structure(built_fmus, name, deps):
+@pytest.mark.parametrize("name", NAMES)
+def test_model_structure(built_fmus, name):
     md = read_model_description(str(built_fmus[name]))
     assert md.coSimulation.modelIdentifier == name
     assert md.coSimulation.needsExecutionTool is False
-    outs = {u.variable.name: [v.name for v in u.dependencies] for u in md.outputs}
+    deps = {o: sorted(d) for o, d in SPECS[name].output_dependencies.items()}
+    outs = {u.variable.name: sorted(v.name for v in u.dependencies) for u in md.outputs}
     assert outs == deps
+    # the loop's dependency graph stays acyclic: the observer's outputs do not depend on its tau input,
+    # the plant's on no input
+    assert "tau" not in deps.get("d1_hat", ()) and all(d == [] for o, d in deps.items() if o in Y)
     assert {u.variable.name for u in md.initialUnknowns} == set(deps)
     for v in md.modelVariables:
         assert v.description and not v.description.startswith("["), f"{name}.{v.name}: bracket prefix left"
@@ -71,6 +69,8 @@ def test_initial_unknown_dependencies(built_fmus):
     assert all(u.dependencies == [] for u in md.initialUnknowns)
     md = read_model_description(str(built_fmus["IWIPPlant"]))
     for u in md.initialUnknowns:
+        if u.variable.name not in Y:
+            continue
         names = {v.name for v in u.dependencies}
         assert {"theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0"} <= names
         assert not names & {"tau", "d1", "d2"}
