@@ -18,10 +18,10 @@ CFLAGS  += $(CSTD) $(OPT) $(WARN) $(FP)
 PORT_CPPFLAGS := -D_DEFAULT_SOURCE
 SAN     := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g
 
-CORE    := src/sha256.c src/wire.c src/bench.c
+CORE    := src/sha256.c src/wire.c src/bench.c src/modes.c
 SIM     := src/plant.c
 PORT    := port/linux/main.c port/linux/keyfile.c
-HDRS    := $(wildcard include/iwip/*.h) $(wildcard port/linux/*.h)
+HDRS    := $(wildcard include/iwip/*.h) $(wildcard port/linux/*.h) src/bench_int.h
 UNIT    := tests/unit.c
 
 B := build
@@ -54,31 +54,31 @@ check: all asan
 # linked with stub HAL functions (tests/size_probe.c), sizeof(iwip_bench), and the deepest stack frame.
 ARM_CC ?= arm-none-eabi-gcc
 ARM_FLAGS ?= -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16
-SIZE_SRC := src/sha256.c src/wire.c src/bench.c
+SIZE_SRC := src/sha256.c src/wire.c src/bench.c src/modes.c
 sizes: | $(B)
 	@echo "== host ($$($(CC) -dumpmachine)), -Os"
-	@for f in sha256 wire bench; do $(CC) $(CPPFLAGS) $(CSTD) -Os $(FP) -ffunction-sections -fdata-sections \
+	@for f in sha256 wire bench modes; do $(CC) $(CPPFLAGS) $(CSTD) -Os $(FP) -ffunction-sections -fdata-sections \
 	  -fstack-usage -c src/$$f.c -o $(B)/$$f.o || exit 1; done
-	size $(B)/sha256.o $(B)/wire.o $(B)/bench.o
+	size $(B)/sha256.o $(B)/wire.o $(B)/bench.o $(B)/modes.o
 	$(CC) $(CPPFLAGS) $(CSTD) -Os $(FP) -ffunction-sections -fdata-sections -Wl,--gc-sections \
 	  -o $(B)/size_probe $(SIZE_SRC) tests/size_probe.c -lm
 	size $(B)/size_probe
 	@nm -S --size-sort $(B)/size_probe | grep -E ' sizeof_(bench|session)$$' | sed 's/sizeof_\(.*\)$$/sizeof(iwip_\1)/' | \
 	  while read a n t s; do printf "%s = %d bytes\n" "$$s" "0x$$n"; done
-	@cat $(B)/sha256.su $(B)/wire.su $(B)/bench.su | sort -t'	' -k2 -n | tail -1 | sed 's/^/deepest stack frame: /'
+	@cat $(B)/sha256.su $(B)/wire.su $(B)/bench.su $(B)/modes.su | sort -t'	' -k2 -n | tail -1 | sed 's/^/deepest stack frame: /'
 	@if command -v $(ARM_CC) >/dev/null 2>&1; then \
 	  echo "== $(ARM_CC) $(ARM_FLAGS), -Os"; \
-	  for f in sha256 wire bench; do \
+	  for f in sha256 wire bench modes; do \
 	    $(ARM_CC) $(CPPFLAGS) $(CSTD) -Os $(FP) $(ARM_FLAGS) -ffunction-sections -fdata-sections -fstack-usage \
 	      -c src/$$f.c -o $(B)/$$f.m4.o || exit 1; \
 	  done; \
-	  arm-none-eabi-size $(B)/sha256.m4.o $(B)/wire.m4.o $(B)/bench.m4.o; \
+	  arm-none-eabi-size $(B)/sha256.m4.o $(B)/wire.m4.o $(B)/bench.m4.o $(B)/modes.m4.o; \
 	  $(ARM_CC) $(CPPFLAGS) $(CSTD) -Os $(FP) $(ARM_FLAGS) -ffunction-sections -fdata-sections -Wl,--gc-sections \
 	    --specs=nano.specs --specs=nosys.specs -o $(B)/size_probe.m4.elf $(SIZE_SRC) tests/size_probe.c -lm || exit 1; \
 	  arm-none-eabi-size $(B)/size_probe.m4.elf; \
 	  arm-none-eabi-nm -S --size-sort $(B)/size_probe.m4.elf | grep -E ' sizeof_(bench|session)$$' | sed 's/sizeof_\(.*\)$$/sizeof(iwip_\1)/' | \
 	    while read a n t s; do printf "%s = %d bytes\n" "$$s" "0x$$n"; done; \
-	  cat $(B)/sha256.m4.su $(B)/wire.m4.su $(B)/bench.m4.su | sort -t'	' -k2 -n | tail -1 | sed 's/^/deepest stack frame: /'; \
+	  cat $(B)/sha256.m4.su $(B)/wire.m4.su $(B)/bench.m4.su $(B)/modes.m4.su | sort -t'	' -k2 -n | tail -1 | sed 's/^/deepest stack frame: /'; \
 	else echo "no $(ARM_CC): Cortex-M sizes skipped"; fi
 
 clean:

@@ -1,6 +1,6 @@
 /* The bench side of IWGP/2, written from docs/gateway-protocol.md (rules R1-R64 cited as
  * "Rn"). See bench.h. No allocation, no OS calls, no stdio: everything through iwip_hal. */
-#include "iwip/bench.h"
+#include "bench_int.h"
 
 #include <math.h>
 #include <string.h>
@@ -16,44 +16,6 @@ static const char LABEL_C2B[] = "IWGP/2 c2b";
 static const char LABEL_B2C[] = "IWGP/2 b2c";
 static const char LABEL_KEYID[] = "IWGP/1 key-id";
 #define LEN(s) (sizeof(s) - 1)
-
-/* ---- payload offsets from the start of the datagram ---- */
-#define H_NONCE 16 /* HELLO */
-#define H_MODE 32
-#define H_FLAGS 33
-#define H_F64 44
-#define H_U32 164
-#define H_CONFIG_VALID 0x01u
-#define A_NONCE 16 /* HELLO_ACK */
-#define A_BNONCE 32
-#define A_MODE 48
-#define A_FLAGS 49
-#define A_PERIOD 52
-#define A_TAU_LIMIT 60
-#define A_WATCHDOG 68
-#define A_MAX_STEP 76
-#define A_Y0 84
-#define C_T 16 /* COMMAND */
-#define C_H 24
-#define C_TAU 32
-#define C_D1 40
-#define C_D2 48
-#define R_ECHO 16 /* REPLY */
-#define R_STATUS 20
-#define R_TIME 24
-#define R_Y 32 /* theta1, theta2, dtheta1, dtheta2 */
-#define R_TAU 64
-#define R_AGE 72
-#define HB_TIME 16 /* HEARTBEAT */
-#define HB_STATUS 24
-#define HB_ECHO 28
-#define B_REASON 16 /* BYE */
-#define E_CODE 16 /* ERROR */
-#define E_NONCE 24
-#define E_TEXT 40
-#define E_TEXT_LEN 48
-
-#define WINDOW 64
 
 void iwip_bench_default_config(iwip_bench_config *c)
 {
@@ -122,9 +84,9 @@ int iwip_bench_config_check(const iwip_bench_config *c, char *err, size_t errlen
     return 0;
 }
 
-static uint64_t us(double s) { return (uint64_t)(s * 1e6 + 0.5); }
+uint64_t iwip__us(double s) { return (uint64_t)(s * 1e6 + 0.5); }
 
-static void logline(iwip_bench *b, const char *a, uint32_t sid, const char *t)
+void iwip__logline(iwip_bench *b, const char *a, uint32_t sid, const char *t)
 {
     char line[160];
     sbuf s;
@@ -208,7 +170,7 @@ void iwip_session_keys(const uint8_t *key, size_t keylen, const uint8_t nonce_c[
 
 /* ---------------------------------------------------------------- sending */
 
-static void tag_and_send(iwip_bench *b, const iwip_hmac_key *k, uint8_t *d, size_t n, const iwip_addr *to)
+void iwip__tag_and_send(iwip_bench *b, const iwip_hmac_key *k, uint8_t *d, size_t n, const iwip_addr *to)
 {
     if (k)
         iwip_hmac_2(k, d, n - IWGP_TAG, NULL, 0, d + n - IWGP_TAG);
@@ -228,7 +190,7 @@ static void send_error(iwip_bench *b, uint32_t code, const uint8_t *nonce, const
     memcpy(d + E_NONCE, nonce, IWGP_NONCE);
     for (i = 0; text[i] && i < E_TEXT_LEN - 1; i++) /* at most 47 bytes: byte 47 stays NUL */
         d[E_TEXT + i] = (uint8_t)((text[i] >= 0x20 && text[i] <= 0x7e) ? text[i] : '?');
-    tag_and_send(b, code == IWGP_ERR_AUTH ? NULL : &b->key, d, sizeof d, to);
+    iwip__tag_and_send(b, code == IWGP_ERR_AUTH ? NULL : &b->key, d, sizeof d, to);
 }
 
 /* ---------------------------------------------------------------- sessions */
@@ -240,7 +202,7 @@ static int addr_eq(const iwip_addr *a, const iwip_addr *b)
 
 static void wipe_session(iwip_session *s) { iwip_wipe(s, sizeof *s); }
 
-static void stop_actuating(iwip_bench *b) { b->hal->apply_torque(b->hal->ctx, 0.0, 0.0, 0.0); }
+void iwip__stop_actuating(iwip_bench *b) { b->hal->apply_torque(b->hal->ctx, 0.0, 0.0, 0.0); }
 
 /* End s (active or pending); a BYE with `reason` to its peer if reason >= 0 and a seq is left (R47). */
 static void end_session(iwip_bench *b, iwip_session *s, int reason, const char *why)
@@ -252,11 +214,11 @@ static void end_session(iwip_bench *b, iwip_session *s, int reason, const char *
         memset(r, 0, sizeof r);
         iwgp_put_header(r, IWGP_BYE, s->id, ++s->tx_seq);
         iwgp_put_u32(r + B_REASON, (uint32_t)reason);
-        tag_and_send(b, &s->k_b2c, r, sizeof r, &s->peer);
+        iwip__tag_and_send(b, &s->k_b2c, r, sizeof r, &s->peer);
     }
     if (s == &b->active) {
-        stop_actuating(b);
-        logline(b, "ended: ", s->id, why);
+        iwip__stop_actuating(b);
+        iwip__logline(b, "ended: ", s->id, why);
         b->counts[IWIP_C_SESS_ENDED]++;
     } else {
         b->counts[IWIP_C_SESS_PENDING_DISCARDED]++;
@@ -265,14 +227,14 @@ static void end_session(iwip_bench *b, iwip_session *s, int reason, const char *
 }
 
 /* Next tx seq of s, or 0 after ending s with BYE SEQ_EXHAUSTED (R36). */
-static uint32_t next_seq(iwip_bench *b, iwip_session *s)
+uint32_t iwip__next_seq(iwip_bench *b, iwip_session *s)
 {
     if (s->tx_seq + 1u >= IWIP_SEQ_MAX) {
         uint8_t r[IWGP_SIZE_BYE];
         memset(r, 0, sizeof r);
         iwgp_put_header(r, IWGP_BYE, s->id, IWIP_SEQ_MAX);
         iwgp_put_u32(r + B_REASON, IWIP_BYE_SEQ_EXHAUSTED);
-        tag_and_send(b, &s->k_b2c, r, sizeof r, &s->peer);
+        iwip__tag_and_send(b, &s->k_b2c, r, sizeof r, &s->peer);
         end_session(b, s, -1, "sequence numbers used up");
         return 0;
     }
@@ -289,9 +251,9 @@ static void promote(iwip_bench *b)
     b->active = b->pending;
     wipe_session(&b->pending);
     b->hal->activate(b->hal->ctx);
-    stop_actuating(b);
+    iwip__stop_actuating(b);
     b->counts[IWIP_C_SESS_OPENED]++;
-    logline(b, "active: mode=", b->active.id, b->active.mode == IWGP_REALTIME ? "realtime" : "lockstep");
+    iwip__logline(b, "active: mode=", b->active.id, b->active.mode == IWGP_REALTIME ? "realtime" : "lockstep");
 }
 
 static void derive(const iwip_bench *b, iwip_hmac_key *out, const char *label, size_t llen, const uint8_t *nc,
@@ -303,7 +265,7 @@ static void derive(const iwip_bench *b, iwip_hmac_key *out, const char *label, s
     iwip_wipe(ks, sizeof ks);
 }
 
-static int all_finite(const double *v, int n)
+int iwip__all_finite(const double *v, int n)
 {
     int i;
     for (i = 0; i < n; i++)
@@ -373,7 +335,7 @@ static void on_hello(iwip_bench *b, const uint8_t *d, const iwip_addr *from, uin
                             : (mode ? "mode 1 (real time) not offered by this bench"
                                     : "mode 0 (lockstep) not offered by this bench"),
                    from);
-        logline(b, "HELLO refused: mode not offered", 0, "");
+        iwip__logline(b, "HELLO refused: mode not offered", 0, "");
         return;
     }
     err[0] = 0;
@@ -383,14 +345,14 @@ static void on_hello(iwip_bench *b, const uint8_t *d, const iwip_addr *from, uin
     } else {
         applied = b->hal->prepare(b->hal->ctx, NULL, x0, y0, err, sizeof err);
     }
-    if (applied >= 0 && !all_finite(y0, 4)) {
+    if (applied >= 0 && !iwip__all_finite(y0, 4)) {
         applied = -1;
         memcpy(err, "initial measurement is not finite", 34);
     }
     if (applied < 0) {
         b->counts[IWIP_C_REFUSED_HELLO]++;
         send_error(b, IWGP_ERR_CONFIG, nonce, err[0] ? err : "configuration refused", from);
-        logline(b, "HELLO refused: ", 0, err);
+        iwip__logline(b, "HELLO refused: ", 0, err);
         return;
     }
     /* prepare() has replaced the pending slot's plant: from here on the old pending session is gone */
@@ -430,192 +392,9 @@ static void on_hello(iwip_bench *b, const uint8_t *d, const iwip_addr *from, uin
     for (i = 0; i < 4; i++)
         iwgp_put_f64(p->ack + A_Y0 + 8 * i, y0[i]);
     b->counts[IWIP_C_SESS_PENDING]++;
-    logline(b, "offered (pending until its first datagram)", sid, "");
-    tag_and_send(b, &b->key, p->ack, IWGP_SIZE_HELLO_ACK, from);
+    iwip__logline(b, "offered (pending until its first datagram)", sid, "");
+    iwip__tag_and_send(b, &b->key, p->ack, IWGP_SIZE_HELLO_ACK, from);
     iwip_wipe(bnonce, sizeof bnonce);
-}
-
-/* ---------------------------------------------------------------- safety (R45, R50, R51) */
-
-static uint32_t status_word(const iwip_session *s, int clamped)
-{
-    uint32_t w = s->status | (clamped ? (uint32_t)IWGP_ST_CLAMPED : 0u);
-    if (w & IWGP_ST_FAULT)
-        w |= (uint32_t)s->fault_cause << 8;
-    return w;
-}
-
-static void fault(iwip_bench *b, iwip_session *s, int cause)
-{
-    if (!(s->status & IWGP_ST_FAULT)) {
-        static const char *const text[] = {"", "non-finite t, h, tau, d1 or d2", "step h outside (0, max_step]",
-                                           "torque or push beyond 1000 N.m", "non-finite plant state",
-                                           "internal error"};
-        s->fault_cause = (uint8_t)cause;
-        s->status |= IWGP_ST_FAULT;
-        logline(b, "FAULT latched, torque 0: ", s->id, text[cause]);
-    }
-    b->counts[IWIP_C_SAFETY_FAULT]++;
-    stop_actuating(b);
-}
-
-/* R45 on a COMMAND: the cause (0 = within bounds); tau clamped to tau_limit, *clamped set. */
-static int check_command(iwip_bench *b, const uint8_t *d, double c[3], int *clamped)
-{
-    double t = iwgp_get_f64(d + C_T), h = iwgp_get_f64(d + C_H), lim = b->cfg.tau_limit;
-    c[0] = iwgp_get_f64(d + C_TAU);
-    c[1] = iwgp_get_f64(d + C_D1);
-    c[2] = iwgp_get_f64(d + C_D2);
-    *clamped = 0;
-    if (!(isfinite(t) && isfinite(h) && all_finite(c, 3)))
-        return IWIP_CAUSE_NONFINITE;
-    if (!(h > 0.0 && h <= b->cfg.max_step))
-        return IWIP_CAUSE_STEP;
-    if (lim > 0.0 && fabs(c[0]) > lim) {
-        c[0] = copysign(lim, c[0]);
-        *clamped = 1;
-        b->counts[IWIP_C_SAFETY_CLAMPED]++;
-    }
-    if (fabs(c[0]) > IWIP_TORQUE_BOUND || fabs(c[1]) > IWIP_TORQUE_BOUND || fabs(c[2]) > IWIP_TORQUE_BOUND)
-        return IWIP_CAUSE_TORQUE;
-    return IWIP_CAUSE_NONE;
-}
-
-/* ---------------------------------------------------------------- real time (R41-R44) */
-
-static uint64_t period_us(const iwip_bench *b) { return us(b->cfg.period); }
-
-/* Run every tick t_k = t0 + k period <= now, each with the command and the watchdog as of t_k (R42). */
-static void run_ticks(iwip_bench *b, uint64_t now)
-{
-    iwip_session *s = &b->active;
-    uint64_t per, due, wd = us(b->cfg.watchdog);
-    if (!s->used || s->mode != IWGP_REALTIME || !s->started || now < s->t0_us)
-        return;
-    per = period_us(b);
-    due = (now - s->t0_us) / per;
-    if (due > s->ticks + 1)
-        b->counts[IWIP_C_RT_LATE] += due - s->ticks - 1;
-    while (s->ticks < due) {
-        uint64_t k = s->ticks + 1, t_k = s->t0_us + k * per;
-        double tau = 0.0, d1 = 0.0, d2 = 0.0, y[4];
-        if (s->status & IWGP_ST_FAULT) {
-            /* torque 0 */
-        } else if (t_k - s->cmd_arrival_us > wd) {
-            if (!s->in_trip) {
-                s->in_trip = 1;
-                b->counts[IWIP_C_SAFETY_WATCHDOG]++;
-            }
-            s->status |= IWGP_ST_WATCHDOG;
-        } else {
-            s->in_trip = 0;
-            tau = s->cmd[0];
-            d1 = s->cmd[1];
-            d2 = s->cmd[2];
-        }
-        b->hal->apply_torque(b->hal->ctx, tau, d1, d2);
-        if (b->hal->advance && b->hal->advance(b->hal->ctx, b->cfg.period) != 0) {
-            b->counts[IWIP_C_SAFETY_EXCEPTION]++;
-            fault(b, s, IWIP_CAUSE_INTERNAL);
-        }
-        b->hal->read_sensors(b->hal->ctx, y);
-        if (!all_finite(y, 4) && !(s->status & IWGP_ST_FAULT))
-            fault(b, s, IWIP_CAUSE_STATE);
-        s->ticks = k;
-        s->bench_time = (double)k * b->cfg.period;
-        s->sample_us = t_k;
-        b->counts[IWIP_C_RT_TICKS]++;
-    }
-}
-
-static void put_reply(uint8_t *r, const iwip_session *s, uint32_t seq, uint32_t echo, uint32_t status,
-                      const double y[4], double tau, double age)
-{
-    iwgp_put_header(r, IWGP_REPLY, s->id, seq);
-    iwgp_put_u32(r + R_ECHO, echo);
-    iwgp_put_u32(r + R_STATUS, status);
-    iwgp_put_f64(r + R_TIME, s->bench_time);
-    iwgp_put_f64(r + R_Y, y[0]);
-    iwgp_put_f64(r + R_Y + 8, y[2]);
-    iwgp_put_f64(r + R_Y + 16, y[1]);
-    iwgp_put_f64(r + R_Y + 24, y[3]);
-    iwgp_put_f64(r + R_TAU, tau);
-    iwgp_put_f64(r + R_AGE, age);
-}
-
-static void rt_command(iwip_bench *b, iwip_session *s, uint32_t echo, const uint8_t *d, uint64_t now,
-                       const iwip_addr *to)
-{
-    uint8_t r[IWGP_SIZE_REPLY];
-    double c[3], y[4];
-    int clamped, cause;
-    uint32_t seq;
-    if (!s->started) {
-        s->started = 1;
-        s->t0_us = now;
-        s->sample_us = now;
-    }
-    cause = check_command(b, d, c, &clamped);
-    if (cause)
-        fault(b, s, cause); /* R43: this very REPLY carries FAULT */
-    if (s->status & IWGP_ST_FAULT) {
-        c[0] = c[1] = c[2] = 0.0;
-        clamped = 0;
-    }
-    memcpy(s->cmd, c, sizeof s->cmd);
-    s->cmd_clamped = (uint8_t)clamped;
-    s->cmd_arrival_us = now;
-    b->hal->read_sensors(b->hal->ctx, y);
-    seq = next_seq(b, s);
-    if (!seq)
-        return;
-    put_reply(r, s, seq, echo, status_word(s, clamped), y, c[0],
-              now > s->sample_us ? (double)(now - s->sample_us) * 1e-6 : 0.0);
-    s->status &= ~(uint32_t)IWGP_ST_WATCHDOG; /* latched until sent once in a REPLY (R44) */
-    tag_and_send(b, &s->k_b2c, r, sizeof r, to);
-}
-
-/* ---------------------------------------------------------------- lockstep (R38, R40) */
-
-static void lockstep_command(iwip_bench *b, iwip_session *s, uint32_t echo, const uint8_t *d, const iwip_addr *to)
-{
-    double c[3], y[4];
-    int clamped, cause = check_command(b, d, c, &clamped);
-    uint32_t seq;
-    if (cause)
-        fault(b, s, cause);
-    else if (s->status & IWGP_ST_FAULT)
-        b->counts[IWIP_C_SAFETY_FAULT]++;
-    if (s->status & IWGP_ST_FAULT) {
-        c[0] = 0.0;
-        clamped = 0;
-        b->hal->read_sensors(b->hal->ctx, y); /* the last measurement again; the plant is not stepped */
-    } else {
-        double h = iwgp_get_f64(d + C_H);
-        b->hal->apply_torque(b->hal->ctx, c[0], c[1], c[2]);
-        if (b->hal->advance(b->hal->ctx, h) != 0) {
-            b->counts[IWIP_C_SAFETY_EXCEPTION]++;
-            fault(b, s, IWIP_CAUSE_INTERNAL);
-            c[0] = 0.0;
-            clamped = 0;
-        } else {
-            s->bench_time = iwgp_get_f64(d + C_T) + h;
-        }
-        b->hal->read_sensors(b->hal->ctx, y);
-        if (!all_finite(y, 4) && !(s->status & IWGP_ST_FAULT)) {
-            fault(b, s, IWIP_CAUSE_STATE);
-            c[0] = 0.0;
-        }
-        stop_actuating(b); /* R40: actuate for h (inside advance), then hold 0 until the next COMMAND */
-    }
-    seq = next_seq(b, s);
-    if (!seq)
-        return;
-    put_reply(s->reply, s, seq, echo, status_word(s, clamped), y, c[0], 0.0);
-    s->have_reply = 1;
-    s->reply_seq = echo;
-    s->retransmits = 0;
-    tag_and_send(b, &s->k_b2c, s->reply, IWGP_SIZE_REPLY, to);
 }
 
 /* ---------------------------------------------------------------- receive path (R21) */
@@ -683,22 +462,22 @@ static void in_session(iwip_bench *b, const uint8_t *d, size_t n, unsigned type,
     if (type == IWGP_COMMAND) {
         b->counts[IWIP_C_ACC_COMMAND]++;
         if (s->mode == IWGP_LOCKSTEP)
-            lockstep_command(b, s, seq, d, from);
+            iwip__lockstep_command(b, s, seq, d, from);
         else
-            rt_command(b, s, seq, d, now, from);
+            iwip__rt_command(b, s, seq, d, now, from);
     } else if (type == IWGP_HEARTBEAT) { /* R46: answer, do not feed the watchdog */
         uint8_t r[IWGP_SIZE_HEARTBEAT];
         uint32_t tx;
         b->counts[IWIP_C_ACC_HEARTBEAT]++;
-        tx = next_seq(b, s);
+        tx = iwip__next_seq(b, s);
         if (!tx)
             return;
         memset(r, 0, sizeof r);
         iwgp_put_header(r, IWGP_HEARTBEAT, s->id, tx);
         iwgp_put_f64(r + HB_TIME, s->bench_time);
-        iwgp_put_u32(r + HB_STATUS, status_word(s, s->mode == IWGP_REALTIME && s->cmd_clamped));
+        iwgp_put_u32(r + HB_STATUS, iwip__status_word(s, s->mode == IWGP_REALTIME && s->cmd_clamped));
         iwgp_put_u32(r + HB_ECHO, seq);
-        tag_and_send(b, &s->k_b2c, r, sizeof r, from);
+        iwip__tag_and_send(b, &s->k_b2c, r, sizeof r, from);
     } else { /* BYE: answer with BYE NORMAL and end the session, torque 0 (R47) */
         b->counts[IWIP_C_ACC_BYE]++;
         end_session(b, s, IWIP_BYE_NORMAL, "BYE");
@@ -743,7 +522,7 @@ void iwip_bench_receive(iwip_bench *b, const uint8_t *d, size_t n, const iwip_ad
 {
     unsigned type;
     size_t want;
-    run_ticks(b, rx_us); /* R42: every tick due before this arrival, with the previous command */
+    iwip__run_ticks(b, rx_us); /* R42: every tick due before this arrival, with the previous command */
     if (n < IWGP_HEADER) { /* 1 */
         b->counts[IWIP_C_REJ_TRUNCATED]++;
         return;
@@ -758,7 +537,7 @@ void iwip_bench_receive(iwip_bench *b, const uint8_t *d, size_t n, const iwip_ad
             (!b->v1_logged || rx_us - b->v1_logged_us > 10000000u)) {
             b->v1_logged = 1;
             b->v1_logged_us = rx_us;
-            logline(b, "IWGP/1 HELLO refused: this bench speaks IWGP/2", 0, "");
+            iwip__logline(b, "IWGP/1 HELLO refused: this bench speaks IWGP/2", 0, "");
         }
         return;
     }
@@ -798,8 +577,8 @@ void iwip_bench_receive(iwip_bench *b, const uint8_t *d, size_t n, const iwip_ad
 void iwip_bench_poll(iwip_bench *b)
 {
     uint64_t now = b->hal->now_us(b->hal->ctx);
-    run_ticks(b, now);
-    if (b->active.used && now - b->active.last_rx_us > us(b->cfg.session_timeout))
+    iwip__run_ticks(b, now);
+    if (b->active.used && now - b->active.last_rx_us > iwip__us(b->cfg.session_timeout))
         end_session(b, &b->active, IWIP_BYE_IDLE, "idle timeout"); /* R48 */
     if (b->pending.used && now - b->pending.created_us > IWIP_PENDING_TIMEOUT_US)
         end_session(b, &b->pending, -1, "not confirmed"); /* R26: silently */
@@ -810,9 +589,9 @@ uint64_t iwip_bench_next_due_us(const iwip_bench *b)
     const iwip_session *s = &b->active;
     uint64_t next = UINT64_MAX;
     if (s->used) {
-        next = s->last_rx_us + us(b->cfg.session_timeout) + 1;
+        next = s->last_rx_us + iwip__us(b->cfg.session_timeout) + 1;
         if (s->mode == IWGP_REALTIME && s->started) {
-            uint64_t t = s->t0_us + (s->ticks + 1) * period_us(b);
+            uint64_t t = s->t0_us + (s->ticks + 1) * iwip__us(b->cfg.period);
             if (t < next)
                 next = t;
         }
