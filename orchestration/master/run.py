@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from iwip_fmu.host.fmu import (FATAL, OK, STATUS_NAMES, WARNING, CosimError, Instance, free_instance, instantiate,
+from iwip_fmu.host.fmi3 import fmi_name, fmi_prefix, instantiate_any
+from iwip_fmu.host.fmu import (FATAL, OK, STATUS_NAMES, WARNING, CosimError, Instance, free_instance,
                                reset_instance, set_args, setter_of, terminate_instance)
 
 from ..figure import plot_results
@@ -84,7 +85,7 @@ class Run:
                 self.instances.append(inst)
                 return inst
             free_instance(inst)
-        inst = instantiate(self.m.fmus[comp], comp)
+        inst = instantiate_any(self.m.fmus[comp], comp)
         self.instances.append(inst)
         return inst
 
@@ -93,15 +94,15 @@ class Run:
         inst.failed = True
         if status == FATAL:
             inst.fatal = True
-        st = f" (status fmi2{STATUS_NAMES[status]})" if status is not None and 0 <= status < 6 else ""
+        st = f" (status {fmi_prefix(inst)}{STATUS_NAMES[status]})" if status is not None and 0 <= status < 6 else ""
         msg = detail or inst.last_log() or "no log message"
-        raise CosimError(f"{inst.name}: {call} failed at t = {fmt_t(t)} s: {msg}{st}")
+        raise CosimError(f"{inst.name}: {fmi_name(inst, call)} failed at t = {fmt_t(t)} s: {msg}{st}")
 
     def check_finite(self, inst: Instance, t: float, after: str = "fmi2DoStep") -> None:
         """Raise :class:`CosimError` listing ``inst``'s non-finite outputs, if any."""
         bad = [f"{nm} = {inst.out_view[j]!r}" for j, nm in enumerate(inst.out_names) if not math.isfinite(inst.out_view[j])]
         if bad:
-            raise CosimError(f"{inst.name}: {after} at t = {fmt_t(t)} s returned a non-finite output: {', '.join(bad)}")
+            raise CosimError(f"{inst.name}: {fmi_name(inst, after)} at t = {fmt_t(t)} s returned a non-finite output: {', '.join(bad)}")
 
     def _call(self, inst: Instance, call: str, t: float, *args) -> None:
         try:

@@ -21,6 +21,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from iwip_fmu.host.fmi3 import fmi_name, is_fmi3
 from iwip_fmu.host.fmu import CosimError, Instance
 from iwip_fmu.host.native import NativeUnavailable, library, unit_array
 
@@ -74,12 +75,23 @@ def python_step(units: list[Instance], gauss_seidel: bool, sig, h: float, fail: 
                     f"iv{i}": u.in_vr, f"ib{i}": u.in_buf, f"ov{i}": u.out_vr, f"o{i}": u.out_view, f"u{i}": u})
         g = [f"ib{i}[{j}] = sig[{si}]" for j, si in u.gather]
         st = []
+        # FMI 3.0 (host.fmi3.Instance3): nValues after the values; fmi3DoStep's out-arguments
+        fmi3 = is_fmi3(u)
+        n_in = f", {u.n_in}" if fmi3 else ""
+        n_out = f", {u.n_out}" if fmi3 else ""
         if u.n_in:
-            st += [f"st = sr{i}(c{i}, iv{i}, {u.n_in}, ib{i})", f"if st > 1: fail(u{i}, 'fmi2SetReal', t, st)"]
-        st += [f"st = ds{i}(c{i}, t, h, 1)", f"if st > 1: fail(u{i}, 'fmi2DoStep', t, st)"]
+            st += [f"st = sr{i}(c{i}, iv{i}, {u.n_in}, ib{i}{n_in})", f"if st > 1: fail(u{i}, 'fmi2SetReal', t, st)"]
+        if fmi3:
+            outs, term = u.step_outs()
+            env.update({f"so{i}": outs, f"te{i}": term})
+            st += [f"st = ds{i}(c{i}, t, h, True, *so{i})",
+                   f"if st > 1 or te{i}.value: fail(u{i}, 'fmi2DoStep', t, st, "
+                   f"'' if st > 1 else 'the FMU asked to terminate the simulation')"]
+        else:
+            st += [f"st = ds{i}(c{i}, t, h, 1)", f"if st > 1: fail(u{i}, 'fmi2DoStep', t, st)"]
         rd = []
         if u.n_out:
-            rd += [f"st = gr{i}(c{i}, ov{i}, {u.n_out}, o{i})", f"if st > 1: fail(u{i}, 'fmi2GetReal', t, st)",
+            rd += [f"st = gr{i}(c{i}, ov{i}, {u.n_out}, o{i}{n_out})", f"if st > 1: fail(u{i}, 'fmi2GetReal', t, st)",
                    "s = " + " + ".join(f"o{i}[{j}]" for j in range(u.n_out)),
                    f"if s - s != 0.0: check(u{i}, t)"]
         gather.append(g)
@@ -182,7 +194,9 @@ def run_native(s: LoopState, lib, bp, next_bp: int) -> int:
             inst = order[fail[0]]
             if fail[1] == 3:
                 s.check(inst, t)
-                raise CosimError(f"{inst.name}: fmi2DoStep at t = {fmt_t(t)} s returned a non-finite output")
+                raise CosimError(f"{inst.name}: {fmi_name(inst, 'fmi2DoStep')} at t = {fmt_t(t)} s returned a non-finite output")
+            if fail[1] == 4:
+                s.fail(inst, "fmi2DoStep", t, fail[2], "the FMU asked to terminate the simulation")
             s.fail(inst, ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")[fail[1]], t, fail[2])
         k = stop
         s.nrec = k

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from iwip_fmu.host.fmu import Interface, LoadedFMU, interface_of_fmus, load_fmu
+from iwip_fmu.host.fmi3 import load_any
+from iwip_fmu.host.fmu import Interface, LoadedFMU
 
 from ..scenario import Scenario
 from ..ssp import SSD_PATH, SspError, SystemStructure, read_ssd
@@ -18,14 +19,15 @@ __all__ = ["load_fmus", "check_connections", "gauss_seidel_order", "connection_s
 
 
 def load_fmus(system: SystemStructure, fmu_dir: str | Path | None = None) -> dict[str, LoadedFMU]:
-    """``{component: LoadedFMU}`` in SSD order (``fmu_dir``: where ``resources/X.fmu`` resolves)."""
-    return {c: load_fmu(system.resolve_source(c, fmu_dir), c) for c in system.components}
+    """``{component: LoadedFMU}`` in SSD order (``fmu_dir``: where ``resources/X.fmu`` resolves);
+    FMI 2.0 and 3.0 FMUs alike (:func:`iwip_fmu.host.fmi3.load_any`)."""
+    return {c: load_any(system.resolve_source(c, fmu_dir), c) for c in system.components}
 
 
 def system_interface(ssd: str | Path | None = None, fmu_dir: str | Path | None = None) -> Interface:
     """``{component: {variable: VarInfo}}`` from the modelDescriptions of the SSD's FMUs."""
     s = read_ssd(ssd or SSD_PATH)
-    return interface_of_fmus({c: s.resolve_source(c, fmu_dir) for c in s.components})
+    return {c: load_any(s.resolve_source(c, fmu_dir), c).interface() for c in s.components}
 
 
 def check_connections(system: SystemStructure, fmus: dict[str, LoadedFMU]) -> None:

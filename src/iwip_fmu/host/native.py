@@ -22,6 +22,8 @@ import numpy as np
 
 from iwip_fmu.errors import IwipError
 
+from .fmi3 import is_fmi3
+
 __all__ = ["NativeUnavailable", "Unit", "library", "unavailable_reason", "unit_array", "format_rows", "EXTENSION"]
 
 #: The extension module holding the compiled ``cstep.c``.
@@ -38,7 +40,11 @@ class Unit(ctypes.Structure):
     _fields_ = [("c", ctypes.c_void_p), ("sr", ctypes.c_void_p), ("ds", ctypes.c_void_p), ("gr", ctypes.c_void_p),
                 ("in_vr", ctypes.c_void_p), ("n_in", ctypes.c_long), ("in_buf", ctypes.c_void_p),
                 ("gather", ctypes.c_void_p), ("out_vr", ctypes.c_void_p), ("n_out", ctypes.c_long),
-                ("out", ctypes.c_void_p)]
+                ("out", ctypes.c_void_p), ("fmi3", ctypes.c_int)]
+
+
+#: ``IWIP_CSTEP_ABI`` of ``cstep.h`` this binding matches (the layout of :class:`Unit`)
+ABI = 2
 
 
 _lock = threading.Lock()
@@ -57,6 +63,10 @@ def _load() -> ctypes.PyDLL:
         lib = ctypes.PyDLL(spec.origin)
     except OSError as e:
         raise NativeUnavailable(f"{spec.origin}: cannot load: {e}") from None
+    abi = getattr(lib, "iwip_abi", None)
+    if abi is None or abi() != ABI:
+        raise NativeUnavailable(f"{spec.origin}: built from an older cstep.c (ABI {abi() if abi else 1}, "
+                                f"want {ABI}); reinstall (pip install -e .)")
     lib.iwip_run.restype = ctypes.c_long
     lib.iwip_run.argtypes = [ctypes.POINTER(Unit), ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_long,
                              ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_double,
@@ -120,6 +130,7 @@ def unit_array(insts: Sequence[Any]) -> tuple[ctypes.Array, list]:
         u.in_vr, u.n_in, u.in_buf = ctypes.addressof(inst.in_vr), inst.n_in, ctypes.addressof(inst.in_buf)
         u.gather = ctypes.addressof(gather)
         u.out_vr, u.n_out, u.out = ctypes.addressof(inst.out_vr), inst.n_out, ctypes.addressof(inst.out_view)
+        u.fmi3 = 1 if is_fmi3(inst) else 0
     return arr, keep
 
 

@@ -13,7 +13,10 @@
 /* Steps k0..k1-1 as the generated Python step: record row k (t_k = k*h in sig[0]), then per
    FMU gather inputs, fmi2SetReal, fmi2DoStep, fmi2GetReal into sig, finiteness check; Gauss-
    Seidel interleaved per FMU, Jacobi gather-all / set+step-all / get-all. Returns k1, or the
-   failing step with fail = {unit, call (0 set, 1 step, 2 get, 3 non-finite), status}. */
+   failing step with fail = {unit, call (0 set, 1 step, 2 get, 3 non-finite, 4 terminateSimulation), status}.
+   A unit with fmi3 set is called with FMI 3.0's signatures (fmi3SetFloat64, fmi3DoStep, fmi3GetFloat64). */
+IWIP_EXPORT int iwip_abi(void) { return IWIP_CSTEP_ABI; }
+
 IWIP_EXPORT long iwip_run(iwip_unit_t *u, int nu, int gs, double *sig, long ncol, double *data, long k0, long k1,
                           double h, int *fail)
 {
@@ -29,14 +32,23 @@ IWIP_EXPORT long iwip_run(iwip_unit_t *u, int nu, int gs, double *sig, long ncol
                     for (long j = 0; j < p->n_in; j++) p->in_buf[j] = sig[p->gather[j]];
                 if (gs || pass == 1) {
                     if (p->n_in) {
-                        st = ((iwip_sr_t)p->sr)(p->c, p->in_vr, (size_t)p->n_in, p->in_buf);
+                        st = p->fmi3 ? ((iwip_sr3_t)p->sr)(p->c, p->in_vr, (size_t)p->n_in, p->in_buf, (size_t)p->n_in)
+                                     : ((iwip_sr_t)p->sr)(p->c, p->in_vr, (size_t)p->n_in, p->in_buf);
                         if (st > 1) { fail[0] = i; fail[1] = 0; fail[2] = st; return k; }
                     }
-                    st = ((iwip_ds_t)p->ds)(p->c, t, h, 1);
+                    if (p->fmi3) {
+                        _Bool ev = 0, term = 0, early = 0;
+                        double last = 0.0;
+                        st = ((iwip_ds3_t)p->ds)(p->c, t, h, 1, &ev, &term, &early, &last);
+                        if (st <= 1 && term) { fail[0] = i; fail[1] = 4; fail[2] = st; return k; }
+                    } else {
+                        st = ((iwip_ds_t)p->ds)(p->c, t, h, 1);
+                    }
                     if (st > 1) { fail[0] = i; fail[1] = 1; fail[2] = st; return k; }
                 }
                 if ((gs || pass == 2) && p->n_out) {
-                    st = ((iwip_gr_t)p->gr)(p->c, p->out_vr, (size_t)p->n_out, p->out);
+                    st = p->fmi3 ? ((iwip_gr3_t)p->gr)(p->c, p->out_vr, (size_t)p->n_out, p->out, (size_t)p->n_out)
+                                 : ((iwip_gr_t)p->gr)(p->c, p->out_vr, (size_t)p->n_out, p->out);
                     if (st > 1) { fail[0] = i; fail[1] = 2; fail[2] = st; return k; }
                     for (long j = 0; j < p->n_out; j++)
                         if (!isfinite(p->out[j])) { fail[0] = i; fail[1] = 3; fail[2] = 0; return k; }
