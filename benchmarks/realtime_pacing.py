@@ -90,7 +90,7 @@ class FmuPlant:
         return {}
 
 
-def run_master(args, key_file: Path, tmp: Path) -> int:
+def run_master(args, key_file: Path, tmp: Path, bench_cls=BenchProcess) -> int:
     """The scenario through the fmpy master, plant = HardwareGateway + the bench in real-time mode."""
     import dataclasses
 
@@ -120,7 +120,7 @@ def run_master(args, key_file: Path, tmp: Path) -> int:
     bench_args = ["--mode", "realtime", "--period", str(h * 1e3 / args.rtf)]
     if args.rt_priority > 0:
         bench_args += ["--rt-priority", str(args.rt_priority)]
-    with BenchProcess(key_file, *bench_args) as bench:
+    with bench_cls(key_file, *bench_args) as bench:
         sv = {c: dict(v) for c, v in sc.start_values.items()}
         sv.setdefault("plant", {}).update(key_file=str(key_file), port=bench.port, mode=1, step_timeout=1.0,
                                           stale_after=args.stale_after * 1e-3)
@@ -178,8 +178,6 @@ def main(argv=None) -> int:
 
     tmp = tempfile.TemporaryDirectory(prefix="rt_key_")
     key_file = P.write_key(Path(tmp.name) / "bench.key")
-    if args.via == "master":
-        return run_master(args, key_file, Path(tmp.name))
     benches = {"python": BenchProcess}
     if args.bench in ("c", "both"):
         sys.path.insert(0, str(ROOT / "firmware" / "tests"))
@@ -187,6 +185,12 @@ def main(argv=None) -> int:
 
         benches["c"] = c_bench_class(build())
     names = ["python", "c"] if args.bench == "both" else [args.bench]
+    if args.via == "master":
+        rc = 0
+        for name in names:
+            print(f"[{name} bench]")
+            rc |= run_master(args, key_file, Path(tmp.name) / name, benches[name])
+        return rc
     outs = [run_loop(args, key_file, benches[name], name) for name in names]
     if len(outs) > 1:
         print_table(outs)
