@@ -236,15 +236,16 @@ def _reading(data: dict) -> list[str]:
                      f"(DO-STW; free speed {num(m['free_speed'])} rad/s), the torque is saturated in "
                      f"{num(100 * (d.get('saturated_fraction') or 0.0), 3)} % of the steps, and θ̇2 at 30 s is "
                      f"{num(d.get('final_dtheta2'))} rad/s.")
+        falls = d.get("fell_at") is not None
         c = a["rows"].get(f"{motor}|commanded|DO-STW")
         if c is not None:
             L.append(f"  Observer fed the command instead of τm: peak |d̂2| {num(c['peak_abs_d2_hat'])} N·m (fed τm: "
                      f"{num(d.get('peak_abs_d2_hat'))} N·m): d̂2 then estimates the shortfall τm − τ, which β (10) "
                      "subtracts from the next command, i.e. the command grows by the torque the motor could not "
                      "deliver" + (f"; largest recovered push {_bis(c.get('bisection'))} N·m vs "
-                                  f"{_bis(d.get('bisection'))} N·m fed τm." if c.get("bisection") else "."))
+                                  f"{_bis(d.get('bisection'))} N·m fed τm." if c.get("bisection") and not falls else "."))
         w = a["rows"].get(f"{motor}|anti-windup|DO-STW")
-        if w is not None and w.get("bisection") and d.get("bisection"):
+        if w is not None and w.get("bisection") and d.get("bisection") and not falls:
             L.append(f"  Anti-windup (conditional integration): largest recovered push {_bis(w['bisection'])} N·m "
                      f"(without: {_bis(d['bisection'])} N·m) for DO-STW.")
     return L
