@@ -11,6 +11,7 @@ from pathlib import Path
 from iwip_fmu.errors import IwipError
 
 from ..studies.interop.crosscheck import DEFAULT_SCENARIO, TOL, TOOLS, crosscheck, format_report
+from ..studies.interop.fmi3_xc import TOOLS3, crosscheck3
 from ..studies.interop.fmi_xc import write_cross_check_files
 
 
@@ -24,6 +25,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tools", default=",".join(TOOLS), help=f"comma-separated subset of {','.join(TOOLS)}")
     p.add_argument("--tol", type=float, default=TOL, help=f"tolerance on the max abs difference (default {TOL:g})")
     p.add_argument("--no-parallel", action="store_true", help="run ecos with --noParallel")
+    p.add_argument("--fmi-version", choices=("2", "3"), default="2",
+                   help="FMI version of the FMUs (default 2); 3: the FMI 3.0 variants (built if --fmu-dir is not "
+                        f"given) in the master, ecos and ecospy, libcosim reported unsupported (tools {','.join(TOOLS3)})")
     p.add_argument("--fmi-files", type=Path, default=None, metavar="DIR",
                    help="only write the FMI Cross-Check files (<Model>_ref.csv/_ref.opt/_in.csv) into DIR; "
                         "they are at every FMU's defaults, so --scenario and --step do not apply")
@@ -41,6 +45,13 @@ def run(args: argparse.Namespace) -> int:
             print(p)
         return 0
     tools = tuple(t.strip() for t in args.tools.split(",") if t.strip())
+    if getattr(args, "fmi_version", "2") == "3":
+        if args.tools == ",".join(TOOLS):
+            tools = TOOLS3
+        rep = crosscheck3(args.scenario or DEFAULT_SCENARIO, args.out, args.fmu_dir, tools, args.tol,
+                          parallel=not args.no_parallel, step=args.step)
+        print(format_report(rep))
+        return min(rep.failures, 100)
     unknown = [t for t in tools if t not in TOOLS]
     if unknown or not tools:
         raise IwipError(f"--tools: unknown tool(s) {', '.join(unknown) or '(none given)'}; known: {', '.join(TOOLS)}")
