@@ -169,3 +169,14 @@ def test_the_rewrite_of_a_script_is_checked():
     assert len(diff) == 2 and len(src.splitlines()) == len(out.splitlines())
     with pytest.raises(BuildError, match="exactly one"):
         fmi3_source(src.replace("(_adapter.AdapterSlave)", "(Base)"))
+
+
+def test_docs_tables_are_generated_from_the_tables():
+    from pathlib import Path
+
+    from iwip_fmu.build.fmi3 import DOC_BEGIN, DOC_END, io_tables3
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "fmi3.md").read_text()
+    part = text.split(DOC_BEGIN, 1)[1].split(DOC_END, 1)[0]
+    assert part.strip() == io_tables3().strip()
+    assert "| 0 | `i1` | parameter | Real | Float64 |" in io_tables3()

@@ -36,6 +36,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
 
+from ..model.variables import SPECS
 from .fmus import CORE_LINE, CORE_PREFIX, FMUS, BuildError, forget_modules, script_path, core_hash, vendor_core
 from .loader import NATIVE_DIR, NativeLoaderError, c_string, run_cc, python_runtime
 
@@ -216,3 +217,21 @@ def needs_libpython(binary: str | os.PathLike) -> bool:
     undefined = subprocess.run(["nm", "-D", "--undefined-only", str(binary)], capture_output=True, text=True).stdout
     needed = re.findall(r"\(NEEDED\)\s+Shared library: \[([^\]]+)\]", dyn)
     return not any(n.startswith("libpython3") for n in needed) and bool(re.search(r"\bU Py\w+", undefined))
+
+
+#: the markers around the generated part of docs/fmi3.md
+DOC_BEGIN, DOC_END = "<!-- generated: iwip_fmu.build.fmi3.io_tables3 -->", "<!-- end generated -->"
+
+
+def io_tables3() -> str:
+    """The FMI 2.0 / FMI 3.0 I/O tables of every FMU (Markdown), from :data:`iwip_fmu.model.variables.SPECS`."""
+    types3 = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+    out = []
+    for spec in SPECS.values():
+        out += [f"### {spec.name}", "", "| vr | variable | causality | FMI 2.0 | FMI 3.0 | start | unit |",
+                "|---|---|---|---|---|---|---|"]
+        for i, v in enumerate(spec.variables):
+            start = "" if v.start is None else repr(v.start)
+            out.append(f"| {i} | `{v.name}` | {v.causality} | {v.type} | {types3[v.type]} | {start} | {v.unit or '-'} |")
+        out += [f"| {len(spec.variables)} | `time` | independent | - | Float64 | | s |", ""]
+    return "\n".join(out)
