@@ -270,7 +270,10 @@ def run_fmucontainer_tool(plain_ssp: Path, sc, values: dict[str, dict[str, Any]]
         return ToolResult("fmucontainer", "-", False, note=str(e))
     t0 = time.perf_counter()
     fmu = build_toolbox_container(plain_ssp, out / "IWIPToolboxContainer.fmu", sc.step, values, variables)
-    data = run_toolbox_container(fmu, sc.n_steps, sc.step, actions, variables)
+    try:
+        data = run_toolbox_container(fmu, sc.n_steps, sc.step, actions, variables)
+    except RuntimeError as e:
+        return ToolResult("fmucontainer", version, False, note=str(e), cmd=[str(fmu)])
     wall = time.perf_counter() - t0
     ok = all(len(a) == sc.n_steps + 1 and np.isfinite(a).all() for a in data.values())
     return ToolResult("fmucontainer", version, ok, data, wall, "" if ok else "missing samples", [str(fmu)])

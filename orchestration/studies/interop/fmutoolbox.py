@@ -22,6 +22,9 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -92,15 +95,30 @@ def build_toolbox_container(ssp: str | os.PathLike, out: str | os.PathLike, step
     return out
 
 
+#: The child process that runs the container: a native container that loads the Python FMUs
+#: through their loader does not share a process safely with FMUs the host already loaded
+#: (a segfault in fmi2Instantiate was seen in the full test run), so it gets its own.
+_CHILD = r"""
+import sys
+import numpy as np
+from fmpy import simulate_fmu
+fmu, stop, h, inputs, outputs, result = sys.argv[1:7]
+sig = np.load(inputs)
+r = simulate_fmu(fmu, start_time=0.0, stop_time=float(stop), step_size=float(h), output_interval=float(h),
+                 input=sig, output=outputs.split(","), validate=False)
+np.save(result, r)
+"""
+
+
 def run_toolbox_container(fmu: str | os.PathLike, n_steps: int, h: float, actions: list[SetAction],
-                          signals: list[str]) -> dict[str, np.ndarray]:
-    """``fmpy.simulate_fmu`` of the container, fixed step ``h``; ``{"component.variable": values}`` for ``k = 0..n``.
+                          signals: list[str], timeout: float = 900.0) -> dict[str, np.ndarray]:
+    """``fmpy.simulate_fmu`` of the container in a child process, fixed step ``h``;
+    ``{"component.variable": values}`` for ``k = 0..n``.
 
     The pushes (set-actions on ``plant.d1``/``plant.d2``) become the container's ``d1``/``d2``
     input, held from step ``k`` on (fmpy applies an input at each communication point).
+    Raises ``RuntimeError`` naming the exit status if the child fails.
     """
-    from fmpy import simulate_fmu
-
     sig = np.zeros(n_steps + 1, dtype=[("time", np.float64)] + [(n, np.float64) for n in CONTAINER_INPUTS])
     sig["time"] = np.arange(n_steps + 1) * h
     for a in sorted(actions, key=lambda a: a.k):
@@ -108,6 +126,14 @@ def run_toolbox_container(fmu: str | os.PathLike, n_steps: int, h: float, action
         if name is None:
             raise ValueError(f"the container has no input for {a.target}")
         sig[name][a.k:] = a.value
-    r = simulate_fmu(str(fmu), start_time=0.0, stop_time=n_steps * h, step_size=h, output_interval=h, input=sig,
-                     output=[output_name(s) for s in signals], validate=False)
-    return {s: np.asarray(r[output_name(s)], float) for s in signals}
+    with tempfile.TemporaryDirectory(prefix="iwip_fmucontainer_") as tmp:
+        inputs, result = Path(tmp) / "inputs.npy", Path(tmp) / "result.npy"
+        np.save(inputs, sig)
+        r = subprocess.run([sys.executable, "-c", _CHILD, str(fmu), repr(n_steps * h), repr(h), str(inputs),
+                            ",".join(output_name(s) for s in signals), str(result)],
+                           capture_output=True, text=True, timeout=timeout)
+        if r.returncode != 0 or not result.is_file():
+            tail = (r.stderr or r.stdout).strip().splitlines()[-3:]
+            raise RuntimeError(f"fmpy run of the fmucontainer FMU failed (exit status {r.returncode}): {' | '.join(tail)}")
+        out = np.load(result)
+    return {s: np.asarray(out[output_name(s)], float) for s in signals}
