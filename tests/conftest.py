@@ -37,3 +37,24 @@ def pytest_collection_modifyitems(config, items):
 def pytest_runtest_setup(item):
     if item.get_closest_marker("unmarked_tier"):
         pytest.fail(f"{item.nodeid}: no tier marker (one of {', '.join(TIERS)}); add pytestmark", pytrace=False)
+
+
+def pytest_configure(config):
+    """Every FMU library that fmpy loads in this process (tests also use ``fmpy`` directly) is kept
+    mapped and finalised at exit by :func:`iwip_fmu.host.fmu.keep_loaded`, as the project's own
+    hosts do: without it, pythonfmu's ELF destructor can corrupt the heap at interpreter exit
+    (PythonFMU #229, seen here as "corrupted double-linked list" after all tests had passed)."""
+    import fmpy.fmi1
+
+    from iwip_fmu.host.fmu import keep_loaded
+
+    init = fmpy.fmi1._FMU.__init__
+    if getattr(init, "_iwip_keeps_loaded", False):
+        return
+
+    def __init__(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        keep_loaded(self.dll._name)
+
+    __init__._iwip_keeps_loaded = True
+    fmpy.fmi1._FMU.__init__ = __init__
