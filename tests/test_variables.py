@@ -79,7 +79,7 @@ def test_gateway_ssd_interface_without_built_fmus():
 
 def test_derived_name_lists():
     assert plantcfg.X0_NAMES == V.X0_NAMES == ("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0")
-    assert set(plantcfg.PLANT_OPTIONS) == set(V.PLANT_OPTIONS) - {"max_step"}
+    assert set(plantcfg.PLANT_OPTIONS) == set(V.PLANT_OPTIONS) - {"max_step"} - {v.name for v in V.MOTOR_VARS}
     assert set(plantcfg.PLANT_OPTIONS) <= set(V.GATEWAY.names("parameter"))
     assert list(OUTPUTS) == list(V.PLANT.names("output") + V.CONTROLLER.names("output") + V.OBSERVER.names("output"))
 
