@@ -31,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = ("plant", "controller", "observer", "params")
 #: The tests that check the model layer (FMI-free, fast).
-TESTS = ("tests/test_core.py", "tests/test_model_updates.py", "tests/test_oracles_model.py")
+TESTS = ("tests/test_core.py", "tests/test_model_updates.py", "tests/test_actuator_model.py", "tests/test_oracles_model.py")
 
 PYPROJECT = """[tool.mutmut]
 source_paths = ["src/"]

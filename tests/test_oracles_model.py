@@ -367,3 +367,192 @@ def test_plant_limits_are_inclusive_and_named():
     with pytest.raises(ParameterError, match="'dtheta2_0'"):
         Plant(PlantConfig(), (0.0, 0.0, 0.0, 2e6))
     Plant(PlantConfig(), (0.0, 0.0, 0.0, 1e6))
+
+
+# -- kills of surviving mutants (benchmarks/mutation_model.py) -----------------------------------
+
+def test_noise_is_added_to_the_true_velocity():
+    """With both bodies moving, each measured velocity is the true one plus noise (not the noise alone):
+    every sample within 5 sigma of the true state after that step."""
+    p = Plant(PlantConfig(noise_std=1e-3, seed=3), (0.0, 0.5, 0.0, 50.0))
+    for _ in range(200):
+        y = p.step(0.0, 0.0, 0.0, H)
+        assert abs(y[1] - p.x[1]) < 5e-3 and abs(y[3] - p.x[3]) < 5e-3
+    assert p.x[1] > 0.5 and p.x[3] < 50.0  # gravity tilts it further, the wheel reacts
+    quiet = Plant(PlantConfig(noise_std=0.0, seed=3), (0.0, 0.0, 0.0, 50.0))
+    assert quiet.step(0.0, 0.0, 0.0, H) == quiet.x  # no noise: the exact state
+
+
+def test_encoder_reads_each_angle_from_its_own_state():
+    q = 2 * math.pi / 4096
+    p = Plant(PlantConfig(encoder_cpr=4096), (0.01, 0.0, 0.02, 7.0))
+    assert p.measurement() == (7 * q, 0.0, 13 * q, 7.0)  # 0.02 / q = 13.04; theta2 from theta2, not dtheta2
+    assert quantise(0.01, 1) == 0.0 and quantise(3.5, 1) == pytest.approx(2 * math.pi)  # one count per turn
+
+
+@pytest.mark.parametrize("args", [(TORQUE_BOUND, 0.0, 0.0), (-TORQUE_BOUND, 0.0, 0.0), (0.0, -TORQUE_BOUND, 0.0),
+                                  (0.0, TORQUE_BOUND, 0.0), (0.0, 0.0, TORQUE_BOUND), (0.0, 0.0, -TORQUE_BOUND)])
+def test_input_bounds_are_inclusive(args):
+    Plant().step(*args, H)
+
+
+@pytest.mark.parametrize("args,msg", [((2000.0, 0.0, 0.0, H), "input 'tau' must be finite and within +-1000 N.m, got 2000.0"),
+                                      ((0.0, -2000.0, 0.0, H), "input 'd1' must be finite and within +-1000 N.m, got -2000.0"),
+                                      ((0.0, 0.0, math.inf, H), "input 'd2' must be finite and within +-1000 N.m, got inf"),
+                                      ((0.0, 0.0, 0.0, -H), "step size h must be in (0, 1] s, got -0.001")])
+def test_bad_step_messages_by_hand(args, msg):
+    with pytest.raises(ParameterError) as e:
+        Plant().step(*args)
+    assert str(e.value) == msg
+
+
+def test_saturated_command_within_the_bound_is_accepted():
+    """A huge command with tau_max set is saturated before the bound check (any positive tau_max)."""
+    p = Plant(PlantConfig(tau_max=0.5))
+    p.step(1e9, 0.0, 0.0, H)
+    p.step(-1e9, 0.0, 0.0, H)
+
+
+@pytest.mark.parametrize("i,name", [(0, "theta1_0"), (1, "dtheta1_0"), (2, "theta2_0"), (3, "dtheta2_0")])
+def test_initial_state_names_in_messages(i, name):
+    x0 = [0.0] * 4
+    x0[i] = math.nan
+    with pytest.raises(ParameterError, match=f"parameter '{name}' must be finite"):
+        Plant(PlantConfig(), tuple(x0))
+
+
+def test_option_bounds_are_inclusive():
+    from iwip_fmu.model.plant import DELAY_STEPS_MAX, MOTOR_KT_MAX, MOTOR_R_MIN, STEP_BOUND, SUBSTEPS_MAX
+
+    for cfg in (PlantConfig(substeps=SUBSTEPS_MAX), PlantConfig(max_step=MAX_STEP_MIN), PlantConfig(max_step=STEP_BOUND),
+                PlantConfig(delay_steps=DELAY_STEPS_MAX), PlantConfig(motor_kt=MOTOR_KT_MAX),
+                PlantConfig(motor_kt=0.1, motor_V_max=12.0, motor_R=MOTOR_R_MIN),
+                PlantConfig(motor_kt=0.0, motor_V_max=12.0, motor_R=0.0),  # ideal actuator: R unused
+                PlantConfig(motor_kt=0.1, motor_V_max=0.0, motor_R=0.0)):  # no voltage limit: R unused
+        assert cfg.validated() is cfg
+    with pytest.raises(ParameterError, match=r"parameter 'motor_kt' must be <= 1000 N.m/A, got 1001.0"):
+        PlantConfig(motor_kt=1001.0).validated()
+    with pytest.raises(ParameterError, match=r"parameter 'motor_R' must be >= 1e-06 Ohm when motor_V_max > 0, got 0.0"):
+        PlantConfig(motor_kt=0.1, motor_V_max=12.0, motor_R=0.0).validated()
+    with pytest.raises(ParameterError, match="parameter 'motor_R'"):
+        PlantConfig(motor_kt=0.1, motor_V_max=0.5, motor_R=0.0).validated()  # V_max below 1 V counts too
+
+
+def test_substeps_near_an_integer_quotient():
+    """0.07 / 1e-6 = 70000.00000000001: counts as 70000 sub-steps (rounding), not 70001."""
+    assert 0.07 / 1e-6 != 70000.0
+    assert n_substeps(0.07, PlantConfig(max_step=1e-6)) == 70000
+    assert n_substeps(0.9, PlantConfig(max_step=1e-6)) == 900000
+
+
+def test_energy_by_hand():
+    from iwip_fmu.model.plant import energy
+
+    x = (0.3, 0.2, 1.0, 5.0)
+    want = 0.5 * (I_PEND * 0.2**2 + I2 * 5.2**2) + M0 * G * math.cos(0.3)
+    assert energy(x, DEFAULT) == pytest.approx(want, rel=1e-13)
+
+
+def test_motor_output_of_the_ideal_actuator_by_hand():
+    p = Plant(PlantConfig(tau_max=0.2))
+    assert p.motor_output() == (0.0, 0.0)  # before the first step
+    p.step(0.5, 0.0, 0.0, H)
+    assert p.motor_output() == (0.2, 0.0)  # the command after tau_max, no current
+    p.step(-0.1, 0.0, 0.0, H)
+    assert p.motor_output() == (-0.1, 0.0)
+
+
+def test_controller_state_and_injected_readings():
+    from iwip_fmu.model.controller import alpha_beta, sliding_variable_printed
+
+    c = STWController(_cfg())
+    assert (c.w, c.sigma, c.theta1d) == (0.0, 0.0, 0.0)
+    pr = STWController(_cfg(), sliding=sliding_variable_printed)
+    y = (0.05, -0.3, 20.0)
+    pr.step(*y, 0.0, 0.0, H)
+    want = controller_update(0.0, y, (0.0, 0.0), _cfg(), H, sliding=sliding_variable_printed)
+    assert (pr.w, pr.sigma, pr.theta1d) == (want[0], want[2], want[3])
+    assert pr.sigma != controller_update(0.0, y, (0.0, 0.0), _cfg(), H)[2]
+    assert alpha_beta(0.2, DEFAULT) == alpha_beta(0.2, DEFAULT, 0.0, 0.0)  # the estimates default to 0
+    alpha, beta = alpha_beta(0.0, DEFAULT, 0.01, 0.002)
+    assert alpha == pytest.approx(I2 * I_PEND / (I_PEND + I2), rel=1e-14)
+    assert beta == pytest.approx(I2 * 0.01 / (I_PEND + I2) - 0.002, rel=1e-12)
+
+
+def test_controller_sample_uses_the_estimates():
+    cfg = _cfg(observer=True)
+    y = (0.02, 0.0, 0.0)
+    a = controller_sample(0.0, 0.0, None, y, (0.05, 0.01), cfg)
+    b = controller_update(0.0, y, (0.05, 0.01), cfg, H)
+    assert a[1:] == b[1:] and a[0] == 0.0
+
+
+def test_observer_reset_defaults_to_zero_torque():
+    obs = DisturbanceObserver(ObserverConfig(phi=5.0, tau_lag=1))
+    obs.reset(0.0, 0.0)
+    assert obs.state == (0.0, 0.0, 0.0, 0.0, 0.0)
+    assert obs.step(0.0, 0.0, 0.0, 3.0, H) == (0.0, 0.0)  # uses the reset's tau (0), not 3.0
+
+
+def test_bad_step_message_names_the_offending_input_only():
+    """Inputs exactly at the bounds are fine, so a bad h is reported as h (not as tau, d1 or d2)."""
+    for args in ((TORQUE_BOUND, -TORQUE_BOUND, TORQUE_BOUND, 0.0), (-TORQUE_BOUND, TORQUE_BOUND, -TORQUE_BOUND, 0.0)):
+        with pytest.raises(ParameterError, match=r"^step size h must be in \(0, 1\] s, got 0.0$"):
+            Plant().step(*args)
+
+
+def test_friction_above_one_newton_metre_is_not_saturated():
+    """A 3 N.m command with Coulomb friction: nothing saturates it (tau_max = 0)."""
+    x0 = (0.0, 0.0, 0.0, 10.0)
+    p = Plant(PlantConfig(tau_coulomb=0.004), x0)
+    p.step(3.0, 0.0, 0.0, 1e-4)
+    assert _momenta(p.x)[1] - _momenta(x0)[1] == pytest.approx((3.0 - 0.004) * 1e-4, rel=1e-9)
+
+
+@pytest.mark.parametrize("w2", [20.0, -20.0])
+def test_motor_with_friction_through_the_wheel_momentum(w2):
+    """Motor (kt = 0.5 N.m/A, I_max = 4 A: up to 2 N.m) and friction together: over a short step
+    i2 delta(dtheta1 + dtheta2) = (tau_m - b dtheta2 - c sign(dtheta2)) h, tau_m = kt min(tau/kt, I_max)."""
+    from iwip_fmu.model.plant import motor_torque
+
+    b, c, h, tau = 1e-4, 0.003, 1e-5, 1.5
+    x0 = (0.0, 0.0, 0.0, w2)
+    p = Plant(PlantConfig(motor_kt=0.5, motor_I_max=4.0, b_visc=b, tau_coulomb=c), x0)
+    p.step(tau, 0.0, 0.0, h)
+    assert motor_torque(tau, w2, 0.5, 0.0, 0.0, 4.0) == 1.5
+    want = (1.5 - b * w2 - math.copysign(c, w2)) * h
+    assert _momenta(p.x)[1] - _momenta(x0)[1] == pytest.approx(want, rel=1e-4)
+
+
+def test_motor_voltage_limit_below_one_volt():
+    """V_max = 0.5 V, R = 1 Ohm, kt = 0.1, wheel at rest: i <= 0.5 A, so tau_m <= 0.05 N.m."""
+    from iwip_fmu.model.plant import motor_current
+
+    assert motor_current(1.0, 0.0, 0.1, 1.0, 0.5, 0.0) == 0.5
+    assert motor_current(-1.0, 0.0, 0.1, 1.0, 0.5, 0.0) == -0.5
+    assert motor_current(1.0, 2.0, 0.1, 1.0, 0.5, 0.0) == pytest.approx(0.3)  # back-EMF 0.2 V
+
+
+def test_integral_held_thresholds_by_hand():
+    """Held iff |shortfall| > WINDUP_TOL (1 + |tau|) and the step -sign(sigma) has the shortfall's sign."""
+    from iwip_fmu.model.controller import WINDUP_TOL, integral_held
+
+    assert WINDUP_TOL == 1e-9
+    assert not integral_held(-1.0, WINDUP_TOL * (1.0 + 2.0), 2.0)  # exactly at the threshold: not held
+    assert integral_held(-1.0, 3.5e-9, 2.0) and not integral_held(-1.0, 1.5e-9, 2.0)  # threshold 3e-9 at tau = 2
+    assert integral_held(-1.0, 1.5e-9, 0.0) and not integral_held(-1.0, 0.9e-9, 0.0)  # threshold 1e-9 at tau = 0
+    assert not integral_held(0.0, 1.0, 0.0)  # sigma = 0: no step, nothing to hold
+    assert not integral_held(1.0, 1.0, 0.0) and integral_held(1.0, -1.0, 0.0)  # a step back out is taken
+
+
+def test_controller_sample_default_previous_command_is_zero():
+    """anti_windup with tau_m = 1 N.m delivered and the previous command defaulting to 0: shortfall -1,
+    sigma > 0 (step -h k2 < 0 has the shortfall's sign): the integral is held."""
+    from dataclasses import replace as dc_replace
+
+    cfg = dc_replace(_cfg(), anti_windup=True)
+    y = (0.0, 0.0, 1.0 / I2)
+    w, _, _, _ = controller_sample(0.01, 0.5, 1e-3, y, (0.0, 0.0), cfg, tau_m=1.0)
+    assert w == 0.01
+    w, _, _, _ = controller_sample(0.01, 0.5, 1e-3, y, (0.0, 0.0), cfg, tau=1.0, tau_m=1.0)  # delivered as asked
+    assert w == pytest.approx(0.01 - 1e-3 * 0.15)

@@ -9,13 +9,17 @@ text field by field with its numbers at ``rel 1e-3`` (they are printed with 4 si
 digits). Wall times (``run_time``, ``figure_time``) and ``jobs`` are not compared.
 
 The claim "the numbers do not depend on ``--jobs``" is checked as identical JSON (every
-field but the wall times and ``jobs``) for ``--jobs 1`` (the serial path) and ``--jobs 2``
-(worker processes).
+field but the wall times and ``jobs``) for ``--jobs 1`` (the serial, in-process path) and
+``--jobs 2`` (worker processes) on ``--quick``, which sends every kind of task (case pairs and
+bisections, sensitivity, robustness, actuator) down both paths; the ``--quick`` sections that are
+full-size (main comparison, claims, ambiguities, the kept sensitivity and robustness rows) are
+compared with the committed JSON too.
 
-Cost, measured (2-core machine shared with other jobs, load ~10): one full compare 150 s before the
-actuator section, see the test's docstring for the current figure. Both runs fit CI's 90 minutes.
+Cost, measured on a 2-core machine shared with other jobs (load ~10): one full compare with
+``--jobs 2`` 7 min 15 s (2 min 30 s before the actuator section), so two full runs do not fit the
+budget given to this test; the full ``--jobs 1`` run is therefore replaced by the ``--quick`` pair.
 The FMUs are built fresh (session fixture), never taken from fmus/build/, so a report generated
-with stale FMUs is caught.
+with stale FMUs is caught (it was: h = 2 ms sensitivity, fixed in 923c400).
 """
 from __future__ import annotations
 
@@ -99,35 +103,52 @@ def test_differences_can_fail():
     assert differences(base, {"a": base["a"], "extra": 1}) != []
 
 
+def _compare(fmu_dir, tmp_path_factory, *args) -> dict:
+    d = tmp_path_factory.mktemp("compare")
+    rc = main(["compare", "--out", str(d), "--fmu-dir", str(fmu_dir), "--quiet", *args])
+    assert rc == 0
+    return json.loads((d / "paper-reproduction.json").read_text())
+
+
 @pytest.fixture(scope="module")
-def regenerated(fmu_dir, tmp_path_factory):
-    """``iwip-fmu compare --jobs J`` (full) for J = 1 and 2: J -> the JSON."""
-    out = {}
-    for jobs in (2, 1):
-        d = tmp_path_factory.mktemp(f"compare_j{jobs}")
-        rc = main(["compare", "--out", str(d), "--fmu-dir", str(fmu_dir), "--jobs", str(jobs), "--quiet"])
-        assert rc == 0
-        out[jobs] = json.loads((d / "paper-reproduction.json").read_text())
-    return out
+def full(fmu_dir, tmp_path_factory) -> dict:
+    """``iwip-fmu compare --jobs 2`` (full)."""
+    return _compare(fmu_dir, tmp_path_factory, "--jobs", "2")
 
 
-def test_full_report_regenerates_the_committed_json(regenerated):
+@pytest.fixture(scope="module")
+def quick(fmu_dir, tmp_path_factory) -> dict[int, dict]:
+    """``iwip-fmu compare --quick --jobs J`` for J = 1 and 2."""
+    return {j: _compare(fmu_dir, tmp_path_factory, "--quick", "--jobs", str(j)) for j in (1, 2)}
+
+
+def test_full_report_regenerates_the_committed_json(full):
     committed = json.loads(COMMITTED.read_text())
-    got = regenerated[2]
-    assert got["quick"] is False and got["jobs"] == 2
-    diff = differences(committed, got)
+    assert full["quick"] is False and full["jobs"] == 2
+    diff = differences(committed, full)
     assert diff == [], f"{len(diff)} differences, first ones:\n" + "\n".join(diff[:30])
-    # coverage of the comparison: every section present and non-trivial
-    assert len(got["sensitivity"]) == 9 and len(got["robustness"]) == 4
-    assert len(got["bisection"]) == 4 and all(len(b["tried"]) >= 8 for b in got["bisection"].values())
-    assert got["n_runs"] == committed["n_runs"]
+    # what was compared: every section present and non-trivial
+    assert len(full["sensitivity"]) == 9 and len(full["robustness"]) == 4
+    assert len(full["bisection"]) == 4 and all(len(b["tried"]) >= 8 for b in full["bisection"].values())
+    assert full["actuator"] and full["n_runs"] == committed["n_runs"]
 
 
-def test_numbers_do_not_depend_on_jobs(regenerated):
+def test_numbers_do_not_depend_on_jobs(quick):
     """``--jobs 1`` (serial, in-process) and ``--jobs 2`` (worker processes): the same JSON, exactly."""
-    a, b = regenerated[1], regenerated[2]
-    assert a["jobs"] == 1 and b["jobs"] == 2
+    a, b = quick[1], quick[2]
+    assert a["jobs"] == 1 and b["jobs"] == 2 and a["quick"] is True
+    assert a["sensitivity"] and a["robustness"] and a["bisection"]
     assert differences(a, b, rel=0.0) == []
-    strip = {k: v for k, v in a.items() if k not in NOT_COMPARED}
-    assert json.dumps(strip, sort_keys=True) == json.dumps({k: v for k, v in b.items() if k not in NOT_COMPARED},
-                                                           sort_keys=True)
+    assert json.dumps({k: v for k, v in a.items() if k not in NOT_COMPARED}, sort_keys=True) == \
+        json.dumps({k: v for k, v in b.items() if k not in NOT_COMPARED}, sort_keys=True)
+
+
+def test_quick_report_sections_equal_the_committed_ones(quick):
+    committed = json.loads(COMMITTED.read_text())
+    q = quick[2]
+    for key in ("main", "claims", "ambiguities"):
+        assert differences(committed[key], q[key], f"/{key}") == [], key
+    for section in ("sensitivity", "robustness"):
+        assert q[section]
+        for row in q[section]:
+            assert differences(committed[section][row], q[section][row], f"/{section}/{row}") == [], row
