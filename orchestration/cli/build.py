@@ -20,15 +20,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "fmi2/ and fmi3/ of --out (same file names)")
     p.add_argument("--closed-loop", nargs="?", const="", default=None, metavar="SCENARIO",
                    help="also write IWIPClosedLoop.fmu: plant, controller and observer in one container FMU "
-                        "(fmpy's container_fmu, wired as the SSD); with SCENARIO (name or .toml) the start values "
+                        "(fmpy's container_fmu, wired as the SSD; FMI 2.0 or 3.0 as --fmi-version, into each folder); "
+                        "with SCENARIO (name or .toml) the start values "
                         "of its Jacobi run are baked in, else only the observer's tau_lag = 1")
 
 
 def run(args: argparse.Namespace) -> int:
     """Build the FMUs (and the closed loop) and print one line per file written."""
     version = getattr(args, "fmi_version", "2")
-    if args.closed_loop is not None and version != "2":
-        raise IwipError("--closed-loop is built for FMI 2.0 only (fmpy's container_fmu); use --fmi-version 2")
     if version == "both":
         targets = [("2", Path(args.out) / "fmi2"), ("3", Path(args.out) / "fmi3")]
     else:
@@ -37,11 +36,10 @@ def run(args: argparse.Namespace) -> int:
         built = (build_fmus3 if v == "3" else build_fmus)(out, args.only)
         for name, path in built.items():
             print(f"{name}: {path}")
-    if args.closed_loop is not None:
-        out = Path(args.out)
+    for v, out in targets if args.closed_loop is not None else ():  # one container per version folder
         try:
             values, step = closed_loop_start_values(args.closed_loop or None, out)
-            path = build_closed_loop(out, out / CLOSED_LOOP_NAME, step, values)
+            path = build_closed_loop(out, out / CLOSED_LOOP_NAME, step, values, fmi_version=v)
         except IwipError:
             raise
         except Exception as e:  # a missing component FMU (--only), fmpy's container builder

@@ -12,7 +12,10 @@ step and exchanges the connected values between steps. The container exposes:
   given (by default the scenario's start values and the master's Jacobi values).
 
 ``fmpy.simulate_fmu(closed_loop.fmu, step_size=h, output_interval=h, input=...)`` runs it.
-``iwip-fmu build --closed-loop [SCENARIO]`` writes it next to the FMUs (:data:`CLOSED_LOOP_NAME`).
+``iwip-fmu build --closed-loop [SCENARIO]`` writes it next to the FMUs (:data:`CLOSED_LOOP_NAME`);
+with ``--fmi-version 3`` it is an FMI 3.0 container (``binaries/x86_64-linux``, independent
+variable ``time`` at value reference 0) of the FMI 3.0 FMUs: the same Rust binary exports the
+``fmi3*`` functions and loads each component by its ``fmiMajorVersion`` (docs/fmi3.md).
 
 The container exchanges the connected values inside Initialization Mode only (not after
 ``fmi2ExitInitializationMode``); the FMUs' outputs are valid there (plant: initial
@@ -52,12 +55,18 @@ def _fmt_start(v: Any) -> str:
 
 
 def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
-                      start_values: dict[str, dict[str, Any]] | None = None, parallel: bool = False) -> Path:
+                      start_values: dict[str, dict[str, Any]] | None = None, parallel: bool = False,
+                      fmi_version: str = "2") -> Path:
     """Write the container FMU ``out`` from the FMUs in ``fmu_dir`` wired as the project's SSD.
 
     ``start_values``: ``{component: {parameter: value}}`` baked in as the container
     parameters' start values (every other parameter keeps its FMU's start value).
+    ``fmi_version``: ``"2"`` (FMI 2.0 container of the FMI 2.0 FMUs) or ``"3"`` (FMI 3.0
+    container, ``binaries/x86_64-linux``, of the FMI 3.0 FMUs of ``iwip-fmu build --fmi-version 3``;
+    the container's value reference 0 is the independent variable ``time``).
     """
+    if fmi_version not in ("2", "3"):
+        raise ValueError(f"fmi_version must be '2' or '3', not {fmi_version!r}")
     from fmpy import read_model_description
     from fmpy.container_fmu import Configuration
     from fmpy.container_fmu.cli import create_container_fmu
@@ -71,17 +80,23 @@ def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
     for name, c in ssd.components.items():
         path = Path(fmu_dir) / Path(c.source).name
         md = read_model_description(str(path))
+        if str(md.fmiMajorVersion) != fmi_version:
+            raise ValueError(f"{path}: an FMI {fmi_version} closed loop needs FMI {fmi_version} FMUs, "
+                             f"this one is FMI {md.fmiVersion}")
         comps[name] = Component(name=name, filename=path, modelDescription=md)
         mvars[name] = {v.name: v for v in md.modelVariables}
 
     variables: list[ModelVariable] = []
     mappings: dict[ModelVariable, list] = {}
+    if fmi_version == "3":  # FMI 3.0 requires the independent variable; its binary reserves vr 0 for it
+        variables.append(ModelVariable(name="time", type="Float64", causality="independent",
+                                       variability="continuous", description="Simulation time"))
 
     def add(name: str, causality: str, variability: str, comp: str, var: str, start=None, initial=None):
         src = mvars[comp][var]
         v = ModelVariable(name=name, type=src.type, causality=causality, variability=variability,
                           initial=initial, description=src.description, unit=src.unit)
-        v.valueReference = len(variables)
+        v.valueReference = len(variables)  # create_container_fmu renumbers them 0..n-1 anyway
         if start is not None:
             v.start = start
         variables.append(v)
@@ -102,7 +117,7 @@ def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
     connections = [Connection(startElement=comps[c.start_element], startConnectors=[mvars[c.start_element][c.start_connector]],
                               endElement=comps[c.end_element], endConnectors=[mvars[c.end_element][c.end_connector]])
                    for c in ssd.connections]
-    md = ModelDescription(fmiVersion="2.0", modelName="IWIPClosedLoop", instantiationToken="{" + str(uuid.uuid4()) + "}",
+    md = ModelDescription(fmiVersion=f"{fmi_version}.0", modelName="IWIPClosedLoop", instantiationToken="{" + str(uuid.uuid4()) + "}",
                           description="IWIP plant, STW controller and disturbance observer in one container FMU",
                           generationTool="iwip-fmu (fmpy.container_fmu)")
     md.coSimulation = CoSimulation(modelIdentifier="container_fmu")
@@ -135,9 +150,11 @@ def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
         cfg_path.write_text(json.dumps(cfg, indent=4))
         # its binary maps value reference r to variables[r - 1] (r = 0 is reserved, as FMI 3's
         # time), while create_container_fmu numbers them from 0: shift the modelDescription's
+        # (FMI 3.0: ``time`` is variables[0], so the numbering is already right)
         md_path = unzipdir / "modelDescription.xml"
-        md_path.write_text(re.sub(r'valueReference="(\d+)"', lambda m: f'valueReference="{int(m[1]) + 1}"',
-                                  md_path.read_text()))
+        if fmi_version == "2":
+            md_path.write_text(re.sub(r'valueReference="(\d+)"', lambda m: f'valueReference="{int(m[1]) + 1}"',
+                                      md_path.read_text()))
         # and its archive step zips the folder it writes into (a stray Container.zip entry)
         with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
             for f in sorted(unzipdir.rglob("*")):
@@ -168,12 +185,14 @@ def closed_loop_start_values(scenario: str | None, fmu_dir: str | Path) -> tuple
 
 
 def compare_closed_loop(fmu_dir: str | Path, out: str | Path, scenario: str = "paper_dostw",
-                        fmu: str | Path | None = None) -> dict[str, float]:
+                        fmu: str | Path | None = None, fmi_version: str = "2") -> dict[str, float]:
     """The scenario (Jacobi) in the fmpy master and as one container FMU in ``fmpy.simulate_fmu``.
 
     The container (``fmu``, else built into ``out`` from ``fmu_dir``) gets the master's
     start values (scenario + Jacobi ``tau_lag``) as its parameters' start values and the
     pushes as its ``d1`` input. Returns the max ``|container - master|`` per compared signal.
+    ``fmi_version``: of the container built (``fmu_dir`` then holds FMUs of that version,
+    which the master runs as well).
     """
     from dataclasses import replace
 
@@ -185,7 +204,8 @@ def compare_closed_loop(fmu_dir: str | Path, out: str | Path, scenario: str = "p
     sc = replace(load_scenario(scenario), scheme="jacobi")
     ref = run_scenario(sc, out_dir=out / "fmpy", fmu_dir=fmu_dir).results
     if fmu is None:
-        fmu = build_closed_loop(fmu_dir, out / CLOSED_LOOP_NAME, sc.step, scenario_start_values(sc, Path(fmu_dir)))
+        fmu = build_closed_loop(fmu_dir, out / CLOSED_LOOP_NAME, sc.step, scenario_start_values(sc, Path(fmu_dir)),
+                                fmi_version=fmi_version)
     n, h = sc.n_steps, sc.step
     d1 = np.zeros(n + 1)
     for a in scenario_actions(sc):
