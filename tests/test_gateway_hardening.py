@@ -17,7 +17,7 @@ import pytest
 
 from iwip_fmu.errors import ParameterError
 from iwip_fmu.gateway import protocol as P
-from iwip_fmu.gateway.bench import Bench, BenchConfig
+from iwip_fmu.gateway.bench import ADVISORY_SOURCES, Bench, BenchConfig
 from iwip_fmu.gateway.benchproc import BenchProcess, Relay, pythonpath
 from iwip_fmu.gateway.client import GatewayClient, GatewayError
 from iwip_fmu.gateway.plantcfg import config_dict
@@ -743,6 +743,42 @@ def test_l12_auth_advisory_rate_limit_is_per_source(bench):
     err = f.unauthenticated()
     assert f.zero_tag and err.code == P.ErrorCode.AUTH and err.nonce == nonce
 
+
+def test_l12_advisory_flood_from_more_sources_than_the_table_never_gives_two_per_100ms(bench):
+    """R33 (A3): a bad-tag HELLO flood from more distinct sources than the advisory table holds.
+
+    Source i sends at ``t_i = 1 + 12 ms * i`` and again 15 ms later, after source i+1 (so a table
+    that forgot everything when full would forget source i just before its second HELLO). Every
+    source must get exactly one advisory: two would be 15 ms apart.
+    """
+    b = bench()
+    n = ADVISORY_SOURCES + 44
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        events = sorted([(1.0 + 0.012 * i + dt, i) for i in range(n) for dt in (0.0, 0.015)])
+        nonces = [P.new_nonce() for _ in range(n)]
+        for now, i in events:
+            b.handle(P.encode(P.Hello(nonces[i], 0, 1e-3, None), OTHER, 0, 0), socks[i].getsockname(), now)
+        assert b.counters["rejected.auth"] == 2 * n
+        got = []
+        for i, s in enumerate(socks):
+            s.settimeout(1.0)
+            err = P.parse(s.recv(4096)).unauthenticated()  # the first HELLO of every source is answered
+            assert err.code == P.ErrorCode.AUTH and err.nonce == nonces[i]
+            s.setblocking(False)
+            try:
+                s.recv(4096)
+                got.append(i)
+            except BlockingIOError:
+                pass
+        assert got == [], f"sources with two advisories 15 ms apart: {got}"
+    finally:
+        for s in socks:
+            s.close()
 
 def test_s_fault_injection_only_for_finite_times(bench):
     """H1 (4): --crash-after / --stop-after compare only finite bench times (t = inf faults, never exits)."""

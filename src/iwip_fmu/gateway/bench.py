@@ -52,7 +52,8 @@ from .plantcfg import X0_NAMES, plant_from_config
 
 #: an unconfirmed pending session is discarded after this long [s] (R26)
 PENDING_TIMEOUT = 10.0
-#: AUTH advisories: at most one per source address per this interval [s], at most this many per second (R33)
+#: AUTH advisories: at most one per source address per this interval [s], at most this many per second, and a
+#: table of at most this many sources (R33)
 ADVISORY_INTERVAL = 0.1
 ADVISORY_PER_SECOND = 100
 ADVISORY_SOURCES = 256
@@ -281,8 +282,12 @@ class Bench:
             start, n = now, 0
         if n >= ADVISORY_PER_SECOND:
             return False
-        if len(self._advisory_src) >= ADVISORY_SOURCES:
-            self._advisory_src.clear()
+        if last is None and len(self._advisory_src) >= ADVISORY_SOURCES:
+            # evict only sources whose 100 ms are over; a source the table cannot remember gets none (R33)
+            for src in [a for a, t in self._advisory_src.items() if now - t >= ADVISORY_INTERVAL]:
+                del self._advisory_src[src]
+            if len(self._advisory_src) >= ADVISORY_SOURCES:
+                return False
         self._advisory_src[addr] = now
         self._advisory_window = (start, n + 1)
         return True
