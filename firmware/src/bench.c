@@ -372,6 +372,7 @@ static void on_hello(iwip_bench *b, const uint8_t *d, const iwip_addr *from, uin
     if (p->used)
         end_session(b, p, -1, "replaced by a new pending session");
     p->used = 1;
+    p->rx_bits = 1u; /* R36a: seq 0 counts as seen (accepted before the first datagram) */
     p->mode = (uint8_t)mode;
     p->id = sid;
     p->peer = *from;

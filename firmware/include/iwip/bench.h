@@ -84,7 +84,7 @@ typedef struct {
     uint32_t ack_retransmits;
     uint64_t created_us, last_rx_us;
     uint32_t rx_highest; /* highest accepted seq (0: none yet; seq 0 is never accepted) */
-    uint64_t rx_bits;    /* bit i: rx_highest - i was accepted */
+    uint64_t rx_bits;    /* bit i: rx_highest - i was accepted (seq 0 counts as accepted, R36a) */
     uint32_t tx_seq;
     uint8_t reply[IWGP_SIZE_REPLY]; /* lockstep: the cached REPLY of the last COMMAND answered */
     uint8_t have_reply;
