@@ -17,7 +17,8 @@ def test_cli_run(fmu_dir, tmp_path, capsys):
     rc = main(["run", "paper_stw", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path / "o")])
     assert rc == 0
     out = capsys.readouterr().out
-    assert "upright" in out and "stepper " in out and "recorder " in out
+    assert "(upright)" in out and "NOT upright" not in out  # issue 17 H4: "upright" alone matches "NOT upright"
+    assert "stepper " in out and "recorder " in out
     assert {"results.csv", "metrics.json", "figure.png"} <= {p.name for p in (tmp_path / "o").iterdir()}
 
 

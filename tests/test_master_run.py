@@ -36,8 +36,7 @@ def test_cosimulation_matches_the_reference(master, name, scheme, tmp_path):
     assert len(res.results["time"]) == len(ref["time"]) == sc.n_steps + 1
     d = {k: float(np.max(np.abs(res.results[k] - ref[k]))) for k in ref}
     print(f"{name} {scheme}: max |d theta1| = {d['plant.theta1']:.3e}; {res.us_per_step:.1f} us/step")
-    assert d["plant.theta1"] <= 1e-9
-    assert max(d.values()) <= 1e-9, d
+    assert max(d.values()) == 0.0, d  # bit for bit (issue 17 H7: exact, not 1e-9)
     assert np.array_equal(res.results["time"], np.arange(sc.n_steps + 1) * sc.step)  # t = k*h
 
 
@@ -56,14 +55,14 @@ def test_other_scenarios_run_and_end_upright(master, name, tmp_path):
     res = master.run(sc, out_dir=tmp_path)
     assert abs(res.results["plant.theta1"][-1]) < 1e-3
     if name != "encoder_noise":  # no changes: the reference is the same run
-        assert np.max(np.abs(res.results["plant.theta1"] - reference_results(sc)["plant.theta1"])) <= 1e-9
+        np.testing.assert_array_equal(res.results["plant.theta1"], reference_results(sc)["plant.theta1"])
 
 
 def test_encoder_noise_matches_reference(master):
     sc = replace(load_scenario("encoder_noise"), stop_time=2.0)
     res = master.run(sc)
     ref = reference_results(sc)
-    assert np.max(np.abs(res.results["plant.theta1"] - ref["plant.theta1"])) <= 1e-9
+    np.testing.assert_array_equal(res.results["plant.theta1"], ref["plant.theta1"])
     q = 2 * math.pi / 4096
     assert np.allclose(np.round(res.results["plant.theta1"] / q) * q, res.results["plant.theta1"], atol=1e-15)
 
@@ -165,7 +164,7 @@ def test_fmu_failing_mid_run_leaves_partial_results(master, tmp_path, stepper):
     assert rows[-1, 0] == 1.0 and rows.shape[0] == 1001  # every step before the failing one, and t = 1 s
     assert math.isnan(rows[-1, header.index("plant.d2")])
     ref = reference_results(replace(load_scenario("paper_dostw"), stop_time=1.0))
-    assert np.max(np.abs(rows[:, header.index("plant.theta1")] - ref["plant.theta1"])) <= 1e-9
+    np.testing.assert_array_equal(rows[:, header.index("plant.theta1")], ref["plant.theta1"])
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "failed" and m["error"] == msg and m["stepper"] == stepper
     # the master is still usable afterwards
@@ -205,7 +204,9 @@ def test_realtime_paced_run_takes_wall_time_and_reports_stats(master, tmp_path):
     st = json.loads((tmp_path / "metrics.json").read_text())["pacing"]
     assert st == res.pacing == res.metrics["pacing"]
     assert st["steps"] == sc.n_steps == 1000 and st["rtf"] == 1.0
-    assert 0.0 <= st["mean_s"] <= st["p99_s"] <= st["max_s"] and 0 <= st["missed"] <= st["steps"]
+    # the mean of a heavy-tailed lateness is not bounded by its p99 (one ~10 ms stall in 1000 steps puts it
+    # above: 1.016e-05 > 8.875e-06 seen under load); only bounds that hold for any distribution (issue 17 H1)
+    assert 0.0 <= st["mean_s"] <= st["max_s"] and 0.0 <= st["p99_s"] <= st["max_s"] and 0 <= st["missed"] <= st["steps"]
     print(f"paced 1 s: wall {wall:.3f} s, lateness mean {st['mean_s'] * 1e6:.1f} us, p99 {st['p99_s'] * 1e6:.1f} us, "
           f"max {st['max_s'] * 1e6:.1f} us, missed {st['missed']}")
     free = master.run(sc, figure=False)  # pacing does not change the results

@@ -67,7 +67,7 @@ def test_packed_ssp_is_read_by_fmpy_and_runs(fmu_dir, tmp_path):
     b = Master(ssd=write_ssp_folder(fmu_dir, tmp_path / "folder")).run(sc)  # the unpacked form
     ref = reference_results(sc)
     for r in (a, b):
-        assert np.max(np.abs(r.results["plant.theta1"] - ref["plant.theta1"])) <= 1e-9
+        np.testing.assert_array_equal(r.results["plant.theta1"], ref["plant.theta1"])  # bit for bit (issue 17 H7)
 
 
 def test_swapping_the_plant_is_one_line(fmu_dir, tmp_path):
