@@ -6,4 +6,17 @@ bash scripts/setup.sh
 python3 scripts/lint_imports.py
 make -C firmware         # the C bench (firmware/README.md): build/iwip-bench, system cc only
 make -C firmware check   # the same with ASan + UBSan, then the C unit tests
-python3 -m pytest -q "$@"
+# pytest under coverage ([tool.coverage.*] in pyproject.toml: Python subprocesses measured too);
+# the floors apply to a full run only (no arguments): a selection covers less by design.
+export COVERAGE_FILE="$PWD/out/coverage/.coverage"
+mkdir -p out/coverage && rm -f out/coverage/.coverage*
+rc=0
+python3 -m coverage run -m pytest -q "$@" || rc=$?
+# _csvwriter.py runs only as the `python -I` CSV child of the master, which coverage does not reach yet.
+if [ "$#" -eq 0 ]; then
+  floors=(--fail-under 89 --module-floor 60 --exempt orchestration/results/_csvwriter.py)
+else
+  floors=()
+fi
+python3 scripts/coverage_check.py "${floors[@]}" || rc=$(( rc ? rc : 3 ))
+exit "$rc"
