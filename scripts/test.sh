@@ -12,11 +12,7 @@ export COVERAGE_FILE="$PWD/out/coverage/.coverage"
 mkdir -p out/coverage && rm -f out/coverage/.coverage*
 rc=0
 python3 -m coverage run -m pytest -q "$@" || rc=$?
-# _csvwriter.py runs only as the `python -I` CSV child of the master, which coverage does not reach yet.
-if [ "$#" -eq 0 ]; then
-  floors=(--fail-under 89 --module-floor 60 --exempt orchestration/results/_csvwriter.py)
-else
-  floors=()
-fi
+# measured 92.1 % total, lowest module 74.1 % (issue 17); the floors sit a little below
+if [ "$#" -eq 0 ]; then floors=(--fail-under 90 --module-floor 60); else floors=(); fi
 python3 scripts/coverage_check.py "${floors[@]}" || rc=$(( rc ? rc : 3 ))
 exit "$rc"
