@@ -88,10 +88,6 @@ def test_validate_exit_code_is_the_number_of_problems(built_fmus, tmp_path, caps
 
 
 @pytest.mark.fmu
-@pytest.mark.xfail(strict=True, reason="defect: a modelDescription fmpy cannot read (illegal causality/variability/"
-                   "initial) ends validate with 'internal error: ValidationError' over several lines instead of "
-                   "counting it as a problem of that FMU (build/validate.py _needs_bench reads the modelDescription "
-                   "unguarded); fix proposed in coord/TEST17_FIXES.md")
 def test_validate_reports_an_unreadable_model_description_as_a_problem(built_fmus, tmp_path, capsys):
     broken = _rewrite_fmu(built_fmus["IWIPPlant"], tmp_path / "IWIPPlant.fmu",
                           lambda s: s.replace('causality="parameter" variability="fixed"',
@@ -171,9 +167,6 @@ def test_sweep_unreachable_scheduler_is_one_line(fmu_dir, tmp_path, capsys):
 
 
 @pytest.mark.fmu
-@pytest.mark.xfail(strict=True, reason="defect: with unreadable FMUs every case becomes a 'failed' row and "
-                   "`iwip-fmu sweep` exits 0 (rc 0, nothing printed with -q); the coordinator should load the "
-                   "master once and stop with one line naming the FMU; fix proposed in coord/TEST17_FIXES.md")
 def test_sweep_with_unreadable_fmus_fails(tmp_path, capsys):
     _need("pandas")
     _need("distributed")
@@ -301,3 +294,12 @@ def test_installed_entry_point_prints_one_line(tmp_path):
         r = subprocess.run(cmd + args, capture_output=True, text=True, cwd=tmp_path, timeout=120)
         assert r.returncode == 1, (args, r.stderr)
         assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
+
+
+@pytest.mark.fmu
+def test_validate_names_a_file_that_is_not_an_fmu(tmp_path, capsys):
+    (tmp_path / "IWIPPlant.fmu").write_text("not a zip")
+    rc = main(["validate", str(tmp_path)])
+    cap = capsys.readouterr()
+    assert rc == 1 and "internal error" not in cap.err and "Traceback" not in cap.err
+    assert "IWIPPlant.fmu is not a zip archive" in cap.out

@@ -22,7 +22,7 @@ def fmu_bundle(ssd: str | Path | None = None, fmu_dir: str | Path | None = None)
     ``{"id": content hash, "ssd": (file name, bytes), "fmus": {file name: bytes}}``. The id
     hashes the SSD and the zip entries' CRCs except modelDescription.xml (whose guid and
     date change with every build of identical sources). Raises :class:`FmuLoadError` naming
-    the component of a missing FMU.
+    the component and file of a missing or unreadable FMU, before any case runs.
     """
     s = read_ssd(ssd or SSD_PATH)
     fmus: dict[str, bytes] = {}
@@ -36,11 +36,14 @@ def fmu_bundle(ssd: str | Path | None = None, fmu_dir: str | Path | None = None)
         h.update(p.name.encode())
         try:
             with zipfile.ZipFile(p) as z:
+                names = z.namelist()
                 for info in sorted(z.infolist(), key=lambda i: i.filename):
                     if info.filename != "modelDescription.xml":
                         h.update(f"{info.filename}:{info.CRC}:{info.file_size};".encode())
-        except zipfile.BadZipFile:
-            h.update(hashlib.sha256(data).digest())
+        except zipfile.BadZipFile as e:
+            raise FmuLoadError(f"{c}: {p}: not a readable FMU ({e})") from None
+        if "modelDescription.xml" not in names:
+            raise FmuLoadError(f"{c}: {p}: not a readable FMU (no modelDescription.xml)")
     # the SSD refers to resources/X.fmu; in the worker's folder they resolve with fmu_dir
     return {"id": h.hexdigest()[:16], "ssd": (s.path.name, s.path.read_bytes()), "fmus": fmus}
 

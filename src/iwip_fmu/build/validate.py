@@ -25,6 +25,7 @@ import re
 import subprocess
 import sys
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -146,11 +147,18 @@ def fmu_shaping_problems(fmu_dir: str | os.PathLike) -> list[str]:
     return problems
 
 
+def _first_line(e: BaseException) -> str:
+    return (str(e).strip().splitlines() or [""])[0]
+
+
 def _needs_bench(fmu: Path) -> bool:
     from fmpy import read_model_description
 
-    names = {v.name for v in read_model_description(str(fmu)).modelVariables if v.causality == "parameter"}
-    return {"key_file", "port", "host"} <= names
+    try:
+        md = read_model_description(str(fmu))
+    except Exception:  # unreadable: the fmpy check reports it as this FMU's problem
+        return False
+    return {"key_file", "port", "host"} <= {v.name for v in md.modelVariables if v.causality == "parameter"}
 
 
 def validate_fmu(fmu: str | os.PathLike, checks: tuple[str, ...] = CHECKS,
@@ -169,8 +177,10 @@ def validate_fmu(fmu: str | os.PathLike, checks: tuple[str, ...] = CHECKS,
         except ToolMissing as e:
             out.append(f"fmutool: {e}")
     if "probes" in checks:
-
-        out += [f"probe {p}" for p in probe_problems(fmu, start_values)]
+        try:
+            out += [f"probe {p}" for p in probe_problems(fmu, start_values)]
+        except Exception as e:  # e.g. a modelDescription fmpy cannot read: a problem of this FMU, not a crash
+            out.append(f"probe: not run: {type(e).__name__}: {_first_line(e)}")
     return out
 
 
@@ -186,12 +196,19 @@ def validate_fmus(fmu_dir: str | os.PathLike = DEFAULT_OUT, checks: tuple[str, .
         raise FileNotFoundError(f"no such folder: {fmu_dir}")
     results: dict[str, list[str]] = {}
     for f in sorted(fmu_dir.glob("*.fmu")):
+        if not zipfile.is_zipfile(f):
+            results[f.name] = [f"not a readable FMU: {f} is not a zip archive"]
+            continue
         if "probes" in checks and _needs_bench(f):
             results[f.name] = _validate_with_bench(f, checks)
         else:
             results[f.name] = validate_fmu(f, checks)
-    if "shaping" in checks and all((fmu_dir / f"{m}.fmu").is_file() for m in ("IWIPPlant", "DisturbanceObserver")):
-        for line in fmu_shaping_problems(fmu_dir):
+    if "shaping" in checks and all(zipfile.is_zipfile(fmu_dir / f"{m}.fmu") for m in ("IWIPPlant", "DisturbanceObserver")):
+        try:
+            lines = fmu_shaping_problems(fmu_dir)
+        except Exception as e:  # an unreadable loop FMU: said once, on the plant
+            lines = [f"IWIPPlant: not run: {type(e).__name__}: {_first_line(e)}"]
+        for line in lines:
             results.setdefault(line.split(":", 1)[0] + ".fmu", []).append(f"shaping: {line}")
     return results
 
