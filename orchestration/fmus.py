@@ -1,10 +1,12 @@
-"""The FMUs a system structure needs: build them into the default folder when missing."""
+"""The FMUs a system structure needs: build them into the default folder when missing, and
+say so when the ones found were built from other sources than this installation's."""
 from __future__ import annotations
 
 import sys
+import zipfile
 from pathlib import Path
 
-from iwip_fmu.build.fmus import build_fmus
+from iwip_fmu.build.fmus import FMUS, build_fmus, built_from_current_sources
 
 from .ssp import DEFAULT_FMU_DIR, SSD_PATH, read_ssd
 
@@ -18,9 +20,22 @@ def ensure_fmus(ssd: str | Path | None = None, fmu_dir: str | Path | None = None
     s = read_ssd(ssd or SSD_PATH)
     missing = [c for c in s.components if not s.resolve_source(c, fmu_dir).is_file()]
     if not missing:
+        stale = [p for p in (s.resolve_source(c, fmu_dir) for c in s.components)
+                 if p.stem in FMUS and _fmi2(p) and not built_from_current_sources(p, p.stem)]
+        if stale:
+            print(f"iwip-fmu: warning: {', '.join(str(p) for p in stale)} built from other sources than this "
+                  f"installation's; rebuild with `iwip-fmu build` to run the current code", file=sys.stderr)
         return
     target = Path(fmu_dir) if fmu_dir is not None else DEFAULT_FMU_DIR
     if any(s.resolve_source(c, fmu_dir).parent.resolve() != target.resolve() for c in missing):
         return  # not ours to build: the master reports the missing file
     print(f"iwip-fmu run: building the FMUs into {target} ...", file=sys.stderr)
     build_fmus(target)
+
+
+def _fmi2(path: Path) -> bool:
+    try:
+        with zipfile.ZipFile(path) as z:
+            return b'fmiVersion="2.0"' in z.read("modelDescription.xml")[:400]
+    except (OSError, KeyError, zipfile.BadZipFile):
+        return False

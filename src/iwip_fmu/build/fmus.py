@@ -56,6 +56,7 @@ import re
 import shutil
 import sys
 import tempfile
+import zipfile
 from pathlib import Path
 
 import iwip_fmu.fmus as _slaves
@@ -138,6 +139,23 @@ def forget_modules(*prefixes: str) -> None:
     for name in list(sys.modules):
         if any(name == p or name.startswith(p + ".") for p in prefixes):
             del sys.modules[name]
+
+
+def slave_module_name(name: str) -> str:
+    """The slave module name a build of ``name`` from the installed sources gets (the FMU's
+    ``resources/slavemodule.txt``): it changes whenever the core or the slave script changes."""
+    script = script_path(FMUS[name])
+    shash = hashlib.sha256((core_hash() + "\0" + name + "\0" + script.read_text()).encode()).hexdigest()[:10]
+    return f"{script.stem}_{shash}"
+
+
+def built_from_current_sources(fmu: str | Path, name: str) -> bool:
+    """Whether the FMI 2.0 FMU file ``fmu`` of model ``name`` was built from the installed sources."""
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            return z.read("resources/slavemodule.txt").decode().strip() == slave_module_name(name)
+    except (OSError, KeyError, zipfile.BadZipFile):
+        return False
 
 
 def build_fmu(name: str, script: Path, out_dir: Path, loader: Path | None = None) -> Path:
