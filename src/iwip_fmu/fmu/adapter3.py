@@ -41,21 +41,21 @@ variables (none in the tables).
 """
 from __future__ import annotations
 
-import math
 import re
 import uuid
 from datetime import datetime, timezone
-from typing import ClassVar
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu3 import Boolean, Fmi3Causality, Fmi3Initial, Fmi3Variability, Float64, Int32, String
 from pythonfmu3 import Fmi3Slave as _PythonFmu3Slave
 from pythonfmu3.enums import Fmi3Status
 
-from ..model import variables as V
+from .common import (INITIALIZATION, INSTANTIATED, STEP_MODE, STEP_RTOL, TERMINATED, CASTS, DUMMY, SlaveCore,
+                     add_bounds, default_experiment, fmt, unit_definitions, variable_attrs)
 
-#: relative tolerance of the snap to the nominal step ``h`` (as :data:`iwip_fmu.fmu.adapter.STEP_RTOL`)
-STEP_RTOL = 1e-6
+__all__ = ["AdapterSlave3", "Fmi3Slave", "fmi3_call", "FMI3_TYPES", "FMI3_CALLS", "TIME", "STEP_RTOL",
+           "INSTANTIATED", "INITIALIZATION", "STEP_MODE", "STEP_COMPLETE", "TERMINATED"]
+
 #: the FMI 3.0 type of each table type
 FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
 #: FMI 2.0 call names in the scripts' messages -> FMI 3.0 names (others: ``fmi2X`` -> ``fmi3X``)
@@ -65,14 +65,8 @@ FMI3_CALLS = {"fmi2SetReal": "fmi3SetFloat64", "fmi2GetReal": "fmi3GetFloat64", 
 TIME = "time"
 
 _KINDS = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
-_CASTS = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
-_DUMMY = {"Real": float("nan"), "Integer": 0, "Boolean": False, "String": ""}
-_ZERO = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}
-_CAUSALITY = {c: getattr(Fmi3Causality, c) for c in V.CAUSALITIES}
-_VARIABILITY = {v: getattr(Fmi3Variability, v) for v in ("constant", "fixed", "tunable", "discrete", "continuous")}
 _CALL = re.compile(r"\bfmi2(\w+)")
 
-INSTANTIATED, INITIALIZATION, STEP_MODE, TERMINATED = "instantiated", "initialization mode", "step mode", "terminated"
 # the slave scripts' name for the step state (adapter.STEP_COMPLETE)
 STEP_COMPLETE = STEP_MODE
 
@@ -82,49 +76,22 @@ def fmi3_call(text: str) -> str:
     return _CALL.sub(lambda m: FMI3_CALLS.get(m[0], "fmi3" + m[1]), text)
 
 
-def _fmt(value, type_: str) -> str:
-    if type_ == "Boolean":
-        return "true" if value else "false"
-    if type_ == "Real":
-        return repr(float(value))
-    return str(value)
+class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
+    """Base of the IWIP FMI 3.0 slaves: the declared variables, the FMI 3.0 state machine, errors.
 
+    The state machine, the checks and the messages (FMI 2.0 call names, rewritten by
+    :meth:`fail`) are :class:`iwip_fmu.fmu.common.SlaveCore`'s.
+    """
 
-class AdapterSlave3(_PythonFmu3Slave):
-    """Base of the IWIP FMI 3.0 slaves: the declared variables, the FMI 3.0 state machine, errors."""
-
-    spec: ClassVar[V.FmuSpec]
+    INSTANTIATE = "fmi3InstantiateCoSimulation"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        spec = self.spec
-        self.modelName = spec.name
-        self.description = spec.description
-        self.start_time = 0.0
-        self.fmu_state = INSTANTIATED
-        self.time = 0.0
-        self._last_step = 0.0
-        self.input_names = spec.names("input")
-        self.output_names = spec.names("output")
-        self._type: dict[int, str] = {}
-        self._var: dict[int, V.Var] = {}
-        for v in spec.variables:
-            setattr(self, v.name, _CASTS[v.type](_ZERO[v.type] if v.start is None else v.start))
-            sv = _KINDS[v.type](v.name, causality=_CAUSALITY[v.causality], variability=_VARIABILITY[v.variability],
-                                description=v.description,
-                                initial=Fmi3Initial.calculated if v.causality == "output" else None)
-            self.register_variable(sv)
-            self._type[sv.value_reference] = v.type
-            self._var[sv.value_reference] = v
+        self.declare(_KINDS, Fmi3Causality, Fmi3Variability, Fmi3Initial)
         tv = Float64(TIME, causality=Fmi3Causality.independent, variability=Fmi3Variability.continuous,
                      description="simulation time")
         self.register_variable(tv)
         self.time_vr = tv.value_reference
-        index = {name: i for i, name in enumerate(self.output_names)}
-        for vr, v in self._var.items():
-            if v.name in index:
-                self.vars[vr].getter = self._getter(v.name, index[v.name])
-        self._enter(INSTANTIATED)
 
     # --- the modelDescription ----------------------------------------------------------
 
@@ -144,33 +111,18 @@ class AdapterSlave3(_PythonFmu3Slave):
             "canReturnEarlyAfterIntermediateUpdate": "false", "hasEventMode": "false"})
         units = spec.units()
         if units:
-            ud = SubElement(root, "UnitDefinitions")
-            for name in units:
-                u = SubElement(ud, "Unit", name=name)
-                exps = V.UNITS[name]
-                if exps:
-                    SubElement(u, "BaseUnit", {k: str(e) for k, e in exps.items()})
+            root.append(unit_definitions(units))
         cats = SubElement(root, "LogCategories")
         for name, text in self.log_categories.items():
             SubElement(cats, "Category", name=name, description=text)
-        SubElement(root, "DefaultExperiment", startTime="0.0", stopTime=repr(spec.stop_time), stepSize=repr(spec.step))
+        default_experiment(root, spec)
         mv = SubElement(root, "ModelVariables")
         vrs = {}
         for i, v in enumerate(spec.variables):
             vrs[v.name] = i
-            attrs = {"name": v.name, "valueReference": str(i), "description": v.description,
-                     "causality": v.causality, "variability": v.variability}
-            if v.causality == "output":
-                attrs["initial"] = "calculated"
-            if v.type == "Real" and v.unit:
-                attrs["unit"] = v.unit
-            if v.type in ("Real", "Integer"):
-                for key in ("min", "max"):
-                    b = getattr(v, key)
-                    if b is not None:
-                        attrs[key] = _fmt(b, v.type)
+            attrs = add_bounds(variable_attrs(i, v), v)
             if v.start is not None and v.type != "String":
-                attrs["start"] = _fmt(v.start, v.type)
+                attrs["start"] = fmt(v.start, v.type)
             node = SubElement(mv, FMI3_TYPES[v.type], attrs)
             if v.type == "String":
                 SubElement(node, "Start", value=str(v.start))
@@ -192,81 +144,14 @@ class AdapterSlave3(_PythonFmu3Slave):
                     u.set("dependencies", " ".join(str(r) for r in sorted(vrs[d] for d in set(deps[name]))))
         return root
 
-    # --- the state machine ---------------------------------------------------------------
-
-    def _enter(self, state: str) -> None:
-        self.fmu_state = state
-        settable = {t: {} for t in _KINDS}
-        for vr, v in self._var.items():
-            if state == TERMINATED or v.causality == "output":
-                continue
-            if v.causality == "input" or v.variability == "tunable" or state in (INSTANTIATED, INITIALIZATION):
-                settable[v.type][vr] = v.name
-        self._settable = settable
+    # --- the state machine (FMI 3.0 differences) ------------------------------------------
 
     def set_time(self, time: float):
         """The start time from ``fmi3EnterInitializationMode`` (the loader calls this just before it)."""
-        if self.fmu_state != INSTANTIATED:
-            return self.fail(f"fmi3EnterInitializationMode in {self.fmu_state} (allowed only after fmi3InstantiateCoSimulation)")
-        self.start_time = self.time = float(time)
-
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):  # not called by pythonfmu3 0.3.4
-        return self.set_time(start_time)
-
-    def enter_initialization_mode(self):
-        if self.fmu_state != INSTANTIATED:
-            return self.fail(f"fmi3EnterInitializationMode in {self.fmu_state} (allowed only after fmi3InstantiateCoSimulation)")
-        self._enter(INITIALIZATION)
-
-    def exit_initialization_mode(self):
-        if self.fmu_state != INITIALIZATION:
-            return self.fail(f"fmi3ExitInitializationMode in {self.fmu_state} (allowed only in initialization mode)")
-        if self.initialize():
-            self.time = self.start_time
-            self._enter(STEP_MODE)
-
-    def terminate(self):
-        if self.fmu_state != STEP_MODE:
-            return self.fail(f"fmi3Terminate in {self.fmu_state} (allowed only after initialization)")
-        self._enter(TERMINATED)
-        self.on_terminate()
+        return self.setup_experiment(time)
 
     def do_step(self, current_time, step_size):
-        if self.fmu_state != STEP_MODE:
-            return self.fail(f"fmi3DoStep at t={current_time!r} s in {self.fmu_state} "
-                             "(allowed only between fmi3ExitInitializationMode and fmi3Terminate)")
-        if not (step_size > 0.0 and math.isfinite(step_size)):
-            return self.fail(f"fmi3DoStep: communicationStepSize must be finite and > 0, got {step_size!r} "
-                             f"at t={current_time!r} s")
-        if abs(current_time - self.time) > STEP_RTOL * max(step_size, self._last_step) + 1e-12 * abs(self.time):
-            return self.fail(f"fmi3DoStep: currentCommunicationPoint {current_time!r} s differs from the FMU's "
-                             f"time {self.time!r} s (the end of the last step)")
-        h = getattr(self, "h", 0.0)
-        dt = h if abs(step_size - h) <= STEP_RTOL * h else step_size
-        self.time = current_time + step_size
-        self._last_step = step_size
-        return bool(self.step(current_time, dt))  # pythonfmu3: a false value is fmi3Discard (the loader: fmi3Error)
-
-    # --- what a slave implements (as adapter.AdapterSlave) ---------------------------------
-
-    def initialize(self) -> bool:
-        """Build the model from the parameters (``fmi3ExitInitializationMode``); False after :meth:`fail`."""
-        return True
-
-    def step(self, t: float, dt: float) -> bool:
-        """Advance from ``t`` over ``dt`` (already checked and snapped); False after :meth:`fail`."""
-        return True
-
-    def on_terminate(self) -> None:
-        """Release resources at ``fmi3Terminate``."""
-
-    def provisional_outputs(self) -> tuple | None:
-        """Outputs in Initialization Mode (:attr:`output_names` order), or None for the stored values."""
-        return None
-
-    def initialized(self) -> bool:
-        """True once ``fmi3ExitInitializationMode`` has succeeded."""
-        return self.fmu_state in (STEP_MODE, TERMINATED)
+        return bool(super().do_step(current_time, step_size))  # pythonfmu3: a false value is fmi3Discard (the loader: fmi3Error)
 
     # --- getters and setters -------------------------------------------------------------
 
@@ -276,12 +161,6 @@ class AdapterSlave3(_PythonFmu3Slave):
     def get_int32(self, vrs):
         return self._get(vrs, "Integer")
 
-    def get_boolean(self, vrs):
-        return self._get(vrs, "Boolean")
-
-    def get_string(self, vrs):
-        return self._get(vrs, "String")
-
     def get_int64(self, vrs):
         return self._wrong(vrs, "fmi3GetInt64", "Int64")
 
@@ -289,7 +168,7 @@ class AdapterSlave3(_PythonFmu3Slave):
         return self._wrong(vrs, "fmi3GetUInt64", "UInt64")
 
     def _get(self, vrs, type_: str):
-        cast = _CASTS[type_]
+        cast = CASTS[type_]
         out = []
         for vr in vrs:
             if vr == self.time_vr and type_ == "Real":
@@ -297,7 +176,7 @@ class AdapterSlave3(_PythonFmu3Slave):
                 continue
             if self._type.get(vr) != type_:
                 self._bad_reference(f"fmi3Get{FMI3_TYPES[type_]}", vr, type_)
-                return [_DUMMY[type_]] * len(vrs)
+                return [DUMMY[type_]] * len(vrs)
             out.append(cast(self.vars[vr].getter()))
         return out
 
@@ -313,12 +192,6 @@ class AdapterSlave3(_PythonFmu3Slave):
     def set_int32(self, vrs, values):
         self._set(vrs, values, "Integer")
 
-    def set_boolean(self, vrs, values):
-        self._set(vrs, values, "Boolean")
-
-    def set_string(self, vrs, values):
-        self._set(vrs, values, "String")
-
     def set_int64(self, vrs, values):
         self._wrong(vrs, "fmi3SetInt64", "Int64")
 
@@ -326,53 +199,26 @@ class AdapterSlave3(_PythonFmu3Slave):
         self._wrong(vrs, "fmi3SetUInt64", "UInt64")
 
     def _set(self, vrs, values, type_: str):
-        names = self._settable[type_]
-        if len(values) != len(vrs) or not all(vr in names for vr in vrs):
-            return self._refuse_set(vrs, values, type_)
-        d = self.__dict__
-        for vr, v in zip(vrs, values):
-            d[names[vr]] = v
+        if len(values) != len(vrs):
+            return self.fail(f"{self.set_call(type_)}: {len(values)} values for {len(vrs)} value references")
+        return super()._set(vrs, values, type_)
+
+    def type_name(self, type_: str) -> str:
+        """The FMI 3.0 name of table type ``type_`` (``Real`` -> ``Float64``, ...)."""
+        return FMI3_TYPES.get(type_, type_)
+
+    def set_call(self, type_: str) -> str:
+        return f"fmi3Set{FMI3_TYPES[type_]}"
 
     def _bad_reference(self, call: str, vr: int, type_: str) -> bool:
         if vr == self.time_vr:
-            return self.fail(f"{call}: variable '{TIME}' (value reference {vr}) is Float64, not {FMI3_TYPES.get(type_, type_)}")
-        v = self._var.get(vr)
-        if v is None:
-            return self.fail(f"{call}: unknown value reference {vr}")
-        return self.fail(f"{call}: variable '{v.name}' (value reference {vr}) is {FMI3_TYPES[v.type]}, "
-                         f"not {FMI3_TYPES.get(type_, type_)}")
+            return self.fail(f"{call}: variable '{TIME}' (value reference {vr}) is Float64, not {self.type_name(type_)}")
+        return super()._bad_reference(call, vr, type_)
 
-    def _refuse_set(self, vrs, values, type_: str) -> bool:
-        call = f"fmi3Set{FMI3_TYPES[type_]}"
-        if len(values) != len(vrs):
-            return self.fail(f"{call}: {len(values)} values for {len(vrs)} value references")
-        for vr in vrs:
-            if vr == self.time_vr:
-                return self.fail(f"{call}: variable '{TIME}' is the independent variable; it cannot be set")
-            if self._type.get(vr) != type_:
-                return self._bad_reference(call, vr, type_)
-            if vr in self._settable[type_]:
-                continue
-            v = self._var[vr]
-            if v.causality == "output":
-                return self.fail(f"{call}: variable '{v.name}' is an output; outputs cannot be set")
-            if self.fmu_state == TERMINATED:
-                return self.fail(f"{call}: variable '{v.name}' cannot be set after fmi3Terminate")
-            return self.fail(f"{call}: parameter '{v.name}' is fixed; it can be set only before "
-                             "fmi3ExitInitializationMode")
-        return self.fail(f"{call}: refused")
-
-    def _getter(self, name: str, i: int):
-        def get():
-            if not self.initialized():
-                try:
-                    y = self.provisional_outputs()
-                except Exception:  # a getter must not raise (fmi3Fatal): exit_initialization_mode reports it
-                    y = None
-                if y is not None:
-                    return y[i]
-            return getattr(self, name)
-        return get
+    def _refuse_reference(self, call: str, vr: int, type_: str) -> bool:
+        if vr == self.time_vr:
+            return self.fail(f"{call}: variable '{TIME}' is the independent variable; it cannot be set")
+        return super()._refuse_reference(call, vr, type_)
 
     # --- errors ----------------------------------------------------------------------------
 
@@ -389,22 +235,6 @@ class AdapterSlave3(_PythonFmu3Slave):
         self.log(f"{self.modelName} '{self.instance_name}': {fmi3_call(message)}", status=Fmi3Status.error,
                  category="logStatusError")
         return False
-
-    def bad_inputs(self, t: float, call: str = "fmi3DoStep") -> bool:
-        """Fail naming ``call`` and the first non-finite input."""
-        for name in self.input_names:
-            v = getattr(self, name)
-            if not math.isfinite(v):
-                return self.fail(f"{call}: input '{name}' must be finite, got {v!r} at t={t!r} s")
-        return self.fail(f"{call}: non-finite input at t={t!r} s")
-
-    def bad_outputs(self, t: float, values, call: str = "fmi3DoStep") -> bool:
-        """Fail naming ``call`` and the first non-finite value of ``values`` (:attr:`output_names` order)."""
-        for name, v in zip(self.output_names, values):
-            if not math.isfinite(v):
-                return self.fail(f"{call}: output '{name}' would become {v!r} at t={t!r} s from finite inputs "
-                                 "(check parameters and step size)")
-        return self.fail(f"{call}: non-finite output at t={t!r} s")
 
 
 #: the name pythonfmu3's binary and builder look for in a slave script (``class X(...Fmi3Slave...)``)
