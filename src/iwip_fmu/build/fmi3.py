@@ -25,7 +25,6 @@ untested, docs/fmi3.md).
 """
 from __future__ import annotations
 
-import hashlib
 import os
 import re
 import shutil
@@ -37,8 +36,9 @@ from pathlib import Path
 from xml.etree import ElementTree
 
 from ..model.variables import SPECS
-from .fmus import CORE_LINE, CORE_PREFIX, FMUS, BuildError, forget_modules, script_path, core_hash, vendor_core
+from .fmus import FMUS, BuildError, fmu_names, pack_slave, script_path
 from .loader import NATIVE_DIR, NativeLoaderError, c_string, run_cc, python_runtime
+from .loader import model_identifier as loader_model_identifier
 
 #: the pythonfmu3 version this build is verified with (pyproject pins it)
 PYTHONFMU3_VERSION = "0.3.4"
@@ -91,11 +91,8 @@ def compile_loader3(out: Path, cc: str | None = None) -> Path:
 
 
 def model_identifier(zf: zipfile.ZipFile) -> str:
-    root = ElementTree.fromstring(zf.read("modelDescription.xml"))
-    cs = root.find("CoSimulation")
-    if cs is None or not root.get("fmiVersion", "").startswith("3."):
-        raise NativeLoaderError("not an FMI 3.0 co-simulation FMU")
-    return cs.attrib["modelIdentifier"]
+    """The co-simulation ``modelIdentifier`` of the FMI 3.0 FMU open as ``zf``."""
+    return loader_model_identifier(zf, fmi_major="3")
 
 
 def is_native_loadable3(fmu_path: str | os.PathLike) -> bool:
@@ -140,6 +137,14 @@ def make_native_loadable3(fmu_path: str | os.PathLike, loader: str | os.PathLike
     return True
 
 
+def _class_error3(module_name: str, fmu: Path, name: str) -> str | None:
+    mod = sys.modules.get(module_name)
+    cls_name = _slave_class3(mod).__name__ if mod is not None else fmu.stem
+    if cls_name != name or fmu.stem != name:
+        return f"the FMI 3.0 slave class is {cls_name!r}, the registry says {name!r}"
+    return None
+
+
 def _slave_class3(module) -> type:
     from pythonfmu3 import Fmi3SlaveBase
 
@@ -159,46 +164,14 @@ def build_fmu3(name: str, script: Path, out_dir: Path, loader: Path | None = Non
     if not script.is_file():
         raise BuildError(f"{name}: slave script {script} not found")
     source = fmi3_source(script.read_text(), script)
-    shash = hashlib.sha256((core_hash() + "\0fmi3\0" + name + "\0" + source).encode()).hexdigest()[:10]
-    core_name = CORE_PREFIX + shash
-    module_name = f"{script.stem}_{shash}"
-    source, n = CORE_LINE.subn(lambda m: f'CORE = "{core_name}"{m["rest"]}', source)
-    if n != 1:
-        raise BuildError(f'{script}: needs exactly one line `CORE = "iwip_fmu"`, found {n}')
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="iwip_fmu_build3_") as tmp:
-        tmp = Path(tmp)
-        stage = tmp / "stage"
-        stage.mkdir()
-        slave = stage / f"{module_name}.py"
-        slave.write_text(source)
-        core = vendor_core(stage, core_name)
-        forget_modules(module_name, core_name)
-        saved_path = list(sys.path)
-        try:
-            fmu = Path(FmuBuilder.build_FMU(slave, dest=tmp, project_files=[core]))
-            mod = sys.modules.get(module_name)
-            cls_name = _slave_class3(mod).__name__ if mod is not None else fmu.stem
-        finally:
-            sys.path[:] = saved_path
-            forget_modules(module_name, core_name)
-        if cls_name != name or fmu.stem != name:
-            raise BuildError(f"{script}: the FMI 3.0 slave class is {cls_name!r}, the registry says {name!r}")
-        target = out_dir / f"{name}.fmu"
-        part = target.with_name(target.name + ".part")
-        shutil.copyfile(fmu, part)
-        part.replace(target)
+    target = pack_slave(name, script, source, out_dir, FmuBuilder, _class_error3, tag="fmi3", prefix="iwip_fmu_build3_")
     make_native_loadable3(target, loader)
     return target
 
 
 def build_fmus3(out_dir: Path, names: list[str] | None = None) -> dict[str, Path]:
     """Build the FMI 3.0 variants of :data:`iwip_fmu.build.fmus.FMUS` (or ``names``) into ``out_dir``."""
-    names = list(FMUS) if names is None else list(names)
-    unknown = [n for n in names if n not in FMUS]
-    if unknown:
-        raise BuildError(f"unknown FMU(s) {unknown}; known: {sorted(FMUS)}")
+    names = fmu_names(names)
     with tempfile.TemporaryDirectory(prefix="iwip_fmu_loader3_") as tmp:
         loader = compile_loader3(Path(tmp) / "loader3.so")
         return {n: build_fmu3(n, FMUS[n], Path(out_dir), loader) for n in names}

@@ -145,8 +145,7 @@ def slave_module_name(name: str) -> str:
     """The slave module name a build of ``name`` from the installed sources gets (the FMU's
     ``resources/slavemodule.txt``): it changes whenever the core or the slave script changes."""
     script = script_path(FMUS[name])
-    shash = hashlib.sha256((core_hash() + "\0" + name + "\0" + script.read_text()).encode()).hexdigest()[:10]
-    return f"{script.stem}_{shash}"
+    return f"{script.stem}_{source_hash(name, script.read_text())}"
 
 
 def built_from_current_sources(fmu: str | Path, name: str) -> bool:
@@ -156,6 +155,58 @@ def built_from_current_sources(fmu: str | Path, name: str) -> bool:
             return z.read("resources/slavemodule.txt").decode().strip() == slave_module_name(name)
     except (OSError, KeyError, zipfile.BadZipFile):
         return False
+
+
+def source_hash(name: str, source: str, tag: str = "") -> str:
+    """First 10 hex digits of the SHA-256 of the core, the model ``name`` (after ``tag``) and the slave ``source``."""
+    salt = f"\0{tag}\0" if tag else "\0"
+    return hashlib.sha256((core_hash() + salt + name + "\0" + source).encode()).hexdigest()[:10]
+
+
+def pack_slave(name: str, script: Path, source: str, out_dir: Path, builder, class_error, tag: str = "",
+               prefix: str = "iwip_fmu_build_") -> Path:
+    """Pack ``source`` (the slave ``script`` as it goes into the FMU) with the vendored core into
+    ``out_dir / (name + ".fmu")`` with pythonfmu's (or pythonfmu3's) ``builder``; returns the path.
+
+    ``class_error(module_name, fmu, name)``, called while the built slave module is imported,
+    gives the text of a :class:`BuildError` (the slave class is not ``name``), or None.
+    ``tag`` keeps the module names of the FMI versions apart.
+    """
+    shash = source_hash(name, source, tag)
+    core_name = CORE_PREFIX + shash
+    module_name = f"{script.stem}_{shash}"
+    source, n = CORE_LINE.subn(lambda m: f'CORE = "{core_name}"{m["rest"]}', source)
+    if n != 1:
+        raise BuildError(f'{script}: needs exactly one line `CORE = "iwip_fmu"`, found {n}')
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=prefix) as tmp:
+        tmp = Path(tmp)
+        stage = tmp / "stage"
+        stage.mkdir()
+        slave = stage / f"{module_name}.py"
+        slave.write_text(source)
+        core = vendor_core(stage, core_name)
+        forget_modules(module_name, core_name)
+        saved_path = list(sys.path)
+        try:
+            fmu = Path(builder.build_FMU(slave, dest=tmp, project_files=[core]))
+            error = class_error(module_name, fmu, name)
+        finally:
+            sys.path[:] = saved_path
+            forget_modules(module_name, core_name)
+        if error:
+            raise BuildError(f"{script}: {error}")
+        target = out_dir / f"{name}.fmu"
+        part = target.with_name(target.name + ".part")
+        shutil.copyfile(fmu, part)
+        part.replace(target)
+    return target
+
+
+def _class_error(module_name: str, fmu: Path, name: str) -> str | None:
+    cls = _slave_class(sys.modules[module_name])
+    return None if cls.__name__ == name else f"the slave class is {cls.__name__!r}, the registry says {name!r}"
 
 
 def build_fmu(name: str, script: Path, out_dir: Path, loader: Path | None = None) -> Path:
@@ -168,39 +219,18 @@ def build_fmu(name: str, script: Path, out_dir: Path, loader: Path | None = None
     script = script_path(Path(script))
     if not script.is_file():
         raise BuildError(f"{name}: slave script {script} not found ")
-    source = script.read_text()
-    shash = hashlib.sha256((core_hash() + "\0" + name + "\0" + source).encode()).hexdigest()[:10]
-    core_name = CORE_PREFIX + shash
-    module_name = f"{script.stem}_{shash}"
-    source, n = CORE_LINE.subn(lambda m: f'CORE = "{core_name}"{m["rest"]}', source)
-    if n != 1:
-        raise BuildError(f'{script}: needs exactly one line `CORE = "iwip_fmu"`, found {n}')
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="iwip_fmu_build_") as tmp:
-        tmp = Path(tmp)
-        stage = tmp / "stage"
-        stage.mkdir()
-        slave = stage / f"{module_name}.py"
-        slave.write_text(source)
-        core = vendor_core(stage, core_name)
-        forget_modules(module_name, core_name)
-        saved_path = list(sys.path)
-        try:
-            fmu = Path(FmuBuilder.build_FMU(slave, dest=tmp, project_files=[core]))
-            cls = _slave_class(sys.modules[module_name])
-        finally:
-            sys.path[:] = saved_path
-            forget_modules(module_name, core_name)
-        if cls.__name__ != name:
-            raise BuildError(f"{script}: the slave class is {cls.__name__!r}, the registry says {name!r}")
-        target = out_dir / f"{name}.fmu"
-        part = target.with_name(target.name + ".part")
-        shutil.copyfile(fmu, part)
-        part.replace(target)
-
+    target = pack_slave(name, script, script.read_text(), out_dir, FmuBuilder, _class_error)
     make_native_loadable(target, loader)
     return target
+
+
+def fmu_names(names: list[str] | None = None) -> list[str]:
+    """``names`` (default: every FMU of :data:`FMUS`), checked: an unknown one is a :class:`BuildError`."""
+    names = list(FMUS) if names is None else list(names)
+    unknown = [n for n in names if n not in FMUS]
+    if unknown:
+        raise BuildError(f"unknown FMU(s) {unknown}; known: {sorted(FMUS)}")
+    return names
 
 
 def build_fmus(out_dir: Path = DEFAULT_OUT, names: list[str] | None = None) -> dict[str, Path]:
@@ -209,11 +239,7 @@ def build_fmus(out_dir: Path = DEFAULT_OUT, names: list[str] | None = None) -> d
     A relative ``out_dir`` is taken relative to the current directory; the default is
     ``fmus/build`` under the current folder.
     """
-    names = list(FMUS) if names is None else list(names)
-    unknown = [n for n in names if n not in FMUS]
-    if unknown:
-        raise BuildError(f"unknown FMU(s) {unknown}; known: {sorted(FMUS)}")
-
+    names = fmu_names(names)
     with tempfile.TemporaryDirectory(prefix="iwip_fmu_loader_") as tmp:
         loader = compile_loader(Path(tmp) / "loader.so")
         return {n: build_fmu(n, FMUS[n], Path(out_dir), loader) for n in names}

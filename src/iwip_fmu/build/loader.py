@@ -169,10 +169,12 @@ def compile_win64_loader(out: Path, cc: str | None = None) -> Path:
     return out
 
 
-def model_identifier(zf: zipfile.ZipFile) -> str:
-    """The co-simulation ``modelIdentifier`` of the FMU open as ``zf``."""
+def model_identifier(zf: zipfile.ZipFile, fmi_major: str | None = None) -> str:
+    """The co-simulation ``modelIdentifier`` of the FMU open as ``zf`` (of FMI ``fmi_major``.x if given)."""
     root = ElementTree.fromstring(zf.read("modelDescription.xml"))
     cs = root.find("CoSimulation")
+    if fmi_major is not None and (cs is None or not root.get("fmiVersion", "").startswith(fmi_major + ".")):
+        raise NativeLoaderError(f"not an FMI {fmi_major}.0 co-simulation FMU")
     if cs is None:
         raise NativeLoaderError("not a co-simulation FMU (no <CoSimulation> in modelDescription.xml)")
     return cs.attrib["modelIdentifier"]
