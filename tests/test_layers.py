@@ -1,6 +1,6 @@
 """The structure rules of the redesign (issue 18) that import-linter does not check.
 
-The layer contracts themselves are in ``pyproject.toml`` and run by ``scripts/lint_imports.py``
+The layer contracts themselves are in ``pyproject.toml`` and run by ``lint-imports``
 (part of the test command); here: no function-level import of a project module (they hide
 cycles), no library module over 700 lines, and no import of a private name across modules.
 """
@@ -24,6 +24,12 @@ def _project(node: ast.AST) -> bool:
     if isinstance(node, ast.Import):
         return any(a.name.split(".")[0] == "iwip_fmu" for a in node.names)
     return False
+
+
+def test_orchestration_is_visible_inside_the_package_folder():
+    """``lint-imports`` (grimp) walks ``src/iwip_fmu``: the symlink makes ``iwip_fmu.orchestration`` part of it."""
+    link = ROOT / "src" / "iwip_fmu" / "orchestration"
+    assert link.is_symlink() and link.resolve() == (ROOT / "orchestration").resolve()
 
 
 def test_library_modules_found():
