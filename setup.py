@@ -6,7 +6,16 @@
 succeeds, the build prints why, and the master warns once at run time and uses the
 generated Python step (same results, slower); ``stepper="native"`` then raises.
 """
+
 from setuptools import Extension, setup
 
-setup(ext_modules=[Extension("iwip_fmu.native._cstep", sources=["src/iwip_fmu/native/cstep.c"],
-                             depends=["src/iwip_fmu/native/cstep.h"], optional=True)])
+setup(
+    ext_modules=[
+        Extension(
+            "iwip_fmu.native._cstep",
+            sources=["src/iwip_fmu/native/cstep.c"],
+            depends=["src/iwip_fmu/native/cstep.h"],
+            optional=True,
+        )
+    ]
+)

@@ -39,6 +39,7 @@ the table shows the median over the repetitions. Cases:
 CPU time is reported next to wall time: the machine is shared, CPU time is what the run
 itself costs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -74,27 +75,45 @@ def compile_replay(tmp: Path) -> ctypes.PyDLL:
         raise RuntimeError("no C compiler (cc/gcc) for benchmarks/replay.c")
     inc = importlib.resources.files("iwip_fmu.native")
     so = tmp / "replay.so"
-    r = subprocess.run([cc, "-O2", "-shared", "-fPIC", f"-I{inc}", "-o", str(so), str(HERE / "replay.c")],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [cc, "-O2", "-shared", "-fPIC", f"-I{inc}", "-o", str(so), str(HERE / "replay.c")],
+        capture_output=True,
+        text=True,
+    )
     if r.returncode != 0:
         raise RuntimeError(f"compiling benchmarks/replay.c failed: {r.stderr.strip()}")
     lib = ctypes.PyDLL(str(so))
     from iwip_fmu.host.native import Unit
 
     lib.iwip_replay.restype = ctypes.c_long
-    lib.iwip_replay.argtypes = [ctypes.POINTER(Unit), ctypes.c_void_p, ctypes.c_long, ctypes.c_double, ctypes.c_int]
+    lib.iwip_replay.argtypes = [
+        ctypes.POINTER(Unit),
+        ctypes.c_void_p,
+        ctypes.c_long,
+        ctypes.c_double,
+        ctypes.c_int,
+    ]
     lib.iwip_replay_all.restype = ctypes.c_long
-    lib.iwip_replay_all.argtypes = [ctypes.POINTER(Unit), ctypes.c_int, ctypes.POINTER(ctypes.c_void_p), ctypes.c_long,
-                                    ctypes.c_double]
+    lib.iwip_replay_all.argtypes = [
+        ctypes.POINTER(Unit),
+        ctypes.c_int,
+        ctypes.POINTER(ctypes.c_void_p),
+        ctypes.c_long,
+        ctypes.c_double,
+    ]
     return lib
 
 
 class FmpyCase:
-    def __init__(self, master, sc, out: Path | None, recorder: str = "inline", stepper: str = "native"):
+    def __init__(
+        self, master, sc, out: Path | None, recorder: str = "inline", stepper: str = "native"
+    ):
         self.m, self.sc, self.out, self.recorder, self.stepper = master, sc, out, recorder, stepper
 
     def __call__(self):
-        r = self.m.run(self.sc, out_dir=self.out, figure=False, recorder=self.recorder, stepper=self.stepper)
+        r = self.m.run(
+            self.sc, out_dir=self.out, figure=False, recorder=self.recorder, stepper=self.stepper
+        )
         return r.wall_time, r.cpu_time, r.n_steps
 
 
@@ -124,8 +143,13 @@ class FloorCase:
         for comp in master.order:
             f = master.fmus[comp]
             outs, _ = master.layout(comp, sc)
-            inputs = [x for x, v in f.variables.items() if v.causality == "input" and v.type == "Real"
-                      and (f"{comp}.{x}" in master.sources or f"{comp}.{x}" in col)]
+            inputs = [
+                x
+                for x, v in f.variables.items()
+                if v.causality == "input"
+                and v.type == "Real"
+                and (f"{comp}.{x}" in master.sources or f"{comp}.{x}" in col)
+            ]
             src = [master.sources.get(f"{comp}.{x}", f"{comp}.{x}") for x in inputs]
             s = open_slave(f.path, comp + ("_floor_c" if native else "_floor_py"))
             s.initialize(0.0, **dict(starts.get(comp, {})))
@@ -133,13 +157,25 @@ class FloorCase:
             nin, nout = len(inputs), len(outs)
             rows = np.ascontiguousarray(np.column_stack([results[c][: self.n] for c in src]))
             big = (fmi2Real * rows.size).from_buffer(rows)
-            u = SimpleNamespace(name=comp, slave=s, component=s.fmu.component, setReal=fn["fmi2SetReal"],
-                                doStep=fn["fmi2DoStep"], getReal=fn["fmi2GetReal"], n_in=nin, n_out=nout,
-                                in_vr=(fmi2ValueReference * nin)(*[f.variables[x].valueReference for x in inputs]),
-                                in_buf=(fmi2Real * nin)(), gather=tuple(enumerate(range(nin))),
-                                out_vr=(fmi2ValueReference * nout)(*[f.variables[o.partition(".")[2]].valueReference
-                                                                      for o in outs]),
-                                out_view=(fmi2Real * nout)(), rows=rows, big=big)
+            u = SimpleNamespace(
+                name=comp,
+                slave=s,
+                component=s.fmu.component,
+                setReal=fn["fmi2SetReal"],
+                doStep=fn["fmi2DoStep"],
+                getReal=fn["fmi2GetReal"],
+                n_in=nin,
+                n_out=nout,
+                in_vr=(fmi2ValueReference * nin)(*[f.variables[x].valueReference for x in inputs]),
+                in_buf=(fmi2Real * nin)(),
+                gather=tuple(enumerate(range(nin))),
+                out_vr=(fmi2ValueReference * nout)(
+                    *[f.variables[o.partition(".")[2]].valueReference for o in outs]
+                ),
+                out_view=(fmi2Real * nout)(),
+                rows=rows,
+                big=big,
+            )
             if native:
                 u.unit, u.keep = unit_array([u])
             else:
@@ -157,8 +193,17 @@ class FloorCase:
             if r != n:
                 raise RuntimeError(f"{u.name}: FMI call failed at step {r} of the replay")
             return w, c
-        sr, ds, gr, c_, iv, nin, ov, nout, ob = (u.setReal, u.doStep, u.getReal, ctypes.c_void_p(u.component), u.in_vr,
-                                                 u.n_in, u.out_vr, u.n_out, u.out_view)
+        sr, ds, gr, c_, iv, nin, ov, nout, ob = (
+            u.setReal,
+            u.doStep,
+            u.getReal,
+            ctypes.c_void_p(u.component),
+            u.in_vr,
+            u.n_in,
+            u.out_vr,
+            u.n_out,
+            u.out_view,
+        )
         w0, c0 = time.perf_counter(), time.process_time()
         if mode == 7:
             for t, ib in zip(self.t, u.views):
@@ -180,7 +225,9 @@ class FloorCase:
 
         if not hasattr(self, "_all"):
             self._all, self._keep = unit_array(self.units)
-            self._rows = (ctypes.c_void_p * len(self.units))(*[u.rows.ctypes.data for u in self.units])
+            self._rows = (ctypes.c_void_p * len(self.units))(
+                *[u.rows.ctypes.data for u in self.units]
+            )
         w0, c0 = time.perf_counter(), time.process_time()
         r = self.lib.iwip_replay_all(self._all, len(self.units), self._rows, self.n, self.h)
         w, c = time.perf_counter() - w0, time.process_time() - c0
@@ -196,7 +243,9 @@ class FloorCase:
     def __call__(self):
         total_w = total_c = 0.0
         n = self.n
-        if self.native:  # the floor: the loop's calls in the loop's order; then each FMU alone (split)
+        if (
+            self.native
+        ):  # the floor: the loop's calls in the loop's order; then each FMU alone (split)
             total_w, total_c = self._interleaved()
             self._reset()
         for u in self.units:
@@ -207,8 +256,12 @@ class FloorCase:
             # set and get alone (stateless); doStep = the rest
             ws, _ = self._timed(u, 1)
             wg, _ = self._timed(u, 4)
-            self.split[u.name] = {"set_us": 1e6 * ws / n, "get_us": 1e6 * wg / n,
-                                  "step_us": 1e6 * (w - ws - wg) / n, "total_us": 1e6 * w / n}
+            self.split[u.name] = {
+                "set_us": 1e6 * ws / n,
+                "get_us": 1e6 * wg / n,
+                "step_us": 1e6 * (w - ws - wg) / n,
+                "total_us": 1e6 * w / n,
+            }
         self._reset()  # the next repetition replays from the start again
         if self.native:
             self.alone_us = sum(v["total_us"] for v in self.split.values())
@@ -232,7 +285,15 @@ class EcosCliCase:
         ssp, set_name, sc, actions, out = self.args
         acts = [a for a in actions if a.k < n]
         c0, w0 = _children_cpu(), time.perf_counter()
-        r = run_ecos(ssp, sc.step, n, out, acts, parallel=self.parallel, extra_args=["--parameterSet", set_name])
+        r = run_ecos(
+            ssp,
+            sc.step,
+            n,
+            out,
+            acts,
+            parallel=self.parallel,
+            extra_args=["--parameterSet", set_name],
+        )
         w, c = time.perf_counter() - w0, _children_cpu() - c0
         if r.returncode != 0 or len(r.time) != n + 1:
             raise RuntimeError(f"ecos rc={r.returncode}, {len(r.time)} rows: {r.stderr[-400:]}")
@@ -258,8 +319,14 @@ class EcospyCase:
         folder, set_name, sc, actions, variables, out = self.args
         sim = EcosSimulation(step_size=sc.step, ssp_path=str(folder))
         try:
-            sim.add_csv_writer(str(out / "ecospy.csv"), identifiers=[v.replace(".", "::", 1) for v in variables])
-            sim.add_scenario(real_actions=[(a.k * sc.step, a.target.replace(".", "::", 1), float(a.value)) for a in actions])
+            sim.add_csv_writer(
+                str(out / "ecospy.csv"), identifiers=[v.replace(".", "::", 1) for v in variables]
+            )
+            sim.add_scenario(
+                real_actions=[
+                    (a.k * sc.step, a.target.replace(".", "::", 1), float(a.value)) for a in actions
+                ]
+            )
             sim.init(parameter_set=set_name)
             w0, c0 = time.perf_counter(), time.process_time()
             sim.step(sc.n_steps)
@@ -288,18 +355,35 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper_dostw")
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--fmu-dir", type=Path, default=None, help="built FMUs (default fmus/build; built if missing)")
-    ap.add_argument("--skip", default="", help="comma-separated cases to skip: ecos, ecos-serial, ecospy, libcosim, nocsv, child")
+    ap.add_argument(
+        "--fmu-dir",
+        type=Path,
+        default=None,
+        help="built FMUs (default fmus/build; built if missing)",
+    )
+    ap.add_argument(
+        "--skip",
+        default="",
+        help="comma-separated cases to skip: ecos, ecos-serial, ecospy, libcosim, nocsv, child",
+    )
     ap.add_argument("--json", type=Path, default=None, help="also write the medians as JSON here")
-    ap.add_argument("--stepper", choices=("native", "python"), default="native", help="the master's step loop")
+    ap.add_argument(
+        "--stepper", choices=("native", "python"), default="native", help="the master's step loop"
+    )
     a = ap.parse_args(argv)
     skip = {s.strip() for s in a.skip.split(",") if s.strip()}
 
-    from iwip_fmu.orchestration.studies.interop.crosscheck import (EXTRA_SIGNALS, SIGNALS, pack_ssp_zip, stage_fmus, make_scenario_ssp,
-                                             scenario_actions)
     from iwip_fmu.build.loader import make_all_native_loadable
     from iwip_fmu.orchestration.master import Master, start_values
     from iwip_fmu.orchestration.scenario import load_scenario
+    from iwip_fmu.orchestration.studies.interop.crosscheck import (
+        EXTRA_SIGNALS,
+        SIGNALS,
+        make_scenario_ssp,
+        pack_ssp_zip,
+        scenario_actions,
+        stage_fmus,
+    )
 
     tmp = Path(tempfile.mkdtemp(prefix="cosim_throughput_"))
     try:
@@ -323,7 +407,9 @@ def main(argv=None) -> int:
             cases["fmpy GS (no csv)"] = FmpyCase(m, gs, None, stepper=a.stepper)
         if "child" not in skip:
             (tmp / "gs_child").mkdir()
-            cases["fmpy GS (csv child)"] = FmpyCase(m, gs, tmp / "gs_child", recorder="process", stepper=a.stepper)
+            cases["fmpy GS (csv child)"] = FmpyCase(
+                m, gs, tmp / "gs_child", recorder="process", stepper=a.stepper
+            )
         floor = FloorCase(m, gs, ref.results, lib=replay)
         cases["FMU floor"] = floor
         floor_py = FloorCase(m, gs, ref.results, lib=None)
@@ -341,7 +427,9 @@ def main(argv=None) -> int:
                 z = pack_ssp_zip(folder)
                 cases["ecos CLI"] = EcosCliCase(z, set_name, jac, actions, tmp / "ecos")
                 if "ecos-serial" not in skip:
-                    cases["ecos CLI --noParallel"] = EcosCliCase(z, set_name, jac, actions, tmp / "ecos", parallel=False)
+                    cases["ecos CLI --noParallel"] = EcosCliCase(
+                        z, set_name, jac, actions, tmp / "ecos", parallel=False
+                    )
             except Exception as e:
                 tools_note["ecos CLI"] = str(e)
         if "ecospy" not in skip:
@@ -364,7 +452,7 @@ def main(argv=None) -> int:
         splits, splits_py, alone = [], [], []
         n = gs.n_steps
         for rep in range(a.repeat):
-            order = names[rep % len(names):] + names[: rep % len(names)]
+            order = names[rep % len(names) :] + names[: rep % len(names)]
             for name in order:
                 try:
                     w, c, nn = cases[name]()
@@ -376,15 +464,24 @@ def main(argv=None) -> int:
             if hasattr(floor, "alone_us"):
                 alone.append(floor.alone_us)
             splits_py.append({u: dict(v) for u, v in floor_py.split.items()})
-            print(f"repetition {rep + 1}/{a.repeat}: " + ", ".join(
-                f"{k} {samples[k][-1][0]:.1f}" for k in names if samples[k]) + " us/step (wall)", file=sys.stderr, flush=True)
+            print(
+                f"repetition {rep + 1}/{a.repeat}: "
+                + ", ".join(f"{k} {samples[k][-1][0]:.1f}" for k in names if samples[k])
+                + " us/step (wall)",
+                file=sys.stderr,
+                flush=True,
+            )
         floor.close()
         floor_py.close()
         m.close()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
-    med = {k: (statistics.median(x for x, _ in v), statistics.median(y for _, y in v), len(v)) for k, v in samples.items() if v}
+    med = {
+        k: (statistics.median(x for x, _ in v), statistics.median(y for _, y in v), len(v))
+        for k, v in samples.items()
+        if v
+    }
     fw, fc, _ = med["FMU floor"]
     loop = med["fmpy GS"]
     rows = []
@@ -392,16 +489,29 @@ def main(argv=None) -> int:
         rows.append((k, w, c, 1e6 * gs.step / w, cnt))
     ow, oc = loop[0] - fw, loop[1] - fc
     print()
-    print(f"{gs.name}: {n} steps of {gs.step * 1e3:g} ms ({gs.stop_time:g} s), 3 FMUs; median of {a.repeat} "
-          f"interleaved repetitions; {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}")
-    print(f"{'case':22s} {'us/step wall':>12s} {'us/step CPU':>12s} {'RTF (wall)':>11s} {'RTF (CPU)':>10s}")
+    print(
+        f"{gs.name}: {n} steps of {gs.step * 1e3:g} ms ({gs.stop_time:g} s), 3 FMUs; median of {a.repeat} "
+        f"interleaved repetitions; {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}"
+    )
+    print(
+        f"{'case':22s} {'us/step wall':>12s} {'us/step CPU':>12s} {'RTF (wall)':>11s} {'RTF (CPU)':>10s}"
+    )
     for k, w, c, rtf, cnt in rows:
-        print(f"{k:22s} {w:12.1f} {c:12.1f} {rtf:11.1f} {1e6 * gs.step / c:10.1f}" + (f"   ({cnt} runs)" if cnt != a.repeat else ""))
-    print(f"{'master overhead (GS)':22s} {ow:12.1f} {oc:12.1f}   = loop - floor (results.csv formatted in the loop)")
+        print(
+            f"{k:22s} {w:12.1f} {c:12.1f} {rtf:11.1f} {1e6 * gs.step / c:10.1f}"
+            + (f"   ({cnt} runs)" if cnt != a.repeat else "")
+        )
+    print(
+        f"{'master overhead (GS)':22s} {ow:12.1f} {oc:12.1f}   = loop - floor (results.csv formatted in the loop)"
+    )
     if "fmpy GS (no csv)" in med:
         nw, nc, _ = med["fmpy GS (no csv)"]
-        print(f"{'  of which recording':22s} {loop[0] - nw:12.1f} {loop[1] - nc:12.1f}   = loop - loop without results.csv")
-        print(f"{'  of which stepping':22s} {nw - fw:12.1f} {nc - fc:12.1f}   = loop without results.csv - floor")
+        print(
+            f"{'  of which recording':22s} {loop[0] - nw:12.1f} {loop[1] - nc:12.1f}   = loop - loop without results.csv"
+        )
+        print(
+            f"{'  of which stepping':22s} {nw - fw:12.1f} {nc - fc:12.1f}   = loop without results.csv - floor"
+        )
     print()
     print("ratios (wall / CPU):")
 
@@ -410,32 +520,62 @@ def main(argv=None) -> int:
 
     for tool in ("ecos CLI", "ecos CLI --noParallel", "ecospy", "libcosim"):
         if tool in med:
-            print(f"  fmpy GS / {tool:21s} = {ratio('fmpy GS', tool)};  fmpy Jacobi / {tool:21s} = {ratio('fmpy Jacobi', tool)}")
-    print(f"  overhead / loop (GS)  = {ow / loop[0]:.2f} / {oc / loop[1]:.2f}  (results.csv formatted in the loop)")
+            print(
+                f"  fmpy GS / {tool:21s} = {ratio('fmpy GS', tool)};  fmpy Jacobi / {tool:21s} = {ratio('fmpy Jacobi', tool)}"
+            )
+    print(
+        f"  overhead / loop (GS)  = {ow / loop[0]:.2f} / {oc / loop[1]:.2f}  (results.csv formatted in the loop)"
+    )
     for k in ("fmpy GS (no csv)", "fmpy GS (csv child)"):
         if k in med:  # label: "GS, no csv" / "GS, csv child"
-            print(f"  overhead / loop (GS, {k[9:-1]}) = {(med[k][0] - fw) / med[k][0]:.2f} / {(med[k][1] - fc) / med[k][1]:.2f}"
-                  + ("  (the child's CPU is not counted)" if "child" in k else ""))
+            print(
+                f"  overhead / loop (GS, {k[9:-1]}) = {(med[k][0] - fw) / med[k][0]:.2f} / {(med[k][1] - fc) / med[k][1]:.2f}"
+                + ("  (the child's CPU is not counted)" if "child" in k else "")
+            )
     print(f"  floor / loop (GS)     = {fw / loop[0]:.2f} / {fc / loop[1]:.2f}")
+
     def med_split(sp):
-        return {u: {k: statistics.median(s_[u][k] for s_ in sp) for k in sp[0][u]} for u in sp[0]} if sp else {}
+        return (
+            {u: {k: statistics.median(s_[u][k] for s_ in sp) for k in sp[0][u]} for u in sp[0]}
+            if sp
+            else {}
+        )
 
     split, split_py = med_split(splits), med_split(splits_py)
     if alone:
-        print(f"FMU floor, each FMU alone (tight loop per FMU, summed): {statistics.median(alone):.1f} us/step wall "
-              f"(the interleaved floor above: {fw:.1f})")
+        print(
+            f"FMU floor, each FMU alone (tight loop per FMU, summed): {statistics.median(alone):.1f} us/step wall "
+            f"(the interleaved floor above: {fw:.1f})"
+        )
     for label, sp in (("native", split), ("ctypes", split_py)):
-        print(f"FMU floor ({label}) per FMU [us/step, wall]: " + "; ".join(
-            f"{u} {v['total_us']:.1f} (setReal {v['set_us']:.1f}, doStep {v['step_us']:.1f}, getReal {v['get_us']:.1f})"
-            for u, v in sp.items()))
+        print(
+            f"FMU floor ({label}) per FMU [us/step, wall]: "
+            + "; ".join(
+                f"{u} {v['total_us']:.1f} (setReal {v['set_us']:.1f}, doStep {v['step_us']:.1f}, getReal {v['get_us']:.1f})"
+                for u, v in sp.items()
+            )
+        )
     for k, v in tools_note.items():
         print(f"note: {k}: {v}")
     if a.json:
-        a.json.write_text(json.dumps({"scenario": gs.name, "n_steps": n, "repeat": a.repeat,
-                                      "median_us_per_step": {k: {"wall": w, "cpu": c} for k, (w, c, _) in med.items()},
-                                      "overhead_us": {"wall": ow, "cpu": oc}, "floor_split_us": split,
-                                      "floor_ctypes_split_us": split_py,
-                                      "notes": tools_note}, indent=2) + "\n")
+        a.json.write_text(
+            json.dumps(
+                {
+                    "scenario": gs.name,
+                    "n_steps": n,
+                    "repeat": a.repeat,
+                    "median_us_per_step": {
+                        k: {"wall": w, "cpu": c} for k, (w, c, _) in med.items()
+                    },
+                    "overhead_us": {"wall": ow, "cpu": oc},
+                    "floor_split_us": split,
+                    "floor_ctypes_split_us": split_py,
+                    "notes": tools_note,
+                },
+                indent=2,
+            )
+            + "\n"
+        )
     return 0
 
 

@@ -6,6 +6,7 @@ Prints the resident set size every 100 runs. ``--fresh`` disables instance reuse
 (fmi2FreeInstance + fmi2Instantiate every run) to show pythonfmu 0.7.0's per-instantiate
 growth that the reuse avoids. Exit code 1 if RSS grew by more than 20 MB after warm-up.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,7 +29,9 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=1000)
     ap.add_argument("--stop", type=float, default=0.05, help="stop time of each run [s]")
     ap.add_argument("--fmu-dir", type=Path, default=None)
-    ap.add_argument("--fresh", action="store_true", help="re-instantiate every run instead of fmi2Reset")
+    ap.add_argument(
+        "--fresh", action="store_true", help="re-instantiate every run instead of fmi2Reset"
+    )
     a = ap.parse_args(argv)
 
     from iwip_fmu.orchestration import Master, Scenario
@@ -39,7 +42,9 @@ def main(argv=None) -> int:
     with open(SCENARIO_DIR / "paper_dostw.toml", "rb") as f:
         d = tomllib.load(f)
     d["simulation"]["stop_time"] = a.stop
-    d["pulse"] = [{"target": "plant.d1", "start": a.stop / 2, "duration": a.stop / 10, "magnitude": 0.5}]
+    d["pulse"] = [
+        {"target": "plant.d1", "start": a.stop / 2, "duration": a.stop / 10, "magnitude": 0.5}
+    ]
     sc = Scenario.from_dict(d, source="memory-benchmark")
     m = Master(fmu_dir=a.fmu_dir)
     m.reuse_instances = not a.fresh
@@ -52,7 +57,9 @@ def main(argv=None) -> int:
     for i in range(a.runs):
         m.run(sc)
         if (i + 1) % 100 == 0:
-            print(f"{i + 1:5d} runs: RSS {rss_mb():7.1f} MB  (+{rss_mb() - r0:5.1f})  {time.perf_counter() - t0:6.1f} s")
+            print(
+                f"{i + 1:5d} runs: RSS {rss_mb():7.1f} MB  (+{rss_mb() - r0:5.1f})  {time.perf_counter() - t0:6.1f} s"
+            )
     m.close()
     grew = rss_mb() - r0
     print(f"RSS growth over {a.runs} runs: {grew:+.1f} MB")

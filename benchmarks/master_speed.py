@@ -11,6 +11,7 @@ written, with ``--recorder`` formatting it (default inline). ``--stepper python`
 Python step instead of the native loop (``Master(stepper=...)``). For the comparison with ecos and libcosim see
 ``benchmarks/cosim_throughput.py``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -27,9 +28,18 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--fmu-dir", type=Path, default=None)
     ap.add_argument("--csv", action="store_true")
-    ap.add_argument("--stepper", choices=("native", "python", "auto"), default="native", help="the master's step loop")
-    ap.add_argument("--recorder", choices=("inline", "process", "auto"), default="inline",
-                    help="who formats results.csv (with --csv)")
+    ap.add_argument(
+        "--stepper",
+        choices=("native", "python", "auto"),
+        default="native",
+        help="the master's step loop",
+    )
+    ap.add_argument(
+        "--recorder",
+        choices=("inline", "process", "auto"),
+        default="inline",
+        help="who formats results.csv (with --csv)",
+    )
     a = ap.parse_args(argv)
 
     from iwip_fmu.orchestration import Master, load_scenario
@@ -50,9 +60,11 @@ def main(argv=None) -> int:
                 times.append(r.us_per_step)
                 ran = f"{r.stepper} step" + (f", {r.recorder} recorder" if a.csv else "")
             best = min(times)
-            print(f"{sc.name} {scheme:12s}: {best:6.1f} us/macro step wall (best of {a.repeat}; "
-                  f"median {sorted(times)[len(times) // 2]:.1f}), {min(cpu):.1f} us CPU ({min(cpu_all):.1f} whole run), "
-                  f"real-time factor {1e6 * s.step / best:.1f}{' with results.csv' if a.csv else ''} ({ran})")
+            print(
+                f"{sc.name} {scheme:12s}: {best:6.1f} us/macro step wall (best of {a.repeat}; "
+                f"median {sorted(times)[len(times) // 2]:.1f}), {min(cpu):.1f} us CPU ({min(cpu_all):.1f} whole run), "
+                f"real-time factor {1e6 * s.step / best:.1f}{' with results.csv' if a.csv else ''} ({ran})"
+            )
     m.close()
     return 0
 

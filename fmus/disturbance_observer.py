@@ -16,6 +16,7 @@ the fmpy master does). ``d1_hat`` and ``d2_hat`` are 0 in Initialization Mode. T
 are declared to depend on ``theta1``, ``dtheta1``, ``dtheta2`` but not on ``tau`` (it is the
 torque of the last step), which keeps the loop's dependency graph acyclic.
 """
+
 import importlib
 
 CORE = "iwip_fmu"  # rewritten by iwip_fmu.build.fmus to the vendored core package

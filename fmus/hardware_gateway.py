@@ -18,6 +18,7 @@ a refused configuration or a lost reply after the bounded retries fail the FMI c
 a logged ``fmi2Error`` message naming the cause; the call returns ``fmi2Error`` (see
 ``iwip_fmu.fmu.adapter``).
 """
+
 import importlib
 import math
 
@@ -54,16 +55,26 @@ class HardwareGateway(_adapter.AdapterSlave):
     def initialize(self):
         self._close()  # a re-initialised instance opens a new session (one GatewayClient per session)
         if not self.key_file:
-            return self.fail("fmi2ExitInitializationMode: parameter 'key_file' is empty: set it to the path of the key file shared with the bench")
+            return self.fail(
+                "fmi2ExitInitializationMode: parameter 'key_file' is empty: set it to the path of the key file shared with the bench"
+            )
         try:
             key = P.load_key(self.key_file)
         except P.KeyFileError as e:
             return self.fail(f"fmi2ExitInitializationMode: {e}")
         config = {k: getattr(self, k) for k in _CONFIG_NAMES} if self.send_config else None
         try:
-            client = GatewayClient(self.host, self.port, key, mode=self.mode, step_timeout=self.step_timeout,
-                                   retries=self.retries, config=config, stale_after=self.stale_after,
-                                   key_label=f"key_file '{self.key_file}'")
+            client = GatewayClient(
+                self.host,
+                self.port,
+                key,
+                mode=self.mode,
+                step_timeout=self.step_timeout,
+                retries=self.retries,
+                config=config,
+                stale_after=self.stale_after,
+                key_label=f"key_file '{self.key_file}'",
+            )
             del key
             ack = client.connect()
         except GatewayError as e:
@@ -72,10 +83,14 @@ class HardwareGateway(_adapter.AdapterSlave):
         self.theta1, self.dtheta1, self.theta2, self.dtheta2 = ack.y0
         self.status = 0
         if config is not None and not ack.config_applied:
-            self.log(f"{self.instance_name}: the bench ignored the plant parameters (a real bench keeps its physics)")
-        self.log(f"{self.instance_name}: session {client.session:08x} with bench {client.where}, "
-                 f"mode {P.Mode(self.mode).name.lower()}, tau limit {ack.tau_limit:g} N.m, "
-                 f"watchdog {ack.watchdog * 1e3:g} ms")
+            self.log(
+                f"{self.instance_name}: the bench ignored the plant parameters (a real bench keeps its physics)"
+            )
+        self.log(
+            f"{self.instance_name}: session {client.session:08x} with bench {client.where}, "
+            f"mode {P.Mode(self.mode).name.lower()}, tau limit {ack.tau_limit:g} N.m, "
+            f"watchdog {ack.watchdog * 1e3:g} ms"
+        )
         return True
 
     def step(self, current_time, step_size):
@@ -88,7 +103,12 @@ class HardwareGateway(_adapter.AdapterSlave):
             m = self._client.step(current_time, step_size, tau, d1, d2)
         except GatewayError as e:
             return self.fail(f"fmi2DoStep at t={current_time!r} s: {e}")
-        self.theta1, self.dtheta1, self.theta2, self.dtheta2 = m.theta1, m.dtheta1, m.theta2, m.dtheta2
+        self.theta1, self.dtheta1, self.theta2, self.dtheta2 = (
+            m.theta1,
+            m.dtheta1,
+            m.theta2,
+            m.dtheta2,
+        )
         self.status, self.data_age = int(m.status), float(m.data_age)
         return True
 

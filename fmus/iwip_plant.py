@@ -16,6 +16,7 @@ first noise draw of ``seed``: what ``Plant(...).measurement()`` gives after
 ``exit_initialization_mode``), so masters exchanging values there (ecos, libcosim) see the
 initial state.
 """
+
 import importlib
 
 CORE = "iwip_fmu"  # rewritten by iwip_fmu.build.fmus to the vendored core package
@@ -71,7 +72,9 @@ class IWIPPlant(_adapter.AdapterSlave):
             return self.bad_inputs(t)
         try:
             y = self._plant.step(tau, d1, d2, dt)
-        except _params.ParameterError as e:  # the core's bounds (|tau|, |d1|, |d2| <= 1000 N.m, h <= 1 s)
+        except (
+            _params.ParameterError
+        ) as e:  # the core's bounds (|tau|, |d1|, |d2| <= 1000 N.m, h <= 1 s)
             return self.fail(f"fmi2DoStep at t={t!r} s: {e}")
         s = y[0] + y[1] + y[2] + y[3]
         if s - s != 0.0:

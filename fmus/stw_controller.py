@@ -21,6 +21,7 @@ semantics as in ``iwip_fmu.reference``:
 ``plant.tau_m`` to it: ``orchestration/SystemStructure_motor.ssd``; unwired it stays 0);
 ``iwip_fmu.model.controller.integral_held``, docs/actuator.md.
 """
+
 import importlib
 
 CORE = "iwip_fmu"  # rewritten by iwip_fmu.build.fmus to the vendored core package
@@ -45,11 +46,16 @@ class STWController(_adapter.AdapterSlave):
 
     def _make_config(self):
         if self.reading not in (0, 1):
-            raise _params.ParameterError(f"parameter 'reading' must be 0 (torque) or 1 (acceleration), got {self.reading!r}")
+            raise _params.ParameterError(
+                f"parameter 'reading' must be 0 (torque) or 1 (acceleration), got {self.reading!r}"
+            )
         p = _params.IWIPParams(**{n: getattr(self, n) for n in _vars.MODEL_NAMES})
-        gains = _controller.STWGains(self.k1, self.k2, self.alpha1, _controller.READINGS[self.reading])
-        return _controller.ControllerConfig(gains, p, bool(self.use_observer), self.tau_max,
-                                            bool(self.anti_windup)).validated()
+        gains = _controller.STWGains(
+            self.k1, self.k2, self.alpha1, _controller.READINGS[self.reading]
+        )
+        return _controller.ControllerConfig(
+            gains, p, bool(self.use_observer), self.tau_max, bool(self.anti_windup)
+        ).validated()
 
     def provisional_outputs(self):
         key = tuple(getattr(self, n) for n in self._params + self.input_names)
@@ -57,7 +63,13 @@ class STWController(_adapter.AdapterSlave):
             try:
                 cfg = self._make_config()
                 _, tau, sigma, th1d = _controller.controller_sample(
-                    0.0, 0.0, None, (self.theta1, self.dtheta1, self.dtheta2), (self.d1_hat, self.d2_hat), cfg)
+                    0.0,
+                    0.0,
+                    None,
+                    (self.theta1, self.dtheta1, self.dtheta2),
+                    (self.d1_hat, self.d2_hat),
+                    cfg,
+                )
                 y = (tau, sigma, th1d)
             except _params.ParameterError:  # reported by exit_initialization_mode
                 y = (0.0, 0.0, 0.0)
@@ -83,10 +95,13 @@ class STWController(_adapter.AdapterSlave):
             tm = self.tau_m
             if tm - tm != 0.0:
                 return self.bad_inputs(t, call)
-            w, tau, sigma, th1d = _controller.controller_sample(self._w, self.sigma, dt, (a, b, c), (d, e), self._cfg,
-                                                                self.tau, tm)
+            w, tau, sigma, th1d = _controller.controller_sample(
+                self._w, self.sigma, dt, (a, b, c), (d, e), self._cfg, self.tau, tm
+            )
         else:
-            w, tau, sigma, th1d = _controller.controller_sample(self._w, self.sigma, dt, (a, b, c), (d, e), self._cfg)
+            w, tau, sigma, th1d = _controller.controller_sample(
+                self._w, self.sigma, dt, (a, b, c), (d, e), self._cfg
+            )
         s = tau + sigma + th1d
         if s - s != 0.0:
             return self.bad_outputs(t, (tau, sigma, th1d), call)

@@ -11,13 +11,29 @@ Public API::
 
 ``run_scenario`` caches one :class:`Master` per (SSD, FMU folder) per process.
 """
+
 from .master import CosimError, FmuLoadError, Master, RunResult, get_master, run_scenario
 from .metrics import compute_metrics
 from .scenario import SCENARIO_DIR, Change, Scenario, ScenarioError, list_scenarios, load_scenario
 from .ssp import SSD_PATH, SspError, pack_ssp, read_ssd, write_ssp_folder
 
 __all__ = [
-    "Change", "CosimError", "FmuLoadError", "Master", "RunResult", "SCENARIO_DIR", "SSD_PATH", "Scenario",
-    "ScenarioError", "SspError", "compute_metrics", "get_master", "list_scenarios", "load_scenario",
-    "pack_ssp", "read_ssd", "run_scenario", "write_ssp_folder",
+    "Change",
+    "CosimError",
+    "FmuLoadError",
+    "Master",
+    "RunResult",
+    "SCENARIO_DIR",
+    "SSD_PATH",
+    "Scenario",
+    "ScenarioError",
+    "SspError",
+    "compute_metrics",
+    "get_master",
+    "list_scenarios",
+    "load_scenario",
+    "pack_ssp",
+    "read_ssd",
+    "run_scenario",
+    "write_ssp_folder",
 ]

@@ -4,11 +4,13 @@ Each check takes ``src`` (the file), ``where`` (the key, e.g. ``"[simulation] st
 value, and ``error``: the exception class to raise (``ScenarioError``, ``CampaignError``),
 so that every message names the file, the key and what was expected.
 """
+
 from __future__ import annotations
 
 import difflib
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 
 def suggest(key: str, allowed) -> str:
@@ -19,11 +21,20 @@ def suggest(key: str, allowed) -> str:
 
 def unknown(src: str, where: str, key: str, allowed, *, error: type[Exception]) -> Exception:
     """The error (to raise) for an unknown ``key`` under ``where``, listing ``allowed``."""
-    return error(f"{src}: {where}: unknown key {key!r}{suggest(key, allowed)}; expected one of: {', '.join(allowed)}")
+    return error(
+        f"{src}: {where}: unknown key {key!r}{suggest(key, allowed)}; expected one of: {', '.join(allowed)}"
+    )
 
 
-def number(src: str, where: str, v: Any, *, positive: bool = False, nonneg: bool = False,
-           error: type[Exception]) -> float:
+def number(
+    src: str,
+    where: str,
+    v: Any,
+    *,
+    positive: bool = False,
+    nonneg: bool = False,
+    error: type[Exception],
+) -> float:
     """``v`` as a finite float (> 0 with ``positive``, >= 0 with ``nonneg``)."""
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise error(f"{src}: {where}: expected a number, got {type(v).__name__} {v!r}")
@@ -37,7 +48,9 @@ def number(src: str, where: str, v: Any, *, positive: bool = False, nonneg: bool
     return x
 
 
-def integer(src: str, where: str, v: Any, minimum: int | None = None, *, error: type[Exception]) -> int:
+def integer(
+    src: str, where: str, v: Any, minimum: int | None = None, *, error: type[Exception]
+) -> int:
     """``v`` as an int (not a bool), at least ``minimum`` if given."""
     if isinstance(v, bool) or not isinstance(v, int):
         raise error(f"{src}: {where}: expected an integer, got {type(v).__name__} {v!r}")
@@ -63,19 +76,31 @@ def table(src: str, where: str, v: Any, *, error: type[Exception]) -> dict:
 def array(src: str, key: str, v: Any, *, error: type[Exception]) -> list:
     """``v``, checked to be an array of tables (``[[key]]``)."""
     if not isinstance(v, list):
-        raise error(f"{src}: {key}: expected an array of tables ([[{key}]]), got {type(v).__name__}")
+        raise error(
+            f"{src}: {key}: expected an array of tables ([[{key}]]), got {type(v).__name__}"
+        )
     return v
 
 
-def split_target(src: str, where: str, target: str, interface: Mapping[str, Mapping[str, Any]], *,
-                 error: type[Exception]) -> tuple[str, str, Any]:
+def split_target(
+    src: str,
+    where: str,
+    target: str,
+    interface: Mapping[str, Mapping[str, Any]],
+    *,
+    error: type[Exception],
+) -> tuple[str, str, Any]:
     """``(component, variable, info)`` of a ``"component.variable"`` string known to ``interface``
     (``{component: {variable: info}}``)."""
     comp, dot, var = target.partition(".")
     if not dot or not comp or not var:
-        raise error(f"{src}: {where}: expected \"component.variable\", got {target!r}")
+        raise error(f'{src}: {where}: expected "component.variable", got {target!r}')
     if comp not in interface:
-        raise error(f"{src}: {where}: unknown component {comp!r}{suggest(comp, interface)}; expected one of: {', '.join(interface)}")
+        raise error(
+            f"{src}: {where}: unknown component {comp!r}{suggest(comp, interface)}; expected one of: {', '.join(interface)}"
+        )
     if var not in interface[comp]:
-        raise error(f"{src}: {where}: component {comp!r} has no variable {var!r}{suggest(var, interface[comp])}")
+        raise error(
+            f"{src}: {where}: component {comp!r} has no variable {var!r}{suggest(var, interface[comp])}"
+        )
     return comp, var, interface[comp][var]

@@ -1,4 +1,5 @@
 """The run figure: theta1, dtheta1, dtheta2, tau (and the disturbance estimates when the observer runs)."""
+
 from __future__ import annotations
 
 import textwrap
@@ -39,7 +40,9 @@ def plottable(x) -> np.ndarray:
     return np.where(bad, np.nan, a) if bad.any() else a
 
 
-def plot_results(results: dict[str, np.ndarray], path: str | Path, title: str = "", observer: bool | None = None) -> Path:
+def plot_results(
+    results: dict[str, np.ndarray], path: str | Path, title: str = "", observer: bool | None = None
+) -> Path:
     """Write a PNG of the run to ``path`` (matplotlib, Agg backend) and return ``path``.
 
     The disturbance-estimate panel (``observer.d1_hat``, ``observer.d2_hat`` with the
@@ -63,13 +66,22 @@ def _plot(results: dict[str, np.ndarray], path: Path, title: str, observer: bool
     panels = [(k, lab) for k, lab in _PANELS if k in results]
     has_dh = "observer.d1_hat" in results
     if observer is None:
-        observer = has_dh and bool(np.any(results["observer.d1_hat"]) or np.any(results.get("observer.d2_hat", 0.0)))
+        observer = has_dh and bool(
+            np.any(results["observer.d1_hat"]) or np.any(results.get("observer.d2_hat", 0.0))
+        )
     if observer and has_dh:
         panels.append(("d_hat", r"$\hat d$, $d$ [N m]"))
-    fig, axes = plt.subplots(len(panels), 1, sharex=True, figsize=(WIDTH, 1.9 * len(panels) + 0.6), squeeze=False)
+    fig, axes = plt.subplots(
+        len(panels), 1, sharex=True, figsize=(WIDTH, 1.9 * len(panels) + 0.6), squeeze=False
+    )
     for ax, (k, lab) in zip(axes[:, 0], panels):
         if k == "d_hat":
-            for name, style in (("observer.d1_hat", "-"), ("observer.d2_hat", "-"), ("plant.d1", "--"), ("plant.d2", "--")):
+            for name, style in (
+                ("observer.d1_hat", "-"),
+                ("observer.d2_hat", "-"),
+                ("plant.d1", "--"),
+                ("plant.d2", "--"),
+            ):
                 if name in results:
                     ax.plot(t, plottable(results[name]), style, lw=0.9, label=name)
             ax.legend(fontsize=7, loc="upper right", ncol=2)

@@ -1,5 +1,6 @@
 """The FMUs a system structure needs: build them into the default folder when missing, and
 say so when the ones found were built from other sources than this installation's."""
+
 from __future__ import annotations
 
 import sys
@@ -20,11 +21,17 @@ def ensure_fmus(ssd: str | Path | None = None, fmu_dir: str | Path | None = None
     s = read_ssd(ssd or SSD_PATH)
     missing = [c for c in s.components if not s.resolve_source(c, fmu_dir).is_file()]
     if not missing:
-        stale = [p for p in (s.resolve_source(c, fmu_dir) for c in s.components)
-                 if p.stem in FMUS and _fmi2(p) and not built_from_current_sources(p, p.stem)]
+        stale = [
+            p
+            for p in (s.resolve_source(c, fmu_dir) for c in s.components)
+            if p.stem in FMUS and _fmi2(p) and not built_from_current_sources(p, p.stem)
+        ]
         if stale:
-            print(f"iwip-fmu: warning: {', '.join(str(p) for p in stale)} built from other sources than this "
-                  f"installation's; rebuild with `iwip-fmu build` to run the current code", file=sys.stderr)
+            print(
+                f"iwip-fmu: warning: {', '.join(str(p) for p in stale)} built from other sources than this "
+                f"installation's; rebuild with `iwip-fmu build` to run the current code",
+                file=sys.stderr,
+            )
         return
     target = Path(fmu_dir) if fmu_dir is not None else DEFAULT_FMU_DIR
     if any(s.resolve_source(c, fmu_dir).parent.resolve() != target.resolve() for c in missing):

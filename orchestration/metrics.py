@@ -6,6 +6,7 @@ simulation's bare names (``theta1``, ``dtheta2``, ``tau``). :func:`settling_time
 :func:`recovery` are the one implementation of "|y| returns below tol after t0 and stays
 there to the end", used by compute_metrics, the sweep's success criterion and compare.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -42,7 +43,9 @@ def _f(x) -> float:
 T0_SLACK = 1e-12
 
 
-def _return_index(t: np.ndarray, a: np.ndarray, t0: float, tol: float, slack: float) -> tuple[np.ndarray, int | None]:
+def _return_index(
+    t: np.ndarray, a: np.ndarray, t0: float, tol: float, slack: float
+) -> tuple[np.ndarray, int | None]:
     """(indices of the samples at or after ``t0``, index of the return below ``tol`` or None).
 
     The return is the first sample from which ``a`` stays below ``tol`` to the end; a NaN
@@ -93,7 +96,9 @@ def recovery(t, y, t0: float, tol: float, hold: float, *, slack: float = T0_SLAC
     return Recovery(bool(ok), (t_ret - t0) if ok else None, peak)
 
 
-def compute_metrics(results: dict[str, np.ndarray], event_times=(), tol: float = UPRIGHT_TOL) -> dict:
+def compute_metrics(
+    results: dict[str, np.ndarray], event_times=(), tol: float = UPRIGHT_TOL
+) -> dict:
     """Metrics of a run.
 
     Parameters

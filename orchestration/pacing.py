@@ -18,6 +18,7 @@ Typical use in a master loop::
         ... step all FMUs from t_k to t_k+1 ...
     print(pacer.stats())
 """
+
 from __future__ import annotations
 
 import math
@@ -44,14 +45,23 @@ class PacingStats:
         return 1.0 - self.missed / self.steps if self.steps else 1.0
 
     def as_dict(self) -> dict:
-        return {"steps": self.steps, "mean_s": self.mean, "p99_s": self.p99, "max_s": self.max,
-                "missed": self.missed, "met_fraction": self.met_fraction, "tolerance_s": self.tolerance,
-                "rtf": self.rtf}
+        return {
+            "steps": self.steps,
+            "mean_s": self.mean,
+            "p99_s": self.p99,
+            "max_s": self.max,
+            "missed": self.missed,
+            "met_fraction": self.met_fraction,
+            "tolerance_s": self.tolerance,
+            "rtf": self.rtf,
+        }
 
     def __str__(self) -> str:
-        return (f"{self.steps} steps at RTF {self.rtf:g}: lateness mean {self.mean * 1e6:.1f} us, "
-                f"p99 {self.p99 * 1e6:.1f} us, max {self.max * 1e6:.1f} us; missed {self.missed} "
-                f"(> {self.tolerance * 1e6:.0f} us late), {100.0 * self.met_fraction:.2f} % of deadlines met")
+        return (
+            f"{self.steps} steps at RTF {self.rtf:g}: lateness mean {self.mean * 1e6:.1f} us, "
+            f"p99 {self.p99 * 1e6:.1f} us, max {self.max * 1e6:.1f} us; missed {self.missed} "
+            f"(> {self.tolerance * 1e6:.0f} us late), {100.0 * self.met_fraction:.2f} % of deadlines met"
+        )
 
 
 class Pacer:
@@ -71,8 +81,15 @@ class Pacer:
         ``time.perf_counter`` and ``time.sleep`` by default (injectable for tests).
     """
 
-    def __init__(self, step: float, rtf: float = 1.0, spin: float = 200e-6, tolerance: float | None = None,
-                 clock=time.perf_counter, sleep=time.sleep):
+    def __init__(
+        self,
+        step: float,
+        rtf: float = 1.0,
+        spin: float = 200e-6,
+        tolerance: float | None = None,
+        clock=time.perf_counter,
+        sleep=time.sleep,
+    ):
         if not (step > 0.0 and math.isfinite(step)):
             raise ValueError(f"step must be finite and > 0, got {step!r}")
         if not (rtf > 0.0 and math.isfinite(rtf)):

@@ -5,6 +5,7 @@ semantics; running it on the same configuration gives the numbers the co-simulat
 reproduce to rounding. Its columns are renamed to the master's qualified names by
 :func:`reference_results`.
 """
+
 from __future__ import annotations
 
 from dataclasses import replace
@@ -25,9 +26,18 @@ _X0 = X0_NAMES
 _PLANT_OPTS = PLANT_OPTIONS
 
 #: reference column -> master column
-COLUMN_MAP = {"time": "time", "theta1": "plant.theta1", "dtheta1": "plant.dtheta1", "theta2": "plant.theta2",
-              "dtheta2": "plant.dtheta2", "tau": "controller.tau", "d1_hat": "observer.d1_hat",
-              "d2_hat": "observer.d2_hat", "d1": "plant.d1", "d2": "plant.d2"}
+COLUMN_MAP = {
+    "time": "time",
+    "theta1": "plant.theta1",
+    "dtheta1": "plant.dtheta1",
+    "theta2": "plant.theta2",
+    "dtheta2": "plant.dtheta2",
+    "tau": "controller.tau",
+    "d1_hat": "observer.d1_hat",
+    "d2_hat": "observer.d2_hat",
+    "d1": "plant.d1",
+    "d2": "plant.d2",
+}
 
 
 def to_loop_config(sc: Scenario) -> LoopConfig:
@@ -41,7 +51,9 @@ def to_loop_config(sc: Scenario) -> LoopConfig:
         raise ValueError(f"{sc.source}: the reference simulation has no [[change]] events")
     for p in sc.pulses:
         if p.target not in ("plant.d1", "plant.d2"):
-            raise ValueError(f"{sc.source}: the reference simulation only pulses plant.d1/plant.d2, not {p.target}")
+            raise ValueError(
+                f"{sc.source}: the reference simulation only pulses plant.d1/plant.d2, not {p.target}"
+            )
     pv = dict(sc.start_values.get("plant", {}))
     cv = dict(sc.start_values.get("controller", {}))
     ov = dict(sc.start_values.get("observer", {}))
@@ -51,30 +63,53 @@ def to_loop_config(sc: Scenario) -> LoopConfig:
 
     pparams = DEFAULT.with_(**take(pv, _MODEL))
     x0 = tuple(float(pv.pop(n, 0.0)) for n in _X0)
-    popts = {n: cast(pv.pop(n, PLANT.var(n).start)) for n, cast in _PLANT_OPTS.items()}  # the FMU's defaults
+    popts = {
+        n: cast(pv.pop(n, PLANT.var(n).start)) for n, cast in _PLANT_OPTS.items()
+    }  # the FMU's defaults
     if pv:
         raise ValueError(f"{sc.source}: [plant] {', '.join(pv)} have no reference equivalent")
     plant = PlantConfig(params=pparams, **popts)
 
     cparams = DEFAULT.with_(**take(cv, _MODEL))
     g = STWGains()
-    gains = STWGains(float(cv.pop("k1", g.k1)), float(cv.pop("k2", g.k2)), float(cv.pop("alpha1", g.alpha1)),
-                     READINGS[int(cv.pop("reading", READINGS.index(g.reading)))])
+    gains = STWGains(
+        float(cv.pop("k1", g.k1)),
+        float(cv.pop("k2", g.k2)),
+        float(cv.pop("alpha1", g.alpha1)),
+        READINGS[int(cv.pop("reading", READINGS.index(g.reading)))],
+    )
     h = float(cv.pop("h", sc.step))
     if h != sc.step:
-        raise ValueError(f"{sc.source}: [controller] h = {h} differs from the step; the reference samples at the step")
-    ctrl = ControllerConfig(gains=gains, params=cparams, use_observer=bool(cv.pop("use_observer", False)),
-                            tau_max=float(cv.pop("tau_max", 0.0)))
+        raise ValueError(
+            f"{sc.source}: [controller] h = {h} differs from the step; the reference samples at the step"
+        )
+    ctrl = ControllerConfig(
+        gains=gains,
+        params=cparams,
+        use_observer=bool(cv.pop("use_observer", False)),
+        tau_max=float(cv.pop("tau_max", 0.0)),
+    )
     if cv:
         raise ValueError(f"{sc.source}: [controller] {', '.join(cv)} have no reference equivalent")
 
     oparams = DEFAULT.with_(**take(ov, _MODEL))
-    obs = ObserverConfig(phi=float(ov.pop("phi", 5.0)), params=oparams,
-                         tau_lag=int(ov.pop("tau_lag", 0 if sc.scheme == "gauss-seidel" else 1)))
+    obs = ObserverConfig(
+        phi=float(ov.pop("phi", 5.0)),
+        params=oparams,
+        tau_lag=int(ov.pop("tau_lag", 0 if sc.scheme == "gauss-seidel" else 1)),
+    )
     if ov:
         raise ValueError(f"{sc.source}: [observer] {', '.join(ov)} have no reference equivalent")
-    return LoopConfig(plant=plant, controller=ctrl, observer=obs, x0=x0, stop_time=sc.stop_time, step=sc.step,
-                      scheme=sc.scheme, pulses=tuple(sc.pulses))
+    return LoopConfig(
+        plant=plant,
+        controller=ctrl,
+        observer=obs,
+        x0=x0,
+        stop_time=sc.stop_time,
+        step=sc.step,
+        scheme=sc.scheme,
+        pulses=tuple(sc.pulses),
+    )
 
 
 def reference_results(sc: Scenario, **overrides) -> dict[str, np.ndarray]:

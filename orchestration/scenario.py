@@ -40,6 +40,7 @@ Variable names are checked against the FMUs' modelDescriptions when the FMUs are
 available (always at run time, by the master) and otherwise against
 :data:`STATIC_INTERFACE`.
 """
+
 from __future__ import annotations
 
 import functools
@@ -48,10 +49,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from iwip_fmu.model.controller import PRESETS, READINGS
-from iwip_fmu.model.events import Pulse
 from iwip_fmu.errors import IwipError
 from iwip_fmu.host.fmu import VarInfo, interface_of_fmus
+from iwip_fmu.model.controller import PRESETS, READINGS
+from iwip_fmu.model.events import Pulse
 from iwip_fmu.model.variables import SPECS
 
 from . import checks
@@ -70,7 +71,11 @@ class ScenarioError(IwipError):
 Interface = dict[str, dict[str, VarInfo]]
 
 #: component -> FMU model name of the shipped SSD (the fallback when no SSD can be read)
-_SHIPPED_MODELS = {"plant": "IWIPPlant", "controller": "STWController", "observer": "DisturbanceObserver"}
+_SHIPPED_MODELS = {
+    "plant": "IWIPPlant",
+    "controller": "STWController",
+    "observer": "DisturbanceObserver",
+}
 
 
 def spec_interface(models: dict[str, str]) -> Interface:
@@ -78,8 +83,11 @@ def spec_interface(models: dict[str, str]) -> Interface:
 
     Needs no built FMU. A component whose model has no declaration table is left out.
     """
-    return {comp: {v.name: VarInfo(v.causality, v.variability, v.type) for v in SPECS[model].variables}
-            for comp, model in models.items() if model in SPECS}
+    return {
+        comp: {v.name: VarInfo(v.causality, v.variability, v.type) for v in SPECS[model].variables}
+        for comp, model in models.items()
+        if model in SPECS
+    }
 
 
 def static_interface(system: str | Path | None = None) -> Interface:
@@ -102,7 +110,9 @@ def static_interface(system: str | Path | None = None) -> Interface:
 STATIC_INTERFACE: Interface = spec_interface(_SHIPPED_MODELS)
 
 #: Integer variables that also accept a name: ``{(component, variable): {name: value}}``.
-ALIASES: dict[tuple[str, str], dict[str, int]] = {("controller", "reading"): {r: i for i, r in enumerate(READINGS)}}
+ALIASES: dict[tuple[str, str], dict[str, int]] = {
+    ("controller", "reading"): {r: i for i, r in enumerate(READINGS)}
+}
 
 
 @dataclass(frozen=True)
@@ -171,8 +181,14 @@ class Scenario:
         return self.start_values.get(component, {}).get(variable, default)
 
     @classmethod
-    def from_dict(cls, d: dict, source: str = "<dict>", base_dir: str | Path | None = None,
-                  interface: Interface | None = None, fmu_dir: str | Path | None = None) -> "Scenario":
+    def from_dict(
+        cls,
+        d: dict,
+        source: str = "<dict>",
+        base_dir: str | Path | None = None,
+        interface: Interface | None = None,
+        fmu_dir: str | Path | None = None,
+    ) -> Scenario:
         """Validate a scenario given as a dict (the parsed TOML) and build it.
 
         Parameters
@@ -235,8 +251,9 @@ def list_scenarios() -> list[str]:
     return sorted(q.stem for q in SCENARIO_DIR.glob("*.toml"))
 
 
-def load_scenario(path: str | Path, interface: Interface | None = None,
-                  fmu_dir: str | Path | None = None) -> Scenario:
+def load_scenario(
+    path: str | Path, interface: Interface | None = None, fmu_dir: str | Path | None = None
+) -> Scenario:
     """Load and validate a TOML scenario (a path or the name of a shipped scenario).
 
     Raises
@@ -247,7 +264,9 @@ def load_scenario(path: str | Path, interface: Interface | None = None,
     """
     p = scenario_path(path)
     d = read_toml(p, ScenarioError)
-    return Scenario.from_dict(d, source=str(p), base_dir=p.parent, interface=interface, fmu_dir=fmu_dir)
+    return Scenario.from_dict(
+        d, source=str(p), base_dir=p.parent, interface=interface, fmu_dir=fmu_dir
+    )
 
 
 # --------------------------------------------------------------------------- parsing
@@ -292,7 +311,9 @@ def _event_tables(src: str, d: dict, name: str, keys):
         yield w, t
 
 
-def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None, fmu_dir=None) -> Scenario:
+def _parse(
+    d: dict, src: str, base_dir: Path, interface: Interface | None, fmu_dir=None
+) -> Scenario:
     _table(src, "top level", d)
     sim = _table(src, "[simulation]", d.get("simulation", {}))
     for k in sim:
@@ -302,15 +323,21 @@ def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None, fmu_d
     step = _number(src, "[simulation] step", sim.get("step", 1e-3), positive=True)
     n = round(stop / step)
     if n < 1 or abs(n * step - stop) > 1e-9 * max(1.0, stop):
-        raise ScenarioError(f"{src}: [simulation] stop_time: expected a multiple of step = {step!r}, got {stop!r}")
+        raise ScenarioError(
+            f"{src}: [simulation] stop_time: expected a multiple of step = {step!r}, got {stop!r}"
+        )
     scheme = _string(src, "[simulation] scheme", sim.get("scheme", "gauss-seidel"))
     if scheme not in SCHEMES:
-        raise ScenarioError(f"{src}: [simulation] scheme: expected one of {', '.join(SCHEMES)}, got {scheme!r}")
+        raise ScenarioError(
+            f"{src}: [simulation] scheme: expected one of {', '.join(SCHEMES)}, got {scheme!r}"
+        )
     system = None
     if "system" in sim:
         system = (base_dir / _string(src, "[simulation] system", sim["system"])).resolve()
         if not system.exists():
-            raise ScenarioError(f"{src}: [simulation] system: expected an existing .ssd, folder or .ssp, got {sim['system']!r} ({system})")
+            raise ScenarioError(
+                f"{src}: [simulation] system: expected an existing .ssd, folder or .ssp, got {sim['system']!r} ({system})"
+            )
 
     if interface is None:
         interface = default_interface(system, fmu_dir)
@@ -329,10 +356,14 @@ def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None, fmu_d
         vals: dict[str, Any] = {}
         if "preset" in tab:
             name = _string(src, f"[{comp}] preset", tab["preset"])
-            if comp != "controller" and not ("k1" in interface[comp] and "reading" in interface[comp]):
+            if comp != "controller" and not (
+                "k1" in interface[comp] and "reading" in interface[comp]
+            ):
                 raise ScenarioError(f"{src}: [{comp}] preset: presets apply to the controller only")
             if name not in PRESETS:
-                raise ScenarioError(f"{src}: [{comp}] preset: expected one of {', '.join(PRESETS)}, got {name!r}")
+                raise ScenarioError(
+                    f"{src}: [{comp}] preset: expected one of {', '.join(PRESETS)}, got {name!r}"
+                )
             g = PRESETS[name]
             vals.update(k1=g.k1, k2=g.k2, alpha1=g.alpha1, reading=READINGS.index(g.reading))
             presets[comp] = name
@@ -342,17 +373,23 @@ def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None, fmu_d
             alias = ALIASES.get((comp, k))
             if alias is not None and isinstance(v, str):
                 if v not in alias:
-                    raise ScenarioError(f"{src}: [{comp}] {k}: expected one of {', '.join(alias)} or an integer, got {v!r}")
+                    raise ScenarioError(
+                        f"{src}: [{comp}] {k}: expected one of {', '.join(alias)} or an integer, got {v!r}"
+                    )
                 v = alias[v]
             vals[k] = v
         start_values[comp] = vals
 
     pulses = []
     for w, pd in _event_tables(src, d, "pulse", _PULSE_KEYS):
-        pulses.append(Pulse(_string(src, f"{w} target", pd["target"]),
-                            _number(src, f"{w} start", pd["start"], nonneg=True),
-                            _number(src, f"{w} duration", pd["duration"], positive=True),
-                            _number(src, f"{w} magnitude", pd["magnitude"])))
+        pulses.append(
+            Pulse(
+                _string(src, f"{w} target", pd["target"]),
+                _number(src, f"{w} start", pd["start"], nonneg=True),
+                _number(src, f"{w} duration", pd["duration"], positive=True),
+                _number(src, f"{w} magnitude", pd["magnitude"]),
+            )
+        )
     changes = []
     for w, cd in _event_tables(src, d, "change", _CHANGE_KEYS):
         t = _number(src, f"{w} time", cd["time"], nonneg=True)
@@ -365,10 +402,14 @@ def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None, fmu_d
         changes.append(Change(t, target, v))
     for i, ev in enumerate(pulses):
         if round(ev.start / step) > n:
-            raise ScenarioError(f"{src}: [[pulse]] #{i + 1} start: expected a time <= stop_time = {stop!r}, got {ev.start!r}")
+            raise ScenarioError(
+                f"{src}: [[pulse]] #{i + 1} start: expected a time <= stop_time = {stop!r}, got {ev.start!r}"
+            )
     for i, ev in enumerate(changes):
         if round(ev.time / step) > n:
-            raise ScenarioError(f"{src}: [[change]] #{i + 1} time: expected a time <= stop_time = {stop!r}, got {ev.time!r}")
+            raise ScenarioError(
+                f"{src}: [[change]] #{i + 1} time: expected a time <= stop_time = {stop!r}, got {ev.time!r}"
+            )
 
     out = _table(src, "[output]", d.get("output", {}))
     for k in out:
@@ -376,11 +417,24 @@ def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None, fmu_d
             raise _unknown(src, "[output]", k, _OUTPUT_KEYS)
     extra = out.get("extra", [])
     if not isinstance(extra, list):
-        raise ScenarioError(f"{src}: [output] extra: expected a list of \"component.variable\" strings, got {extra!r}")
+        raise ScenarioError(
+            f'{src}: [output] extra: expected a list of "component.variable" strings, got {extra!r}'
+        )
     extra = tuple(_string(src, f"[output] extra[{i}]", e) for i, e in enumerate(extra))
 
-    sc = Scenario(src, description, stop, step, scheme, system, start_values, presets,
-                  tuple(pulses), tuple(changes), extra)
+    sc = Scenario(
+        src,
+        description,
+        stop,
+        step,
+        scheme,
+        system,
+        start_values,
+        presets,
+        tuple(pulses),
+        tuple(changes),
+        extra,
+    )
     _check_names(sc, interface)
     return sc
 
@@ -395,42 +449,69 @@ def _check_value(src: str, where: str, info: VarInfo, v: Any) -> None:
         "String": isinstance(v, str),
     }.get(t, False)
     if not ok:
-        want = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer",
-                "Boolean": "true or false", "String": "a string"}.get(t, t)
-        raise ScenarioError(f"{src}: {where}: expected {want} ({t} variable), got {type(v).__name__} {v!r}")
+        want = {
+            "Real": "a number",
+            "Integer": "an integer",
+            "Enumeration": "an integer",
+            "Boolean": "true or false",
+            "String": "a string",
+        }.get(t, t)
+        raise ScenarioError(
+            f"{src}: {where}: expected {want} ({t} variable), got {type(v).__name__} {v!r}"
+        )
 
 
 def _check_names(sc: Scenario, interface: Interface) -> None:
     src = sc.source
     for comp, vals in sc.start_values.items():
         if comp not in interface:
-            raise ScenarioError(f"{src}: [{comp}]: unknown component{_suggest(comp, interface)}; expected one of: {', '.join(interface)}")
+            raise ScenarioError(
+                f"{src}: [{comp}]: unknown component{_suggest(comp, interface)}; expected one of: {', '.join(interface)}"
+            )
         for k, v in vals.items():
             where = f"[{comp}] {k}"
             if k not in interface[comp]:
-                allowed = [n for n, i in interface[comp].items() if i.causality in ("parameter", "input")]
-                raise ScenarioError(f"{src}: {where}: unknown key{_suggest(k, allowed)}; expected a parameter or input of {comp!r}: {', '.join(allowed)}")
+                allowed = [
+                    n for n, i in interface[comp].items() if i.causality in ("parameter", "input")
+                ]
+                raise ScenarioError(
+                    f"{src}: {where}: unknown key{_suggest(k, allowed)}; expected a parameter or input of {comp!r}: {', '.join(allowed)}"
+                )
             info = interface[comp][k]
             if info.causality not in ("parameter", "input") or info.variability == "constant":
-                raise ScenarioError(f"{src}: {where}: expected a parameter or input, but {comp}.{k} has causality {info.causality!r}")
+                raise ScenarioError(
+                    f"{src}: {where}: expected a parameter or input, but {comp}.{k} has causality {info.causality!r}"
+                )
             _check_value(src, where, info, v)
     for i, p in enumerate(sc.pulses):
         where = f"[[pulse]] #{i + 1} target"
         comp, var, info = _split(src, where, p.target, interface)
         if info.causality != "input" or info.type != "Real":
-            raise ScenarioError(f"{src}: {where}: expected a Real input, but {p.target} is a {info.type} {info.causality}")
+            raise ScenarioError(
+                f"{src}: {where}: expected a Real input, but {p.target} is a {info.type} {info.causality}"
+            )
     for i, c in enumerate(sc.changes):
         where = f"[[change]] #{i + 1} target"
         comp, var, info = _split(src, where, c.target, interface)
         if info.causality == "parameter":
             if info.variability != "tunable":
-                raise ScenarioError(f"{src}: {where}: expected a tunable parameter or an input, but {c.target} is a {info.variability} parameter (set it in [{comp}] instead)")
+                raise ScenarioError(
+                    f"{src}: {where}: expected a tunable parameter or an input, but {c.target} is a {info.variability} parameter (set it in [{comp}] instead)"
+                )
         elif info.causality != "input":
-            raise ScenarioError(f"{src}: {where}: expected a tunable parameter or an input, but {c.target} has causality {info.causality!r}")
-        if info.type == "Real" and isinstance(c.value, (int, float)) and not isinstance(c.value, bool):
+            raise ScenarioError(
+                f"{src}: {where}: expected a tunable parameter or an input, but {c.target} has causality {info.causality!r}"
+            )
+        if (
+            info.type == "Real"
+            and isinstance(c.value, (int, float))
+            and not isinstance(c.value, bool)
+        ):
             continue  # NaN/inf allowed on purpose: they test the FMUs' error paths
         _check_value(src, f"[[change]] #{i + 1} value", info, c.value)
     for i, e in enumerate(sc.extra_outputs):
         comp, var, info = _split(src, f"[output] extra[{i}]", e, interface)
         if info.type != "Real":
-            raise ScenarioError(f"{src}: [output] extra[{i}]: expected a Real variable, but {e} is {info.type}")
+            raise ScenarioError(
+                f"{src}: [output] extra[{i}]: expected a Real variable, but {e} is {info.type}"
+            )

@@ -8,6 +8,7 @@ libcosim) load the same file, either from a folder holding ``SystemStructure.ssd
 Swapping the plant for another FMU with the same interface is one line: the ``source``
 attribute of the ``plant`` component.
 """
+
 from __future__ import annotations
 
 import atexit
@@ -187,20 +188,38 @@ def read_ssd(path: str | Path = SSD_PATH, validate: bool = True) -> SystemStruct
             raise SspError(f"{p}: duplicate component name {name!r}")
         ctype = c.get("type", "application/x-fmu-sharedlibrary")
         if ctype != "application/x-fmu-sharedlibrary":
-            raise SspError(f"{p}: component {name!r}: only FMU components are supported, got type {ctype!r}")
-        conns = {k.get("name"): k.get("kind") for k in c.findall("ssd:Connectors/ssd:Connector", NS)}
+            raise SspError(
+                f"{p}: component {name!r}: only FMU components are supported, got type {ctype!r}"
+            )
+        conns = {
+            k.get("name"): k.get("kind") for k in c.findall("ssd:Connectors/ssd:Connector", NS)
+        }
         components[name] = Component(name, source, conns)
     connections = []
     for c in system.findall("ssd:Connections/ssd:Connection", NS):
-        con = Connection(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
-        for elem, conn, end in ((con.start_element, con.start_connector, "start"), (con.end_element, con.end_connector, "end")):
+        con = Connection(
+            c.get("startElement"),
+            c.get("startConnector"),
+            c.get("endElement"),
+            c.get("endConnector"),
+        )
+        for elem, conn, end in (
+            (con.start_element, con.start_connector, "start"),
+            (con.end_element, con.end_connector, "end"),
+        ):
             if elem is None:
-                raise SspError(f"{p}: connection {con.start} -> {con.end}: connections to the system boundary are not supported")
+                raise SspError(
+                    f"{p}: connection {con.start} -> {con.end}: connections to the system boundary are not supported"
+                )
             if elem not in components:
-                raise SspError(f"{p}: connection {con.start} -> {con.end}: unknown {end} element {elem!r} (components: {', '.join(components)})")
+                raise SspError(
+                    f"{p}: connection {con.start} -> {con.end}: unknown {end} element {elem!r} (components: {', '.join(components)})"
+                )
             declared = components[elem].connectors
             if declared and conn not in declared:
-                raise SspError(f"{p}: connection {con.start} -> {con.end}: component {elem!r} declares no connector {conn!r}")
+                raise SspError(
+                    f"{p}: connection {con.start} -> {con.end}: component {elem!r} declares no connector {conn!r}"
+                )
         connections.append(con)
     ends = [c.end for c in connections]
     dup = sorted({e for e in ends if ends.count(e) > 1})
@@ -228,10 +247,14 @@ def pack_ssp(fmu_dir: str | Path, out_path: str | Path, ssd: str | Path = SSD_PA
     for name, comp in s.components.items():
         rel = comp.source
         if rel.startswith("file:") or Path(rel).is_absolute():
-            raise SspError(f"{s.path}: component {name!r}: source {rel!r} is not relative, cannot be packed")
+            raise SspError(
+                f"{s.path}: component {name!r}: source {rel!r} is not relative, cannot be packed"
+            )
         fmu = Path(fmu_dir) / Path(rel).name
         if not fmu.is_file():
-            raise SspError(f"{fmu}: FMU of component {name!r} not found (build it with `iwip-fmu build`)")
+            raise SspError(
+                f"{fmu}: FMU of component {name!r} not found (build it with `iwip-fmu build`)"
+            )
         members.append((fmu, rel))
     tmp = out.with_name(out.name + ".tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
@@ -251,7 +274,9 @@ def write_ssp_folder(fmu_dir: str | Path, out_dir: str | Path, ssd: str | Path =
     for name, comp in s.components.items():
         fmu = Path(fmu_dir) / Path(comp.source).name
         if not fmu.is_file():
-            raise SspError(f"{fmu}: FMU of component {name!r} not found (build it with `iwip-fmu build`)")
+            raise SspError(
+                f"{fmu}: FMU of component {name!r} not found (build it with `iwip-fmu build`)"
+            )
         dest = out / comp.source
         dest.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(fmu, dest)

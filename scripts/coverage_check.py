@@ -10,6 +10,7 @@ the ``include`` patterns of [tool.coverage.run] only report what was imported), 
 scripts in ``fmus/`` excepted (they run inside the FMUs under their own names). Exits 1 when the
 total is below ``--fail-under`` or a module is below ``--module-floor`` (each named), 0 otherwise.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,9 +30,16 @@ def library_files() -> list[Path]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fail-under", type=float, default=None, help="least total line coverage [%%]")
-    ap.add_argument("--module-floor", type=float, default=None, help="least line coverage of every module [%%]")
-    ap.add_argument("--exempt", action="append", default=[], metavar="PATH",
-                    help="a module the module floor does not apply to (still counted in the total)")
+    ap.add_argument(
+        "--module-floor", type=float, default=None, help="least line coverage of every module [%%]"
+    )
+    ap.add_argument(
+        "--exempt",
+        action="append",
+        default=[],
+        metavar="PATH",
+        help="a module the module floor does not apply to (still counted in the total)",
+    )
     args = ap.parse_args(argv)
     cov = coverage.Coverage()
     cov.combine(keep=False)
@@ -55,8 +63,10 @@ def main(argv: list[str] | None = None) -> int:
     total = 100.0 * n_run / n_stmt if n_stmt else 0.0
     for rel in never:
         print(f"coverage: {rel}: never imported by the tests (0 %)")
-    print(f"coverage: total {total:.1f} % of {n_stmt} library lines (src/iwip_fmu, orchestration; main process, "
-          f"Python subprocesses, the library inside the FMUs); lowest module {min(per)[0]:.1f} % ({min(per)[1]})")
+    print(
+        f"coverage: total {total:.1f} % of {n_stmt} library lines (src/iwip_fmu, orchestration; main process, "
+        f"Python subprocesses, the library inside the FMUs); lowest module {min(per)[0]:.1f} % ({min(per)[1]})"
+    )
     bad = False
     if args.fail_under is not None and total < args.fail_under:
         print(f"coverage: total {total:.1f} % is below the floor {args.fail_under:g} %")
@@ -64,7 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.module_floor is not None:
         for pct, rel in sorted(per):
             if pct < args.module_floor and rel not in args.exempt:
-                print(f"coverage: {rel}: {pct:.1f} % is below the module floor {args.module_floor:g} %")
+                print(
+                    f"coverage: {rel}: {pct:.1f} % is below the module floor {args.module_floor:g} %"
+                )
                 bad = True
     return 1 if bad else 0
 

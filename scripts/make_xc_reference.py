@@ -7,6 +7,7 @@ these files and checks that this script still writes them byte for byte.
 
 Usage: ``python3 scripts/make_xc_reference.py [DEST]`` (default ``tests/data/xc``).
 """
+
 from __future__ import annotations
 
 import sys

@@ -3,6 +3,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+ruff check . && ruff format --check .   # lint + format ([tool.ruff] in pyproject.toml)
 lint-imports             # the import-layer contracts of pyproject.toml ([tool.importlinter])
 make -C firmware         # the C bench (firmware/README.md): build/iwip-bench, system cc only
 make -C firmware check   # the same with ASan + UBSan, then the C unit tests

@@ -1,4 +1,5 @@
 """Shared fixtures: the FMUs, built once per test session into a temporary folder."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -36,7 +37,10 @@ def pytest_collection_modifyitems(config, items):
 
 def pytest_runtest_setup(item):
     if item.get_closest_marker("unmarked_tier"):
-        pytest.fail(f"{item.nodeid}: no tier marker (one of {', '.join(TIERS)}); add pytestmark", pytrace=False)
+        pytest.fail(
+            f"{item.nodeid}: no tier marker (one of {', '.join(TIERS)}); add pytestmark",
+            pytrace=False,
+        )
 
 
 def pytest_configure(config):

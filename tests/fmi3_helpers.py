@@ -1,4 +1,5 @@
 """Shared by tests/test_fmi3*.py: the FMI 3.0 FMUs, built once per test process."""
+
 from __future__ import annotations
 
 import os
@@ -16,7 +17,9 @@ def require_pythonfmu3() -> None:
         import pythonfmu3  # noqa: F401
     except ImportError:
         if os.environ.get("CI") == "true":
-            pytest.fail("pythonfmu3 is not installed (scripts/setup.sh installs it via pyproject.toml)")
+            pytest.fail(
+                "pythonfmu3 is not installed (scripts/setup.sh installs it via pyproject.toml)"
+            )
         pytest.skip("pythonfmu3 not installed")
 
 

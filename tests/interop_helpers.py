@@ -1,4 +1,5 @@
 """Helpers shared by the third-party tool tests (not a test module): skip a missing tool, fail in CI."""
+
 from __future__ import annotations
 
 import os

@@ -1,4 +1,5 @@
 """Scenario and file helpers shared by the master's tests (not a test module)."""
+
 from __future__ import annotations
 
 import csv

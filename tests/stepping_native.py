@@ -1,4 +1,5 @@
 """``require_native()``: the native stepper, else skip -- or fail under ``CI=true`` (not a test module)."""
+
 from __future__ import annotations
 
 import os

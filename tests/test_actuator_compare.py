@@ -1,12 +1,17 @@
 """The actuator section of ``iwip-fmu compare`` (issue 14): a fresh run against the committed report."""
+
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
 
-from iwip_fmu.orchestration.studies.compare.actuator import (MOTORS_COMPARED, actuator_verdict_rows, motor_verdict_rows,
-                                                             run_actuator_study)
+from iwip_fmu.orchestration.studies.compare.actuator import (
+    MOTORS_COMPARED,
+    actuator_verdict_rows,
+    motor_verdict_rows,
+    run_actuator_study,
+)
 from iwip_fmu.orchestration.studies.compare.cases import CLAIMS
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -28,14 +33,20 @@ def test_committed_report_has_the_actuator_verdicts_of_a_fresh_run(study):
     assert len(rows) == 1 + 2 * len(MOTORS_COMPARED)
     for motor in MOTORS_COMPARED:
         for key in ("delivered", "anti-windup", "commanded"):
-            assert f"| {motor} |" in committed and study["rows"][f"{motor}|{key}|DO-STW"] is not None
+            assert (
+                f"| {motor} |" in committed and study["rows"][f"{motor}|{key}|DO-STW"] is not None
+            )
 
 
 def test_ideal_row_repeats_the_main_comparison(study):
     committed = DOCS.read_text()
     ideal = actuator_verdict_rows(committed)[0].split(" | ")[2:]
     ideal[-1] = ideal[-1].rstrip(" |")
-    line = next(ln for ln in committed.splitlines() if ln.startswith("| nominal (equal timing) | paper-torque |"))
+    line = next(
+        ln
+        for ln in committed.splitlines()
+        if ln.startswith("| nominal (equal timing) | paper-torque |")
+    )
     assert ideal == line.split(" | ")[2:-1] + [line.split(" | ")[-1].rstrip(" |")]
     assert len(ideal) == len(CLAIMS)
 
@@ -45,8 +56,14 @@ def test_gimbal_motor_cannot_hold_the_paper_pendulum(study):
         r = study["rows"][f"gimbal-gm4108|delivered|{variant}"]
         assert r["fell_at"] is not None and r["fell_at"] < 10.0  # before the first push
         assert r["peak_abs_dtheta2"] <= study["motors"]["gimbal-gm4108"]["free_speed"] * 1.1
-        assert r["bisection"]["largest_recovered"] == 0.0 and r["bisection"]["no_push_recovered"] is False
-    assert all(v["verdict"] == "NOT ASSESSABLE" for v in study["claims"]["gimbal-gm4108|delivered"].values())
+        assert (
+            r["bisection"]["largest_recovered"] == 0.0
+            and r["bisection"]["no_push_recovered"] is False
+        )
+    assert all(
+        v["verdict"] == "NOT ASSESSABLE"
+        for v in study["claims"]["gimbal-gm4108|delivered"].values()
+    )
 
 
 def test_neo550_saturates_briefly_and_recovers_the_paper_push(study):

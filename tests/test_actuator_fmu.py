@@ -1,5 +1,6 @@
 """The motor through the FMUs and the master (issue 14): outputs, fmi2Error on bad motor
 parameters, the controller's anti-windup input, the motor SSD variant, kt = 0 unchanged."""
+
 from __future__ import annotations
 
 import math
@@ -41,12 +42,15 @@ def test_plant_fmu_motor_outputs_reproduce_core(built_fmus):
         assert saturated > 100  # the 20 A cap (0.21 N.m) cut the 0.5 N.m command
 
 
-@pytest.mark.parametrize("param, value, text", [
-    ("motor_R", -1.0, "parameter 'motor_R' must be finite and >= 0, got -1.0"),
-    ("motor_kt", float("nan"), "parameter 'motor_kt' must be finite and >= 0, got nan"),
-    ("motor_I_max", -2.0, "parameter 'motor_I_max' must be finite and >= 0, got -2.0"),
-    ("motor_V_max", float("inf"), "parameter 'motor_V_max' must be finite and >= 0, got inf"),
-])
+@pytest.mark.parametrize(
+    "param, value, text",
+    [
+        ("motor_R", -1.0, "parameter 'motor_R' must be finite and >= 0, got -1.0"),
+        ("motor_kt", float("nan"), "parameter 'motor_kt' must be finite and >= 0, got nan"),
+        ("motor_I_max", -2.0, "parameter 'motor_I_max' must be finite and >= 0, got -2.0"),
+        ("motor_V_max", float("inf"), "parameter 'motor_V_max' must be finite and >= 0, got inf"),
+    ],
+)
 def test_bad_motor_parameter_gives_fmi2error_naming_it(built_fmus, param, value, text):
     s = open_slave(built_fmus["IWIPPlant"], "bad")
     try:
@@ -54,7 +58,11 @@ def test_bad_motor_parameter_gives_fmi2error_naming_it(built_fmus, param, value,
             s.initialize(**{param: value})
         assert exc.value.function == "fmi2ExitInitializationMode"
         assert exc.value.status == 3  # fmi2Error
-        assert (3, "logStatusError", f"IWIPPlant 'bad': fmi2ExitInitializationMode: {text}") in s.messages
+        assert (
+            3,
+            "logStatusError",
+            f"IWIPPlant 'bad': fmi2ExitInitializationMode: {text}",
+        ) in s.messages
     finally:
         close_slave(s)
 
@@ -64,7 +72,10 @@ def test_voltage_limit_without_resistance_is_refused(built_fmus):
     try:
         with pytest.raises(FMICallException):
             s.initialize(motor_kt=0.01, motor_V_max=12.0, motor_R=0.0)
-        assert any("parameter 'motor_R' must be >= 1e-06 Ohm when motor_V_max > 0" in m[2] for m in s.messages)
+        assert any(
+            "parameter 'motor_R' must be >= 1e-06 Ohm when motor_V_max > 0" in m[2]
+            for m in s.messages
+        )
     finally:
         close_slave(s)
 
@@ -75,7 +86,9 @@ def test_controller_fmu_anti_windup_reproduces_core(built_fmus):
     w, sigma, tau_prev = 0.0, 0.0, 0.0
     held = 0
     with opened(built_fmus["STWController"], "ctrl") as s:
-        s.initialize(k1=g.k1, k2=g.k2, alpha1=g.alpha1, reading=1, anti_windup=True, h=H, theta1=0.05)
+        s.initialize(
+            k1=g.k1, k2=g.k2, alpha1=g.alpha1, reading=1, anti_windup=True, h=H, theta1=0.05
+        )
         w, tau_prev, sigma, _ = controller_sample(0.0, 0.0, None, (0.05, 0.0, 0.0), (0.0, 0.0), cfg)
         for k in range(1, 400):
             y = (0.05 * math.cos(0.01 * k), -0.01 * k * H, 3.0 * math.sin(0.02 * k))
@@ -89,13 +102,26 @@ def test_controller_fmu_anti_windup_reproduces_core(built_fmus):
         assert held > 10  # the rule acted
 
 
-def _scenario(master, preset: str, anti_windup: bool, observer: bool = True, stop: float = 12.0, mag: float = 0.5):
-    d = {"simulation": {"stop_time": stop, "step": H},
-         "plant": {"theta1_0": 0.05, **MOTOR_PRESETS[preset].plant_options()},
-         "controller": {"preset": "paper-torque", "use_observer": observer, "anti_windup": anti_windup},
-         "observer": {"phi": 5.0},
-         "pulse": [{"target": "plant.d1", "start": 10.0, "duration": 0.05, "magnitude": mag}],
-         "output": {"extra": ["plant.tau_m", "plant.i_m"]}}
+def _scenario(
+    master,
+    preset: str,
+    anti_windup: bool,
+    observer: bool = True,
+    stop: float = 12.0,
+    mag: float = 0.5,
+):
+    d = {
+        "simulation": {"stop_time": stop, "step": H},
+        "plant": {"theta1_0": 0.05, **MOTOR_PRESETS[preset].plant_options()},
+        "controller": {
+            "preset": "paper-torque",
+            "use_observer": observer,
+            "anti_windup": anti_windup,
+        },
+        "observer": {"phi": 5.0},
+        "pulse": [{"target": "plant.d1", "start": 10.0, "duration": 0.05, "magnitude": mag}],
+        "output": {"extra": ["plant.tau_m", "plant.i_m"]},
+    }
     return Scenario.from_dict(d, source="test", interface=master.interface())
 
 
@@ -105,7 +131,13 @@ def test_motor_ssd_with_ideal_motor_equals_shipped_ssd(fmu_dir):
     m0 = Master(None, fmu_dir)
     a = mm.run(_scenario(mm, "ideal", anti_windup=False), out_dir=None, figure=False).results
     b = m0.run(_scenario(m0, "ideal", anti_windup=False), out_dir=None, figure=False).results
-    for col in ("plant.theta1", "plant.dtheta2", "controller.tau", "observer.d1_hat", "observer.d2_hat"):
+    for col in (
+        "plant.theta1",
+        "plant.dtheta2",
+        "controller.tau",
+        "observer.d1_hat",
+        "observer.d2_hat",
+    ):
         assert np.array_equal(a[col], b[col]), col
     # the delivered torque is the command held over the step (shifted by one row)
     assert np.array_equal(a["plant.tau_m"][1:], a["controller.tau"][:-1])
@@ -114,9 +146,23 @@ def test_motor_ssd_with_ideal_motor_equals_shipped_ssd(fmu_dir):
 def test_main_ssd_columns_unchanged_by_the_new_variables(fmu_dir):
     m0 = Master(None, fmu_dir)
     cols = m0.columns(_scenario(m0, "ideal", False))
-    assert "controller.tau_m" not in cols  # an input the shipped SSD does not declare is not recorded
-    assert cols[:8] == ["time", "plant.theta1", "plant.dtheta1", "plant.dtheta2", "plant.tau_m", "plant.i_m",
-                        "plant.d1", "plant.d2"] or "plant.d1" in cols
+    assert (
+        "controller.tau_m" not in cols
+    )  # an input the shipped SSD does not declare is not recorded
+    assert (
+        cols[:8]
+        == [
+            "time",
+            "plant.theta1",
+            "plant.dtheta1",
+            "plant.dtheta2",
+            "plant.tau_m",
+            "plant.i_m",
+            "plant.d1",
+            "plant.d2",
+        ]
+        or "plant.d1" in cols
+    )
 
 
 def test_observer_fed_commanded_torque_estimates_the_shortfall(fmu_dir):
@@ -131,4 +177,6 @@ def test_observer_fed_commanded_torque_estimates_the_shortfall(fmu_dir):
     assert np.mean(np.sign(d2[sel]) == np.sign(short[sel])) > 0.8
     mm = Master(MOTOR_SSD, fmu_dir)
     r2 = mm.run(_scenario(mm, "neo550-vesc", False, stop=11.0), out_dir=None, figure=False).results
-    assert np.abs(r2["observer.d2_hat"]).max() < 0.1 * np.abs(d2).max()  # fed tau_m, nothing to estimate
+    assert (
+        np.abs(r2["observer.d2_hat"]).max() < 0.1 * np.abs(d2).max()
+    )  # fed tau_m, nothing to estimate

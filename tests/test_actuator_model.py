@@ -1,4 +1,5 @@
 """The plant's current-controlled DC motor (issue 14): envelope, outputs, bounds, anti-windup."""
+
 from __future__ import annotations
 
 import math
@@ -17,8 +18,16 @@ NEO = MOTOR_PRESETS["neo550-vesc"]
 G0 = DEFAULT.with_(g=1e-12)  # g must be > 0: 1e-12 m/s2 makes gravity negligible (< 1e-13 N.m)
 
 
-def _wheel_rate_independent(tau_cmd: float, kt: float, R: float, V: float, I: float, J: float, T: float,
-                            n: int = 200_000) -> float:
+def _wheel_rate_independent(
+    tau_cmd: float,
+    kt: float,
+    R: float,
+    V: float,
+    I: float,  # noqa: E741
+    J: float,
+    T: float,
+    n: int = 200_000,  # noqa: E741
+) -> float:
     """Wheel rate at time T from rest with g = 0, by explicit midpoint integration of the
     relative rate alone (independent of the plant's RK4 on the full state).
 
@@ -43,7 +52,7 @@ def _wheel_rate_independent(tau_cmd: float, kt: float, R: float, V: float, I: fl
 
 def test_envelope_current_then_voltage_limit_against_independent_integration():
     # g ~ 0, constant command far above the limits: current limit, then along the voltage limit
-    kt, R, V, I = NEO.kt, NEO.R, NEO.V_max, NEO.I_max
+    kt, R, V, I = NEO.kt, NEO.R, NEO.V_max, NEO.I_max  # noqa: E741
     p = G0
     inv = 1.0 / p.i2 + 1.0 / p.I
     cfg = PlantConfig(params=p, max_step=1e-4, motor_kt=kt, motor_R=R, motor_V_max=V, motor_I_max=I)
@@ -68,7 +77,9 @@ def test_envelope_current_then_voltage_limit_against_independent_integration():
         t = k * h
         analytic = free - (free - w_c) * math.exp(-(t - t_c) / tau_e)
         assert rates[k] == pytest.approx(analytic, rel=1e-6)
-        assert rates[k] == pytest.approx(_wheel_rate_independent(5.0, kt, R, V, I, 1.0 / inv, t, n=20_000), rel=1e-6)
+        assert rates[k] == pytest.approx(
+            _wheel_rate_independent(5.0, kt, R, V, I, 1.0 / inv, t, n=20_000), rel=1e-6
+        )
     assert rates[3000] < free
     tm, i = plant.motor_output()
     assert i == pytest.approx((V - kt * plant.x[3]) / R, rel=1e-12)
@@ -76,13 +87,15 @@ def test_envelope_current_then_voltage_limit_against_independent_integration():
 
 
 def test_motor_current_clamp_cases():
-    kt, R, V, I = 0.01, 0.1, 12.0, 20.0
+    kt, R, V, I = 0.01, 0.1, 12.0, 20.0  # noqa: E741
     assert motor_current(0.1, 0.0, kt, R, V, I) == pytest.approx(10.0)  # inside: i* = tau/kt
     assert motor_current(1.0, 0.0, kt, R, V, I) == I  # current limit
     assert motor_current(-1.0, 0.0, kt, R, V, I) == -I
     w = 1100.0  # near the free speed: voltage limit (12 - 11)/0.1 = 10 A
     assert motor_current(1.0, w, kt, R, V, I) == pytest.approx(10.0)
-    assert motor_current(-1.0, w, kt, R, V, I) == -I  # braking: (-12 - 11)/0.1 = -230 A, capped at -20 A
+    assert (
+        motor_current(-1.0, w, kt, R, V, I) == -I
+    )  # braking: (-12 - 11)/0.1 = -230 A, capped at -20 A
     assert motor_current(1.0, w, kt, R, V, 0.0) == pytest.approx(10.0)  # no current limit
     assert motor_current(1.0, w, kt, R, 0.0, I) == I  # no voltage limit
     assert motor_torque(1.0, w, kt, R, V, I) == kt * motor_current(1.0, w, kt, R, V, I)
@@ -118,7 +131,9 @@ def test_motor_kt_zero_is_bit_identical():
     x = (0.05, 0.1, 0.0, 3.0)
     for extra in ({}, {"b_visc": 1e-4, "tau_coulomb": 2e-3}):
         a = PlantConfig(max_step=1e-3, **extra)
-        b = PlantConfig(max_step=1e-3, motor_kt=0.0, motor_R=1.0, motor_V_max=12.0, motor_I_max=3.0, **extra)
+        b = PlantConfig(
+            max_step=1e-3, motor_kt=0.0, motor_R=1.0, motor_V_max=12.0, motor_I_max=3.0, **extra
+        )
         xa = xb = x
         for k in range(300):
             tau = 0.4 * math.cos(0.05 * k)
@@ -131,14 +146,17 @@ def test_motor_kt_zero_is_bit_identical():
     assert xc == pytest.approx(rk4_step(x, 0.4, 0.0, 0.0, 1e-3, PlantConfig()), rel=1e-14)
 
 
-@pytest.mark.parametrize("changes,name", [
-    ({"motor_R": -1.0}, "motor_R"),
-    ({"motor_kt": float("nan")}, "motor_kt"),
-    ({"motor_I_max": -0.5}, "motor_I_max"),
-    ({"motor_V_max": float("inf")}, "motor_V_max"),
-    ({"motor_kt": 0.01, "motor_V_max": 12.0, "motor_R": 0.0}, "motor_R"),
-    ({"motor_kt": 1e6}, "motor_kt"),
-])
+@pytest.mark.parametrize(
+    "changes,name",
+    [
+        ({"motor_R": -1.0}, "motor_R"),
+        ({"motor_kt": float("nan")}, "motor_kt"),
+        ({"motor_I_max": -0.5}, "motor_I_max"),
+        ({"motor_V_max": float("inf")}, "motor_V_max"),
+        ({"motor_kt": 0.01, "motor_V_max": 12.0, "motor_R": 0.0}, "motor_R"),
+        ({"motor_kt": 1e6}, "motor_kt"),
+    ],
+)
 def test_bad_motor_parameters_name_the_parameter(changes, name):
     with pytest.raises(ParameterError, match=f"'{name}'"):
         Plant(PlantConfig(**changes))
@@ -148,7 +166,9 @@ def test_presets_follow_their_sources():
     neo = MOTOR_PRESETS["neo550-vesc"]
     assert neo.kt == pytest.approx(kt_from_kv(917.0))
     assert neo.kt * neo.I_max == pytest.approx(0.208, abs=0.002)  # issue: 20 A ~ 0.21 N.m
-    assert neo.free_speed * 60 / (2 * math.pi) == pytest.approx(11000, rel=0.01)  # 11 000 rpm free speed
+    assert neo.free_speed * 60 / (2 * math.pi) == pytest.approx(
+        11000, rel=0.01
+    )  # 11 000 rpm free speed
     assert neo.kt * neo.V_max / neo.R == pytest.approx(0.97, rel=0.08)  # 0.97 N.m stall at 100 A
     gim = MOTOR_PRESETS["gimbal-gm4108"]
     assert 0.1 <= gim.torque_limit <= 0.2  # issue: about 0.1-0.2 N.m available
@@ -179,7 +199,9 @@ def _loop(anti_windup: bool, motor: dict, gains: str, magnitude: float, stop: fl
         d1 = magnitude if 10000 <= k < 10050 else 0.0
         y = plant.step(tau, d1, 0.0, h)
         tm, _ = plant.motor_output()
-        w, tau, sigma, _ = controller_sample(w, sigma, h, (y[0], y[1], y[3]), (0.0, 0.0), cfg, tau, tm)
+        w, tau, sigma, _ = controller_sample(
+            w, sigma, h, (y[0], y[1], y[3]), (0.0, 0.0), cfg, tau, tm
+        )
         w_peak = max(w_peak, abs(w))
         if k >= 10000 and abs(y[0]) > 1e-3:
             last_out = (k + 1) * h - 10.0
@@ -198,7 +220,9 @@ def test_anti_windup_bounds_the_integral_and_moves_the_recovery():
     assert on["settling"] != off["settling"]  # the recovery changes (docs: slightly longer with it)
     # without saturation the switch changes nothing, bit for bit
     ideal = MOTOR_PRESETS["ideal"].plant_options()
-    assert _loop(False, ideal, "paper-torque", 0.5, 12.0) == _loop(True, ideal, "paper-torque", 0.5, 12.0)
+    assert _loop(False, ideal, "paper-torque", 0.5, 12.0) == _loop(
+        True, ideal, "paper-torque", 0.5, 12.0
+    )
 
 
 def test_controller_sample_without_tau_m_is_unchanged():

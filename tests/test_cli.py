@@ -9,6 +9,7 @@
 
 Under ``CI=true`` a missing optional package (distributed, pandas) fails instead of skipping.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -61,12 +62,16 @@ def _rewrite_fmu(src: Path, dst: Path, edit) -> Path:
 
 # -- validate ------------------------------------------------------------------------------------
 
+
 @pytest.mark.fmu
 def test_validate_counts_a_broken_model_structure(built_fmus, tmp_path, capsys):
     """One output dropped from ModelStructure/Outputs: exactly one fmpy problem, so exit code 1,
     printed under that FMU; the intact FMU in the same folder has none."""
-    broken = _rewrite_fmu(built_fmus["IWIPPlant"], tmp_path / "bad" / "IWIPPlant.fmu",
-                          lambda s: re.sub(r"(<Outputs>\s*)<Unknown [^>]*/>", r"\1", s, count=1))
+    broken = _rewrite_fmu(
+        built_fmus["IWIPPlant"],
+        tmp_path / "bad" / "IWIPPlant.fmu",
+        lambda s: re.sub(r"(<Outputs>\s*)<Unknown [^>]*/>", r"\1", s, count=1),
+    )
     (tmp_path / "bad" / "STWController.fmu").write_bytes(built_fmus["STWController"].read_bytes())
     rc = main(["validate", str(broken.parent), "--checks", "fmpy"])
     out = capsys.readouterr().out
@@ -81,20 +86,35 @@ def test_validate_counts_a_broken_model_structure(built_fmus, tmp_path, capsys):
 def test_validate_exit_code_is_the_number_of_problems(built_fmus, tmp_path, capsys):
     """Two FMUs broken the same way: two problems, exit code 2."""
     for name in ("IWIPPlant", "DisturbanceObserver"):
-        _rewrite_fmu(built_fmus[name], tmp_path / f"{name}.fmu",
-                     lambda s: re.sub(r"(<Outputs>\s*)<Unknown [^>]*/>", r"\1", s, count=1))
+        _rewrite_fmu(
+            built_fmus[name],
+            tmp_path / f"{name}.fmu",
+            lambda s: re.sub(r"(<Outputs>\s*)<Unknown [^>]*/>", r"\1", s, count=1),
+        )
     assert main(["validate", str(tmp_path), "--checks", "fmpy"]) == 2
     capsys.readouterr()
 
 
 @pytest.mark.fmu
-def test_validate_reports_an_unreadable_model_description_as_a_problem(built_fmus, tmp_path, capsys):
-    broken = _rewrite_fmu(built_fmus["IWIPPlant"], tmp_path / "IWIPPlant.fmu",
-                          lambda s: s.replace('causality="parameter" variability="fixed"',
-                                              'causality="parameter" variability="fixed" initial="calculated"', 1))
-    assert main(["validate", str(broken.parent), "--checks", "fmpy"]) == 2  # fmpy alone counts both problems
+def test_validate_reports_an_unreadable_model_description_as_a_problem(
+    built_fmus, tmp_path, capsys
+):
+    broken = _rewrite_fmu(
+        built_fmus["IWIPPlant"],
+        tmp_path / "IWIPPlant.fmu",
+        lambda s: s.replace(
+            'causality="parameter" variability="fixed"',
+            'causality="parameter" variability="fixed" initial="calculated"',
+            1,
+        ),
+    )
+    assert (
+        main(["validate", str(broken.parent), "--checks", "fmpy"]) == 2
+    )  # fmpy alone counts both problems
     capsys.readouterr()
-    rc = main(["validate", str(broken.parent)])  # every check: the bench/probe set-up reads the modelDescription
+    rc = main(
+        ["validate", str(broken.parent)]
+    )  # every check: the bench/probe set-up reads the modelDescription
     cap = capsys.readouterr()
     assert rc >= 2 and "internal error" not in cap.err and "Traceback" not in cap.err
     assert "IWIPPlant.fmu:" in cap.out and 'initial="calculated"' in cap.out
@@ -112,14 +132,21 @@ def test_validate_errors_are_one_line(tmp_path, capsys):
 
 # -- sweep --scheduler -----------------------------------------------------------------------------
 
+
 @pytest.fixture
 def scheduler():
     """A real Dask scheduler with one worker process, on 127.0.0.1 only (no dashboard)."""
     distributed = _need("distributed")
     _need("pandas")
     _need("pyarrow")
-    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None, silence_logs=logging.ERROR)
+    cluster = distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
     try:
         yield cluster
     finally:
@@ -135,16 +162,48 @@ def test_sweep_on_an_existing_scheduler(scheduler, fmu_dir, tmp_path, capsys):
 
     addr = scheduler.scheduler_address
     assert addr.startswith("tcp://127.0.0.1:")
-    rc = main(["sweep", "smoke", "--scheduler", addr, "--out", str(tmp_path / "d"), "--fmu-dir", str(fmu_dir),
-               "--limit", "3", "--no-figures", "-q"])
+    rc = main(
+        [
+            "sweep",
+            "smoke",
+            "--scheduler",
+            addr,
+            "--out",
+            str(tmp_path / "d"),
+            "--fmu-dir",
+            str(fmu_dir),
+            "--limit",
+            "3",
+            "--no-figures",
+            "-q",
+        ]
+    )
     assert rc == 2  # --limit: cases left, reported as missing
     assert "cases missing" in capsys.readouterr().err
-    done = {t[0] for t in scheduler.scheduler.transition_log if t[2] == "memory" and str(t[0]).startswith("iwip-case-")}
+    done = {
+        t[0]
+        for t in scheduler.scheduler.transition_log
+        if t[2] == "memory" and str(t[0]).startswith("iwip-case-")
+    }
     assert len(done) == 3, done
     d = pd.read_csv(tmp_path / "d" / "results.csv").sort_values("case")
     assert list(d["status"]) == ["ok"] * 3
-    rc = main(["sweep", "smoke", "--workers", "0", "--out", str(tmp_path / "s"), "--fmu-dir", str(fmu_dir),
-               "--limit", "3", "--no-figures", "-q"])
+    rc = main(
+        [
+            "sweep",
+            "smoke",
+            "--workers",
+            "0",
+            "--out",
+            str(tmp_path / "s"),
+            "--fmu-dir",
+            str(fmu_dir),
+            "--limit",
+            "3",
+            "--no-figures",
+            "-q",
+        ]
+    )
     assert rc == 2
     s = pd.read_csv(tmp_path / "s" / "results.csv").sort_values("case")
     cols = ["case", "status", "success", "recovery_time", "peak_abs_theta1_after_last_event"]
@@ -161,8 +220,22 @@ def test_sweep_unreachable_scheduler_is_one_line(fmu_dir, tmp_path, capsys):
     with socket.socket() as sock:  # a free port nobody listens on
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
-    rc = main(["sweep", "smoke", "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(tmp_path / "x"),
-               "--fmu-dir", str(fmu_dir), "--limit", "1", "--no-figures", "-q"])
+    rc = main(
+        [
+            "sweep",
+            "smoke",
+            "--scheduler",
+            f"tcp://127.0.0.1:{port}",
+            "--out",
+            str(tmp_path / "x"),
+            "--fmu-dir",
+            str(fmu_dir),
+            "--limit",
+            "1",
+            "--no-figures",
+            "-q",
+        ]
+    )
     _one_line_error(capsys, rc, "sweep")
 
 
@@ -174,12 +247,27 @@ def test_sweep_with_unreadable_fmus_fails(tmp_path, capsys):
     junk.mkdir()
     for name in ("IWIPPlant", "STWController", "DisturbanceObserver", "HardwareGateway"):
         (junk / f"{name}.fmu").write_text("not a zip")
-    rc = main(["sweep", "smoke", "--workers", "0", "--fmu-dir", str(junk), "--out", str(tmp_path / "o"),
-               "--limit", "2", "--no-figures", "-q"])
+    rc = main(
+        [
+            "sweep",
+            "smoke",
+            "--workers",
+            "0",
+            "--fmu-dir",
+            str(junk),
+            "--out",
+            str(tmp_path / "o"),
+            "--limit",
+            "2",
+            "--no-figures",
+            "-q",
+        ]
+    )
     _one_line_error(capsys, rc, "sweep", "IWIPPlant.fmu")
 
 
 # -- crosscheck --fmi-files ------------------------------------------------------------------------
+
 
 @pytest.mark.fmu
 def test_crosscheck_fmi_files_reproduced_by_fmpy(fmu_dir, tmp_path, capsys):
@@ -191,20 +279,31 @@ def test_crosscheck_fmi_files_reproduced_by_fmpy(fmu_dir, tmp_path, capsys):
     written = [Path(p) for p in capsys.readouterr().out.split()]
     assert written and all(p.is_file() for p in written)
     refs = sorted(p for p in written if p.name.endswith("_ref.csv"))
-    assert {p.name for p in refs} == {"IWIPPlant_ref.csv", "STWController_ref.csv", "DisturbanceObserver_ref.csv"}
+    assert {p.name for p in refs} == {
+        "IWIPPlant_ref.csv",
+        "STWController_ref.csv",
+        "DisturbanceObserver_ref.csv",
+    }
     for ref_csv in refs:
         model = ref_csv.name[: -len("_ref.csv")]
         folder = ref_csv.parent
         assert folder.parts[-6:-1] == ("2.0", "cs", "linux64", "iwip-fmu", folder.parts[-2])
-        opt = dict(line.split(", ") for line in (folder / f"{model}_ref.opt").read_text().splitlines())
+        opt = dict(
+            line.split(", ") for line in (folder / f"{model}_ref.opt").read_text().splitlines()
+        )
         ref = np.genfromtxt(ref_csv, delimiter=",", names=True)
         inp = np.genfromtxt(folder / f"{model}_in.csv", delimiter=",", names=True)
         assert float(opt["StopTime"]) == ref["time"][-1] and len(ref) == len(inp)
         assert max(np.abs(inp[n]).max() for n in inp.dtype.names[1:]) > 0.0  # the inputs move
-        r = simulate_fmu(str(folder / f"{model}.fmu"), start_time=float(opt["StartTime"]),
-                         stop_time=float(opt["StopTime"]), step_size=float(opt["StepSize"]),
-                         output_interval=float(opt["OutputIntervalLength"]), input=inp,
-                         output=[n for n in ref.dtype.names[1:]])
+        r = simulate_fmu(
+            str(folder / f"{model}.fmu"),
+            start_time=float(opt["StartTime"]),
+            stop_time=float(opt["StopTime"]),
+            step_size=float(opt["StepSize"]),
+            output_interval=float(opt["OutputIntervalLength"]),
+            input=inp,
+            output=[n for n in ref.dtype.names[1:]],
+        )
         common = [n for n in ref.dtype.names if n in r.dtype.names]
         assert len(common) >= 3, common
         moved = 0
@@ -225,6 +324,7 @@ def test_crosscheck_fmi_files_refuses_run_options(tmp_path, capsys):
 
 # -- one-line errors ------------------------------------------------------------------------------
 
+
 def _junk_fmus(folder: Path) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     for name in ("IWIPPlant", "STWController", "DisturbanceObserver", "HardwareGateway"):
@@ -234,7 +334,17 @@ def _junk_fmus(folder: Path) -> Path:
 
 @pytest.mark.integration
 def test_compare_error_is_one_line_naming_the_fmu(tmp_path, capsys):
-    rc = main(["compare", "--quick", "--fmu-dir", str(_junk_fmus(tmp_path / "j")), "--out", str(tmp_path / "o"), "-q"])
+    rc = main(
+        [
+            "compare",
+            "--quick",
+            "--fmu-dir",
+            str(_junk_fmus(tmp_path / "j")),
+            "--out",
+            str(tmp_path / "o"),
+            "-q",
+        ]
+    )
     _one_line_error(capsys, rc, "compare", "IWIPPlant.fmu", "not a readable FMU")
     assert not (tmp_path / "o").exists()
 
@@ -243,7 +353,9 @@ def test_compare_error_is_one_line_naming_the_fmu(tmp_path, capsys):
 def test_crosscheck_error_is_one_line(tmp_path, capsys):
     rc = main(["crosscheck", "--tools", "nope", "--out", str(tmp_path)])
     _one_line_error(capsys, rc, "crosscheck", "--tools", "nope")
-    rc = main(["crosscheck", "--fmu-dir", str(_junk_fmus(tmp_path / "j")), "--out", str(tmp_path / "o")])
+    rc = main(
+        ["crosscheck", "--fmu-dir", str(_junk_fmus(tmp_path / "j")), "--out", str(tmp_path / "o")]
+    )
     err = capsys.readouterr().err
     assert rc != 0 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
 
@@ -267,7 +379,16 @@ def test_run_errors_are_one_line(tmp_path, capsys):
     _one_line_error(capsys, rc, "run", "no_such_scenario", "paper_dostw")
     bad = tmp_path / "typo.toml"
     bad.write_text("[simulation]\nstop_tme = 1.0\n")
-    rc = main(["run", str(bad), "--fmu-dir", str(_junk_fmus(tmp_path / "j")), "--out", str(tmp_path / "o")])
+    rc = main(
+        [
+            "run",
+            str(bad),
+            "--fmu-dir",
+            str(_junk_fmus(tmp_path / "j")),
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
     _one_line_error(capsys, rc, "run", "typo.toml", "stop_tme")
 
 
@@ -280,7 +401,9 @@ def test_build_error_is_one_line(tmp_path, capsys):
 
 @pytest.mark.core
 def test_bench_error_is_one_line(tmp_path, capsys):
-    rc = main(["bench", "--key-file", str(tmp_path / "missing.key"), "--host", "127.0.0.1", "--port", "0"])
+    rc = main(
+        ["bench", "--key-file", str(tmp_path / "missing.key"), "--host", "127.0.0.1", "--port", "0"]
+    )
     _one_line_error(capsys, rc, "bench", "missing.key")
 
 
@@ -289,11 +412,18 @@ def test_installed_entry_point_prints_one_line(tmp_path):
     """The ``iwip-fmu`` console script itself (not only ``main``): one line, exit 1, for each command."""
     exe = Path(sys.executable).with_name("iwip-fmu")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "iwip_fmu.orchestration.cli"]
-    for args in (["run", "no_such_scenario"], ["validate", str(tmp_path), "--checks", "nope"],
-                 ["crosscheck", "--tools", "nope"], ["bench", "--key-file", str(tmp_path / "k"), "--port", "0"]):
+    for args in (
+        ["run", "no_such_scenario"],
+        ["validate", str(tmp_path), "--checks", "nope"],
+        ["crosscheck", "--tools", "nope"],
+        ["bench", "--key-file", str(tmp_path / "k"), "--port", "0"],
+    ):
         r = subprocess.run(cmd + args, capture_output=True, text=True, cwd=tmp_path, timeout=120)
         assert r.returncode == 1, (args, r.stderr)
-        assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
+        assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, (
+            args,
+            r.stderr,
+        )
 
 
 @pytest.mark.fmu

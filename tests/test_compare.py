@@ -6,6 +6,7 @@ for this session. The numeric assertions state what the simulation shows, claim 
 where a claim of the paper does not hold, the test asserts the opposite relation that does
 hold (the report states the same with its numbers).
 """
+
 from __future__ import annotations
 
 import json
@@ -16,8 +17,19 @@ import pytest
 
 from iwip_fmu._io import jsonable
 from iwip_fmu.orchestration.cli import main
-from iwip_fmu.orchestration.studies.compare import (CLAIMS, FAILS, HOLDS, MIXED, PRESETS_COMPARED, TIMINGS, VARIANTS,
-                                                    Runner, main_case, verdict_lines)
+from iwip_fmu.orchestration.studies.compare import (
+    CLAIMS,
+    FAILS,
+    HOLDS,
+    MIXED,
+    PRESETS_COMPARED,
+    TIMINGS,
+    VARIANTS,
+    Runner,
+    main_case,
+    verdict_lines,
+)
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 pytestmark = pytest.mark.integration
@@ -30,7 +42,9 @@ PUSHES = (0, 1)
 def generated(fmu_dir, tmp_path_factory) -> Path:
     """``iwip-fmu compare --quick --out TMP --fmu-dir <session FMUs>`` through the CLI entry point."""
     out = tmp_path_factory.mktemp("compare")
-    assert main(["compare", "--quick", "--quiet", "--out", str(out), "--fmu-dir", str(fmu_dir)]) == 0
+    assert (
+        main(["compare", "--quick", "--quiet", "--out", str(out), "--fmu-dir", str(fmu_dir)]) == 0
+    )
     return out
 
 
@@ -59,8 +73,16 @@ def test_report_figures_and_json_are_written(generated):
         b = f.read_bytes()
         assert b[:8] == b"\x89PNG\r\n\x1a\n" and len(b) > 10_000
         assert f"](figures/{f.name})" in md
-    for section in ("## Claims of Sec. V", "## Metrics", "## Figures", "## Ambiguities", "## Sensitivity",
-                    "## Robustness", "### Largest recoverable push", "## Summary"):
+    for section in (
+        "## Claims of Sec. V",
+        "## Metrics",
+        "## Figures",
+        "## Ambiguities",
+        "## Sensitivity",
+        "## Robustness",
+        "### Largest recoverable push",
+        "## Summary",
+    ):
         assert section in md
     for what in ("(22)", "(28)", "units of K1", "push magnitude and duration", "sample time"):
         assert what in md
@@ -74,7 +96,7 @@ def test_every_claim_has_a_verdict_line_per_preset_and_timing(generated):
             for timing in TIMINGS:
                 head = f"- **{cid} {name}** · {preset} · {timing} timing: **"
                 (ln,) = [x for x in lines if x.startswith(head)]
-                verdict = ln[len(head):].split("**")[0]
+                verdict = ln[len(head) :].split("**")[0]
                 assert verdict in (HOLDS, FAILS, MIXED)
                 assert " — " in ln and any(c.isdigit() for c in ln.split(" — ")[1])
 
@@ -83,8 +105,12 @@ def test_committed_report_has_the_same_claim_lines(generated):
     """docs/paper-reproduction.md is written by the command; its verdict lines cannot drift from the code."""
     assert DOCS.is_file(), "run `iwip-fmu compare` to write docs/paper-reproduction.md"
     committed = DOCS.read_text()
-    assert "Quick configuration" not in committed, "the committed report must come from the full command"
-    assert verdict_lines(committed) == verdict_lines((generated / "paper-reproduction.md").read_text())
+    assert "Quick configuration" not in committed, (
+        "the committed report must come from the full command"
+    )
+    assert verdict_lines(committed) == verdict_lines(
+        (generated / "paper-reproduction.md").read_text()
+    )
     for n in (3, 4, 5):
         for p in PRESETS_COMPARED:
             for t in TIMINGS:
@@ -112,11 +138,15 @@ def test_c1_depends_on_the_settling_tolerance_with_printed_gains(data, timing):
     stw, do = pair(data, "paper-torque", timing)
     for i in PUSHES:
         for tol in ("0.002", "0.005"):
-            assert stw["pushes"][i]["settling_by_tol"][tol] < do["pushes"][i]["settling_by_tol"][tol]
+            assert (
+                stw["pushes"][i]["settling_by_tol"][tol] < do["pushes"][i]["settling_by_tol"][tol]
+            )
     stw, do = pair(data, "levant-acceleration", timing)
     for i in PUSHES:
         for tol in ("0.0005", "0.002", "0.005"):
-            assert do["pushes"][i]["settling_by_tol"][tol] < stw["pushes"][i]["settling_by_tol"][tol]
+            assert (
+                do["pushes"][i]["settling_by_tol"][tol] < stw["pushes"][i]["settling_by_tol"][tol]
+            )
 
 
 @pytest.mark.parametrize("timing", list(TIMINGS))
@@ -139,7 +169,9 @@ def test_c3_rejection_holds_with_levant_gains_only(data, timing):
         assert do["pushes"][i]["peak_abs_theta1"] < stw["pushes"][i]["peak_abs_theta1"]
         assert do["pushes"][i]["ise_theta1"] < stw["pushes"][i]["ise_theta1"]
     stw, do = pair(data, "paper-torque", timing)
-    for i in PUSHES:  # the printed gains: DO-STW's peak is larger (the counter-swing), about twice STW's
+    for i in (
+        PUSHES
+    ):  # the printed gains: DO-STW's peak is larger (the counter-swing), about twice STW's
         assert do["pushes"][i]["peak_abs_theta1"] > 1.5 * stw["pushes"][i]["peak_abs_theta1"]
     assert data["claims"][f"levant-acceleration|{timing}"]["C3"]["verdict"] == HOLDS
     assert data["claims"][f"paper-torque|{timing}"]["C3"]["verdict"] == FAILS
@@ -154,7 +186,11 @@ def test_c4_smoother_torque_with_printed_gains_only(data, timing):
     assert do["dtau_std"] < stw["dtau_std"]
     stw, do = pair(data, "levant-acceleration", timing)
     for i in PUSHES:  # slightly rougher with the observer (within 5 %)
-        assert stw["pushes"][i]["dtau_std"] < do["pushes"][i]["dtau_std"] < 1.05 * stw["pushes"][i]["dtau_std"]
+        assert (
+            stw["pushes"][i]["dtau_std"]
+            < do["pushes"][i]["dtau_std"]
+            < 1.05 * stw["pushes"][i]["dtau_std"]
+        )
     assert data["claims"][f"paper-torque|{timing}"]["C4"]["verdict"] == HOLDS
     assert data["claims"][f"levant-acceleration|{timing}"]["C4"]["verdict"] == FAILS
 
@@ -180,9 +216,14 @@ def test_paper_timing_and_equal_timing_share_the_stw_run(data, fmu_dir):
     DO-STW runs of the two timings differ."""
     r = Runner(fmu_dir)
     for preset in PRESETS_COMPARED:
-        paper_stw = json.loads(json.dumps(jsonable(r.run(main_case(preset, "STW", "paper")).metrics)))
+        paper_stw = json.loads(
+            json.dumps(jsonable(r.run(main_case(preset, "STW", "paper")).metrics))
+        )
         assert paper_stw == metrics(data, preset, "equal", "STW")
-        do_paper, do_equal = metrics(data, preset, "paper", "DO-STW"), metrics(data, preset, "equal", "DO-STW")
+        do_paper, do_equal = (
+            metrics(data, preset, "paper", "DO-STW"),
+            metrics(data, preset, "equal", "DO-STW"),
+        )
         assert [p["time"] for p in do_paper["pushes"]] == [10.5, 21.0]
         assert [p["time"] for p in do_equal["pushes"]] == [10.0, 20.5]
         assert do_paper["ise_theta1"] != do_equal["ise_theta1"]
@@ -208,7 +249,9 @@ def test_robustness_and_bisection_rows(data):
             b = data["bisection"][f"{preset}|{variant}"]
             assert b["largest_recovered"] >= 0.5  # the default push is recoverable
             assert b["smallest_failed"] > b["largest_recovered"]
-            assert all(t["recovered"] == (t["magnitude"] <= b["largest_recovered"]) for t in b["tried"])
+            assert all(
+                t["recovered"] == (t["magnitude"] <= b["largest_recovered"]) for t in b["tried"]
+            )
 
 
 # --------------------------------------------------------------------------- determinism
@@ -226,9 +269,27 @@ def test_rerun_gives_identical_numbers(data, fmu_dir):
         again = json.loads(json.dumps(jsonable(r.run(case).metrics)))
         assert again == data[kind][key]["metrics"]
     for variant in VARIANTS:
-        case = main_case("levant-acceleration", variant, "equal", encoder_cpr=4096, noise_std=0.002, seed=1)
+        case = main_case(
+            "levant-acceleration", variant, "equal", encoder_cpr=4096, noise_std=0.002, seed=1
+        )
         again = json.loads(json.dumps(jsonable(r.run(case).metrics)))
-        assert again == data["robustness"]["encoder-noise"]["levant-acceleration"]["metrics"][variant]
-    other = json.loads(json.dumps(jsonable(r.run(main_case("levant-acceleration", "STW", "equal", encoder_cpr=4096,
-                                                                   noise_std=0.002, seed=2)).metrics)))
+        assert (
+            again == data["robustness"]["encoder-noise"]["levant-acceleration"]["metrics"][variant]
+        )
+    other = json.loads(
+        json.dumps(
+            jsonable(
+                r.run(
+                    main_case(
+                        "levant-acceleration",
+                        "STW",
+                        "equal",
+                        encoder_cpr=4096,
+                        noise_std=0.002,
+                        seed=2,
+                    )
+                ).metrics
+            )
+        )
+    )
     assert other != data["robustness"]["encoder-noise"]["levant-acceleration"]["metrics"]["STW"]

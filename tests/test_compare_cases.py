@@ -1,4 +1,5 @@
 """Cases of the comparison (``studies.compare.cases``): scenarios, perturbations, printed readings."""
+
 from __future__ import annotations
 
 import pytest
@@ -6,8 +7,16 @@ import pytest
 from iwip_fmu.model.controller import PRESETS, desired_trajectory_printed, sliding_variable_printed
 from iwip_fmu.model.params import DEFAULT
 from iwip_fmu.orchestration.scenario import STATIC_INTERFACE, Scenario
-from iwip_fmu.orchestration.studies.compare import (PRINTED_READINGS, TIMINGS, VARIANTS, Case, main_case,
-                                                    perturbed_cases, robustness_rows, sensitivity_rows)
+from iwip_fmu.orchestration.studies.compare import (
+    PRINTED_READINGS,
+    TIMINGS,
+    VARIANTS,
+    Case,
+    main_case,
+    perturbed_cases,
+    robustness_rows,
+    sensitivity_rows,
+)
 
 pytestmark = pytest.mark.core
 
@@ -16,11 +25,23 @@ def test_main_case_per_variant_and_timing():
     for timing, times in TIMINGS.items():
         for variant in VARIANTS:
             c = main_case("paper-torque", variant, timing)
-            assert c.variant == variant and c.observer == (variant == "DO-STW") and c.times == times[variant]
+            assert (
+                c.variant == variant
+                and c.observer == (variant == "DO-STW")
+                and c.times == times[variant]
+            )
 
 
 def test_scenario_dict_is_a_valid_scenario():
-    c = main_case("levant-acceleration", "DO-STW", "paper", encoder_cpr=4096, noise_std=0.002, seed=1, model_scale=1.2)
+    c = main_case(
+        "levant-acceleration",
+        "DO-STW",
+        "paper",
+        encoder_cpr=4096,
+        noise_std=0.002,
+        seed=1,
+        model_scale=1.2,
+    )
     d = c.scenario_dict()
     sc = Scenario.from_dict(d, source="test", interface=STATIC_INTERFACE)
     assert [p.start for p in sc.pulses] == [10.5, 21.0]
@@ -49,4 +70,8 @@ def test_quick_keeps_one_row_each():
 def test_printed_readings_inject_the_printed_equations():
     assert PRINTED_READINGS["eq22-printed"] == {"desired_rate": desired_trajectory_printed}
     assert PRINTED_READINGS["eq28-printed"] == {"sliding": sliding_variable_printed}
-    assert Case("paper-torque", False, printed="eq22-printed").label().endswith("printed = eq22-printed")
+    assert (
+        Case("paper-torque", False, printed="eq22-printed")
+        .label()
+        .endswith("printed = eq22-printed")
+    )

@@ -1,4 +1,5 @@
 """Core (FMI-free) unit tests against analytic cases."""
+
 from __future__ import annotations
 
 import math
@@ -96,8 +97,12 @@ def test_disturbances_enter_as_in_eq29():
 
 @settings(max_examples=200, deadline=None)
 @given(
-    th1=st.floats(-1.5, 1.5), w1=st.floats(-5, 5), w2=st.floats(-300, 300),
-    u=st.floats(-100, 100), d1=st.floats(-1, 1), d2=st.floats(-0.1, 0.1),
+    th1=st.floats(-1.5, 1.5),
+    w1=st.floats(-5, 5),
+    w2=st.floats(-300, 300),
+    u=st.floats(-100, 100),
+    d1=st.floats(-1, 1),
+    d2=st.floats(-0.1, 0.1),
 )
 def test_torque_law_linearises_the_wheel(th1, w1, w2, u, d1, d2):
     """(8)-(10): tau = alpha u + beta with exact estimates gives theta2'' = u (collocated PFL)."""
@@ -159,7 +164,9 @@ def test_observer_tau_lag_uses_previous_torque():
 
 
 def test_encoder_quantisation_and_noise_are_seeded():
-    assert quantise(0.0011, 4096) == pytest.approx(round(0.0011 / (2 * math.pi / 4096)) * 2 * math.pi / 4096)
+    assert quantise(0.0011, 4096) == pytest.approx(
+        round(0.0011 / (2 * math.pi / 4096)) * 2 * math.pi / 4096
+    )
     assert quantise(0.0011, 0) == 0.0011
     cfg = PlantConfig(noise_std=0.01, seed=7, encoder_cpr=1024)
     a = [Plant(cfg, (0.1, 0, 0, 0)).step(0.0, 0, 0, H) for _ in range(2)]
@@ -207,7 +214,14 @@ def test_pulses_on_the_step_grid():
 
 
 def _tilt(gains, stop=5.0, scheme="gauss-seidel"):
-    return simulate(LoopConfig(controller=ControllerConfig(gains=gains), x0=(0.05, 0, 0, 0), stop_time=stop, scheme=scheme))
+    return simulate(
+        LoopConfig(
+            controller=ControllerConfig(gains=gains),
+            x0=(0.05, 0, 0, 0),
+            stop_time=stop,
+            scheme=scheme,
+        )
+    )
 
 
 def test_printed_gains_fail_in_the_acceleration_reading():
@@ -243,7 +257,9 @@ def _generic_rk4(x, tau, d1, d2, h, cfg):
     from iwip_fmu.model.plant import joint_torque
 
     def f(s):
-        return derivatives(s, joint_torque(tau, s[3], cfg.tau_max, cfg.b_visc, cfg.tau_coulomb), d1, d2, cfg.params)
+        return derivatives(
+            s, joint_torque(tau, s[3], cfg.tau_max, cfg.b_visc, cfg.tau_coulomb), d1, d2, cfg.params
+        )
 
     dt = h / cfg.substeps
     for _ in range(cfg.substeps):

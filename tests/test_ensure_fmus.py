@@ -1,4 +1,5 @@
 """``ensure_fmus``: FMUs found in the folder are used, and FMUs built from other sources are named."""
+
 from __future__ import annotations
 
 import shutil

@@ -1,4 +1,5 @@
 """The run figure (``orchestration.figure``): titles fit, a diverged run draws without warnings."""
+
 from __future__ import annotations
 
 import warnings
@@ -6,7 +7,14 @@ import warnings
 import numpy as np
 import pytest
 
-from iwip_fmu.orchestration.figure import PLOT_LIMIT, TITLE_SIZE, WIDTH, fit_title, plot_results, plottable
+from iwip_fmu.orchestration.figure import (
+    PLOT_LIMIT,
+    TITLE_SIZE,
+    WIDTH,
+    fit_title,
+    plot_results,
+    plottable,
+)
 from iwip_fmu.orchestration.scenario import load_scenario
 
 pytestmark = pytest.mark.core
@@ -28,7 +36,9 @@ def test_shipped_titles_fit_the_figure_width(name, too_long):
         assert page.x0 <= box.x0 and box.x1 <= page.x1, (box, page)
         unwrapped = fig.text(0.5, 0.5, title, fontsize=TITLE_SIZE, ha="center")
         fig.canvas.draw()
-        assert (unwrapped.get_window_extent().width > page.width) == too_long  # cut off without the wrapping
+        assert (
+            unwrapped.get_window_extent().width > page.width
+        ) == too_long  # cut off without the wrapping
     finally:
         plt.close(fig)
     assert fit_title(title).replace("\n", " ") == title
@@ -42,12 +52,22 @@ def test_plottable_drops_what_cannot_be_drawn():
 def test_diverged_run_draws_without_warnings(tmp_path):
     t = np.arange(1001) * 1e-3
     big = np.where(t > 0.5, 1.7e308, t)
-    res = {"time": t, "plant.theta1": big, "plant.dtheta1": -big, "plant.dtheta2": np.where(t > 0.3, np.inf, t),
-           "controller.tau": np.where(t > 0.5, np.nan, t), "observer.d1_hat": big, "observer.d2_hat": -big,
-           "plant.d1": 0 * t, "plant.d2": 0 * t}
+    res = {
+        "time": t,
+        "plant.theta1": big,
+        "plant.dtheta1": -big,
+        "plant.dtheta2": np.where(t > 0.3, np.inf, t),
+        "controller.tau": np.where(t > 0.5, np.nan, t),
+        "observer.d1_hat": big,
+        "observer.d2_hat": -big,
+        "plant.d1": 0 * t,
+        "plant.d2": 0 * t,
+    }
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        p = plot_results(res, tmp_path / "figure.png", title=load_scenario("paper_dostw").description)
+        p = plot_results(
+            res, tmp_path / "figure.png", title=load_scenario("paper_dostw").description
+        )
     assert [str(w.message) for w in caught] == []
     assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert [f.name for f in tmp_path.iterdir()] == ["figure.png"]  # no temporary file left

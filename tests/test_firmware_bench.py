@@ -6,6 +6,7 @@ sanitizer build, the wrong key, the command line and key files.
 RFC 4231 HMAC cases 1-7, the spec's IWGP/2 test vectors reproduced by the bench itself, parser
 edge cases, replay rules, sessions, bounds, FAULT, watchdog, key files).
 """
+
 from __future__ import annotations
 
 import os
@@ -54,7 +55,9 @@ def c_bench():
 def test_make_check_runs_the_c_unit_tests():
     """`make -C firmware check`: sanitizer build, every C unit test passes (the count is printed)."""
     fwbuild.make("all")
-    r = subprocess.run(["make", "-C", str(fwbuild.FIRMWARE), "check"], capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        ["make", "-C", str(fwbuild.FIRMWARE), "check"], capture_output=True, text=True, timeout=600
+    )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     m = re.search(r"unit: (\d+) checks, (\d+) failures", r.stdout)
     assert m and int(m.group(1)) > 1000 and m.group(2) == "0", r.stdout[-2000:]
@@ -69,8 +72,14 @@ def _fuzz_datagrams(rng: random.Random, live_session: int, captured: list[bytes]
     sizes = {t: P.SIZE[t] for t in P.MsgType}
     for _ in range(n_per):
         out.append((b"XW" + rng.randbytes(rng.randrange(14, 300)), "bad_magic"))
-        out.append((b"IWGP"[:rng.randrange(0, 4)] if rng.random() < 0.3 else rng.randbytes(rng.randrange(0, 16)),
-                    "truncated"))
+        out.append(
+            (
+                b"IWGP"[: rng.randrange(0, 4)]
+                if rng.random() < 0.3
+                else rng.randbytes(rng.randrange(0, 16)),
+                "truncated",
+            )
+        )
         v = rng.choice([0, 1, 3, 255])
         t = rng.choice(list(P.MsgType))
         out.append((b"IWGP" + bytes([v, t]) + rng.randbytes(sizes[t] - 6), "bad_version"))
@@ -79,7 +88,9 @@ def _fuzz_datagrams(rng: random.Random, live_session: int, captured: list[bytes]
         t = rng.choice(list(P.MsgType))
         n = sizes[t]
         if rng.random() < 0.5:
-            out.append((b"IWGP\x02" + bytes([t]) + rng.randbytes(rng.randrange(10, n - 6)), "truncated"))
+            out.append(
+                (b"IWGP\x02" + bytes([t]) + rng.randbytes(rng.randrange(10, n - 6)), "truncated")
+            )
         else:
             extra = rng.choice([1, 2, 50, 1500, 4000])
             out.append((b"IWGP\x02" + bytes([t]) + rng.randbytes(n - 6 + extra), "oversized"))
@@ -89,17 +100,34 @@ def _fuzz_datagrams(rng: random.Random, live_session: int, captured: list[bytes]
         sid = rng.randrange(1, 2**32)
         if sid == live_session:
             sid ^= 1
-        out.append((b"IWGP\x02" + bytes([t]) + b"\0\0" + sid.to_bytes(4, "little") + rng.randbytes(sizes[t] - 12),
-                    "session"))
+        out.append(
+            (
+                b"IWGP\x02"
+                + bytes([t])
+                + b"\0\0"
+                + sid.to_bytes(4, "little")
+                + rng.randbytes(sizes[t] - 12),
+                "session",
+            )
+        )
         # the live session id with a forged tag, or a HELLO with a random tag: auth
         if rng.random() < 0.5:
             body = bytearray(rng.choice(captured))
             body[rng.randrange(16, len(body))] ^= 1 << rng.randrange(8)
             out.append((bytes(body), "auth"))
         else:
-            out.append((b"IWGP\x02\x01" + rng.randbytes(P.SIZE[P.MsgType.HELLO] - 6)[:2] + bytes(8)
-                        + rng.randbytes(P.SIZE[P.MsgType.HELLO] - 16), "auth"))
-        out.append((rng.choice(captured), "replayed"))  # an authentic datagram of the live session, from elsewhere
+            out.append(
+                (
+                    b"IWGP\x02\x01"
+                    + rng.randbytes(P.SIZE[P.MsgType.HELLO] - 6)[:2]
+                    + bytes(8)
+                    + rng.randbytes(P.SIZE[P.MsgType.HELLO] - 16),
+                    "auth",
+                )
+            )
+        out.append(
+            (rng.choice(captured), "replayed")
+        )  # an authentic datagram of the live session, from elsewhere
         out.append((b"IWGP\x01\x01" + rng.randbytes(206), "bad_version"))  # an IWGP/1 HELLO (R3)
     return out
 
@@ -134,10 +162,14 @@ def test_fuzz_10000_datagrams_against_the_sanitizer_build(asan_bench, key_file):
         for i, (d, reason) in enumerate(cases):
             atk.sendto(d, ("127.0.0.1", bench.port))
             expected[reason] = expected.get(reason, 0) + 1
-            if i % 20 == 19:  # interleave valid steps; stay below the socket buffer (we count the bench's drops)
+            if (
+                i % 20 == 19
+            ):  # interleave valid steps; stay below the socket buffer (we count the bench's drops)
                 k += 1
                 m = c.step(k * 1e-3, 1e-3, 0.01)
-                assert (m.theta1, m.dtheta1, m.theta2, m.dtheta2) == plant.step(0.01, 0.0, 0.0, 1e-3), k
+                assert (m.theta1, m.dtheta1, m.theta2, m.dtheta2) == plant.step(
+                    0.01, 0.0, 0.0, 1e-3
+                ), k
         atk.close()
         k += 1
         m = c.step(k * 1e-3, 1e-3, 0.01)
@@ -160,45 +192,100 @@ def test_wrong_key_actuates_nothing_c(c_bench, key_file, tmp_path):
     """A gateway with another key: the C bench opens no session, steps nothing, says so with an advisory."""
     wrong = P.write_key(tmp_path / "wrong.key")
     with c_bench(key_file) as bench:
-        with pytest.raises(GatewayError, match="rejected the HELLO's HMAC tag.*nothing was actuated"):
-            GatewayClient("127.0.0.1", bench.port, P.load_key(wrong), step_timeout=0.3, retries=1).connect()
+        with pytest.raises(
+            GatewayError, match="rejected the HELLO's HMAC tag.*nothing was actuated"
+        ):
+            GatewayClient(
+                "127.0.0.1", bench.port, P.load_key(wrong), step_timeout=0.3, retries=1
+            ).connect()
         # a COMMAND forged with the wrong key and a guessed session id is dropped before anything is decoded
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         for sid in (0, 1, 0x11223344):
-            s.sendto(P.encode(P.Command(0.0, 1e-3, 5.0), P.load_key(wrong), sid, 1), ("127.0.0.1", bench.port))
+            s.sendto(
+                P.encode(P.Command(0.0, 1e-3, 5.0), P.load_key(wrong), sid, 1),
+                ("127.0.0.1", bench.port),
+            )
         s.close()
         time.sleep(0.1)
         counts = bench.stop()
-    for k in ("accepted.HELLO", "accepted.COMMAND", "session.pending", "session.opened", "rt.ticks"):
+    for k in (
+        "accepted.HELLO",
+        "accepted.COMMAND",
+        "session.pending",
+        "session.opened",
+        "rt.ticks",
+    ):
         assert counts.get(k, 0) == 0, (k, counts)
-    assert counts["rejected.auth"] >= 1 and counts["rejected.session"] == 3 and counts["advisory.sent"] >= 1
+    assert (
+        counts["rejected.auth"] >= 1
+        and counts["rejected.session"] == 3
+        and counts["advisory.sent"] >= 1
+    )
     for kf in (key_file, wrong):
         assert Path(kf).read_text().strip()[:16] not in bench.stderr
 
 
 def _run(*args, timeout=20):
-    return subprocess.run([str(fwbuild.BENCH), *map(str, args)], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [str(fwbuild.BENCH), *map(str, args)], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_cli_ready_line_flags_and_key_files(c_bench, tmp_path):
     """Flags and messages of the C bench's command line (R60-R63 for key files); every error is one line."""
     r = _run("--help")
     assert r.returncode == 0
-    for flag in ("--host", "--port", "--key-file", "--gen-key", "--force", "--mode", "--tau-limit", "--watchdog",
-                 "--period", "--max-step", "--drop", "--latency", "--jitter", "--fault-seed", "--stop-after",
-                 "--crash-after", "--exit-after", "--stats", "--ignore-config", "--session-timeout"):
+    for flag in (
+        "--host",
+        "--port",
+        "--key-file",
+        "--gen-key",
+        "--force",
+        "--mode",
+        "--tau-limit",
+        "--watchdog",
+        "--period",
+        "--max-step",
+        "--drop",
+        "--latency",
+        "--jitter",
+        "--fault-seed",
+        "--stop-after",
+        "--crash-after",
+        "--exit-after",
+        "--stats",
+        "--ignore-config",
+        "--session-timeout",
+    ):
         assert flag in r.stdout, flag
     k = tmp_path / "new.key"
-    r = _run("--key-file", k, "--gen-key", "--port", "0", "--exit-after", "0.1", "--stats", tmp_path / "s.json")
+    r = _run(
+        "--key-file",
+        k,
+        "--gen-key",
+        "--port",
+        "0",
+        "--exit-after",
+        "0.1",
+        "--stats",
+        tmp_path / "s.json",
+    )
     assert r.returncode == 0, r.stderr
-    m = re.match(r"bench: ready host=127\.0\.0\.1 port=(\d+) protocol=IWGP/2 modes=lockstep,realtime "
-                 r"key-id=([0-9a-f]{8})\n$", r.stdout)
+    m = re.match(
+        r"bench: ready host=127\.0\.0\.1 port=(\d+) protocol=IWGP/2 modes=lockstep,realtime "
+        r"key-id=([0-9a-f]{8})\n$",
+        r.stdout,
+    )
     assert m and m.group(2) == P.key_id(P.load_key(k)), r.stdout
-    assert stat.S_IMODE(k.stat().st_mode) == 0o600 and re.fullmatch(r"[0-9a-f]{64}\n", k.read_text())
+    assert stat.S_IMODE(k.stat().st_mode) == 0o600 and re.fullmatch(
+        r"[0-9a-f]{64}\n", k.read_text()
+    )
     assert '"accepted": 0' in (tmp_path / "s.json").read_text()
     old = k.read_text()
     r = _run("--key-file", k, "--gen-key", "--port", "0", "--exit-after", "0.1")
-    assert r.returncode == 1 and "exists; refusing to overwrite" in r.stderr and k.read_text() == old
+    assert (
+        r.returncode == 1 and "exists; refusing to overwrite" in r.stderr and k.read_text() == old
+    )
     link = tmp_path / "link.key"
     link.symlink_to(tmp_path / "dangling")
     r = _run("--key-file", link, "--gen-key", "--port", "0", "--exit-after", "0.1")
@@ -209,21 +296,43 @@ def test_cli_ready_line_flags_and_key_files(c_bench, tmp_path):
     r = _run("--key-file", k, "--port", "0", "--exit-after", "0.1")
     assert r.returncode == 1 and "accessible by group/others" in r.stderr
     k.chmod(0o600)
-    for bad_text in ("00" * 31 + "\n", "00" * 32 + " \n", "0O" * 32, "00" * 33, "passwordpassword\n"):
+    for bad_text in (
+        "00" * 31 + "\n",
+        "00" * 32 + " \n",
+        "0O" * 32,
+        "00" * 33,
+        "passwordpassword\n",
+    ):
         bad = tmp_path / "bad.key"
         bad.write_text(bad_text)
         bad.chmod(0o600)
         r = _run("--key-file", bad, "--port", "0", "--exit-after", "0.1")
-        assert r.returncode == 1 and f"key file '{bad}'" in r.stderr and len(r.stderr.splitlines()) == 1, bad_text
+        assert (
+            r.returncode == 1
+            and f"key file '{bad}'" in r.stderr
+            and len(r.stderr.splitlines()) == 1
+        ), bad_text
         assert bad_text.strip() not in r.stderr or len(bad_text.strip()) < 16
     r = _run("--key-file", tmp_path / "none", "--port", "0")
     assert r.returncode == 1 and "cannot read key file" in r.stderr
-    for opt, value in (("--watchdog", "inf"), ("--tau-limit", "1001"), ("--period", "0.001"), ("--max-step", "2"),
-                       ("--session-timeout", "nan"), ("--drop", "1"), ("--substeps", "1001"), ("--port", "70000"),
-                       ("--mode", "fast"), ("--bogus", "1"), ("--seed", "2147483648")):
+    for opt, value in (
+        ("--watchdog", "inf"),
+        ("--tau-limit", "1001"),
+        ("--period", "0.001"),
+        ("--max-step", "2"),
+        ("--session-timeout", "nan"),
+        ("--drop", "1"),
+        ("--substeps", "1001"),
+        ("--port", "70000"),
+        ("--mode", "fast"),
+        ("--bogus", "1"),
+        ("--seed", "2147483648"),
+    ):
         r = _run("--key-file", k, "--port", "0", opt, value, "--exit-after", "0.1")
         assert r.returncode != 0 and opt.lstrip("-").split("-")[0] in r.stderr, (opt, r.stderr)
-        assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("iwip-bench: error: "), r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith(
+            "iwip-bench: error: "
+        ), r.stderr
 
 
 def test_sigterm_stops_cleanly_with_bye_shutdown(c_bench, key_file):
@@ -238,4 +347,8 @@ def test_sigterm_stops_cleanly_with_bye_shutdown(c_bench, key_file):
                 c.step(k * 1e-3, 1e-3, 0.1)
                 time.sleep(0.005)
         counts = bench.stop()
-    assert bench.proc.returncode == 0 and counts["accepted.COMMAND"] >= 1 and counts["session.ended"] == 1
+    assert (
+        bench.proc.returncode == 0
+        and counts["accepted.COMMAND"] >= 1
+        and counts["session.ended"] == 1
+    )

@@ -14,9 +14,9 @@ counterpart here; their rules are covered by the C unit tests (``make -C firmwar
 Plus the shipped HIL scenario, full length, against the C bench: its results.csv is byte-identical
 to the plant-FMU run.
 """
+
 from __future__ import annotations
 
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -25,7 +25,6 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "firmware" / "tests"))
 import fwbuild  # noqa: E402
-
 import test_gateway_bench as gb  # noqa: E402
 import test_gateway_hardening as gh  # noqa: E402
 import test_gateway_master as gm  # noqa: E402
@@ -62,8 +61,13 @@ fwbuild.rerun_with_c_bench(gb, GATEWAY_BENCH_TESTS, globals())
 fwbuild.rerun_with_c_bench(gm, GATEWAY_MASTER_TESTS, globals())
 fwbuild.rerun_with_c_bench(gh, HARDENING_PROCESS_TESTS, globals())
 # the flood once more against the sanitizer build: no crash, no sanitizer report, every drop counted
-fwbuild.rerun_with_c_bench(gb, ["test_flood_of_bad_datagrams_is_counted_and_harmless"], globals(),
-                           exe=fwbuild.ASAN_BENCH, prefix="test_asan_")
+fwbuild.rerun_with_c_bench(
+    gb,
+    ["test_flood_of_bad_datagrams_is_counted_and_harmless"],
+    globals(),
+    exe=fwbuild.ASAN_BENCH,
+    prefix="test_asan_",
+)
 
 
 def test_c_shipped_gateway_scenario_results_csv_byte_identical(loop_dir, key_file, tmp_path):  # noqa: F811
@@ -78,8 +82,9 @@ def test_c_shipped_gateway_scenario_results_csv_byte_identical(loop_dir, key_fil
     assert sc.stop_time == plant_sc.stop_time == 30.0 and sc.value("plant", "mode") == 0
     Master(gm.SSD, loop_dir).run(plant_sc, out_dir=tmp_path / "plant", figure=False)
     with fwbuild.c_bench_class()(key_file) as bench:
-        Master(sc.system, loop_dir).run(gm.with_gateway(sc, key_file, bench.port), out_dir=tmp_path / "gateway",
-                                        figure=False)
+        Master(sc.system, loop_dir).run(
+            gm.with_gateway(sc, key_file, bench.port), out_dir=tmp_path / "gateway", figure=False
+        )
         counts = bench.stop()
     want = (tmp_path / "plant" / "results.csv").read_bytes()
     got = (tmp_path / "gateway" / "results.csv").read_bytes()

@@ -1,4 +1,5 @@
 """FMI 3.0 variants (issue 13): built from the same tables and slave scripts, valid, equal to FMI 2.0."""
+
 from __future__ import annotations
 
 import math
@@ -10,8 +11,14 @@ import numpy as np
 import pytest
 from fmi3_helpers import fmi3_fmus
 
-from iwip_fmu.build.fmi3 import (BuildError, fmi3_source, fmi_version, is_native_loadable3, needs_libpython,
-                                 pythonfmu3_dir)
+from iwip_fmu.build.fmi3 import (
+    BuildError,
+    fmi3_source,
+    fmi_version,
+    is_native_loadable3,
+    needs_libpython,
+    pythonfmu3_dir,
+)
 from iwip_fmu.build.fmus import FMUS, SLAVE_DIR
 from iwip_fmu.model.variables import SPECS
 
@@ -50,7 +57,9 @@ def test_model_description_is_the_table(fmus3, built_fmus):
         assert cs.get("canHandleVariableCommunicationStepSize") == "true"
         assert cs.get("needsExecutionTool") == "false"
         de = root.find("DefaultExperiment")
-        assert float(de.get("stepSize")) == spec.step and float(de.get("stopTime")) == spec.stop_time
+        assert (
+            float(de.get("stepSize")) == spec.step and float(de.get("stopTime")) == spec.stop_time
+        )
         nodes = list(root.find("ModelVariables"))
         table = {v.name: v for v in spec.variables}
         # the table's variables (same value references as FMI 2.0) + the independent variable time
@@ -66,7 +75,10 @@ def test_model_description_is_the_table(fmus3, built_fmus):
                 assert n.get("unit") == (v.unit or None)
             for key in ("min", "max"):
                 b = getattr(v, key)
-                assert (n.get(key) is None) == (b is None or v.type not in ("Real", "Integer")), (v.name, key)
+                assert (n.get(key) is None) == (b is None or v.type not in ("Real", "Integer")), (
+                    v.name,
+                    key,
+                )
             if v.start is None:
                 assert n.get("start") is None and n.get("initial") == "calculated"
             elif v.type == "Real":
@@ -78,7 +90,11 @@ def test_model_description_is_the_table(fmus3, built_fmus):
             else:
                 assert n.find("Start").get("value") == v.start
         t = nodes[-1]
-        assert (t.tag, t.get("causality"), t.get("variability")) == ("Float64", "independent", "continuous")
+        assert (t.tag, t.get("causality"), t.get("variability")) == (
+            "Float64",
+            "independent",
+            "continuous",
+        )
         units = {u.get("name") for u in root.find("UnitDefinitions")}
         assert set(spec.units()) <= units
         ms = root.find("ModelStructure")
@@ -94,7 +110,9 @@ def test_model_description_is_the_table(fmus3, built_fmus):
 def _run(path, dt, n, starts):
     from fmpy import simulate_fmu
 
-    return simulate_fmu(str(path), stop_time=n * dt, step_size=dt, output_interval=dt, start_values=starts)
+    return simulate_fmu(
+        str(path), stop_time=n * dt, step_size=dt, output_interval=dt, start_values=starts
+    )
 
 
 @pytest.mark.parametrize("name", ["IWIPPlant", "STWController", "DisturbanceObserver"])
@@ -119,10 +137,18 @@ def test_any_step_sequence_equals_fmi2(fmus3, built_fmus):
     rng = random.Random(13)
     steps = [rng.uniform(1e-4, 5e-3) for _ in range(60)]
     out = {}
-    for ver, path, cls in (("2", built_fmus["IWIPPlant"], FMU2Slave), ("3", fmus3["IWIPPlant"], FMU3Slave)):
+    for ver, path, cls in (
+        ("2", built_fmus["IWIPPlant"], FMU2Slave),
+        ("3", fmus3["IWIPPlant"], FMU3Slave),
+    ):
         md = read_model_description(str(path))
         vr = {v.name: v.valueReference for v in md.modelVariables}
-        f = cls(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier="IWIPPlant", instanceName="p")
+        f = cls(
+            guid=md.guid,
+            unzipDirectory=extract(str(path)),
+            modelIdentifier="IWIPPlant",
+            instanceName="p",
+        )
         f.instantiate()
         if ver == "2":
             f.setupExperiment(startTime=0.0)
@@ -157,7 +183,10 @@ def test_the_binary_needs_the_loader_and_has_it(fmus3):
         with zipfile.ZipFile(path) as zf:
             names = set(zf.namelist())
         ident = path.stem
-        assert {f"binaries/x86_64-linux/{ident}.so", f"binaries/x86_64-linux/{ident}_pythonfmu.so"} <= names
+        assert {
+            f"binaries/x86_64-linux/{ident}.so",
+            f"binaries/x86_64-linux/{ident}_pythonfmu.so",
+        } <= names
 
 
 def test_the_rewrite_of_a_script_is_checked():

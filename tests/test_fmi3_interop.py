@@ -1,4 +1,5 @@
 """FMI 3.0 variants in third-party tools (issue 13): ecos (CLI and ecospy) = the master; libcosim guarded; native load."""
+
 from __future__ import annotations
 
 import os
@@ -10,7 +11,11 @@ import pytest
 from fmi3_helpers import fmi3_fmus
 
 from iwip_fmu.build.loader import native_env
-from iwip_fmu.orchestration.studies.interop.fmi3_xc import LIBCOSIM_FMI3, crosscheck3, libcosim_guard
+from iwip_fmu.orchestration.studies.interop.fmi3_xc import (
+    LIBCOSIM_FMI3,
+    crosscheck3,
+    libcosim_guard,
+)
 
 pytestmark = pytest.mark.interop
 
@@ -74,7 +79,14 @@ def test_a_native_process_loads_the_fmu_binary_without_ld_preload(tmp_path):
         zf.extractall(tmp_path / "u")
     binaries = tmp_path / "u" / "binaries" / "x86_64-linux"
     env = native_env()
-    real = subprocess.run([str(exe), str(binaries / "IWIPPlant_pythonfmu.so")], capture_output=True, text=True, env=env)
+    real = subprocess.run(
+        [str(exe), str(binaries / "IWIPPlant_pythonfmu.so")],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert real.returncode == 1 and "undefined symbol" in real.stdout
-    shim = subprocess.run([str(exe), str(binaries / "IWIPPlant.so")], capture_output=True, text=True, env=env)
+    shim = subprocess.run(
+        [str(exe), str(binaries / "IWIPPlant.so")], capture_output=True, text=True, env=env
+    )
     assert shim.returncode == 0 and shim.stdout.strip() == "OK 3.0", shim.stdout

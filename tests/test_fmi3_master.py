@@ -1,4 +1,5 @@
 """The master runs FMI 3.0 FMUs and mixed 2.0/3.0 systems from the same SSP (issue 13)."""
+
 from __future__ import annotations
 
 import hashlib
@@ -18,13 +19,28 @@ pytestmark = pytest.mark.integration
 
 #: the sha256 of results.csv of the FMI 2.0 runs (tests/test_results_pinned.py)
 PINNED = {
-    ("paper_stw", "gauss-seidel"): "decc7e918d003eda48e4a0a928a35ebc2e48617c1560a4b18aa6941a1083f7bd",
+    (
+        "paper_stw",
+        "gauss-seidel",
+    ): "decc7e918d003eda48e4a0a928a35ebc2e48617c1560a4b18aa6941a1083f7bd",
     ("paper_stw", "jacobi"): "5c2e374edaf086454490bd0f69b7711518ac0a258d271d5b428a82cc97eb2e20",
-    ("paper_dostw", "gauss-seidel"): "f7987aab728ca22ce1208dedfe8694e0e8874a3aa74e6bf4ca5ce33b46592c38",
+    (
+        "paper_dostw",
+        "gauss-seidel",
+    ): "f7987aab728ca22ce1208dedfe8694e0e8874a3aa74e6bf4ca5ce33b46592c38",
     ("paper_dostw", "jacobi"): "95ca8a3593f6b08ce7c86748d99daa5d96b5b7328b4611e0a03d7db06ea4c82c",
-    ("paper_stw_levant", "gauss-seidel"): "506a3b82e21cbd049d77b72a95dd878bac8681daa726c49e6380324303fcf017",
-    ("paper_dostw_levant", "gauss-seidel"): "b4bd06e2d8be7a9bbcca24ec009c4c7eabb7299b5a3e6a8ce71e3f8e11c4d966",
-    ("tilt_recovery", "gauss-seidel"): "16faf8c2f9ded8c295446e912513095a16b482e1b0b8b9a28511e6067db5c739",
+    (
+        "paper_stw_levant",
+        "gauss-seidel",
+    ): "506a3b82e21cbd049d77b72a95dd878bac8681daa726c49e6380324303fcf017",
+    (
+        "paper_dostw_levant",
+        "gauss-seidel",
+    ): "b4bd06e2d8be7a9bbcca24ec009c4c7eabb7299b5a3e6a8ce71e3f8e11c4d966",
+    (
+        "tilt_recovery",
+        "gauss-seidel",
+    ): "16faf8c2f9ded8c295446e912513095a16b482e1b0b8b9a28511e6067db5c739",
 }
 
 
@@ -67,14 +83,18 @@ def test_both_steppers_serve_fmi3(master3, tmp_path, stepper):
     sc = short("paper_dostw", stop=2.0)
     a = master3.run(sc, out_dir=tmp_path / "a", figure=False, stepper=stepper)
     assert a.metrics["stepper"] == stepper
-    b = master3.run(sc, out_dir=tmp_path / "b", figure=False, stepper="python")
+    b = master3.run(sc, out_dir=tmp_path / "b", figure=False, stepper="python")  # noqa: F841
     assert _sha(tmp_path / "a" / "results.csv") == _sha(tmp_path / "b" / "results.csv")
 
 
 @pytest.mark.parametrize("mix", ({"plant": 3}, {"controller": 3, "observer": 3}, {"observer": 3}))
 def test_mixed_systems_equal_the_fmi2_run(fmu_dir, tmp_path, mix):
     """An SSP whose components are partly FMI 2.0 and partly FMI 3.0: same bytes."""
-    files = {"plant": "IWIPPlant.fmu", "controller": "STWController.fmu", "observer": "DisturbanceObserver.fmu"}
+    files = {
+        "plant": "IWIPPlant.fmu",
+        "controller": "STWController.fmu",
+        "observer": "DisturbanceObserver.fmu",
+    }
     d = tmp_path / "mixed"
     d.mkdir()
     f3 = fmi3_fmus()
@@ -109,8 +129,12 @@ def test_failing_fmi3_fmu_names_the_fmi3_call_and_keeps_rows(master3, tmp_path, 
 
 def test_bad_parameter_fails_in_initialisation_naming_fmi3(master3, tmp_path):
     d = short("paper_stw", stop=0.1)
-    sc = replace(d, start_values={**d.start_values, "plant": {**d.start_values.get("plant", {}), "i2": -1.0}})
-    with pytest.raises(CosimError, match=r"plant: fmi3ExitInitializationMode failed at t = 0 s: .*'i2'.*fmi3Error"):
+    sc = replace(
+        d, start_values={**d.start_values, "plant": {**d.start_values.get("plant", {}), "i2": -1.0}}
+    )
+    with pytest.raises(
+        CosimError, match=r"plant: fmi3ExitInitializationMode failed at t = 0 s: .*'i2'.*fmi3Error"
+    ):
         master3.run(sc, out_dir=tmp_path, figure=False)
 
 

@@ -1,5 +1,6 @@
 """FMI 2.0 conformance of the built FMUs (issue 11 items 1-4): modelDescription = table, any
 step, DefaultExperiment, the call x state misuse matrix through ``fmpy.fmi2.FMU2Slave``."""
+
 from __future__ import annotations
 
 import math
@@ -13,7 +14,7 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 
 from iwip_fmu.host.fmu import close_slave, open_slave, opened
-from iwip_fmu.model.controller import PRESETS, READINGS, ControllerConfig, STWGains
+from iwip_fmu.model.controller import PRESETS, ControllerConfig
 from iwip_fmu.model.observer import ObserverConfig
 from iwip_fmu.model.params import DEFAULT
 from iwip_fmu.model.plant import Plant, PlantConfig, derivatives, joint_torque
@@ -27,6 +28,7 @@ Y = ("theta1", "dtheta1", "theta2", "dtheta2")
 
 
 # --- the modelDescription is the declaration table ---------------------------------------
+
 
 def _fmt(v, type_):
     if type_ == "Boolean":
@@ -42,11 +44,20 @@ def test_model_description_equals_the_table(built_fmus, name):
     assert md.coSimulation.canHandleVariableCommunicationStepSize is True
     assert md.coSimulation.needsExecutionTool is False
     de = md.defaultExperiment
-    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, spec.stop_time, 1e-3)
+    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (
+        0.0,
+        spec.stop_time,
+        1e-3,
+    )
     assert [v.name for v in md.modelVariables] == list(spec.names())
     for v, t in zip(md.modelVariables, spec.variables):
         where = f"{name}.{t.name}"
-        assert (v.causality, v.variability, v.type, v.description) == (t.causality, t.variability, t.type, t.description), where
+        assert (v.causality, v.variability, v.type, v.description) == (
+            t.causality,
+            t.variability,
+            t.type,
+            t.description,
+        ), where
         assert not v.description.startswith("["), where
         if t.start is None:
             assert v.start is None and v.initial == "calculated", where
@@ -67,7 +78,9 @@ def test_model_description_equals_the_table(built_fmus, name):
         if exps is None:
             assert u.baseUnit is None, uname
         else:
-            got = {k: getattr(u.baseUnit, k) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")}
+            got = {
+                k: getattr(u.baseUnit, k) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+            }
             assert {k: e for k, e in got.items() if e} == exps, uname
     outs = {u.variable.name: sorted(d.name for d in u.dependencies) for u in md.outputs}
     assert outs == {o: sorted(spec.output_dependencies[o]) for o in spec.names("output")}
@@ -81,11 +94,19 @@ def test_plant_and_gateway_share_their_plant_rows():
     for v in gw.variables:
         if v.name in plant.names() and v.causality == "parameter":
             p = plant.var(v.name)
-            assert (v.type, v.start, v.unit, v.min, v.max) == (p.type, p.start, p.unit, p.min, p.max), v.name
+            assert (v.type, v.start, v.unit, v.min, v.max) == (
+                p.type,
+                p.start,
+                p.unit,
+                p.min,
+                p.max,
+            ), v.name
             assert v.description.startswith(p.description), v.name
     assert gw.var("encoder_cpr").unit == plant.var("encoder_cpr").unit == "1/rev"
     assert set(plant.names("input")) == set(gw.names("input"))
-    assert set(Y) <= set(gw.names("output"))  # the measurement (the plant's motor outputs have no bench source)
+    assert set(Y) <= set(
+        gw.names("output")
+    )  # the measurement (the plant's motor outputs have no bench source)
 
 
 def test_validate_fmu_gives_no_problem(built_fmus):
@@ -97,6 +118,7 @@ def test_validate_fmu_gives_no_problem(built_fmus):
 
 # --- fmpy.simulate_fmu with no options -----------------------------------------------------
 
+
 @pytest.mark.parametrize("name", LOOP)
 def test_simulate_fmu_with_no_options(built_fmus, name):
     """``fmpy.simulate_fmu(X.fmu)``: its DefaultExperiment (0..1 s, 1 ms) and any step it picks work."""
@@ -104,7 +126,9 @@ def test_simulate_fmu_with_no_options(built_fmus, name):
 
     r = fmpy.simulate_fmu(str(built_fmus[name]))
     assert r["time"][0] == 0.0 and abs(r["time"][-1] - 1.0) < 1e-12 and len(r) == 1001
-    r = fmpy.simulate_fmu(str(built_fmus[name]), step_size=7e-3, output_interval=7e-3, stop_time=0.7)
+    r = fmpy.simulate_fmu(
+        str(built_fmus[name]), step_size=7e-3, output_interval=7e-3, stop_time=0.7
+    )
     assert len(r) == 101 and abs(r["time"][-1] - 0.7) < 1e-9
 
 
@@ -114,18 +138,24 @@ def test_gateway_without_a_bench_fails_with_one_clear_error(built_fmus):
         with pytest.raises(FMICallException) as exc:
             s.initialize()
         assert exc.value.function == "fmi2ExitInitializationMode" and exc.value.status == 3
-        assert s.errors() == ["HardwareGateway 'gw': fmi2ExitInitializationMode: parameter 'key_file' is empty: set it "
-                              "to the path of the key file shared with the bench"]
+        assert s.errors() == [
+            "HardwareGateway 'gw': fmi2ExitInitializationMode: parameter 'key_file' is empty: set it "
+            "to the path of the key file shared with the bench"
+        ]
     finally:
         close_slave(s)
 
 
 # --- any communication step ------------------------------------------------------------------
 
+
 def _fine(x, tau, d1, d2, h, cfg, dt_max=2e-5):
     """Reference integrator: textbook RK4 on eq. (12) with sub-steps <= dt_max over the held inputs."""
+
     def f(s):
-        return derivatives(s, joint_torque(tau, s[3], cfg.tau_max, cfg.b_visc, cfg.tau_coulomb), d1, d2, cfg.params)
+        return derivatives(
+            s, joint_torque(tau, s[3], cfg.tau_max, cfg.b_visc, cfg.tau_coulomb), d1, d2, cfg.params
+        )
 
     n = max(1, math.ceil(h / dt_max))
     dt = h / n
@@ -148,7 +178,7 @@ def _plant_run(path, steps, x0=(0.1, -0.3, 0.0, 5.0), opts=None):
     with opened(path, "steps") as s:
         s.initialize(**opts, **dict(zip(("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0"), x0)))
         t = 0.0
-        for k, dt in enumerate(steps):
+        for k, dt in enumerate(steps):  # noqa: B007
             tau, d1 = 0.05 * math.sin(7 * t), (0.2 if 0.1 <= t < 0.15 else 0.0)
             s.set(tau=tau, d1=d1, d2=0.0)
             s.do_step(t, dt)
@@ -172,7 +202,11 @@ def test_plant_at_fixed_steps_against_the_reference_integrator(built_fmus, dt):
 
 def test_plant_at_random_variable_steps_against_the_reference_integrator(built_fmus):
     rng = random.Random(11)
-    steps = [rng.uniform(1e-4, 8e-3) for _ in range(150)] + [1e-3] * 50 + [rng.choice([3e-4, 4e-3]) for _ in range(100)]
+    steps = (
+        [rng.uniform(1e-4, 8e-3) for _ in range(150)]
+        + [1e-3] * 50
+        + [rng.choice([3e-4, 4e-3]) for _ in range(100)]
+    )
     err, exact, _ = _plant_run(built_fmus["IWIPPlant"], steps, opts=dict(b_visc=1e-4, tau_max=0.04))
     assert exact
     assert err < 2e-9, f"max error {err:.3e} against the fine RK4"
@@ -181,14 +215,24 @@ def test_plant_at_random_variable_steps_against_the_reference_integrator(built_f
 def _closed_loop(built_fmus, step, n, h_param, theta1_0=0.05, use_observer=True):
     """Gauss-Seidel loop over the three FMUs through FMU2Slave; FMU parameter h = h_param."""
     rows = []
-    with opened(built_fmus["IWIPPlant"], "p") as p, opened(built_fmus["DisturbanceObserver"], "o") as o, \
-            opened(built_fmus["STWController"], "c") as c:
+    with (
+        opened(built_fmus["IWIPPlant"], "p") as p,
+        opened(built_fmus["DisturbanceObserver"], "o") as o,
+        opened(built_fmus["STWController"], "c") as c,
+    ):
         p.initialize(theta1_0=theta1_0, h=h_param)
         y = p.get(*Y)
         o.initialize(theta1=y[0], dtheta1=y[1], dtheta2=y[3], tau=0.0, h=h_param, tau_lag=0)
         dh = o.get("d1_hat", "d2_hat")
-        c.initialize(theta1=y[0], dtheta1=y[1], dtheta2=y[3], d1_hat=dh[0], d2_hat=dh[1], h=h_param,
-                     use_observer=use_observer)
+        c.initialize(
+            theta1=y[0],
+            dtheta1=y[1],
+            dtheta2=y[3],
+            d1_hat=dh[0],
+            d2_hat=dh[1],
+            h=h_param,
+            use_observer=use_observer,
+        )
         tau = c.get("tau")[0]
         for k in range(n + 1):
             t = k * step
@@ -215,16 +259,29 @@ def test_closed_loop_at_other_steps_against_the_monolithic_reference(built_fmus,
     from iwip_fmu.model.events import Pulse
 
     n = round(1.5 / step)
-    cfg = LoopConfig(plant=PlantConfig(max_step=1e-3), controller=ControllerConfig(use_observer=True),
-                     observer=ObserverConfig(), x0=(0.05, 0.0, 0.0, 0.0), stop_time=n * step, step=step,
-                     pulses=(Pulse("plant.d1", 0.5, 0.05, 0.3),))
+    cfg = LoopConfig(
+        plant=PlantConfig(max_step=1e-3),
+        controller=ControllerConfig(use_observer=True),
+        observer=ObserverConfig(),
+        x0=(0.05, 0.0, 0.0, 0.0),
+        stop_time=n * step,
+        step=step,
+        pulses=(Pulse("plant.d1", 0.5, 0.05, 0.3),),
+    )
     ref = simulate(cfg)
-    want = np.column_stack([ref[c] for c in ("time", "theta1", "dtheta1", "theta2", "dtheta2", "tau", "d1_hat", "d2_hat")])
+    want = np.column_stack(
+        [
+            ref[c]
+            for c in ("time", "theta1", "dtheta1", "theta2", "dtheta2", "tau", "d1_hat", "d2_hat")
+        ]
+    )
     for h_param in (step, 1e-3):
         got = _closed_loop(built_fmus, step, n, h_param)
         assert got.shape == want.shape
         err = np.max(np.abs(got[:, 1:] - want[:, 1:]), axis=0)
-        assert np.array_equal(got, want), f"step {step}, h {h_param}: max errors {err}"  # same formulas: bit for bit
+        assert np.array_equal(got, want), (
+            f"step {step}, h {h_param}: max errors {err}"
+        )  # same formulas: bit for bit
     assert np.max(np.abs(want[:, 1])) > 0.01  # the loop did something
 
 
@@ -273,66 +330,107 @@ def _misuse_cases(name):
     param, out, inp = ROLES[name]
     return {
         "set fixed parameter after exitInitializationMode": (
-            "step", lambda s: s.fmu.setReal([s.vr[param]], [1.0]),
-            f"fmi2SetReal: parameter '{param}' is fixed; it can be set only before fmi2ExitInitializationMode"),
+            "step",
+            lambda s: s.fmu.setReal([s.vr[param]], [1.0]),
+            f"fmi2SetReal: parameter '{param}' is fixed; it can be set only before fmi2ExitInitializationMode",
+        ),
         "set an output (initialization mode)": (
-            "init", lambda s: s.fmu.setReal([s.vr[out]], [1.0]),
-            f"fmi2SetReal: variable '{out}' is an output; outputs cannot be set"),
+            "init",
+            lambda s: s.fmu.setReal([s.vr[out]], [1.0]),
+            f"fmi2SetReal: variable '{out}' is an output; outputs cannot be set",
+        ),
         "set an output (step mode)": (
-            "step", lambda s: s.fmu.setReal([s.vr[out]], [1.0]),
-            f"fmi2SetReal: variable '{out}' is an output; outputs cannot be set"),
+            "step",
+            lambda s: s.fmu.setReal([s.vr[out]], [1.0]),
+            f"fmi2SetReal: variable '{out}' is an output; outputs cannot be set",
+        ),
         "getReal of an unknown value reference": (
-            "step", lambda s: s.fmu.getReal([10_000]), "fmi2GetReal: unknown value reference 10000"),
+            "step",
+            lambda s: s.fmu.getReal([10_000]),
+            "fmi2GetReal: unknown value reference 10000",
+        ),
         "setReal of an unknown value reference": (
-            "init", lambda s: s.fmu.setReal([10_000], [0.0]), "fmi2SetReal: unknown value reference 10000"),
+            "init",
+            lambda s: s.fmu.setReal([10_000], [0.0]),
+            "fmi2SetReal: unknown value reference 10000",
+        ),
         "getInteger of a Real": (
-            "step", lambda s: s.fmu.getInteger([s.vr[inp]]),
-            f"fmi2GetInteger: variable '{inp}' (value reference {{vr}}) is Real, not Integer"),
+            "step",
+            lambda s: s.fmu.getInteger([s.vr[inp]]),
+            f"fmi2GetInteger: variable '{inp}' (value reference {{vr}}) is Real, not Integer",
+        ),
         "setBoolean of a Real": (
-            "init", lambda s: s.fmu.setBoolean([s.vr[param]], [True]),
-            f"fmi2SetBoolean: variable '{param}' (value reference {{vr}}) is Real, not Boolean"),
+            "init",
+            lambda s: s.fmu.setBoolean([s.vr[param]], [True]),
+            f"fmi2SetBoolean: variable '{param}' (value reference {{vr}}) is Real, not Boolean",
+        ),
         "doStep before initialization": (
-            "instantiated", lambda s: s.fmu.doStep(0.0, 1e-3),
-            "fmi2DoStep at t=0.0 s in instantiated (allowed only between fmi2ExitInitializationMode and fmi2Terminate)"),
+            "instantiated",
+            lambda s: s.fmu.doStep(0.0, 1e-3),
+            "fmi2DoStep at t=0.0 s in instantiated (allowed only between fmi2ExitInitializationMode and fmi2Terminate)",
+        ),
         "doStep in initialization mode": (
-            "init", lambda s: s.fmu.doStep(0.0, 1e-3),
+            "init",
+            lambda s: s.fmu.doStep(0.0, 1e-3),
             "fmi2DoStep at t=0.0 s in initialization mode (allowed only between fmi2ExitInitializationMode and "
-            "fmi2Terminate)"),
+            "fmi2Terminate)",
+        ),
         "doStep with a zero step": (
-            "step", lambda s: s.fmu.doStep(0.0, 0.0),
-            "fmi2DoStep: communicationStepSize must be finite and > 0, got 0.0 at t=0.0 s"),
+            "step",
+            lambda s: s.fmu.doStep(0.0, 0.0),
+            "fmi2DoStep: communicationStepSize must be finite and > 0, got 0.0 at t=0.0 s",
+        ),
         "doStep with a negative step": (
-            "step", lambda s: s.fmu.doStep(0.0, -1e-3),
-            "fmi2DoStep: communicationStepSize must be finite and > 0, got -0.001 at t=0.0 s"),
+            "step",
+            lambda s: s.fmu.doStep(0.0, -1e-3),
+            "fmi2DoStep: communicationStepSize must be finite and > 0, got -0.001 at t=0.0 s",
+        ),
         "doStep with a NaN step": (
-            "step", lambda s: s.fmu.doStep(0.0, float("nan")),
-            "fmi2DoStep: communicationStepSize must be finite and > 0, got nan at t=0.0 s"),
+            "step",
+            lambda s: s.fmu.doStep(0.0, float("nan")),
+            "fmi2DoStep: communicationStepSize must be finite and > 0, got nan at t=0.0 s",
+        ),
         "doStep with an infinite step": (
-            "step", lambda s: s.fmu.doStep(0.0, float("inf")),
-            "fmi2DoStep: communicationStepSize must be finite and > 0, got inf at t=0.0 s"),
+            "step",
+            lambda s: s.fmu.doStep(0.0, float("inf")),
+            "fmi2DoStep: communicationStepSize must be finite and > 0, got inf at t=0.0 s",
+        ),
         "doStep at a wrong currentCommunicationPoint": (
-            "step", lambda s: s.fmu.doStep(0.5, 1e-3),
-            "fmi2DoStep: currentCommunicationPoint 0.5 s differs from the FMU's time 0.0 s (the end of the last step)"),
+            "step",
+            lambda s: s.fmu.doStep(0.5, 1e-3),
+            "fmi2DoStep: currentCommunicationPoint 0.5 s differs from the FMU's time 0.0 s (the end of the last step)",
+        ),
         "doStep after terminate": (
-            "terminated", lambda s: s.fmu.doStep(0.0, 1e-3),
-            "fmi2DoStep at t=0.0 s in terminated (allowed only between fmi2ExitInitializationMode and fmi2Terminate)"),
+            "terminated",
+            lambda s: s.fmu.doStep(0.0, 1e-3),
+            "fmi2DoStep at t=0.0 s in terminated (allowed only between fmi2ExitInitializationMode and fmi2Terminate)",
+        ),
         "set an input after terminate": (
-            "terminated", lambda s: s.fmu.setReal([s.vr[inp]], [0.0]),
-            f"fmi2SetReal: variable '{inp}' cannot be set after fmi2Terminate"),
+            "terminated",
+            lambda s: s.fmu.setReal([s.vr[inp]], [0.0]),
+            f"fmi2SetReal: variable '{inp}' cannot be set after fmi2Terminate",
+        ),
         "exitInitializationMode twice": (
-            "step", lambda s: s.fmu.exitInitializationMode(),
-            "fmi2ExitInitializationMode in step mode (allowed only in initialization mode)"),
+            "step",
+            lambda s: s.fmu.exitInitializationMode(),
+            "fmi2ExitInitializationMode in step mode (allowed only in initialization mode)",
+        ),
         "non-finite input at doStep": (
-            "step", lambda s: (s.fmu.setReal([s.vr[inp]], [float("nan")]), s.fmu.doStep(0.0, 1e-3)),
-            f"fmi2DoStep: input '{inp}' must be finite, got nan at t=0.0 s"),
+            "step",
+            lambda s: (s.fmu.setReal([s.vr[inp]], [float("nan")]), s.fmu.doStep(0.0, 1e-3)),
+            f"fmi2DoStep: input '{inp}' must be finite, got nan at t=0.0 s",
+        ),
     }
 
 
 #: every case for the loop FMUs; for the gateway those before a bench session (after the
 #: handshake it refuses the same way: the checks are the adapter's, tests/test_gateway_master.py)
-CASES = [(name, case) for name in ("IWIPPlant", "STWController", "DisturbanceObserver", "HardwareGateway")
-         for case, (state, _, _) in _misuse_cases(name).items()
-         if name != "HardwareGateway" or state in ("instantiated", "init")]
+CASES = [
+    (name, case)
+    for name in ("IWIPPlant", "STWController", "DisturbanceObserver", "HardwareGateway")
+    for case, (state, _, _) in _misuse_cases(name).items()
+    if name != "HardwareGateway" or state in ("instantiated", "init")
+]
 
 
 @pytest.mark.parametrize("name, case", CASES)
@@ -340,7 +438,9 @@ def test_misuse_answers_fmi2error_naming_call_and_variable(built_fmus, name, cas
     state, call, text = _misuse_cases(name)[case]
     s = open_slave(built_fmus[name], "m")
     try:
-        text = text.replace("{vr}", str(s.vr[ROLES[name][2] if "Integer" in text else ROLES[name][0]]))
+        text = text.replace(
+            "{vr}", str(s.vr[ROLES[name][2] if "Integer" in text else ROLES[name][0]])
+        )
         if state != "instantiated":
             s.fmu.setupExperiment(startTime=0.0)
             s.fmu.enterInitializationMode()
@@ -393,11 +493,21 @@ def test_allowed_calls_stay_ok(built_fmus, name):
 
 @pytest.mark.parametrize("name", LOOP)
 def test_reset_gives_a_fresh_instance_run(built_fmus, name):
-    inputs = {"IWIPPlant": {"tau": 0.02}, "STWController": {"theta1": 0.03, "dtheta1": 0.1},
-              "DisturbanceObserver": {"theta1": 0.03, "dtheta1": 0.1, "tau": 0.02}}[name]
-    params = {"IWIPPlant": {"theta1_0": 0.04, "max_step": 5e-4}, "STWController": {"k1": 1.5},
-              "DisturbanceObserver": {"phi": 8.0}}[name]
-    outs = [v.name for v in read_model_description(str(built_fmus[name])).modelVariables if v.causality == "output"]
+    inputs = {
+        "IWIPPlant": {"tau": 0.02},
+        "STWController": {"theta1": 0.03, "dtheta1": 0.1},
+        "DisturbanceObserver": {"theta1": 0.03, "dtheta1": 0.1, "tau": 0.02},
+    }[name]
+    params = {
+        "IWIPPlant": {"theta1_0": 0.04, "max_step": 5e-4},
+        "STWController": {"k1": 1.5},
+        "DisturbanceObserver": {"phi": 8.0},
+    }[name]
+    outs = [
+        v.name
+        for v in read_model_description(str(built_fmus[name])).modelVariables
+        if v.causality == "output"
+    ]
 
     def run(s):
         s.initialize(**params)
@@ -433,15 +543,26 @@ print("ok")
 """
 
 
-def test_closed_loop_container_validates_and_simulates_with_no_options(built_fmus, fmu_dir, tmp_path):
+def test_closed_loop_container_validates_and_simulates_with_no_options(
+    built_fmus, fmu_dir, tmp_path
+):
     """The container carries the components' units (UnitDefinitions) and its InitialUnknowns."""
-    r = subprocess.run([sys.executable, "-c", CONTAINER, str(fmu_dir), str(tmp_path / "IWIPClosedLoop.fmu")],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stdout[-2000:] + r.stderr[-2000:]
+    r = subprocess.run(
+        [sys.executable, "-c", CONTAINER, str(fmu_dir), str(tmp_path / "IWIPClosedLoop.fmu")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0 and r.stdout.strip().endswith("ok"), (
+        r.stdout[-2000:] + r.stderr[-2000:]
+    )
 
 
-GATEWAY_SESSION_CASES = [case for case, (state, _, _) in _misuse_cases("HardwareGateway").items()
-                         if state in ("step", "terminated")]
+GATEWAY_SESSION_CASES = [
+    case
+    for case, (state, _, _) in _misuse_cases("HardwareGateway").items()
+    if state in ("step", "terminated")
+]
 
 
 @pytest.mark.network

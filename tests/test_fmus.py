@@ -1,4 +1,5 @@
 """The three FMUs through ``fmpy.fmi2.FMU2Slave``, against the FMI-free core."""
+
 from __future__ import annotations
 
 import math
@@ -14,8 +15,8 @@ from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2Ca
 
 from iwip_fmu.build.fmus import CORE_PREFIX
 from iwip_fmu.build.validate import validate_fmus
-from iwip_fmu.model.controller import PRESETS, ControllerConfig, STWController, STWGains
 from iwip_fmu.host.fmu import close_slave, open_slave, opened
+from iwip_fmu.model.controller import PRESETS, ControllerConfig, STWController, STWGains
 from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig
 from iwip_fmu.model.params import DEFAULT
 from iwip_fmu.model.plant import Plant, PlantConfig
@@ -32,10 +33,15 @@ def tau_sequence(n: int = 2000, h: float = H):
     """Prescribed torque and disturbance inputs: a sinusoid plus a d1 pulse and a d2 step."""
     for k in range(n):
         t = k * h
-        yield 0.02 * math.sin(2 * math.pi * 1.5 * t), (0.05 if 0.5 <= t < 0.6 else 0.0), (0.01 if t >= 1.2 else 0.0)
+        yield (
+            0.02 * math.sin(2 * math.pi * 1.5 * t),
+            (0.05 if 0.5 <= t < 0.6 else 0.0),
+            (0.01 if t >= 1.2 else 0.0),
+        )
 
 
 # --- structure ------------------------------------------------------------------------
+
 
 def test_validation_gives_zero_problems(built_fmus, fmu_dir):
     results = validate_fmus(fmu_dir)
@@ -56,7 +62,9 @@ def test_model_structure(built_fmus, name):
     assert "tau" not in deps.get("d1_hat", ()) and all(d == [] for o, d in deps.items() if o in Y)
     assert {u.variable.name for u in md.initialUnknowns} == set(deps)
     for v in md.modelVariables:
-        assert v.description and not v.description.startswith("["), f"{name}.{v.name}: bracket prefix left"
+        assert v.description and not v.description.startswith("["), (
+            f"{name}.{v.name}: bracket prefix left"
+        )
         if v.type == "Real":
             assert v.unit, f"{name}.{v.name} has no unit"
     with zipfile.ZipFile(built_fmus[name]) as z:
@@ -87,13 +95,20 @@ def test_zip_bundles_vendored_core(built_fmus):
         cores = {f.split("/")[1] for f in files if f.startswith(f"resources/{CORE_PREFIX}")}
         assert len(cores) == 1
         (core,) = cores
-        assert f"resources/{core}/model/plant.py" in files and f"resources/{core}/fmu/adapter.py" in files
+        assert (
+            f"resources/{core}/model/plant.py" in files
+            and f"resources/{core}/fmu/adapter.py" in files
+        )
         assert f"resources/{core}/gateway/protocol.py" in files  # the gateway FMU imports it
         vendored = {f.split("/", 2)[2] for f in files if f.startswith(f"resources/{core}/")}
         # the allowlist only: no CLI, build, host (fmpy), reference loop, bench or native sources
-        assert not any(v.startswith(("build/", "host/", "native/", "orchestration/")) for v in vendored), vendored
+        assert not any(
+            v.startswith(("build/", "host/", "native/", "orchestration/")) for v in vendored
+        ), vendored
         assert not {"gateway/bench.py", "gateway/benchproc.py", "model/reference.py"} & vendored
-        assert f"binaries/linux64/{name}_pythonfmu.so" in files  # the native loader took the binary's name
+        assert (
+            f"binaries/linux64/{name}_pythonfmu.so" in files
+        )  # the native loader took the binary's name
         assert f'CORE = "{core}"' in script
         assert module != module.split("_")[0] and module.rsplit("_", 1)[1].isalnum()
         assert not any("__pycache__" in f for f in files)
@@ -102,6 +117,7 @@ def test_zip_bundles_vendored_core(built_fmus):
 
 
 # --- numerics against the core ----------------------------------------------------------
+
 
 def test_plant_reproduces_core(built_fmus):
     opts = dict(substeps=2, b_visc=1e-4, tau_coulomb=2e-4, tau_max=0.5)
@@ -135,7 +151,13 @@ def test_plant_sensor_options_reproduce_core(built_fmus):
 def _inputs(n: int):
     for k in range(n):
         t = k * H
-        yield (0.05 * math.cos(3 * t), -0.1 * math.sin(5 * t), 20 * math.sin(t), 0.01 * math.sin(7 * t), -0.002 * t)
+        yield (
+            0.05 * math.cos(3 * t),
+            -0.1 * math.sin(5 * t),
+            20 * math.sin(t),
+            0.01 * math.sin(7 * t),
+            -0.002 * t,
+        )
 
 
 @pytest.mark.parametrize(
@@ -150,8 +172,16 @@ def test_controller_reproduces_core(built_fmus, preset, use_observer, tau_max):
     with opened(built_fmus["STWController"], "ctrl") as s:
         s.fmu.setupExperiment(startTime=0.0)
         s.fmu.enterInitializationMode()
-        s.set(k1=g.k1, k2=g.k2, alpha1=g.alpha1, reading=("torque", "acceleration").index(g.reading),
-              use_observer=use_observer, tau_max=tau_max, h=H, **dict(zip(names, seq[0])))
+        s.set(
+            k1=g.k1,
+            k2=g.k2,
+            alpha1=g.alpha1,
+            reading=("torque", "acceleration").index(g.reading),
+            use_observer=use_observer,
+            tau_max=tau_max,
+            h=H,
+            **dict(zip(names, seq[0])),
+        )
         s.fmu.exitInitializationMode()
         s.state = "initialized"
         tau0 = core.step(*seq[0], H)
@@ -167,7 +197,11 @@ def test_controller_defaults_are_paper_torque(built_fmus):
     md = read_model_description(str(built_fmus["STWController"]))
     start = {v.name: v.start for v in md.modelVariables}
     g = PRESETS["paper-torque"]
-    assert (float(start["k1"]), float(start["k2"]), float(start["alpha1"])) == (g.k1, g.k2, g.alpha1)
+    assert (float(start["k1"]), float(start["k2"]), float(start["alpha1"])) == (
+        g.k1,
+        g.k2,
+        g.alpha1,
+    )
     assert int(start["reading"]) == 0 and start["use_observer"] in ("false", False)
     assert float(start["h"]) == 1e-3
 
@@ -183,7 +217,9 @@ def test_observer_reproduces_core(built_fmus, tau_lag):
         s.set(phi=7.0, tau_lag=tau_lag, **dict(zip(names, seq[0])))
         s.fmu.exitInitializationMode()
         s.state = "initialized"
-        core.reset(seq[0][1], seq[0][2])  # the torque before the start is 0 (the tau input is not read)
+        core.reset(
+            seq[0][1], seq[0][2]
+        )  # the torque before the start is 0 (the tau input is not read)
         assert s.get("d1_hat", "d2_hat") == [0.0, 0.0]
         for k, u in enumerate(seq[1:]):
             s.set(**dict(zip(names, u)))
@@ -197,13 +233,16 @@ def test_model_parameter_copies_are_independent(built_fmus):
     out = []
     for i2 in (DEFAULT.i2, 2 * DEFAULT.i2):
         with opened(built_fmus["STWController"], "ctrl") as s:
-            s.initialize(i2=i2, **dict(zip(("theta1", "dtheta1", "dtheta2", "d1_hat", "d2_hat"), u)))
+            s.initialize(
+                i2=i2, **dict(zip(("theta1", "dtheta1", "dtheta2", "d1_hat", "d2_hat"), u))
+            )
             out.append(s.get("tau")[0])
     core = STWController(ControllerConfig(STWGains(), DEFAULT.with_(i2=2 * DEFAULT.i2)))
     assert out[0] != out[1] and out[1] == core.step(*u, H)
 
 
 # --- bad input ------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize(
     "name, param, value, text",
@@ -212,7 +251,12 @@ def test_model_parameter_copies_are_independent(built_fmus):
         ("IWIPPlant", "m", float("nan"), "parameter 'm' must be finite and > 0, got nan"),
         ("IWIPPlant", "L", float("inf"), "parameter 'L' must be finite and > 0, got inf"),
         ("IWIPPlant", "substeps", 0, "parameter 'substeps' must be an integer >= 1, got 0"),
-        ("IWIPPlant", "max_step", 1e-9, "parameter 'max_step' must be 0 (no limit) or in [1e-06, 1] s, got 1e-09"),
+        (
+            "IWIPPlant",
+            "max_step",
+            1e-9,
+            "parameter 'max_step' must be 0 (no limit) or in [1e-06, 1] s, got 1e-09",
+        ),
         ("IWIPPlant", "tau_max", -0.5, "parameter 'tau_max' must be finite and >= 0, got -0.5"),
         ("IWIPPlant", "theta1_0", float("nan"), "parameter 'theta1_0' must be finite, got nan"),
         ("IWIPPlant", "encoder_cpr", -4, "parameter 'encoder_cpr' must be an integer >= 0, got -4"),
@@ -220,7 +264,12 @@ def test_model_parameter_copies_are_independent(built_fmus):
         ("STWController", "k1", float("inf"), "parameter 'k1' must be finite and > 0, got inf"),
         ("STWController", "tau_max", -1.0, "parameter 'tau_max' must be finite and >= 0, got -1.0"),
         ("STWController", "h", 0.0, "parameter 'h' must be finite and > 0, got 0.0"),
-        ("STWController", "reading", 2, "parameter 'reading' must be 0 (torque) or 1 (acceleration), got 2"),
+        (
+            "STWController",
+            "reading",
+            2,
+            "parameter 'reading' must be 0 (torque) or 1 (acceleration), got 2",
+        ),
         ("DisturbanceObserver", "phi", -5.0, "parameter 'phi' must be finite and > 0, got -5.0"),
         ("DisturbanceObserver", "g", float("nan"), "parameter 'g' must be finite and > 0, got nan"),
         ("DisturbanceObserver", "tau_lag", 2, "parameter 'tau_lag' must be 0 or 1, got 2"),
@@ -233,7 +282,11 @@ def test_bad_parameter_fails_initialisation(built_fmus, name, param, value, text
             s.initialize(**{param: value})
         assert exc.value.function == "fmi2ExitInitializationMode"
         assert exc.value.status == 3  # fmi2Error (the native loader, see iwip_fmu.fmu.adapter)
-        assert (3, "logStatusError", f"{name} 'bad': fmi2ExitInitializationMode: {text}") in s.messages
+        assert (
+            3,
+            "logStatusError",
+            f"{name} 'bad': fmi2ExitInitializationMode: {text}",
+        ) in s.messages
         assert s.state == "failed"
     finally:
         close_slave(s)
@@ -242,10 +295,30 @@ def test_bad_parameter_fails_initialisation(built_fmus, name, param, value, text
 @pytest.mark.parametrize(
     "name, inputs, bad, text",
     [
-        ("IWIPPlant", {"tau": 0.0, "d1": 0.0, "d2": 0.0}, {"d1": float("nan")}, "input 'd1' must be finite, got nan"),
-        ("IWIPPlant", {"tau": 0.0, "d1": 0.0, "d2": 0.0}, {"tau": float("inf")}, "input 'tau' must be finite, got inf"),
-        ("STWController", {"theta1": 0.01}, {"d2_hat": float("-inf")}, "input 'd2_hat' must be finite, got -inf"),
-        ("DisturbanceObserver", {"theta1": 0.01}, {"dtheta1": float("nan")}, "input 'dtheta1' must be finite, got nan"),
+        (
+            "IWIPPlant",
+            {"tau": 0.0, "d1": 0.0, "d2": 0.0},
+            {"d1": float("nan")},
+            "input 'd1' must be finite, got nan",
+        ),
+        (
+            "IWIPPlant",
+            {"tau": 0.0, "d1": 0.0, "d2": 0.0},
+            {"tau": float("inf")},
+            "input 'tau' must be finite, got inf",
+        ),
+        (
+            "STWController",
+            {"theta1": 0.01},
+            {"d2_hat": float("-inf")},
+            "input 'd2_hat' must be finite, got -inf",
+        ),
+        (
+            "DisturbanceObserver",
+            {"theta1": 0.01},
+            {"dtheta1": float("nan")},
+            "input 'dtheta1' must be finite, got nan",
+        ),
     ],
 )
 def test_non_finite_input_fails_step(built_fmus, name, inputs, bad, text):
@@ -258,7 +331,11 @@ def test_non_finite_input_fails_step(built_fmus, name, inputs, bad, text):
         with pytest.raises(FMICallException) as exc:
             s.do_step(5 * H, H)
         assert exc.value.function == "fmi2DoStep" and exc.value.status == 3
-        assert (3, "logStatusError", f"{name} 'x': fmi2DoStep: {text} at t={5 * H!r} s") in s.messages
+        assert (
+            3,
+            "logStatusError",
+            f"{name} 'x': fmi2DoStep: {text} at t={5 * H!r} s",
+        ) in s.messages
     finally:
         close_slave(s)
 
@@ -267,7 +344,10 @@ def test_non_finite_input_at_initialisation(built_fmus):
     with opened(built_fmus["STWController"], "c") as s:
         with pytest.raises(FMICallException):
             s.initialize(theta1=float("nan"))
-        assert any("fmi2ExitInitializationMode: input 'theta1' must be finite, got nan at t=0.0 s" in m for m in s.errors())
+        assert any(
+            "fmi2ExitInitializationMode: input 'theta1' must be finite, got nan at t=0.0 s" in m
+            for m in s.errors()
+        )
 
 
 def test_message_reaches_plain_fmpy_logger(built_fmus):
@@ -277,20 +357,29 @@ def test_message_reaches_plain_fmpy_logger(built_fmus):
     vr = {v.name: v.valueReference for v in md.modelVariables}
     got = []
     cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(lambda c, inst, status, cat, msg: got.append((status, cat, msg)))
+    cb.logger = fmi2CallbackLoggerTYPE(
+        lambda c, inst, status, cat, msg: got.append((status, cat, msg))
+    )
     cb.allocateMemory, cb.freeMemory = defaultCallbacks.allocateMemory, defaultCallbacks.freeMemory
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="IWIPPlant", instanceName="raw")
+    fmu = FMU2Slave(
+        guid=md.guid, unzipDirectory=extract(path), modelIdentifier="IWIPPlant", instanceName="raw"
+    )
     fmu.instantiate(callbacks=cb, loggingOn=True)
     try:
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
         fmu.setReal([vr["i2"]], [-1.0])
-        with pytest.raises(FMICallException, match=r"fmi2ExitInitializationMode failed with status 3 \(error\)"):
+        with pytest.raises(
+            FMICallException, match=r"fmi2ExitInitializationMode failed with status 3 \(error\)"
+        ):
             fmu.exitInitializationMode()
     finally:
         fmu.freeInstance()
-    assert (3, b"logStatusError",
-            b"IWIPPlant 'raw': fmi2ExitInitializationMode: parameter 'i2' must be finite and > 0, got -1.0") in got
+    assert (
+        3,
+        b"logStatusError",
+        b"IWIPPlant 'raw': fmi2ExitInitializationMode: parameter 'i2' must be finite and > 0, got -1.0",
+    ) in got
 
 
 def test_error_state_refuses_further_calls_until_reset(built_fmus):
@@ -301,13 +390,24 @@ def test_error_state_refuses_further_calls_until_reset(built_fmus):
             s.initialize(substeps=0)
         assert exc.value.status == 3
         first = "IWIPPlant 'e': fmi2ExitInitializationMode: parameter 'substeps' must be an integer >= 1, got 0"
-        for call in (lambda: s.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=H),
-                     lambda: s.fmu.setReal([s.vr["tau"]], [0.1]), lambda: s.fmu.terminate()):
+        for call in (
+            lambda: s.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=H),
+            lambda: s.fmu.setReal([s.vr["tau"]], [0.1]),
+            lambda: s.fmu.terminate(),
+        ):
             with pytest.raises(FMICallException) as exc:
                 call()
             assert exc.value.status == 3
-        assert s.messages[-1] == (3, "logStatusError", f"fmi2Terminate: instance is in error state after: {first}")
-        assert (3, "logStatusError", f"fmi2DoStep: instance is in error state after: {first}") in s.messages
+        assert s.messages[-1] == (
+            3,
+            "logStatusError",
+            f"fmi2Terminate: instance is in error state after: {first}",
+        )
+        assert (
+            3,
+            "logStatusError",
+            f"fmi2DoStep: instance is in error state after: {first}",
+        ) in s.messages
         assert s.fmu.getReal([s.vr["theta1"]]) == [0.0]  # getters still work
         s.fmu.reset()  # a fresh Python instance, out of the error state
         s.state = "instantiated"
@@ -342,8 +442,13 @@ def test_errors_are_logged_without_logging_on(built_fmus):
         with pytest.raises(FMICallException) as exc:
             s.initialize(k2=-1.0)
         assert exc.value.status == 3
-        assert s.messages == [(3, "logStatusError",
-                               "STWController 'q': fmi2ExitInitializationMode: parameter 'k2' must be finite and > 0, got -1.0")]
+        assert s.messages == [
+            (
+                3,
+                "logStatusError",
+                "STWController 'q': fmi2ExitInitializationMode: parameter 'k2' must be finite and > 0, got -1.0",
+            )
+        ]
     finally:
         close_slave(s)
 
@@ -354,8 +459,11 @@ def test_percent_in_a_message_arrives_verbatim(built_fmus):
     try:
         with pytest.raises(FMICallException):
             s.initialize(i1=float("nan"))
-        assert (3, "logStatusError",
-                "IWIPPlant '100%s %d': fmi2ExitInitializationMode: parameter 'i1' must be finite and > 0, got nan") in s.messages
+        assert (
+            3,
+            "logStatusError",
+            "IWIPPlant '100%s %d': fmi2ExitInitializationMode: parameter 'i1' must be finite and > 0, got nan",
+        ) in s.messages
     finally:
         close_slave(s)
 
@@ -364,8 +472,11 @@ def test_percent_in_a_message_arrives_verbatim(built_fmus):
 def test_jitter_snaps_to_h_and_another_step_is_taken_as_given(built_fmus, name):
     """libcosim's 1 ms steps as integer-ns differences: the same outputs as 1 ms exactly; a step
     off by 1e-3 relative is not snapped (it gives other outputs), and no step is refused."""
-    inputs = {"IWIPPlant": {"tau": 0.3}, "DisturbanceObserver": {"theta1": 0.05, "dtheta1": 0.1, "tau": 0.3},
-              "STWController": {"theta1": 0.05, "dtheta1": 0.1}}[name]
+    inputs = {
+        "IWIPPlant": {"tau": 0.3},
+        "DisturbanceObserver": {"theta1": 0.05, "dtheta1": 0.1, "tau": 0.3},
+        "STWController": {"theta1": 0.05, "dtheta1": 0.1},
+    }[name]
     params = {"IWIPPlant": {"theta1_0": 0.05}}.get(name, {})
     outs = []
     for h in (H, 0.0009999999999994458, 0.001000000000000334, 1.001e-3):
@@ -375,7 +486,11 @@ def test_jitter_snaps_to_h_and_another_step_is_taken_as_given(built_fmus, name):
             s.do_step(0.0, h)
             s.set(**{k: 2 * v for k, v in inputs.items()})
             s.do_step(h, h)
-            outs.append(s.get(*[v.name for v in s.model_description.modelVariables if v.causality == "output"]))
+            outs.append(
+                s.get(
+                    *[v.name for v in s.model_description.modelVariables if v.causality == "output"]
+                )
+            )
             assert not s.errors()
     assert outs[0] == outs[1] == outs[2]
     assert outs[3] != outs[0]
@@ -425,6 +540,7 @@ def test_controller_and_observer_outputs_in_initialization_mode(built_fmus):
 
 # --- isolation and teardown -----------------------------------------------------------
 
+
 def _plant_run(path, n=200):
     with opened(path, "iso") as s:
         s.initialize(theta1_0=0.05)
@@ -447,8 +563,12 @@ def test_fmu_ignores_a_different_host_iwip_fmu(built_fmus, monkeypatch):
             raise AssertionError("the FMU used the host's iwip_fmu")
 
     fake_plant.Plant = Plant
-    for name, mod in (("iwip_fmu", fake), ("iwip_fmu.model.plant", fake_plant), ("iwip_fmu.model.params", fake),
-                      ("iwip_fmu.fmu.adapter", fake)):
+    for name, mod in (
+        ("iwip_fmu", fake),
+        ("iwip_fmu.model.plant", fake_plant),
+        ("iwip_fmu.model.params", fake),
+        ("iwip_fmu.fmu.adapter", fake),
+    ):
         monkeypatch.setitem(sys.modules, name, mod)
     assert _plant_run(built_fmus["IWIPPlant"]) == ref
     assert not any(m.startswith(CORE_PREFIX) for m in sys.modules if sys.modules[m] is fake)
@@ -520,7 +640,9 @@ def test_many_cycles_and_interpreter_exit_in_subprocess(built_fmus):
     """
     r = subprocess.run(
         [sys.executable, "-c", CYCLES, *(str(built_fmus[n]) for n in NAMES)],
-        capture_output=True, text=True, timeout=300,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip().endswith("ok")
@@ -549,8 +671,12 @@ def test_fmu_ignores_a_different_host_iwip_fmu_before_first_load(built_fmus):
     core = Plant(PlantConfig(), (0.05, 0.0, 0.0, 0.0))
     for k in range(200):
         y = core.step(0.02 * math.sin(k * 1e-3), 0.0, 0.0, 1e-3)
-    r = subprocess.run([sys.executable, "-c", ISOLATION, str(built_fmus["IWIPPlant"]), repr(y[0])],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-c", ISOLATION, str(built_fmus["IWIPPlant"]), repr(y[0])],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stdout + r.stderr[-2000:]
 
 
@@ -579,8 +705,12 @@ print("ok")
 
 def test_fmpy_simulate_fmu_one_after_another(built_fmus):
     """Each FMU still runs after another FMU's unzip folder was deleted (per-FMU core names)."""
-    r = subprocess.run([sys.executable, "-c", SIMULATE, *(str(built_fmus[n]) for n in NAMES)],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-c", SIMULATE, *(str(built_fmus[n]) for n in NAMES)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
 
 
@@ -647,8 +777,10 @@ def test_fast_real_access_keeps_type_checks_and_provisional_outputs(built_fmus):
         assert fmu.getReal([vr["d1"], vr["tau"]]) == [0.02, 0.01]
         fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)
         expect = Plant(PlantConfig(), (0.07, 0.0, 0.0, 0.0)).step(0.01, 0.02, 0.0, 1e-3)
-        assert fmu.getReal([vr["theta1"], vr["dtheta1"], vr["theta2"], vr["dtheta2"]]) == list(expect)
-        with pytest.raises(Exception):
+        assert fmu.getReal([vr["theta1"], vr["dtheta1"], vr["theta2"], vr["dtheta2"]]) == list(
+            expect
+        )
+        with pytest.raises(Exception):  # noqa: B017
             fmu.getReal([vr["substeps"]])  # an Integer
     finally:
         close_slave(s)

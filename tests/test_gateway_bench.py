@@ -3,6 +3,7 @@
 The bench always runs as a real subprocess (``python -m iwip_fmu.orchestration.cli bench --port 0``, see
 ``iwip_fmu.gateway.benchproc``); every test is bounded in time and datagram count.
 """
+
 from __future__ import annotations
 
 import math
@@ -17,11 +18,11 @@ import numpy as np
 import pytest
 
 from iwip_fmu import reference
-from iwip_fmu.model.controller import ControllerConfig, PRESETS
-from iwip_fmu.model.events import Pulse
 from iwip_fmu.gateway import protocol as P
 from iwip_fmu.gateway.benchproc import BenchProcess, Relay
 from iwip_fmu.gateway.client import GatewayClient, GatewayError, GatewayTimeout
+from iwip_fmu.model.controller import PRESETS, ControllerConfig
+from iwip_fmu.model.events import Pulse
 from iwip_fmu.model.observer import ObserverConfig
 from iwip_fmu.model.plant import Plant, PlantConfig
 
@@ -60,7 +61,9 @@ class GatewaySlave:
         self.slave = sl = open_slave(fmu, "plant")
         self.s = sl.fmu
         self.vr, self.types = sl.vr, sl.types
-        vals = dict(port=port, theta1_0=x0[0], dtheta1_0=x0[1], theta2_0=x0[2], dtheta2_0=x0[3], **params)
+        vals = dict(
+            port=port, theta1_0=x0[0], dtheta1_0=x0[1], theta2_0=x0[2], dtheta2_0=x0[3], **params
+        )
         self.out = [self.vr[n] for n in ("theta1", "dtheta1", "theta2", "dtheta2")]
         try:
             self.s.setString([self.vr["key_file"]], [str(key_file)])
@@ -84,7 +87,9 @@ class GatewaySlave:
         return self.measurement()
 
     def get(self, name):
-        return (self.s.getInteger if self.types[name] == "Integer" else self.s.getReal)([self.vr[name]])[0]
+        return (self.s.getInteger if self.types[name] == "Integer" else self.s.getReal)(
+            [self.vr[name]]
+        )[0]
 
     def close(self):
         from iwip_fmu.host.fmu import close_slave
@@ -95,9 +100,14 @@ class GatewaySlave:
 def loop_config(stop_time=2.0, pulses=(Pulse("plant.d1", 0.5, 0.05, 0.5),)):
     """A DO-STW closed loop like the paper's (shortened): tilt 0.05 rad, pushes on the body."""
     return reference.LoopConfig(
-        plant=PlantConfig(), controller=ControllerConfig(gains=PRESETS["paper-torque"], use_observer=True),
-        observer=ObserverConfig(phi=5.0), x0=(0.05, 0.0, 0.0, 0.0), stop_time=stop_time, step=1e-3,
-        pulses=tuple(pulses))
+        plant=PlantConfig(),
+        controller=ControllerConfig(gains=PRESETS["paper-torque"], use_observer=True),
+        observer=ObserverConfig(phi=5.0),
+        x0=(0.05, 0.0, 0.0, 0.0),
+        stop_time=stop_time,
+        step=1e-3,
+        pulses=tuple(pulses),
+    )
 
 
 def simulate_through(make_plant, cfg):
@@ -115,19 +125,35 @@ def simulate_through(make_plant, cfg):
 
 def test_lockstep_client_equals_core_plant(key_file):
     """Every plant option, pushes included: the bench's measurements are the core's, bit for bit."""
-    opts = dict(substeps=3, tau_max=0.3, b_visc=1e-4, tau_coulomb=2e-4, encoder_cpr=4096, noise_std=1e-3,
-                seed=7, delay_steps=2)
+    opts = dict(
+        substeps=3,
+        tau_max=0.3,
+        b_visc=1e-4,
+        tau_coulomb=2e-4,
+        encoder_cpr=4096,
+        noise_std=1e-3,
+        seed=7,
+        delay_steps=2,
+    )
     x0 = (0.03, -0.01, 0.5, 1.0)
     plant = Plant(PlantConfig(**opts), x0)
     rng = random.Random(3)
     with BenchProcess(key_file) as bench:
-        c = GatewayClient("127.0.0.1", bench.port, P.load_key(key_file),
-                          config=dict(opts, theta1_0=x0[0], dtheta1_0=x0[1], theta2_0=x0[2], dtheta2_0=x0[3]))
+        c = GatewayClient(
+            "127.0.0.1",
+            bench.port,
+            P.load_key(key_file),
+            config=dict(opts, theta1_0=x0[0], dtheta1_0=x0[1], theta2_0=x0[2], dtheta2_0=x0[3]),
+        )
         ack = c.connect()
         assert ack.config_applied and ack.y0 == plant.measurement()
         h = 1e-3
         for k in range(1500):
-            tau, d1, d2 = rng.uniform(-0.5, 0.5), (0.4 if 300 <= k < 350 else 0.0), rng.uniform(-0.01, 0.01)
+            tau, d1, d2 = (
+                rng.uniform(-0.5, 0.5),
+                (0.4 if 300 <= k < 350 else 0.0),
+                rng.uniform(-0.01, 0.01),
+            )
             m = c.step(k * h, h, tau, d1, d2)
             y = plant.step(tau, d1, d2, h)
             assert (m.theta1, m.dtheta1, m.theta2, m.dtheta2) == y, k
@@ -160,11 +186,15 @@ def test_drops_and_latency_still_exact(key_file, gateway_fmu):
     cfg = loop_config(stop_time=2.0)
     ref = reference.simulate(cfg)
     t0 = time.perf_counter()
-    with BenchProcess(key_file, "--drop", "0.05", "--latency", "2", "--jitter", "0.5", "--fault-seed", "11") as bench:
+    with BenchProcess(
+        key_file, "--drop", "0.05", "--latency", "2", "--jitter", "0.5", "--fault-seed", "11"
+    ) as bench:
         slaves = []
 
         def make(pc, x0):
-            slaves.append(GatewaySlave(gateway_fmu, bench.port, key_file, x0, step_timeout=2.0, retries=8))
+            slaves.append(
+                GatewaySlave(gateway_fmu, bench.port, key_file, x0, step_timeout=2.0, retries=8)
+            )
             return slaves[-1]
 
         res = simulate_through(make, cfg)
@@ -222,7 +252,9 @@ def test_hostile_relay_lockstep_still_exact(key_file, gateway_fmu):
     with BenchProcess(key_file) as bench:
         relay = Relay(bench.port, c2b=lambda d: tamper(d, "c2b"), b2c=lambda d: tamper(d, "b2c"))
         try:
-            early = GatewayClient("127.0.0.1", relay.port, P.load_key(key_file))  # an earlier session
+            early = GatewayClient(
+                "127.0.0.1", relay.port, P.load_key(key_file)
+            )  # an earlier session
             early.connect()
             early.step(0.0, 1e-3, 0.1)
             early.close()
@@ -231,7 +263,9 @@ def test_hostile_relay_lockstep_still_exact(key_file, gateway_fmu):
             slaves = []
 
             def make(pc, x0):
-                slaves.append(GatewaySlave(gateway_fmu, relay.port, key_file, x0, step_timeout=2.0, retries=8))
+                slaves.append(
+                    GatewaySlave(gateway_fmu, relay.port, key_file, x0, step_timeout=2.0, retries=8)
+                )
                 return slaves[-1]
 
             res = simulate_through(make, cfg)
@@ -242,7 +276,9 @@ def test_hostile_relay_lockstep_still_exact(key_file, gateway_fmu):
     for col in reference.COLUMNS:
         np.testing.assert_array_equal(res[col], ref[col], err_msg=col)
     assert counts["accepted.COMMAND"] == cfg.n_steps + 1  # + the earlier session's one
-    assert counts.get("session.taken_over", 0) == 0 and counts["session.opened"] == 2  # never displaced
+    assert (
+        counts.get("session.taken_over", 0) == 0 and counts["session.opened"] == 2
+    )  # never displaced
     assert counts["session.pending"] == 3 and counts["retransmit.REPLY"] > 50
     for reason in ("auth", "duplicate", "unexpected", "session"):
         assert counts.get(f"rejected.{reason}", 0) > 0, (reason, counts)
@@ -273,15 +309,19 @@ def test_bench_killed_mid_run_fails_within_timeout(key_file, gateway_fmu):
         g.close()
     assert waited < 0.5 + 0.3
     msg = "\n".join(g.messages)
-    assert f"seq={n_ok + 2}" in msg  # seq 1 was the confirming HEARTBEAT and "t=1 s" in msg and "step_timeout=0.5" in msg, msg
+    assert (
+        f"seq={n_ok + 2}" in msg
+    )  # seq 1 was the confirming HEARTBEAT and "t=1 s" in msg and "step_timeout=0.5" in msg, msg
     got = np.array(rows)
-    want = np.column_stack([ref[c][:n_ok + 1] for c in ("theta1", "dtheta1", "theta2", "dtheta2")])
+    want = np.column_stack([ref[c][: n_ok + 1] for c in ("theta1", "dtheta1", "theta2", "dtheta2")])
     np.testing.assert_array_equal(got, want)
 
 
 def test_stop_answering_gives_timeout_naming_seq_and_time(key_file):
     with BenchProcess(key_file, "--stop-after", "0.25") as bench:
-        c = GatewayClient("127.0.0.1", bench.port, P.load_key(key_file), step_timeout=0.3, retries=4)
+        c = GatewayClient(
+            "127.0.0.1", bench.port, P.load_key(key_file), step_timeout=0.3, retries=4
+        )
         c.connect()
         with pytest.raises(GatewayTimeout, match=r"seq=251 at t=0\.249 s after \d attempt"):
             for k in range(1000):
@@ -303,7 +343,9 @@ def test_wrong_key_actuates_nothing(key_file, wrong_key_file, gateway_fmu):
             GatewaySlave(gateway_fmu, bench.port, wrong_key_file)
         # the client library says the same, clearly
         with pytest.raises(GatewayError, match="rejected the HELLO's HMAC tag"):
-            GatewayClient("127.0.0.1", bench.port, P.load_key(wrong_key_file), step_timeout=0.5).connect()
+            GatewayClient(
+                "127.0.0.1", bench.port, P.load_key(wrong_key_file), step_timeout=0.5
+            ).connect()
         counts = bench.stop()
         log = bench.stderr
     assert counts.get("accepted.COMMAND", 0) == 0 and counts.get("accepted.HELLO", 0) == 0
@@ -332,7 +374,9 @@ def test_wrong_key_message_from_fmu(key_file, wrong_key_file, gateway_fmu):
             GatewaySlave.__init__ = orig
         bench.stop()
     msg = "\n".join(holder["self"].messages)
-    assert "handshake failed" in msg and "not the bench's key" in msg and "nothing was actuated" in msg, msg
+    assert (
+        "handshake failed" in msg and "not the bench's key" in msg and "nothing was actuated" in msg
+    ), msg
     assert Path(wrong_key_file).read_text().strip()[:16] not in msg
 
 
@@ -359,7 +403,9 @@ def test_torque_clamp_and_config_refusal(key_file):
         m = c.step(1e-3, 1e-3, -0.1)
         assert not m.status & P.Status.CLAMPED
         c.close()
-        with pytest.raises(GatewayError, match="refused the session: parameter 'i1' must be finite and > 0"):
+        with pytest.raises(
+            GatewayError, match="refused the session: parameter 'i1' must be finite and > 0"
+        ):
             GatewayClient("127.0.0.1", bench.port, key, config={"i1": -1.0}).connect()
         counts = bench.stop()
     assert counts["safety.clamped"] == 1
@@ -389,7 +435,9 @@ def test_flood_of_bad_datagrams_is_counted_and_harmless(key_file, wrong_key_file
     per_kind = 2000
     sent = {"bad_magic": 0, "truncated": 0, "oversized": 0, "auth": 0, "replayed": 0}
     with BenchProcess(key_file) as bench:
-        c = RecordingClient("127.0.0.1", bench.port, key, config={"theta1_0": 0.05}, step_timeout=2.0)
+        c = RecordingClient(
+            "127.0.0.1", bench.port, key, config={"theta1_0": 0.05}, step_timeout=2.0
+        )
         c.connect()
         attack_done = threading.Event()
         mismatch = []
@@ -416,11 +464,13 @@ def test_flood_of_bad_datagrams_is_counted_and_harmless(key_file, wrong_key_file
         kinds = [k for k in sent for _ in range(per_kind)]
         rng.shuffle(kinds)
         for i, kind in enumerate(kinds):
-            captured = c.sent[rng.randrange(1, len(c.sent) - 1)]  # a past COMMAND of the live session
+            captured = c.sent[
+                rng.randrange(1, len(c.sent) - 1)
+            ]  # a past COMMAND of the live session
             if kind == "bad_magic":
                 d = b"XW" + bytes(rng.randrange(256) for _ in range(rng.randrange(14, 250)))
             elif kind == "truncated":
-                d = captured[:rng.randrange(0, len(captured))]
+                d = captured[: rng.randrange(0, len(captured))]
             elif kind == "oversized":
                 d = captured + bytes(rng.randrange(1, 64))
             elif kind == "auth":
@@ -433,7 +483,9 @@ def test_flood_of_bad_datagrams_is_counted_and_harmless(key_file, wrong_key_file
             atk.sendto(d, target)
             sent[kind] += 1
             if i % 25 == 24:
-                time.sleep(0.002)  # stay below the socket buffer; we count the bench's drops, not the kernel's
+                time.sleep(
+                    0.002
+                )  # stay below the socket buffer; we count the bench's drops, not the kernel's
         attack_done.set()
         th.join(120)
         assert not th.is_alive()
@@ -457,8 +509,14 @@ def test_realtime_mode_pacing_watchdog_and_age(key_file):
 
     with BenchProcess(key_file, "--watchdog", "150") as bench:
         # generous stale_after: this test checks flags and clocks, not latency (benchmarks/realtime_pacing.py does)
-        c = GatewayClient("127.0.0.1", bench.port, P.load_key(key_file), mode=P.Mode.REALTIME,
-                          step_timeout=2.0, stale_after=20e-3)
+        c = GatewayClient(
+            "127.0.0.1",
+            bench.port,
+            P.load_key(key_file),
+            mode=P.Mode.REALTIME,
+            step_timeout=2.0,
+            stale_after=20e-3,
+        )
         ack = c.connect()
         assert ack.mode == P.Mode.REALTIME and ack.period == 1e-3
         pacer = Pacer(1e-3)
@@ -500,7 +558,11 @@ def test_sigint_logs_counts(key_file):
         bench.proc.send_signal(signal.SIGINT)
         counts = bench.stop()
         assert bench.proc.returncode == 0
-    assert counts["accepted.COMMAND"] == 1 and counts["accepted.HELLO"] == 1 and counts["accepted.BYE"] == 1
+    assert (
+        counts["accepted.COMMAND"] == 1
+        and counts["accepted.HELLO"] == 1
+        and counts["accepted.BYE"] == 1
+    )
 
 
 def test_impostor_bench_with_another_key_is_refused(key_file, wrong_key_file):
@@ -518,14 +580,25 @@ def test_impostor_bench_with_another_key_is_refused(key_file, wrong_key_file):
                 return
             f = P.parse(data)
             nonce = data[16:32]
-            srv.sendto(P.encode(P.HelloAck(nonce, P.new_nonce(), 0, True, 1e-3, 5.0, 0.02, 1.0, (0, 0, 0, 0)),
-                                bad, 1234, 0), addr)
+            srv.sendto(
+                P.encode(
+                    P.HelloAck(nonce, P.new_nonce(), 0, True, 1e-3, 5.0, 0.02, 1.0, (0, 0, 0, 0)),
+                    bad,
+                    1234,
+                    0,
+                ),
+                addr,
+            )
             assert f.type is P.MsgType.HELLO
 
     th = threading.Thread(target=impostor, daemon=True)
     th.start()
-    c = GatewayClient("127.0.0.1", srv.getsockname()[1], P.load_key(key_file), step_timeout=0.2, retries=1)
-    with pytest.raises(GatewayError, match="HELLO_ACK does not verify .* wrong key; nothing was actuated"):
+    c = GatewayClient(
+        "127.0.0.1", srv.getsockname()[1], P.load_key(key_file), step_timeout=0.2, retries=1
+    )
+    with pytest.raises(
+        GatewayError, match="HELLO_ACK does not verify .* wrong key; nothing was actuated"
+    ):
         c.connect()
     assert c.counters["rejected.auth"] == 2 and c.session == 0
     th.join(5)
@@ -539,13 +612,32 @@ def test_cli_help_and_gen_key(tmp_path):
     from iwip_fmu.gateway.benchproc import pythonpath
 
     env = dict(os.environ, PYTHONPATH=pythonpath())
-    r = subprocess.run([sys.executable, "-m", "iwip_fmu.orchestration.cli", "bench", "--help"], capture_output=True, text=True,
-                       env=env, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "iwip_fmu.orchestration.cli", "bench", "--help"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
     assert r.returncode == 0 and "--stop-after" in r.stdout and "--tau-limit" in r.stdout
     k = tmp_path / "new.key"
     with BenchProcess(k, "--gen-key", "--exit-after", "0.2") as bench:
         bench.proc.wait(10)
     assert len(P.load_key(k)) == 32 and (k.stat().st_mode & 0o777) == 0o600
-    r = subprocess.run([sys.executable, "-m", "iwip_fmu.orchestration.cli", "bench", "--key-file", str(tmp_path / "none"), "--port", "0"],
-                       capture_output=True, text=True, env=env, timeout=60)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "iwip_fmu.orchestration.cli",
+            "bench",
+            "--key-file",
+            str(tmp_path / "none"),
+            "--port",
+            "0",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
     assert r.returncode == 1 and "cannot read key file" in r.stderr and "Traceback" not in r.stderr

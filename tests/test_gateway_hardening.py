@@ -3,9 +3,9 @@ plus the in-process receive path of the bench. Benches run in this process (``Be
 explicit arrival times, or ``Bench.serve`` in a thread) or as a real subprocess; 127.0.0.1 only,
 every test bounded in time and datagram count. Rule numbers refer to docs/gateway-protocol.md.
 """
+
 from __future__ import annotations
 
-import math
 import os
 import socket
 import subprocess
@@ -52,7 +52,7 @@ class Peer:
         try:
             self.sock.recv(4096)
             return False
-        except (socket.timeout, TimeoutError):
+        except TimeoutError:
             return True
         finally:
             self.sock.settimeout(2.0)
@@ -131,18 +131,33 @@ def _fault_of(r) -> int:
     return P.fault_cause(r.status)
 
 
-@pytest.mark.parametrize("cmd, cause", [
-    (dict(h=1e300, tau=0.1), P.FaultCause.STEP),
-    (dict(h=2.0), P.FaultCause.STEP),
-    (dict(h=0.0), P.FaultCause.STEP),
-    (dict(h=-1e-3), P.FaultCause.STEP),
-    (dict(d1=1e308), P.FaultCause.TORQUE),
-    (dict(d2=-1001.0), P.FaultCause.TORQUE),
-    (dict(t=INF), P.FaultCause.NONFINITE),
-    (dict(t=NAN), P.FaultCause.NONFINITE),
-    (dict(tau=NAN), P.FaultCause.NONFINITE),
-    (dict(h=INF), P.FaultCause.NONFINITE),
-], ids=["h=1e300", "h=2", "h=0", "h<0", "d1=1e308", "d2=-1001", "t=inf", "t=nan", "tau=nan", "h=inf"])
+@pytest.mark.parametrize(
+    "cmd, cause",
+    [
+        (dict(h=1e300, tau=0.1), P.FaultCause.STEP),
+        (dict(h=2.0), P.FaultCause.STEP),
+        (dict(h=0.0), P.FaultCause.STEP),
+        (dict(h=-1e-3), P.FaultCause.STEP),
+        (dict(d1=1e308), P.FaultCause.TORQUE),
+        (dict(d2=-1001.0), P.FaultCause.TORQUE),
+        (dict(t=INF), P.FaultCause.NONFINITE),
+        (dict(t=NAN), P.FaultCause.NONFINITE),
+        (dict(tau=NAN), P.FaultCause.NONFINITE),
+        (dict(h=INF), P.FaultCause.NONFINITE),
+    ],
+    ids=[
+        "h=1e300",
+        "h=2",
+        "h=0",
+        "h<0",
+        "d1=1e308",
+        "d2=-1001",
+        "t=inf",
+        "t=nan",
+        "tau=nan",
+        "h=inf",
+    ],
+)
 def test_h1_bad_lockstep_command_latches_fault_and_bench_stays_up(bench, cmd, cause):
     """H1, L7, R45/R50: the review's triggers answer FAULT with the cause; the session and bench go on, latched."""
     b = bench(crash_after=5.0, stop_after=4.0)  # t=inf must not reach the fault-injection exit
@@ -155,7 +170,9 @@ def test_h1_bad_lockstep_command_latches_fault_and_bench_stays_up(bench, cmd, ca
     assert _fault_of(r) == cause and r.tau_applied == 0.0
     assert b.active.plant.x == x and r.bench_time == good.bench_time  # not stepped
     assert (r.theta1, r.dtheta1) == (good.theta1, good.dtheta1)
-    p.command(t=2e-3, tau=0.1)  # a good command after a fault: still FAULT (latched for the session)
+    p.command(
+        t=2e-3, tau=0.1
+    )  # a good command after a fault: still FAULT (latched for the session)
     r2 = p.reply()
     assert _fault_of(r2) == cause and b.active.plant.x == x
     assert b.counters["safety.fault"] == 2 and b.active is not None
@@ -229,7 +246,9 @@ def test_h1_real_bench_process_survives_every_trigger(tmp_path):
                 with pytest.raises(GatewayError, match=r"bench fault reported .* cause (\d)") as e:
                     c.step(**{"t": 0.0, "h": 1e-3, "tau": 0.0, **cmd})
                 causes.append(str(e.value))
-        with pytest.raises(GatewayError, match="refused the session: parameter 'theta1_0' must be finite"):
+        with pytest.raises(
+            GatewayError, match="refused the session: parameter 'theta1_0' must be finite"
+        ):
             GatewayClient("127.0.0.1", bp.port, key, config={"theta1_0": NAN}).connect()
         assert bp.proc.poll() is None
         counts = bp.stop()
@@ -246,9 +265,13 @@ def test_h1_gateway_refuses_to_send_out_of_bound_commands():
     try:
         c = GatewayClient("127.0.0.1", srv.address[1], KEY)
         c.connect()
-        for kw, text in ((dict(d1=1e308), "input 'd1' = 1e\\+308 N.m outside \\+-1000"),
-                         (dict(d2=-2000.0), "input 'd2'"), (dict(h=0.6), "h=0.6 s outside \\(0, 0.5\\]"),
-                         (dict(t=INF), "must be finite"), (dict(tau=NAN), "must be finite")):
+        for kw, text in (
+            (dict(d1=1e308), "input 'd1' = 1e\\+308 N.m outside \\+-1000"),
+            (dict(d2=-2000.0), "input 'd2'"),
+            (dict(h=0.6), "h=0.6 s outside \\(0, 0.5\\]"),
+            (dict(t=INF), "must be finite"),
+            (dict(tau=NAN), "must be finite"),
+        ):
             with pytest.raises(GatewayError, match="not sent: .*" + text):
                 c.step(**{"t": 0.0, "h": 1e-3, "tau": 0.0, **kw})
         assert c.step(0.0, 1e-3, 0.1).status == 0
@@ -262,14 +285,19 @@ def test_h1_gateway_refuses_to_send_out_of_bound_commands():
 def test_h1_plant_core_has_the_same_bounds():
     """The core refuses what the bench refuses (the plant FMU turns it into fmi2Error)."""
     pl = Plant()
-    for args, text in (((0.0, 1e308, 0.0, 1e-3), "input 'd1'"), ((1e308, 0.0, 0.0, 1e-3), "input 'tau'"),
-                       ((0.0, 0.0, NAN, 1e-3), "input 'd2'"), ((0.0, 0.0, 0.0, 1e300), "step size h"),
-                       ((0.0, 0.0, 0.0, 0.0), "step size h")):
+    for args, text in (
+        ((0.0, 1e308, 0.0, 1e-3), "input 'd1'"),
+        ((1e308, 0.0, 0.0, 1e-3), "input 'tau'"),
+        ((0.0, 0.0, NAN, 1e-3), "input 'd2'"),
+        ((0.0, 0.0, 0.0, 1e300), "step size h"),
+        ((0.0, 0.0, 0.0, 0.0), "step size h"),
+    ):
         with pytest.raises(ParameterError, match=text):
             pl.step(*args)
     assert pl.x == (0.0, 0.0, 0.0, 0.0)
-    assert Plant(PlantConfig(tau_max=1.0)).step(1e308, 0.0, 0.0, 1e-3) == Plant(PlantConfig(tau_max=1.0)).step(
-        1.0, 0.0, 0.0, 1e-3)  # saturated first, then bounded
+    assert Plant(PlantConfig(tau_max=1.0)).step(1e308, 0.0, 0.0, 1e-3) == Plant(
+        PlantConfig(tau_max=1.0)
+    ).step(1.0, 0.0, 0.0, 1e-3)  # saturated first, then bounded
     for cfg, text in ((dict(substeps=1001), "substeps"), (dict(delay_steps=10_001), "delay_steps")):
         with pytest.raises(ParameterError, match=text):
             PlantConfig(**cfg).validated()
@@ -293,8 +321,10 @@ def test_h1_plant_fmu_refuses_out_of_bound_inputs_with_fmi2error(tmp_path):
         with pytest.raises(FMICallException) as e:
             s.do_step(0.0, 1e-3)
         assert e.value.status == 3  # fmi2Error, not fmi2Fatal
-        assert any("fmi2DoStep at t=0.0 s: input 'd1' must be finite and within +-1000 N.m" in m
-                   for _, _, m in s.messages), s.messages
+        assert any(
+            "fmi2DoStep at t=0.0 s: input 'd1' must be finite and within +-1000 N.m" in m
+            for _, _, m in s.messages
+        ), s.messages
     finally:
         close_slave(s)
 
@@ -316,7 +346,9 @@ def test_h2_replayed_hello_after_restart_keeps_live_session(bench):
     attacker = Peer(b2)
     for k in range(200):
         if k in (50, 51, 120):
-            attacker.send(recorded)  # answered with a HELLO_ACK to the attacker, but nothing else happens
+            attacker.send(
+                recorded
+            )  # answered with a HELLO_ACK to the attacker, but nothing else happens
         p.command(t=k * 1e-3, tau=0.1)
         r = p.reply()
         assert (r.theta1, r.dtheta1, r.theta2, r.dtheta2) == plant.step(0.1, 0.0, 0.0, 1e-3)
@@ -329,7 +361,9 @@ def test_h2_replayed_hello_after_restart_keeps_live_session(bench):
     assert b2.active is live and b2.counters["rejected.auth"] == 1
     # and the pending slot expires (R26)
     b2.poll(time.perf_counter() + b2.cfg.pending_timeout + 1.0)
-    assert b2.pending is None and b2.active is None  # the live one idled out too: no datagram for 11 s
+    assert (
+        b2.pending is None and b2.active is None
+    )  # the live one idled out too: no datagram for 11 s
 
 
 def test_h2_takeover_only_after_first_session_datagram_with_bye_to_old_peer():
@@ -376,7 +410,9 @@ def test_m1_reflection_is_rejected_both_ways():
         for k in range(30):
             if k == 10:  # reflect the client's latest COMMAND, and a future one, back to the client
                 relay.inject_to_client(relay.seen_c2b[-1])
-                relay.inject_to_client(P.encode(P.Command(0, 1e-3, 0), c._k_c2b, c.session, c._seq + 90))
+                relay.inject_to_client(
+                    P.encode(P.Command(0, 1e-3, 0), c._k_c2b, c.session, c._seq + 90)
+                )
                 relay.inject_to_bench(relay.seen_b2c[-1])  # the bench's REPLY back to the bench
                 relay.inject_to_bench(P.encode(P.Heartbeat(0, 0, 1), c._k_b2c, c.session, 10**6))
                 time.sleep(0.05)
@@ -425,8 +461,15 @@ def test_m2_client_heartbeats_between_steps_with_drops(tmp_path):
 # --------------------------------------------------------------------------- M3: caps
 
 
-@pytest.mark.parametrize("field, value", [("substeps", 2**32 - 1), ("substeps", 1001), ("delay_steps", 10_001),
-                                          ("delay_steps", 2**32 - 1)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("substeps", 2**32 - 1),
+        ("substeps", 1001),
+        ("delay_steps", 10_001),
+        ("delay_steps", 2**32 - 1),
+    ],
+)
 def test_m3_config_caps_refuse_at_once(bench, field, value):
     b = bench()
     q = Peer(b)
@@ -452,8 +495,13 @@ def test_m3_max_step_option(bench):
 
 def _cli(*args, timeout=60):
     env = dict(os.environ, PYTHONPATH=pythonpath())
-    return subprocess.run([sys.executable, "-m", "iwip_fmu.orchestration.cli", "bench", *args], capture_output=True,
-                          text=True, env=env, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "iwip_fmu.orchestration.cli", "bench", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout,
+    )
 
 
 def test_m4_gen_key_refuses_existing_file_unless_force(tmp_path):
@@ -461,14 +509,22 @@ def test_m4_gen_key_refuses_existing_file_unless_force(tmp_path):
     k.write_text("x\n")
     k.chmod(0o644)
     r = _cli("--key-file", str(k), "--gen-key", "--port", "0", "--exit-after", "0.1")
-    assert r.returncode == 1 and "exists; refusing to overwrite" in r.stderr and "Traceback" not in r.stderr
+    assert (
+        r.returncode == 1
+        and "exists; refusing to overwrite" in r.stderr
+        and "Traceback" not in r.stderr
+    )
     assert k.read_text() == "x\n"
     r = _cli("--key-file", str(k), "--gen-key", "--force", "--port", "0", "--exit-after", "0.1")
     assert r.returncode == 0, r.stderr
     assert k.stat().st_mode & 0o777 == 0o600 and len(P.load_key(k)) == 32
     k.chmod(0o644)
     r = _cli("--key-file", str(k), "--port", "0", "--exit-after", "0.1")
-    assert r.returncode == 1 and "accessible by group/others" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert (
+        r.returncode == 1
+        and "accessible by group/others" in r.stderr
+        and len(r.stderr.strip().splitlines()) == 1
+    )
 
 
 # --------------------------------------------------------------------------- M5: injected ERROR / AUTH
@@ -490,7 +546,10 @@ def test_m5_injected_error_and_auth_do_not_abort_handshake(bench):
         if f.type is not P.MsgType.HELLO_ACK:
             return [d]
         nonce = d[16:32]
-        forged = [P.encode(P.Error(P.ErrorCode.AUTH, n, "wrong key"), None, 0, 0) for n in (b"x" * 16, nonce)]
+        forged = [
+            P.encode(P.Error(P.ErrorCode.AUTH, n, "wrong key"), None, 0, 0)
+            for n in (b"x" * 16, nonce)
+        ]
         return [recorded_error, *forged, 0.05, d]  # 50 ms later, the genuine ACK
 
     relay = Relay(b.address[1], b2c=b2c)
@@ -530,7 +589,9 @@ def test_m6_stall_trips_watchdog_at_tick_time(bench):
     f, hb = p.recv(p.kb)
     for _ in range(3):
         ref.step(2.0, 0.0, 0.0, 1e-3)
-    assert b.active.plant.x == ref.x and not hb.status & P.Status.WATCHDOG  # cleared by the REPLY above
+    assert (
+        b.active.plant.x == ref.x and not hb.status & P.Status.WATCHDOG
+    )  # cleared by the REPLY above
     assert b.counters["rt.late_ticks"] >= 99
 
 
@@ -580,17 +641,41 @@ def _fake_bench(make_ack):
     return srv, th
 
 
-@pytest.mark.parametrize("change, text", [
-    (dict(mode=1), "mode 1 instead of the requested 0"), (dict(session=0), "session id 0"),
-    (dict(tau_limit=NAN), "tau_limit nan"), (dict(watchdog=-1.0), "watchdog -1.0"), (dict(period=0.0), "period 0.0"),
-    (dict(max_step=2.0), "max_step 2.0"), (dict(y0=(NAN, 0.0, 0.0, 0.0)), "y0"),
-])
+@pytest.mark.parametrize(
+    "change, text",
+    [
+        (dict(mode=1), "mode 1 instead of the requested 0"),
+        (dict(session=0), "session id 0"),
+        (dict(tau_limit=NAN), "tau_limit nan"),
+        (dict(watchdog=-1.0), "watchdog -1.0"),
+        (dict(period=0.0), "period 0.0"),
+        (dict(max_step=2.0), "max_step 2.0"),
+        (dict(y0=(NAN, 0.0, 0.0, 0.0)), "y0"),
+    ],
+)
 def test_m7_client_refuses_bad_acks(change, text):
     def make_ack(nonce):
-        f = dict(mode=0, session=0x1234, tau_limit=5.0, watchdog=0.02, period=1e-3, max_step=1.0, y0=(0.0,) * 4)
+        f = dict(
+            mode=0,
+            session=0x1234,
+            tau_limit=5.0,
+            watchdog=0.02,
+            period=1e-3,
+            max_step=1.0,
+            y0=(0.0,) * 4,
+        )
         f.update(change)
-        return P.HelloAck(nonce, P.new_nonce(), f["mode"], True, f["period"], f["tau_limit"], f["watchdog"],
-                          f["max_step"], f["y0"]), f["session"]
+        return P.HelloAck(
+            nonce,
+            P.new_nonce(),
+            f["mode"],
+            True,
+            f["period"],
+            f["tau_limit"],
+            f["watchdog"],
+            f["max_step"],
+            f["y0"],
+        ), f["session"]
 
     srv, th = _fake_bench(make_ack)
     c = GatewayClient("127.0.0.1", srv.getsockname()[1], KEY, step_timeout=0.5, retries=0)
@@ -608,7 +693,9 @@ def test_l1_refused_hello_retry_gets_the_error_again(bench):
     b = bench(modes=(P.Mode.LOCKSTEP,))
     q = Peer(b)
     nonce = P.new_nonce()
-    for _ in range(3):  # the ERROR was lost: every retry (same nonce) is refused again, not dropped as replayed
+    for _ in range(
+        3
+    ):  # the ERROR was lost: every retry (same nonce) is refused again, not dropped as replayed
         q.hello(mode=P.Mode.REALTIME, nonce=nonce)
         f, err = q.recv(KEY)
         assert err.code == P.ErrorCode.MODE and err.nonce == nonce
@@ -637,7 +724,9 @@ def test_l2_retransmit_is_bounded_and_does_not_refresh_idle(bench):
         p.command(tau=0.1, now=2.0 + i, seq=seq)
         if i < P.RETRANSMIT_MAX:
             assert p.sock.recv(4096) == first
-    assert b.counters["retransmit.REPLY"] == P.RETRANSMIT_MAX and b.counters["rejected.duplicate"] == 4
+    assert (
+        b.counters["retransmit.REPLY"] == P.RETRANSMIT_MAX and b.counters["rejected.duplicate"] == 4
+    )
     assert b.active.last_rx == 1.0
 
 
@@ -659,7 +748,9 @@ def test_l4_sequence_numbers_do_not_wrap(bench):
     assert f.type is P.MsgType.REPLY and f.seq == P.SEQ_MAX - 1
     p.command(t=1e-3, tau=0.1)
     f, bye = p.recv(p.kb)
-    assert f.type is P.MsgType.BYE and f.seq == P.SEQ_MAX and bye.reason == P.ByeReason.SEQ_EXHAUSTED
+    assert (
+        f.type is P.MsgType.BYE and f.seq == P.SEQ_MAX and bye.reason == P.ByeReason.SEQ_EXHAUSTED
+    )
     assert b.active is None
     srv = Bench(BenchConfig(key=KEY), log=lambda m: None)
     th = serve_in_thread(srv)
@@ -699,7 +790,10 @@ def test_l9_signed_seed_travels_and_out_of_range_is_a_clear_error():
         cfg = {"seed": -1, "noise_std": 1e-3}
         c = GatewayClient("127.0.0.1", srv.address[1], KEY, config=cfg)
         ack = c.connect()
-        assert ack.config_applied and ack.y0 == Plant(PlantConfig(seed=-1, noise_std=1e-3)).measurement()
+        assert (
+            ack.config_applied
+            and ack.y0 == Plant(PlantConfig(seed=-1, noise_std=1e-3)).measurement()
+        )
         c.close()
         for bad in ({"seed": 2**31}, {"substeps": -1}):
             with pytest.raises(GatewayError, match="must be an integer in"):
@@ -708,9 +802,20 @@ def test_l9_signed_seed_travels_and_out_of_range_is_a_clear_error():
         stop_thread(srv, th)
 
 
-@pytest.mark.parametrize("opt, value", [("tau_limit", INF), ("tau_limit", 1001.0), ("watchdog", INF),
-                                        ("session_timeout", NAN), ("session_timeout", -1.0), ("period", 1e-6),
-                                        ("max_step", 2.0), ("max_step", 0.0), ("drop", 1.0)])
+@pytest.mark.parametrize(
+    "opt, value",
+    [
+        ("tau_limit", INF),
+        ("tau_limit", 1001.0),
+        ("watchdog", INF),
+        ("session_timeout", NAN),
+        ("session_timeout", -1.0),
+        ("period", 1e-6),
+        ("max_step", 2.0),
+        ("max_step", 0.0),
+        ("drop", 1.0),
+    ],
+)
 def test_l10_operator_options_are_validated(opt, value):
     with pytest.raises(ParameterError, match="--" + opt.replace("_", "-")):
         BenchConfig(key=KEY, **{opt: value}).validated()
@@ -734,7 +839,7 @@ def test_l12_auth_advisory_rate_limit_is_per_source(bench):
         while True:
             flood.sock.recv(4096)
             n += 1
-    except (socket.timeout, TimeoutError):
+    except TimeoutError:
         pass
     assert n == 1  # one per 100 ms from that source
     nonce = P.new_nonce()
@@ -762,12 +867,18 @@ def test_l12_advisory_flood_from_more_sources_than_the_table_never_gives_two_per
         events = sorted([(1.0 + 0.012 * i + dt, i) for i in range(n) for dt in (0.0, 0.015)])
         nonces = [P.new_nonce() for _ in range(n)]
         for now, i in events:
-            b.handle(P.encode(P.Hello(nonces[i], 0, 1e-3, None), OTHER, 0, 0), socks[i].getsockname(), now)
+            b.handle(
+                P.encode(P.Hello(nonces[i], 0, 1e-3, None), OTHER, 0, 0),
+                socks[i].getsockname(),
+                now,
+            )
         assert b.counters["rejected.auth"] == 2 * n
         got = []
         for i, s in enumerate(socks):
             s.settimeout(1.0)
-            err = P.parse(s.recv(4096)).unauthenticated()  # the first HELLO of every source is answered
+            err = P.parse(
+                s.recv(4096)
+            ).unauthenticated()  # the first HELLO of every source is answered
             assert err.code == P.ErrorCode.AUTH and err.nonce == nonces[i]
             s.setblocking(False)
             try:
@@ -779,6 +890,7 @@ def test_l12_advisory_flood_from_more_sources_than_the_table_never_gives_two_per
     finally:
         for s in socks:
             s.close()
+
 
 def test_s_fault_injection_only_for_finite_times(bench):
     """H1 (4): --crash-after / --stop-after compare only finite bench times (t = inf faults, never exits)."""
@@ -814,7 +926,9 @@ def _handshake(b, peer, mode=P.Mode.LOCKSTEP):
     f, ack = P.decode(peer.recv(4096), KEY)
     assert f.type is P.MsgType.HELLO_ACK and ack.nonce == nonce and ack.mode == mode
     kc, kb = P.session_keys(KEY, nonce, ack.bench_nonce, f.session)
-    assert b.active is None and b.pending.id == f.session  # pending until its first session datagram
+    assert (
+        b.active is None and b.pending.id == f.session
+    )  # pending until its first session datagram
     b.handle(P.encode(P.Heartbeat(0.0, 0, 0), kc, f.session, 1), addr, 0.0)
     hf, hb = P.decode(peer.recv(4096), kb)
     assert hf.type is P.MsgType.HEARTBEAT and hb.echo_seq == 1 and b.active.id == f.session
@@ -825,7 +939,10 @@ def _handshake(b, peer, mode=P.Mode.LOCKSTEP):
 def test_bench_drops_per_reason_in_lockstep(bench_and_peer):
     b, peer = bench_and_peer
     addr, sid, kc, kb, nonce = _handshake(b, peer)
-    other = ("127.0.0.1", 9)  # never answered: every datagram from there is dropped before any reply
+    other = (
+        "127.0.0.1",
+        9,
+    )  # never answered: every datagram from there is dropped before any reply
 
     def cmd(seq, tau=0.1, session=sid, key=kc):
         return P.encode(P.Command((seq - 2) * 1e-3, 1e-3, tau), key, session, seq)
@@ -841,24 +958,38 @@ def test_bench_drops_per_reason_in_lockstep(bench_and_peer):
     b.handle(cmd(3, session=sid ^ 1), addr, 0.0)  # unknown session
     b.handle(cmd(3, key=OTHER), addr, 0.0)  # wrong key
     b.handle(cmd(3, key=kb), addr, 0.0)  # tagged with the bench's own direction key (a reflection)
-    b.handle(P.encode(P.Reply(1, 0, 0, 0, 0, 0, 0, 0, 0), kb, sid, 9), addr, 0.0)  # a type the bench never takes
-    b.handle(P.encode(P.Hello(nonce, 0, 1e-3, None), KEY, 0, 0), other, 0.0)  # the session's HELLO from elsewhere
+    b.handle(
+        P.encode(P.Reply(1, 0, 0, 0, 0, 0, 0, 0, 0), kb, sid, 9), addr, 0.0
+    )  # a type the bench never takes
+    b.handle(
+        P.encode(P.Hello(nonce, 0, 1e-3, None), KEY, 0, 0), other, 0.0
+    )  # the session's HELLO from elsewhere
     b.handle(cmd(2), addr, 0.0)  # the client's retry: cached reply, no second step
     f2b, _ = reply()
     assert f2b.data == f2.data
     b.handle(cmd(3), addr, 0.0)
     _, r3 = reply()
     assert r3.echo_seq == 3 and r3.bench_time == pytest.approx(2e-3)
-    b.handle(cmd(5), addr, 0.0)  # a gap is fine in lockstep (R37): seq 4 may have been a lost HEARTBEAT
+    b.handle(
+        cmd(5), addr, 0.0
+    )  # a gap is fine in lockstep (R37): seq 4 may have been a lost HEARTBEAT
     _, r5 = reply()
     assert r5.echo_seq == 5
     b.handle(cmd(4), addr, 0.0)  # older than the highest, never seen
     b.handle(cmd(3), addr, 0.0)  # a late duplicate of an older command from the client itself
     c = b.counters
-    assert c["accepted.COMMAND"] == 3 and c["accepted.HEARTBEAT"] == 1 and c["retransmit.REPLY"] == 1
+    assert (
+        c["accepted.COMMAND"] == 3 and c["accepted.HEARTBEAT"] == 1 and c["retransmit.REPLY"] == 1
+    )
     assert {k: v for k, v in c.items() if k.startswith("rejected.")} == {
-        "rejected.replayed": 2, "rejected.peer": 1, "rejected.session": 1, "rejected.auth": 2,
-        "rejected.unexpected": 1, "rejected.out_of_order": 1, "rejected.duplicate": 1}
+        "rejected.replayed": 2,
+        "rejected.peer": 1,
+        "rejected.session": 1,
+        "rejected.auth": 2,
+        "rejected.unexpected": 1,
+        "rejected.out_of_order": 1,
+        "rejected.duplicate": 1,
+    }
 
 
 @pytest.mark.network

@@ -3,11 +3,11 @@
 The swap is the one ``source`` attribute of the ``plant`` component in a copy of
 ``orchestration/SystemStructure.ssd``; the bench runs as a real subprocess on 127.0.0.1.
 """
+
 from __future__ import annotations
 
 import csv
 import dataclasses
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +33,9 @@ def loop_dir(tmp_path_factory):
     text = SSD.read_text()
     old = 'name="plant" type="application/x-fmu-sharedlibrary" source="resources/IWIPPlant.fmu"'
     assert text.count(old) == 1
-    (d / "gateway.ssd").write_text(text.replace(old, old.replace("IWIPPlant.fmu", "HardwareGateway.fmu")))
+    (d / "gateway.ssd").write_text(
+        text.replace(old, old.replace("IWIPPlant.fmu", "HardwareGateway.fmu"))
+    )
     return d
 
 
@@ -56,8 +58,11 @@ def test_paper_scenario_gateway_equals_plant_fmu(loop_dir, key_file, tmp_path):
     sc = load_scenario(ROOT / "orchestration" / "scenarios" / "paper_dostw.toml")
     want = Master(SSD, loop_dir).run(sc, out_dir=tmp_path / "plant", figure=False).results
     with BenchProcess(key_file) as bench:
-        got = Master(loop_dir / "gateway.ssd", loop_dir).run(
-            with_gateway(sc, key_file, bench.port), out_dir=tmp_path / "gateway", figure=False).results
+        got = (
+            Master(loop_dir / "gateway.ssd", loop_dir)
+            .run(with_gateway(sc, key_file, bench.port), out_dir=tmp_path / "gateway", figure=False)
+            .results
+        )
         counts = bench.stop()
     assert counts["accepted.COMMAND"] == sc.n_steps and counts["rejected"] == 0
     assert len(got["time"]) == sc.n_steps + 1
@@ -81,12 +86,17 @@ def test_bench_dying_mid_scenario_stops_master_with_partial_results(loop_dir, ke
     from iwip_fmu.orchestration.master import CosimError, Master
     from iwip_fmu.orchestration.scenario import load_scenario
 
-    sc = dataclasses.replace(load_scenario(ROOT / "orchestration" / "scenarios" / "paper_dostw.toml"), stop_time=3.0)
+    sc = dataclasses.replace(
+        load_scenario(ROOT / "orchestration" / "scenarios" / "paper_dostw.toml"), stop_time=3.0
+    )
     out = tmp_path / "run"
     with BenchProcess(key_file, "--crash-after", "1.0") as bench:
         with pytest.raises(CosimError) as e:
             Master(loop_dir / "gateway.ssd", loop_dir).run(
-                with_gateway(sc, key_file, bench.port, step_timeout=0.5, retries=3), out_dir=out, figure=False)
+                with_gateway(sc, key_file, bench.port, step_timeout=0.5, retries=3),
+                out_dir=out,
+                figure=False,
+            )
         bench.proc.wait(5)
         assert bench.proc.returncode == 3
     msg = str(e.value)
@@ -121,8 +131,11 @@ def test_shipped_hil_scenario_runs_against_a_bench(loop_dir, key_file, tmp_path)
     short = dict(stop_time=2.0)
     want = Master(SSD, loop_dir).run(dataclasses.replace(plant_sc, **short), figure=False).results
     with BenchProcess(key_file) as bench:
-        got = Master(sc.system, loop_dir).run(
-            with_gateway(dataclasses.replace(sc, **short), key_file, bench.port), figure=False).results
+        got = (
+            Master(sc.system, loop_dir)
+            .run(with_gateway(dataclasses.replace(sc, **short), key_file, bench.port), figure=False)
+            .results
+        )
         bench.stop()
     for col in want:
         np.testing.assert_array_equal(got[col], want[col], err_msg=col)

@@ -1,5 +1,6 @@
 """IWGP/2 protocol unit tests: layouts, round trips, rejection reasons, sequence windows, test vectors
 (against the code and against ``openssl dgst -mac HMAC``), key files, pacing, the in-process bench."""
+
 from __future__ import annotations
 
 import math
@@ -25,10 +26,21 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "gateway-protocol.md"
 
 MESSAGES = [
     P.Hello(b"n" * 16, P.Mode.LOCKSTEP, 1e-3, None),
-    P.Hello(b"m" * 16, P.Mode.REALTIME, 2e-3, {**{k: float(i) + 0.5 for i, k in enumerate(P.CONFIG_F64)},
-                                               **{k: i + 1 for i, k in enumerate(P.CONFIG_U32)}}),
-    P.Hello(b"s" * 16, P.Mode.LOCKSTEP, 1e-3, {**{k: 1.0 for k in P.CONFIG_F64}, **{k: 3 for k in P.CONFIG_U32},
-                                               "seed": -7}),
+    P.Hello(
+        b"m" * 16,
+        P.Mode.REALTIME,
+        2e-3,
+        {
+            **{k: float(i) + 0.5 for i, k in enumerate(P.CONFIG_F64)},
+            **{k: i + 1 for i, k in enumerate(P.CONFIG_U32)},
+        },
+    ),
+    P.Hello(
+        b"s" * 16,
+        P.Mode.LOCKSTEP,
+        1e-3,
+        {**{k: 1.0 for k in P.CONFIG_F64}, **{k: 3 for k in P.CONFIG_U32}, "seed": -7},
+    ),
     P.HelloAck(b"n" * 16, b"b" * 16, 1, True, 1e-3, 5.0, 0.02, 0.5, (0.05, -0.1, 1.5, 2.5)),
     P.Command(0.123, 1e-3, -0.25, 0.5, -0.125),
     P.Reply(7, P.Status.CLAMPED | P.Status.WATCHDOG, 1.0, 0.1, 0.2, 0.3, 0.4, 0.5, 1e-4),
@@ -55,7 +67,14 @@ def test_header_layout_is_little_endian_and_documented():
     assert struct.unpack_from("<5d", d, 16) == (1.0, 1e-3, 2.0, 0.0, 0.0)
     # sizes in docs/gateway-protocol.md
     assert {t.name: s for t, s in P.SIZE.items()} == {
-        "HELLO": 212, "HELLO_ACK": 148, "COMMAND": 88, "REPLY": 112, "HEARTBEAT": 64, "BYE": 56, "ERROR": 120}
+        "HELLO": 212,
+        "HELLO_ACK": 148,
+        "COMMAND": 88,
+        "REPLY": 112,
+        "HEARTBEAT": 64,
+        "BYE": 56,
+        "ERROR": 120,
+    }
     text = DOC.read_text()
     for t, s in P.SIZE.items():
         assert re.search(rf"\| {t.name} \|.*\| {s} \|", text), t.name
@@ -107,8 +126,13 @@ def test_rejections_per_reason():
 
 
 def test_reasons_are_listed_in_check_order():
-    assert P.REASONS.index("unexpected") < P.REASONS.index("session") < P.REASONS.index("auth") \
-        < P.REASONS.index("replayed") < P.REASONS.index("peer")
+    assert (
+        P.REASONS.index("unexpected")
+        < P.REASONS.index("session")
+        < P.REASONS.index("auth")
+        < P.REASONS.index("replayed")
+        < P.REASONS.index("peer")
+    )
 
 
 def test_random_bytes_never_accepted():
@@ -191,16 +215,39 @@ def doc_vectors() -> dict[str, str]:
 
 
 VEC_MESSAGES = {
-    "HELLO": (lambda nc, nb: P.Hello(nc, 0, 1e-3, {**config_dict(), "theta1_0": 0.05, "seed": -1}), "K", 0, 0),
-    "HELLO_ACK": (lambda nc, nb: P.HelloAck(nc, nb, 0, True, 1e-3, 5.0, 0.02, 1.0, (0.05, 0.0, 0.0, 0.0)),
-                  "K", None, 0),
-    "ERROR_CONFIG": (lambda nc, nb: P.Error(P.ErrorCode.CONFIG, nc, "parameter 'i1' must be finite and > 0"),
-                     "K", 0, 0),
-    "ERROR_AUTH": (lambda nc, nb: P.Error(P.ErrorCode.AUTH, nc, "HELLO tag does not verify: wrong key"), None, 0, 0),
+    "HELLO": (
+        lambda nc, nb: P.Hello(nc, 0, 1e-3, {**config_dict(), "theta1_0": 0.05, "seed": -1}),
+        "K",
+        0,
+        0,
+    ),
+    "HELLO_ACK": (
+        lambda nc, nb: P.HelloAck(nc, nb, 0, True, 1e-3, 5.0, 0.02, 1.0, (0.05, 0.0, 0.0, 0.0)),
+        "K",
+        None,
+        0,
+    ),
+    "ERROR_CONFIG": (
+        lambda nc, nb: P.Error(P.ErrorCode.CONFIG, nc, "parameter 'i1' must be finite and > 0"),
+        "K",
+        0,
+        0,
+    ),
+    "ERROR_AUTH": (
+        lambda nc, nb: P.Error(P.ErrorCode.AUTH, nc, "HELLO tag does not verify: wrong key"),
+        None,
+        0,
+        0,
+    ),
     "HEARTBEAT_c2b": (lambda nc, nb: P.Heartbeat(0.0, 0, 0), "K_c2b", None, 1),
     "HEARTBEAT_b2c": (lambda nc, nb: P.Heartbeat(0.0, 0, 1), "K_b2c", None, 1),
     "COMMAND": (lambda nc, nb: P.Command(0.0, 1e-3, 0.25, 0.0, 0.0), "K_c2b", None, 2),
-    "REPLY": (lambda nc, nb: P.Reply(2, 0, 1e-3, 0.05, 0.0, 0.5, -0.25, 0.25, 0.0), "K_b2c", None, 2),
+    "REPLY": (
+        lambda nc, nb: P.Reply(2, 0, 1e-3, 0.05, 0.0, 0.5, -0.25, 0.25, 0.0),
+        "K_b2c",
+        None,
+        2,
+    ),
     "BYE_c2b": (lambda nc, nb: P.Bye(0), "K_c2b", None, 3),
     "BYE_b2c": (lambda nc, nb: P.Bye(0), "K_b2c", None, 3),
 }
@@ -239,8 +286,13 @@ def _openssl_hmac(hexkey: str, data: bytes) -> str:
         if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
             pytest.fail("openssl is required in CI (Debian package 'openssl')")
         pytest.skip("openssl not installed")
-    r = subprocess.run([exe, "dgst", "-sha256", "-mac", "HMAC", "-macopt", f"hexkey:{hexkey}"], input=data,
-                       capture_output=True, timeout=30, check=True)
+    r = subprocess.run(
+        [exe, "dgst", "-sha256", "-mac", "HMAC", "-macopt", f"hexkey:{hexkey}"],
+        input=data,
+        capture_output=True,
+        timeout=30,
+        check=True,
+    )
     return r.stdout.decode().strip().rsplit(" ", 1)[-1]
 
 
@@ -250,13 +302,16 @@ def test_vectors_match_openssl():
     keyhex = {"K": v["K"], "K_c2b": v["K_c2b"], "K_b2c": v["K_b2c"]}
     assert _openssl_hmac(v["K"], bytes.fromhex(v["kdf_c2b"])) == v["K_c2b"]
     assert _openssl_hmac(v["K"], bytes.fromhex(v["kdf_b2c"])) == v["K_b2c"]
-    assert bytes.fromhex(v["kdf_c2b"])[:10] == b"IWGP/2 c2b" and len(bytes.fromhex(v["kdf_b2c"])) == 46
+    assert (
+        bytes.fromhex(v["kdf_c2b"])[:10] == b"IWGP/2 c2b" and len(bytes.fromhex(v["kdf_b2c"])) == 46
+    )
     for name, (_, kname, _, _) in VEC_MESSAGES.items():
         if kname is None:
             assert v[name + ".tag"] == "00" * 32
             continue
         assert _openssl_hmac(keyhex[kname], bytes.fromhex(v[name])) == v[name + ".tag"], name
     import hashlib
+
     assert hashlib.sha256(b"IWGP/1 key-id" + bytes.fromhex(v["K"])).hexdigest()[:8] == v["key_id"]
 
 
@@ -275,11 +330,31 @@ def test_key_file_round_trip_and_mode(tmp_path):
     assert P.load_key(crlf) == P.load_key(k)
 
 
-@pytest.mark.parametrize("content", [b"ab" * 16 + b"\n", b"ab" * 31 + b"a\n", b"ab" * 31 + b"aO\n",
-                                     b" " + b"ab" * 32, b"ab" * 32 + b"\n\n", b"ab" * 33, b"passwordpassword",
-                                     b"\x00\xff" * 16, b""],
-                         ids=["32hex", "63hex", "typo", "leading-space", "two-newlines", "66hex", "password", "raw",
-                              "empty"])
+@pytest.mark.parametrize(
+    "content",
+    [
+        b"ab" * 16 + b"\n",
+        b"ab" * 31 + b"a\n",
+        b"ab" * 31 + b"aO\n",
+        b" " + b"ab" * 32,
+        b"ab" * 32 + b"\n\n",
+        b"ab" * 33,
+        b"passwordpassword",
+        b"\x00\xff" * 16,
+        b"",
+    ],
+    ids=[
+        "32hex",
+        "63hex",
+        "typo",
+        "leading-space",
+        "two-newlines",
+        "66hex",
+        "password",
+        "raw",
+        "empty",
+    ],
+)
 def test_key_file_format_is_exact(tmp_path, content):
     """L5: only 64 hex digits and an optional newline; every other content is an error, never a raw key."""
     p = tmp_path / "bad.key"
@@ -298,7 +373,10 @@ def test_key_file_loading_checks(tmp_path):
     loose.write_text(secret + "\n")
     for mode in (0o644, 0o640, 0o604, 0o660, 0o602):
         loose.chmod(mode)
-        with pytest.raises(P.KeyFileError, match=r"accessible by group/others \(mode 0%o\)" % mode) as e:
+        with pytest.raises(
+            P.KeyFileError,
+            match=r"accessible by group/others \(mode 0%o\)" % mode,  # noqa: UP031
+        ) as e:
             P.load_key(loose)
         assert secret[:16] not in str(e.value)
     with pytest.raises(P.KeyFileError, match="not a regular file"):
@@ -340,11 +418,20 @@ def test_gen_key_never_overwrites_or_follows_links(tmp_path):
     assert not (tmp_path / "nowhere").exists()
     # --force: a new 0600 file renamed over the path; the link's target is untouched
     P.write_key(link, force=True)
-    assert not link.is_symlink() and link.stat().st_mode & 0o777 == 0o600 and len(P.load_key(link)) == 32
+    assert (
+        not link.is_symlink()
+        and link.stat().st_mode & 0o777 == 0o600
+        and len(P.load_key(link)) == 32
+    )
     assert target.read_text() == "target\n"
     P.write_key(existing, force=True)
     assert existing.stat().st_mode & 0o777 == 0o600 and len(P.load_key(existing)) == 32
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling.key", "link.key", "prod.key", "target.key"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "dangling.key",
+        "link.key",
+        "prod.key",
+        "target.key",
+    ]
 
 
 def test_key_material_not_in_reprs():

@@ -1,5 +1,6 @@
 """The master side of the FMI host (iwip_fmu.host.fmu): the loaded-FMU cache, raw instances
 with their log, reset/terminate/free and the sys.path bookkeeping."""
+
 from __future__ import annotations
 
 import shutil
@@ -8,9 +9,21 @@ from pathlib import Path
 
 import pytest
 
-from iwip_fmu.host.fmu import (ERROR, OK, WARNING, CosimError, FmuLoadError, Instance, VarInfo, free_instance,
-                               instantiate, interface_of_fmus, load_fmu, reset_instance, setter_of,
-                               terminate_instance)
+from iwip_fmu.host.fmu import (
+    ERROR,
+    OK,
+    WARNING,
+    FmuLoadError,
+    Instance,
+    VarInfo,
+    free_instance,
+    instantiate,
+    interface_of_fmus,
+    load_fmu,
+    reset_instance,
+    setter_of,
+    terminate_instance,
+)
 
 pytestmark = pytest.mark.fmu
 
@@ -26,7 +39,9 @@ def test_load_fmu_is_cached_until_the_file_changes(built_fmus, tmp_path):
     a = load_fmu(p, "plant")
     assert load_fmu(p, "plant") is a and a.is_current()
     assert a.interface()["theta1"] == VarInfo("output", "continuous", "Real")
-    assert a.feedthrough()["theta1"] is not None  # declared dependencies (none for the plant's states)
+    assert (
+        a.feedthrough()["theta1"] is not None
+    )  # declared dependencies (none for the plant's states)
     p.write_bytes(p.read_bytes())  # same content, new mtime
     assert not a.is_current()
     b = load_fmu(p, "plant")
@@ -43,7 +58,9 @@ def test_load_errors_name_the_component_and_file(tmp_path):
 
 
 def test_interface_of_fmus(built_fmus):
-    itf = interface_of_fmus({"plant": built_fmus["IWIPPlant"], "observer": built_fmus["DisturbanceObserver"]})
+    itf = interface_of_fmus(
+        {"plant": built_fmus["IWIPPlant"], "observer": built_fmus["DisturbanceObserver"]}
+    )
     assert set(itf) == {"plant", "observer"}
     assert itf["observer"]["tau_lag"] == VarInfo("parameter", "fixed", "Integer")
 
@@ -89,6 +106,13 @@ def test_an_fmu_error_is_logged_for_the_instance(built_fmus):
 @pytest.mark.core
 def test_last_log_prefers_the_error_line():
     inst = Instance("x")
-    inst.log.extend([(0, "ok"), (1, "a warning"), (3, "x: parameter 'k1' must be > 0\nmore"), (4, "Fatal py exception")])
+    inst.log.extend(
+        [
+            (0, "ok"),
+            (1, "a warning"),
+            (3, "x: parameter 'k1' must be > 0\nmore"),
+            (4, "Fatal py exception"),
+        ]
+    )
     assert inst.last_log() == "x: parameter 'k1' must be > 0"
     assert Instance("y").last_log() == ""

@@ -6,12 +6,12 @@ files in tests/test_xc_reference.py, ``iwip-fmu validate`` in tests/test_validat
 ecos (ecospy) and libcosim (libcosimpy) are installed by CI (.ci/run); a test skips, with
 the reason, only when its tool is not installed, and fails instead under CI=true.
 """
+
 from __future__ import annotations
 
 import os
 import shutil
 import subprocess
-import textwrap
 import zipfile
 from pathlib import Path
 
@@ -55,7 +55,7 @@ def _cc_or_skip() -> None:
 
 
 # --------------------------------------------------------------------------- a trivial FMU
-GAIN = '''
+GAIN = """
 from pythonfmu import Fmi2Slave, Fmi2Causality, Real
 import numpy as np  # an extension module: needs libpython in the global scope
 
@@ -70,7 +70,7 @@ class XGain(Fmi2Slave):
     def do_step(self, t, dt):
         self.y = float(np.float64(2.0) * self.u + t)
         return True
-'''
+"""
 
 
 @pytest.fixture(scope="module")
@@ -98,11 +98,17 @@ def test_loader_patch_is_idempotent(gain_fmu, tmp_path):
     assert gain_fmu.read_bytes() == before
     with zipfile.ZipFile(gain_fmu) as zf:
         names = zf.namelist()
-        assert "binaries/linux64/XGain.so" in names and "binaries/linux64/XGain_pythonfmu.so" in names
+        assert (
+            "binaries/linux64/XGain.so" in names and "binaries/linux64/XGain_pythonfmu.so" in names
+        )
         # the loader needs no libpython of its own: it loads one only in a native host
         lib = tmp_path / "XGain.so"
         lib.write_bytes(zf.read("binaries/linux64/XGain.so"))
-    dyn = subprocess.run(["readelf", "-d", str(lib)], capture_output=True, text=True).stdout if shutil.which("readelf") else ""
+    dyn = (
+        subprocess.run(["readelf", "-d", str(lib)], capture_output=True, text=True).stdout
+        if shutil.which("readelf")
+        else ""
+    )
     assert "libpython" not in dyn
 
 
@@ -120,8 +126,25 @@ def test_patched_fmu_runs_in_ecos_as_a_plain_process(gain_fmu, tmp_path, preload
         if not rt.libpython_path:
             pytest.skip("statically linked interpreter: no libpython to preload")
         env["LD_PRELOAD"] = rt.libpython_path
-    proc = subprocess.run([str(exe), "simulate", "--path", str(gain_fmu), "--stepSize", "0.1", "--stopTime", "1.05",
-                           "-l", "warn"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [
+            str(exe),
+            "simulate",
+            "--path",
+            str(gain_fmu),
+            "--stepSize",
+            "0.1",
+            "--stopTime",
+            "1.05",
+            "-l",
+            "warn",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     t, data = read_ecos_csv(tmp_path / "XGain.csv")
     assert len(t) == 11
@@ -137,19 +160,47 @@ def test_loader_failure_is_reported_not_a_crash(gain_fmu, tmp_path):
     bad = tmp_path / "Bad.fmu"
     with zipfile.ZipFile(gain_fmu) as zin, zipfile.ZipFile(bad, "w") as zout:
         for info in zin.infolist():
-            if info.filename != "binaries/linux64/XGain.so":  # drop the loader, keep the real binary
+            if (
+                info.filename != "binaries/linux64/XGain.so"
+            ):  # drop the loader, keep the real binary
                 data = zin.read(info)
                 if info.filename == "binaries/linux64/XGain_pythonfmu.so":
                     info.filename = "binaries/linux64/XGain.so"
                 zout.writestr(info, data)
-    lib = compile_loader(tmp_path / "bad.so", PythonRuntime("/nonexistent/libpython3.11.so.1.0", "libpython3.99.so.1.0",
-                                                            "/nonexistent/python3", "3.99"))
+    lib = compile_loader(
+        tmp_path / "bad.so",
+        PythonRuntime(
+            "/nonexistent/libpython3.11.so.1.0",
+            "libpython3.99.so.1.0",
+            "/nonexistent/python3",
+            "3.99",
+        ),
+    )
     assert make_native_loadable(bad, loader=lib)
-    proc = subprocess.run([str(exe), "simulate", "--path", str(bad), "--stepSize", "0.1", "--stopTime", "1.05", "-l", "warn"],
-                          cwd=tmp_path, env={"PATH": "/usr/bin:/bin", "IWIP_FMU_LIBPYTHON": "/nonexistent/libpython3.99.so.1.0"},
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [
+            str(exe),
+            "simulate",
+            "--path",
+            str(bad),
+            "--stepSize",
+            "0.1",
+            "--stopTime",
+            "1.05",
+            "-l",
+            "warn",
+        ],
+        cwd=tmp_path,
+        env={"PATH": "/usr/bin:/bin", "IWIP_FMU_LIBPYTHON": "/nonexistent/libpython3.99.so.1.0"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     # a set IWIP_FMU_LIBPYTHON that cannot be loaded stops the search (tests/test_portability.py masks the rest)
-    assert "found none it can use" in proc.stderr and "IWIP_FMU_LIBPYTHON: /nonexistent/libpython3.99.so.1.0" in proc.stderr
+    assert (
+        "found none it can use" in proc.stderr
+        and "IWIP_FMU_LIBPYTHON: /nonexistent/libpython3.99.so.1.0" in proc.stderr
+    )
     assert proc.returncode != -11  # no segfault
 
 
@@ -212,7 +263,9 @@ def test_closed_loop_container_fmu(project_fmus, tmp_path):
     with zipfile.ZipFile(tmp_path / "IWIPClosedLoop.fmu") as zf:
         names = zf.namelist()
     assert "binaries/linux64/container_fmu.so" in names and "Container.zip" not in names
-    assert any(n.endswith("IWIPPlant_pythonfmu.so") for n in names)  # nested FMUs stay native-loadable
+    assert any(
+        n.endswith("IWIPPlant_pythonfmu.so") for n in names
+    )  # nested FMUs stay native-loadable
 
 
 def test_build_closed_loop_cli(tmp_path, capsys):
@@ -228,12 +281,34 @@ def test_build_closed_loop_cli(tmp_path, capsys):
     d = compare_closed_loop(tmp_path, tmp_path / "cmp", fmu=fmu)
     assert max(d.values()) <= TOL, d
     # without a scenario: the FMUs' defaults and the Jacobi tau_lag; fmpy.simulate_fmu runs it
-    assert main(["build", "--out", str(tmp_path / "plain"), "--only", "IWIPPlant", "STWController",
-                 "DisturbanceObserver", "--closed-loop"]) == 0
+    assert (
+        main(
+            [
+                "build",
+                "--out",
+                str(tmp_path / "plain"),
+                "--only",
+                "IWIPPlant",
+                "STWController",
+                "DisturbanceObserver",
+                "--closed-loop",
+            ]
+        )
+        == 0
+    )
     from fmpy import simulate_fmu
 
-    r = simulate_fmu(str(tmp_path / "plain" / "IWIPClosedLoop.fmu"), stop_time=0.1, step_size=1e-3,
-                     output_interval=1e-3, validate=False, output=["theta1", "tau"])
+    r = simulate_fmu(
+        str(tmp_path / "plain" / "IWIPClosedLoop.fmu"),
+        stop_time=0.1,
+        step_size=1e-3,
+        output_interval=1e-3,
+        validate=False,
+        output=["theta1", "tau"],
+    )
     assert len(r) == 101 and np.all(r["theta1"] == 0.0)  # upright at rest stays there
-    assert main(["build", "--out", str(tmp_path / "only"), "--only", "IWIPPlant", "--closed-loop"]) == 1
+    assert (
+        main(["build", "--out", str(tmp_path / "only"), "--only", "IWIPPlant", "--closed-loop"])
+        == 1
+    )
     assert "--closed-loop" in capsys.readouterr().err

@@ -4,6 +4,7 @@ The layer contracts themselves are in ``pyproject.toml`` and run by ``lint-impor
 (part of the test command); here: no function-level import of a project module (they hide
 cycles), no library module over 700 lines, and no import of a private name across modules.
 """
+
 from __future__ import annotations
 
 import ast
@@ -14,8 +15,12 @@ import pytest
 pytestmark = pytest.mark.core
 
 ROOT = Path(__file__).resolve().parents[1]
-LIBRARY = [p for base in (ROOT / "src" / "iwip_fmu", ROOT / "orchestration") for p in sorted(base.rglob("*.py"))
-           if "__pycache__" not in p.parts]
+LIBRARY = [
+    p
+    for base in (ROOT / "src" / "iwip_fmu", ROOT / "orchestration")
+    for p in sorted(base.rglob("*.py"))
+    if "__pycache__" not in p.parts
+]
 
 
 def _project(node: ast.AST) -> bool:
@@ -41,12 +46,16 @@ def test_no_function_level_project_imports():
     for path in LIBRARY:
         for fn in ast.walk(ast.parse(path.read_text())):
             if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                found += [f"{path.relative_to(ROOT)}:{n.lineno}" for n in ast.walk(fn) if _project(n)]
+                found += [
+                    f"{path.relative_to(ROOT)}:{n.lineno}" for n in ast.walk(fn) if _project(n)
+                ]
     assert found == [], f"function-level imports of project modules: {found}"
 
 
 def test_no_library_module_over_700_lines():
-    big = {str(p.relative_to(ROOT)): n for p in LIBRARY if (n := len(p.read_text().splitlines())) > 700}
+    big = {
+        str(p.relative_to(ROOT)): n for p in LIBRARY if (n := len(p.read_text().splitlines())) > 700
+    }
     assert big == {}
 
 
@@ -58,6 +67,9 @@ def test_no_private_name_imported_across_modules(folder):
             continue
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and _project(node):
-                found += [f"{path.relative_to(ROOT)}:{node.lineno} {a.name}" for a in node.names
-                          if a.name.startswith("_") and not a.name.startswith("__")]
+                found += [
+                    f"{path.relative_to(ROOT)}:{node.lineno} {a.name}"
+                    for a in node.names
+                    if a.name.startswith("_") and not a.name.startswith("__")
+                ]
     assert found == [], f"private names imported from another module: {found}"

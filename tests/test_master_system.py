@@ -1,5 +1,6 @@
 """The master's system (orchestration.master.system): connection checks, Gauss-Seidel order,
 column layout, the SSP forms, loading errors; all before any FMI call."""
+
 from __future__ import annotations
 
 import shutil
@@ -8,13 +9,21 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from master_helpers import short, ssd_with
 
-from iwip_fmu.orchestration import (FmuLoadError, Master, Scenario, ScenarioError, SspError, load_scenario, pack_ssp,
-                                    write_ssp_folder)
+from iwip_fmu.orchestration import (
+    FmuLoadError,
+    Master,
+    Scenario,
+    ScenarioError,
+    SspError,
+    load_scenario,
+    pack_ssp,
+    write_ssp_folder,
+)
 from iwip_fmu.orchestration.master.system import gauss_seidel_order, layout, system_interface
 from iwip_fmu.orchestration.reference_adapter import reference_results
 from iwip_fmu.orchestration.ssp import SSD_PATH
-from master_helpers import short, ssd_with
 
 pytestmark = pytest.mark.integration
 
@@ -32,11 +41,32 @@ def test_gauss_seidel_order_from_declared_dependencies(master):
 def test_columns(master):
     sc = load_scenario("paper_dostw")
     assert master.columns(sc) == [
-        "time", "plant.theta1", "plant.dtheta1", "plant.theta2", "plant.dtheta2", "plant.d1", "plant.d2",
-        "observer.d1_hat", "observer.d2_hat", "controller.tau", "controller.sigma", "controller.theta1d"]
-    assert master.columns(replace(sc, extra_outputs=()))[1:4] == ["plant.theta1", "plant.dtheta1", "plant.dtheta2"]
-    assert master.layout("plant", sc) == layout(master.system, master.fmus, "plant", sc) == (
-        ["plant.theta1", "plant.dtheta1", "plant.theta2", "plant.dtheta2"], ["plant.d1", "plant.d2"])
+        "time",
+        "plant.theta1",
+        "plant.dtheta1",
+        "plant.theta2",
+        "plant.dtheta2",
+        "plant.d1",
+        "plant.d2",
+        "observer.d1_hat",
+        "observer.d2_hat",
+        "controller.tau",
+        "controller.sigma",
+        "controller.theta1d",
+    ]
+    assert master.columns(replace(sc, extra_outputs=()))[1:4] == [
+        "plant.theta1",
+        "plant.dtheta1",
+        "plant.dtheta2",
+    ]
+    assert (
+        master.layout("plant", sc)
+        == layout(master.system, master.fmus, "plant", sc)
+        == (
+            ["plant.theta1", "plant.dtheta1", "plant.theta2", "plant.dtheta2"],
+            ["plant.d1", "plant.d2"],
+        )
+    )
 
 
 def test_system_interface_is_the_masters(master, fmu_dir):
@@ -46,9 +76,15 @@ def test_system_interface_is_the_masters(master, fmu_dir):
 
 def test_algebraic_loop_is_refused(fmu_dir, tmp_path):
     # controller.tau -> observer.tau and observer.d1_hat -> controller.d1_hat: both feed through
-    ssd = ssd_with(tmp_path, 'startElement="plant" startConnector="theta1" endElement="observer" endConnector="theta1"',
-                   'startElement="controller" startConnector="sigma" endElement="observer" endConnector="theta1"')
-    with pytest.raises(SspError, match=r"algebraic loop through .*observer.*controller|algebraic loop through .*controller"):
+    ssd = ssd_with(
+        tmp_path,
+        'startElement="plant" startConnector="theta1" endElement="observer" endConnector="theta1"',
+        'startElement="controller" startConnector="sigma" endElement="observer" endConnector="theta1"',
+    )
+    with pytest.raises(
+        SspError,
+        match=r"algebraic loop through .*observer.*controller|algebraic loop through .*controller",
+    ):
         Master(ssd=ssd, fmu_dir=fmu_dir)
 
 
@@ -57,8 +93,12 @@ def test_packed_ssp_is_read_by_fmpy_and_runs(fmu_dir, tmp_path):
 
     ssp = pack_ssp(fmu_dir, tmp_path / "iwip.ssp")
     with zipfile.ZipFile(ssp) as zf:
-        assert set(zf.namelist()) == {"SystemStructure.ssd", "resources/IWIPPlant.fmu", "resources/STWController.fmu",
-                                      "resources/DisturbanceObserver.fmu"}
+        assert set(zf.namelist()) == {
+            "SystemStructure.ssd",
+            "resources/IWIPPlant.fmu",
+            "resources/STWController.fmu",
+            "resources/DisturbanceObserver.fmu",
+        }
     ssd = fmpy_read_ssd(str(ssp))
     assert sorted(c.name for c in ssd.system.elements) == ["controller", "observer", "plant"]
     assert len(ssd.system.connections) == 10
@@ -67,7 +107,9 @@ def test_packed_ssp_is_read_by_fmpy_and_runs(fmu_dir, tmp_path):
     b = Master(ssd=write_ssp_folder(fmu_dir, tmp_path / "folder")).run(sc)  # the unpacked form
     ref = reference_results(sc)
     for r in (a, b):
-        np.testing.assert_array_equal(r.results["plant.theta1"], ref["plant.theta1"])  # bit for bit (issue 17 H7)
+        np.testing.assert_array_equal(
+            r.results["plant.theta1"], ref["plant.theta1"]
+        )  # bit for bit (issue 17 H7)
 
 
 def test_swapping_the_plant_is_one_line(fmu_dir, tmp_path):
@@ -89,24 +131,38 @@ def test_swapping_the_plant_is_one_line(fmu_dir, tmp_path):
 def test_ssp_with_a_wrong_variable(fmu_dir, tmp_path):
     # connector and connection renamed consistently: only the FMU knows the name is wrong
     ssd = ssd_with(tmp_path, "theta1d", "theta1_desired")
-    with pytest.raises(SspError, match=r"component 'controller' \(STWController.fmu\) has no variable 'theta1_desired'|"
-                                       r"connector 'theta1_desired' is not a variable of STWController.fmu"):
+    with pytest.raises(
+        SspError,
+        match=r"component 'controller' \(STWController.fmu\) has no variable 'theta1_desired'|"
+        r"connector 'theta1_desired' is not a variable of STWController.fmu",
+    ):
         Master(ssd=ssd, fmu_dir=fmu_dir)
-    text = SSD_PATH.read_text().replace('startConnector="d1_hat" endElement="controller" endConnector="d1_hat"',
-                                        'startConnector="d1_hat" endElement="controller" endConnector="d1_hat"/>'
-                                        '<ssd:Connection startElement="plant" startConnector="d3" endElement="observer" endConnector="tau"')
+    text = SSD_PATH.read_text().replace(
+        'startConnector="d1_hat" endElement="controller" endConnector="d1_hat"',
+        'startConnector="d1_hat" endElement="controller" endConnector="d1_hat"/>'
+        '<ssd:Connection startElement="plant" startConnector="d3" endElement="observer" endConnector="tau"',
+    )
     # d3 is declared nowhere: caught while reading the SSD
     p = tmp_path / "b" / "SystemStructure.ssd"
     p.parent.mkdir()
     p.write_text(text)
-    with pytest.raises(SspError, match=r"connection plant.d3 -> observer.tau: component 'plant' declares no connector 'd3'"):
+    with pytest.raises(
+        SspError,
+        match=r"connection plant.d3 -> observer.tau: component 'plant' declares no connector 'd3'",
+    ):
         Master(ssd=p, fmu_dir=fmu_dir)
 
 
 def test_ssp_causality_mismatch(fmu_dir, tmp_path):
-    ssd = ssd_with(tmp_path, 'startElement="observer" startConnector="d1_hat" endElement="controller" endConnector="d1_hat"',
-                   'startElement="controller" startConnector="d1_hat" endElement="observer" endConnector="d1_hat"')
-    with pytest.raises(SspError, match=r"controller.d1_hat in STWController.fmu has causality 'input', expected 'output'"):
+    ssd = ssd_with(
+        tmp_path,
+        'startElement="observer" startConnector="d1_hat" endElement="controller" endConnector="d1_hat"',
+        'startElement="controller" startConnector="d1_hat" endElement="observer" endConnector="d1_hat"',
+    )
+    with pytest.raises(
+        SspError,
+        match=r"controller.d1_hat in STWController.fmu has causality 'input', expected 'output'",
+    ):
         Master(ssd=ssd, fmu_dir=fmu_dir)
 
 
@@ -123,15 +179,37 @@ def test_missing_and_corrupt_fmus(fmu_dir, tmp_path):
 
 
 def test_scenario_checked_against_the_fmus(master):
-    with pytest.raises(ScenarioError, match=r"\[\[change\]\] target 'controller.theta1': this input is connected from plant.theta1"):
-        master.run(Scenario.from_dict({"change": [{"time": 0.1, "target": "controller.theta1", "value": 0.0}]}, source="c"))
-    with pytest.raises(ScenarioError, match=r"\[\[pulse\]\] target 'plant.tau': this input is connected from controller.tau"):
-        master.run(Scenario.from_dict({"pulse": [{"target": "plant.tau", "start": 0.1, "duration": 0.1, "magnitude": 1.0}]},
-                                      source="p"))
+    with pytest.raises(
+        ScenarioError,
+        match=r"\[\[change\]\] target 'controller.theta1': this input is connected from plant.theta1",
+    ):
+        master.run(
+            Scenario.from_dict(
+                {"change": [{"time": 0.1, "target": "controller.theta1", "value": 0.0}]}, source="c"
+            )
+        )
+    with pytest.raises(
+        ScenarioError,
+        match=r"\[\[pulse\]\] target 'plant.tau': this input is connected from controller.tau",
+    ):
+        master.run(
+            Scenario.from_dict(
+                {
+                    "pulse": [
+                        {"target": "plant.tau", "start": 0.1, "duration": 0.1, "magnitude": 1.0}
+                    ]
+                },
+                source="p",
+            )
+        )
 
 
 def test_options_are_checked(fmu_dir):
-    with pytest.raises(ValueError, match=r"stepper must be one of auto, native, python; got 'fast'"):
+    with pytest.raises(
+        ValueError, match=r"stepper must be one of auto, native, python; got 'fast'"
+    ):
         Master(fmu_dir=fmu_dir, stepper="fast")
-    with pytest.raises(ValueError, match=r"recorder must be one of auto, inline, process, none; got 'disk'"):
+    with pytest.raises(
+        ValueError, match=r"recorder must be one of auto, inline, process, none; got 'disk'"
+    ):
         Master(fmu_dir=fmu_dir).run(short(), recorder="disk")

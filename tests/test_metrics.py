@@ -1,5 +1,6 @@
 """The one settling/recovery implementation (metrics.settling_time, metrics.recovery) and its
 agreement with compute_metrics."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -3,14 +3,22 @@
 The classes hold the state and call these functions; the tests check the functions against
 hand-computed values of the equations and against the classes sample by sample.
 """
+
 from __future__ import annotations
 
 import math
 
 import pytest
 
-from iwip_fmu.model.controller import (PRESETS, ControllerConfig, STWController, STWGains, controller_update,
-                                       desired_trajectory_printed, sliding_variable_printed)
+from iwip_fmu.model.controller import (
+    PRESETS,
+    ControllerConfig,
+    STWController,
+    STWGains,
+    controller_update,
+    desired_trajectory_printed,
+    sliding_variable_printed,
+)
 from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig, observer_update
 from iwip_fmu.model.params import DEFAULT
 from iwip_fmu.model.plant import Plant, PlantConfig
@@ -53,7 +61,9 @@ def test_controller_update_ignores_estimates_without_observer_and_clamps():
     a = controller_update(0.0, (0.05, 0.0, 0.0), (5.0, -3.0), cfg, H)
     b = controller_update(0.0, (0.05, 0.0, 0.0), (0.0, 0.0), cfg, H)
     assert a == b
-    free = controller_update(0.0, (0.05, 0.0, 0.0), (0.0, 0.0), ControllerConfig(PRESETS["paper-torque"]), H)
+    free = controller_update(
+        0.0, (0.05, 0.0, 0.0), (0.0, 0.0), ControllerConfig(PRESETS["paper-torque"]), H
+    )
     assert abs(free[1]) > 0.01 and a[1] == math.copysign(0.01, free[1])
 
 
@@ -86,7 +96,9 @@ def test_classes_are_the_pure_functions_with_state(preset, tau_lag):
 
 def test_observer_update_first_sample_and_lag():
     cfg = ObserverConfig(phi=5.0, tau_lag=1)
-    st, dh = observer_update(None, (0.0, 0.0, 0.0), 1.0, cfg, H)  # no previous sample: zero acceleration
+    st, dh = observer_update(
+        None, (0.0, 0.0, 0.0), 1.0, cfg, H
+    )  # no previous sample: zero acceleration
     gain = -math.expm1(-5.0 * H)
     assert dh == (0.0, 0.0)  # the lagged tau (0) is used, not the 1.0 that just arrived
     st, dh = observer_update(st, (0.0, 0.0, 0.0), 1.0, cfg, H)

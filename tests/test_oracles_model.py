@@ -11,6 +11,7 @@
 The parameters come from Table I written out here (not from ``IWIPParams.I``/``m0``), so a
 wrong derived constant is caught too.
 """
+
 from __future__ import annotations
 
 import math
@@ -18,11 +19,26 @@ import statistics
 
 import pytest
 
-from iwip_fmu.model.controller import (PRESETS, ControllerConfig, STWController, STWGains, levant_gains,
-                                       controller_sample, controller_update)
+from iwip_fmu.model.controller import (
+    PRESETS,
+    ControllerConfig,
+    STWController,
+    STWGains,
+    controller_sample,
+    controller_update,
+    levant_gains,
+)
 from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig, observer_update
-from iwip_fmu.model.params import DEFAULT, IWIPParams, ParameterError
-from iwip_fmu.model.plant import (MAX_STEP_MIN, TORQUE_BOUND, Plant, PlantConfig, n_substeps, quantise, rk4_step)
+from iwip_fmu.model.params import DEFAULT, ParameterError
+from iwip_fmu.model.plant import (
+    MAX_STEP_MIN,
+    TORQUE_BOUND,
+    Plant,
+    PlantConfig,
+    n_substeps,
+    quantise,
+    rk4_step,
+)
 
 pytestmark = pytest.mark.core
 
@@ -35,25 +51,50 @@ H = 1e-3
 
 def test_table_one_and_derived_constants_by_hand():
     assert DEFAULT.as_dict() == {"i1": I1, "i2": I2, "l": LB, "L": LW, "m": MB, "M": MW, "g": G}
-    assert DEFAULT.I == pytest.approx(0.04476192992, rel=1e-12)  # 0.0116208 + 0.00167312992 + 0.031468
+    assert DEFAULT.I == pytest.approx(
+        0.04476192992, rel=1e-12
+    )  # 0.0116208 + 0.00167312992 + 0.031468
     assert DEFAULT.m0 == pytest.approx(0.23170568, rel=1e-12)  # 0.19368 + 0.03802568
     s = DEFAULT.scaled(2.0)
-    assert (s.i1, s.i2, s.l, s.L, s.m, s.M, s.g) == (2 * I1, 2 * I2, 2 * LB, 2 * LW, 2 * MB, 2 * MW, G)
+    assert (s.i1, s.i2, s.l, s.L, s.m, s.M, s.g) == (
+        2 * I1,
+        2 * I2,
+        2 * LB,
+        2 * LW,
+        2 * MB,
+        2 * MW,
+        G,
+    )
     assert DEFAULT.with_(g=1.0).g == 1.0 and DEFAULT.with_(g=1.0).i1 == I1
 
 
-@pytest.mark.parametrize("name,bad", [("i1", 0.0), ("i2", -1e-9), ("l", math.nan), ("L", math.inf), ("m", -3.0),
-                                      ("M", 0.0), ("g", -9.8)])
+@pytest.mark.parametrize(
+    "name,bad",
+    [
+        ("i1", 0.0),
+        ("i2", -1e-9),
+        ("l", math.nan),
+        ("L", math.inf),
+        ("m", -3.0),
+        ("M", 0.0),
+        ("g", -9.8),
+    ],
+)
 def test_each_parameter_is_checked_and_named(name, bad):
     with pytest.raises(ParameterError, match=f"parameter '{name}' must be finite and > 0"):
         DEFAULT.with_(**{name: bad}).validated()
-    assert DEFAULT.with_(**{name: 1e-12}).validated().as_dict()[name] == 1e-12  # small but positive is fine
+    assert (
+        DEFAULT.with_(**{name: 1e-12}).validated().as_dict()[name] == 1e-12
+    )  # small but positive is fine
 
 
 # -- controller ------------------------------------------------------------------------------------
 
+
 def _cfg(k1=1.2, k2=0.15, alpha1=0.1, reading="torque", observer=False, tau_max=0.0):
-    return ControllerConfig(STWGains(k1, k2, alpha1, reading), DEFAULT, use_observer=observer, tau_max=tau_max)
+    return ControllerConfig(
+        STWGains(k1, k2, alpha1, reading), DEFAULT, use_observer=observer, tau_max=tau_max
+    )
 
 
 def test_controller_step_at_unit_momentum_by_hand():
@@ -73,7 +114,11 @@ def test_controller_step_at_unit_momentum_by_hand():
     # the mirror state: every sign flips
     m = STWController(_cfg())
     assert m.step(0.0, 0.0, -1.0 / I2, 0.0, 0.0, H) == pytest.approx(-tau, rel=1e-14)
-    assert m.sigma == pytest.approx(math.pi / 40) and m.theta1d == pytest.approx(math.pi / 4) and m.w == -0.15 * H
+    assert (
+        m.sigma == pytest.approx(math.pi / 40)
+        and m.theta1d == pytest.approx(math.pi / 4)
+        and m.w == -0.15 * H
+    )
 
 
 def test_controller_at_the_origin_outputs_nothing():
@@ -104,20 +149,28 @@ def test_controller_with_estimates_by_hand():
     sigma = (dth1d - w1) + 0.1 * (th1d - th1)
     v = -1.2 * math.sqrt(abs(sigma)) * math.copysign(1.0, sigma) + 0.002
     beta = I2 * (M0 * G * math.sin(th1) + d1h) / (I_PEND + I2) - d2h
-    w_next, tau, s, t1d = controller_update(0.002, (th1, w1, w2), (d1h, d2h), _cfg(observer=True), H)
+    w_next, tau, s, t1d = controller_update(
+        0.002, (th1, w1, w2), (d1h, d2h), _cfg(observer=True), H
+    )
     assert (s, t1d) == pytest.approx((sigma, th1d), rel=1e-13)
     assert tau == pytest.approx(v + beta, rel=1e-13)
     assert w_next == pytest.approx(0.002 - H * 0.15 * math.copysign(1.0, sigma), rel=1e-13)
     # the acceleration reading scales v only, beta is added as is
-    _, tau_a, _, _ = controller_update(0.002, (th1, w1, w2), (d1h, d2h), _cfg(reading="acceleration", observer=True), H)
+    _, tau_a, _, _ = controller_update(
+        0.002, (th1, w1, w2), (d1h, d2h), _cfg(reading="acceleration", observer=True), H
+    )
     assert tau_a == pytest.approx(I2 * I_PEND / (I_PEND + I2) * v + beta, rel=1e-13)
     # without the observer the estimates are zero in (21)-(22) and in beta
     _, tau0, s0, _ = controller_update(0.002, (th1, w1, w2), (d1h, d2h), _cfg(observer=False), H)
     dz0 = M0 * G * math.sin(th1)
     sigma0 = (-dz0 / (1 + z1**2) - w1) + 0.1 * (th1d - th1)
     assert s0 == pytest.approx(sigma0, rel=1e-13)
-    assert tau0 == pytest.approx(-1.2 * math.sqrt(abs(sigma0)) * math.copysign(1.0, sigma0) + 0.002
-                                 + I2 * dz0 / (I_PEND + I2), rel=1e-13)
+    assert tau0 == pytest.approx(
+        -1.2 * math.sqrt(abs(sigma0)) * math.copysign(1.0, sigma0)
+        + 0.002
+        + I2 * dz0 / (I_PEND + I2),
+        rel=1e-13,
+    )
 
 
 @pytest.mark.parametrize("sgn", [1.0, -1.0])
@@ -130,7 +183,9 @@ def test_controller_tau_max_clamp_by_hand(sgn):
     free = STWController(_cfg(tau_max=0.4)).step(0.0, 0.0, sgn / I2, 0.0, 0.0, H)
     assert free == pytest.approx(sgn * 1.2 * math.sqrt(math.pi / 40), rel=1e-14)
     exact = STWController(_cfg(tau_max=1.2 * math.sqrt(math.pi / 40)))
-    assert exact.step(0.0, 0.0, sgn / I2, 0.0, 0.0, H) == pytest.approx(sgn * 1.2 * math.sqrt(math.pi / 40))
+    assert exact.step(0.0, 0.0, sgn / I2, 0.0, 0.0, H) == pytest.approx(
+        sgn * 1.2 * math.sqrt(math.pi / 40)
+    )
 
 
 def test_controller_sample_with_variable_interval_by_hand():
@@ -139,10 +194,14 @@ def test_controller_sample_with_variable_interval_by_hand():
     w, tau, sigma, _ = controller_sample(0.0, 0.0, None, (0.0, 0.0, 1.0 / I2), (0.0, 0.0), cfg)
     assert w == 0.0 and tau == pytest.approx(1.2 * math.sqrt(math.pi / 40))
     w, tau, _, _ = controller_sample(w, sigma, 0.004, (0.0, 0.0, 1.0 / I2), (0.0, 0.0), cfg)
-    assert w == pytest.approx(0.15 * 0.004) and tau == pytest.approx(1.2 * math.sqrt(math.pi / 40) + 0.15 * 0.004)
+    assert w == pytest.approx(0.15 * 0.004) and tau == pytest.approx(
+        1.2 * math.sqrt(math.pi / 40) + 0.15 * 0.004
+    )
 
 
-@pytest.mark.parametrize("field,value,name", [("k1", 0.0, "k1"), ("k2", -1.0, "k2"), ("alpha1", math.nan, "alpha1")])
+@pytest.mark.parametrize(
+    "field,value,name", [("k1", 0.0, "k1"), ("k2", -1.0, "k2"), ("alpha1", math.nan, "alpha1")]
+)
 def test_controller_gains_are_checked(field, value, name):
     g = dict(k1=1.2, k2=0.15, alpha1=0.1)
     g[field] = value
@@ -158,12 +217,15 @@ def test_presets_by_hand():
     assert PRESETS["paper-torque"] == STWGains(1.2, 0.15, 0.1, "torque")
     b = I2 / (I_PEND + I2)  # Levant: k1 = 1.5 sqrt(C) / b, k2 = 1.1 C / b
     lv = PRESETS["levant-acceleration"]
-    assert (lv.k1, lv.k2, lv.alpha1) == pytest.approx((1.5 * math.sqrt(20.0) / b, 1.1 * 20.0 / b, 1.0), rel=1e-13)
+    assert (lv.k1, lv.k2, lv.alpha1) == pytest.approx(
+        (1.5 * math.sqrt(20.0) / b, 1.1 * 20.0 / b, 1.0), rel=1e-13
+    )
     assert lv.reading == "acceleration"
     assert levant_gains(4.0, 0.5).k1 == pytest.approx(3.0 / b, rel=1e-13)
 
 
 # -- observer --------------------------------------------------------------------------------------
+
 
 def test_observer_constant_disturbance_by_hand():
     """A measured state consistent with constant d1, d2 and tau: (30) gives d exactly, and the
@@ -192,7 +254,9 @@ def test_observer_first_sample_and_config_checks():
     gain = 1 - math.exp(-5.0 * H)
     # second sample: dtheta1 up by 1e-3 -> a1 = 1, d1_meas = (I + i2), d2_meas = i2
     d1h, d2h = obs.step(0.0, 7.001, 9.0, 0.0, H)
-    assert d1h == pytest.approx(gain * (I_PEND + I2), rel=1e-6) and d2h == pytest.approx(gain * I2, rel=1e-6)
+    assert d1h == pytest.approx(gain * (I_PEND + I2), rel=1e-6) and d2h == pytest.approx(
+        gain * I2, rel=1e-6
+    )
     with pytest.raises(ParameterError, match="'phi'"):
         DisturbanceObserver(ObserverConfig(phi=0.0))
     with pytest.raises(ParameterError, match="'tau_lag'"):
@@ -212,12 +276,15 @@ def test_observer_tau_lag_one_by_hand():
 
 # -- plant: saturation and friction through momentum balances ------------------------------------
 
+
 def _momenta(x):
     """(body+wheel momentum about the pivot, wheel absolute momentum) from (12)."""
     return (I_PEND + I2) * x[1] + I2 * x[3], I2 * (x[1] + x[3])
 
 
-@pytest.mark.parametrize("tau,tau_max,want", [(5.0, 0.2, 0.2), (-5.0, 0.2, -0.2), (0.1, 0.2, 0.1), (5.0, 0.0, 5.0)])
+@pytest.mark.parametrize(
+    "tau,tau_max,want", [(5.0, 0.2, 0.2), (-5.0, 0.2, -0.2), (0.1, 0.2, 0.1), (5.0, 0.0, 5.0)]
+)
 def test_saturation_through_the_wheel_momentum(tau, tau_max, want):
     """i2 (ddtheta1 + ddtheta2) = tau_j + d2 (second row of (12)): with the torque constant over the
     step, RK4 gives i2 delta(dtheta1 + dtheta2) = sat(tau) h exactly; gravity does not enter."""
@@ -228,7 +295,9 @@ def test_saturation_through_the_wheel_momentum(tau, tau_max, want):
     # the torque is internal: the whole body's momentum sees gravity and d1 only (first row of (12))
     q = Plant(PlantConfig(tau_max=tau_max), (0.0, 0.0, 0.0, 2.0))
     q.step(tau, 0.7, 0.0, 1e-4)
-    assert _momenta(q.x)[0] - I2 * 2.0 == pytest.approx(0.7 * 1e-4, rel=1e-4)  # sin(theta1) ~ 0 over 1e-4 s
+    assert _momenta(q.x)[0] - I2 * 2.0 == pytest.approx(
+        0.7 * 1e-4, rel=1e-4
+    )  # sin(theta1) ~ 0 over 1e-4 s
 
 
 def test_saturation_bounds_the_wheel_acceleration_not_the_command():
@@ -248,7 +317,9 @@ def test_coulomb_friction_through_the_wheel_momentum(w2):
     x0 = (0.1, 0.0, 0.0, w2)
     p = Plant(PlantConfig(tau_coulomb=0.004), x0)
     p.step(0.01, 0.0, 0.0, 0.01)
-    assert _momenta(p.x)[1] - _momenta(x0)[1] == pytest.approx((0.01 - math.copysign(0.004, w2)) * 0.01, rel=1e-9)
+    assert _momenta(p.x)[1] - _momenta(x0)[1] == pytest.approx(
+        (0.01 - math.copysign(0.004, w2)) * 0.01, rel=1e-9
+    )
 
 
 def test_coulomb_friction_is_off_at_rest():
@@ -295,6 +366,7 @@ def test_gravity_by_hand():
 
 
 # -- plant: measurement -----------------------------------------------------------------------------
+
 
 def test_velocity_noise_standard_deviation_within_a_statistical_bound():
     """noise_std = 0.01 rad/s on both velocities. The plant stays exactly at the upright equilibrium
@@ -344,11 +416,21 @@ def test_substeps_by_hand():
     assert n_substeps(0.5, PlantConfig(substeps=2)) == 2
 
 
-@pytest.mark.parametrize("kw,name", [({"substeps": 0}, "substeps"), ({"substeps": 1001}, "substeps"),
-                                     ({"max_step": MAX_STEP_MIN / 2}, "max_step"), ({"max_step": 1.5}, "max_step"),
-                                     ({"tau_max": -1.0}, "tau_max"), ({"b_visc": math.nan}, "b_visc"),
-                                     ({"noise_std": -0.1}, "noise_std"), ({"encoder_cpr": 1.5}, "encoder_cpr"),
-                                     ({"delay_steps": -1}, "delay_steps"), ({"delay_steps": 10_001}, "delay_steps")])
+@pytest.mark.parametrize(
+    "kw,name",
+    [
+        ({"substeps": 0}, "substeps"),
+        ({"substeps": 1001}, "substeps"),
+        ({"max_step": MAX_STEP_MIN / 2}, "max_step"),
+        ({"max_step": 1.5}, "max_step"),
+        ({"tau_max": -1.0}, "tau_max"),
+        ({"b_visc": math.nan}, "b_visc"),
+        ({"noise_std": -0.1}, "noise_std"),
+        ({"encoder_cpr": 1.5}, "encoder_cpr"),
+        ({"delay_steps": -1}, "delay_steps"),
+        ({"delay_steps": 10_001}, "delay_steps"),
+    ],
+)
 def test_plant_options_checked_and_named(kw, name):
     with pytest.raises(ParameterError, match=f"'{name}'"):
         Plant(PlantConfig(**kw))
@@ -357,9 +439,13 @@ def test_plant_options_checked_and_named(kw, name):
 def test_plant_limits_are_inclusive_and_named():
     p = Plant(PlantConfig(tau_max=2.0))
     p.step(1e9, TORQUE_BOUND, -TORQUE_BOUND, 1.0)  # saturated tau, bounds and h = 1 s are allowed
-    for args, name in (((TORQUE_BOUND * 1.01, 0.0, 0.0, H), "tau"), ((0.0, math.nan, 0.0, H), "d1"),
-                       ((0.0, 0.0, -TORQUE_BOUND * 1.01, H), "d2"), ((0.0, 0.0, 0.0, 0.0), "step size h"),
-                       ((0.0, 0.0, 0.0, 1.0 + 1e-9), "step size h")):
+    for args, name in (
+        ((TORQUE_BOUND * 1.01, 0.0, 0.0, H), "tau"),
+        ((0.0, math.nan, 0.0, H), "d1"),
+        ((0.0, 0.0, -TORQUE_BOUND * 1.01, H), "d2"),
+        ((0.0, 0.0, 0.0, 0.0), "step size h"),
+        ((0.0, 0.0, 0.0, 1.0 + 1e-9), "step size h"),
+    ):
         with pytest.raises(ParameterError, match=name):
             Plant().step(*args)
     with pytest.raises(ParameterError, match="'theta1_0'"):
@@ -370,6 +456,7 @@ def test_plant_limits_are_inclusive_and_named():
 
 
 # -- kills of surviving mutants (benchmarks/mutation_model.py) -----------------------------------
+
 
 def test_noise_is_added_to_the_true_velocity():
     """With both bodies moving, each measured velocity is the true one plus noise (not the noise alone):
@@ -386,20 +473,41 @@ def test_noise_is_added_to_the_true_velocity():
 def test_encoder_reads_each_angle_from_its_own_state():
     q = 2 * math.pi / 4096
     p = Plant(PlantConfig(encoder_cpr=4096), (0.01, 0.0, 0.02, 7.0))
-    assert p.measurement() == (7 * q, 0.0, 13 * q, 7.0)  # 0.02 / q = 13.04; theta2 from theta2, not dtheta2
-    assert quantise(0.01, 1) == 0.0 and quantise(3.5, 1) == pytest.approx(2 * math.pi)  # one count per turn
+    assert p.measurement() == (
+        7 * q,
+        0.0,
+        13 * q,
+        7.0,
+    )  # 0.02 / q = 13.04; theta2 from theta2, not dtheta2
+    assert quantise(0.01, 1) == 0.0 and quantise(3.5, 1) == pytest.approx(
+        2 * math.pi
+    )  # one count per turn
 
 
-@pytest.mark.parametrize("args", [(TORQUE_BOUND, 0.0, 0.0), (-TORQUE_BOUND, 0.0, 0.0), (0.0, -TORQUE_BOUND, 0.0),
-                                  (0.0, TORQUE_BOUND, 0.0), (0.0, 0.0, TORQUE_BOUND), (0.0, 0.0, -TORQUE_BOUND)])
+@pytest.mark.parametrize(
+    "args",
+    [
+        (TORQUE_BOUND, 0.0, 0.0),
+        (-TORQUE_BOUND, 0.0, 0.0),
+        (0.0, -TORQUE_BOUND, 0.0),
+        (0.0, TORQUE_BOUND, 0.0),
+        (0.0, 0.0, TORQUE_BOUND),
+        (0.0, 0.0, -TORQUE_BOUND),
+    ],
+)
 def test_input_bounds_are_inclusive(args):
     Plant().step(*args, H)
 
 
-@pytest.mark.parametrize("args,msg", [((2000.0, 0.0, 0.0, H), "input 'tau' must be finite and within +-1000 N.m, got 2000.0"),
-                                      ((0.0, -2000.0, 0.0, H), "input 'd1' must be finite and within +-1000 N.m, got -2000.0"),
-                                      ((0.0, 0.0, math.inf, H), "input 'd2' must be finite and within +-1000 N.m, got inf"),
-                                      ((0.0, 0.0, 0.0, -H), "step size h must be in (0, 1] s, got -0.001")])
+@pytest.mark.parametrize(
+    "args,msg",
+    [
+        ((2000.0, 0.0, 0.0, H), "input 'tau' must be finite and within +-1000 N.m, got 2000.0"),
+        ((0.0, -2000.0, 0.0, H), "input 'd1' must be finite and within +-1000 N.m, got -2000.0"),
+        ((0.0, 0.0, math.inf, H), "input 'd2' must be finite and within +-1000 N.m, got inf"),
+        ((0.0, 0.0, 0.0, -H), "step size h must be in (0, 1] s, got -0.001"),
+    ],
+)
 def test_bad_step_messages_by_hand(args, msg):
     with pytest.raises(ParameterError) as e:
         Plant().step(*args)
@@ -413,7 +521,9 @@ def test_saturated_command_within_the_bound_is_accepted():
     p.step(-1e9, 0.0, 0.0, H)
 
 
-@pytest.mark.parametrize("i,name", [(0, "theta1_0"), (1, "dtheta1_0"), (2, "theta2_0"), (3, "dtheta2_0")])
+@pytest.mark.parametrize(
+    "i,name", [(0, "theta1_0"), (1, "dtheta1_0"), (2, "theta2_0"), (3, "dtheta2_0")]
+)
 def test_initial_state_names_in_messages(i, name):
     x0 = [0.0] * 4
     x0[i] = math.nan
@@ -422,20 +532,38 @@ def test_initial_state_names_in_messages(i, name):
 
 
 def test_option_bounds_are_inclusive():
-    from iwip_fmu.model.plant import DELAY_STEPS_MAX, MOTOR_KT_MAX, MOTOR_R_MIN, STEP_BOUND, SUBSTEPS_MAX
+    from iwip_fmu.model.plant import (
+        DELAY_STEPS_MAX,
+        MOTOR_KT_MAX,
+        MOTOR_R_MIN,
+        STEP_BOUND,
+        SUBSTEPS_MAX,
+    )
 
-    for cfg in (PlantConfig(substeps=SUBSTEPS_MAX), PlantConfig(max_step=MAX_STEP_MIN), PlantConfig(max_step=STEP_BOUND),
-                PlantConfig(delay_steps=DELAY_STEPS_MAX), PlantConfig(motor_kt=MOTOR_KT_MAX),
-                PlantConfig(motor_kt=0.1, motor_V_max=12.0, motor_R=MOTOR_R_MIN),
-                PlantConfig(motor_kt=0.0, motor_V_max=12.0, motor_R=0.0),  # ideal actuator: R unused
-                PlantConfig(motor_kt=0.1, motor_V_max=0.0, motor_R=0.0)):  # no voltage limit: R unused
+    for cfg in (
+        PlantConfig(substeps=SUBSTEPS_MAX),
+        PlantConfig(max_step=MAX_STEP_MIN),
+        PlantConfig(max_step=STEP_BOUND),
+        PlantConfig(delay_steps=DELAY_STEPS_MAX),
+        PlantConfig(motor_kt=MOTOR_KT_MAX),
+        PlantConfig(motor_kt=0.1, motor_V_max=12.0, motor_R=MOTOR_R_MIN),
+        PlantConfig(motor_kt=0.0, motor_V_max=12.0, motor_R=0.0),  # ideal actuator: R unused
+        PlantConfig(motor_kt=0.1, motor_V_max=0.0, motor_R=0.0),
+    ):  # no voltage limit: R unused
         assert cfg.validated() is cfg
-    with pytest.raises(ParameterError, match=r"parameter 'motor_kt' must be <= 1000 N.m/A, got 1001.0"):
+    with pytest.raises(
+        ParameterError, match=r"parameter 'motor_kt' must be <= 1000 N.m/A, got 1001.0"
+    ):
         PlantConfig(motor_kt=1001.0).validated()
-    with pytest.raises(ParameterError, match=r"parameter 'motor_R' must be >= 1e-06 Ohm when motor_V_max > 0, got 0.0"):
+    with pytest.raises(
+        ParameterError,
+        match=r"parameter 'motor_R' must be >= 1e-06 Ohm when motor_V_max > 0, got 0.0",
+    ):
         PlantConfig(motor_kt=0.1, motor_V_max=12.0, motor_R=0.0).validated()
     with pytest.raises(ParameterError, match="parameter 'motor_R'"):
-        PlantConfig(motor_kt=0.1, motor_V_max=0.5, motor_R=0.0).validated()  # V_max below 1 V counts too
+        PlantConfig(
+            motor_kt=0.1, motor_V_max=0.5, motor_R=0.0
+        ).validated()  # V_max below 1 V counts too
 
 
 def test_substeps_near_an_integer_quotient():
@@ -473,7 +601,9 @@ def test_controller_state_and_injected_readings():
     want = controller_update(0.0, y, (0.0, 0.0), _cfg(), H, sliding=sliding_variable_printed)
     assert (pr.w, pr.sigma, pr.theta1d) == (want[0], want[2], want[3])
     assert pr.sigma != controller_update(0.0, y, (0.0, 0.0), _cfg(), H)[2]
-    assert alpha_beta(0.2, DEFAULT) == alpha_beta(0.2, DEFAULT, 0.0, 0.0)  # the estimates default to 0
+    assert alpha_beta(0.2, DEFAULT) == alpha_beta(
+        0.2, DEFAULT, 0.0, 0.0
+    )  # the estimates default to 0
     alpha, beta = alpha_beta(0.0, DEFAULT, 0.01, 0.002)
     assert alpha == pytest.approx(I2 * I_PEND / (I_PEND + I2), rel=1e-14)
     assert beta == pytest.approx(I2 * 0.01 / (I_PEND + I2) - 0.002, rel=1e-12)
@@ -496,7 +626,10 @@ def test_observer_reset_defaults_to_zero_torque():
 
 def test_bad_step_message_names_the_offending_input_only():
     """Inputs exactly at the bounds are fine, so a bad h is reported as h (not as tau, d1 or d2)."""
-    for args in ((TORQUE_BOUND, -TORQUE_BOUND, TORQUE_BOUND, 0.0), (-TORQUE_BOUND, TORQUE_BOUND, -TORQUE_BOUND, 0.0)):
+    for args in (
+        (TORQUE_BOUND, -TORQUE_BOUND, TORQUE_BOUND, 0.0),
+        (-TORQUE_BOUND, TORQUE_BOUND, -TORQUE_BOUND, 0.0),
+    ):
         with pytest.raises(ParameterError, match=r"^step size h must be in \(0, 1\] s, got 0.0$"):
             Plant().step(*args)
 
@@ -538,11 +671,19 @@ def test_integral_held_thresholds_by_hand():
     from iwip_fmu.model.controller import WINDUP_TOL, integral_held
 
     assert WINDUP_TOL == 1e-9
-    assert not integral_held(-1.0, WINDUP_TOL * (1.0 + 2.0), 2.0)  # exactly at the threshold: not held
-    assert integral_held(-1.0, 3.5e-9, 2.0) and not integral_held(-1.0, 1.5e-9, 2.0)  # threshold 3e-9 at tau = 2
-    assert integral_held(-1.0, 1.5e-9, 0.0) and not integral_held(-1.0, 0.9e-9, 0.0)  # threshold 1e-9 at tau = 0
+    assert not integral_held(
+        -1.0, WINDUP_TOL * (1.0 + 2.0), 2.0
+    )  # exactly at the threshold: not held
+    assert integral_held(-1.0, 3.5e-9, 2.0) and not integral_held(
+        -1.0, 1.5e-9, 2.0
+    )  # threshold 3e-9 at tau = 2
+    assert integral_held(-1.0, 1.5e-9, 0.0) and not integral_held(
+        -1.0, 0.9e-9, 0.0
+    )  # threshold 1e-9 at tau = 0
     assert not integral_held(0.0, 1.0, 0.0)  # sigma = 0: no step, nothing to hold
-    assert not integral_held(1.0, 1.0, 0.0) and integral_held(1.0, -1.0, 0.0)  # a step back out is taken
+    assert not integral_held(1.0, 1.0, 0.0) and integral_held(
+        1.0, -1.0, 0.0
+    )  # a step back out is taken
 
 
 def test_controller_sample_default_previous_command_is_zero():
@@ -554,5 +695,7 @@ def test_controller_sample_default_previous_command_is_zero():
     y = (0.0, 0.0, 1.0 / I2)
     w, _, _, _ = controller_sample(0.01, 0.5, 1e-3, y, (0.0, 0.0), cfg, tau_m=1.0)
     assert w == 0.01
-    w, _, _, _ = controller_sample(0.01, 0.5, 1e-3, y, (0.0, 0.0), cfg, tau=1.0, tau_m=1.0)  # delivered as asked
+    w, _, _, _ = controller_sample(
+        0.01, 0.5, 1e-3, y, (0.0, 0.0), cfg, tau=1.0, tau_m=1.0
+    )  # delivered as asked
     assert w == pytest.approx(0.01 - 1e-3 * 0.15)

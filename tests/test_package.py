@@ -6,6 +6,7 @@ fetched), but ``iwip_fmu`` itself must come from the wheel: the test checks wher
 from, that no top-level ``orchestration`` package exists, and that nothing is written inside
 the installed package.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -17,7 +18,6 @@ import venv
 from pathlib import Path
 
 import pytest
-
 from test_results_pinned import PINNED
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -26,15 +26,24 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _run(cmd, cwd, timeout=600):
-    r = subprocess.run([str(c) for c in cmd], cwd=cwd, capture_output=True, text=True, timeout=timeout,
-                       env={k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")})
+    r = subprocess.run(
+        [str(c) for c in cmd],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")},
+    )
     assert r.returncode == 0, f"{cmd}: rc={r.returncode}\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
     return r
 
 
 def _tree(folder: Path) -> dict[str, int]:
-    return {str(p.relative_to(folder)): p.stat().st_mtime_ns for p in folder.rglob("*")
-            if "__pycache__" not in p.parts}
+    return {
+        str(p.relative_to(folder)): p.stat().st_mtime_ns
+        for p in folder.rglob("*")
+        if "__pycache__" not in p.parts
+    }
 
 
 @pytest.fixture(scope="module")
@@ -44,17 +53,54 @@ def installed(tmp_path_factory):
     skip = {ROOT / "build", ROOT / "fmus" / "build", ROOT / "out", ROOT / "results", ROOT / ".git"}
 
     def ignore(folder, names):
-        return [n for n in names if Path(folder) / n in skip or n in ("__pycache__", ".pytest_cache")
-                or n.endswith((".egg-info", ".fmu"))]
+        return [
+            n
+            for n in names
+            if Path(folder) / n in skip
+            or n in ("__pycache__", ".pytest_cache")
+            or n.endswith((".egg-info", ".fmu"))
+        ]
 
     shutil.copytree(ROOT, src, ignore=ignore)
-    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", tmp / "dist", src], cwd=tmp)
+    _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            tmp / "dist",
+            src,
+        ],
+        cwd=tmp,
+    )
     (wheel,) = (tmp / "dist").glob("iwip_fmu-*.whl")
     env_dir = tmp / "venv"
     venv.EnvBuilder(system_site_packages=True, with_pip=False, symlinks=True).create(env_dir)
     py = env_dir / "bin" / "python"
-    _run([sys.executable, "-m", "pip", "--python", py, "install", "--no-deps", "--no-index", "-q", wheel], cwd=tmp)
-    site = Path(_run([py, "-c", "import iwip_fmu, os; print(os.path.dirname(iwip_fmu.__file__))"], cwd=tmp).stdout.strip())
+    _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            py,
+            "install",
+            "--no-deps",
+            "--no-index",
+            "-q",
+            wheel,
+        ],
+        cwd=tmp,
+    )
+    site = Path(
+        _run(
+            [py, "-c", "import iwip_fmu, os; print(os.path.dirname(iwip_fmu.__file__))"], cwd=tmp
+        ).stdout.strip()
+    )
     return env_dir, site
 
 
@@ -71,8 +117,12 @@ def test_wheel_is_what_imports(installed, tmp_path):
             if "build" in init.relative_to(ROOT / rel).parts[:-1] and rel != "src/iwip_fmu":
                 continue
             sub = init.parent.relative_to(ROOT / rel)
-            assert (dest / sub / "__init__.py").is_file(), f"package {rel}/{sub} is missing from the wheel"
-    r = subprocess.run([py, "-c", "import orchestration"], cwd=tmp_path, capture_output=True, text=True)
+            assert (dest / sub / "__init__.py").is_file(), (
+                f"package {rel}/{sub} is missing from the wheel"
+            )
+    r = subprocess.run(
+        [py, "-c", "import orchestration"], cwd=tmp_path, capture_output=True, text=True
+    )
     assert r.returncode != 0 and "No module named 'orchestration'" in r.stderr
 
 
@@ -84,7 +134,11 @@ def test_build_validate_run_from_an_empty_folder(installed, tmp_path):
     work.mkdir()
     _run([exe, "build"], cwd=work)
     assert sorted(p.name for p in (work / "fmus" / "build").glob("*.fmu")) == [
-        "DisturbanceObserver.fmu", "HardwareGateway.fmu", "IWIPPlant.fmu", "STWController.fmu"]
+        "DisturbanceObserver.fmu",
+        "HardwareGateway.fmu",
+        "IWIPPlant.fmu",
+        "STWController.fmu",
+    ]
     r = _run([exe, "validate"], cwd=work)
     assert r.stdout.count("0 problem(s)") == 4, r.stdout
     _run([exe, "run", "paper_dostw", "--no-figure", "--quiet"], cwd=work)
@@ -95,8 +149,13 @@ def test_build_validate_run_from_an_empty_folder(installed, tmp_path):
 
 def test_cli_error_is_one_line_without_traceback(installed, tmp_path):
     env_dir, _ = installed
-    r = subprocess.run([env_dir / "bin" / "iwip-fmu", "run", "no_such_scenario"], cwd=tmp_path,
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [env_dir / "bin" / "iwip-fmu", "run", "no_such_scenario"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode != 0
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert "no_such_scenario" in r.stderr

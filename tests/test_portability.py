@@ -12,6 +12,7 @@ and the paper scenario gives byte-identical results across the versions. A missi
 interpreter, ``unshare``, ecos, gcc, mingw-w64 or wine is a failure under ``CI=true``
 (scripts/setup.sh installs them), a skip elsewhere.
 """
+
 from __future__ import annotations
 
 import glob
@@ -38,14 +39,18 @@ PYENV = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv"))
 
 def _missing(reason: str):
     if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
-        pytest.fail(f"in CI every interpreter and tool of the portability matrix must be installed: {reason}")
+        pytest.fail(
+            f"in CI every interpreter and tool of the portability matrix must be installed: {reason}"
+        )
     pytest.skip(reason)
 
 
 def _interpreters() -> dict[str, Path]:
     """version -> pyenv installation folder (newest patch release of each minor)."""
     found: dict[str, Path] = {}
-    for d in sorted(PYENV.glob("versions/3.*"), key=lambda p: [int(x) for x in re.findall(r"\d+", p.name)]):
+    for d in sorted(
+        PYENV.glob("versions/3.*"), key=lambda p: [int(x) for x in re.findall(r"\d+", p.name)]
+    ):
         m = re.fullmatch(r"(3\.\d+)\.\d+", d.name)
         if m and (d / "bin" / f"python{m[1]}").is_file():
             found[m[1]] = d
@@ -58,11 +63,17 @@ def _interpreter(version: str, need_fmpy: bool = False) -> Path:
         _missing(f"no pyenv CPython {version} under {PYENV}/versions")
     lib = d / "lib" / f"libpython{version}.so.1.0"
     if not lib.is_file():
-        _missing(f"{d} has no shared {lib.name} (pyenv needs PYTHON_CONFIGURE_OPTS=--enable-shared)")
+        _missing(
+            f"{d} has no shared {lib.name} (pyenv needs PYTHON_CONFIGURE_OPTS=--enable-shared)"
+        )
     mods = "numpy, fmpy" if need_fmpy else "numpy"
-    proc = subprocess.run([str(d / "bin" / "python3"), "-c", f"import {mods}"], capture_output=True, text=True)
+    proc = subprocess.run(
+        [str(d / "bin" / "python3"), "-c", f"import {mods}"], capture_output=True, text=True
+    )
     if proc.returncode != 0:
-        _missing(f"CPython {version} lacks {mods} (scripts/setup.sh installs them): {proc.stderr.strip()[-200:]}")
+        _missing(
+            f"CPython {version} lacks {mods} (scripts/setup.sh installs them): {proc.stderr.strip()[-200:]}"
+        )
     return d
 
 
@@ -71,7 +82,9 @@ def _unshare_or_skip() -> None:
         _missing("no unshare (util-linux)")
     proc = subprocess.run(["unshare", "-m", "true"], capture_output=True, text=True)
     if proc.returncode != 0:
-        _missing(f"unshare -m does not work here (needs root or user namespaces): {proc.stderr.strip()}")
+        _missing(
+            f"unshare -m does not work here (needs root or user namespaces): {proc.stderr.strip()}"
+        )
 
 
 @pytest.fixture(scope="module")
@@ -97,14 +110,27 @@ def _system_pythons() -> list[str]:
     out = set()
     for pat in ("/usr/bin/python3*", "/usr/local/bin/python3*", "/bin/python3*"):
         out.update(p for p in glob.glob(pat) if re.fullmatch(r"python3(\.\d+)?", Path(p).name))
-    for d in ("/usr/local/lib", "/usr/local/lib64", "/usr/lib64", "/usr/lib/x86_64-linux-gnu", "/usr/lib", "/lib64",
-              "/lib/x86_64-linux-gnu"):
+    for d in (
+        "/usr/local/lib",
+        "/usr/local/lib64",
+        "/usr/lib64",
+        "/usr/lib/x86_64-linux-gnu",
+        "/usr/lib",
+        "/lib64",
+        "/lib/x86_64-linux-gnu",
+    ):
         out.update(glob.glob(f"{d}/libpython3*.so*"))
     return sorted(p for p in out if os.path.exists(p))
 
 
-def masked(keep: str | None, cmd: list[str], env: dict[str, str], tmp: Path, extra: str = "",
-           timeout: float = 600) -> subprocess.CompletedProcess:
+def masked(
+    keep: str | None,
+    cmd: list[str],
+    env: dict[str, str],
+    tmp: Path,
+    extra: str = "",
+    timeout: float = 600,
+) -> subprocess.CompletedProcess:
     """Run ``cmd`` in a private mount namespace where only pyenv's ``keep`` (None: no Python;
     ``"system"``: only the Debian one in /usr) is reachable."""
     _unshare_or_skip()
@@ -123,8 +149,14 @@ def masked(keep: str | None, cmd: list[str], env: dict[str, str], tmp: Path, ext
     lines.append('exec "$@"')
     script = tmp / "mask.sh"
     script.write_text("\n".join(lines) + "\n")
-    return subprocess.run(["unshare", "-m", "bash", str(script), *cmd], env=env, capture_output=True, text=True,
-                          timeout=timeout, cwd=tmp)
+    return subprocess.run(
+        ["unshare", "-m", "bash", str(script), *cmd],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=tmp,
+    )
 
 
 # --------------------------------------------------------------------------- a probe FMU
@@ -167,14 +199,32 @@ def probe_fmu(tmp_path_factory) -> Path:
     return fmu
 
 
-def _ecos_probe(ecos: Path, fmu: Path, keep: str | None, tmp: Path, path: str, extra_env=None, extra_mount=""):
+def _ecos_probe(
+    ecos: Path, fmu: Path, keep: str | None, tmp: Path, path: str, extra_env=None, extra_mount=""
+):
     env = {"PATH": path, "HOME": str(tmp)}
     env.update(extra_env or {})
     csv = tmp / "PyProbe.csv"
     if csv.exists():
         csv.unlink()
-    proc = masked(keep, [str(ecos), "simulate", "--path", str(fmu), "--stepSize", "0.1", "--stopTime", "1.05",
-                         "-l", "warn"], env, tmp, extra_mount)
+    proc = masked(
+        keep,
+        [
+            str(ecos),
+            "simulate",
+            "--path",
+            str(fmu),
+            "--stepSize",
+            "0.1",
+            "--stopTime",
+            "1.05",
+            "-l",
+            "warn",
+        ],
+        env,
+        tmp,
+        extra_mount,
+    )
     return proc, csv
 
 
@@ -222,14 +272,27 @@ def test_no_python_is_one_clear_message(probe_fmu, ecos, tmp_path):
     msgs = [ln for ln in proc.stderr.splitlines() if "fmi2Instantiate failed" in ln]
     assert len(msgs) == 1, proc.stderr
     m = msgs[0]
-    for part in ("CPython 3.10-3.13", "Searched:", "IWIP_FMU_LIBPYTHON: not set", "the build machine's libpython",
-                 "python3 on PATH: none", "libpython3.13.so.1.0 .. libpython3.10.so.1.0", "Fix:"):
+    for part in (
+        "CPython 3.10-3.13",
+        "Searched:",
+        "IWIP_FMU_LIBPYTHON: not set",
+        "the build machine's libpython",
+        "python3 on PATH: none",
+        "libpython3.13.so.1.0 .. libpython3.10.so.1.0",
+        "Fix:",
+    ):
         assert part in m, (part, m)
 
 
 def test_iwip_fmu_libpython_set_but_wrong_stops_the_search(probe_fmu, ecos, tmp_path):
-    proc, _ = _ecos_probe(ecos, probe_fmu, "3.12", tmp_path, f"{_interpreter('3.12') / 'bin'}:/usr/bin:/bin",
-                          {"IWIP_FMU_LIBPYTHON": "/nonexistent/libpython3.12.so.1.0"})
+    proc, _ = _ecos_probe(
+        ecos,
+        probe_fmu,
+        "3.12",
+        tmp_path,
+        f"{_interpreter('3.12') / 'bin'}:/usr/bin:/bin",
+        {"IWIP_FMU_LIBPYTHON": "/nonexistent/libpython3.12.so.1.0"},
+    )
     assert proc.returncode >= 0
     assert "IWIP_FMU_LIBPYTHON: /nonexistent/libpython3.12.so.1.0" in proc.stderr
     assert "nothing else was tried" in proc.stderr
@@ -241,7 +304,11 @@ def paper_ecos(built_fmus, tmp_path_factory):
     """The paper scenario (Jacobi) as an SSP with its parameter set and an ecos command line."""
     from iwip_fmu.orchestration.scenario import load_scenario
     from iwip_fmu.orchestration.studies.interop.crosscheck import (
-        pack_ssp_zip, make_scenario_ssp, scenario_actions, scenario_start_values)
+        make_scenario_ssp,
+        pack_ssp_zip,
+        scenario_actions,
+        scenario_start_values,
+    )
     from iwip_fmu.orchestration.studies.interop.tools import write_ecos_scenario
 
     out = tmp_path_factory.mktemp("paper_ecos")
@@ -254,8 +321,21 @@ def paper_ecos(built_fmus, tmp_path_factory):
     _, folder, set_name = make_scenario_ssp(sc, fmus, out, values)
     ssp = pack_ssp_zip(folder)
     xml = write_ecos_scenario(scenario_actions(sc), sc.step, out / "ecos_scenario.xml")
-    args = ["simulate", "--path", str(ssp), "--stepSize", repr(sc.step), "--stopTime", repr((sc.n_steps + 0.5) * sc.step),
-            "-l", "warn", "--parameterSet", set_name, "--scenarioConfig", str(xml)]
+    args = [
+        "simulate",
+        "--path",
+        str(ssp),
+        "--stepSize",
+        repr(sc.step),
+        "--stopTime",
+        repr((sc.n_steps + 0.5) * sc.step),
+        "-l",
+        "warn",
+        "--parameterSet",
+        set_name,
+        "--scenarioConfig",
+        str(xml),
+    ]
     return args, ssp.stem, sc.n_steps
 
 
@@ -264,8 +344,14 @@ def paper_ecos_reference(paper_ecos, ecos, tmp_path_factory) -> bytes:
     """The ecos CSV of the paper scenario with every interpreter reachable (this machine as it is)."""
     args, stem, n = paper_ecos
     d = tmp_path_factory.mktemp("ecos_ref")
-    proc = subprocess.run([str(ecos), *args], cwd=d, capture_output=True, text=True, timeout=900,
-                          env={"PATH": "/usr/bin:/bin", "HOME": str(d)})
+    proc = subprocess.run(
+        [str(ecos), *args],
+        cwd=d,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env={"PATH": "/usr/bin:/bin", "HOME": str(d)},
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     data = (d / f"{stem}.csv").read_bytes()
     assert data.count(b"\n") == n + 2  # header, k = 0..n
@@ -274,30 +360,43 @@ def paper_ecos_reference(paper_ecos, ecos, tmp_path_factory) -> bytes:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("version", VERSIONS)
-def test_paper_scenario_in_ecos_is_identical_with_each_python(paper_ecos, paper_ecos_reference, ecos, tmp_path, version):
+def test_paper_scenario_in_ecos_is_identical_with_each_python(
+    paper_ecos, paper_ecos_reference, ecos, tmp_path, version
+):
     args, stem, _n = paper_ecos
     d = _interpreter(version)
-    proc = masked(version, [str(ecos), *args], {"PATH": f"{d / 'bin'}:/usr/bin:/bin", "HOME": str(tmp_path)}, tmp_path)
+    proc = masked(
+        version,
+        [str(ecos), *args],
+        {"PATH": f"{d / 'bin'}:/usr/bin:/bin", "HOME": str(tmp_path)},
+        tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (tmp_path / f"{stem}.csv").read_bytes() == paper_ecos_reference
 
 
 @pytest.mark.slow
-def test_paper_scenario_in_ecos_with_debians_python_only(paper_ecos, paper_ecos_reference, ecos, tmp_path):
+def test_paper_scenario_in_ecos_with_debians_python_only(
+    paper_ecos, paper_ecos_reference, ecos, tmp_path
+):
     """The distribution's Python (apt's python3 and libpython3.X, no numpy, no pip packages) is enough
     for the project's FMUs: they import no numpy at run time."""
     import glob as _glob
 
     libs = _glob.glob("/usr/lib/x86_64-linux-gnu/libpython3.1[0-3].so.1.0")
     if not (Path("/usr/bin/python3").is_file() and libs):
-        _missing("no Debian python3 with its shared libpython3.1X (apt-get install python3 libpython3.11)")
+        _missing(
+            "no Debian python3 with its shared libpython3.1X (apt-get install python3 libpython3.11)"
+        )
     args, stem, _n = paper_ecos
-    proc = masked("system", [str(ecos), *args], {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}, tmp_path)
+    proc = masked(
+        "system", [str(ecos), *args], {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}, tmp_path
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (tmp_path / f"{stem}.csv").read_bytes() == paper_ecos_reference
 
 
-RUNNER = textwrap.dedent('''
+RUNNER = textwrap.dedent("""
     import sys
     sys.path.insert(0, {src!r})
     if sys.version_info < (3, 11):  # the master reads TOML with tomllib (3.11+): tomli is the same parser
@@ -307,7 +406,7 @@ RUNNER = textwrap.dedent('''
     iwip_fmu.__path__.append({root!r})  # iwip_fmu.orchestration, iwip_fmu.fmus as in the installed layout
     from iwip_fmu.orchestration.cli import main
     sys.exit(main(sys.argv[1:]))
-''')
+""")
 
 
 @pytest.fixture(scope="module")
@@ -324,25 +423,48 @@ def paper_fmpy_reference(built_fmus, tmp_path_factory) -> bytes:
     from iwip_fmu.orchestration.scenario import load_scenario
 
     out = tmp_path_factory.mktemp("fmpy_ref")
-    run_scenario(load_scenario("paper_dostw"), out_dir=out, fmu_dir=next(iter(built_fmus.values())).parent)
+    run_scenario(
+        load_scenario("paper_dostw"), out_dir=out, fmu_dir=next(iter(built_fmus.values())).parent
+    )
     return (out / "results.csv").read_bytes()
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("version", VERSIONS)
-def test_paper_scenario_in_fmpy_is_identical_under_each_python(built_fmus, paper_fmpy_reference, runner, tmp_path,
-                                                               version):
+def test_paper_scenario_in_fmpy_is_identical_under_each_python(
+    built_fmus, paper_fmpy_reference, runner, tmp_path, version
+):
     """The master (fmpy) under each interpreter on the FMUs built once: results.csv byte-identical."""
     d = _interpreter(version, need_fmpy=True)
     if version == "3.10":
-        proc = subprocess.run([str(d / "bin" / "python3"), "-c", "import tomli"], capture_output=True)
+        proc = subprocess.run(
+            [str(d / "bin" / "python3"), "-c", "import tomli"], capture_output=True
+        )
         if proc.returncode != 0:
-            _missing("CPython 3.10 lacks tomli, which the master needs there (scripts/setup.sh installs it)")
+            _missing(
+                "CPython 3.10 lacks tomli, which the master needs there (scripts/setup.sh installs it)"
+            )
     fmu_dir = next(iter(built_fmus.values())).parent
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
-    proc = subprocess.run([str(d / "bin" / "python3"), str(runner), "run", "paper_dostw", "--out", str(tmp_path / "out"),
-                           "--fmu-dir", str(fmu_dir), "--no-figure", "-q"], capture_output=True, text=True, env=env,
-                          timeout=900, cwd=tmp_path)
+    proc = subprocess.run(
+        [
+            str(d / "bin" / "python3"),
+            str(runner),
+            "run",
+            "paper_dostw",
+            "--out",
+            str(tmp_path / "out"),
+            "--fmu-dir",
+            str(fmu_dir),
+            "--no-figure",
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (tmp_path / "out" / "results.csv").read_bytes() == paper_fmpy_reference
 
@@ -350,10 +472,18 @@ def test_paper_scenario_in_fmpy_is_identical_under_each_python(built_fmus, paper
 @pytest.mark.parametrize("version", VERSIONS)
 def test_probe_fmu_in_fmpy_under_each_python(probe_fmu, tmp_path, version):
     d = _interpreter(version, need_fmpy=True)
-    code = ("import sys; from fmpy import simulate_fmu; "
-            f"r = simulate_fmu({str(probe_fmu)!r}, stop_time=1.0, output_interval=0.1, validate=False); "
-            "print([float(x) for x in sorted(set(r['minor'][1:]))], float(r['y'][-1]))")
-    proc = subprocess.run([str(d / "bin" / "python3"), "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    code = (
+        "import sys; from fmpy import simulate_fmu; "
+        f"r = simulate_fmu({str(probe_fmu)!r}, stop_time=1.0, output_interval=0.1, validate=False); "
+        "print([float(x) for x in sorted(set(r['minor'][1:]))], float(r['y'][-1]))"
+    )
+    proc = subprocess.run(
+        [str(d / "bin" / "python3"), "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split("]")[0] == f"[{float(version.split('.')[1])!r}"
     assert float(proc.stdout.split("]")[1]) == pytest.approx(0.9, abs=1e-12)
@@ -362,7 +492,7 @@ def test_probe_fmu_in_fmpy_under_each_python(probe_fmu, tmp_path, version):
 # --------------------------------------------------------------------------- glibc
 def test_loader_needs_no_newer_glibc_than_pythonfmu(built_fmus):
     """The loader's floor (symbol versions) is at most pythonfmu's; the ELF reader agrees with objdump -T."""
-    from iwip_fmu.build.doctor import version_key, required
+    from iwip_fmu.build.doctor import required, version_key
 
     fmu = built_fmus["IWIPPlant"]
     with zipfile.ZipFile(fmu) as zf:
@@ -371,16 +501,22 @@ def test_loader_needs_no_newer_glibc_than_pythonfmu(built_fmus):
     need_loader, need_real = required(loader), required(real)
     assert need_real == "GLIBC_2.32"  # pythonfmu 0.7.0's binary (measured; the docs quote it)
     assert version_key(need_loader) <= version_key(need_real), (need_loader, need_real)
-    assert need_loader == "GLIBC_2.17", need_loader  # clock_gettime@GLIBC_2.17; dlopen & co. pinned to 2.2.5
+    assert need_loader == "GLIBC_2.17", (
+        need_loader
+    )  # clock_gettime@GLIBC_2.17; dlopen & co. pinned to 2.2.5
     if shutil.which("objdump"):
         for data, need in ((loader, need_loader), (real, need_real)):
             f = Path(fmu).with_suffix(".tmp.so")
             f.write_bytes(data)
             try:
-                dump = subprocess.run(["objdump", "-T", str(f)], capture_output=True, text=True).stdout
+                dump = subprocess.run(
+                    ["objdump", "-T", str(f)], capture_output=True, text=True
+                ).stdout
             finally:
                 f.unlink()
-            versions = set(re.findall(r"\((GLIBC_[\d.]+)\)", dump)) | set(re.findall(r"\s(GLIBC_[\d.]+)\s", dump))
+            versions = set(re.findall(r"\((GLIBC_[\d.]+)\)", dump)) | set(
+                re.findall(r"\s(GLIBC_[\d.]+)\s", dump)
+            )
             assert max(versions, key=version_key) == need
 
 
@@ -393,7 +529,9 @@ def test_doctor_on_a_good_machine(built_fmus):
     assert problems == 0, text
     assert "linux64: IWIPPlant.so (loader 5), IWIPPlant_pythonfmu.so (pythonfmu)" in text
     assert "imports the FMU's module: yes" in text
-    assert re.search(r"Python for a native host: CPython 3\.\d+ /\S+libpython3\.\d+\.so\.1\.0", text), text
+    assert re.search(
+        r"Python for a native host: CPython 3\.\d+ /\S+libpython3\.\d+\.so\.1\.0", text
+    ), text
     assert "IWIPPlant_pythonfmu.so: needs glibc 2.32, libstdc++ GLIBCXX_3.4.30" in text
 
 
@@ -413,7 +551,9 @@ def test_doctor_counts_an_old_glibc_as_a_problem(built_fmus):
 
     d = diagnose_fmu(built_fmus["IWIPPlant"], glibc="GLIBC_2.31", glibcxx="GLIBCXX_3.4.28")
     whats = [w for w, _fix in d.problems]
-    assert any("IWIPPlant_pythonfmu.so needs GLIBC_2.32, this machine has GLIBC_2.31" in w for w in whats), whats
+    assert any(
+        "IWIPPlant_pythonfmu.so needs GLIBC_2.32, this machine has GLIBC_2.31" in w for w in whats
+    ), whats
     assert any("GLIBCXX_3.4.30" in w for w in whats), whats
     assert not any("IWIPPlant.so needs" in w for w in whats)  # the loader (2.17) is fine on 2.31
 
@@ -424,23 +564,42 @@ def test_doctor_cli_exit_code_is_the_number_of_problems(built_fmus, probe_fmu, t
     plant FMU imports no numpy and has no problem there: exit code 1."""
     if not Path("/usr/bin/python3").is_file():
         _missing("no /usr/bin/python3 (Debian's) to point IWIP_FMU_LIBPYTHON at")
-    if subprocess.run(["/usr/bin/python3", "-c", "import numpy"], capture_output=True).returncode == 0:
+    if (
+        subprocess.run(["/usr/bin/python3", "-c", "import numpy"], capture_output=True).returncode
+        == 0
+    ):
         pytest.skip("Debian's python3 has numpy here: no import problem to provoke")
     fmus = [str(built_fmus["IWIPPlant"]), str(probe_fmu)]
     env = dict(os.environ, IWIP_FMU_LIBPYTHON="/usr/bin/python3")
-    proc = subprocess.run([sys.executable, "-m", "iwip_fmu.orchestration.cli", "doctor", *fmus], capture_output=True,
-                          text=True, timeout=300, cwd=tmp_path, env=env)
+    proc = subprocess.run(
+        [sys.executable, "-m", "iwip_fmu.orchestration.cli", "doctor", *fmus],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env=env,
+    )
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert proc.stdout.count("PROBLEM:") == 1
-    assert "cannot import the FMU's module pyprobe: ModuleNotFoundError: No module named 'numpy'" in proc.stdout, proc.stdout
+    assert (
+        "cannot import the FMU's module pyprobe: ModuleNotFoundError: No module named 'numpy'"
+        in proc.stdout
+    ), proc.stdout
     assert proc.stdout.count("via IWIP_FMU_LIBPYTHON (/usr/bin/python3)") == 2
-    proc = subprocess.run([sys.executable, "-m", "iwip_fmu.orchestration.cli", "doctor", str(tmp_path / "nope.fmu")],
-                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert proc.returncode == 1 and proc.stderr.count("\n") == 1 and "nope.fmu" in proc.stderr, proc.stderr
+    proc = subprocess.run(
+        [sys.executable, "-m", "iwip_fmu.orchestration.cli", "doctor", str(tmp_path / "nope.fmu")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 1 and proc.stderr.count("\n") == 1 and "nope.fmu" in proc.stderr, (
+        proc.stderr
+    )
 
 
 # --------------------------------------------------------------------------- win64 under wine
-WIN_HOST = r'''
+WIN_HOST = r"""
 #include <stdio.h>
 #include <stdarg.h>
 #include <string.h>
@@ -484,21 +643,27 @@ int main(int argc, char **argv)
     }
     return 0;
 }
-'''
+"""
 
 
-FAKE_PYTHON = r'''
+FAKE_PYTHON = r"""
 #include <windows.h>
 /* stands in for python3X.dll in the search test: what the loader asks before loading pythonfmu's DLL */
 __declspec(dllexport) const char *Py_GetVersion(void) { return "3.12.9 (fake)"; }
 __declspec(dllexport) int Py_IsInitialized(void) { return 0; }
 __declspec(dllexport) void Py_SetPythonHome(const wchar_t *home) { (void)home; }
-'''
+"""
 
 
 def _dll_exports(path: Path) -> list[str]:
-    dump = subprocess.run(["x86_64-w64-mingw32-objdump", "-p", str(path)], capture_output=True, text=True).stdout
-    table = dump.split("[Ordinal/Name Pointer] Table", 1)[1] if "[Ordinal/Name Pointer] Table" in dump else ""
+    dump = subprocess.run(
+        ["x86_64-w64-mingw32-objdump", "-p", str(path)], capture_output=True, text=True
+    ).stdout
+    table = (
+        dump.split("[Ordinal/Name Pointer] Table", 1)[1]
+        if "[Ordinal/Name Pointer] Table" in dump
+        else ""
+    )
     return re.findall(r"^\s*\[\s*\d+\]\s+(\w+)", table, re.MULTILINE)
 
 
@@ -514,23 +679,46 @@ def test_win64_loader_under_wine(probe_fmu, tmp_path):
         _missing("no wine (apt-get install wine)")
     with zipfile.ZipFile(probe_fmu) as zf:
         names = zf.namelist()
-        assert "binaries/win64/PyProbe.dll" in names and "binaries/win64/PyProbe_pythonfmu.dll" in names
+        assert (
+            "binaries/win64/PyProbe.dll" in names
+            and "binaries/win64/PyProbe_pythonfmu.dll" in names
+        )
         for n in ("binaries/win64/PyProbe.dll", "binaries/win64/PyProbe_pythonfmu.dll"):
             (tmp_path / Path(n).name).write_bytes(zf.read(n))
     expected = [n for n in _dll_exports(tmp_path / "PyProbe_pythonfmu.dll") if n.startswith("fmi2")]
     assert len(expected) == 34, expected  # every FMI 2 co-simulation function pythonfmu exports
     ours = _dll_exports(tmp_path / "PyProbe.dll")
     assert set(expected) <= set(ours), set(expected) - set(ours)
-    imports = subprocess.run(["x86_64-w64-mingw32-objdump", "-p", str(tmp_path / "PyProbe.dll")], capture_output=True,
-                             text=True).stdout
-    assert sorted(re.findall(r"DLL Name: (\S+)", imports)) == ["ADVAPI32.dll", "KERNEL32.dll", "msvcrt.dll"]
+    imports = subprocess.run(
+        ["x86_64-w64-mingw32-objdump", "-p", str(tmp_path / "PyProbe.dll")],
+        capture_output=True,
+        text=True,
+    ).stdout
+    assert sorted(re.findall(r"DLL Name: (\S+)", imports)) == [
+        "ADVAPI32.dll",
+        "KERNEL32.dll",
+        "msvcrt.dll",
+    ]
     (tmp_path / "host.c").write_text(WIN_HOST)
-    subprocess.run([cc, "-O1", "-o", str(tmp_path / "host.exe"), str(tmp_path / "host.c")], check=True)
-    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "WINEPREFIX": str(tmp_path / "wineprefix"),
-           "WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml="}
+    subprocess.run(
+        [cc, "-O1", "-o", str(tmp_path / "host.exe"), str(tmp_path / "host.c")], check=True
+    )
+    env = {
+        "PATH": "/usr/bin:/bin",
+        "HOME": str(tmp_path),
+        "WINEPREFIX": str(tmp_path / "wineprefix"),
+        "WINEDEBUG": "-all",
+        "WINEDLLOVERRIDES": "mscoree,mshtml=",
+    }
     t0 = time.perf_counter()
-    proc = subprocess.run([wine, str(tmp_path / "host.exe"), "PyProbe.dll", *expected], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [wine, str(tmp_path / "host.exe"), "PyProbe.dll", *expected],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     wall = time.perf_counter() - t0
     print(f"wine (fresh prefix) ran the win64 check in {wall:.1f} s")
     out = proc.stdout
@@ -540,8 +728,14 @@ def test_win64_loader_under_wine(probe_fmu, tmp_path):
     assert "INSTANCE NULL messages=1" in out, out
     log = next(ln for ln in out.splitlines() if ln.startswith("LOG"))
     assert log.startswith("LOG status=3 category=logStatusError:"), log
-    for part in ("CPython 3.10-3.13", "python3X.dll", "IWIP_FMU_LIBPYTHON: not set", "the folders of PATH: none",
-                 "PythonCore", "Fix:"):
+    for part in (
+        "CPython 3.10-3.13",
+        "python3X.dll",
+        "IWIP_FMU_LIBPYTHON: not set",
+        "the folders of PATH: none",
+        "PythonCore",
+        "Fix:",
+    ):
         assert part in log, (part, log)
 
 
@@ -563,14 +757,27 @@ def test_win64_search_steps_under_wine(probe_fmu, tmp_path):
     (tmp_path / "host.c").write_text(WIN_HOST)
     for out in ("python312.dll", "python3.dll"):
         subprocess.run([cc, "-shared", "-o", str(fake / out), str(tmp_path / "fake.c")], check=True)
-    subprocess.run([cc, "-O1", "-o", str(tmp_path / "host.exe"), str(tmp_path / "host.c")], check=True)
+    subprocess.run(
+        [cc, "-O1", "-o", str(tmp_path / "host.exe"), str(tmp_path / "host.c")], check=True
+    )
     winfake = "Z:" + str(fake).replace("/", "\\")
-    base = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "WINEPREFIX": str(tmp_path / "wineprefix"),
-            "WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml="}
+    base = {
+        "PATH": "/usr/bin:/bin",
+        "HOME": str(tmp_path),
+        "WINEPREFIX": str(tmp_path / "wineprefix"),
+        "WINEDEBUG": "-all",
+        "WINEDLLOVERRIDES": "mscoree,mshtml=",
+    }
 
     def run(extra: dict[str, str], *args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([wine, str(tmp_path / "host.exe"), "PyProbe.dll", *args], cwd=tmp_path,
-                              env={**base, **extra}, capture_output=True, text=True, timeout=600)
+        return subprocess.run(
+            [wine, str(tmp_path / "host.exe"), "PyProbe.dll", *args],
+            cwd=tmp_path,
+            env={**base, **extra},
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
 
     def probe(extra: dict[str, str]) -> dict[str, str]:
         proc = run(extra, "--probe")
@@ -584,8 +791,24 @@ def test_win64_search_steps_under_wine(probe_fmu, tmp_path):
     assert found["via"] == "IWIP_FMU_LIBPYTHON", found
     proc = run({})
     assert "found none it can use" in proc.stdout, proc.stdout
-    subprocess.run([wine, "reg", "add", "HKCU\\Software\\Python\\PythonCore\\3.12\\InstallPath", "/ve", "/d", winfake,
-                    "/f"], cwd=tmp_path, env=base, capture_output=True, text=True, timeout=300, check=True)
+    subprocess.run(
+        [
+            wine,
+            "reg",
+            "add",
+            "HKCU\\Software\\Python\\PythonCore\\3.12\\InstallPath",
+            "/ve",
+            "/d",
+            winfake,
+            "/f",
+        ],
+        cwd=tmp_path,
+        env=base,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
     found = probe({})
     assert found["via"] == "the registry (HKCU PythonCore\\3.12)", found
     # The real load: the stand-in python312.dll and the python3.dll beside it are loaded, pythonfmu's DLL

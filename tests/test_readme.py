@@ -1,4 +1,5 @@
 """The README documents what the code does: the two fresh-machine commands, CI; fmus/README.md the FMUs' I/O tables."""
+
 from __future__ import annotations
 
 import re
@@ -20,7 +21,9 @@ FMUS_README = ROOT / "fmus" / "README.md"
 
 def test_fmus_readme_is_the_generated_one():
     """fmus/README.md is exactly what ``python -m iwip_fmu.build.docs`` writes from the tables."""
-    assert FMUS_README.read_text() == fmus_readme(), "fmus/README.md is out of date: run python -m iwip_fmu.build.docs"
+    assert FMUS_README.read_text() == fmus_readme(), (
+        "fmus/README.md is out of date: run python -m iwip_fmu.build.docs"
+    )
 
 
 @pytest.mark.parametrize("name", sorted(SPECS))

@@ -1,4 +1,5 @@
 """The README's Python quickstart runs as written, from an empty folder."""
+
 from __future__ import annotations
 
 import re
@@ -27,4 +28,6 @@ def test_python_block_runs(n, tmp_path, monkeypatch):
         assert scope["res"].metrics["upright"] is True
         assert (tmp_path / "out" / "paper_dostw" / "results.csv").is_file()
     if "theta1" in scope:
-        assert 0.05 < scope["theta1"] < 0.0501  # 1 ms from 0.05 rad with no torque: gravity tips it further
+        assert (
+            0.05 < scope["theta1"] < 0.0501
+        )  # 1 ms from 0.05 rad with no torque: gravity tips it further

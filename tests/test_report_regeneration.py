@@ -21,6 +21,7 @@ budget given to this test; the full ``--jobs 1`` run is therefore replaced by th
 The FMUs are built fresh (session fixture), never taken from fmus/build/, so a report generated
 with stale FMUs is caught (it was: h = 2 ms sensitivity, fixed in 923c400).
 """
+
 from __future__ import annotations
 
 import json
@@ -86,8 +87,18 @@ def differences(want, got, path: str = "", rel: float = REL) -> list[str]:
 
 def test_differences_can_fail():
     """The comparison itself: each kind of change is reported, the stated tolerances are honoured."""
-    base = {"run_time": 1.0, "a": {"x": 1.0, "n": 3, "v": "HOLDS", "ok": True, "none": None,
-                                   "t": "push 1: 2.224 s vs 8.916 s", "l": [1.0, 2.0]}}
+    base = {
+        "run_time": 1.0,
+        "a": {
+            "x": 1.0,
+            "n": 3,
+            "v": "HOLDS",
+            "ok": True,
+            "none": None,
+            "t": "push 1: 2.224 s vs 8.916 s",
+            "l": [1.0, 2.0],
+        },
+    }
     assert differences(base, json.loads(json.dumps(base))) == []
     assert differences(base, {**base, "run_time": 99.0}) == []  # wall time not compared
 
@@ -97,7 +108,10 @@ def test_differences_can_fail():
     assert changed(x=1.0 + 1e-7) == [] and changed(x=1.0 + 1e-5) != []
     assert changed(n=4) != [] and changed(v="DOES NOT HOLD") != [] and changed(ok=False) != []
     assert changed(none=0.0) != [] and changed(l=[1.0]) != [] and changed(l=[1.0, 2.1]) != []
-    assert changed(t="push 1: 2.225 s vs 8.916 s") == [] and changed(t="push 1: 2.3 s vs 8.916 s") != []
+    assert (
+        changed(t="push 1: 2.225 s vs 8.916 s") == []
+        and changed(t="push 1: 2.3 s vs 8.916 s") != []
+    )
     assert changed(t="push 1: 2.224 s vs 8.916 s (not settled)") != []
     assert differences({"d": 1e-16}, {"d": 3e-16}) == []  # rounding-level d_hat
     assert differences(base, {"a": base["a"], "extra": 1}) != []
@@ -129,7 +143,9 @@ def test_full_report_regenerates_the_committed_json(full):
     assert diff == [], f"{len(diff)} differences, first ones:\n" + "\n".join(diff[:30])
     # what was compared: every section present and non-trivial
     assert len(full["sensitivity"]) == 9 and len(full["robustness"]) == 4
-    assert len(full["bisection"]) == 4 and all(len(b["tried"]) >= 8 for b in full["bisection"].values())
+    assert len(full["bisection"]) == 4 and all(
+        len(b["tried"]) >= 8 for b in full["bisection"].values()
+    )
     assert full["actuator"] and full["n_runs"] == committed["n_runs"]
 
 
@@ -139,8 +155,9 @@ def test_numbers_do_not_depend_on_jobs(quick):
     assert a["jobs"] == 1 and b["jobs"] == 2 and a["quick"] is True
     assert a["sensitivity"] and a["robustness"] and a["bisection"]
     assert differences(a, b, rel=0.0) == []
-    assert json.dumps({k: v for k, v in a.items() if k not in NOT_COMPARED}, sort_keys=True) == \
-        json.dumps({k: v for k, v in b.items() if k not in NOT_COMPARED}, sort_keys=True)
+    assert json.dumps(
+        {k: v for k, v in a.items() if k not in NOT_COMPARED}, sort_keys=True
+    ) == json.dumps({k: v for k, v in b.items() if k not in NOT_COMPARED}, sort_keys=True)
 
 
 def test_quick_report_sections_equal_the_committed_ones(quick):
@@ -151,4 +168,6 @@ def test_quick_report_sections_equal_the_committed_ones(quick):
     for section in ("sensitivity", "robustness"):
         assert q[section]
         for row in q[section]:
-            assert differences(committed[section][row], q[section][row], f"/{section}/{row}") == [], row
+            assert (
+                differences(committed[section][row], q[section][row], f"/{section}/{row}") == []
+            ), row

@@ -1,15 +1,16 @@
 """The results.csv sink (orchestration.results.csv): exact repr floats, the same bytes inline
 and through the formatting child, fallbacks, fork safety."""
+
 from __future__ import annotations
 
 import os
 
 import numpy as np
 import pytest
+from master_helpers import nan_scenario, read_csv, short
 
 from iwip_fmu.orchestration import CosimError, Master, load_scenario
 from iwip_fmu.orchestration.results.csv import CsvSink, format_rows, shutdown_writer, writer_process
-from master_helpers import nan_scenario, read_csv, short
 
 COLS = ["time", "a.x", "b.y"]
 
@@ -35,19 +36,27 @@ def write(path, data, recorder, chunk=1000) -> str:
 @pytest.mark.core
 def test_format_rows_is_repr():
     rng = np.random.default_rng(1)
-    data = np.concatenate([rng.standard_normal((200, 6)) * 10.0 ** rng.integers(-320, 300, (200, 6)),
-                           np.array([[0.0, -0.0, 0.1, float("inf"), float("-inf"), float("nan")]] * 2)])
+    data = np.concatenate(
+        [
+            rng.standard_normal((200, 6)) * 10.0 ** rng.integers(-320, 300, (200, 6)),
+            np.array([[0.0, -0.0, 0.1, float("inf"), float("-inf"), float("nan")]] * 2),
+        ]
+    )
     want = "".join(",".join(repr(float(x)) for x in row) + "\n" for row in data)
     assert format_rows(data, 0, len(data)) == want
     assert format_rows(data, 5, 9) == "".join(want.splitlines(True)[5:9])
     assert format_rows(data, 4, 4) == ""
-    assert format_rows(np.asfortranarray(data), 0, 3) == "".join(want.splitlines(True)[:3])  # non-contiguous: Python path
+    assert format_rows(np.asfortranarray(data), 0, 3) == "".join(
+        want.splitlines(True)[:3]
+    )  # non-contiguous: Python path
 
 
 @pytest.mark.core
 def test_inline_and_child_write_the_same_bytes(tmp_path):
     data = rows()
-    want = '"time","a.x","b.y"\n' + "".join(",".join(repr(float(x)) for x in r) + "\n" for r in data)
+    want = '"time","a.x","b.y"\n' + "".join(
+        ",".join(repr(float(x)) for x in r) + "\n" for r in data
+    )
     assert write(tmp_path / "i.csv", data, "inline") == "inline"
     assert write(tmp_path / "p.csv", data, "process") == "process"
     assert writer_process() is not None and writer_process().poll() is None
@@ -78,7 +87,9 @@ def test_a_dead_child_is_replaced_and_a_broken_one_is_survived(tmp_path):
 
 @pytest.mark.core
 def test_unknown_recorder_is_refused(tmp_path):
-    with pytest.raises(ValueError, match=r"recorder must be one of auto, inline, process; got 'fast'"):
+    with pytest.raises(
+        ValueError, match=r"recorder must be one of auto, inline, process; got 'fast'"
+    ):
         CsvSink(tmp_path / "x.csv", COLS, "fast")
 
 
@@ -92,16 +103,27 @@ def test_recorder_process_with_the_master(master, tmp_path):
     """recorder="process": the same file; a failing run still leaves its rows; a dead child is survived."""
     sc = short("paper_dostw", stop=2.5)
     res = master.run(sc, out_dir=tmp_path / "a", figure=False, recorder="process")
-    assert res.recorder == "process" and writer_process() is not None and writer_process().poll() is None
+    assert (
+        res.recorder == "process"
+        and writer_process() is not None
+        and writer_process().poll() is None
+    )
     header, data = read_csv(tmp_path / "a" / "results.csv")
     assert header == list(res.results) and data.shape[0] == sc.n_steps + 1
     assert all(np.array_equal(data[:, i], res.results[c]) for i, c in enumerate(header))
     with pytest.raises(CosimError):
-        master.run(load_scenario(nan_scenario(tmp_path)), out_dir=tmp_path / "b", figure=False, recorder="process")
+        master.run(
+            load_scenario(nan_scenario(tmp_path)),
+            out_dir=tmp_path / "b",
+            figure=False,
+            recorder="process",
+        )
     assert read_csv(tmp_path / "b" / "results.csv")[1].shape[0] == 1001
     writer_process().kill()
     writer_process().wait()
-    res = master.run(sc, out_dir=tmp_path / "c", figure=False, recorder="process")  # a new child is started
+    res = master.run(
+        sc, out_dir=tmp_path / "c", figure=False, recorder="process"
+    )  # a new child is started
     assert read_csv(tmp_path / "c" / "results.csv")[1].shape[0] == sc.n_steps + 1
     shutdown_writer()
 

@@ -4,6 +4,7 @@ process, a resumed run (journal entries deleted, a run stopped after N cases, a 
 CLI run, a killed worker) runs only the missing cases, a failing case is a row with its
 error; the CLI's exit codes. Under CI=true a missing pandas/pyarrow/distributed fails.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -29,8 +30,15 @@ pd = _dep("pandas")
 _dep("pyarrow")
 distributed = _dep("distributed")
 
-from iwip_fmu.orchestration.studies.sweep import (CampaignError, campaign_from_dict, fmu_bundle,  # noqa: E402
-                                                  journal_path, load_campaign, read_journal, run_campaign)
+from iwip_fmu.orchestration.studies.sweep import (  # noqa: E402
+    CampaignError,
+    campaign_from_dict,
+    fmu_bundle,  # noqa: E402
+    journal_path,
+    load_campaign,
+    read_journal,
+    run_campaign,
+)
 
 pytestmark = pytest.mark.integration
 
@@ -45,8 +53,13 @@ def client():
 
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
+    cluster = LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",
+        silence_logs=logging.ERROR,
+    )
     c = Client(cluster)
     yield c
     c.close()
@@ -71,8 +84,10 @@ def serial_run(tmp_path_factory, campaign, fmu_dir):
 
 
 def _same(a, b):
-    pd.testing.assert_frame_equal(a.drop(columns=VOLATILE).reset_index(drop=True),
-                                  b.drop(columns=VOLATILE).reset_index(drop=True))
+    pd.testing.assert_frame_equal(
+        a.drop(columns=VOLATILE).reset_index(drop=True),
+        b.drop(columns=VOLATILE).reset_index(drop=True),
+    )
 
 
 def test_every_case_present_and_both_workers_used(dask_run, campaign):
@@ -83,7 +98,9 @@ def test_every_case_present_and_both_workers_used(dask_run, campaign):
     assert (df["status"] == "ok").all(), df.loc[df["status"] != "ok", "error"].tolist()
     # both outcomes occur: the grid spans recoverable and toppling pushes
     assert df["success"].any() and not df["success"].all()
-    workers = {json.loads(journal_path(dask_run.out_dir, c).read_text())["worker"] for c in range(20)}
+    workers = {
+        json.loads(journal_path(dask_run.out_dir, c).read_text())["worker"] for c in range(20)
+    }
     assert len(workers) == 2, workers
     # the table on disk is the table returned; CSV has the same rows
     _same(pd.read_parquet(dask_run.out_dir / "results.parquet"), df)
@@ -135,7 +152,9 @@ def test_killed_worker_loses_no_case(tmp_path, dask_run, campaign, client, fmu_d
             os.kill(pids[0], signal.SIGKILL)  # a worker dies mid-campaign; the nanny restarts it
             killed.append(pids[0])
 
-    res = run_campaign(campaign, out, client=client, fmu_dir=fmu_dir, figures=False, on_result=kill_one)
+    res = run_campaign(
+        campaign, out, client=client, fmu_dir=fmu_dir, figures=False, on_result=kill_one
+    )
     assert killed and res.complete
     _same(res.table, dask_run.table)
     client.wait_for_workers(2, timeout=60)
@@ -145,17 +164,40 @@ def test_sigint_cli_then_resume(tmp_path, dask_run, campaign, client, fmu_dir):
     """Ctrl-C on ``iwip-fmu sweep``: exit 130, every journal entry readable, the resume runs the rest."""
     out = tmp_path / "sigint"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    p = subprocess.Popen([sys.executable, "-m", "iwip_fmu.orchestration.cli", "sweep", SMOKE, "--out", str(out), "--workers", "2",
-                          "--fmu-dir", str(fmu_dir), "--no-figures"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, env=env)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "iwip_fmu.orchestration.cli",
+            "sweep",
+            SMOKE,
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+            "--fmu-dir",
+            str(fmu_dir),
+            "--no-figures",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     t0 = time.monotonic()
-    while time.monotonic() - t0 < 60 and len(list((out / "journal").glob("case-*.json"))) < 4 and p.poll() is None:
+    while (
+        time.monotonic() - t0 < 60
+        and len(list((out / "journal").glob("case-*.json"))) < 4
+        and p.poll() is None
+    ):
         time.sleep(0.05)
     if p.poll() is None:
         p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     done = read_journal(out)
-    if p.returncode == 0:  # finished before the signal: nothing to resume (slow poll on a loaded machine)
+    if (
+        p.returncode == 0
+    ):  # finished before the signal: nothing to resume (slow poll on a loaded machine)
         assert len(done) == 20
     else:
         assert p.returncode == 130, err
@@ -167,9 +209,16 @@ def test_sigint_cli_then_resume(tmp_path, dask_run, campaign, client, fmu_dir):
 
 
 def test_failing_case_is_a_row(tmp_path, client, fmu_dir):
-    d = {"base": "paper_dostw", "seed": 3, "success_hold": 0.2, "scenario": {"simulation": {"stop_time": 0.5}, "pulse": []},
-         "axis": [{"name": "controller.k2", "values": [0.15, 0.0]}]}
-    camp = campaign_from_dict(d, source=str(tmp_path / "bad.toml"), base_dir=tmp_path, fmu_dir=fmu_dir)
+    d = {
+        "base": "paper_dostw",
+        "seed": 3,
+        "success_hold": 0.2,
+        "scenario": {"simulation": {"stop_time": 0.5}, "pulse": []},
+        "axis": [{"name": "controller.k2", "values": [0.15, 0.0]}],
+    }
+    camp = campaign_from_dict(
+        d, source=str(tmp_path / "bad.toml"), base_dir=tmp_path, fmu_dir=fmu_dir
+    )
     res = run_campaign(camp, tmp_path / "bad", client=client, fmu_dir=fmu_dir, figures=False)
     df = res.table
     assert list(df["case"]) == [0, 1] and res.complete
@@ -180,7 +229,9 @@ def test_failing_case_is_a_row(tmp_path, client, fmu_dir):
     # failures are finished cases: a resume does not rerun them (unless asked to)
     again = run_campaign(camp, tmp_path / "bad", client=client, fmu_dir=fmu_dir, figures=False)
     assert again.ran == []
-    retried = run_campaign(camp, tmp_path / "bad", workers=0, fmu_dir=fmu_dir, figures=False, retry_failed=True)
+    retried = run_campaign(
+        camp, tmp_path / "bad", workers=0, fmu_dir=fmu_dir, figures=False, retry_failed=True
+    )
     assert retried.ran == [1]
 
 
@@ -193,15 +244,26 @@ def test_case_that_kills_its_worker_is_a_crashed_row_rerun_on_resume(tmp_path, c
     import dask
     from distributed import Client, LocalCluster
 
-
-    d = {"base": "paper_dostw", "seed": 4, "success_hold": 0.1, "scenario": {"pulse": []},
-         "axis": [{"name": "simulation.stop_time", "values": [0.2, 60.0]}]}
-    camp = campaign_from_dict(d, source=str(tmp_path / "crash.toml"), base_dir=tmp_path, fmu_dir=fmu_dir)
+    d = {
+        "base": "paper_dostw",
+        "seed": 4,
+        "success_hold": 0.1,
+        "scenario": {"pulse": []},
+        "axis": [{"name": "simulation.stop_time", "values": [0.2, 60.0]}],
+    }
+    camp = campaign_from_dict(
+        d, source=str(tmp_path / "crash.toml"), base_dir=tmp_path, fmu_dir=fmu_dir
+    )
     long_case = camp.cases(fmu_bundle(None, fmu_dir)["id"])[1]
     key = f"iwip-case-1-{long_case.key}"
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
-        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               silence_logs=logging.ERROR)
+        cluster = LocalCluster(
+            n_workers=1,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",
+            silence_logs=logging.ERROR,
+        )
     own = Client(cluster)
     killed = []
 
@@ -266,7 +328,18 @@ def test_cli_exit_codes_and_list(tmp_path, fmu_dir, capsys):
     assert main(["sweep", SMOKE, "--list", "--fmu-dir", str(fmu_dir)]) == 0
     listed = capsys.readouterr().out.splitlines()
     assert len(listed) == 20 and listed[0].split()[:2] == ["0", "STW"]
-    args = ["sweep", SMOKE, "--out", str(out), "--workers", "0", "--fmu-dir", str(fmu_dir), "--no-figures", "-q"]
+    args = [
+        "sweep",
+        SMOKE,
+        "--out",
+        str(out),
+        "--workers",
+        "0",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--no-figures",
+        "-q",
+    ]
     assert main(args + ["--limit", "3"]) == 2  # cases missing: exit 2, resume hint
     assert "rerun with --out" in capsys.readouterr().err
     assert main(args) == 0 and len(read_journal(out)) == 20

@@ -4,6 +4,7 @@ The probes must catch what they claim: a deliberately non-conforming FMU (a plai
 pythonfmu slave, no state machine) gives a problem for every misuse; the project's FMUs
 give none. Under CI=true a missing fmu-manipulation-toolbox is a failure.
 """
+
 from __future__ import annotations
 
 import os
@@ -83,10 +84,21 @@ def test_probes_catch_a_sloppy_fmu(sloppy_fmu):
     problems = probe_problems(sloppy_fmu)
     flagged = {p.split(":", 1)[0] for p in problems}
     # what pythonfmu 0.7.0 does by itself: fmi2OK for the set/step misuses, fmi2Fatal for unknown references
-    for name in ("set_fixed_parameter_after_init", "set_output", "set_output_before_init", "do_step_zero",
-                 "do_step_negative", "do_step_wrong_point", "get_unknown_vr", "set_unknown_vr", "do_step_before_init"):
+    for name in (
+        "set_fixed_parameter_after_init",
+        "set_output",
+        "set_output_before_init",
+        "do_step_zero",
+        "do_step_negative",
+        "do_step_wrong_point",
+        "get_unknown_vr",
+        "set_unknown_vr",
+        "do_step_before_init",
+    ):
         assert name in flagged, (name, problems)
-    assert any("silently accepted" in p for p in problems) and any("fmi2Fatal" in p for p in problems)
+    assert any("silently accepted" in p for p in problems) and any(
+        "fmi2Fatal" in p for p in problems
+    )
     assert len(flagged) >= len(PROBES) - 2, problems
 
 
@@ -107,7 +119,9 @@ def test_project_fmus_pass_every_probe(fmus, model):
     assert probe_problems(fmus / f"{model}.fmu") == []
 
 
-@pytest.mark.parametrize("model", ["IWIPPlant", "STWController", "DisturbanceObserver", "HardwareGateway"])
+@pytest.mark.parametrize(
+    "model", ["IWIPPlant", "STWController", "DisturbanceObserver", "HardwareGateway"]
+)
 def test_fmpy_and_fmutool_find_nothing(fmus, model):
     _toolbox_or_skip()
     from iwip_fmu.build.validate import fmpy_problems, fmutool_problems
@@ -178,5 +192,7 @@ def test_validate_exit_code_is_capped(monkeypatch, tmp_path):
     from iwip_fmu.orchestration.cli import validate as cli_validate
 
     (tmp_path / "X.fmu").write_bytes(b"")
-    monkeypatch.setattr(cli_validate, "validate_fmus", lambda d, checks: {"X.fmu": [f"p{i}" for i in range(300)]})
+    monkeypatch.setattr(
+        cli_validate, "validate_fmus", lambda d, checks: {"X.fmu": [f"p{i}" for i in range(300)]}
+    )
     assert main(["validate", str(tmp_path)]) == cli_validate.MAX_EXIT

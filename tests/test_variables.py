@@ -1,4 +1,5 @@
 """The declaration tables (iwip_fmu.model.variables) and what derives from them, without FMUs."""
+
 from __future__ import annotations
 
 from dataclasses import fields
@@ -8,7 +9,7 @@ import pytest
 
 from iwip_fmu.gateway import plantcfg
 from iwip_fmu.model import variables as V
-from iwip_fmu.model.controller import ControllerConfig, controller_update, controller_sample
+from iwip_fmu.model.controller import ControllerConfig, controller_sample, controller_update
 from iwip_fmu.model.params import DEFAULT, PARAM_INFO
 from iwip_fmu.model.plant import Plant, PlantConfig, n_substeps
 from iwip_fmu.orchestration.scenario import STATIC_INTERFACE, load_scenario, static_interface
@@ -79,9 +80,13 @@ def test_gateway_ssd_interface_without_built_fmus():
 
 def test_derived_name_lists():
     assert plantcfg.X0_NAMES == V.X0_NAMES == ("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0")
-    assert set(plantcfg.PLANT_OPTIONS) == set(V.PLANT_OPTIONS) - {"max_step"} - {v.name for v in V.MOTOR_VARS}
+    assert set(plantcfg.PLANT_OPTIONS) == set(V.PLANT_OPTIONS) - {"max_step"} - {
+        v.name for v in V.MOTOR_VARS
+    }
     assert set(plantcfg.PLANT_OPTIONS) <= set(V.GATEWAY.names("parameter"))
-    assert list(OUTPUTS) == list(V.PLANT.names("output") + V.CONTROLLER.names("output") + V.OBSERVER.names("output"))
+    assert list(OUTPUTS) == list(
+        V.PLANT.names("output") + V.CONTROLLER.names("output") + V.OBSERVER.names("output")
+    )
 
 
 def test_n_substeps():
@@ -104,7 +109,9 @@ def test_controller_sample_at_constant_interval_equals_controller_update():
     for k in range(300):
         y = (0.05 * (1 - k / 300), 0.01 * k / 300, 2.0)
         w_a, tau_a, s_a, th_a = controller_update(w_a, y, (0.0, 0.0), cfg, 1e-3)
-        w_b, tau_b, sigma, th_b = controller_sample(w_b, sigma, None if k == 0 else 1e-3, y, (0.0, 0.0), cfg)
+        w_b, tau_b, sigma, th_b = controller_sample(
+            w_b, sigma, None if k == 0 else 1e-3, y, (0.0, 0.0), cfg
+        )
         assert (tau_a, s_a, th_a) == (tau_b, sigma, th_b), k
 
 

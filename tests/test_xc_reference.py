@@ -5,6 +5,7 @@ The references come from the reference core (``scripts/make_xc_reference.py`` ->
 ``fmi_xc.core_references``), never from the FMUs. Tolerance: 1e-12 absolute per sample
 (measured 0.0) and fmpy's own cross-check judgement ``fmpy.util.validate_result`` = 0.
 """
+
 from __future__ import annotations
 
 import os
@@ -15,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from interop_helpers import built_fmus
 
 pytestmark = pytest.mark.fmu
@@ -40,17 +40,25 @@ def test_shipped_files_follow_the_cross_check_rules():
     assert sorted(p.name for p in XC_DIR.iterdir()) == sorted(MODELS)
     for m in MODELS:
         f = XC_DIR / m
-        assert sorted(p.name for p in f.iterdir()) == sorted(f"{m}{s}" for s in ("_in.csv", "_ref.csv", "_ref.opt"))
+        assert sorted(p.name for p in f.iterdir()) == sorted(
+            f"{m}{s}" for s in ("_in.csv", "_ref.csv", "_ref.opt")
+        )
         opt = dict(line.split(", ", 1) for line in (f / f"{m}_ref.opt").read_text().splitlines())
         assert {"StartTime", "StopTime", "StepSize", "RelTol"} <= set(opt)
         for name in (f"{m}_ref.csv", f"{m}_in.csv"):
             p = f / name
             assert p.stat().st_size <= MAX_BYTES
             head = p.read_text().splitlines()[0]
-            assert head.startswith('"time",') and all(c.startswith('"') and c.endswith('"') for c in head.split(","))
+            assert head.startswith('"time",') and all(
+                c.startswith('"') and c.endswith('"') for c in head.split(",")
+            )
         ref, ins = read_xc_csv(f / f"{m}_ref.csv"), read_xc_csv(f / f"{m}_in.csv")
-        assert list(ins)[1:] == list(SPECS[m].names("input")) and list(ref)[1:] == list(SPECS[m].names("output"))
-        assert ref["time"][0] == float(opt["StartTime"]) and ref["time"][-1] == pytest.approx(float(opt["StopTime"]))
+        assert list(ins)[1:] == list(SPECS[m].names("input")) and list(ref)[1:] == list(
+            SPECS[m].names("output")
+        )
+        assert ref["time"][0] == float(opt["StartTime"]) and ref["time"][-1] == pytest.approx(
+            float(opt["StopTime"])
+        )
         assert 200 <= len(ref["time"]) <= 1000 and np.all(np.diff(ref["time"]) > 0)
     # the inputs excite the FMUs: the push reaches the plant, the pendulum moves, the observer sees it
     plant = read_xc_csv(XC_DIR / "IWIPPlant" / "IWIPPlant_ref.csv")
@@ -61,13 +69,23 @@ def test_shipped_files_follow_the_cross_check_rules():
 
 def test_generator_reproduces_the_shipped_files(tmp_path):
     """``scripts/make_xc_reference.py`` (the reference core, no FMU) writes the shipped files byte for byte."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "make_xc_reference.py"), str(tmp_path)],
-                          capture_output=True, text=True, env=env, timeout=120)
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")]),
+    )
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "make_xc_reference.py"), str(tmp_path)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     for m in MODELS:
         for s in ("_in.csv", "_ref.csv", "_ref.opt"):
-            assert (tmp_path / m / f"{m}{s}").read_bytes() == (XC_DIR / m / f"{m}{s}").read_bytes(), f"{m}{s}"
+            assert (tmp_path / m / f"{m}{s}").read_bytes() == (
+                XC_DIR / m / f"{m}{s}"
+            ).read_bytes(), f"{m}{s}"
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -85,7 +103,11 @@ def test_a_wrong_reference_is_caught(project_fmus, tmp_path):
     """The comparison can fail: one reference sample moved by 1e-9 is reported."""
     import shutil
 
-    from iwip_fmu.orchestration.studies.interop.fmi_xc import check_against_reference, read_xc_csv, write_xc_csv
+    from iwip_fmu.orchestration.studies.interop.fmi_xc import (
+        check_against_reference,
+        read_xc_csv,
+        write_xc_csv,
+    )
 
     d = tmp_path / "IWIPPlant"
     shutil.copytree(XC_DIR / "IWIPPlant", d)
@@ -117,12 +139,14 @@ def test_fmi_cross_check_files(project_fmus, tmp_path):
 def test_fmi_xc_csv_rules(tmp_path):
     from iwip_fmu.orchestration.studies.interop.fmi_xc import write_xc_csv
 
-    p = write_xc_csv(tmp_path / "a.csv", {"time": np.array([0.0, 0.5]), "y": np.array([1.0, -2.5e-7])})
-    assert p.read_text() == textwrap.dedent('''\
+    p = write_xc_csv(
+        tmp_path / "a.csv", {"time": np.array([0.0, 0.5]), "y": np.array([1.0, -2.5e-7])}
+    )
+    assert p.read_text() == textwrap.dedent("""\
         "time","y"
         0.0,1.0
         0.5,-2.5e-07
-        ''')
+        """)
     with pytest.raises(ValueError):
         write_xc_csv(tmp_path / "b.csv", {"y": np.zeros(2), "time": np.zeros(2)})
     assert os.path.getsize(p) < 100

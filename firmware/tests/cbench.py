@@ -2,6 +2,7 @@
 
 Used by the tests (``fwbuild.py``) and ``benchmarks/realtime_pacing.py --bench c``; no pytest here.
 """
+
 from __future__ import annotations
 
 import subprocess
@@ -16,7 +17,9 @@ def build(target: str = "build/iwip-bench") -> Path:
     """``make -C firmware TARGET``; raises ``RuntimeError`` with the compiler output on failure."""
     r = subprocess.run(["make", "-C", str(FIRMWARE), target], capture_output=True, text=True)
     if r.returncode != 0:
-        raise RuntimeError(f"make -C firmware {target} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
+        raise RuntimeError(
+            f"make -C firmware {target} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
+        )
     return FIRMWARE / target
 
 
@@ -33,7 +36,9 @@ def c_bench_class(exe: Path = BENCH):
         def __init__(self, key_file, *args: str, ready_timeout: float = 15.0, entry=None):
             type(self).started += 1
             self.cmd = [str(exe), "--port", "0", "--key-file", str(key_file), *args]
-            self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            self.proc = subprocess.Popen(
+                self.cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+            )
             self.stderr_lines: list[str] = []
             self._err = threading.Thread(target=self._drain_err, daemon=True)
             self._err.start()
@@ -42,5 +47,3 @@ def c_bench_class(exe: Path = BENCH):
 
     CBenchProcess.__name__ = CBenchProcess.__qualname__ = f"CBenchProcess[{exe.name}]"
     return CBenchProcess
-
-

@@ -3,6 +3,7 @@
 Under ``CI=true`` a missing compiler or a failed build is a test failure; elsewhere a missing
 ``cc``/``make`` skips, a failed build still fails.
 """
+
 from __future__ import annotations
 
 import os
@@ -28,9 +29,13 @@ def make(*targets: str, timeout: float = 300.0) -> None:
         if ci:
             pytest.fail(msg)
         pytest.skip(msg)
-    r = subprocess.run(["make", "-C", str(FIRMWARE), *targets], capture_output=True, text=True, timeout=timeout)
+    r = subprocess.run(
+        ["make", "-C", str(FIRMWARE), *targets], capture_output=True, text=True, timeout=timeout
+    )
     if r.returncode != 0:
-        pytest.fail(f"make -C firmware {' '.join(targets)} failed (rc={r.returncode}):\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")
+        pytest.fail(
+            f"make -C firmware {' '.join(targets)} failed (rc={r.returncode}):\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+        )
 
 
 def c_bench_class(exe: Path = BENCH):
@@ -40,7 +45,9 @@ def c_bench_class(exe: Path = BENCH):
     return cls(exe)
 
 
-def rerun_with_c_bench(module, names, namespace: dict, exe: Path = BENCH, prefix: str = "test_c_") -> None:
+def rerun_with_c_bench(
+    module, names, namespace: dict, exe: Path = BENCH, prefix: str = "test_c_"
+) -> None:
     """Define ``prefix + name`` in ``namespace`` for every test ``name`` of ``module``: the same test, with the
     ``BenchProcess`` the module uses swapped for the C bench while it runs (marks and fixtures kept).
 
@@ -64,7 +71,9 @@ def rerun_with_c_bench(module, names, namespace: dict, exe: Path = BENCH, prefix
                 assert cls.started > 0, f"{fn.__name__} started no C bench"
                 return result
 
-            wrapper.__name__ = prefix + name[len("test_"):] if name.startswith("test_") else prefix + name
+            wrapper.__name__ = (
+                prefix + name[len("test_") :] if name.startswith("test_") else prefix + name  # noqa: B023
+            )
             return wrapper
 
         namespace[make().__name__] = make()

@@ -6,6 +6,7 @@ module of the command given is imported. The exit code is the number of problems
 fits. Every :class:`iwip_fmu.errors.IwipError` (and ``OSError``) prints one line, never a
 traceback; so does any other exception, as an internal error.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -58,7 +59,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         parser = create_parser(command or "")
     except Exception as e:  # a broken or missing optional dependency of that command
-        print(f"iwip-fmu {command}: error: cannot load the command: {type(e).__name__}: {e}", file=sys.stderr)
+        print(
+            f"iwip-fmu {command}: error: cannot load the command: {type(e).__name__}: {e}",
+            file=sys.stderr,
+        )
         return 1
     args = parser.parse_args(argv)
     try:

@@ -1,4 +1,5 @@
 """``iwip-fmu build [--out DIR] [--only NAME...] [--fmi-version 2|3|both] [--closed-loop [SCENARIO]]``."""
+
 from __future__ import annotations
 
 import argparse
@@ -8,21 +9,42 @@ from iwip_fmu.build.fmi3 import build_fmus3
 from iwip_fmu.build.fmus import DEFAULT_OUT, FMUS, build_fmus
 from iwip_fmu.errors import IwipError
 
-from ..studies.interop.container import CLOSED_LOOP_NAME, build_closed_loop, closed_loop_start_values
+from ..studies.interop.container import (
+    CLOSED_LOOP_NAME,
+    build_closed_loop,
+    closed_loop_start_values,
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``iwip-fmu build``."""
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: fmus/build/ in the current folder)")
-    p.add_argument("--only", nargs="+", metavar="NAME", choices=sorted(FMUS), help="build only these FMUs")
-    p.add_argument("--fmi-version", choices=("2", "3", "both"), default="2",
-                   help="FMI 2.0 (default), FMI 3.0 (pythonfmu3, docs/fmi3.md) or both, into the sub-folders "
-                        "fmi2/ and fmi3/ of --out (same file names)")
-    p.add_argument("--closed-loop", nargs="?", const="", default=None, metavar="SCENARIO",
-                   help="also write IWIPClosedLoop.fmu: plant, controller and observer in one container FMU "
-                        "(fmpy's container_fmu, wired as the SSD; FMI 2.0 or 3.0 as --fmi-version, into each folder); "
-                        "with SCENARIO (name or .toml) the start values "
-                        "of its Jacobi run are baked in, else only the observer's tau_lag = 1")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        help="output folder (default: fmus/build/ in the current folder)",
+    )
+    p.add_argument(
+        "--only", nargs="+", metavar="NAME", choices=sorted(FMUS), help="build only these FMUs"
+    )
+    p.add_argument(
+        "--fmi-version",
+        choices=("2", "3", "both"),
+        default="2",
+        help="FMI 2.0 (default), FMI 3.0 (pythonfmu3, docs/fmi3.md) or both, into the sub-folders "
+        "fmi2/ and fmi3/ of --out (same file names)",
+    )
+    p.add_argument(
+        "--closed-loop",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="SCENARIO",
+        help="also write IWIPClosedLoop.fmu: plant, controller and observer in one container FMU "
+        "(fmpy's container_fmu, wired as the SSD; FMI 2.0 or 3.0 as --fmi-version, into each folder); "
+        "with SCENARIO (name or .toml) the start values "
+        "of its Jacobi run are baked in, else only the observer's tau_lag = 1",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,7 +58,9 @@ def run(args: argparse.Namespace) -> int:
         built = (build_fmus3 if v == "3" else build_fmus)(out, args.only)
         for name, path in built.items():
             print(f"{name}: {path}")
-    for v, out in targets if args.closed_loop is not None else ():  # one container per version folder
+    for v, out in (
+        targets if args.closed_loop is not None else ()
+    ):  # one container per version folder
         try:
             values, step = closed_loop_start_values(args.closed_loop or None, out)
             path = build_closed_loop(out, out / CLOSED_LOOP_NAME, step, values, fmi_version=v)

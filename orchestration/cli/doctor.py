@@ -1,4 +1,5 @@
 """``iwip-fmu doctor [FMU...]``: can this machine run the FMUs; exit code = the number of problems (capped at 100)."""
+
 from __future__ import annotations
 
 import argparse
@@ -10,8 +11,13 @@ from iwip_fmu.build.fmus import DEFAULT_OUT
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``iwip-fmu doctor``."""
-    p.add_argument("fmus", nargs="*", type=Path, metavar="FMU",
-                   help="FMU files or folders of them (default: the .fmu files in fmus/build/ in the current folder)")
+    p.add_argument(
+        "fmus",
+        nargs="*",
+        type=Path,
+        metavar="FMU",
+        help="FMU files or folders of them (default: the .fmu files in fmus/build/ in the current folder)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -2,6 +2,7 @@
 
 Exit code = the number of problems, capped at :data:`MAX_EXIT` so that it never wraps modulo 256.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -18,9 +19,18 @@ MAX_EXIT = 100
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``iwip-fmu validate``."""
-    p.add_argument("dir", nargs="?", type=Path, default=DEFAULT_OUT, help="folder of .fmu files (default: fmus/build/ in the current folder)")
-    p.add_argument("--checks", default=",".join(CHECKS),
-                   help=f"comma-separated subset of {','.join(CHECKS)} (default: all)")
+    p.add_argument(
+        "dir",
+        nargs="?",
+        type=Path,
+        default=DEFAULT_OUT,
+        help="folder of .fmu files (default: fmus/build/ in the current folder)",
+    )
+    p.add_argument(
+        "--checks",
+        default=",".join(CHECKS),
+        help=f"comma-separated subset of {','.join(CHECKS)} (default: all)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -28,7 +38,9 @@ def run(args: argparse.Namespace) -> int:
     checks = tuple(c.strip() for c in args.checks.split(",") if c.strip())
     bad = [c for c in checks if c not in CHECKS]
     if bad or not checks:
-        raise IwipError(f"--checks: unknown check(s) {', '.join(bad) or '(none given)'}; known: {', '.join(CHECKS)}")
+        raise IwipError(
+            f"--checks: unknown check(s) {', '.join(bad) or '(none given)'}; known: {', '.join(CHECKS)}"
+        )
     results = validate_fmus(args.dir, checks)
     if not results:
         print(f"no .fmu files in {args.dir}")
@@ -36,7 +48,9 @@ def run(args: argparse.Namespace) -> int:
     total = 0
     for name, problems in results.items():
         total += len(problems)
-        counts = ", ".join(f"{c} {sum(1 for p in problems if p.startswith(_PREFIX[c]))}" for c in checks)
+        counts = ", ".join(
+            f"{c} {sum(1 for p in problems if p.startswith(_PREFIX[c]))}" for c in checks
+        )
         print(f"{name}: {len(problems)} problem(s) ({counts})")
         for pr in problems:
             print(f"  - {pr}")

@@ -36,6 +36,7 @@ the slave module on every ``fmi2Instantiate`` and never frees the class); failed
 a loaded FMU is cached per process. :meth:`Master.close` frees the pool; at exit every live
 master is closed before the libraries are finalised.
 """
+
 from __future__ import annotations
 
 import os
@@ -43,8 +44,16 @@ import sys
 import weakref
 from pathlib import Path
 
-from iwip_fmu.host.fmu import (CosimError, FmuLoadError, Instance, Interface, LoadedFMU, before_finalize,
-                               free_instance, load_fmu)
+from iwip_fmu.host.fmu import (
+    CosimError,
+    FmuLoadError,
+    Instance,
+    Interface,
+    LoadedFMU,
+    before_finalize,
+    free_instance,
+    load_fmu,
+)
 from iwip_fmu.host.native import NativeUnavailable
 
 from ..pacing import Pacer
@@ -57,13 +66,26 @@ from .run import Run, start_values
 from .stepping import STEPPERS, resolve_stepper
 from .system import system_interface
 
-__all__ = ["Master", "get_master", "run_scenario", "make_pacer", "start_values", "RunResult", "CosimError",
-           "FmuLoadError", "NativeUnavailable", "STEPPERS", "RECORDERS", "load_fmu", "interface_of_fmus"]
+__all__ = [
+    "Master",
+    "get_master",
+    "run_scenario",
+    "make_pacer",
+    "start_values",
+    "RunResult",
+    "CosimError",
+    "FmuLoadError",
+    "NativeUnavailable",
+    "STEPPERS",
+    "RECORDERS",
+    "load_fmu",
+    "interface_of_fmus",
+]
 
 #: ``interface_of_fmus(ssd, fmu_dir)``: the interface of an SSD's FMUs (see :func:`.system.system_interface`).
 interface_of_fmus = system_interface
 
-_LIVE_MASTERS: "weakref.WeakSet[Master]" = weakref.WeakSet()
+_LIVE_MASTERS: weakref.WeakSet[Master] = weakref.WeakSet()
 
 
 def _check_option(name: str, value: str, allowed: tuple[str, ...]) -> str:
@@ -95,8 +117,14 @@ class Master:
     :meth:`run` reuses idle instances after ``fmi2Reset`` (the libraries stay loaded).
     """
 
-    def __init__(self, ssd: str | Path | None = None, fmu_dir: str | Path | None = None, *,
-                 stepper: str = "auto", recorder: str = "auto"):
+    def __init__(
+        self,
+        ssd: str | Path | None = None,
+        fmu_dir: str | Path | None = None,
+        *,
+        stepper: str = "auto",
+        recorder: str = "auto",
+    ):
         self.stepper = _check_option("stepper", stepper, STEPPERS)
         self.recorder = _check_option("recorder", recorder, RECORDERS)
         if stepper == "native":
@@ -137,15 +165,26 @@ class Master:
     def is_stale(self) -> bool:
         """An FMU file or the SSD changed since loading."""
         try:
-            return (not all(f.is_current() for f in self.fmus.values())
-                    or os.path.getmtime(self.system.path) > self._ssd_mtime)
+            return (
+                not all(f.is_current() for f in self.fmus.values())
+                or os.path.getmtime(self.system.path) > self._ssd_mtime
+            )
         except OSError:
             return True
 
     # ---- running
-    def run(self, scenario: Scenario, out_dir: str | Path | None = None, progress: bool | None = False,
-            chunk: int = 1000, figure: bool = True, pacer=None, *, stepper: str | None = None,
-            recorder: str | None = None) -> RunResult:
+    def run(
+        self,
+        scenario: Scenario,
+        out_dir: str | Path | None = None,
+        progress: bool | None = False,
+        chunk: int = 1000,
+        figure: bool = True,
+        pacer=None,
+        *,
+        stepper: str | None = None,
+        recorder: str | None = None,
+    ) -> RunResult:
         """Run ``scenario``; write ``results.csv``, ``metrics.json`` and ``figure.png`` to ``out_dir``.
 
         Parameters
@@ -178,12 +217,16 @@ class Master:
         scenario.check(self.interface())
         for ch in scenario.changes:
             if ch.target in self.sources:
-                raise ScenarioError(f"{scenario.source}: [[change]] target {ch.target!r}: this input is connected "
-                                    f"from {self.sources[ch.target]}; only unconnected inputs and tunable parameters can be changed")
+                raise ScenarioError(
+                    f"{scenario.source}: [[change]] target {ch.target!r}: this input is connected "
+                    f"from {self.sources[ch.target]}; only unconnected inputs and tunable parameters can be changed"
+                )
         for p in scenario.pulses:
             if p.target in self.sources:
-                raise ScenarioError(f"{scenario.source}: [[pulse]] target {p.target!r}: this input is connected "
-                                    f"from {self.sources[p.target]}; pulses act on unconnected inputs")
+                raise ScenarioError(
+                    f"{scenario.source}: [[pulse]] target {p.target!r}: this input is connected "
+                    f"from {self.sources[p.target]}; pulses act on unconnected inputs"
+                )
         out = Path(out_dir) if out_dir is not None else None
         return Run(self, scenario, out, progress, chunk, figure, pacer, recorder, stepper).execute()
 
@@ -203,7 +246,7 @@ class Master:
         except Exception:
             pass
 
-    def __enter__(self) -> "Master":
+    def __enter__(self) -> Master:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -243,10 +286,17 @@ def make_pacer(realtime, step: float):
     return Pacer(step, rtf=1.0 if realtime is True else float(realtime))
 
 
-def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None,
-                 fmu_dir: str | Path | None = None, progress: bool | None = False,
-                 ssd: str | Path | None = None, realtime=None, *, stepper: str = "auto",
-                 recorder: str = "auto") -> RunResult:
+def run_scenario(
+    scenario: Scenario | str | Path,
+    out_dir: str | Path | None = None,
+    fmu_dir: str | Path | None = None,
+    progress: bool | None = False,
+    ssd: str | Path | None = None,
+    realtime=None,
+    *,
+    stepper: str = "auto",
+    recorder: str = "auto",
+) -> RunResult:
     """Run a scenario (a :class:`Scenario`, a path or a shipped scenario's name).
 
     The FMUs are loaded once per process (see :func:`get_master`); ``ssd`` defaults to the
@@ -258,5 +308,11 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     m = get_master(ssd or scenario.system, fmu_dir)
-    return m.run(scenario, out_dir=out_dir, progress=progress, pacer=make_pacer(realtime, scenario.step),
-                 stepper=stepper, recorder=recorder)
+    return m.run(
+        scenario,
+        out_dir=out_dir,
+        progress=progress,
+        pacer=make_pacer(realtime, scenario.step),
+        stepper=stepper,
+        recorder=recorder,
+    )

@@ -6,9 +6,11 @@ breakpoint ``k`` before step ``k``'s inputs are set. An unconnected input is hel
 signal vector (its value = its base, set by changes, plus the active pulses); a tunable
 parameter is set on the FMU and takes effect for step ``k``.
 """
+
 from __future__ import annotations
 
-from typing import Any, Callable, Iterator
+from collections.abc import Callable, Iterator
+from typing import Any
 
 from iwip_fmu.model.events import pulse_table, pulse_value
 
@@ -29,8 +31,15 @@ class EventSchedule:
         ``set_parameter(target, value, t)`` for a change of a target not in ``col``.
     """
 
-    def __init__(self, sc: Scenario, h: float, n: int, sig, col: dict[str, int],
-                 set_parameter: Callable[[str, Any, float], None]):
+    def __init__(
+        self,
+        sc: Scenario,
+        h: float,
+        n: int,
+        sig,
+        col: dict[str, int],
+        set_parameter: Callable[[str, Any, float], None],
+    ):
         self.h, self.sig, self.col, self.set_parameter = h, sig, col, set_parameter
         self.table = pulse_table(list(sc.pulses), h)
         targets = {p.target for p in sc.pulses} | {c.target for c in sc.changes}

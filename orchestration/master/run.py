@@ -6,6 +6,7 @@ Row ``k`` of ``results.csv`` holds the outputs at ``t_k`` and the inputs applied
 or interrupted run leaves everything before the failing step on disk (and the row of the
 failing step, whose inputs caused it).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -18,8 +19,19 @@ from typing import Any
 import numpy as np
 
 from iwip_fmu.host.fmi3 import fmi_name, fmi_prefix, instantiate_any
-from iwip_fmu.host.fmu import (FATAL, OK, STATUS_NAMES, WARNING, CosimError, Instance, free_instance,
-                               reset_instance, set_args, setter_of, terminate_instance)
+from iwip_fmu.host.fmu import (
+    FATAL,
+    OK,
+    STATUS_NAMES,
+    WARNING,
+    CosimError,
+    Instance,
+    free_instance,
+    reset_instance,
+    set_args,
+    setter_of,
+    terminate_instance,
+)
 
 from ..figure import plot_results
 from ..results.csv import CsvSink
@@ -64,9 +76,25 @@ class Run:
     :mod:`iwip_fmu.orchestration.results.csv`); ``stepper``: see :mod:`.stepping`.
     """
 
-    def __init__(self, master, sc: Scenario, out: Path | None, progress, chunk: int, figure: bool,
-                 pacer=None, recorder: str = "auto", stepper: str = "auto"):
-        self.m, self.sc, self.out, self.chunk, self.figure = master, sc, out, max(1, int(chunk)), figure
+    def __init__(
+        self,
+        master,
+        sc: Scenario,
+        out: Path | None,
+        progress,
+        chunk: int,
+        figure: bool,
+        pacer=None,
+        recorder: str = "auto",
+        stepper: str = "auto",
+    ):
+        self.m, self.sc, self.out, self.chunk, self.figure = (
+            master,
+            sc,
+            out,
+            max(1, int(chunk)),
+            figure,
+        )
         self.pacer, self.progress, self.recorder = pacer, progress, recorder
         self.stepper, self.native = resolve_stepper(stepper)
         self.instances: list[Instance] = []
@@ -89,20 +117,34 @@ class Run:
         self.instances.append(inst)
         return inst
 
-    def fail(self, inst: Instance, call: str, t: float, status: int | None = None, detail: str = "") -> None:
+    def fail(
+        self, inst: Instance, call: str, t: float, status: int | None = None, detail: str = ""
+    ) -> None:
         """Mark ``inst`` failed and raise :class:`CosimError` naming it, ``call`` and ``t``."""
         inst.failed = True
         if status == FATAL:
             inst.fatal = True
-        st = f" (status {fmi_prefix(inst)}{STATUS_NAMES[status]})" if status is not None and 0 <= status < 6 else ""
+        st = (
+            f" (status {fmi_prefix(inst)}{STATUS_NAMES[status]})"
+            if status is not None and 0 <= status < 6
+            else ""
+        )
         msg = detail or inst.last_log() or "no log message"
-        raise CosimError(f"{inst.name}: {fmi_name(inst, call)} failed at t = {fmt_t(t)} s: {msg}{st}")
+        raise CosimError(
+            f"{inst.name}: {fmi_name(inst, call)} failed at t = {fmt_t(t)} s: {msg}{st}"
+        )
 
     def check_finite(self, inst: Instance, t: float, after: str = "fmi2DoStep") -> None:
         """Raise :class:`CosimError` listing ``inst``'s non-finite outputs, if any."""
-        bad = [f"{nm} = {inst.out_view[j]!r}" for j, nm in enumerate(inst.out_names) if not math.isfinite(inst.out_view[j])]
+        bad = [
+            f"{nm} = {inst.out_view[j]!r}"
+            for j, nm in enumerate(inst.out_names)
+            if not math.isfinite(inst.out_view[j])
+        ]
         if bad:
-            raise CosimError(f"{inst.name}: {fmi_name(inst, after)} at t = {fmt_t(t)} s returned a non-finite output: {', '.join(bad)}")
+            raise CosimError(
+                f"{inst.name}: {fmi_name(inst, after)} at t = {fmt_t(t)} s returned a non-finite output: {', '.join(bad)}"
+            )
 
     def _call(self, inst: Instance, call: str, t: float, *args) -> None:
         try:
@@ -155,18 +197,32 @@ class Run:
         self.by_name[comp] = inst
         f = inst.fmu
         outs, ins_free = m.layout(comp, sc)
-        inputs = [x for x, v in f.variables.items() if v.causality == "input" and v.type == "Real"
-                  and (f"{comp}.{x}" in m.sources or f"{comp}.{x}" in col)]
+        inputs = [
+            x
+            for x, v in f.variables.items()
+            if v.causality == "input"
+            and v.type == "Real"
+            and (f"{comp}.{x}" in m.sources or f"{comp}.{x}" in col)
+        ]
         inst.n_in = len(inputs)
-        inst.in_vr = (ctypes.c_uint * max(1, len(inputs)))(*[f.variables[x].valueReference for x in inputs])
+        inst.in_vr = (ctypes.c_uint * max(1, len(inputs)))(
+            *[f.variables[x].valueReference for x in inputs]
+        )
         inst.in_buf = (ctypes.c_double * max(1, len(inputs)))()
-        inst.gather = tuple(enumerate(col[m.sources.get(f"{comp}.{x}", f"{comp}.{x}")] for x in inputs))
+        inst.gather = tuple(
+            enumerate(col[m.sources.get(f"{comp}.{x}", f"{comp}.{x}")] for x in inputs)
+        )
         inst.out_names = [o.partition(".")[2] for o in outs]
         inst.n_out = len(outs)
         inst.out_offset = col[outs[0]] if outs else 0
-        inst.out_vr = (ctypes.c_uint * max(1, len(outs)))(*[f.variables[x].valueReference for x in inst.out_names])
-        inst.out_view = ((ctypes.c_double * len(outs)).from_buffer(sig, 8 * inst.out_offset) if outs
-                         else (ctypes.c_double * 1)())
+        inst.out_vr = (ctypes.c_uint * max(1, len(outs)))(
+            *[f.variables[x].valueReference for x in inst.out_names]
+        )
+        inst.out_view = (
+            (ctypes.c_double * len(outs)).from_buffer(sig, 8 * inst.out_offset)
+            if outs
+            else (ctypes.c_double * 1)()
+        )
         # start values of recorded signals, then of event-driven inputs
         for o in outs:
             sig[col[o]] = _start(f, o.partition(".")[2])
@@ -224,15 +280,34 @@ class Run:
             if show and sys.stderr.isatty():
                 from tqdm import tqdm
 
-                bar = tqdm(total=n, unit="step", desc=sc.name, file=sys.stderr, leave=False, mininterval=0.5)
+                bar = tqdm(
+                    total=n,
+                    unit="step",
+                    desc=sc.name,
+                    file=sys.stderr,
+                    leave=False,
+                    mininterval=0.5,
+                )
             chunk = self.chunk
             ws = getattr(self.pacer, "wall_step", None) if self.pacer is not None else None
             if ws:  # flush in pieces that fit into a step's slack (~8 us a row)
                 chunk = self.chunk = max(1, min(chunk, int(0.4 * ws / 8e-6)))
-            loop = LoopState(order=[self.by_name[c] for c in m.order], gs=sc.scheme == "gauss-seidel", sig=sig,
-                             data=data, h=h, n=n, chunk=chunk, apply_events=events.apply, flush=self._flush, bar=bar,
-                             wait=self.pacer.wait if self.pacer is not None else None, fail=self.fail,
-                             check=self.check_finite, names=", ".join(m.order))
+            loop = LoopState(
+                order=[self.by_name[c] for c in m.order],
+                gs=sc.scheme == "gauss-seidel",
+                sig=sig,
+                data=data,
+                h=h,
+                n=n,
+                chunk=chunk,
+                apply_events=events.apply,
+                flush=self._flush,
+                bar=bar,
+                wait=self.pacer.wait if self.pacer is not None else None,
+                fail=self.fail,
+                check=self.check_finite,
+                names=", ".join(m.order),
+            )
             t0 = _time.perf_counter()
             c0 = _time.process_time()
             if self.native is not None:
@@ -249,7 +324,9 @@ class Run:
             self._flush(data, n + 1)
         except BaseException as e:  # write what we have, then re-raise after teardown
             error = e
-            if not isinstance(e, CosimError):  # interrupted mid-call (Ctrl-C...): do not reuse the instances
+            if not isinstance(
+                e, CosimError
+            ):  # interrupted mid-call (Ctrl-C...): do not reuse the instances
                 for inst in self.instances:
                     inst.failed = True
             # every recorded row is complete: row k holds the values at t_k, before the failing step
@@ -270,7 +347,9 @@ class Run:
                         error = e
         return self._finish(data, error, t_loop, c_loop)
 
-    def _finish(self, data: np.ndarray, error: BaseException | None, t_loop: float, c_loop: float) -> RunResult:
+    def _finish(
+        self, data: np.ndarray, error: BaseException | None, t_loop: float, c_loop: float
+    ) -> RunResult:
         sc = self.sc
         nrows = self.rows_written if error is not None else sc.n_steps + 1
         results = {c: data[:nrows, i].copy() for i, c in enumerate(self.columns)}
@@ -287,7 +366,18 @@ class Run:
                         raise
         if error is not None:
             raise error
-        return RunResult(results, metrics, self.out, t_loop, sc.n_steps, sc, c_loop, pacing, recorder, self.stepper)
+        return RunResult(
+            results,
+            metrics,
+            self.out,
+            t_loop,
+            sc.n_steps,
+            sc,
+            c_loop,
+            pacing,
+            recorder,
+            self.stepper,
+        )
 
     def _teardown(self) -> None:
         """Terminate every instance; healthy ones go back to the master's pool (reused after

@@ -13,11 +13,13 @@ the progress bar and the pacer are handled between native segments (or per step 
 * ``"python"`` -- the generated Python step;
 * ``"auto"`` (default) -- native if available, else Python with one warning naming why.
 """
+
 from __future__ import annotations
 
 import ctypes
 import warnings
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -52,15 +54,23 @@ def resolve_stepper(stepper: str) -> tuple[str, Any]:
         return "native", library()
     except NativeUnavailable as e:
         if stepper == "native":
-            raise NativeUnavailable(f"stepper 'native' requested, but the native stepper is unavailable: {e}") from None
+            raise NativeUnavailable(
+                f"stepper 'native' requested, but the native stepper is unavailable: {e}"
+            ) from None
         if not _warned:
             _warned.append(str(e))
-            warnings.warn(f"iwip-fmu: the native stepper is unavailable ({e}); using the Python step "
-                          "(same results, slower)", RuntimeWarning, stacklevel=3)
+            warnings.warn(
+                f"iwip-fmu: the native stepper is unavailable ({e}); using the Python step "
+                "(same results, slower)",
+                RuntimeWarning,
+                stacklevel=3,
+            )
         return "python", None
 
 
-def python_step(units: list[Instance], gauss_seidel: bool, sig, h: float, fail: Callable, check: Callable):
+def python_step(
+    units: list[Instance], gauss_seidel: bool, sig, h: float, fail: Callable, check: Callable
+):
     """Generate the macro-step function ``step(t)`` for ``units`` in stepping order.
 
     The per-step work is unrolled into straight-line code over prebuilt ctypes buffers
@@ -71,8 +81,19 @@ def python_step(units: list[Instance], gauss_seidel: bool, sig, h: float, fail: 
     env: dict[str, Any] = {"sig": sig, "h": h, "fail": fail, "check": check}
     gather, stepping, reading = [], [], []
     for i, u in enumerate(units):
-        env.update({f"c{i}": ctypes.c_void_p(u.component), f"sr{i}": u.setReal, f"ds{i}": u.doStep, f"gr{i}": u.getReal,
-                    f"iv{i}": u.in_vr, f"ib{i}": u.in_buf, f"ov{i}": u.out_vr, f"o{i}": u.out_view, f"u{i}": u})
+        env.update(
+            {
+                f"c{i}": ctypes.c_void_p(u.component),
+                f"sr{i}": u.setReal,
+                f"ds{i}": u.doStep,
+                f"gr{i}": u.getReal,
+                f"iv{i}": u.in_vr,
+                f"ib{i}": u.in_buf,
+                f"ov{i}": u.out_vr,
+                f"o{i}": u.out_view,
+                f"u{i}": u,
+            }
+        )
         g = [f"ib{i}[{j}] = sig[{si}]" for j, si in u.gather]
         st = []
         # FMI 3.0 (host.fmi3.Instance3): nValues after the values; fmi3DoStep's out-arguments
@@ -80,20 +101,28 @@ def python_step(units: list[Instance], gauss_seidel: bool, sig, h: float, fail: 
         n_in = f", {u.n_in}" if fmi3 else ""
         n_out = f", {u.n_out}" if fmi3 else ""
         if u.n_in:
-            st += [f"st = sr{i}(c{i}, iv{i}, {u.n_in}, ib{i}{n_in})", f"if st > 1: fail(u{i}, 'fmi2SetReal', t, st)"]
+            st += [
+                f"st = sr{i}(c{i}, iv{i}, {u.n_in}, ib{i}{n_in})",
+                f"if st > 1: fail(u{i}, 'fmi2SetReal', t, st)",
+            ]
         if fmi3:
             outs, term = u.step_outs()
             env.update({f"so{i}": outs, f"te{i}": term})
-            st += [f"st = ds{i}(c{i}, t, h, True, *so{i})",
-                   f"if st > 1 or te{i}.value: fail(u{i}, 'fmi2DoStep', t, st, "
-                   f"'' if st > 1 else 'the FMU asked to terminate the simulation')"]
+            st += [
+                f"st = ds{i}(c{i}, t, h, True, *so{i})",
+                f"if st > 1 or te{i}.value: fail(u{i}, 'fmi2DoStep', t, st, "
+                f"'' if st > 1 else 'the FMU asked to terminate the simulation')",
+            ]
         else:
             st += [f"st = ds{i}(c{i}, t, h, 1)", f"if st > 1: fail(u{i}, 'fmi2DoStep', t, st)"]
         rd = []
         if u.n_out:
-            rd += [f"st = gr{i}(c{i}, ov{i}, {u.n_out}, o{i}{n_out})", f"if st > 1: fail(u{i}, 'fmi2GetReal', t, st)",
-                   "s = " + " + ".join(f"o{i}[{j}]" for j in range(u.n_out)),
-                   f"if s - s != 0.0: check(u{i}, t)"]
+            rd += [
+                f"st = gr{i}(c{i}, ov{i}, {u.n_out}, o{i}{n_out})",
+                f"if st > 1: fail(u{i}, 'fmi2GetReal', t, st)",
+                "s = " + " + ".join(f"o{i}[{j}]" for j in range(u.n_out)),
+                f"if s - s != 0.0: check(u{i}, t)",
+            ]
         gather.append(g)
         stepping.append(st)
         reading.append(rd)
@@ -106,7 +135,11 @@ def python_step(units: list[Instance], gauss_seidel: bool, sig, h: float, fail: 
             for lines in part:
                 body += lines
     names = ", ".join(env)
-    src = f"def _make({names}):\n    def step(t):\n" + "".join(f"        {ln}\n" for ln in body or ["pass"]) + "    return step\n"
+    src = (
+        f"def _make({names}):\n    def step(t):\n"
+        + "".join(f"        {ln}\n" for ln in body or ["pass"])
+        + "    return step\n"
+    )
     ns: dict[str, Any] = {}
     exec(compile(src, "<iwip-master-step>", "exec"), ns)
     return ns["_make"](**env)
@@ -115,8 +148,23 @@ def python_step(units: list[Instance], gauss_seidel: bool, sig, h: float, fail: 
 class LoopState:
     """What a loop needs from its run and leaves behind (``nrec``: rows recorded)."""
 
-    __slots__ = ("order", "gs", "sig", "data", "h", "n", "chunk", "apply_events", "flush", "bar", "wait",
-                 "fail", "check", "names", "nrec")
+    __slots__ = (
+        "order",
+        "gs",
+        "sig",
+        "data",
+        "h",
+        "n",
+        "chunk",
+        "apply_events",
+        "flush",
+        "bar",
+        "wait",
+        "fail",
+        "check",
+        "names",
+        "nrec",
+    )
 
     def __init__(self, **kw):
         self.nrec = 0
@@ -154,7 +202,9 @@ def run_python(s: LoopState, bp, next_bp: int) -> int:
             except CosimError:
                 raise
             except Exception as e:  # e.g. ctypes refusing an argument: name the step
-                raise CosimError(f"{s.names}: step at t = {fmt_t(t)} s failed: {type(e).__name__}: {e}") from e
+                raise CosimError(
+                    f"{s.names}: step at t = {fmt_t(t)} s failed: {type(e).__name__}: {e}"
+                ) from e
     finally:
         s.nrec = nrec
     return next_bp
@@ -194,7 +244,9 @@ def run_native(s: LoopState, lib, bp, next_bp: int) -> int:
             inst = order[fail[0]]
             if fail[1] == 3:
                 s.check(inst, t)
-                raise CosimError(f"{inst.name}: {fmi_name(inst, 'fmi2DoStep')} at t = {fmt_t(t)} s returned a non-finite output")
+                raise CosimError(
+                    f"{inst.name}: {fmi_name(inst, 'fmi2DoStep')} at t = {fmt_t(t)} s returned a non-finite output"
+                )
             if fail[1] == 4:
                 s.fail(inst, "fmi2DoStep", t, fail[2], "the FMU asked to terminate the simulation")
             s.fail(inst, ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")[fail[1]], t, fail[2])

@@ -5,4 +5,5 @@ only); :mod:`iwip_fmu.fmu` (pythonfmu slave side), :mod:`iwip_fmu.gateway` (benc
 and :mod:`iwip_fmu.host` (fmpy host side); :mod:`iwip_fmu.build`; then
 :mod:`iwip_fmu.orchestration` (SSP, scenarios, master), its ``studies`` and its ``cli``.
 """
+
 __version__ = "0.1.0"

@@ -1,12 +1,14 @@
 """Small stdlib-only helpers shared by the build and orchestration layers: the one JSON
 conversion and the one atomic write."""
+
 from __future__ import annotations
 
 import math
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 
 def jsonable(x: Any) -> Any:

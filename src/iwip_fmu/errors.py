@@ -1,4 +1,5 @@
 """The error hierarchy of iwip-fmu: every error the CLI reports as one line derives from :class:`IwipError`."""
+
 from __future__ import annotations
 
 

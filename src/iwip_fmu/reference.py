@@ -11,6 +11,7 @@ Same sampling semantics as the co-simulation master, so the two agree to roundin
 
 Time is ``k * h`` from an integer step counter.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -63,8 +64,11 @@ class LoopConfig:
         return round(self.stop_time / self.step)
 
 
-def simulate(cfg: LoopConfig, controller_cls: type[STWController] = STWController,
-             fall_angle: float | None = None) -> dict[str, np.ndarray]:
+def simulate(
+    cfg: LoopConfig,
+    controller_cls: type[STWController] = STWController,
+    fall_angle: float | None = None,
+) -> dict[str, np.ndarray]:
     """Run the closed loop and return one array per column of :data:`COLUMNS`.
 
     Row ``k`` holds the outputs of all components at ``t_k = k h`` and the disturbance
@@ -113,7 +117,9 @@ def simulate(cfg: LoopConfig, controller_cls: type[STWController] = STWControlle
     return {c: out[: k + 1, i].copy() for i, c in enumerate(COLUMNS)}
 
 
-def drift_rate_bound(theta1, dtheta1, dtheta2, tau, gains: STWGains, p: IWIPParams = DEFAULT, h: float = 1e-3) -> float:
+def drift_rate_bound(
+    theta1, dtheta1, dtheta2, tau, gains: STWGains, p: IWIPParams = DEFAULT, h: float = 1e-3
+) -> float:
     """Largest ``|da/dt|`` of the sliding dynamics ``dsigma/dt = a + b u`` along a sampled run.
 
     ``sigma_k`` is recomputed from the samples, ``u_k = (tau_k - beta_k) / alpha``

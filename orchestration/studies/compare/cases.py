@@ -46,6 +46,7 @@ C5 d_hat peaks at the pushes (d1_hat and d2_hat separately, DO-STW run)
 A claim HOLDS when DO-STW is better at every push, DOES NOT HOLD when it is better at
 none, and is MIXED otherwise (C5: holds at every push / at none / mixed).
 """
+
 from __future__ import annotations
 
 import math
@@ -89,8 +90,16 @@ FALL_ANGLE = math.pi / 2
 BISECT_PUSH_AT, BISECT_STOP, RECOVER_TOL, RECOVER_LAST = 10.0, 20.0, 0.02, 1.0
 BISECT_START, BISECT_MAX = 0.5, 64.0
 
-COLUMNS = ("time", "plant.theta1", "plant.dtheta1", "plant.dtheta2", "controller.tau",
-           "observer.d1_hat", "observer.d2_hat", "plant.d1")
+COLUMNS = (
+    "time",
+    "plant.theta1",
+    "plant.dtheta1",
+    "plant.dtheta2",
+    "controller.tau",
+    "observer.d1_hat",
+    "observer.d2_hat",
+    "plant.d1",
+)
 
 CLAIMS = (
     ("C1", "faster convergence"),
@@ -101,11 +110,11 @@ CLAIMS = (
     ("C5b", "d2_hat peaks at the pushes"),
 )
 CLAIM_TEXT = {
-    "C1": "\"we can observe a faster convergence\"",
-    "C2": "\"more oscillations are shown in case of the STW controller\"",
-    "C3": "\"better external disturbance rejection of the proposed approach\"",
-    "C4": "\"the control input signal of the proposed approach is more smoother\"",
-    "C5a": "\"the effect of the punctual disturbances ... by the two peaks in the evolution of the estimated disturbances\" (d1_hat)",
+    "C1": '"we can observe a faster convergence"',
+    "C2": '"more oscillations are shown in case of the STW controller"',
+    "C3": '"better external disturbance rejection of the proposed approach"',
+    "C4": '"the control input signal of the proposed approach is more smoother"',
+    "C5a": '"the effect of the punctual disturbances ... by the two peaks in the evolution of the estimated disturbances" (d1_hat)',
     "C5b": "the same, for d2_hat",
 }
 HOLDS, FAILS, MIXED, NA = "HOLDS", "DOES NOT HOLD", "MIXED", "NOT ASSESSABLE"
@@ -153,10 +162,23 @@ class Case:
 
     def label(self) -> str:
         """A one-line description (the scenario's ``description``)."""
-        parts = [self.preset, self.variant, "pushes " + "/".join(f"{t:g}" for t in self.times) + " s",
-                 f"{self.magnitude:g} N.m x {1e3 * self.duration:g} ms", f"h = {1e3 * self.step:g} ms"]
-        for name, default in (("alpha1", None), ("reading", None), ("model_scale", 1.0), ("encoder_cpr", 0),
-                              ("noise_std", 0.0), ("delay_steps", 0), ("phi", 5.0), ("printed", "")):
+        parts = [
+            self.preset,
+            self.variant,
+            "pushes " + "/".join(f"{t:g}" for t in self.times) + " s",
+            f"{self.magnitude:g} N.m x {1e3 * self.duration:g} ms",
+            f"h = {1e3 * self.step:g} ms",
+        ]
+        for name, default in (
+            ("alpha1", None),
+            ("reading", None),
+            ("model_scale", 1.0),
+            ("encoder_cpr", 0),
+            ("noise_std", 0.0),
+            ("delay_steps", 0),
+            ("phi", 5.0),
+            ("printed", ""),
+        ):
             v = getattr(self, name)
             if v != default:
                 parts.append(f"{name} = {v}")
@@ -178,17 +200,30 @@ class Case:
             ctrl["reading"] = self.reading
         obs: dict[str, Any] = {"phi": float(self.phi)}
         if self.model_scale != 1.0:
-            model = {k: v for k, v in DEFAULT.scaled(self.model_scale).as_dict().items() if k != "g"}
+            model = {
+                k: v for k, v in DEFAULT.scaled(self.model_scale).as_dict().items() if k != "g"
+            }
             ctrl.update(model)
             obs.update(model)
         return {
             "description": self.label(),
-            "simulation": {"stop_time": self.stop_time, "step": self.step, "scheme": "gauss-seidel"},
+            "simulation": {
+                "stop_time": self.stop_time,
+                "step": self.step,
+                "scheme": "gauss-seidel",
+            },
             "plant": plant,
             "controller": ctrl,
             "observer": obs,
-            "pulse": [{"target": "plant.d1", "start": t, "duration": self.duration, "magnitude": self.magnitude}
-                      for t in self.times],
+            "pulse": [
+                {
+                    "target": "plant.d1",
+                    "start": t,
+                    "duration": self.duration,
+                    "magnitude": self.magnitude,
+                }
+                for t in self.times
+            ],
         }
 
 
@@ -213,7 +248,11 @@ def sensitivity_rows(quick: bool) -> list[Perturbation]:
         ("h-2ms", "sample time 2 ms", {"step": 2e-3}),
         ("alpha1-x0.5", "α1 × 0.5 (0.05 / 0.5 s⁻¹)", {"alpha1": 0.5}),
         ("alpha1-x2", "α1 × 2 (0.2 / 2 s⁻¹)", {"alpha1": 2.0}),
-        ("phi-x4", "observer gain φ × 4 (L1 = diag(20, 20); not ambiguous, probes the mechanism)", {"phi": 20.0}),
+        (
+            "phi-x4",
+            "observer gain φ × 4 (L1 = diag(20, 20); not ambiguous, probes the mechanism)",
+            {"phi": 20.0},
+        ),
     ]
     if quick:
         v = [x for x in v if x[0] in ("mag-x2",)]
@@ -223,11 +262,22 @@ def sensitivity_rows(quick: bool) -> list[Perturbation]:
 def robustness_rows(quick: bool) -> list[Perturbation]:
     """The robustness rows (non-ideal conditions)."""
     v = [
-        ("model+20", "controller and observer model +20 % (every Table I parameter but g)", {"model_scale": 1.2}),
+        (
+            "model+20",
+            "controller and observer model +20 % (every Table I parameter but g)",
+            {"model_scale": 1.2},
+        ),
         ("model-20", "controller and observer model −20 %", {"model_scale": 0.8}),
-        ("encoder-noise", "encoder 4096 counts/rev on both angles + velocity noise 0.002 rad/s (seed 1)",
-         {"encoder_cpr": 4096, "noise_std": 0.002, "seed": 1}),
-        ("delay-1", "one extra step of measurement delay (plant delay_steps = 1)", {"delay_steps": 1}),
+        (
+            "encoder-noise",
+            "encoder 4096 counts/rev on both angles + velocity noise 0.002 rad/s (seed 1)",
+            {"encoder_cpr": 4096, "noise_std": 0.002, "seed": 1},
+        ),
+        (
+            "delay-1",
+            "one extra step of measurement delay (plant delay_steps = 1)",
+            {"delay_steps": 1},
+        ),
     ]
     if quick:
         v = [x for x in v if x[0] in ("encoder-noise",)]
@@ -246,5 +296,8 @@ def perturbed_cases(preset: str, changes: dict) -> tuple[Case, ...]:
 def changes_of(case: Case) -> dict:
     """The fields of ``case`` that differ from the default case of its preset (times excepted)."""
     base = Case(case.preset, False)
-    return {k: getattr(case, k) for k in case.__dataclass_fields__
-            if k not in ("preset", "observer", "times") and getattr(case, k) != getattr(base, k)}
+    return {
+        k: getattr(case, k)
+        for k in case.__dataclass_fields__
+        if k not in ("preset", "observer", "times") and getattr(case, k) != getattr(base, k)
+    }

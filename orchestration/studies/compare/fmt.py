@@ -1,4 +1,5 @@
 """Number and table formatting shared by the claim details and the report (Markdown)."""
+
 from __future__ import annotations
 
 import math
@@ -41,4 +42,6 @@ def at_time(x) -> str:
 
 def table(header: list[str], rows: list[list[str]]) -> list[str]:
     """A Markdown table as lines."""
-    return ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"] + ["| " + " | ".join(r) + " |" for r in rows]
+    return ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"] + [
+        "| " + " | ".join(r) + " |" for r in rows
+    ]

@@ -2,13 +2,26 @@
 
 Settling uses the one :func:`iwip_fmu.orchestration.metrics.settling_time`.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 from ...metrics import compute_metrics, settling_time
-from .cases import (DHAT_EXCLUDE, DHAT_PEAK_WINDOW, DHAT_QUIET_FROM, FALL_ANGLE, HYST_DTHETA1, HYST_THETA1,
-                    RECOVER_LAST, RECOVER_TOL, SETTLE_TOL, SETTLE_TOLS_EXTRA, WINDOW, Case)
+from .cases import (
+    DHAT_EXCLUDE,
+    DHAT_PEAK_WINDOW,
+    DHAT_QUIET_FROM,
+    FALL_ANGLE,
+    HYST_DTHETA1,
+    HYST_THETA1,
+    RECOVER_LAST,
+    RECOVER_TOL,
+    SETTLE_TOL,
+    SETTLE_TOLS_EXTRA,
+    WINDOW,
+    Case,
+)
 
 #: Slack on the window bounds [s] (times are ``k h``; a push start on the grid is inside).
 WINDOW_SLACK = 1e-9
@@ -49,27 +62,39 @@ def run_metrics(res: dict[str, np.ndarray], case: Case) -> dict:
     sgn = 1.0 if case.magnitude >= 0 else -1.0
     pushes = []
     for i, t0 in enumerate(times):
-        t_end = min(t0 + WINDOW, times[i + 1] if i + 1 < len(times) else np.inf, float(t[-1]) + 1e-6)
+        t_end = min(
+            t0 + WINDOW, times[i + 1] if i + 1 < len(times) else np.inf, float(t[-1]) + 1e-6
+        )
         sel = in_window(t, t0, t_end)
         if not sel.any():
             pushes.append({"time": t0})
             continue
         tt, x, ax = t[sel], th[sel], a[sel]
         j = int(np.argmax(ax))
-        rel = sgn * (x - x[0])  # excursions relative to theta1 at the push start, along the push positive
+        rel = sgn * (
+            x - x[0]
+        )  # excursions relative to theta1 at the push start, along the push positive
         along, against = float(max(rel.max(), 0.0)), float(max((-rel).max(), 0.0))
         d = np.diff(tau[sel])
-        p = {"time": t0, "window": float(t_end - t0), "peak_abs_theta1": float(ax[j]), "peak_at": float(tt[j]),
-             "settling_time": settling_time(tt, ax, t0, SETTLE_TOL, slack=WINDOW_SLACK),
-             "settling_by_tol": {f"{tol:g}": settling_time(tt, ax, t0, tol, slack=WINDOW_SLACK)
-                                 for tol in SETTLE_TOLS_EXTRA},
-             "ise_theta1": float(np.sum(0.5 * (x[1:] ** 2 + x[:-1] ** 2) * np.diff(tt))),
-             "crossings_theta1": hysteresis_crossings(x, HYST_THETA1),
-             "crossings_dtheta1": hysteresis_crossings(w1[sel], HYST_DTHETA1),
-             "swing_along": along, "swing_against": against,
-             "swing_ratio": against / along if along > 0 else None,
-             "dtau_std": float(d.std()) if d.size else 0.0,
-             "tau_tv": float(np.abs(d).sum())}
+        p = {
+            "time": t0,
+            "window": float(t_end - t0),
+            "peak_abs_theta1": float(ax[j]),
+            "peak_at": float(tt[j]),
+            "settling_time": settling_time(tt, ax, t0, SETTLE_TOL, slack=WINDOW_SLACK),
+            "settling_by_tol": {
+                f"{tol:g}": settling_time(tt, ax, t0, tol, slack=WINDOW_SLACK)
+                for tol in SETTLE_TOLS_EXTRA
+            },
+            "ise_theta1": float(np.sum(0.5 * (x[1:] ** 2 + x[:-1] ** 2) * np.diff(tt))),
+            "crossings_theta1": hysteresis_crossings(x, HYST_THETA1),
+            "crossings_dtheta1": hysteresis_crossings(w1[sel], HYST_DTHETA1),
+            "swing_along": along,
+            "swing_against": against,
+            "swing_ratio": against / along if along > 0 else None,
+            "dtau_std": float(d.std()) if d.size else 0.0,
+            "tau_tv": float(np.abs(d).sum()),
+        }
         pk = in_window(t, t0, t0 + DHAT_PEAK_WINDOW)
         for name in ("d1_hat", "d2_hat"):
             col = res.get(f"observer.{name}")
@@ -85,9 +110,15 @@ def run_metrics(res: dict[str, np.ndarray], case: Case) -> dict:
         quiet &= ~in_window(t, t0, t0 + DHAT_EXCLUDE)
     for name in ("d1_hat", "d2_hat"):
         col = res.get(f"observer.{name}")
-        m[f"{name}_quiet"] = float(np.abs(col[quiet]).max()) if col is not None and quiet.any() else None
+        m[f"{name}_quiet"] = (
+            float(np.abs(col[quiet]).max()) if col is not None and quiet.any() else None
+        )
     last = t >= t[-1] - RECOVER_LAST - WINDOW_SLACK
-    m["recovered"] = bool(m["fell_at"] is None and np.all(np.isfinite(th)) and float(a[last].max()) < RECOVER_TOL
-                          and abs(float(t[-1]) - case.stop_time) < 1e-6)
+    m["recovered"] = bool(
+        m["fell_at"] is None
+        and np.all(np.isfinite(th))
+        and float(a[last].max()) < RECOVER_TOL
+        and abs(float(t[-1]) - case.stop_time) < 1e-6
+    )
     m["final_window_abs_theta1"] = float(a[last].max())
     return m

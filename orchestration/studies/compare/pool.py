@@ -10,6 +10,7 @@ spawned worker writes it once and loads its own master from it
 crosses a process boundary. Every run is independent and deterministic, so the numbers do
 not depend on the number of workers.
 """
+
 from __future__ import annotations
 
 import multiprocessing
@@ -53,14 +54,18 @@ class WorkerPool:
     ``fmu_dir`` (sent as a bundle; a context manager: leaving it cancels what has not started)."""
 
     def __init__(self, jobs: int, fmu_dir: str | Path | None):
-        self._ex = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_init_worker, initargs=(fmu_bundle(None, fmu_dir),))
+        self._ex = ProcessPoolExecutor(
+            jobs,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_init_worker,
+            initargs=(fmu_bundle(None, fmu_dir),),
+        )
 
     def submit(self, task: Task) -> Future:
         """Queue ``task``; the future gives :func:`run_task`'s triple."""
         return self._ex.submit(_worker_task, task)
 
-    def __enter__(self) -> "WorkerPool":
+    def __enter__(self) -> WorkerPool:
         return self
 
     def __exit__(self, *exc) -> None:

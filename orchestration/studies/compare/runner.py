@@ -3,6 +3,7 @@
 :class:`Runner` caches one outcome per case; :func:`bisect_push` finds the largest
 recoverable push of a preset and variant with it.
 """
+
 from __future__ import annotations
 
 import re
@@ -18,12 +19,29 @@ from iwip_fmu.reference import simulate
 from ...master import CosimError, Master, get_master
 from ...reference_adapter import to_loop_config
 from ...scenario import STATIC_INTERFACE, Scenario
-from .cases import BISECT_MAX, BISECT_PUSH_AT, BISECT_START, BISECT_STOP, COLUMNS, FALL_ANGLE, PRINTED_READINGS, Case
+from .cases import (
+    BISECT_MAX,
+    BISECT_PUSH_AT,
+    BISECT_START,
+    BISECT_STOP,
+    COLUMNS,
+    FALL_ANGLE,
+    PRINTED_READINGS,
+    Case,
+)
 from .metrics import run_metrics
 
 #: Master column -> reference column (:data:`iwip_fmu.reference.COLUMNS`).
-_REFERENCE_NAMES = {"time": "time", "plant.theta1": "theta1", "plant.dtheta1": "dtheta1", "plant.dtheta2": "dtheta2",
-                    "controller.tau": "tau", "observer.d1_hat": "d1_hat", "observer.d2_hat": "d2_hat", "plant.d1": "d1"}
+_REFERENCE_NAMES = {
+    "time": "time",
+    "plant.theta1": "theta1",
+    "plant.dtheta1": "dtheta1",
+    "plant.dtheta2": "dtheta2",
+    "controller.tau": "tau",
+    "observer.d1_hat": "d1_hat",
+    "observer.d2_hat": "d2_hat",
+    "plant.d1": "d1",
+}
 
 
 @dataclass
@@ -41,10 +59,15 @@ def printed_results(case: Case) -> dict[str, np.ndarray]:
     (22) or (28) injected into the controller (:data:`~.cases.PRINTED_READINGS`); stops one sample
     after the pendulum falls."""
     if case.printed not in PRINTED_READINGS:
-        raise ValueError(f"unknown printed reading {case.printed!r}; expected one of {tuple(PRINTED_READINGS)}")
+        raise ValueError(
+            f"unknown printed reading {case.printed!r}; expected one of {tuple(PRINTED_READINGS)}"
+        )
     controller = partial(STWController, **PRINTED_READINGS[case.printed])
-    sc = Scenario.from_dict(replace(case, printed="").scenario_dict(), source=f"compare: {case.label()}",
-                            interface=STATIC_INTERFACE)
+    sc = Scenario.from_dict(
+        replace(case, printed="").scenario_dict(),
+        source=f"compare: {case.label()}",
+        interface=STATIC_INTERFACE,
+    )
     r = simulate(to_loop_config(sc), controller_cls=controller, fall_angle=FALL_ANGLE)
     return {c: r[_REFERENCE_NAMES[c]] for c in COLUMNS}
 
@@ -90,7 +113,9 @@ class Runner:
             res = printed_results(case)
             err = ""
         else:
-            sc = Scenario.from_dict(case.scenario_dict(), source=f"compare: {case.label()}", interface=self.interface)
+            sc = Scenario.from_dict(
+                case.scenario_dict(), source=f"compare: {case.label()}", interface=self.interface
+            )
             try:
                 r = self.master.run(sc, out_dir=None, progress=False, figure=False)
                 res, err = r.results, ""
@@ -104,7 +129,9 @@ class Runner:
         return RunOutcome(case, res if keep else None, m)
 
 
-def bisect_push(runner: Runner, preset: str, variant: str, iterations: int, base: Case | None = None) -> dict:
+def bisect_push(
+    runner: Runner, preset: str, variant: str, iterations: int, base: Case | None = None
+) -> dict:
     """Largest recoverable push magnitude (single push at 10 s, run to 20 s).
 
     Magnitudes doubled from ``BISECT_START`` until a failure (or above ``BISECT_MAX``),
@@ -119,9 +146,17 @@ def bisect_push(runner: Runner, preset: str, variant: str, iterations: int, base
     def ok(mag: float) -> bool:
         o = runner.run(replace(base, magnitude=mag))
         m = o.metrics
-        tried.append({"magnitude": mag, "recovered": m["recovered"], "fell_at": m.get("fell_at"),
-                      "peak_abs_theta1": m.get("peak_abs_theta1"), "peak_abs_dtheta2": m.get("peak_abs_dtheta2"),
-                      "tau_peak_abs": m.get("tau_peak_abs"), "final_window_abs_theta1": m.get("final_window_abs_theta1")})
+        tried.append(
+            {
+                "magnitude": mag,
+                "recovered": m["recovered"],
+                "fell_at": m.get("fell_at"),
+                "peak_abs_theta1": m.get("peak_abs_theta1"),
+                "peak_abs_dtheta2": m.get("peak_abs_dtheta2"),
+                "tau_peak_abs": m.get("tau_peak_abs"),
+                "final_window_abs_theta1": m.get("final_window_abs_theta1"),
+            }
+        )
         return bool(m["recovered"])
 
     lo, hi = 0.0, BISECT_START

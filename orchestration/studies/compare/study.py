@@ -3,20 +3,31 @@ sensitivity, robustness and bisection runs (in worker processes with ``jobs > 1`
 
 :func:`run_compare_study` returns the report data that :func:`~.report.write_report` writes.
 """
+
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
-from .cases import (PRESETS_COMPARED, PRINTED_READINGS, TIMINGS, VARIANTS, changes_of, main_case, perturbed_cases,
-                    robustness_rows, sensitivity_rows)
 from .actuator import run_actuator_study
+from .cases import (
+    PRESETS_COMPARED,
+    PRINTED_READINGS,
+    TIMINGS,
+    VARIANTS,
+    changes_of,
+    main_case,
+    perturbed_cases,
+    robustness_rows,
+    sensitivity_rows,
+)
 from .claims import claim_verdicts
 from .pool import Task, WorkerPool, run_task
-from .runner import RunOutcome, Runner
+from .runner import Runner, RunOutcome
 
 
 @dataclass
@@ -34,14 +45,19 @@ class CompareConfig:
 def study_plan(quick: bool) -> list[tuple[str, str, str, Task]]:
     """(section, row key, preset (or ""), task) for everything after the main comparison."""
     plan: list[tuple[str, str, str, Task]] = []
-    for section, rows in (("sensitivity", sensitivity_rows(quick)), ("robustness", robustness_rows(quick))):
+    for section, rows in (
+        ("sensitivity", sensitivity_rows(quick)),
+        ("robustness", robustness_rows(quick)),
+    ):
         for key, _desc, changes in rows:
             for preset in PRESETS_COMPARED:
                 plan.append((section, key, preset, ("cases", perturbed_cases(preset, changes))))
     iters = 2 if quick else 7
     for preset in PRESETS_COMPARED:
         for variant in VARIANTS:
-            plan.append(("bisection", f"{preset}|{variant}", "", ("bisect", preset, variant, iters)))
+            plan.append(
+                ("bisection", f"{preset}|{variant}", "", ("bisect", preset, variant, iters))
+            )
     return plan
 
 
@@ -52,8 +68,14 @@ def _main_comparison(runner: Runner, data: dict, say) -> dict[tuple[str, str, st
             for variant in VARIANTS:
                 o = runner.run(main_case(preset, variant, timing), keep=True)
                 outcomes[(preset, timing, variant)] = o
-                data["main"][f"{preset}|{timing}|{variant}"] = {"case": asdict(o.case), "metrics": o.metrics}
-            v = claim_verdicts(outcomes[(preset, timing, "STW")].metrics, outcomes[(preset, timing, "DO-STW")].metrics)
+                data["main"][f"{preset}|{timing}|{variant}"] = {
+                    "case": asdict(o.case),
+                    "metrics": o.metrics,
+                }
+            v = claim_verdicts(
+                outcomes[(preset, timing, "STW")].metrics,
+                outcomes[(preset, timing, "DO-STW")].metrics,
+            )
             data["claims"][f"{preset}|{timing}"] = v
         say(f"main comparison: {preset} done")
     return outcomes
@@ -68,9 +90,16 @@ def _ambiguities(runner: Runner) -> dict[str, Any]:
                 o = runner.run(main_case(preset, variant, "equal", printed=printed))
                 amb[f"{printed}|{preset}|{variant}"] = {"fell_at": o.metrics.get("fell_at")}
     for variant in VARIANTS:
-        o = runner.run(main_case("paper-torque", variant, "equal", reading="acceleration", stop_time=5.0, times=()))
-        amb[f"printed-gains-acceleration|{variant}"] = {"fell_at": o.metrics.get("fell_at"), "error": o.error,
-                                                      "peak_abs_theta1": o.metrics.get("peak_abs_theta1")}
+        o = runner.run(
+            main_case(
+                "paper-torque", variant, "equal", reading="acceleration", stop_time=5.0, times=()
+            )
+        )
+        amb[f"printed-gains-acceleration|{variant}"] = {
+            "fell_at": o.metrics.get("fell_at"),
+            "error": o.error,
+            "peak_abs_theta1": o.metrics.get("peak_abs_theta1"),
+        }
     return amb
 
 
@@ -86,9 +115,16 @@ def run_compare_study(cfg: CompareConfig, log: Callable[[str], None] | None = No
     say = log or (lambda s: None)
     runner = Runner(cfg.fmu_dir)
     plan = study_plan(cfg.quick)
-    data: dict[str, Any] = {"quick": cfg.quick, "main": {}, "claims": {}, "sensitivity": {}, "robustness": {},
-                            "bisection": {}, "ambiguities": {}}
-    with (WorkerPool(cfg.jobs, cfg.fmu_dir) if cfg.jobs > 1 else nullcontext()) as pool:
+    data: dict[str, Any] = {
+        "quick": cfg.quick,
+        "main": {},
+        "claims": {},
+        "sensitivity": {},
+        "robustness": {},
+        "bisection": {},
+        "ambiguities": {},
+    }
+    with WorkerPool(cfg.jobs, cfg.fmu_dir) if cfg.jobs > 1 else nullcontext() as pool:
         futures = [pool.submit(item[3]) for item in plan] if pool is not None else None
         data["_outcomes"] = _main_comparison(runner, data, say)
         data["ambiguities"] = _ambiguities(runner)
@@ -97,7 +133,9 @@ def run_compare_study(cfg: CompareConfig, log: Callable[[str], None] | None = No
         results = []
         for i, item in enumerate(plan):
             # serially, the tasks share the main runner (and its cache) as they always have
-            results.append(futures[i].result() if futures is not None else run_task(runner, item[3]))
+            results.append(
+                futures[i].result() if futures is not None else run_task(runner, item[3])
+            )
             say(f"{item[0]} {item[1]} {item[2]} done")
         if futures is None:
             n_runs, sim_s = runner.n_runs, runner.sim_seconds
@@ -112,8 +150,11 @@ def run_compare_study(cfg: CompareConfig, log: Callable[[str], None] | None = No
         ms = dict(zip(VARIANTS, res))
         entry = data[section].setdefault(key, {"description": descs[key]})
         c0 = task[1][0]
-        entry[preset] = {"changes": changes_of(c0), "metrics": ms,
-                         "claims": claim_verdicts(ms["STW"], ms["DO-STW"], c0.duration)}
+        entry[preset] = {
+            "changes": changes_of(c0),
+            "metrics": ms,
+            "claims": claim_verdicts(ms["STW"], ms["DO-STW"], c0.duration),
+        }
     data["n_runs"] = n_runs
     data["simulated_seconds"] = sim_s
     data["jobs"] = cfg.jobs

@@ -23,6 +23,7 @@ measurement, controller: provisional first sample, observer: 0) and the observer
 with the torque before the start time = 0, so the container computes the master's Jacobi
 loop bit for bit (:func:`compare_closed_loop`, docs/interop.md).
 """
+
 from __future__ import annotations
 
 import json
@@ -34,15 +35,18 @@ from pathlib import Path
 from typing import Any
 
 from iwip_fmu.model.variables import CONTROLLER, OBSERVER, PLANT
-from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
-from iwip_fmu.orchestration.scenario import load_scenario
-from .crosscheck import scenario_start_values
 from iwip_fmu.orchestration.master import run_scenario
+from iwip_fmu.orchestration.scenario import load_scenario
+from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
+
 from .crosscheck import SIGNALS, scenario_actions, scenario_start_values
 
 #: container variable -> (component, variable), outputs
-OUTPUTS = {name: (comp, name) for comp, spec in (("plant", PLANT), ("controller", CONTROLLER), ("observer", OBSERVER))
-           for name in spec.names("output")}
+OUTPUTS = {
+    name: (comp, name)
+    for comp, spec in (("plant", PLANT), ("controller", CONTROLLER), ("observer", OBSERVER))
+    for name in spec.names("output")
+}
 INPUTS = {"d1": ("plant", "d1"), "d2": ("plant", "d2")}
 #: file name of the container FMU written by ``iwip-fmu build --closed-loop``
 CLOSED_LOOP_NAME = "IWIPClosedLoop.fmu"
@@ -54,9 +58,14 @@ def _fmt_start(v: Any) -> str:
     return repr(v) if isinstance(v, float) else str(v)
 
 
-def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
-                      start_values: dict[str, dict[str, Any]] | None = None, parallel: bool = False,
-                      fmi_version: str = "2") -> Path:
+def build_closed_loop(
+    fmu_dir: str | Path,
+    out: str | Path,
+    step: float = 1e-3,
+    start_values: dict[str, dict[str, Any]] | None = None,
+    parallel: bool = False,
+    fmi_version: str = "2",
+) -> Path:
     """Write the container FMU ``out`` from the FMUs in ``fmu_dir`` wired as the project's SSD.
 
     ``start_values``: ``{component: {parameter: value}}`` baked in as the container
@@ -71,7 +80,12 @@ def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
     from fmpy.container_fmu import Configuration
     from fmpy.container_fmu.cli import create_container_fmu
     from fmpy.container_fmu.config import Component, Connection
-    from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, ModelVariable
+    from fmpy.model_description import (
+        CoSimulation,
+        DefaultExperiment,
+        ModelDescription,
+        ModelVariable,
+    )
 
     ssd = read_ssd(SSD_PATH)
     start_values = start_values or {}
@@ -81,21 +95,41 @@ def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
         path = Path(fmu_dir) / Path(c.source).name
         md = read_model_description(str(path))
         if str(md.fmiMajorVersion) != fmi_version:
-            raise ValueError(f"{path}: an FMI {fmi_version} closed loop needs FMI {fmi_version} FMUs, "
-                             f"this one is FMI {md.fmiVersion}")
+            raise ValueError(
+                f"{path}: an FMI {fmi_version} closed loop needs FMI {fmi_version} FMUs, "
+                f"this one is FMI {md.fmiVersion}"
+            )
         comps[name] = Component(name=name, filename=path, modelDescription=md)
         mvars[name] = {v.name: v for v in md.modelVariables}
 
     variables: list[ModelVariable] = []
     mappings: dict[ModelVariable, list] = {}
-    if fmi_version == "3":  # FMI 3.0 requires the independent variable; its binary reserves vr 0 for it
-        variables.append(ModelVariable(name="time", type="Float64", causality="independent",
-                                       variability="continuous", description="Simulation time"))
+    if (
+        fmi_version == "3"
+    ):  # FMI 3.0 requires the independent variable; its binary reserves vr 0 for it
+        variables.append(
+            ModelVariable(
+                name="time",
+                type="Float64",
+                causality="independent",
+                variability="continuous",
+                description="Simulation time",
+            )
+        )
 
-    def add(name: str, causality: str, variability: str, comp: str, var: str, start=None, initial=None):
+    def add(
+        name: str, causality: str, variability: str, comp: str, var: str, start=None, initial=None
+    ):
         src = mvars[comp][var]
-        v = ModelVariable(name=name, type=src.type, causality=causality, variability=variability,
-                          initial=initial, description=src.description, unit=src.unit)
+        v = ModelVariable(
+            name=name,
+            type=src.type,
+            causality=causality,
+            variability=variability,
+            initial=initial,
+            description=src.description,
+            unit=src.unit,
+        )
         v.valueReference = len(variables)  # create_container_fmu renumbers them 0..n-1 anyway
         if start is not None:
             v.start = start
@@ -114,12 +148,22 @@ def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
             start = _fmt_start(value) if value is not None else src.start
             add(f"{comp}.{var}", "parameter", src.variability or "fixed", comp, var, start=start)
 
-    connections = [Connection(startElement=comps[c.start_element], startConnectors=[mvars[c.start_element][c.start_connector]],
-                              endElement=comps[c.end_element], endConnectors=[mvars[c.end_element][c.end_connector]])
-                   for c in ssd.connections]
-    md = ModelDescription(fmiVersion=f"{fmi_version}.0", modelName="IWIPClosedLoop", instantiationToken="{" + str(uuid.uuid4()) + "}",
-                          description="IWIP plant, STW controller and disturbance observer in one container FMU",
-                          generationTool="iwip-fmu (fmpy.container_fmu)")
+    connections = [
+        Connection(
+            startElement=comps[c.start_element],
+            startConnectors=[mvars[c.start_element][c.start_connector]],
+            endElement=comps[c.end_element],
+            endConnectors=[mvars[c.end_element][c.end_connector]],
+        )
+        for c in ssd.connections
+    ]
+    md = ModelDescription(
+        fmiVersion=f"{fmi_version}.0",
+        modelName="IWIPClosedLoop",
+        instantiationToken="{" + str(uuid.uuid4()) + "}",
+        description="IWIP plant, STW controller and disturbance observer in one container FMU",
+        generationTool="iwip-fmu (fmpy.container_fmu)",
+    )
     md.coSimulation = CoSimulation(modelIdentifier="container_fmu")
     md.coSimulation.fixedInternalStepSize = step
     md.defaultExperiment = DefaultExperiment(startTime="0", stopTime="30", stepSize=repr(step))
@@ -131,10 +175,19 @@ def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
     md.unitDefinitions = [units[n] for n in sorted(units)]
     from fmpy.model_description import Unknown
 
-    md.outputs = [Unknown(index=i + 1, variable=v) for i, v in enumerate(variables) if v.causality == "output"]
-    md.initialUnknowns = [Unknown(index=i + 1, variable=v) for i, v in enumerate(variables) if v.causality == "output"]
-    config = Configuration(parallelDoStep=parallel, modelDescription=md, components=list(comps.values()),
-                           connections=connections, variableMappings=mappings)
+    md.outputs = [
+        Unknown(index=i + 1, variable=v) for i, v in enumerate(variables) if v.causality == "output"
+    ]
+    md.initialUnknowns = [
+        Unknown(index=i + 1, variable=v) for i, v in enumerate(variables) if v.causality == "output"
+    ]
+    config = Configuration(
+        parallelDoStep=parallel,
+        modelDescription=md,
+        components=list(comps.values()),
+        connections=connections,
+        variableMappings=mappings,
+    )
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="iwip_container_") as tmp:
@@ -153,8 +206,13 @@ def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
         # (FMI 3.0: ``time`` is variables[0], so the numbering is already right)
         md_path = unzipdir / "modelDescription.xml"
         if fmi_version == "2":
-            md_path.write_text(re.sub(r'valueReference="(\d+)"', lambda m: f'valueReference="{int(m[1]) + 1}"',
-                                      md_path.read_text()))
+            md_path.write_text(
+                re.sub(
+                    r'valueReference="(\d+)"',
+                    lambda m: f'valueReference="{int(m[1]) + 1}"',
+                    md_path.read_text(),
+                )
+            )
         # and its archive step zips the folder it writes into (a stray Container.zip entry)
         with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
             for f in sorted(unzipdir.rglob("*")):
@@ -166,7 +224,9 @@ def build_closed_loop(fmu_dir: str | Path, out: str | Path, step: float = 1e-3,
 _TYPES = {"Real": "Float64", "Integer": "Int32"}
 
 
-def closed_loop_start_values(scenario: str | None, fmu_dir: str | Path) -> tuple[dict[str, dict[str, Any]], float]:
+def closed_loop_start_values(
+    scenario: str | None, fmu_dir: str | Path
+) -> tuple[dict[str, dict[str, Any]], float]:
     """``(start_values, step)`` for :func:`build_closed_loop`.
 
     With a scenario (name or path): the fmpy master's start values of its Jacobi run
@@ -178,14 +238,17 @@ def closed_loop_start_values(scenario: str | None, fmu_dir: str | Path) -> tuple
         return {"observer": {"tau_lag": 1}}, 1e-3
     from dataclasses import replace
 
-
-
     sc = replace(load_scenario(scenario), scheme="jacobi")
     return scenario_start_values(sc, Path(fmu_dir)), sc.step
 
 
-def compare_closed_loop(fmu_dir: str | Path, out: str | Path, scenario: str = "paper_dostw",
-                        fmu: str | Path | None = None, fmi_version: str = "2") -> dict[str, float]:
+def compare_closed_loop(
+    fmu_dir: str | Path,
+    out: str | Path,
+    scenario: str = "paper_dostw",
+    fmu: str | Path | None = None,
+    fmi_version: str = "2",
+) -> dict[str, float]:
     """The scenario (Jacobi) in the fmpy master and as one container FMU in ``fmpy.simulate_fmu``.
 
     The container (``fmu``, else built into ``out`` from ``fmu_dir``) gets the master's
@@ -199,22 +262,34 @@ def compare_closed_loop(fmu_dir: str | Path, out: str | Path, scenario: str = "p
     import numpy as np
     from fmpy import simulate_fmu
 
-
     out = Path(out)
     sc = replace(load_scenario(scenario), scheme="jacobi")
     ref = run_scenario(sc, out_dir=out / "fmpy", fmu_dir=fmu_dir).results
     if fmu is None:
-        fmu = build_closed_loop(fmu_dir, out / CLOSED_LOOP_NAME, sc.step, scenario_start_values(sc, Path(fmu_dir)),
-                                fmi_version=fmi_version)
+        fmu = build_closed_loop(
+            fmu_dir,
+            out / CLOSED_LOOP_NAME,
+            sc.step,
+            scenario_start_values(sc, Path(fmu_dir)),
+            fmi_version=fmi_version,
+        )
     n, h = sc.n_steps, sc.step
     d1 = np.zeros(n + 1)
     for a in scenario_actions(sc):
         if a.target == "plant.d1":
-            d1[a.k:] = a.value
+            d1[a.k :] = a.value
     sig = np.zeros(n + 1, dtype=[("time", np.float64), ("d1", np.float64), ("d2", np.float64)])
     sig["time"] = np.arange(n + 1) * h
     sig["d1"] = d1
     names = {s: s.split(".", 1)[1] for s in SIGNALS}
-    r = simulate_fmu(str(fmu), start_time=0.0, stop_time=n * h, step_size=h, output_interval=h, input=sig,
-                     output=list(names.values()), validate=False)
+    r = simulate_fmu(
+        str(fmu),
+        start_time=0.0,
+        stop_time=n * h,
+        step_size=h,
+        output_interval=h,
+        input=sig,
+        output=list(names.values()),
+        validate=False,
+    )
     return {s: float(np.max(np.abs(np.asarray(r[v]) - ref[s]))) for s, v in names.items()}

@@ -24,6 +24,7 @@ number of (tool, signal) pairs over the tolerance. ecos's CLI writes its CSV wit
 account (its CSV is compared with the fmpy values printed the same way), and the ecos engine is also read at full precision
 in-process through ecospy (the same libecos).  See docs/interop.md.
 """
+
 from __future__ import annotations
 
 import json
@@ -37,24 +38,36 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from iwip_fmu.build.fmus import build_fmus
+from iwip_fmu.build.loader import make_all_native_loadable
 from iwip_fmu.build.validate import fmu_shaping_problems
 from iwip_fmu.errors import IwipError
-
-from .tools import SetAction, ToolMissing
-from iwip_fmu.orchestration.master import get_master, start_values
 from iwip_fmu.model.events import pulse_table, pulse_value
-from iwip_fmu.orchestration.ssp import SSD_PATH, pack_ssp
-from .tools import ecos_executable, ecos_version, run_ecos
-from .tools import libcosim_available, libcosim_version, run_libcosim
-from .fmutoolbox import build_toolbox_container, run_toolbox_container, toolbox_version
-from iwip_fmu.orchestration.master import run_scenario
+from iwip_fmu.orchestration.master import get_master, run_scenario, start_values
 from iwip_fmu.orchestration.scenario import load_scenario
-from iwip_fmu.build.loader import make_all_native_loadable
-from iwip_fmu.orchestration.ssp import DEFAULT_FMU_DIR, SSD_PATH, read_ssd
-from iwip_fmu.build.fmus import build_fmus
+from iwip_fmu.orchestration.ssp import DEFAULT_FMU_DIR, SSD_PATH, pack_ssp, read_ssd
+
+from .fmutoolbox import build_toolbox_container, run_toolbox_container, toolbox_version
+from .tools import (
+    SetAction,
+    ToolMissing,
+    ecos_executable,
+    ecos_version,
+    libcosim_available,
+    libcosim_version,
+    run_ecos,
+    run_libcosim,
+)
 
 #: signals compared, with the target tolerance
-SIGNALS = ("plant.theta1", "plant.dtheta1", "plant.dtheta2", "controller.tau", "observer.d1_hat", "observer.d2_hat")
+SIGNALS = (
+    "plant.theta1",
+    "plant.dtheta1",
+    "plant.dtheta2",
+    "controller.tau",
+    "observer.d1_hat",
+    "observer.d2_hat",
+)
 #: also reported (not counted)
 EXTRA_SIGNALS = ("plant.theta2", "controller.sigma")
 TOL = 1e-9
@@ -90,7 +103,12 @@ def scenario_actions(sc) -> list[SetAction]:
     table = pulse_table(list(sc.pulses), sc.step)
     ks = sorted({r[1] for r in table} | {r[2] for r in table})
     targets = sorted({r[0] for r in table})
-    return [SetAction(k, tgt, 0.0 + pulse_value(table, tgt, k)) for k in ks if k <= sc.n_steps for tgt in targets]
+    return [
+        SetAction(k, tgt, 0.0 + pulse_value(table, tgt, k))
+        for k in ks
+        if k <= sc.n_steps
+        for tgt in targets
+    ]
 
 
 def _ssv_value(v: Any) -> str:
@@ -114,7 +132,9 @@ def add_parameter_set(ssd_text: str, name: str, values: dict[str, dict[str, Any]
         if not vals:
             continue
         params = "\n".join(
-            f'                  <ssv:Parameter name={quoteattr(k)}>{_ssv_value(v)}</ssv:Parameter>' for k, v in vals.items())
+            f"                  <ssv:Parameter name={quoteattr(k)}>{_ssv_value(v)}</ssv:Parameter>"
+            for k, v in vals.items()
+        )
         block = (
             "        <ssd:ParameterBindings>\n"
             "          <ssd:ParameterBinding>\n"
@@ -126,7 +146,8 @@ def add_parameter_set(ssd_text: str, name: str, values: dict[str, dict[str, Any]
             "              </ssv:ParameterSet>\n"
             "            </ssd:ParameterValues>\n"
             "          </ssd:ParameterBinding>\n"
-            "        </ssd:ParameterBindings>\n")
+            "        </ssd:ParameterBindings>\n"
+        )
         start = out.find(f'<ssd:Component name="{comp}"')
         if start < 0:
             raise ValueError(f"SSD has no component {comp!r}")
@@ -139,14 +160,15 @@ def add_parameter_set(ssd_text: str, name: str, values: dict[str, dict[str, Any]
     return out
 
 
-def make_scenario_ssp(sc, fmu_dir: Path, out_dir: Path, values: dict[str, dict[str, Any]]) -> tuple[Path, Path, str]:
+def make_scenario_ssp(
+    sc, fmu_dir: Path, out_dir: Path, values: dict[str, dict[str, Any]]
+) -> tuple[Path, Path, str]:
     """Pack the project's SSP and its scenario variant; returns (plain .ssp, scenario .ssp folder, set name).
 
     The plain one is :func:`iwip_fmu.orchestration.ssp.pack_ssp` unchanged; the scenario one is the
     same SSD plus the parameter set (see :func:`add_parameter_set`), as a folder and a zip.
     """
     import zipfile
-
 
     ssd = Path(sc.system) if sc.system else SSD_PATH
     if ssd.is_dir():
@@ -186,8 +208,9 @@ def pack_ssp_zip(folder: Path) -> Path:
     return z
 
 
-def run_ecos_cli(ssp_folder: Path, set_name: str, sc, actions: list[SetAction], out: Path,
-                 parallel: bool = True) -> ToolResult:
+def run_ecos_cli(
+    ssp_folder: Path, set_name: str, sc, actions: list[SetAction], out: Path, parallel: bool = True
+) -> ToolResult:
     """ecos CLI as a plain subprocess on the scenario ``.ssp`` (zip), no LD_PRELOAD."""
 
     try:
@@ -196,14 +219,24 @@ def run_ecos_cli(ssp_folder: Path, set_name: str, sc, actions: list[SetAction], 
         return ToolResult("ecos", "-", False, note=str(e))
     ssp = pack_ssp_zip(ssp_folder)
     t0 = time.perf_counter()
-    r = run_ecos(ssp, sc.step, sc.n_steps, out, actions, parallel=parallel, extra_args=["--parameterSet", set_name])
+    r = run_ecos(
+        ssp,
+        sc.step,
+        sc.n_steps,
+        out,
+        actions,
+        parallel=parallel,
+        extra_args=["--parameterSet", set_name],
+    )
     wall = time.perf_counter() - t0
     ok = r.returncode == 0 and len(r.time) == sc.n_steps + 1
     note = "" if ok else f"rc={r.returncode}, {len(r.time)} rows; stderr: {r.stderr.strip()[-400:]}"
     return ToolResult("ecos", ecos_version(), ok, r.data, wall, note, r.cmd)
 
 
-def run_ecospy(ssp_folder: Path, set_name: str, sc, actions: list[SetAction], variables: list[str]) -> ToolResult:
+def run_ecospy(
+    ssp_folder: Path, set_name: str, sc, actions: list[SetAction], variables: list[str]
+) -> ToolResult:
     """The ecos engine in-process through ecospy's C API, read at full precision after each step."""
     try:
         from ecospy.EcosSimulation import EcosSimulation, SimulationListener
@@ -249,7 +282,9 @@ def run_ecospy(ssp_folder: Path, set_name: str, sc, actions: list[SetAction], va
     return ToolResult("ecospy", version("ecospy"), ok, data, wall, "" if ok else "missing samples")
 
 
-def run_libcosim_tool(ssp_folder: Path, sc, actions: list[SetAction], variables: list[str]) -> ToolResult:
+def run_libcosim_tool(
+    ssp_folder: Path, sc, actions: list[SetAction], variables: list[str]
+) -> ToolResult:
 
     if not libcosim_available():
         return ToolResult("libcosim", "-", False, note="libcosimpy not installed")
@@ -257,11 +292,19 @@ def run_libcosim_tool(ssp_folder: Path, sc, actions: list[SetAction], variables:
     _, data = run_libcosim(ssp_folder, sc.step, sc.n_steps, variables, actions)
     wall = time.perf_counter() - t0
     ok = all(np.isfinite(a).all() for a in data.values())
-    return ToolResult("libcosim", libcosim_version(), ok, data, wall, "" if ok else "missing samples")
+    return ToolResult(
+        "libcosim", libcosim_version(), ok, data, wall, "" if ok else "missing samples"
+    )
 
 
-def run_fmucontainer_tool(plain_ssp: Path, sc, values: dict[str, dict[str, Any]], actions: list[SetAction],
-                          variables: list[str], out: Path) -> ToolResult:
+def run_fmucontainer_tool(
+    plain_ssp: Path,
+    sc,
+    values: dict[str, dict[str, Any]],
+    actions: list[SetAction],
+    variables: list[str],
+    out: Path,
+) -> ToolResult:
     """fmu-manipulation-toolbox's container FMU built from the plain ``IWIP.ssp``, run by fmpy (:mod:`.fmutoolbox`)."""
 
     try:
@@ -269,14 +312,18 @@ def run_fmucontainer_tool(plain_ssp: Path, sc, values: dict[str, dict[str, Any]]
     except ToolMissing as e:
         return ToolResult("fmucontainer", "-", False, note=str(e))
     t0 = time.perf_counter()
-    fmu = build_toolbox_container(plain_ssp, out / "IWIPToolboxContainer.fmu", sc.step, values, variables)
+    fmu = build_toolbox_container(
+        plain_ssp, out / "IWIPToolboxContainer.fmu", sc.step, values, variables
+    )
     try:
         data = run_toolbox_container(fmu, sc.n_steps, sc.step, actions, variables)
     except RuntimeError as e:
         return ToolResult("fmucontainer", version, False, note=str(e), cmd=[str(fmu)])
     wall = time.perf_counter() - t0
     ok = all(len(a) == sc.n_steps + 1 and np.isfinite(a).all() for a in data.values())
-    return ToolResult("fmucontainer", version, ok, data, wall, "" if ok else "missing samples", [str(fmu)])
+    return ToolResult(
+        "fmucontainer", version, ok, data, wall, "" if ok else "missing samples", [str(fmu)]
+    )
 
 
 # --------------------------------------------------------------------------- comparison
@@ -285,7 +332,9 @@ def printed_like_ecos(x: np.ndarray) -> np.ndarray:
     return np.array([float(f"{v:f}") for v in np.asarray(x, float)])
 
 
-def compare(ref: dict[str, np.ndarray], other: dict[str, np.ndarray], signals, printed: bool = False) -> dict[str, dict[str, Any]]:
+def compare(
+    ref: dict[str, np.ndarray], other: dict[str, np.ndarray], signals, printed: bool = False
+) -> dict[str, dict[str, Any]]:
     """Per signal: max |other - ref| over all samples and where.
 
     ``printed``: ``other`` was read from an ecos CSV (6 decimals); then ``max_abs`` is
@@ -321,23 +370,41 @@ class CrosscheckReport:
 
     def as_dict(self) -> dict:
         return {
-            "scenario": self.scenario, "n_steps": self.n_steps, "step": self.step, "tolerance": self.tol,
-            "fmpy_wall_s": self.fmpy_wall, "failures": self.failures,
-            "tools": {k: {"version": t.version, "ok": t.ok, "wall_s": t.wall, "note": t.note, "cmd": t.cmd}
-                      for k, t in self.tools.items()},
-            "max_abs_diff": self.diffs, "fmu_problems": self.fmu_problems,
+            "scenario": self.scenario,
+            "n_steps": self.n_steps,
+            "step": self.step,
+            "tolerance": self.tol,
+            "fmpy_wall_s": self.fmpy_wall,
+            "failures": self.failures,
+            "tools": {
+                k: {
+                    "version": t.version,
+                    "ok": t.ok,
+                    "wall_s": t.wall,
+                    "note": t.note,
+                    "cmd": t.cmd,
+                }
+                for k, t in self.tools.items()
+            },
+            "max_abs_diff": self.diffs,
+            "fmu_problems": self.fmu_problems,
         }
 
 
-def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_dir: Path | None = None,
-               tools: tuple[str, ...] = TOOLS, tol: float = TOL, parallel: bool = True,
-               step: float | None = None) -> CrosscheckReport:
+def crosscheck(
+    scenario: str = DEFAULT_SCENARIO,
+    out: Path | None = None,
+    fmu_dir: Path | None = None,
+    tools: tuple[str, ...] = TOOLS,
+    tol: float = TOL,
+    parallel: bool = True,
+    step: float | None = None,
+) -> CrosscheckReport:
     """Run the scenario (Jacobi) in the fmpy master and the third-party tools and compare.
 
     ``step``: the communication step of every run (default: the scenario's); the scenario's
     stop time and pulse times stay, so they must be multiples of it.
     """
-
 
     out = Path(out or "out/crosscheck").resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -360,19 +427,29 @@ def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_di
     values = scenario_start_values(sc, fmus)
     actions = scenario_actions(sc)
     plain, folder, set_name = make_scenario_ssp(sc, fmus, out, values)
-    (out / "ecos_scenario_actions.json").write_text(json.dumps([a.__dict__ for a in actions], indent=1))
+    (out / "ecos_scenario_actions.json").write_text(
+        json.dumps([a.__dict__ for a in actions], indent=1)
+    )
 
     results: dict[str, ToolResult] = {}
     for tool in tools:
         if tool == "ecos":
-            results[tool] = run_ecos_cli(folder, set_name, sc, actions, out / "ecos", parallel=parallel)
+            results[tool] = run_ecos_cli(
+                folder, set_name, sc, actions, out / "ecos", parallel=parallel
+            )
         elif tool == "ecospy":
             results[tool] = run_ecospy(folder, set_name, sc, actions, signals)
         elif tool == "libcosim":
             results[tool] = run_libcosim_tool(folder, sc, actions, signals)
         else:
-            results[tool] = run_fmucontainer_tool(plain, sc, values, actions, signals, out / "fmucontainer")
-    diffs = {t: compare(ref_data, r.data, signals, printed=(t == "ecos")) for t, r in results.items() if r.ok}
+            results[tool] = run_fmucontainer_tool(
+                plain, sc, values, actions, signals, out / "fmucontainer"
+            )
+    diffs = {
+        t: compare(ref_data, r.data, signals, printed=(t == "ecos"))
+        for t, r in results.items()
+        if r.ok
+    }
     failures = 0
     for t, r in results.items():
         if not r.ok:
@@ -380,7 +457,9 @@ def crosscheck(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_di
             continue
         failures += sum(1 for s in SIGNALS if s in diffs[t] and not diffs[t][s]["max_abs"] <= tol)
     problems = fmu_shaping_problems(fmus) if failures else []
-    rep = CrosscheckReport(sc.name, sc.n_steps, sc.step, fmpy_wall, results, diffs, tol, failures, problems)
+    rep = CrosscheckReport(
+        sc.name, sc.n_steps, sc.step, fmpy_wall, results, diffs, tol, failures, problems
+    )
     (out / "crosscheck.json").write_text(json.dumps(rep.as_dict(), indent=2) + "\n")
     return rep
 
@@ -389,8 +468,11 @@ def _at_step(sc, step: float):
     """The scenario at communication step ``step`` (stop time and pulse times must be multiples of it)."""
     if not (step > 0.0 and np.isfinite(step)):
         raise IwipError(f"--step must be a positive number of seconds, got {step!r}")
-    for what, t in [("stop_time", sc.stop_time)] + [(f"pulse at {p.start!r} s", p.start) for p in sc.pulses] + \
-            [(f"pulse end at {p.start + p.duration!r} s", p.start + p.duration) for p in sc.pulses]:
+    for what, t in (
+        [("stop_time", sc.stop_time)]
+        + [(f"pulse at {p.start!r} s", p.start) for p in sc.pulses]
+        + [(f"pulse end at {p.start + p.duration!r} s", p.start + p.duration) for p in sc.pulses]
+    ):
         if abs(t / step - round(t / step)) > 1e-9:
             raise IwipError(f"{sc.source}: {what} is not a multiple of the step {step!r} s")
     return replace(sc, step=step)
@@ -413,9 +495,13 @@ def stage_fmus(fmu_dir: Path | None, dest: Path) -> None:
 
 
 def format_report(rep: CrosscheckReport) -> str:
-    lines = [f"scenario {rep.scenario} (Jacobi), {rep.n_steps} steps of {rep.step} s; fmpy master {rep.fmpy_wall:.1f} s"]
+    lines = [
+        f"scenario {rep.scenario} (Jacobi), {rep.n_steps} steps of {rep.step} s; fmpy master {rep.fmpy_wall:.1f} s"
+    ]
     for t, r in rep.tools.items():
-        lines.append(f"{t} {r.version}: " + (f"ran in {r.wall:.1f} s" if r.ok else f"FAILED: {r.note}"))
+        lines.append(
+            f"{t} {r.version}: " + (f"ran in {r.wall:.1f} s" if r.ok else f"FAILED: {r.note}")
+        )
     tools = [t for t in rep.tools if t in rep.diffs]
     if tools:
         head = f"{'signal':<20}" + "".join(f"{t:>14}" for t in tools)
@@ -430,10 +516,18 @@ def format_report(rep: CrosscheckReport) -> str:
                 row += f"{d:>13.3e}{flag}"
             lines.append(row)
         if "ecos" in tools:
-            raw = max(rep.diffs["ecos"][s].get("max_abs_raw", 0.0) for s in SIGNALS if s in rep.diffs["ecos"])
-            lines.append(f"ecos: its CSV prints 6 decimals (std::to_string); compared with the fmpy values printed the "
-                         f"same way (max raw difference {raw:.3e})")
+            raw = max(
+                rep.diffs["ecos"][s].get("max_abs_raw", 0.0)
+                for s in SIGNALS
+                if s in rep.diffs["ecos"]
+            )
+            lines.append(
+                f"ecos: its CSV prints 6 decimals (std::to_string); compared with the fmpy values printed the "
+                f"same way (max raw difference {raw:.3e})"
+            )
         lines.append(f"tolerance {rep.tol:g}; '!' = over; {rep.failures} signal(s) over")
     if rep.fmu_problems:
-        lines += ["", "FMU properties the match needs (docs/interop.md):"] + [f"  - {p}" for p in rep.fmu_problems]
+        lines += ["", "FMU properties the match needs (docs/interop.md):"] + [
+            f"  - {p}" for p in rep.fmu_problems
+        ]
     return "\n".join(lines)

@@ -12,6 +12,7 @@ therefore reports ``"FMI 3.0 not supported by libcosim"`` from the FMUs' modelDe
 before any libcosim call. fmu-manipulation-toolbox's container is not run on FMI 3.0 FMUs
 here (not verified).
 """
+
 from __future__ import annotations
 
 import json
@@ -27,8 +28,20 @@ from iwip_fmu.orchestration.master import run_scenario
 from iwip_fmu.orchestration.scenario import load_scenario
 from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
 
-from .crosscheck import (DEFAULT_SCENARIO, EXTRA_SIGNALS, SIGNALS, TOL, CrosscheckReport, ToolResult, compare,
-                         make_scenario_ssp, run_ecos_cli, run_ecospy, scenario_actions, scenario_start_values)
+from .crosscheck import (
+    DEFAULT_SCENARIO,
+    EXTRA_SIGNALS,
+    SIGNALS,
+    TOL,
+    CrosscheckReport,
+    ToolResult,
+    compare,
+    make_scenario_ssp,
+    run_ecos_cli,
+    run_ecospy,
+    scenario_actions,
+    scenario_start_values,
+)
 
 #: the tools of the FMI 3.0 cross-check (libcosim is reported, never called)
 TOOLS3 = ("ecos", "ecospy", "libcosim")
@@ -63,18 +76,28 @@ def stage_fmus3(fmu_dir: Path | None, dest: Path) -> list[Path]:
     out = [dest / n for n in names]
     wrong = [p.name for p in out if not fmi_version(p).startswith("3.")]
     if wrong:
-        raise IwipError(f"--fmi-version 3: {', '.join(wrong)} in {fmu_dir} are not FMI 3.0 FMUs "
-                        "(iwip-fmu build --fmi-version 3)")
+        raise IwipError(
+            f"--fmi-version 3: {', '.join(wrong)} in {fmu_dir} are not FMI 3.0 FMUs "
+            "(iwip-fmu build --fmi-version 3)"
+        )
     return out
 
 
-def crosscheck3(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_dir: Path | None = None,
-                tools: tuple[str, ...] = TOOLS3, tol: float = TOL, parallel: bool = True,
-                step: float | None = None) -> CrosscheckReport:
+def crosscheck3(
+    scenario: str = DEFAULT_SCENARIO,
+    out: Path | None = None,
+    fmu_dir: Path | None = None,
+    tools: tuple[str, ...] = TOOLS3,
+    tol: float = TOL,
+    parallel: bool = True,
+    step: float | None = None,
+) -> CrosscheckReport:
     """The scenario (Jacobi) on FMI 3.0 FMUs in the master, ecos and ecospy; libcosim reported unsupported."""
     unknown = [t for t in tools if t not in TOOLS3]
     if unknown:
-        raise IwipError(f"--fmi-version 3: unknown tool(s) {', '.join(unknown)}; known: {', '.join(TOOLS3)}")
+        raise IwipError(
+            f"--fmi-version 3: unknown tool(s) {', '.join(unknown)}; known: {', '.join(TOOLS3)}"
+        )
     out = Path(out or "out/crosscheck-fmi3").resolve()
     fmus = out / "fmus"
     fmus.mkdir(parents=True, exist_ok=True)
@@ -92,13 +115,19 @@ def crosscheck3(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_d
     results: dict[str, ToolResult] = {}
     for tool in tools:
         if tool == "ecos":
-            results[tool] = run_ecos_cli(folder, set_name, sc, actions, out / "ecos", parallel=parallel)
+            results[tool] = run_ecos_cli(
+                folder, set_name, sc, actions, out / "ecos", parallel=parallel
+            )
         elif tool == "ecospy":
             results[tool] = run_ecospy(folder, set_name, sc, actions, signals)
         else:
             note = libcosim_guard(files)
             results[tool] = ToolResult("libcosim", "-", False, note=note or "not run")
-    diffs = {t: compare(ref.results, r.data, signals, printed=(t == "ecos")) for t, r in results.items() if r.ok}
+    diffs = {
+        t: compare(ref.results, r.data, signals, printed=(t == "ecos"))
+        for t, r in results.items()
+        if r.ok
+    }
     failures = 0
     for t, r in results.items():
         if t == "libcosim" and not r.ok:
@@ -107,6 +136,8 @@ def crosscheck3(scenario: str = DEFAULT_SCENARIO, out: Path | None = None, fmu_d
             failures += len(SIGNALS)
             continue
         failures += sum(1 for s in SIGNALS if s in diffs[t] and not diffs[t][s]["max_abs"] <= tol)
-    rep = CrosscheckReport(f"{sc.name} (FMI 3.0)", sc.n_steps, sc.step, wall, results, diffs, tol, failures)
+    rep = CrosscheckReport(
+        f"{sc.name} (FMI 3.0)", sc.n_steps, sc.step, wall, results, diffs, tol, failures
+    )
     (out / "crosscheck.json").write_text(json.dumps(rep.as_dict(), indent=2) + "\n")
     return rep

@@ -27,6 +27,7 @@ interpolation of the ``_in.csv`` is only evaluated at its own samples.
 ``tests/data/xc/`` ships these files (``scripts/make_xc_reference.py`` writes them); the
 test runs every FMU with fmpy from them (:func:`check_against_reference`).
 """
+
 from __future__ import annotations
 
 import os
@@ -35,20 +36,18 @@ from pathlib import Path
 from xml.etree import ElementTree
 
 import numpy as np
-from iwip_fmu.model.variables import SPECS
-from iwip_fmu.model.controller import READINGS, ControllerConfig, STWGains
-from iwip_fmu.model.observer import ObserverConfig
-from iwip_fmu.model.params import IWIPParams
-from iwip_fmu.model.plant import PlantConfig
-from iwip_fmu.model.variables import MODEL_NAMES, PLANT_OPTIONS, X0_NAMES
-from iwip_fmu.model.events import Pulse
-from iwip_fmu.reference import LoopConfig, simulate
-from iwip_fmu.model.controller import STWController
-from iwip_fmu.model.observer import DisturbanceObserver
-from iwip_fmu.model.plant import Plant
-from iwip_fmu.host.fmu import keep_loaded, shared_unzip_dir
+
 from iwip_fmu import __version__
 from iwip_fmu.build.loader import make_all_native_loadable
+from iwip_fmu.host.fmu import keep_loaded, shared_unzip_dir
+from iwip_fmu.model.controller import READINGS, ControllerConfig, STWController, STWGains
+from iwip_fmu.model.events import Pulse
+from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig
+from iwip_fmu.model.params import IWIPParams
+from iwip_fmu.model.plant import Plant, PlantConfig
+from iwip_fmu.model.variables import MODEL_NAMES, PLANT_OPTIONS, SPECS, X0_NAMES
+from iwip_fmu.reference import LoopConfig, simulate
+
 from .crosscheck import stage_fmus
 
 #: the closed loop whose signals drive the FMUs: 0.4 s at 1 ms (401 rows), one push
@@ -90,7 +89,9 @@ def write_xc_csv(path: Path, columns: dict[str, np.ndarray]) -> Path:
         lines.append(",".join(_fmt(c[i]) for c in cols))
     text = "\n".join(lines) + "\n"
     if len(text.encode()) > MAX_BYTES:
-        raise ValueError(f"{path.name}: {len(text)} bytes, the cross-check rules allow at most 1 MB")
+        raise ValueError(
+            f"{path.name}: {len(text)} bytes, the cross-check rules allow at most 1 MB"
+        )
     path.write_text(text)
     return path
 
@@ -114,11 +115,21 @@ def _defaults(model: str) -> dict:
 def core_configs():
     """``(PlantConfig, x0, ControllerConfig, ObserverConfig)`` at the FMUs' default start values."""
 
-    pl, ct, ob = _defaults("IWIPPlant"), _defaults("STWController"), _defaults("DisturbanceObserver")
-    plant = PlantConfig(params=IWIPParams(**{n: pl[n] for n in MODEL_NAMES}), **{n: pl[n] for n in PLANT_OPTIONS})
+    pl, ct, ob = (
+        _defaults("IWIPPlant"),
+        _defaults("STWController"),
+        _defaults("DisturbanceObserver"),
+    )
+    plant = PlantConfig(
+        params=IWIPParams(**{n: pl[n] for n in MODEL_NAMES}), **{n: pl[n] for n in PLANT_OPTIONS}
+    )
     x0 = tuple(float(pl[n]) for n in X0_NAMES)
-    ctrl = ControllerConfig(STWGains(ct["k1"], ct["k2"], ct["alpha1"], READINGS[ct["reading"]]),
-                            IWIPParams(**{n: ct[n] for n in MODEL_NAMES}), bool(ct["use_observer"]), ct["tau_max"])
+    ctrl = ControllerConfig(
+        STWGains(ct["k1"], ct["k2"], ct["alpha1"], READINGS[ct["reading"]]),
+        IWIPParams(**{n: ct[n] for n in MODEL_NAMES}),
+        bool(ct["use_observer"]),
+        ct["tau_max"],
+    )
     obs = ObserverConfig(ob["phi"], IWIPParams(**{n: ob[n] for n in MODEL_NAMES}), ob["tau_lag"])
     return plant, x0, ctrl, obs
 
@@ -127,8 +138,16 @@ def core_loop() -> dict[str, np.ndarray]:
     """The closed loop of the reference core that drives the FMUs (see the module docstring)."""
 
     plant, x0, ctrl, obs = core_configs()
-    cfg = LoopConfig(plant=plant, controller=ctrl, observer=obs, x0=x0, stop_time=XC_STOP, step=XC_STEP,
-                     scheme="jacobi", pulses=(Pulse(**XC_PUSH),))
+    cfg = LoopConfig(
+        plant=plant,
+        controller=ctrl,
+        observer=obs,
+        x0=x0,
+        stop_time=XC_STOP,
+        step=XC_STEP,
+        scheme="jacobi",
+        pulses=(Pulse(**XC_PUSH),),
+    )
     return simulate(cfg)
 
 
@@ -145,13 +164,24 @@ def core_references() -> dict[str, tuple[dict[str, np.ndarray], dict[str, np.nda
     n, h = len(loop["time"]) - 1, XC_STEP
     t = np.arange(n + 1) * h
     # an input the loop has no column for (the controller's tau_m, read only with anti_windup) stays at its start
-    ins = {m: {"time": t, **{v.name: loop[v.name] if v.name in loop else np.full(n + 1, float(v.start))
-                             for v in SPECS[m].variables if v.causality == "input"}} for m in XC_MODELS}
+    ins = {
+        m: {
+            "time": t,
+            **{
+                v.name: loop[v.name] if v.name in loop else np.full(n + 1, float(v.start))
+                for v in SPECS[m].variables
+                if v.causality == "input"
+            },
+        }
+        for m in XC_MODELS
+    }
 
     rows: dict[str, list[tuple[float, ...]]] = {}
     p = Plant(plant_cfg, x0)
     u = ins["IWIPPlant"]
-    motor = "tau_m" in SPECS["IWIPPlant"].names("output")  # measurement, then the actuator's (tau_m, i_m)
+    motor = "tau_m" in SPECS["IWIPPlant"].names(
+        "output"
+    )  # measurement, then the actuator's (tau_m, i_m)
     r = [tuple(p.measurement()) + (tuple(p.motor_output()) if motor else ())]
     for k in range(n):
         y = tuple(p.step(u["tau"][k], u["d1"][k], u["d2"][k], h))
@@ -160,26 +190,36 @@ def core_references() -> dict[str, tuple[dict[str, np.ndarray], dict[str, np.nda
     c = STWController(ctrl_cfg)
     u = ins["STWController"]
     r = []
-    for k in [0] + list(range(n)):  # the first sample at fmi2ExitInitializationMode, then one per fmi2DoStep(t_k)
-        tau = c.step(u["theta1"][k], u["dtheta1"][k], u["dtheta2"][k], u["d1_hat"][k], u["d2_hat"][k], h)
+    for k in [0] + list(
+        range(n)
+    ):  # the first sample at fmi2ExitInitializationMode, then one per fmi2DoStep(t_k)
+        tau = c.step(
+            u["theta1"][k], u["dtheta1"][k], u["dtheta2"][k], u["d1_hat"][k], u["d2_hat"][k], h
+        )
         r.append((tau, c.sigma, c.theta1d))
     rows["STWController"] = r
     o = DisturbanceObserver(obs_cfg)
     u = ins["DisturbanceObserver"]
     o.reset(u["dtheta1"][0], u["dtheta2"][0])
-    rows["DisturbanceObserver"] = [(0.0, 0.0)] + [o.step(u["theta1"][k], u["dtheta1"][k], u["dtheta2"][k], u["tau"][k], h)
-                                                  for k in range(n)]
+    rows["DisturbanceObserver"] = [(0.0, 0.0)] + [
+        o.step(u["theta1"][k], u["dtheta1"][k], u["dtheta2"][k], u["tau"][k], h) for k in range(n)
+    ]
     out = {}
     for m in XC_MODELS:
         arr = np.array(rows[m], float)
-        out[m] = (ins[m], {"time": t, **{nm: arr[:, j] for j, nm in enumerate(SPECS[m].names("output"))}})
+        out[m] = (
+            ins[m],
+            {"time": t, **{nm: arr[:, j] for j, nm in enumerate(SPECS[m].names("output"))}},
+        )
     return out
 
 
 def ref_opt_text(stop: float = XC_STOP, h: float = XC_STEP) -> str:
     """The ``_ref.opt`` of the references (cross-check rules appendix B)."""
-    return (f"StartTime, 0.0\nStopTime, {stop!r}\nStepSize, {h!r}\nRelTol, {REL_TOL!r}\n"
-            f"OutputIntervalLength, {h!r}\n")
+    return (
+        f"StartTime, 0.0\nStopTime, {stop!r}\nStepSize, {h!r}\nRelTol, {REL_TOL!r}\n"
+        f"OutputIntervalLength, {h!r}\n"
+    )
 
 
 def write_reference_files(dest: str | os.PathLike) -> list[Path]:
@@ -196,7 +236,9 @@ def write_reference_files(dest: str | os.PathLike) -> list[Path]:
     return written
 
 
-def simulate_alone(fmu: Path, inputs: dict[str, np.ndarray] | None, stop: float, h: float, outputs: list[str]):
+def simulate_alone(
+    fmu: Path, inputs: dict[str, np.ndarray] | None, stop: float, h: float, outputs: list[str]
+):
     """``fmpy.simulate_fmu`` of one FMU from its inputs (default start values): ``{name: values}``.
 
     The FMU is extracted once per process and its library kept loaded
@@ -215,19 +257,28 @@ def simulate_alone(fmu: Path, inputs: dict[str, np.ndarray] | None, stop: float,
     unzip = shared_unzip_dir(fmu)
     ident = read_model_description(str(fmu)).coSimulation.modelIdentifier
     keep_loaded(os.path.join(unzip, "binaries", platform, ident + sharedLibraryExtension))
-    r = simulate_fmu(unzip, start_time=0.0, stop_time=stop, step_size=h, output_interval=h,
-                     input=sig, output=outputs, validate=False)
+    r = simulate_fmu(
+        unzip,
+        start_time=0.0,
+        stop_time=stop,
+        step_size=h,
+        output_interval=h,
+        input=sig,
+        output=outputs,
+        validate=False,
+    )
     return {n: np.asarray(r[n], float) for n in r.dtype.names}
 
 
-def write_cross_check_files(dest: str | os.PathLike, fmu_dir: str | os.PathLike | None = None) -> list[Path]:
+def write_cross_check_files(
+    dest: str | os.PathLike, fmu_dir: str | os.PathLike | None = None
+) -> list[Path]:
     """Write the cross-check folders of :data:`XC_MODELS` under ``dest``; returns the files written.
 
     Each folder gets the FMU (native-loadable), the core's reference files
     (:func:`write_reference_files`) and a ReadMe; the inputs are at every FMU's defaults,
     since ``_ref.opt`` cannot carry start values.
     """
-
 
     dest = Path(dest).resolve()
     work = dest / "_work"
@@ -249,7 +300,8 @@ def write_cross_check_files(dest: str | os.PathLike, fmu_dir: str | os.PathLike 
             f"`{model}_in.csv`: the FMU's inputs in a closed-loop run of the reference core (Jacobi, "
             "all components at the FMU defaults, a 0.5 N.m push on the pendulum at 0.1 s).\n"
             f"`{model}_ref.csv`: the reference core's {model} component alone on those inputs, default start values, "
-            f"fixed step {XC_STEP!r} s (inputs read at each communication point); not the FMU's own output.\n")
+            f"fixed step {XC_STEP!r} s (inputs read at each communication point); not the FMU's own output.\n"
+        )
         written.append(readme)
     shutil.rmtree(work, ignore_errors=True)
     return written
@@ -265,23 +317,40 @@ def check_against_reference(fmu: str | os.PathLike, ref_dir: str | os.PathLike) 
 
     ref_dir = Path(ref_dir)
     model = ref_dir.name
-    opt = dict(line.split(",", 1) for line in (ref_dir / f"{model}_ref.opt").read_text().splitlines() if "," in line)
+    opt = dict(
+        line.split(",", 1)
+        for line in (ref_dir / f"{model}_ref.opt").read_text().splitlines()
+        if "," in line
+    )
     stop, h = float(opt["StopTime"]), float(opt["StepSize"])
     ref = read_xc_csv(ref_dir / f"{model}_ref.csv")
     in_path = ref_dir / f"{model}_in.csv"
     inputs = read_xc_csv(in_path) if in_path.exists() else None
     outs = [c for c in ref if c != "time"]
     got = simulate_alone(Path(fmu), inputs, stop, h, outs)
-    diffs = {o: float(np.max(np.abs(got[o] - ref[o]))) if len(got[o]) == len(ref[o]) else float("inf") for o in outs}
-    as_struct = [np.array(list(zip(*(d[c] for c in ["time"] + outs))), dtype=[(c, float) for c in ["time"] + outs])
-                 for d in (got, ref)]
-    diffs["fmpy.validate_result"] = float(validate_result(as_struct[0], as_struct[1], stop_time=stop))
+    diffs = {
+        o: float(np.max(np.abs(got[o] - ref[o]))) if len(got[o]) == len(ref[o]) else float("inf")
+        for o in outs
+    }
+    as_struct = [
+        np.array(
+            list(zip(*(d[c] for c in ["time"] + outs))), dtype=[(c, float) for c in ["time"] + outs]
+        )
+        for d in (got, ref)
+    ]
+    diffs["fmpy.validate_result"] = float(
+        validate_result(as_struct[0], as_struct[1], stop_time=stop)
+    )
     return diffs
 
 
 def check_cross_check_folder(folder: Path) -> dict[str, float]:
     """Re-run a cross-check folder as an importer would; max |result - ref| per output."""
-    opt = dict(line.split(",", 1) for line in (folder / f"{folder.name}_ref.opt").read_text().splitlines() if "," in line)
+    opt = dict(
+        line.split(",", 1)
+        for line in (folder / f"{folder.name}_ref.opt").read_text().splitlines()
+        if "," in line
+    )
     stop, h = float(opt["StopTime"]), float(opt["StepSize"])
     fmu = folder / f"{folder.name}.fmu"
     ref = read_xc_csv(folder / f"{folder.name}_ref.csv")

@@ -18,6 +18,7 @@ The container is the toolbox's fixed-step master (``resources/linux64/container.
 three unchanged FMUs. :func:`run_toolbox_container` runs it with ``fmpy.simulate_fmu`` at the
 container's step, pushes as its ``d1`` input.
 """
+
 from __future__ import annotations
 
 import os
@@ -30,8 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from .tools import SetAction, ToolMissing
 from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
+
+from .tools import SetAction, ToolMissing
 
 #: container input -> the plant input it drives (unconnected in the SSD)
 CONTAINER_INPUTS = {"d1": ("plant", "d1"), "d2": ("plant", "d2")}
@@ -44,7 +46,9 @@ def toolbox_version() -> str:
 
         import fmu_manipulation_toolbox  # noqa: F401
     except ImportError as e:
-        raise ToolMissing("fmu-manipulation-toolbox is not installed (pip install fmu-manipulation-toolbox)") from e
+        raise ToolMissing(
+            "fmu-manipulation-toolbox is not installed (pip install fmu-manipulation-toolbox)"
+        ) from e
     return version("fmu_manipulation_toolbox")
 
 
@@ -59,8 +63,13 @@ def output_name(signal: str) -> str:
     return signal.replace(".", "_")
 
 
-def build_toolbox_container(ssp: str | os.PathLike, out: str | os.PathLike, step: float,
-                            start_values: dict[str, dict[str, Any]], signals: list[str]) -> Path:
+def build_toolbox_container(
+    ssp: str | os.PathLike,
+    out: str | os.PathLike,
+    step: float,
+    start_values: dict[str, dict[str, Any]],
+    signals: list[str],
+) -> Path:
     """Build ``out`` (an FMI 2.0 CS container FMU) from the SSP archive ``ssp`` with fmucontainer.
 
     ``start_values``: ``{component: {variable: value}}``; ``signals``: ``"component.variable"``
@@ -80,7 +89,9 @@ def build_toolbox_container(ssp: str | os.PathLike, out: str | os.PathLike, step
     root = assembly.root
     # the toolbox names an embedded FMU by its path in the extraction folder ("IWIP.dir/IWIPPlant.fmu")
     by_file = {Path(n).name: n for n in root.fmu_names_list}
-    comps = {name: by_file[Path(c.source).name] for name, c in read_ssd(SSD_PATH).components.items()}
+    comps = {
+        name: by_file[Path(c.source).name] for name, c in read_ssd(SSD_PATH).components.items()
+    }
     for comp, values in start_values.items():
         for var, v in values.items():
             root.add_start_value(comps[comp], var, _start_text(v))
@@ -110,8 +121,14 @@ np.save(result, r)
 """
 
 
-def run_toolbox_container(fmu: str | os.PathLike, n_steps: int, h: float, actions: list[SetAction],
-                          signals: list[str], timeout: float = 900.0) -> dict[str, np.ndarray]:
+def run_toolbox_container(
+    fmu: str | os.PathLike,
+    n_steps: int,
+    h: float,
+    actions: list[SetAction],
+    signals: list[str],
+    timeout: float = 900.0,
+) -> dict[str, np.ndarray]:
     """``fmpy.simulate_fmu`` of the container in a child process, fixed step ``h``;
     ``{"component.variable": values}`` for ``k = 0..n``.
 
@@ -119,21 +136,38 @@ def run_toolbox_container(fmu: str | os.PathLike, n_steps: int, h: float, action
     input, held from step ``k`` on (fmpy applies an input at each communication point).
     Raises ``RuntimeError`` naming the exit status if the child fails.
     """
-    sig = np.zeros(n_steps + 1, dtype=[("time", np.float64)] + [(n, np.float64) for n in CONTAINER_INPUTS])
+    sig = np.zeros(
+        n_steps + 1, dtype=[("time", np.float64)] + [(n, np.float64) for n in CONTAINER_INPUTS]
+    )
     sig["time"] = np.arange(n_steps + 1) * h
     for a in sorted(actions, key=lambda a: a.k):
         name = next((n for n, (c, v) in CONTAINER_INPUTS.items() if f"{c}.{v}" == a.target), None)
         if name is None:
             raise ValueError(f"the container has no input for {a.target}")
-        sig[name][a.k:] = a.value
+        sig[name][a.k :] = a.value
     with tempfile.TemporaryDirectory(prefix="iwip_fmucontainer_") as tmp:
         inputs, result = Path(tmp) / "inputs.npy", Path(tmp) / "result.npy"
         np.save(inputs, sig)
-        r = subprocess.run([sys.executable, "-c", _CHILD, str(fmu), repr(n_steps * h), repr(h), str(inputs),
-                            ",".join(output_name(s) for s in signals), str(result)],
-                           capture_output=True, text=True, timeout=timeout)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-c",
+                _CHILD,
+                str(fmu),
+                repr(n_steps * h),
+                repr(h),
+                str(inputs),
+                ",".join(output_name(s) for s in signals),
+                str(result),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
         if r.returncode != 0 or not result.is_file():
             tail = (r.stderr or r.stdout).strip().splitlines()[-3:]
-            raise RuntimeError(f"fmpy run of the fmucontainer FMU failed (exit status {r.returncode}): {' | '.join(tail)}")
+            raise RuntimeError(
+                f"fmpy run of the fmucontainer FMU failed (exit status {r.returncode}): {' | '.join(tail)}"
+            )
         out = np.load(result)
     return {s: np.asarray(out[output_name(s)], float) for s in signals}

@@ -12,6 +12,7 @@ each tool through its own scenario feature, never by editing the SSP:
 Results come back as ``{"inst.var": ndarray}`` on the communication grid ``t_k = k h``,
 ``k = 0..n`` (``k = 0`` is the value after initialisation).
 """
+
 from __future__ import annotations
 
 import csv
@@ -50,7 +51,9 @@ def ecos_executable() -> Path:
     try:
         import ecospy  # noqa: F401
     except ImportError as e:
-        raise ToolMissing("ecospy is not installed (pip install ecospy; ecos needs apt-get install libtbb12)") from e
+        raise ToolMissing(
+            "ecospy is not installed (pip install ecospy; ecos needs apt-get install libtbb12)"
+        ) from e
     exe = Path(ecospy.__file__).resolve().parent / "binaries" / "ecos"
     if not exe.is_file():
         raise ToolMissing(f"ecospy has no ecos binary at {exe}")
@@ -61,7 +64,9 @@ def ecos_executable() -> Path:
 
 def ecos_version() -> str:
     """``ecos --version`` (e.g. ``v0.7.2``)."""
-    proc = subprocess.run([str(ecos_executable()), "--version"], capture_output=True, text=True, env=native_env())
+    proc = subprocess.run(
+        [str(ecos_executable()), "--version"], capture_output=True, text=True, env=native_env()
+    )
     return (proc.stdout or proc.stderr).strip()
 
 
@@ -71,7 +76,9 @@ def write_ecos_scenario(actions: list[SetAction], h: float, path: Path) -> Path:
     for a in sorted(actions, key=lambda a: a.k):
         inst, var = a.target.split(".", 1)
         lines.append(f'  <ecos:action t="{a.k * h!r}" eps="{h / 2!r}">')
-        lines.append(f'    <ecos:variable id={quoteattr(inst + "::" + var)}><ecos:real value="{a.value!r}"/></ecos:variable>')
+        lines.append(
+            f'    <ecos:variable id={quoteattr(inst + "::" + var)}><ecos:real value="{a.value!r}"/></ecos:variable>'
+        )
         lines.append("  </ecos:action>")
     lines.append("</ecos:Scenario>")
     path.write_text("\n".join(lines) + "\n")
@@ -111,9 +118,16 @@ def read_ecos_csv(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     return body[:, 1], data
 
 
-def run_ecos(ssp: str | os.PathLike, h: float, n_steps: int, out_dir: str | os.PathLike,
-             actions: list[SetAction] = (), parallel: bool = True, timeout: float = 600.0,
-             extra_args: list[str] = ()) -> EcosRun:
+def run_ecos(
+    ssp: str | os.PathLike,
+    h: float,
+    n_steps: int,
+    out_dir: str | os.PathLike,
+    actions: list[SetAction] = (),
+    parallel: bool = True,
+    timeout: float = 600.0,
+    extra_args: list[str] = (),
+) -> EcosRun:
     """Run the ``ecos`` CLI as a plain subprocess (no ``LD_PRELOAD``) on an ``.ssp`` or SSP folder.
 
     ecos steps while ``t + h < stopTime`` with ``t`` accumulated (``t += h``), so the stop
@@ -126,17 +140,32 @@ def run_ecos(ssp: str | os.PathLike, h: float, n_steps: int, out_dir: str | os.P
     out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     ssp = Path(ssp).resolve()
-    cmd = [str(ecos_executable()), "simulate", "--path", str(ssp), "--stepSize", repr(h),
-           "--stopTime", repr((n_steps + 0.5) * h), "-l", "warn"]
+    cmd = [
+        str(ecos_executable()),
+        "simulate",
+        "--path",
+        str(ssp),
+        "--stepSize",
+        repr(h),
+        "--stopTime",
+        repr((n_steps + 0.5) * h),
+        "-l",
+        "warn",
+    ]
     if not parallel:
         cmd.append("--noParallel")
     cmd += list(extra_args)
     if actions:
-        cmd += ["--scenarioConfig", str(write_ecos_scenario(list(actions), h, out_dir / "ecos_scenario.xml"))]
+        cmd += [
+            "--scenarioConfig",
+            str(write_ecos_scenario(list(actions), h, out_dir / "ecos_scenario.xml")),
+        ]
     csv_path = out_dir / f"{ssp.stem if ssp.suffix else ssp.name}.csv"
     if csv_path.exists():
         csv_path.unlink()
-    proc = subprocess.run(cmd, cwd=out_dir, capture_output=True, text=True, env=native_env(), timeout=timeout)
+    proc = subprocess.run(
+        cmd, cwd=out_dir, capture_output=True, text=True, env=native_env(), timeout=timeout
+    )
     if not csv_path.exists():
         return EcosRun(cmd, proc.returncode, proc.stdout, proc.stderr, csv_path, {}, np.zeros(0))
     t, data = read_ecos_csv(csv_path)
@@ -161,8 +190,14 @@ def libcosim_version() -> str:
         return "?"
 
 
-def run_libcosim(ssp_dir: str | os.PathLike, h: float, n_steps: int, variables: list[str],
-                 actions: list[SetAction] = (), timing: dict | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def run_libcosim(
+    ssp_dir: str | os.PathLike,
+    h: float,
+    n_steps: int,
+    variables: list[str],
+    actions: list[SetAction] = (),
+    timing: dict | None = None,
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Run the SSP folder (holding ``SystemStructure.ssd``) in libcosim, fixed step ``h``.
 
     libcosim counts time in integer nanoseconds: ``h`` must be a whole number of ns.
@@ -197,7 +232,9 @@ def run_libcosim(ssp_dir: str | os.PathLike, h: float, n_steps: int, variables: 
     obs = CosimObserver.create_time_series(buffer_size=n_steps + 10)
     ex.add_observer(obs)
     for v in variables:
-        obs.start_time_series(refs[v][0], value_reference=refs[v][1], variable_type=CosimVariableType.REAL)
+        obs.start_time_series(
+            refs[v][0], value_reference=refs[v][1], variable_type=CosimVariableType.REAL
+        )
     manip = CosimManipulator.create_override()
     ex.add_manipulator(manip)
     by_k: dict[int, list[SetAction]] = {}
@@ -223,10 +260,16 @@ def run_libcosim(ssp_dir: str | os.PathLike, h: float, n_steps: int, variables: 
         idx, ref = refs[v]
         # libcosimpy trims its sample arrays by counting step numbers equal to 0, which also
         # drops one real sample when step 0 is in the window: read step n on its own.
-        times, steps, vals = obs.time_series_real_samples(idx, ref, from_step=0, sample_count=n_steps + 1)
-        t_last, s_last, v_last = obs.time_series_real_samples(idx, ref, from_step=n_steps, sample_count=1)
+        times, steps, vals = obs.time_series_real_samples(
+            idx, ref, from_step=0, sample_count=n_steps + 1
+        )
+        t_last, s_last, v_last = obs.time_series_real_samples(
+            idx, ref, from_step=n_steps, sample_count=1
+        )
         arr = np.full(n_steps + 1, np.nan)
-        for s, tn, x in zip(list(steps) + list(s_last), list(times) + list(t_last), list(vals) + list(v_last)):
+        for s, tn, x in zip(
+            list(steps) + list(s_last), list(times) + list(t_last), list(vals) + list(v_last)
+        ):
             if 0 <= s <= n_steps:
                 arr[s] = x
                 t[s] = tn * 1e-9

@@ -4,6 +4,7 @@ A bundle is read once by the coordinator and sent to the workers (with Dask:
 ``Client.scatter``); each worker writes it once under its temp folder and loads it once
 (:func:`bundle_master`), so no ctypes object crosses a process boundary (fmpy #26).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -30,7 +31,9 @@ def fmu_bundle(ssd: str | Path | None = None, fmu_dir: str | Path | None = None)
     for c in s.components:
         p = s.resolve_source(c, fmu_dir)
         if not p.is_file():
-            raise FmuLoadError(f"{c}: {p}: FMU not found (build the FMUs with `iwip-fmu build` or pass --fmu-dir)")
+            raise FmuLoadError(
+                f"{c}: {p}: FMU not found (build the FMUs with `iwip-fmu build` or pass --fmu-dir)"
+            )
         data = p.read_bytes()
         fmus[p.name] = data
         h.update(p.name.encode())
@@ -55,7 +58,11 @@ def materialize_bundle(bundle: dict, root: str | Path | None = None) -> tuple[Pa
     place, so concurrent worker processes on one host never see a partial file and never
     replace a file another process has already loaded.
     """
-    base = Path(root) if root is not None else Path(tempfile.gettempdir()) / f"iwip-sweep-{os.getuid()}"
+    base = (
+        Path(root)
+        if root is not None
+        else Path(tempfile.gettempdir()) / f"iwip-sweep-{os.getuid()}"
+    )
     d = base / bundle["id"]
     d.mkdir(parents=True, exist_ok=True)
     files = dict(bundle["fmus"])

@@ -3,6 +3,7 @@
 ``OUT/journal/case-NNNNNN.json`` holds ``{"key", "worker", "row"}``; a restart skips the
 cases whose entry has the same key (see docs/campaigns.md, "Execution and resume").
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -62,8 +63,10 @@ def out_lock(out: str | Path):
             except (OSError, ValueError):
                 pid, host = None, ""
             if pid is not None and (host != socket.gethostname() or _alive(pid)):
-                raise CampaignError(f"{out}: another sweep (pid {pid} on {host}) is using this folder; wait for it, "
-                                    f"or delete {p} if it is gone") from None
+                raise CampaignError(
+                    f"{out}: another sweep (pid {pid} on {host}) is using this folder; wait for it, "
+                    f"or delete {p} if it is gone"
+                ) from None
             try:
                 p.unlink()
             except FileNotFoundError:

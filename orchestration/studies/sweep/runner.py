@@ -2,6 +2,7 @@
 campaign on Dask (:func:`run_campaign`: missing cases only, journaled as they finish, then
 the table, summary and figures rebuilt). See docs/campaigns.md, "Execution and resume".
 """
+
 from __future__ import annotations
 
 import json
@@ -10,9 +11,10 @@ import os
 import socket
 import sys
 import time as _time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -57,7 +59,11 @@ def success_of(results: dict, scenario: Scenario, tol: float, hold: float) -> di
     """
     t = np.asarray(results["time"], dtype=float)
     r = recovery(t, results["plant.theta1"], last_event_time(scenario, float(t[0])), tol, hold)
-    return {"success": r.success, "recovery_time": r.recovery_time, "peak_abs_theta1_after_last_event": r.peak}
+    return {
+        "success": r.success,
+        "recovery_time": r.recovery_time,
+        "peak_abs_theta1_after_last_event": r.peak,
+    }
 
 
 def run_case(spec: dict, bundle: dict) -> dict:
@@ -67,8 +73,14 @@ def run_case(spec: dict, bundle: dict) -> dict:
     The FMUs come from ``bundle`` (:func:`fmu_bundle`), written once per process folder and
     loaded once per process (:func:`bundle_master`).
     """
-    row: dict[str, Any] = {"case": spec["case"], "status": "ok", "success": False, "recovery_time": None,
-                           "peak_abs_theta1_after_last_event": None, "error": None}
+    row: dict[str, Any] = {
+        "case": spec["case"],
+        "status": "ok",
+        "success": False,
+        "recovery_time": None,
+        "peak_abs_theta1_after_last_event": None,
+        "error": None,
+    }
     t0, c0 = _time.perf_counter(), _time.thread_time()
     try:
         master = bundle_master(bundle)
@@ -80,7 +92,9 @@ def run_case(spec: dict, bundle: dict) -> dict:
         _flatten("metrics", m, flat)
         row.update(flat)
     except Exception as e:  # a failing case is a row, never a lost case
-        row.update(status="failed", success=False, error=f"{type(e).__name__}: {e}".splitlines()[0][:2000])
+        row.update(
+            status="failed", success=False, error=f"{type(e).__name__}: {e}".splitlines()[0][:2000]
+        )
     row["wall_time"] = _time.perf_counter() - t0
     row["cpu_time"] = _time.thread_time() - c0
     row["_worker"] = f"{socket.gethostname()}:{os.getpid()}"
@@ -115,16 +129,31 @@ def make_client(workers: int, scheduler: str | None = None):
     # that dies marks every case queued on it as suspicious (KilledWorker after
     # distributed.scheduler.allowed-failures deaths), so deep per-worker queues would let one
     # crashing case take innocent ones down with it.
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",
+        silence_logs=logging.ERROR,
+    )
     return Client(cluster), cluster
 
 
-def run_campaign(campaign: Campaign | str | Path, out: str | Path, *, workers: int | None = None,
-                 scheduler: str | None = None, client=None, ssd: str | Path | None = None,
-                 fmu_dir: str | Path | None = None, limit: int | None = None, progress: bool | None = None,
-                 figures: bool = True, retry_failed: bool = False,
-                 on_result: Callable[[dict], None] | None = None) -> SweepResult:
+def run_campaign(
+    campaign: Campaign | str | Path,
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    client=None,
+    ssd: str | Path | None = None,
+    fmu_dir: str | Path | None = None,
+    limit: int | None = None,
+    progress: bool | None = None,
+    figures: bool = True,
+    retry_failed: bool = False,
+    on_result: Callable[[dict], None] | None = None,
+) -> SweepResult:
     """Run a campaign's missing cases and rebuild its table, summary and figures in ``out``.
 
     Parameters
@@ -151,10 +180,27 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, *, workers: i
     with out_lock(out):
         bundle = fmu_bundle(ssd or camp.system, fmu_dir)
         cases = camp.cases(bundle["id"])
-        atomic_write(out / "campaign.json", json.dumps(jsonable({
-            "campaign": camp.source, "description": camp.description, "n_cases": len(cases), "fmu_id": bundle["id"],
-            "seed": camp.seed, "samples": camp.samples, "schemes": [v.name for v in camp.variants],
-            "axes": [a.name for a in camp.axes], "success_tol": camp.success_tol, "success_hold": camp.success_hold}), indent=2) + "\n")
+        atomic_write(
+            out / "campaign.json",
+            json.dumps(
+                jsonable(
+                    {
+                        "campaign": camp.source,
+                        "description": camp.description,
+                        "n_cases": len(cases),
+                        "fmu_id": bundle["id"],
+                        "seed": camp.seed,
+                        "samples": camp.samples,
+                        "schemes": [v.name for v in camp.variants],
+                        "axes": [a.name for a in camp.axes],
+                        "success_tol": camp.success_tol,
+                        "success_hold": camp.success_hold,
+                    }
+                ),
+                indent=2,
+            )
+            + "\n",
+        )
         journal = read_journal(out)
 
         def finished(c: Case) -> bool:
@@ -167,7 +213,7 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, *, workers: i
         skipped = [c.case for c in cases if finished(c)]
         todo = [c for c in cases if not finished(c)]
         if limit is not None:
-            todo = todo[:max(0, int(limit))]
+            todo = todo[: max(0, int(limit))]
         ran: list[int] = []
         by_id = {c.case: c for c in cases}
 
@@ -181,10 +227,21 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, *, workers: i
             if on_result is not None:
                 on_result(full)
 
-        bar = _progress_bar(camp, len(cases), len(skipped)) if todo and (
-            progress if progress is not None else sys.stderr.isatty()) else None
-        specs = [{"case": c.case, "key": c.key, "scenario": c.scenario, "tol": camp.success_tol,
-                  "hold": camp.success_hold} for c in todo]
+        bar = (
+            _progress_bar(camp, len(cases), len(skipped))
+            if todo and (progress if progress is not None else sys.stderr.isatty())
+            else None
+        )
+        specs = [
+            {
+                "case": c.case,
+                "key": c.key,
+                "scenario": c.scenario,
+                "tol": camp.success_tol,
+                "hold": camp.success_hold,
+            }
+            for c in todo
+        ]
         try:
             if todo and workers == 0 and client is None and not scheduler:
                 n_fail = 0
@@ -194,12 +251,19 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, *, workers: i
                     n_fail += row["status"] != "ok"
                     _tick(bar, n_fail)
             elif todo:
-                _run_on_dask(specs, bundle, record, bar, workers or os.cpu_count() or 1, scheduler, client)
+                _run_on_dask(
+                    specs, bundle, record, bar, workers or os.cpu_count() or 1, scheduler, client
+                )
         finally:
             if bar is not None:
                 bar.close()
-        missing = [c.case for c in cases if c.case not in journal or journal[c.case].get("key") != c.key
-                   or journal[c.case]["row"].get("status") == "crashed"]
+        missing = [
+            c.case
+            for c in cases
+            if c.case not in journal
+            or journal[c.case].get("key") != c.key
+            or journal[c.case]["row"].get("status") == "crashed"
+        ]
         table = build_table(out, cases, journal)
         figs: list[Path] = []
         write_summary(out, camp, table, missing)
@@ -207,15 +271,25 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, *, workers: i
             try:
                 figs = write_figures(out, camp, table)
             except Exception as e:  # the figures are a summary; never lose the table over them
-                print(f"iwip-fmu sweep: warning: figures not written: {type(e).__name__}: {e}", file=sys.stderr)
+                print(
+                    f"iwip-fmu sweep: warning: figures not written: {type(e).__name__}: {e}",
+                    file=sys.stderr,
+                )
         return SweepResult(table, out, ran, skipped, missing, _time.perf_counter() - t_start, figs)
 
 
 def _progress_bar(camp: Campaign, total: int, initial: int):
     from tqdm import tqdm
 
-    return tqdm(total=total, initial=initial, unit="case", desc=camp.name, file=sys.stderr,
-                dynamic_ncols=True, mininterval=0.5)
+    return tqdm(
+        total=total,
+        initial=initial,
+        unit="case",
+        desc=camp.name,
+        file=sys.stderr,
+        dynamic_ncols=True,
+        mininterval=0.5,
+    )
 
 
 def _tick(bar, n_fail: int) -> None:
@@ -224,7 +298,9 @@ def _tick(bar, n_fail: int) -> None:
         bar.set_postfix(failed=n_fail, refresh=False)
 
 
-def _run_on_dask(specs: list[dict], bundle: dict, record, bar, workers: int, scheduler: str | None, client) -> int:
+def _run_on_dask(
+    specs: list[dict], bundle: dict, record, bar, workers: int, scheduler: str | None, client
+) -> int:
     from distributed import CancelledError, KilledWorker, as_completed
 
     own = client is None
@@ -236,17 +312,28 @@ def _run_on_dask(specs: list[dict], bundle: dict, record, bar, workers: int, sch
     try:
         # one future for the whole bundle (a dict passed directly would be scattered per key)
         [bundle_f] = client.scatter([bundle], broadcast=True, hash=False)
-        futs = [client.submit(run_case, s, bundle_f, key=f"iwip-case-{s['case']}-{s['key']}", pure=False) for s in specs]
+        futs = [
+            client.submit(
+                run_case, s, bundle_f, key=f"iwip-case-{s['case']}-{s['key']}", pure=False
+            )
+            for s in specs
+        ]
         case_of = {f.key: s["case"] for f, s in zip(futs, specs)}
         for fut in as_completed(futs):
             try:
                 row = fut.result()
             except KilledWorker as e:  # the case killed its worker(s): a row, rerun on resume
-                row = {"case": case_of[fut.key], "status": "crashed", "success": False,
-                       "error": f"KilledWorker: the worker running this case died ({e})"[:2000]}
+                row = {
+                    "case": case_of[fut.key],
+                    "status": "crashed",
+                    "success": False,
+                    "error": f"KilledWorker: the worker running this case died ({e})"[:2000],
+                }
             except CancelledError as e:
-                raise CampaignError(f"the Dask cluster cancelled the remaining cases ({e}); "
-                                    "the finished ones are journaled, rerun with the same --out to resume") from None
+                raise CampaignError(
+                    f"the Dask cluster cancelled the remaining cases ({e}); "
+                    "the finished ones are journaled, rerun with the same --out to resume"
+                ) from None
             record(row)
             n_fail += row["status"] != "ok"
             fut.release()

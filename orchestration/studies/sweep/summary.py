@@ -5,6 +5,7 @@
 the largest recoverable push per bin in two readings, :func:`recoverable_push` (isotonic
 fit, >= 50 %) and :func:`largest_recoverable` (worst case); see docs/campaigns.md.
 """
+
 from __future__ import annotations
 
 import json
@@ -30,8 +31,17 @@ def build_table(out: str | Path, cases: list[Case], journal: dict[int, dict] | N
 
     out = Path(out)
     journal = read_journal(out) if journal is None else journal
-    rows = [journal[c.case]["row"] for c in cases if c.case in journal and journal[c.case].get("key") == c.key]
-    first = list(ID_COLUMNS) + [k for k in (cases[0].inputs if cases else {})] + list(DERIVED_COLUMNS) + list(RESULT_COLUMNS)
+    rows = [
+        journal[c.case]["row"]
+        for c in cases
+        if c.case in journal and journal[c.case].get("key") == c.key
+    ]
+    first = (
+        list(ID_COLUMNS)
+        + [k for k in (cases[0].inputs if cases else {})]
+        + list(DERIVED_COLUMNS)
+        + list(RESULT_COLUMNS)
+    )
     cols: list[str] = []
     for r in rows:
         for k in r:
@@ -41,7 +51,11 @@ def build_table(out: str | Path, cases: list[Case], journal: dict[int, dict] | N
     df = pd.DataFrame(rows, columns=order)
     for c in df.columns:  # mixed Python types (e.g. choice of strings and numbers) -> strings
         if df[c].dtype == object:
-            types = {type(v) for v in df[c] if v is not None and not (isinstance(v, float) and math.isnan(v))}
+            types = {
+                type(v)
+                for v in df[c]
+                if v is not None and not (isinstance(v, float) and math.isnan(v))
+            }
             if len(types) > 1 and not types <= {int, float}:
                 df[c] = df[c].map(lambda v: None if v is None else str(v))
     if "success" in df:
@@ -129,8 +143,16 @@ def _push_by_bin(g, push: str, column, nb: int) -> list[dict]:
         sel = glab == val
         best, lower = largest_recoverable(g[push][sel], g["success"][sel])
         p50, lower50 = recoverable_push(g[push][sel], g["success"][sel])
-        rows.append({"value": jsonable(val), "n": int(sel.sum()), "largest_recoverable_push": best,
-                     "lower_bound": lower, "push_recovered_in_half": p50, "push_recovered_in_half_lower_bound": lower50})
+        rows.append(
+            {
+                "value": jsonable(val),
+                "n": int(sel.sum()),
+                "largest_recoverable_push": best,
+                "lower_bound": lower,
+                "push_recovered_in_half": p50,
+                "push_recovered_in_half_lower_bound": lower50,
+            }
+        )
     return rows
 
 
@@ -143,25 +165,39 @@ def summarize(camp: Campaign, df) -> dict:
     nb = camp.summary["bins"]
     for name in [v.name for v in camp.variants]:
         g = df[df["scheme"] == name]
-        e: dict[str, Any] = {"n": int(len(g)), "success_rate": float(g["success"].mean()) if len(g) else None,
-                             "failed": int((g["status"] != "ok").sum())}
+        e: dict[str, Any] = {
+            "n": int(len(g)),
+            "success_rate": float(g["success"].mean()) if len(g) else None,
+            "failed": int((g["status"] != "ok").sum()),
+        }
         axes = {}
         for a in camp.axes:
             if a.name not in df:
                 continue
             lab, order, _cat = bin_column(df[a.name], nb)
             glab = lab[g.index]
-            axes[a.name] = [{"value": jsonable(v), "n": int((glab == v).sum()),
-                             "success_rate": float(g["success"][glab == v].mean()) if (glab == v).any() else None}
-                            for v, _ in order]
+            axes[a.name] = [
+                {
+                    "value": jsonable(v),
+                    "n": int((glab == v).sum()),
+                    "success_rate": float(g["success"][glab == v].mean())
+                    if (glab == v).any()
+                    else None,
+                }
+                for v, _ in order
+            ]
         e["by_axis"] = axes
         push = camp.summary["push"]
         if push in df:
             lp = {v: _push_by_bin(g, push, df[v], nb) for v in camp.summary["versus"] if v in df}
             lp_all = largest_recoverable(g[push], g["success"])
             p50_all = recoverable_push(g[push], g["success"])
-            e["largest_recoverable_push"] = {"overall": lp_all[0], "overall_lower_bound": lp_all[1],
-                                             "overall_recovered_in_half": p50_all[0], "versus": lp}
+            e["largest_recoverable_push"] = {
+                "overall": lp_all[0],
+                "overall_lower_bound": lp_all[1],
+                "overall_recovered_in_half": p50_all[0],
+                "versus": lp,
+            }
         out["schemes"][name] = e
     return out
 

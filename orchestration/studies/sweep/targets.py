@@ -4,6 +4,7 @@ A target is ``component.variable`` (a parameter or input of an FMU; ``controller
 selects a preset), ``simulation.stop_time|step|scheme``, ``push.FIELD`` (every pulse) or
 ``push.N.FIELD`` (the N-th pulse, from 1); see docs/campaigns.md.
 """
+
 from __future__ import annotations
 
 import functools
@@ -26,7 +27,13 @@ class CampaignError(ScenarioError):
 
 
 #: push.<field> -> the [[pulse]] key it sets (``time`` is an alias of ``start``).
-PULSE_FIELDS = {"start": "start", "time": "start", "duration": "duration", "magnitude": "magnitude", "target": "target"}
+PULSE_FIELDS = {
+    "start": "start",
+    "time": "start",
+    "duration": "duration",
+    "magnitude": "magnitude",
+    "target": "target",
+}
 SIM_TARGETS = ("stop_time", "step", "scheme")
 #: Keys a preset stands for: a preset target drops them from the base table so the preset applies.
 PRESET_KEYS = ("k1", "k2", "alpha1", "reading")
@@ -44,7 +51,9 @@ def target_kind(src: str, where: str, target: str, interface: Interface) -> tupl
     head, _, rest = target.partition(".")
     if head == "simulation":
         if rest not in SIM_TARGETS:
-            raise CampaignError(f"{src}: {where}: unknown simulation target {target!r}; expected simulation.{{{', '.join(SIM_TARGETS)}}}")
+            raise CampaignError(
+                f"{src}: {where}: unknown simulation target {target!r}; expected simulation.{{{', '.join(SIM_TARGETS)}}}"
+            )
         return ("sim", rest)
     if head == "push":
         parts = rest.split(".")
@@ -52,15 +61,19 @@ def target_kind(src: str, where: str, target: str, interface: Interface) -> tupl
         if len(parts) == 2 and parts[0].isdigit() and int(parts[0]) >= 1:
             idx, parts = int(parts[0]), parts[1:]
         if len(parts) != 1 or parts[0] not in PULSE_FIELDS:
-            raise CampaignError(f"{src}: {where}: unknown push target {target!r}; expected push.FIELD or push.N.FIELD "
-                                f"with FIELD one of {', '.join(PULSE_FIELDS)} and N >= 1")
+            raise CampaignError(
+                f"{src}: {where}: unknown push target {target!r}; expected push.FIELD or push.N.FIELD "
+                f"with FIELD one of {', '.join(PULSE_FIELDS)} and N >= 1"
+            )
         return ("push", idx, PULSE_FIELDS[parts[0]])
     comp, _, var = target.partition(".")
     if var == "preset" and comp in interface and "k1" in interface[comp]:
         return ("var", comp, var, None)
     comp, var, info = checks.split_target(src, where, target, interface, error=CampaignError)
     if info.causality not in ("parameter", "input") or info.variability == "constant":
-        raise CampaignError(f"{src}: {where}: expected a parameter or input, but {target} has causality {info.causality!r}")
+        raise CampaignError(
+            f"{src}: {where}: expected a parameter or input, but {target} has causality {info.causality!r}"
+        )
     return ("var", comp, var, info)
 
 
@@ -84,7 +97,7 @@ def apply_target(d: dict, target: str, value: Any, interface: Interface) -> None
         pulses = d.get("pulse", [])
         if idx is not None and idx > len(pulses):
             raise CampaignError(f"target {target!r}: the scenario has {len(pulses)} pulse(s)")
-        for p in (pulses if idx is None else [pulses[idx - 1]]):
+        for p in pulses if idx is None else [pulses[idx - 1]]:
             p[fld] = value
     else:
         _, comp, var, info = kind
@@ -92,13 +105,25 @@ def apply_target(d: dict, target: str, value: Any, interface: Interface) -> None
         if var == "preset":
             for k in PRESET_KEYS:
                 tab.pop(k, None)
-        elif info is not None and info.type in ("Integer", "Enumeration") and isinstance(value, float) and math.isfinite(value):
+        elif (
+            info is not None
+            and info.type in ("Integer", "Enumeration")
+            and isinstance(value, float)
+            and math.isfinite(value)
+        ):
             value = int(round(value))
         tab[var] = value
 
 
-def base_value(d: dict, target: str, interface: Interface, src: str, axis: str,
-               ssd: str | Path | None = None, fmu_dir: str | Path | None = None) -> float:
+def base_value(
+    d: dict,
+    target: str,
+    interface: Interface,
+    src: str,
+    axis: str,
+    ssd: str | Path | None = None,
+    fmu_dir: str | Path | None = None,
+) -> float:
     """The value a relative axis multiplies: the scenario's, else the variable's default
     (:func:`default_start`). Raises :class:`CampaignError` if it is not a number."""
     kind = target_kind(src, f"[[axis]] {axis!r} targets", target, interface)
@@ -114,15 +139,24 @@ def base_value(d: dict, target: str, interface: Interface, src: str, axis: str,
         _, comp, var, _info = kind
         v = d.get(comp, {}).get(var)
         if v is None:
-            v = default_start(comp, var, None if ssd is None else str(ssd), None if fmu_dir is None else str(fmu_dir))
+            v = default_start(
+                comp,
+                var,
+                None if ssd is None else str(ssd),
+                None if fmu_dir is None else str(fmu_dir),
+            )
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise CampaignError(f"{src}: [[axis]] {axis!r}: relative = true needs a numeric base value of {target!r} "
-                            f"(set it in the base scenario or [overrides]), got {v!r}")
+        raise CampaignError(
+            f"{src}: [[axis]] {axis!r}: relative = true needs a numeric base value of {target!r} "
+            f"(set it in the base scenario or [overrides]), got {v!r}"
+        )
     return float(v)
 
 
-@functools.lru_cache(maxsize=None)
-def default_start(comp: str, var: str, ssd: str | None = None, fmu_dir: str | None = None) -> float | None:
+@functools.cache
+def default_start(
+    comp: str, var: str, ssd: str | None = None, fmu_dir: str | None = None
+) -> float | None:
     """Default of ``comp.var``: Table I for the model parameters (every FMU's default), else
     the start value in the declaration table of the component's FMU
     (:data:`iwip_fmu.model.variables.SPECS`, by the SSD source's model name), else in the
@@ -138,10 +172,18 @@ def default_start(comp: str, var: str, ssd: str | None = None, fmu_dir: str | No
         starts = [v.start for v in spec.variables if v.name == var]
     else:
         try:
-            starts = [v.start for v in read_model_description(str(source), validate=False).modelVariables if v.name == var]
+            starts = [
+                v.start
+                for v in read_model_description(str(source), validate=False).modelVariables
+                if v.name == var
+            ]
         except Exception:  # not built or unreadable
             return None
     try:
-        return float(starts[0]) if starts and starts[0] not in (None, "") and not isinstance(starts[0], bool) else None
+        return (
+            float(starts[0])
+            if starts and starts[0] not in (None, "") and not isinstance(starts[0], bool)
+            else None
+        )
     except (TypeError, ValueError):
         return None

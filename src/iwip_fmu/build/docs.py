@@ -3,6 +3,7 @@
 ``python -m iwip_fmu.build.docs [PATH]`` (re)writes it (default ``fmus/README.md`` under the
 current folder); ``tests/test_readme.py`` checks the shipped file equals :func:`fmus_readme`.
 """
+
 from __future__ import annotations
 
 import sys
@@ -34,17 +35,28 @@ def _num(v) -> str:
 
 
 def _row(v: Var) -> str:
-    bounds = "" if v.min is None and v.max is None else f"[{_num(v.min) or '-inf'}, {_num(v.max) or 'inf'}]"
+    bounds = (
+        ""
+        if v.min is None and v.max is None
+        else f"[{_num(v.min) or '-inf'}, {_num(v.max) or 'inf'}]"
+    )
     start = "" if v.start is None else (f'"{v.start}"' if v.type == "String" else _num(v.start))
-    return (f"| `{v.name}` | {v.causality} | {v.variability} | {v.type} | {start} | {v.unit or '-'} | {bounds} "
-            f"| {v.description} |")
+    return (
+        f"| `{v.name}` | {v.causality} | {v.variability} | {v.type} | {start} | {v.unit or '-'} | {bounds} "
+        f"| {v.description} |"
+    )
 
 
 def io_table(spec: FmuSpec) -> str:
     """One FMU's I/O table (Markdown): inputs, outputs, parameters, each in declaration order."""
-    rows = [f"## {spec.name}", "", spec.description + ".", "",
-            "| variable | causality | variability | type | start | unit | min, max | description |",
-            "|---|---|---|---|---|---|---|---|"]
+    rows = [
+        f"## {spec.name}",
+        "",
+        spec.description + ".",
+        "",
+        "| variable | causality | variability | type | start | unit | min, max | description |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     rows += [_row(v) for v in sorted(spec.variables, key=lambda v: _ORDER[v.causality])]
     return "\n".join(rows) + "\n"
 
@@ -53,7 +65,11 @@ def units_table() -> str:
     """The units used, with their SI base-unit exponents (``UnitDefinitions``)."""
     rows = ["## Units", "", "| unit | SI base units |", "|---|---|"]
     for name, exps in UNITS.items():
-        text = " ".join(f"{k}^{e}" if e != 1 else k for k, e in exps.items()) if exps else "(none: not integer exponents)"
+        text = (
+            " ".join(f"{k}^{e}" if e != 1 else k for k, e in exps.items())
+            if exps
+            else "(none: not integer exponents)"
+        )
         rows.append(f"| `{name}` | {text} |")
     return "\n".join(rows) + "\n"
 

@@ -16,6 +16,7 @@ For the machine and each FMU it reports
 Each missing thing is one problem; the CLI's exit code is their number. A Python host
 (fmpy, libcosimpy) uses its own interpreter instead of the one reported here.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -41,17 +42,19 @@ VER_FLG_WEAK = 0x2
 def _sections(data: bytes):
     if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:
         raise ValueError("not a 64-bit little-endian ELF file")
-    shoff, = struct.unpack_from("<Q", data, 0x28)
+    (shoff,) = struct.unpack_from("<Q", data, 0x28)
     shentsize, shnum = struct.unpack_from("<HH", data, 0x3A)
     out = []
     for i in range(shnum):
-        name, typ, _flags, _addr, off, size, link, info = struct.unpack_from("<IIQQQQII", data, shoff + i * shentsize)
+        name, typ, _flags, _addr, off, size, link, info = struct.unpack_from(
+            "<IIQQQQII", data, shoff + i * shentsize
+        )
         out.append((typ, off, size, link, info))
     return out
 
 
 def _cstr(data: bytes, off: int) -> str:
-    return data[off:data.index(b"\0", off)].decode("ascii", "replace")
+    return data[off : data.index(b"\0", off)].decode("ascii", "replace")
 
 
 def elf_version_needs(data: bytes) -> dict[str, set[str]]:
@@ -92,7 +95,7 @@ def elf_version_defs(data: bytes) -> set[str]:
         for _ in range(count):
             _ver, _flags, _ndx, cnt, _hash, aux, nxt = struct.unpack_from("<HHHHIII", data, pos)
             if cnt:
-                name, = struct.unpack_from("<I", data, pos + aux)
+                (name,) = struct.unpack_from("<I", data, pos + aux)
                 defs.add(_cstr(data, strtab + name))
             pos += nxt
     return defs
@@ -145,7 +148,9 @@ class FmuDiagnosis:
 
     path: Path
     platforms: dict[str, str] = field(default_factory=dict)  # platform -> what the binary is
-    python: dict[str, str] = field(default_factory=dict)  # the loader's probe (found, version, lib, via, ...)
+    python: dict[str, str] = field(
+        default_factory=dict
+    )  # the loader's probe (found, version, lib, via, ...)
     imports: str = ""  # "yes" or why not
     glibc: dict[str, str | None] = field(default_factory=dict)  # binary -> GLIBC_x.y required
     glibcxx: dict[str, str | None] = field(default_factory=dict)  # binary -> GLIBCXX_x required
@@ -190,16 +195,20 @@ def import_check(exe: str, resources: Path, module: str, timeout: float = 120.0)
     """``"yes"`` when ``exe`` imports ``module`` from ``resources`` (as pythonfmu would), else the error."""
     code = f"import sys; sys.path.insert(0, {str(resources)!r}); import {module}"
     try:
-        proc = subprocess.run([exe, "-c", code], capture_output=True, text=True, timeout=timeout, cwd=resources)
+        proc = subprocess.run(
+            [exe, "-c", code], capture_output=True, text=True, timeout=timeout, cwd=resources
+        )
     except (OSError, subprocess.TimeoutExpired) as e:
         return f"cannot run {exe}: {e}"
     if proc.returncode == 0:
         return "yes"
-    last = (proc.stderr.strip().splitlines() or ["exit code %d" % proc.returncode])[-1]
+    last = (proc.stderr.strip().splitlines() or ["exit code %d" % proc.returncode])[-1]  # noqa: UP031
     return f"no: {last}"
 
 
-def diagnose_fmu(path: str | os.PathLike, glibc: str | None = None, glibcxx: str | None = None) -> FmuDiagnosis:
+def diagnose_fmu(
+    path: str | os.PathLike, glibc: str | None = None, glibcxx: str | None = None
+) -> FmuDiagnosis:
     """Check one FMU on this machine (see the module docstring)."""
     path = Path(path)
     d = FmuDiagnosis(path)
@@ -208,44 +217,76 @@ def diagnose_fmu(path: str | os.PathLike, glibc: str | None = None, glibcxx: str
     with tempfile.TemporaryDirectory(prefix="iwip_doctor_") as tmp, zipfile.ZipFile(path) as zf:
         ident = model_identifier(zf)
         names = zf.namelist()
-        for plat in sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2}):
+        for plat in sorted(
+            {n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2}
+        ):
             parts = []
-            for n in sorted(x for x in names if x.startswith(f"binaries/{plat}/") and not x.endswith("/")):
+            for n in sorted(
+                x for x in names if x.startswith(f"binaries/{plat}/") and not x.endswith("/")
+            ):
                 data = zf.read(n)
                 parts.append(f"{n.rsplit('/', 1)[1]} ({_binary_kind(n, data)})")
                 if data[:4] == b"\x7fELF":
                     d.glibc[n] = required(data, "GLIBC")
                     d.glibcxx[n] = required(data, "GLIBCXX")
             d.platforms[plat] = ", ".join(parts)
-        here = "linux64" if sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64") else None
+        here = (
+            "linux64"
+            if sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64")
+            else None
+        )
         if here is None:
-            d.problems.append((f"this machine ({sys.platform} {platform.machine()}) is not Linux x86_64; the doctor "
-                               "checks Linux hosts only", "run the FMU on Linux x86_64 (Windows x64: untested)"))
+            d.problems.append(
+                (
+                    f"this machine ({sys.platform} {platform.machine()}) is not Linux x86_64; the doctor "
+                    "checks Linux hosts only",
+                    "run the FMU on Linux x86_64 (Windows x64: untested)",
+                )
+            )
             return d
         loader = f"binaries/linux64/{ident}.so"
         if loader not in names:
-            d.problems.append(("no binaries/linux64 binary", "rebuild the FMU on Linux with `iwip-fmu build`"))
+            d.problems.append(
+                ("no binaries/linux64 binary", "rebuild the FMU on Linux with `iwip-fmu build`")
+            )
             return d
         for n, need in d.glibc.items():
             if need and glibc and version_key(need) > version_key(glibc):
-                d.problems.append((f"{n} needs {need}, this machine has {glibc}",
-                                   "run on a newer Linux (glibc >= %s)" % need.split("_")[1]))
+                d.problems.append(
+                    (
+                        f"{n} needs {need}, this machine has {glibc}",
+                        "run on a newer Linux (glibc >= %s)" % need.split("_")[1],  # noqa: UP031
+                    )
+                )
         for n, need in d.glibcxx.items():
             if need and glibcxx and version_key(need) > version_key(glibcxx):
-                d.problems.append((f"{n} needs libstdc++ {need}, this machine has {glibcxx}",
-                                   "install a newer libstdc++6 (GCC 12 or later)"))
+                d.problems.append(
+                    (
+                        f"{n} needs libstdc++ {need}, this machine has {glibcxx}",
+                        "install a newer libstdc++6 (GCC 12 or later)",
+                    )
+                )
         if LOADER_MARKER not in zf.read(loader):
-            d.problems.append((f"{loader} is not loader {LOADER_MARKER.decode().rsplit(' ', 1)[-1]}: native hosts "
-                               "cannot find a Python by themselves", "rebuild the FMU with `iwip-fmu build`"))
+            d.problems.append(
+                (
+                    f"{loader} is not loader {LOADER_MARKER.decode().rsplit(' ', 1)[-1]}: native hosts "
+                    "cannot find a Python by themselves",
+                    "rebuild the FMU with `iwip-fmu build`",
+                )
+            )
             return d
         so = Path(tmp) / "loader" / f"{ident}.so"
         so.parent.mkdir()
         so.write_bytes(zf.read(loader))
         d.python = probe(so)
         if d.python.get("found") != "1":
-            d.problems.append((f"no CPython {SUPPORTED} a native host could load; searched: {d.python.get('searched', '?')}",
-                               f"install CPython {SUPPORTED} with its shared library (apt-get install python3 libpython3.11) "
-                               "and put its python3 on PATH, or set IWIP_FMU_LIBPYTHON to its libpython3.X.so.1.0 or python3"))
+            d.problems.append(
+                (
+                    f"no CPython {SUPPORTED} a native host could load; searched: {d.python.get('searched', '?')}",
+                    f"install CPython {SUPPORTED} with its shared library (apt-get install python3 libpython3.11) "
+                    "and put its python3 on PATH, or set IWIP_FMU_LIBPYTHON to its libpython3.X.so.1.0 or python3",
+                )
+            )
             return d
         exe = _interpreter(d.python)
         if exe is None:
@@ -255,34 +296,54 @@ def diagnose_fmu(path: str | os.PathLike, glibc: str | None = None, glibcxx: str
         for n in names:
             if n.startswith("resources/") and not n.endswith("/"):
                 zf.extract(n, tmp)
-        module = (res / "slavemodule.txt").read_text().strip() if (res / "slavemodule.txt").is_file() else ""
+        module = (
+            (res / "slavemodule.txt").read_text().strip()
+            if (res / "slavemodule.txt").is_file()
+            else ""
+        )
         if not module:
             d.imports = "not checked: no resources/slavemodule.txt"
             return d
         d.imports = import_check(exe, res, module)
         if d.imports != "yes":
-            d.problems.append((f"{exe} cannot import the FMU's module {module}: {d.imports[4:]}",
-                               f"install what is missing into it ({exe} -m pip install ...), or point IWIP_FMU_LIBPYTHON "
-                               "at a Python that has it"))
+            d.problems.append(
+                (
+                    f"{exe} cannot import the FMU's module {module}: {d.imports[4:]}",
+                    f"install what is missing into it ({exe} -m pip install ...), or point IWIP_FMU_LIBPYTHON "
+                    "at a Python that has it",
+                )
+            )
     return d
 
 
-def report_lines(diagnoses: list[FmuDiagnosis], glibc: str | None, glibcxx: str | None) -> list[str]:
+def report_lines(
+    diagnoses: list[FmuDiagnosis], glibc: str | None, glibcxx: str | None
+) -> list[str]:
     """The doctor's printout."""
-    lines = [f"machine: {sys.platform} {platform.machine()}, glibc {(glibc or '?').split('_')[-1]}, "
-             f"libstdc++ {glibcxx or '?'}; FMUs run in CPython {SUPPORTED}"]
+    lines = [
+        f"machine: {sys.platform} {platform.machine()}, glibc {(glibc or '?').split('_')[-1]}, "
+        f"libstdc++ {glibcxx or '?'}; FMUs run in CPython {SUPPORTED}"
+    ]
     for d in diagnoses:
         lines.append(f"{d.path}:")
         for plat, what in d.platforms.items():
             lines.append(f"  {plat}: {what}")
         for n in d.glibc:
-            lines.append(f"  {n.rsplit('/', 1)[1]}: needs glibc {(d.glibc[n] or 'GLIBC_-').split('_')[1]}"
-                         + (f", libstdc++ {d.glibcxx[n]}" if d.glibcxx.get(n) else "")
-                         + f" (present: glibc {(glibc or '?').split('_')[-1]}, {glibcxx or '?'})")
+            lines.append(
+                f"  {n.rsplit('/', 1)[1]}: needs glibc {(d.glibc[n] or 'GLIBC_-').split('_')[1]}"
+                + (f", libstdc++ {d.glibcxx[n]}" if d.glibcxx.get(n) else "")
+                + f" (present: glibc {(glibc or '?').split('_')[-1]}, {glibcxx or '?'})"
+            )
         py = d.python
         if py.get("found") == "1":
-            how = f"program name {py['program']}" if py.get("program") else (f"home {py['home']}" if py.get("home") else "default home")
-            lines.append(f"  Python for a native host: CPython {py.get('version')} {py.get('lib')} (via {py.get('via')}; {how})")
+            how = (
+                f"program name {py['program']}"
+                if py.get("program")
+                else (f"home {py['home']}" if py.get("home") else "default home")
+            )
+            lines.append(
+                f"  Python for a native host: CPython {py.get('version')} {py.get('lib')} (via {py.get('via')}; {how})"
+            )
             lines.append(f"  imports the FMU's module: {d.imports}")
         for what, fix in d.problems:
             lines.append(f"  PROBLEM: {what}")

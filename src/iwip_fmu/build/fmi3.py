@@ -23,6 +23,7 @@ loader) as ``binaries/x86_64-linux/<id>.so`` and keeps pythonfmu3's binary as
 The ``x86_64-windows`` DLL pythonfmu3 ships is kept as it is (no FMI 3.0 win64 loader:
 untested, docs/fmi3.md).
 """
+
 from __future__ import annotations
 
 import os
@@ -37,7 +38,7 @@ from xml.etree import ElementTree
 
 from ..model.variables import SPECS
 from .fmus import FMUS, BuildError, fmu_names, pack_slave, script_path
-from .loader import NATIVE_DIR, NativeLoaderError, c_string, run_cc, python_runtime
+from .loader import NATIVE_DIR, NativeLoaderError, c_string, python_runtime, run_cc
 from .loader import model_identifier as loader_model_identifier
 
 #: the pythonfmu3 version this build is verified with (pyproject pins it)
@@ -59,7 +60,9 @@ def pythonfmu3_dir() -> Path:
     try:
         import pythonfmu3
     except ImportError:
-        raise BuildError(f"FMI 3.0 needs pythonfmu3 (pip install pythonfmu3=={PYTHONFMU3_VERSION})") from None
+        raise BuildError(
+            f"FMI 3.0 needs pythonfmu3 (pip install pythonfmu3=={PYTHONFMU3_VERSION})"
+        ) from None
     return Path(pythonfmu3.__file__).resolve().parent
 
 
@@ -68,8 +71,10 @@ def fmi3_source(source: str, script: Path | str = "script") -> str:
     source, n1 = ADAPTER_LINE.subn(r"\g<1>3\g<2>", source)
     source, n2 = BASE_LINE.subn(r"\g<1>_adapter.Fmi3Slave\g<2>", source)
     if n1 != 1 or n2 != 1:
-        raise BuildError(f'{script}: an FMI 3.0 build needs exactly one `import_module(CORE + ".fmu.adapter")` '
-                         f"(found {n1}) and one `class X(_adapter.AdapterSlave):` (found {n2})")
+        raise BuildError(
+            f'{script}: an FMI 3.0 build needs exactly one `import_module(CORE + ".fmu.adapter")` '
+            f"(found {n1}) and one `class X(_adapter.AdapterSlave):` (found {n2})"
+        )
     return source
 
 
@@ -78,14 +83,30 @@ def compile_loader3(out: Path, cc: str | None = None) -> Path:
     rt = python_runtime()
     cc = cc or os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
     if not cc:
-        raise NativeLoaderError("no C compiler (gcc/cc) found to build the FMI 3.0 loader; install gcc")
+        raise NativeLoaderError(
+            "no C compiler (gcc/cc) found to build the FMI 3.0 loader; install gcc"
+        )
     headers = pythonfmu3_dir() / "pythonfmu-export" / "src" / "fmi"
-    cmd = [cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", "-Wno-format-truncation",
-           f"-I{NATIVE_DIR}", f"-I{headers}",
-           f"-DIWIP_LIBPYTHON_PATH={c_string(rt.libpython_path)}",
-           f"-DIWIP_PYTHON_EXECUTABLE={c_string(rt.executable)}",
-           "-o", str(out), *map(str, LOADER3_SOURCES),
-           "-Wl,--no-as-needed", "-l:libdl.so.2", "-l:libpthread.so.0", "-Wl,--as-needed"]
+    cmd = [
+        cc,
+        "-shared",
+        "-fPIC",
+        "-O2",
+        "-fvisibility=hidden",
+        "-Wall",
+        "-Wno-format-truncation",
+        f"-I{NATIVE_DIR}",
+        f"-I{headers}",
+        f"-DIWIP_LIBPYTHON_PATH={c_string(rt.libpython_path)}",
+        f"-DIWIP_PYTHON_EXECUTABLE={c_string(rt.executable)}",
+        "-o",
+        str(out),
+        *map(str, LOADER3_SOURCES),
+        "-Wl,--no-as-needed",
+        "-l:libdl.so.2",
+        "-l:libpthread.so.0",
+        "-Wl,--as-needed",
+    ]
     run_cc(cmd, "FMI 3.0 Linux")
     return out
 
@@ -100,11 +121,14 @@ def is_native_loadable3(fmu_path: str | os.PathLike) -> bool:
     with zipfile.ZipFile(fmu_path) as zf:
         ident = model_identifier(zf)
         names = set(zf.namelist())
-        return (f"{PLATFORM_DIR3}/{ident}{REAL_SUFFIX3}" in names
-                and LOADER3_MARKER in zf.read(f"{PLATFORM_DIR3}/{ident}.so"))
+        return f"{PLATFORM_DIR3}/{ident}{REAL_SUFFIX3}" in names and LOADER3_MARKER in zf.read(
+            f"{PLATFORM_DIR3}/{ident}.so"
+        )
 
 
-def make_native_loadable3(fmu_path: str | os.PathLike, loader: str | os.PathLike | None = None) -> bool:
+def make_native_loadable3(
+    fmu_path: str | os.PathLike, loader: str | os.PathLike | None = None
+) -> bool:
     """Give a built pythonfmu3 ``.fmu`` the FMI 3.0 loader (in place); True when changed."""
     fmu_path = Path(fmu_path)
     if is_native_loadable3(fmu_path):
@@ -113,7 +137,10 @@ def make_native_loadable3(fmu_path: str | os.PathLike, loader: str | os.PathLike
         lib = Path(loader) if loader else compile_loader3(Path(tmp) / "loader3.so")
         payload = lib.read_bytes()
         out = Path(tmp) / fmu_path.name
-        with zipfile.ZipFile(fmu_path) as zin, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout:
+        with (
+            zipfile.ZipFile(fmu_path) as zin,
+            zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout,
+        ):
             ident = model_identifier(zin)
             binary = f"{PLATFORM_DIR3}/{ident}.so"
             real_name = f"{PLATFORM_DIR3}/{ident}{REAL_SUFFIX3}"
@@ -126,10 +153,16 @@ def make_native_loadable3(fmu_path: str | os.PathLike, loader: str | os.PathLike
                 if info.filename == binary:
                     if not repatch:
                         real = zipfile.ZipInfo(real_name, info.date_time)
-                        real.compress_type, real.external_attr = zipfile.ZIP_DEFLATED, info.external_attr
+                        real.compress_type, real.external_attr = (
+                            zipfile.ZIP_DEFLATED,
+                            info.external_attr,
+                        )
                         zout.writestr(real, data)
                     shim = zipfile.ZipInfo(binary, info.date_time)
-                    shim.compress_type, shim.external_attr = zipfile.ZIP_DEFLATED, info.external_attr
+                    shim.compress_type, shim.external_attr = (
+                        zipfile.ZIP_DEFLATED,
+                        info.external_attr,
+                    )
                     zout.writestr(shim, payload)
                 else:
                     zout.writestr(info, data)
@@ -148,10 +181,15 @@ def _class_error3(module_name: str, fmu: Path, name: str) -> str | None:
 def _slave_class3(module) -> type:
     from pythonfmu3 import Fmi3SlaveBase
 
-    classes = [c for c in vars(module).values()
-               if isinstance(c, type) and issubclass(c, Fmi3SlaveBase) and c.__module__ == module.__name__]
+    classes = [
+        c
+        for c in vars(module).values()
+        if isinstance(c, type) and issubclass(c, Fmi3SlaveBase) and c.__module__ == module.__name__
+    ]
     if len(classes) != 1:
-        raise BuildError(f"{module.__name__}: expected exactly one Fmi3Slave class, found {classes}")
+        raise BuildError(
+            f"{module.__name__}: expected exactly one Fmi3Slave class, found {classes}"
+        )
     return classes[0]
 
 
@@ -164,7 +202,16 @@ def build_fmu3(name: str, script: Path, out_dir: Path, loader: Path | None = Non
     if not script.is_file():
         raise BuildError(f"{name}: slave script {script} not found")
     source = fmi3_source(script.read_text(), script)
-    target = pack_slave(name, script, source, out_dir, FmuBuilder, _class_error3, tag="fmi3", prefix="iwip_fmu_build3_")
+    target = pack_slave(
+        name,
+        script,
+        source,
+        out_dir,
+        FmuBuilder,
+        _class_error3,
+        tag="fmi3",
+        prefix="iwip_fmu_build3_",
+    )
     make_native_loadable3(target, loader)
     return target
 
@@ -187,9 +234,13 @@ def needs_libpython(binary: str | os.PathLike) -> bool:
     """True when the ELF ``binary`` has undefined ``Py*`` symbols and no ``DT_NEEDED`` on a libpython
     (what makes a native host's ``dlopen`` fail; ``readelf``/``nm`` from binutils)."""
     dyn = subprocess.run(["readelf", "-d", str(binary)], capture_output=True, text=True).stdout
-    undefined = subprocess.run(["nm", "-D", "--undefined-only", str(binary)], capture_output=True, text=True).stdout
+    undefined = subprocess.run(
+        ["nm", "-D", "--undefined-only", str(binary)], capture_output=True, text=True
+    ).stdout
     needed = re.findall(r"\(NEEDED\)\s+Shared library: \[([^\]]+)\]", dyn)
-    return not any(n.startswith("libpython3") for n in needed) and bool(re.search(r"\bU Py\w+", undefined))
+    return not any(n.startswith("libpython3") for n in needed) and bool(
+        re.search(r"\bU Py\w+", undefined)
+    )
 
 
 #: the markers around the generated part of docs/fmi3.md
@@ -201,10 +252,16 @@ def io_tables3() -> str:
     types3 = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
     out = []
     for spec in SPECS.values():
-        out += [f"### {spec.name}", "", "| vr | variable | causality | FMI 2.0 | FMI 3.0 | start | unit |",
-                "|---|---|---|---|---|---|---|"]
+        out += [
+            f"### {spec.name}",
+            "",
+            "| vr | variable | causality | FMI 2.0 | FMI 3.0 | start | unit |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for i, v in enumerate(spec.variables):
             start = "" if v.start is None else repr(v.start)
-            out.append(f"| {i} | `{v.name}` | {v.causality} | {v.type} | {types3[v.type]} | {start} | {v.unit or '-'} |")
+            out.append(
+                f"| {i} | `{v.name}` | {v.causality} | {v.type} | {types3[v.type]} | {start} | {v.unit or '-'} |"
+            )
         out += [f"| {len(spec.variables)} | `time` | independent | - | Float64 | | s |", ""]
     return "\n".join(out)

@@ -48,6 +48,7 @@ loop FMUs in one container FMU (:mod:`iwip_fmu.orchestration.studies.interop.con
 
 Running the FMUs in one process: see :mod:`iwip_fmu.host.fmu` (``open_slave``/``close_slave``).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -60,8 +61,8 @@ import zipfile
 from pathlib import Path
 
 import iwip_fmu.fmus as _slaves
-from .loader import make_native_loadable
-from .loader import compile_loader
+
+from .loader import compile_loader, make_native_loadable
 
 #: The package whose allowlisted parts are vendored into every FMU (``src/iwip_fmu``).
 CORE_DIR = Path(__file__).resolve().parents[1]
@@ -84,9 +85,22 @@ CORE_LINE = re.compile(r'^CORE = "iwip_fmu"(?P<rest>.*)$', re.MULTILINE)
 CORE_PREFIX = "iwip_fmu_core_"
 #: What of the core is copied into the FMUs (relative to :data:`CORE_DIR`): what a slave
 #: script imports, nothing else (no CLI, build, host or orchestration code).
-VENDORED = ("__init__.py", "errors.py", "model/__init__.py", "model/params.py", "model/plant.py",
-            "model/controller.py", "model/observer.py", "model/events.py", "model/variables.py", "fmu",
-            "gateway/__init__.py", "gateway/protocol.py", "gateway/client.py", "gateway/plantcfg.py")
+VENDORED = (
+    "__init__.py",
+    "errors.py",
+    "model/__init__.py",
+    "model/params.py",
+    "model/plant.py",
+    "model/controller.py",
+    "model/observer.py",
+    "model/events.py",
+    "model/variables.py",
+    "fmu",
+    "gateway/__init__.py",
+    "gateway/protocol.py",
+    "gateway/client.py",
+    "gateway/plantcfg.py",
+)
 
 
 class BuildError(Exception):
@@ -127,11 +141,16 @@ def _slave_class(module) -> type:
     from pythonfmu import Fmi2Slave
 
     classes = [
-        c for _, c in inspect.getmembers(module, inspect.isclass)
-        if issubclass(c, Fmi2Slave) and not inspect.isabstract(c) and c.__module__ == module.__name__
+        c
+        for _, c in inspect.getmembers(module, inspect.isclass)
+        if issubclass(c, Fmi2Slave)
+        and not inspect.isabstract(c)
+        and c.__module__ == module.__name__
     ]
     if len(classes) != 1:
-        raise BuildError(f"{module.__name__}: expected exactly one Fmi2Slave class, found {classes}")
+        raise BuildError(
+            f"{module.__name__}: expected exactly one Fmi2Slave class, found {classes}"
+        )
     return classes[0]
 
 
@@ -163,8 +182,16 @@ def source_hash(name: str, source: str, tag: str = "") -> str:
     return hashlib.sha256((core_hash() + salt + name + "\0" + source).encode()).hexdigest()[:10]
 
 
-def pack_slave(name: str, script: Path, source: str, out_dir: Path, builder, class_error, tag: str = "",
-               prefix: str = "iwip_fmu_build_") -> Path:
+def pack_slave(
+    name: str,
+    script: Path,
+    source: str,
+    out_dir: Path,
+    builder,
+    class_error,
+    tag: str = "",
+    prefix: str = "iwip_fmu_build_",
+) -> Path:
     """Pack ``source`` (the slave ``script`` as it goes into the FMU) with the vendored core into
     ``out_dir / (name + ".fmu")`` with pythonfmu's (or pythonfmu3's) ``builder``; returns the path.
 
@@ -206,7 +233,11 @@ def pack_slave(name: str, script: Path, source: str, out_dir: Path, builder, cla
 
 def _class_error(module_name: str, fmu: Path, name: str) -> str | None:
     cls = _slave_class(sys.modules[module_name])
-    return None if cls.__name__ == name else f"the slave class is {cls.__name__!r}, the registry says {name!r}"
+    return (
+        None
+        if cls.__name__ == name
+        else f"the slave class is {cls.__name__!r}, the registry says {name!r}"
+    )
 
 
 def build_fmu(name: str, script: Path, out_dir: Path, loader: Path | None = None) -> Path:

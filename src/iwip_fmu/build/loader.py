@@ -29,6 +29,7 @@ tests prove.
 A failure is reported through the FMI logger of ``fmi2Instantiate`` (which returns NULL),
 saying what was searched, what was found and how to fix it, instead of a crash.
 """
+
 from __future__ import annotations
 
 import os
@@ -69,9 +70,11 @@ SUPPORTED = f"3.{PY_MIN}-3.{PY_MAX}"
 #: the mingw-w64 cross compiler (Debian gcc-mingw-w64-x86-64)
 MINGW_CC = "x86_64-w64-mingw32-gcc"
 #: appended to each FMU's modelDescription description by :func:`make_native_loadable`
-DESCRIPTION_NOTE = (f"Runs its model in a CPython {SUPPORTED} found on the importing machine at run "
-                    "time (Linux x86_64 with glibc 2.32 and GCC 12's libstdc++ or newer; Windows x64 with its Python side untested; "
-                    "docs/portability.md).")
+DESCRIPTION_NOTE = (
+    f"Runs its model in a CPython {SUPPORTED} found on the importing machine at run "
+    "time (Linux x86_64 with glibc 2.32 and GCC 12's libstdc++ or newer; Windows x64 with its Python side untested; "
+    "docs/portability.md)."
+)
 
 
 class NativeLoaderError(IwipError):
@@ -110,7 +113,9 @@ def c_string(s: str) -> str:
 def run_cc(cmd: list[str], what: str) -> None:
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
-        raise NativeLoaderError(f"compiling the {what} loader failed ({' '.join(cmd)}): {proc.stderr.strip()}")
+        raise NativeLoaderError(
+            f"compiling the {what} loader failed ({' '.join(cmd)}): {proc.stderr.strip()}"
+        )
 
 
 def win64_loader_path(linux_loader: str | os.PathLike) -> Path:
@@ -123,8 +128,12 @@ def mingw_compiler() -> str | None:
     return shutil.which(MINGW_CC)
 
 
-def compile_loader(out: Path, runtime: PythonRuntime | None = None, cc: str | None = None,
-                   win64: bool | None = None) -> Path:
+def compile_loader(
+    out: Path,
+    runtime: PythonRuntime | None = None,
+    cc: str | None = None,
+    win64: bool | None = None,
+) -> Path:
     """Compile the Linux loader into the shared library ``out``; returns ``out``.
 
     Its glibc floor is kept low: the ``dl*`` and ``pthread_once`` symbols that glibc 2.34
@@ -137,17 +146,30 @@ def compile_loader(out: Path, runtime: PythonRuntime | None = None, cc: str | No
     rt = runtime or python_runtime()
     cc = cc or os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
     if not cc:
-        raise NativeLoaderError("no C compiler (gcc/cc) found to build the native-host loader; install gcc")
+        raise NativeLoaderError(
+            "no C compiler (gcc/cc) found to build the native-host loader; install gcc"
+        )
     for src in LOADER_SOURCES["linux64"]:
         if not src.is_file():
             raise NativeLoaderError(f"loader source missing: {src}")
     cmd = [
-        cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", "-Wno-format-truncation",
+        cc,
+        "-shared",
+        "-fPIC",
+        "-O2",
+        "-fvisibility=hidden",
+        "-Wall",
+        "-Wno-format-truncation",
         f"-I{NATIVE_DIR}",
         f"-DIWIP_LIBPYTHON_PATH={c_string(rt.libpython_path)}",
         f"-DIWIP_PYTHON_EXECUTABLE={c_string(rt.executable)}",
-        "-o", str(out), *map(str, LOADER_SOURCES["linux64"]),
-        "-Wl,--no-as-needed", "-l:libdl.so.2", "-l:libpthread.so.0", "-Wl,--as-needed",
+        "-o",
+        str(out),
+        *map(str, LOADER_SOURCES["linux64"]),
+        "-Wl,--no-as-needed",
+        "-l:libdl.so.2",
+        "-l:libpthread.so.0",
+        "-Wl,--as-needed",
     ]
     run_cc(cmd, "Linux")
     if win64 or (win64 is None and mingw_compiler()):
@@ -162,9 +184,23 @@ def compile_win64_loader(out: Path, cc: str | None = None) -> Path:
     """
     cc = cc or mingw_compiler()
     if not cc:
-        raise NativeLoaderError(f"no {MINGW_CC} for the win64 loader (apt-get install gcc-mingw-w64-x86-64)")
-    cmd = [cc, "-shared", "-O2", "-Wall", "-Wno-format-truncation", f"-I{NATIVE_DIR}", "-o", str(out),
-           *map(str, LOADER_SOURCES["win64"]), "-static-libgcc", "-s", "-ladvapi32"]
+        raise NativeLoaderError(
+            f"no {MINGW_CC} for the win64 loader (apt-get install gcc-mingw-w64-x86-64)"
+        )
+    cmd = [
+        cc,
+        "-shared",
+        "-O2",
+        "-Wall",
+        "-Wno-format-truncation",
+        f"-I{NATIVE_DIR}",
+        "-o",
+        str(out),
+        *map(str, LOADER_SOURCES["win64"]),
+        "-static-libgcc",
+        "-s",
+        "-ladvapi32",
+    ]
     run_cc(cmd, "win64")
     return out
 
@@ -173,10 +209,14 @@ def model_identifier(zf: zipfile.ZipFile, fmi_major: str | None = None) -> str:
     """The co-simulation ``modelIdentifier`` of the FMU open as ``zf`` (of FMI ``fmi_major``.x if given)."""
     root = ElementTree.fromstring(zf.read("modelDescription.xml"))
     cs = root.find("CoSimulation")
-    if fmi_major is not None and (cs is None or not root.get("fmiVersion", "").startswith(fmi_major + ".")):
+    if fmi_major is not None and (
+        cs is None or not root.get("fmiVersion", "").startswith(fmi_major + ".")
+    ):
         raise NativeLoaderError(f"not an FMI {fmi_major}.0 co-simulation FMU")
     if cs is None:
-        raise NativeLoaderError("not a co-simulation FMU (no <CoSimulation> in modelDescription.xml)")
+        raise NativeLoaderError(
+            "not a co-simulation FMU (no <CoSimulation> in modelDescription.xml)"
+        )
     return cs.attrib["modelIdentifier"]
 
 
@@ -196,21 +236,30 @@ def _with_note(xml: bytes) -> bytes:
     desc = root.get("description") or ""
     if DESCRIPTION_NOTE in desc:
         return xml
-    desc = re.sub(r"\s*Runs its model in a CPython .*?docs/portability\.md\)\.", "", desc)  # an older note
+    desc = re.sub(
+        r"\s*Runs its model in a CPython .*?docs/portability\.md\)\.", "", desc
+    )  # an older note
     desc = desc.rstrip()
-    new = f"{desc}{' ' if desc.endswith('.') else '. '}{DESCRIPTION_NOTE}" if desc else DESCRIPTION_NOTE
+    new = (
+        f"{desc}{' ' if desc.endswith('.') else '. '}{DESCRIPTION_NOTE}"
+        if desc
+        else DESCRIPTION_NOTE
+    )
     head, sep, rest = xml.partition(b"<fmiModelDescription")
     m = re.match(rb'([^>]*?\sdescription=)("[^"]*"|\'[^\']*\')', rest)
     value = quoteattr(new).encode()
     if m:
-        rest = rest[:m.start(2)] + value + rest[m.end(2):]
+        rest = rest[: m.start(2)] + value + rest[m.end(2) :]
     else:
         rest = b" description=" + value + rest
     return head + sep + rest
 
 
-def make_native_loadable(fmu_path: str | os.PathLike, loader: str | os.PathLike | None = None,
-                         win64_loader: str | os.PathLike | None = None) -> bool:
+def make_native_loadable(
+    fmu_path: str | os.PathLike,
+    loader: str | os.PathLike | None = None,
+    win64_loader: str | os.PathLike | None = None,
+) -> bool:
     """Patch a built pythonfmu ``.fmu`` in place so native FMI hosts load it.
 
     ``binaries/linux64/<id>.so`` (and ``binaries/win64/<id>.dll`` when a win64 loader is
@@ -236,7 +285,7 @@ def make_native_loadable(fmu_path: str | os.PathLike, loader: str | os.PathLike 
             ident = model_identifier(zin)
             names = zin.namelist()
             plan = {}  # binary entry -> (real entry, platform, keep the existing real entry)
-            for plat, payload in payloads.items():
+            for plat, payload in payloads.items():  # noqa: B007
                 binary = f"binaries/{plat}/{ident}{BINARY_EXT[plat]}"
                 real_name = f"binaries/{plat}/{ident}{REAL_SUFFIXES[plat]}"
                 if binary not in names:
@@ -245,7 +294,9 @@ def make_native_loadable(fmu_path: str | os.PathLike, loader: str | os.PathLike 
                     continue
                 repatch = real_name in names  # an older loader: replace it, keep the real binary
                 if repatch and LOADER_FAMILY not in zin.read(binary):
-                    raise NativeLoaderError(f"{fmu_path.name}: both {binary} and {real_name} exist, and {binary} is not our loader")
+                    raise NativeLoaderError(
+                        f"{fmu_path.name}: both {binary} and {real_name} exist, and {binary} is not our loader"
+                    )
                 plan[binary] = (real_name, plat, repatch)
             with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout:
                 for info in zin.infolist():

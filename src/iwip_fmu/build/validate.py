@@ -18,6 +18,7 @@
 the virtual bench (``iwip-fmu bench``, a subprocess on 127.0.0.1) with a fresh key file for
 its probes.
 """
+
 from __future__ import annotations
 
 import os
@@ -29,11 +30,12 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from .fmus import DEFAULT_OUT
-from iwip_fmu.host.fmu import close_slave, open_slave
-from iwip_fmu.host.probes import probe_problems
 from iwip_fmu.gateway.benchproc import BenchProcess
 from iwip_fmu.gateway.protocol import write_key
+from iwip_fmu.host.fmu import close_slave, open_slave
+from iwip_fmu.host.probes import probe_problems
+
+from .fmus import DEFAULT_OUT
 
 #: the judges, in the order they run (``iwip-fmu validate --checks``)
 CHECKS = ("fmpy", "fmutool", "probes", "shaping")
@@ -60,7 +62,9 @@ def fmutool_command() -> list[str]:
     try:
         import fmu_manipulation_toolbox  # noqa: F401
     except ImportError as e:
-        raise ToolMissing("fmu-manipulation-toolbox is not installed (pip install fmu-manipulation-toolbox)") from e
+        raise ToolMissing(
+            "fmu-manipulation-toolbox is not installed (pip install fmu-manipulation-toolbox)"
+        ) from e
     return [sys.executable, "-m", "fmu_manipulation_toolbox.cli.fmutool"]
 
 
@@ -74,7 +78,9 @@ def fmutool_problems(fmu: str | os.PathLike, timeout: float = 120.0) -> list[str
         if m and not _FMUTOOL_COUNT.match(m[2].strip()):
             problems.append(m[2].strip())
     if proc.returncode != 0 and not problems:
-        problems.append(f"fmutool -check exited with {proc.returncode}: {(proc.stderr or proc.stdout).strip()[-300:]}")
+        problems.append(
+            f"fmutool -check exited with {proc.returncode}: {(proc.stderr or proc.stdout).strip()[-300:]}"
+        )
     return problems
 
 
@@ -109,13 +115,17 @@ def fmu_shaping_problems(fmu_dir: str | os.PathLike) -> list[str]:
         got = s.get("theta1")[0]
         s.fmu.exitInitializationMode()
         if got != 0.05:
-            problems.append(f"IWIPPlant: theta1 read in Initialization Mode after setting theta1_0 = 0.05 is {got!r} "
-                            "(ecos/libcosim initialise the controller from it; the fmpy master reads it after "
-                            "fmi2ExitInitializationMode)")
+            problems.append(
+                f"IWIPPlant: theta1 read in Initialization Mode after setting theta1_0 = 0.05 is {got!r} "
+                "(ecos/libcosim initialise the controller from it; the fmpy master reads it after "
+                "fmi2ExitInitializationMode)"
+            )
     finally:
         close_slave(s)
-    for model, params, inputs in (("IWIPPlant", {"theta1_0": 0.05}, {"tau": 0.3}),
-                                  ("DisturbanceObserver", {}, {"theta1": 0.05, "dtheta1": 0.1, "tau": 0.3})):
+    for model, params, inputs in (
+        ("IWIPPlant", {"theta1_0": 0.05}, {"tau": 0.3}),
+        ("DisturbanceObserver", {}, {"theta1": 0.05, "dtheta1": 0.1, "tau": 0.3}),
+    ):
         outs = []
         for i, h in enumerate((1e-3, JITTERED_STEP)):
             s = open_slave(Path(fmu_dir) / f"{model}.fmu", f"xc_step_probe{i}")
@@ -123,13 +133,17 @@ def fmu_shaping_problems(fmu_dir: str | os.PathLike) -> list[str]:
                 s.initialize(**params)
                 s.set(**inputs)
                 s.do_step(0.0, h)
-                names = [v.name for v in s.model_description.modelVariables if v.causality == "output"]
+                names = [
+                    v.name for v in s.model_description.modelVariables if v.causality == "output"
+                ]
                 outs.append(s.get(*names))
             finally:
                 close_slave(s)
         if outs[0] != outs[1]:
-            problems.append(f"{model}: a step of {JITTERED_STEP!r} s (libcosim's 1 ms at t = 4.001 s) gives other "
-                            f"outputs than 0.001 s: {outs[1]} vs {outs[0]}")
+            problems.append(
+                f"{model}: a step of {JITTERED_STEP!r} s (libcosim's 1 ms at t = 4.001 s) gives other "
+                f"outputs than 0.001 s: {outs[1]} vs {outs[0]}"
+            )
     outs = []
     for i, tau0 in enumerate((0.0, 0.4)):
         s = open_slave(Path(fmu_dir) / "DisturbanceObserver.fmu", f"xc_obs_probe{i}")
@@ -141,9 +155,11 @@ def fmu_shaping_problems(fmu_dir: str | os.PathLike) -> list[str]:
         finally:
             close_slave(s)
     if outs[0] != outs[1]:
-        problems.append(f"DisturbanceObserver: its first estimate depends on the tau input in Initialization Mode "
-                        f"({outs[1]} with 0.4 vs {outs[0]} with 0): ecos/libcosim pass the controller's provisional "
-                        "first sample there, the fmpy master 0")
+        problems.append(
+            f"DisturbanceObserver: its first estimate depends on the tau input in Initialization Mode "
+            f"({outs[1]} with 0.4 vs {outs[0]} with 0): ecos/libcosim pass the controller's provisional "
+            "first sample there, the fmpy master 0"
+        )
     return problems
 
 
@@ -158,11 +174,16 @@ def _needs_bench(fmu: Path) -> bool:
         md = read_model_description(str(fmu))
     except Exception:  # unreadable: the fmpy check reports it as this FMU's problem
         return False
-    return {"key_file", "port", "host"} <= {v.name for v in md.modelVariables if v.causality == "parameter"}
+    return {"key_file", "port", "host"} <= {
+        v.name for v in md.modelVariables if v.causality == "parameter"
+    }
 
 
-def validate_fmu(fmu: str | os.PathLike, checks: tuple[str, ...] = CHECKS,
-                 start_values: dict[str, Any] | None = None) -> list[str]:
+def validate_fmu(
+    fmu: str | os.PathLike,
+    checks: tuple[str, ...] = CHECKS,
+    start_values: dict[str, Any] | None = None,
+) -> list[str]:
     """The problems of one FMU, each line prefixed with its judge (``"fmpy: "``, ``"fmutool: "``, ``"probe "``).
 
     ``start_values`` are set in Initialization Mode before the probes use step mode. A judge
@@ -179,12 +200,16 @@ def validate_fmu(fmu: str | os.PathLike, checks: tuple[str, ...] = CHECKS,
     if "probes" in checks:
         try:
             out += [f"probe {p}" for p in probe_problems(fmu, start_values)]
-        except Exception as e:  # e.g. a modelDescription fmpy cannot read: a problem of this FMU, not a crash
+        except (
+            Exception
+        ) as e:  # e.g. a modelDescription fmpy cannot read: a problem of this FMU, not a crash
             out.append(f"probe: not run: {type(e).__name__}: {_first_line(e)}")
     return out
 
 
-def validate_fmus(fmu_dir: str | os.PathLike = DEFAULT_OUT, checks: tuple[str, ...] = CHECKS) -> dict[str, list[str]]:
+def validate_fmus(
+    fmu_dir: str | os.PathLike = DEFAULT_OUT, checks: tuple[str, ...] = CHECKS
+) -> dict[str, list[str]]:
     """:func:`validate_fmu` of every ``*.fmu`` in ``fmu_dir``: file name -> problems.
 
     A gateway FMU (parameters ``host``, ``port``, ``key_file``) is probed against the virtual
@@ -203,7 +228,9 @@ def validate_fmus(fmu_dir: str | os.PathLike = DEFAULT_OUT, checks: tuple[str, .
             results[f.name] = _validate_with_bench(f, checks)
         else:
             results[f.name] = validate_fmu(f, checks)
-    if "shaping" in checks and all(zipfile.is_zipfile(fmu_dir / f"{m}.fmu") for m in ("IWIPPlant", "DisturbanceObserver")):
+    if "shaping" in checks and all(
+        zipfile.is_zipfile(fmu_dir / f"{m}.fmu") for m in ("IWIPPlant", "DisturbanceObserver")
+    ):
         try:
             lines = fmu_shaping_problems(fmu_dir)
         except Exception as e:  # an unreadable loop FMU: said once, on the plant
@@ -221,8 +248,11 @@ def _validate_with_bench(fmu: Path, checks: tuple[str, ...]) -> list[str]:
             bench = BenchProcess(key)
         except Exception as e:  # the probes need it: say why they could not run
             return validate_fmu(fmu, tuple(c for c in checks if c != "probes")) + [
-                f"probe: the virtual bench did not start ({type(e).__name__}: {e}); the probes need it"]
+                f"probe: the virtual bench did not start ({type(e).__name__}: {e}); the probes need it"
+            ]
         try:
-            return validate_fmu(fmu, checks, {"key_file": str(key), "port": bench.port, "host": bench.host})
+            return validate_fmu(
+                fmu, checks, {"key_file": str(key), "port": bench.port, "host": bench.host}
+            )
         finally:
             bench.stop()

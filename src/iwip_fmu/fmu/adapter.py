@@ -42,18 +42,48 @@ In Initialization Mode FMI masters such as ecos and libcosim read the outputs
 :meth:`AdapterSlave.provisional_outputs` there, computed from the current parameters and
 inputs without advancing any state.
 """
+
 from __future__ import annotations
 
 import operator
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu import (
+    Boolean,
+    Fmi2Causality,
+    Fmi2Initial,
+    Fmi2Slave,
+    Fmi2Variability,
+    Integer,
+    Real,
+    String,
+)
 from pythonfmu.enums import Fmi2Status
 
-from .common import (INITIALIZATION, INSTANTIATED, STEP_MODE, STEP_RTOL, TERMINATED, CASTS, DUMMY, SlaveCore,
-                     add_bounds, default_experiment, fmt, unit_definitions, variable_attrs)
+from .common import (
+    CASTS,
+    DUMMY,
+    INITIALIZATION,
+    INSTANTIATED,
+    STEP_MODE,
+    STEP_RTOL,
+    TERMINATED,
+    SlaveCore,
+    add_bounds,
+    default_experiment,
+    fmt,
+    unit_definitions,
+    variable_attrs,
+)
 
-__all__ = ["AdapterSlave", "STEP_RTOL", "INSTANTIATED", "INITIALIZATION", "STEP_COMPLETE", "TERMINATED"]
+__all__ = [
+    "AdapterSlave",
+    "STEP_RTOL",
+    "INSTANTIATED",
+    "INITIALIZATION",
+    "STEP_COMPLETE",
+    "TERMINATED",
+]
 
 # FMI 2.0 co-simulation states (section 4.2.4); the step state is "step complete" in FMI 2.0
 STEP_COMPLETE = STEP_MODE
@@ -83,8 +113,13 @@ class AdapterSlave(SlaveCore, Fmi2Slave):
         written here.
         """
         spec = self.spec
-        root = super().to_xml(dict(model_options or {}, needsExecutionTool=False,
-                                   canHandleVariableCommunicationStepSize=True))
+        root = super().to_xml(
+            dict(
+                model_options or {},
+                needsExecutionTool=False,
+                canHandleVariableCommunicationStepSize=True,
+            )
+        )
         for tag in ("ModelVariables", "ModelStructure", "DefaultExperiment", "UnitDefinitions"):
             for node in root.findall(tag):
                 root.remove(node)
@@ -161,7 +196,11 @@ class AdapterSlave(SlaveCore, Fmi2Slave):
         ``fmi2Error`` (see the module docstring). Callers return right after:
         ``return self.fail(...)``.
         """
-        self.log(f"{self.modelName} '{self.instance_name}': {message}", status=Fmi2Status.error, category="logStatusError")
+        self.log(
+            f"{self.modelName} '{self.instance_name}': {message}",
+            status=Fmi2Status.error,
+            category="logStatusError",
+        )
         return False
 
 

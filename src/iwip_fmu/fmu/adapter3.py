@@ -39,28 +39,59 @@ scheduled execution, event mode, early return, intermediate update, FMU state
 get/set/serialise, directional/adjoint derivatives, arrays, Float32/Int8..UInt64/Binary
 variables (none in the tables).
 """
+
 from __future__ import annotations
 
 import re
 import uuid
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu3 import Boolean, Fmi3Causality, Fmi3Initial, Fmi3Variability, Float64, Int32, String
+from pythonfmu3 import Boolean, Float64, Fmi3Causality, Fmi3Initial, Fmi3Variability, Int32, String
 from pythonfmu3 import Fmi3Slave as _PythonFmu3Slave
 from pythonfmu3.enums import Fmi3Status
 
-from .common import (INITIALIZATION, INSTANTIATED, STEP_MODE, STEP_RTOL, TERMINATED, CASTS, DUMMY, SlaveCore,
-                     add_bounds, default_experiment, fmt, unit_definitions, variable_attrs)
+from .common import (
+    CASTS,
+    DUMMY,
+    INITIALIZATION,
+    INSTANTIATED,
+    STEP_MODE,
+    STEP_RTOL,
+    TERMINATED,
+    SlaveCore,
+    add_bounds,
+    default_experiment,
+    fmt,
+    unit_definitions,
+    variable_attrs,
+)
 
-__all__ = ["AdapterSlave3", "Fmi3Slave", "fmi3_call", "FMI3_TYPES", "FMI3_CALLS", "TIME", "STEP_RTOL",
-           "INSTANTIATED", "INITIALIZATION", "STEP_MODE", "STEP_COMPLETE", "TERMINATED"]
+__all__ = [
+    "AdapterSlave3",
+    "Fmi3Slave",
+    "fmi3_call",
+    "FMI3_TYPES",
+    "FMI3_CALLS",
+    "TIME",
+    "STEP_RTOL",
+    "INSTANTIATED",
+    "INITIALIZATION",
+    "STEP_MODE",
+    "STEP_COMPLETE",
+    "TERMINATED",
+]
 
 #: the FMI 3.0 type of each table type
 FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
 #: FMI 2.0 call names in the scripts' messages -> FMI 3.0 names (others: ``fmi2X`` -> ``fmi3X``)
-FMI3_CALLS = {"fmi2SetReal": "fmi3SetFloat64", "fmi2GetReal": "fmi3GetFloat64", "fmi2SetInteger": "fmi3SetInt32",
-              "fmi2GetInteger": "fmi3GetInt32", "fmi2SetupExperiment": "fmi3EnterInitializationMode"}
+FMI3_CALLS = {
+    "fmi2SetReal": "fmi3SetFloat64",
+    "fmi2GetReal": "fmi3GetFloat64",
+    "fmi2SetInteger": "fmi3SetInt32",
+    "fmi2GetInteger": "fmi3GetInt32",
+    "fmi2SetupExperiment": "fmi3EnterInitializationMode",
+}
 #: name of the independent variable
 TIME = "time"
 
@@ -88,8 +119,12 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.declare(_KINDS, Fmi3Causality, Fmi3Variability, Fmi3Initial)
-        tv = Float64(TIME, causality=Fmi3Causality.independent, variability=Fmi3Variability.continuous,
-                     description="simulation time")
+        tv = Float64(
+            TIME,
+            causality=Fmi3Causality.independent,
+            variability=Fmi3Variability.continuous,
+            description="simulation time",
+        )
         self.register_variable(tv)
         self.time_vr = tv.value_reference
 
@@ -98,17 +133,35 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
     def to_xml(self, model_options=None) -> Element:
         """The complete FMI 3.0 ``modelDescription.xml`` root, from :attr:`spec` (pythonfmu3's builder calls it)."""
         spec = self.spec
-        root = Element("fmiModelDescription", {
-            "fmiVersion": "3.0", "modelName": spec.name, "description": spec.description,
-            "instantiationToken": "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "iwip-fmu/fmi3/" + spec.name)) + "}",
-            "generationTool": "iwip-fmu (pythonfmu3)",
-            "generationDateAndTime": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "variableNamingConvention": "flat"})
-        SubElement(root, "CoSimulation", {
-            "modelIdentifier": spec.name, "needsExecutionTool": "false", "canBeInstantiatedOnlyOncePerProcess": "false",
-            "canGetAndSetFMUState": "false", "canSerializeFMUState": "false",
-            "canHandleVariableCommunicationStepSize": "true", "providesIntermediateUpdate": "false",
-            "canReturnEarlyAfterIntermediateUpdate": "false", "hasEventMode": "false"})
+        root = Element(
+            "fmiModelDescription",
+            {
+                "fmiVersion": "3.0",
+                "modelName": spec.name,
+                "description": spec.description,
+                "instantiationToken": "{"
+                + str(uuid.uuid5(uuid.NAMESPACE_URL, "iwip-fmu/fmi3/" + spec.name))
+                + "}",
+                "generationTool": "iwip-fmu (pythonfmu3)",
+                "generationDateAndTime": datetime.now(UTC).isoformat(timespec="seconds"),
+                "variableNamingConvention": "flat",
+            },
+        )
+        SubElement(
+            root,
+            "CoSimulation",
+            {
+                "modelIdentifier": spec.name,
+                "needsExecutionTool": "false",
+                "canBeInstantiatedOnlyOncePerProcess": "false",
+                "canGetAndSetFMUState": "false",
+                "canSerializeFMUState": "false",
+                "canHandleVariableCommunicationStepSize": "true",
+                "providesIntermediateUpdate": "false",
+                "canReturnEarlyAfterIntermediateUpdate": "false",
+                "hasEventMode": "false",
+            },
+        )
         units = spec.units()
         if units:
             root.append(unit_definitions(units))
@@ -126,9 +179,18 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
             node = SubElement(mv, FMI3_TYPES[v.type], attrs)
             if v.type == "String":
                 SubElement(node, "Start", value=str(v.start))
-        SubElement(mv, "Float64", {"name": TIME, "valueReference": str(len(spec.variables)),
-                                   "description": "simulation time", "causality": "independent",
-                                   "variability": "continuous", "unit": "s"})
+        SubElement(
+            mv,
+            "Float64",
+            {
+                "name": TIME,
+                "valueReference": str(len(spec.variables)),
+                "description": "simulation time",
+                "causality": "independent",
+                "variability": "continuous",
+                "unit": "s",
+            },
+        )
         if "s" not in units:
             ud = root.find("UnitDefinitions")
             if ud is None:
@@ -137,11 +199,17 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
             SubElement(SubElement(ud, "Unit", name="s"), "BaseUnit", s="1")
         ms = SubElement(root, "ModelStructure")
         outputs = spec.names("output")
-        for tag, deps in (("Output", spec.output_dependencies), ("InitialUnknown", spec.initial_dependencies)):
+        for tag, deps in (
+            ("Output", spec.output_dependencies),
+            ("InitialUnknown", spec.initial_dependencies),
+        ):
             for name in outputs:
                 u = SubElement(ms, tag, valueReference=str(vrs[name]))
                 if name in deps:
-                    u.set("dependencies", " ".join(str(r) for r in sorted(vrs[d] for d in set(deps[name]))))
+                    u.set(
+                        "dependencies",
+                        " ".join(str(r) for r in sorted(vrs[d] for d in set(deps[name]))),
+                    )
         return root
 
     # --- the state machine (FMI 3.0 differences) ------------------------------------------
@@ -151,7 +219,9 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
         return self.setup_experiment(time)
 
     def do_step(self, current_time, step_size):
-        return bool(super().do_step(current_time, step_size))  # pythonfmu3: a false value is fmi3Discard (the loader: fmi3Error)
+        return bool(
+            super().do_step(current_time, step_size)
+        )  # pythonfmu3: a false value is fmi3Discard (the loader: fmi3Error)
 
     # --- getters and setters -------------------------------------------------------------
 
@@ -200,7 +270,9 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
 
     def _set(self, vrs, values, type_: str):
         if len(values) != len(vrs):
-            return self.fail(f"{self.set_call(type_)}: {len(values)} values for {len(vrs)} value references")
+            return self.fail(
+                f"{self.set_call(type_)}: {len(values)} values for {len(vrs)} value references"
+            )
         return super()._set(vrs, values, type_)
 
     def type_name(self, type_: str) -> str:
@@ -212,12 +284,16 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
 
     def _bad_reference(self, call: str, vr: int, type_: str) -> bool:
         if vr == self.time_vr:
-            return self.fail(f"{call}: variable '{TIME}' (value reference {vr}) is Float64, not {self.type_name(type_)}")
+            return self.fail(
+                f"{call}: variable '{TIME}' (value reference {vr}) is Float64, not {self.type_name(type_)}"
+            )
         return super()._bad_reference(call, vr, type_)
 
     def _refuse_reference(self, call: str, vr: int, type_: str) -> bool:
         if vr == self.time_vr:
-            return self.fail(f"{call}: variable '{TIME}' is the independent variable; it cannot be set")
+            return self.fail(
+                f"{call}: variable '{TIME}' is the independent variable; it cannot be set"
+            )
         return super()._refuse_reference(call, vr, type_)
 
     # --- errors ----------------------------------------------------------------------------
@@ -232,8 +308,11 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
         The line reads ``"<ModelName> '<instance>': <message>"`` (status ``fmi3Error``,
         category ``logStatusError``); the loader makes the current call return ``fmi3Error``.
         """
-        self.log(f"{self.modelName} '{self.instance_name}': {fmi3_call(message)}", status=Fmi3Status.error,
-                 category="logStatusError")
+        self.log(
+            f"{self.modelName} '{self.instance_name}': {fmi3_call(message)}",
+            status=Fmi3Status.error,
+            category="logStatusError",
+        )
         return False
 
 

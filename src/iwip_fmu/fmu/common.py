@@ -15,6 +15,7 @@ attribute of its base (:attr:`SlaveCore.INSTANTIATE`, :meth:`SlaveCore.type_name
 the helpers :func:`fmt`, :func:`unit_definitions`, :func:`variable_attrs`,
 :func:`add_bounds` and :func:`default_experiment` write what both modelDescriptions share.
 """
+
 from __future__ import annotations
 
 import math
@@ -34,7 +35,12 @@ ZERO = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}
 VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
 
 # the co-simulation states (FMI 2.0 section 4.2.4, FMI 3.0 section 4.2.1)
-INSTANTIATED, INITIALIZATION, STEP_MODE, TERMINATED = "instantiated", "initialization mode", "step mode", "terminated"
+INSTANTIATED, INITIALIZATION, STEP_MODE, TERMINATED = (
+    "instantiated",
+    "initialization mode",
+    "step mode",
+    "terminated",
+)
 
 
 def fmt(value, type_: str) -> str:
@@ -59,13 +65,24 @@ def unit_definitions(units) -> Element:
 
 def default_experiment(root: Element, spec: V.FmuSpec) -> None:
     """Append ``DefaultExperiment`` (start 0, the table's stop time and step) to ``root``."""
-    SubElement(root, "DefaultExperiment", startTime="0.0", stopTime=repr(spec.stop_time), stepSize=repr(spec.step))
+    SubElement(
+        root,
+        "DefaultExperiment",
+        startTime="0.0",
+        stopTime=repr(spec.stop_time),
+        stepSize=repr(spec.step),
+    )
 
 
 def variable_attrs(i: int, v: V.Var) -> dict:
     """Name, value reference ``i``, description, causality, variability (and ``initial``) of ``v``."""
-    attrs = {"name": v.name, "valueReference": str(i), "description": v.description,
-             "causality": v.causality, "variability": v.variability}
+    attrs = {
+        "name": v.name,
+        "valueReference": str(i),
+        "description": v.description,
+        "causality": v.causality,
+        "variability": v.variability,
+    }
     if v.causality == "output":
         attrs["initial"] = "calculated"
     return attrs
@@ -109,9 +126,13 @@ class SlaveCore:
         self._var: dict[int, V.Var] = {}
         for v in spec.variables:
             setattr(self, v.name, CASTS[v.type](ZERO[v.type] if v.start is None else v.start))
-            sv = kinds[v.type](v.name, causality=getattr(causality, v.causality),
-                               variability=getattr(variability, v.variability), description=v.description,
-                               initial=initial.calculated if v.causality == "output" else None)
+            sv = kinds[v.type](
+                v.name,
+                causality=getattr(causality, v.causality),
+                variability=getattr(variability, v.variability),
+                description=v.description,
+                initial=initial.calculated if v.causality == "output" else None,
+            )
             self.register_variable(sv)
             self._type[sv.value_reference] = v.type
             self._var[sv.value_reference] = v
@@ -129,43 +150,63 @@ class SlaveCore:
         for vr, v in self._var.items():
             if state == TERMINATED or v.causality == "output":
                 continue
-            if v.causality == "input" or v.variability == "tunable" or state in (INSTANTIATED, INITIALIZATION):
+            if (
+                v.causality == "input"
+                or v.variability == "tunable"
+                or state in (INSTANTIATED, INITIALIZATION)
+            ):
                 settable[v.type][vr] = v.name
         self._settable = settable
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         if self.fmu_state != INSTANTIATED:
-            return self.fail(f"fmi2SetupExperiment in {self.fmu_state} (allowed only after {self.INSTANTIATE})")
+            return self.fail(
+                f"fmi2SetupExperiment in {self.fmu_state} (allowed only after {self.INSTANTIATE})"
+            )
         self.start_time = self.time = float(start_time)
 
     def enter_initialization_mode(self):
         if self.fmu_state != INSTANTIATED:
-            return self.fail(f"fmi2EnterInitializationMode in {self.fmu_state} (allowed only after {self.INSTANTIATE})")
+            return self.fail(
+                f"fmi2EnterInitializationMode in {self.fmu_state} (allowed only after {self.INSTANTIATE})"
+            )
         self._enter(INITIALIZATION)
 
     def exit_initialization_mode(self):
         if self.fmu_state != INITIALIZATION:
-            return self.fail(f"fmi2ExitInitializationMode in {self.fmu_state} (allowed only in initialization mode)")
+            return self.fail(
+                f"fmi2ExitInitializationMode in {self.fmu_state} (allowed only in initialization mode)"
+            )
         if self.initialize():
             self.time = self.start_time
             self._enter(STEP_MODE)
 
     def terminate(self):
         if self.fmu_state != STEP_MODE:
-            return self.fail(f"fmi2Terminate in {self.fmu_state} (allowed only after initialization)")
+            return self.fail(
+                f"fmi2Terminate in {self.fmu_state} (allowed only after initialization)"
+            )
         self._enter(TERMINATED)
         self.on_terminate()
 
     def do_step(self, current_time, step_size):
         if self.fmu_state != STEP_MODE:
-            return self.fail(f"fmi2DoStep at t={current_time!r} s in {self.fmu_state} "
-                             "(allowed only between fmi2ExitInitializationMode and fmi2Terminate)")
+            return self.fail(
+                f"fmi2DoStep at t={current_time!r} s in {self.fmu_state} "
+                "(allowed only between fmi2ExitInitializationMode and fmi2Terminate)"
+            )
         if not (step_size > 0.0 and math.isfinite(step_size)):
-            return self.fail(f"fmi2DoStep: communicationStepSize must be finite and > 0, got {step_size!r} "
-                             f"at t={current_time!r} s")
-        if abs(current_time - self.time) > STEP_RTOL * max(step_size, self._last_step) + 1e-12 * abs(self.time):
-            return self.fail(f"fmi2DoStep: currentCommunicationPoint {current_time!r} s differs from the FMU's "
-                             f"time {self.time!r} s (the end of the last step)")
+            return self.fail(
+                f"fmi2DoStep: communicationStepSize must be finite and > 0, got {step_size!r} "
+                f"at t={current_time!r} s"
+            )
+        if abs(current_time - self.time) > STEP_RTOL * max(
+            step_size, self._last_step
+        ) + 1e-12 * abs(self.time):
+            return self.fail(
+                f"fmi2DoStep: currentCommunicationPoint {current_time!r} s differs from the FMU's "
+                f"time {self.time!r} s (the end of the last step)"
+            )
         h = getattr(self, "h", 0.0)
         dt = h if abs(step_size - h) <= STEP_RTOL * h else step_size
         self.time = current_time + step_size
@@ -230,8 +271,10 @@ class SlaveCore:
         v = self._var.get(vr)
         if v is None:
             return self.fail(f"{call}: unknown value reference {vr}")
-        return self.fail(f"{call}: variable '{v.name}' (value reference {vr}) is {self.type_name(v.type)}, "
-                         f"not {self.type_name(type_)}")
+        return self.fail(
+            f"{call}: variable '{v.name}' (value reference {vr}) is {self.type_name(v.type)}, "
+            f"not {self.type_name(type_)}"
+        )
 
     def _refuse_reference(self, call: str, vr: int, type_: str) -> bool:
         return self._bad_reference(call, vr, type_)
@@ -248,8 +291,10 @@ class SlaveCore:
                 return self.fail(f"{call}: variable '{v.name}' is an output; outputs cannot be set")
             if self.fmu_state == TERMINATED:
                 return self.fail(f"{call}: variable '{v.name}' cannot be set after fmi2Terminate")
-            return self.fail(f"{call}: parameter '{v.name}' is fixed; it can be set only before "
-                             "fmi2ExitInitializationMode")
+            return self.fail(
+                f"{call}: parameter '{v.name}' is fixed; it can be set only before "
+                "fmi2ExitInitializationMode"
+            )
         return self.fail(f"{call}: refused")
 
     def _getter(self, name: str, i: int):
@@ -262,6 +307,7 @@ class SlaveCore:
                 if y is not None:
                     return y[i]
             return getattr(self, name)
+
         return get
 
     # --- errors ----------------------------------------------------------------------------
@@ -278,6 +324,8 @@ class SlaveCore:
         """Fail naming ``call`` and the first non-finite value of ``values`` (:attr:`output_names` order)."""
         for name, v in zip(self.output_names, values):
             if not math.isfinite(v):
-                return self.fail(f"{call}: output '{name}' would become {v!r} at t={t!r} s from finite inputs "
-                                 "(check parameters and step size)")
+                return self.fail(
+                    f"{call}: output '{name}' would become {v!r} at t={t!r} s from finite inputs "
+                    "(check parameters and step size)"
+                )
         return self.fail(f"{call}: non-finite output at t={t!r} s")

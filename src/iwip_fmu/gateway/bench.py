@@ -30,6 +30,7 @@ P (seeded by ``--fault-seed``), ``--latency``/``--jitter`` [ms] delay the replie
 The library API is :class:`BenchConfig` and :class:`Bench`; the command line is
 :func:`add_bench_arguments`, :func:`bench_config_from_args` and :func:`run_bench`.
 """
+
 from __future__ import annotations
 
 import gc
@@ -87,13 +88,17 @@ class BenchConfig:
     crash_after: float = math.inf
     exit_after: float = math.inf
 
-    def validated(self) -> "BenchConfig":
+    def validated(self) -> BenchConfig:
         """Return ``self`` after checking every limit; raises :class:`ParameterError` naming the option."""
+
         def within(name, v, lo, hi, lo_open=False, unit=" s"):
             ok = (lo < v if lo_open else lo <= v) and v <= hi  # False for NaN
             if not ok:
-                raise ParameterError(f"bench option --{name.replace('_', '-')} must be in "
-                                     f"{'(' if lo_open else '['}{lo:g}, {hi:g}]{unit}, got {v!r}{unit}")
+                raise ParameterError(
+                    f"bench option --{name.replace('_', '-')} must be in "
+                    f"{'(' if lo_open else '['}{lo:g}, {hi:g}]{unit}, got {v!r}{unit}"
+                )
+
         within("tau_limit", self.tau_limit, 0.0, P.TORQUE_BOUND, unit=" N.m")
         within("max_step", self.max_step, 0.0, P.STEP_BOUND, lo_open=True)
         within("watchdog", self.watchdog, 0.0, 10.0, lo_open=True)
@@ -106,9 +111,13 @@ class BenchConfig:
         for name in ("stop_after", "crash_after", "exit_after"):
             v = getattr(self, name)
             if not v >= 0.0:  # inf = never
-                raise ParameterError(f"bench option --{name.replace('_', '-')} must be >= 0, got {v!r}")
+                raise ParameterError(
+                    f"bench option --{name.replace('_', '-')} must be >= 0, got {v!r}"
+                )
         if not self.modes or any(m not in (P.Mode.LOCKSTEP, P.Mode.REALTIME) for m in self.modes):
-            raise ParameterError(f"bench option 'modes' must be a non-empty subset of (0, 1), got {self.modes!r}")
+            raise ParameterError(
+                f"bench option 'modes' must be a non-empty subset of (0, 1), got {self.modes!r}"
+            )
         if len(self.key) != P.KEY_SIZE:
             raise ParameterError(f"the bench key must be {P.KEY_SIZE} bytes")
         self.plant.validated()
@@ -201,7 +210,10 @@ class Bench:
             return
         d = 0.0
         if delay and (c.latency > 0.0 or c.jitter > 0.0):
-            d = max(0.0, c.latency + (self._rng.uniform(-c.jitter, c.jitter) if c.jitter else 0.0)) / 1000.0
+            d = (
+                max(0.0, c.latency + (self._rng.uniform(-c.jitter, c.jitter) if c.jitter else 0.0))
+                / 1000.0
+            )
         if d > 0.0:
             self._txn += 1
             heapq.heappush(self._txq, (time.perf_counter() + d, self._txn, data, addr))
@@ -223,7 +235,9 @@ class Bench:
     def _to_session(self, s: Session, msg) -> bytes | None:
         """``msg`` tagged with ``K_b2c`` and the next tx seq; None once the seqs are used up (R36)."""
         if s.tx_seq + 1 >= P.SEQ_MAX:
-            self._sendto(P.encode(P.Bye(P.ByeReason.SEQ_EXHAUSTED), s.k_b2c, s.id, P.SEQ_MAX), s.peer)
+            self._sendto(
+                P.encode(P.Bye(P.ByeReason.SEQ_EXHAUSTED), s.k_b2c, s.id, P.SEQ_MAX), s.peer
+            )
             self._end(s, "sequence numbers used up")
             return None
         s.tx_seq += 1
@@ -255,7 +269,9 @@ class Bench:
         try:
             a = self.active
             if a is not None and a.mode == P.Mode.REALTIME and a.started:
-                self._rt_ticks(a, now)  # every tick due before this arrival, as of its own time (R42)
+                self._rt_ticks(
+                    a, now
+                )  # every tick due before this arrival, as of its own time (R42)
             f = P.parse(data)
             if f.type not in P.BENCH_ACCEPTS:
                 raise P.Rejected("unexpected", f.type.name)
@@ -265,13 +281,24 @@ class Bench:
                 self._in_session(f, addr, now)
         except P.Rejected as r:
             self.counters.reject(r.reason)
-            if r.reason == "bad_version" and len(data) == 212 and data[4] == 1 and data[5] == 1 \
-                    and now - self._v1_logged > 10.0:
+            if (
+                r.reason == "bad_version"
+                and len(data) == 212
+                and data[4] == 1
+                and data[5] == 1
+                and now - self._v1_logged > 10.0
+            ):
                 self._v1_logged = now
-                self.log(f"IWGP/1 HELLO from {addr[0]}:{addr[1]} refused: this bench speaks IWGP/{P.VERSION}")
-        except Exception as e:  # pragma: no cover - last resort; the handlers latch FAULT themselves
+                self.log(
+                    f"IWGP/1 HELLO from {addr[0]}:{addr[1]} refused: this bench speaks IWGP/{P.VERSION}"
+                )
+        except (
+            Exception
+        ) as e:  # pragma: no cover - last resort; the handlers latch FAULT themselves
             self.counters["safety.exception"] += 1
-            self.log(f"internal error while handling a datagram from {addr[0]}:{addr[1]}: {type(e).__name__}: {e}")
+            self.log(
+                f"internal error while handling a datagram from {addr[0]}:{addr[1]}: {type(e).__name__}: {e}"
+            )
 
     def _advisory_allowed(self, addr, now: float) -> bool:
         last = self._advisory_src.get(addr)
@@ -299,9 +326,16 @@ class Bench:
         except P.Rejected:
             # unauthenticated advisory so that a client with the wrong key fails clearly (R33)
             if self._advisory_allowed(addr, now):
-                nonce = f.data[P.HEADER.size:P.HEADER.size + P.NONCE_SIZE]
-                self._sendto(P.encode(P.Error(P.ErrorCode.AUTH, nonce, "HELLO tag does not verify: wrong key"),
-                                      None, 0, 0), addr)
+                nonce = f.data[P.HEADER.size : P.HEADER.size + P.NONCE_SIZE]
+                self._sendto(
+                    P.encode(
+                        P.Error(P.ErrorCode.AUTH, nonce, "HELLO tag does not verify: wrong key"),
+                        None,
+                        0,
+                        0,
+                    ),
+                    addr,
+                )
             raise
         pend, act = self.pending, self.active
         if pend is not None and msg.nonce == pend.client_nonce:  # R23: a retry of the pending HELLO
@@ -314,7 +348,9 @@ class Bench:
             self._send(pend.ack, addr)
             return
         if act is not None and msg.nonce == act.client_nonce:
-            raise P.Rejected("duplicate" if addr == act.peer else "replayed", "HELLO of the active session")
+            raise P.Rejected(
+                "duplicate" if addr == act.peer else "replayed", "HELLO of the active session"
+            )
         self.counters.accept(f.type)
 
         def refuse(code, text):
@@ -323,7 +359,9 @@ class Bench:
             self.log(f"HELLO from {addr[0]}:{addr[1]} refused: {text}")
 
         if msg.mode not in c.modes:
-            return refuse(P.ErrorCode.MODE, f"mode {msg.mode} not offered (bench offers {list(c.modes)})")
+            return refuse(
+                P.ErrorCode.MODE, f"mode {msg.mode} not offered (bench offers {list(c.modes)})"
+            )
         applied = False
         pc, x0 = self._own
         try:
@@ -342,27 +380,58 @@ class Bench:
         while sid == 0 or sid in taken:
             sid = int.from_bytes(P.new_nonce()[:4], "little")
         bnonce = P.new_nonce()
-        ack = P.encode(P.HelloAck(msg.nonce, bnonce, msg.mode, applied, c.period, c.tau_limit, c.watchdog,
-                                  c.max_step, y0), c.key, sid, 0)
+        ack = P.encode(
+            P.HelloAck(
+                msg.nonce,
+                bnonce,
+                msg.mode,
+                applied,
+                c.period,
+                c.tau_limit,
+                c.watchdog,
+                c.max_step,
+                y0,
+            ),
+            c.key,
+            sid,
+            0,
+        )
         k_c2b, k_b2c = P.session_keys(c.key, msg.nonce, bnonce, sid)
         if pend is not None:
             self._end(pend, "replaced by a new pending session")
-        self.pending = Session(sid, k_c2b, k_b2c, addr, msg.mode, msg.nonce, plant, ack, created=now, last_rx=now)
+        self.pending = Session(
+            sid, k_c2b, k_b2c, addr, msg.mode, msg.nonce, plant, ack, created=now, last_rx=now
+        )
         self.counters["session.pending"] += 1
-        self.log(f"session {sid:08x} offered to {addr[0]}:{addr[1]}: mode={P.Mode(msg.mode).name.lower()} "
-                 f"config={'from HELLO' if applied else 'bench'} (pending until its first datagram)")
+        self.log(
+            f"session {sid:08x} offered to {addr[0]}:{addr[1]}: mode={P.Mode(msg.mode).name.lower()} "
+            f"config={'from HELLO' if applied else 'bench'} (pending until its first datagram)"
+        )
         self._send(ack, addr)
 
     def _in_session(self, f: P.Frame, addr, now: float) -> None:
         a, pend = self.active, self.pending
-        s = a if a is not None and f.session == a.id else pend if pend is not None and f.session == pend.id else None
+        s = (
+            a
+            if a is not None and f.session == a.id
+            else pend
+            if pend is not None and f.session == pend.id
+            else None
+        )
         if s is None:
             raise P.Rejected("session", f"{f.session:08x}")
         msg = f.verify(s.k_c2b)
-        if f.type is P.MsgType.COMMAND and s.mode == P.Mode.LOCKSTEP and s.cached_reply is not None \
-                and f.seq == s.cached_seq and addr == s.peer:  # R38: a retry of the last COMMAND answered
+        if (
+            f.type is P.MsgType.COMMAND
+            and s.mode == P.Mode.LOCKSTEP
+            and s.cached_reply is not None
+            and f.seq == s.cached_seq
+            and addr == s.peer
+        ):  # R38: a retry of the last COMMAND answered
             if s.retransmits >= P.RETRANSMIT_MAX:
-                raise P.Rejected("duplicate", f"seq={f.seq} retried more than {P.RETRANSMIT_MAX} times")
+                raise P.Rejected(
+                    "duplicate", f"seq={f.seq} retried more than {P.RETRANSMIT_MAX} times"
+                )
             s.retransmits += 1
             self.counters["retransmit.REPLY"] += 1
             self._send(s.cached_reply, addr)
@@ -387,7 +456,9 @@ class Bench:
                 else:
                     self._rt_command(s, f.seq, msg, addr, now)
             elif f.type is P.MsgType.HEARTBEAT:
-                d = self._to_session(s, P.Heartbeat(s.bench_time, s.status_word(s.cmd_clamped), f.seq))
+                d = self._to_session(
+                    s, P.Heartbeat(s.bench_time, s.status_word(s.cmd_clamped), f.seq)
+                )
                 if d is not None:
                     self._send(d, addr)
             else:  # BYE
@@ -397,12 +468,16 @@ class Bench:
                     self._end(s, "BYE")
         except Exception as e:  # R50: never die from a datagram; latch FAULT and say so
             self.counters["safety.exception"] += 1
-            self.log(f"session {s.id:08x}: internal error on {f.type.name} seq={f.seq}: {type(e).__name__}: {e}")
+            self.log(
+                f"session {s.id:08x}: internal error on {f.type.name} seq={f.seq}: {type(e).__name__}: {e}"
+            )
             self._fault(s, P.FaultCause.INTERNAL)
             if f.type is not P.MsgType.BYE and s is self.active:
                 y = s.plant.measurement()
-                d = self._to_session(s, P.Reply(f.seq, s.status_word(), s.bench_time, y[0], y[2], y[1], y[3],
-                                                0.0, 0.0))
+                d = self._to_session(
+                    s,
+                    P.Reply(f.seq, s.status_word(), s.bench_time, y[0], y[2], y[1], y[3], 0.0, 0.0),
+                )
                 if d is not None:
                     self._send(d, addr)
 
@@ -420,7 +495,9 @@ class Bench:
     def _fault(self, s: Session, cause: int) -> None:
         if not s.status & P.Status.FAULT:
             s.fault_cause = int(cause)
-            self.log(f"session {s.id:08x}: FAULT ({P.describe_fault(int(cause) << P.FAULT_CAUSE_SHIFT)}); torque 0")
+            self.log(
+                f"session {s.id:08x}: FAULT ({P.describe_fault(int(cause) << P.FAULT_CAUSE_SHIFT)}); torque 0"
+            )
         s.status |= P.Status.FAULT
         self.counters["safety.fault"] += 1
 
@@ -470,7 +547,11 @@ class Bench:
             self.log(f"fault injection: crashing at bench time {bench_time:.6f} s (no exit log)")
             sys.stderr.flush()
             os._exit(3)
-        if math.isfinite(c.stop_after) and bench_time >= c.stop_after - 1e-9 and not self._stopped_answering:
+        if (
+            math.isfinite(c.stop_after)
+            and bench_time >= c.stop_after - 1e-9
+            and not self._stopped_answering
+        ):
             self._stopped_answering = True
             self.log(f"fault injection: stopped answering at bench time {bench_time:.6f} s")
 
@@ -485,8 +566,17 @@ class Bench:
             tau, d1, d2, clamped = 0.0, 0.0, 0.0, False
         s.cmd, s.cmd_clamped, s.cmd_arrival = (tau, d1, d2), clamped, now
         y = s.plant.measurement()
-        rep = P.Reply(seq, s.status_word(clamped), s.bench_time, y[0], y[2], y[1], y[3], tau,
-                      max(0.0, now - s.last_tick_time))
+        rep = P.Reply(
+            seq,
+            s.status_word(clamped),
+            s.bench_time,
+            y[0],
+            y[2],
+            y[1],
+            y[3],
+            tau,
+            max(0.0, now - s.last_tick_time),
+        )
         d = self._to_session(s, rep)
         if d is None:
             return
@@ -549,7 +639,12 @@ class Bench:
             now = time.perf_counter()
             s = self.active
             timeout = 0.05
-            if s is not None and s.mode == P.Mode.REALTIME and s.started and not self._stopped_answering:
+            if (
+                s is not None
+                and s.mode == P.Mode.REALTIME
+                and s.started
+                and not self._stopped_answering
+            ):
                 timeout = min(timeout, max(0.0, s.t0 + (s.ticks + 1) * c.period - now))
             if self._txq:
                 timeout = min(timeout, max(0.0, self._txq[0][0] - now))
@@ -599,8 +694,11 @@ def serve_bench(cfg: BenchConfig, *, rt_priority: int = 0, stats: str | None = N
     old = {sig: signal.signal(sig, bench.stop) for sig in (signal.SIGTERM, signal.SIGINT)}
     host, port = bench.address[:2]
     modes = ",".join(P.Mode(m).name.lower() for m in cfg.modes)
-    print(f"bench: ready host={host} port={port} protocol=IWGP/{P.VERSION} modes={modes} "
-          f"key-id={P.key_id(cfg.key)}", flush=True)
+    print(
+        f"bench: ready host={host} port={port} protocol=IWGP/{P.VERSION} modes={modes} "
+        f"key-id={P.key_id(cfg.key)}",
+        flush=True,
+    )
     try:
         counts = bench.serve()
     finally:

@@ -1,5 +1,6 @@
 """Start ``iwip-fmu bench`` as a real subprocess on 127.0.0.1 and read its exit counts; a UDP relay for fault
 injection between a gateway and a bench (tests, benchmarks)."""
+
 from __future__ import annotations
 
 import json
@@ -37,8 +38,13 @@ class BenchProcess:
     Use as a context manager; :meth:`stop` sends SIGTERM and returns the parsed exit counts.
     """
 
-    def __init__(self, key_file: str | os.PathLike, *args: str, ready_timeout: float = 15.0,
-                 entry: str | None = None):
+    def __init__(
+        self,
+        key_file: str | os.PathLike,
+        *args: str,
+        ready_timeout: float = 15.0,
+        entry: str | None = None,
+    ):
         entry = entry or default_entry()
         cmd = [sys.executable, "-u", "-m", entry]
         if entry == "iwip_fmu.orchestration.cli":
@@ -46,7 +52,9 @@ class BenchProcess:
         cmd += ["--port", "0", "--key-file", str(key_file), *args]
         env = dict(os.environ, PYTHONPATH=pythonpath())
         self.cmd = cmd
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+        )
         self.stderr_lines: list[str] = []
         self._err = threading.Thread(target=self._drain_err, daemon=True)
         self._err.start()
@@ -70,8 +78,10 @@ class BenchProcess:
         m = _READY.match(line)
         if not m:
             self.kill()
-            raise RuntimeError(f"bench did not print its ready line within {timeout} s: {line!r}; "
-                               f"stderr: {''.join(self.stderr_lines)[-2000:]}")
+            raise RuntimeError(
+                f"bench did not print its ready line within {timeout} s: {line!r}; "
+                f"stderr: {''.join(self.stderr_lines)[-2000:]}"
+            )
         return int(m.group(2))
 
     @property
@@ -97,7 +107,7 @@ class BenchProcess:
             self.proc.kill()
         self.proc.wait(5)
 
-    def __enter__(self) -> "BenchProcess":
+    def __enter__(self) -> BenchProcess:
         return self
 
     def __exit__(self, *exc) -> None:

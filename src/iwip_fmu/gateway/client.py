@@ -16,6 +16,7 @@ Real time: one COMMAND per step, never re-sent (the next one supersedes it); the
 awaited at most ``stale_after``; without a fresh reply the previous measurement is kept and
 flagged STALE; no valid reply for ``step_timeout`` → :class:`GatewayTimeout`.
 """
+
 from __future__ import annotations
 
 import math
@@ -50,9 +51,13 @@ class Measurement:
     attempts: int = 1
 
 
-_BYE_TEXT = {P.ByeReason.NORMAL: "normal end", P.ByeReason.TAKEN_OVER: "taken over by another session",
-             P.ByeReason.IDLE: "idle timeout", P.ByeReason.SHUTDOWN: "the bench is shutting down",
-             P.ByeReason.SEQ_EXHAUSTED: "sequence numbers used up"}
+_BYE_TEXT = {
+    P.ByeReason.NORMAL: "normal end",
+    P.ByeReason.TAKEN_OVER: "taken over by another session",
+    P.ByeReason.IDLE: "idle timeout",
+    P.ByeReason.SHUTDOWN: "the bench is shutting down",
+    P.ByeReason.SEQ_EXHAUSTED: "sequence numbers used up",
+}
 _I32 = (-(1 << 31), (1 << 31) - 1)
 
 
@@ -83,19 +88,38 @@ class GatewayClient:
         Smallest retransmission timeout [s].
     """
 
-    def __init__(self, host: str, port: int, key: bytes, mode: int = P.Mode.LOCKSTEP, step_timeout: float = 1.0,
-                 retries: int = 5, config: dict | None = None, step: float = 1e-3, stale_after: float = 2e-3,
-                 min_rto: float = 2e-3, key_label: str = "key"):
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        key: bytes,
+        mode: int = P.Mode.LOCKSTEP,
+        step_timeout: float = 1.0,
+        retries: int = 5,
+        config: dict | None = None,
+        step: float = 1e-3,
+        stale_after: float = 2e-3,
+        min_rto: float = 2e-3,
+        key_label: str = "key",
+    ):
         if mode not in (P.Mode.LOCKSTEP, P.Mode.REALTIME):
-            raise GatewayError(f"parameter 'mode' must be 0 (lockstep) or 1 (real time), got {mode!r}")
+            raise GatewayError(
+                f"parameter 'mode' must be 0 (lockstep) or 1 (real time), got {mode!r}"
+            )
         if not (step_timeout > 0.0 and math.isfinite(step_timeout)):
-            raise GatewayError(f"parameter 'step_timeout' must be finite and > 0, got {step_timeout!r}")
+            raise GatewayError(
+                f"parameter 'step_timeout' must be finite and > 0, got {step_timeout!r}"
+            )
         if int(retries) != retries or not 0 <= retries <= 1000:
-            raise GatewayError(f"parameter 'retries' must be an integer in 0..1000, got {retries!r}")
+            raise GatewayError(
+                f"parameter 'retries' must be an integer in 0..1000, got {retries!r}"
+            )
         if not 0 < int(port) < 65536:
             raise GatewayError(f"parameter 'port' must be in 1..65535, got {port!r}")
         if not (stale_after > 0.0 and math.isfinite(stale_after)):
-            raise GatewayError(f"parameter 'stale_after' must be finite and > 0, got {stale_after!r}")
+            raise GatewayError(
+                f"parameter 'stale_after' must be finite and > 0, got {stale_after!r}"
+            )
         if len(key) != P.KEY_SIZE:
             raise GatewayError(f"the key in {key_label} must be {P.KEY_SIZE} bytes")
         self.host, self.port = host, int(port)
@@ -135,7 +159,9 @@ class GatewayClient:
             v = cfg[name]
             lo, hi = _I32 if name == "seed" else (0, P.SEQ_MAX)
             if int(v) != v or not lo <= v <= hi:
-                raise GatewayError(f"parameter '{name}' must be an integer in {lo}..{hi} to be sent, got {v!r}")
+                raise GatewayError(
+                    f"parameter '{name}' must be an integer in {lo}..{hi} to be sent, got {v!r}"
+                )
         return cfg
 
     # ------------------------------------------------------------------ helpers
@@ -174,10 +200,14 @@ class GatewayClient:
     def _next_seq(self) -> int:
         """The next tx seq for a COMMAND/HEARTBEAT; ends the session before 2^32 - 1 (R36)."""
         if self._seq + 1 >= P.SEQ_MAX:
-            self._send(P.encode(P.Bye(P.ByeReason.SEQ_EXHAUSTED), self._k_c2b, self.session, P.SEQ_MAX))
+            self._send(
+                P.encode(P.Bye(P.ByeReason.SEQ_EXHAUSTED), self._k_c2b, self.session, P.SEQ_MAX)
+            )
             self._end_session("sequence numbers used up")
-            raise GatewayError(f"the sequence numbers of session {self.session:08x} are used up "
-                               f"({P.SEQ_MAX - 1} datagrams): start a new session")
+            raise GatewayError(
+                f"the sequence numbers of session {self.session:08x} are used up "
+                f"({P.SEQ_MAX - 1} datagrams): start a new session"
+            )
         self._seq += 1
         return self._seq
 
@@ -194,9 +224,11 @@ class GatewayClient:
             self.sock.settimeout(left)
             try:
                 data = self.sock.recv(4096)
-            except (socket.timeout, TimeoutError):
+            except TimeoutError:
                 return None
-            except ConnectionRefusedError:  # bench port closed (ICMP); keep waiting until the deadline
+            except (
+                ConnectionRefusedError
+            ):  # bench port closed (ICMP); keep waiting until the deadline
                 self.counters["icmp_refused"] += 1
                 time.sleep(min(max(deadline - time.perf_counter(), 0.0), 0.002))
                 continue
@@ -225,9 +257,14 @@ class GatewayClient:
                 msg = f.verify(self._k_b2c)
                 w = self._rx.check(f.seq)
                 if w != "new":
-                    raise P.Rejected("out_of_order" if w == "out_of_order" else
-                                     "duplicate" if self._rx.highest - f.seq < P.SeqWindow.WIDTH else "replayed",
-                                     f"seq={f.seq}")
+                    raise P.Rejected(
+                        "out_of_order"
+                        if w == "out_of_order"
+                        else "duplicate"
+                        if self._rx.highest - f.seq < P.SeqWindow.WIDTH
+                        else "replayed",
+                        f"seq={f.seq}",
+                    )
                 self._rx.accept(f.seq)
                 self.counters.accept(f.type)
             except P.Rejected as r:
@@ -252,7 +289,9 @@ class GatewayClient:
             attempts, or a second call on the same object.
         """
         if self._used:
-            raise GatewayError("connect() was already called on this GatewayClient: use a new one per session")
+            raise GatewayError(
+                "connect() was already called on this GatewayClient: use a new one per session"
+            )
         self._used = True
         self._open()
         nonce = P.new_nonce()
@@ -260,7 +299,7 @@ class GatewayClient:
         per_attempt = max(self.step_timeout, 0.5)
         wrong_key = auth_hint = False
         ack = None
-        for attempt in range(self.retries + 1):
+        for attempt in range(self.retries + 1):  # noqa: B007
             t_sent = time.perf_counter()
             self._send(hello)
             got = self._await_ack(nonce, t_sent + per_attempt)
@@ -270,19 +309,26 @@ class GatewayClient:
                 break
             wrong_key |= got == "ack_auth"
             auth_hint |= got == "auth_hint"
-            if auth_hint:  # R34: a valid ACK could have come until the end of this attempt; none did
+            if (
+                auth_hint
+            ):  # R34: a valid ACK could have come until the end of this attempt; none did
                 raise GatewayError(
                     f"bench at {self.where} rejected the HELLO's HMAC tag: the key in {self.key_label} "
-                    f"(key id {P.key_id(self._key)}) is not the bench's key; nothing was actuated")
+                    f"(key id {P.key_id(self._key)}) is not the bench's key; nothing was actuated"
+                )
         if ack is None:
             if wrong_key:
-                raise GatewayError(f"the bench at {self.where} answered but its HELLO_ACK does not verify with the "
-                                   f"key in {self.key_label} (key id {P.key_id(self._key)}): wrong key; nothing was "
-                                   f"actuated")
-            raise GatewayError(f"no authenticated answer from a bench at {self.where} to {self.retries + 1} HELLO(s) "
-                               f"in {(self.retries + 1) * per_attempt:g} s: is the bench running, on that port, "
-                               f"speaking IWGP/{P.VERSION} (an IWGP/1 bench does not answer), with the key in "
-                               f"{self.key_label}? nothing was actuated")
+                raise GatewayError(
+                    f"the bench at {self.where} answered but its HELLO_ACK does not verify with the "
+                    f"key in {self.key_label} (key id {P.key_id(self._key)}): wrong key; nothing was "
+                    f"actuated"
+                )
+            raise GatewayError(
+                f"no authenticated answer from a bench at {self.where} to {self.retries + 1} HELLO(s) "
+                f"in {(self.retries + 1) * per_attempt:g} s: is the bench running, on that port, "
+                f"speaking IWGP/{P.VERSION} (an IWGP/1 bench does not answer), with the key in "
+                f"{self.key_label}? nothing was actuated"
+            )
         self.session = f.session
         self._k_c2b, self._k_b2c = P.session_keys(self._key, nonce, ack.bench_nonce, f.session)
         self.ack = ack
@@ -306,7 +352,9 @@ class GatewayClient:
                     if f.zero_tag:
                         err = f.unauthenticated()
                         if err.code != P.ErrorCode.AUTH or err.nonce != nonce:
-                            raise P.Rejected("auth", "zero-tag ERROR that is not this HELLO's AUTH advisory")
+                            raise P.Rejected(
+                                "auth", "zero-tag ERROR that is not this HELLO's AUTH advisory"
+                            )
                         self.counters["auth_hint"] += 1
                         result = "auth_hint"  # R34: a hint; keep waiting for a valid ACK
                         continue
@@ -347,7 +395,9 @@ class GatewayClient:
         elif not P.finite(*ack.y0):
             bad = f"y0 {ack.y0!r}"
         if bad:
-            raise GatewayError(f"bench at {self.where} sent an invalid HELLO_ACK ({bad}); nothing was actuated")
+            raise GatewayError(
+                f"bench at {self.where} sent an invalid HELLO_ACK ({bad}); nothing was actuated"
+            )
 
     def _confirm(self, per_attempt: float) -> None:
         """R27: HEARTBEATs in the new session until one is answered (the bench then switches to it)."""
@@ -363,21 +413,29 @@ class GatewayClient:
                 if got[0].type is P.MsgType.HEARTBEAT and got[1].echo_seq == seq:
                     self._rtt_sample(time.perf_counter() - t0)
                     return
-        raise GatewayError(f"bench at {self.where} sent a HELLO_ACK but did not answer in session "
-                           f"{self.session:08x} within {(self.retries + 1) * per_attempt:g} s; nothing was actuated")
+        raise GatewayError(
+            f"bench at {self.where} sent a HELLO_ACK but did not answer in session "
+            f"{self.session:08x} within {(self.retries + 1) * per_attempt:g} s; nothing was actuated"
+        )
 
     def _check_step(self, t: float, h: float, tau: float, d1: float, d2: float) -> None:
         """The bounds of R45 the bench would FAULT on, refused here with a clear message instead."""
         if not P.finite(t, h, tau, d1, d2):
-            raise GatewayError(f"COMMAND at t={t!r} s not sent: t, h, tau, d1 and d2 must be finite, "
-                               f"got h={h!r}, tau={tau!r}, d1={d1!r}, d2={d2!r}")
+            raise GatewayError(
+                f"COMMAND at t={t!r} s not sent: t, h, tau, d1 and d2 must be finite, "
+                f"got h={h!r}, tau={tau!r}, d1={d1!r}, d2={d2!r}"
+            )
         if not 0.0 < h <= self.ack.max_step:
-            raise GatewayError(f"COMMAND at t={t!r} s not sent: step size h={h!r} s outside (0, "
-                               f"{self.ack.max_step:g}] s (the bench's max_step)")
+            raise GatewayError(
+                f"COMMAND at t={t!r} s not sent: step size h={h!r} s outside (0, "
+                f"{self.ack.max_step:g}] s (the bench's max_step)"
+            )
         for name, v in (("d1", d1), ("d2", d2)):
             if abs(v) > P.TORQUE_BOUND:
-                raise GatewayError(f"COMMAND at t={t!r} s not sent: input '{name}' = {v!r} N.m outside "
-                                   f"+-{P.TORQUE_BOUND:g} N.m")
+                raise GatewayError(
+                    f"COMMAND at t={t!r} s not sent: input '{name}' = {v!r} N.m outside "
+                    f"+-{P.TORQUE_BOUND:g} N.m"
+                )
 
     def step(self, t: float, h: float, tau: float, d1: float = 0.0, d2: float = 0.0) -> Measurement:
         """Send the command for the step ``[t, t+h)`` and return the measurement the gateway outputs."""
@@ -391,8 +449,10 @@ class GatewayClient:
         return self._step_realtime(seq, data, t)
 
     def _fault(self, status: int, seq: int, t: float) -> GatewayError:
-        return GatewayError(f"bench fault reported in the reply to COMMAND seq={seq} at t={t:.9g} s "
-                            f"(status 0x{status:x}, {P.describe_fault(status)}); torque set to 0 by the bench")
+        return GatewayError(
+            f"bench fault reported in the reply to COMMAND seq={seq} at t={t:.9g} s "
+            f"(status 0x{status:x}, {P.describe_fault(status)}); torque set to 0 by the bench"
+        )
 
     def _step_lockstep(self, seq: int, data: bytes, t: float) -> Measurement:
         start = time.perf_counter()
@@ -421,13 +481,23 @@ class GatewayClient:
                 status = msg.status & P.BENCH_STATUS_MASK
                 if status & P.Status.FAULT:
                     raise self._fault(status, seq, t)
-                self.last = Measurement(msg.theta1, msg.dtheta1, msg.theta2, msg.dtheta2, status,
-                                        msg.bench_time, 0.0, attempt + 1)
+                self.last = Measurement(
+                    msg.theta1,
+                    msg.dtheta1,
+                    msg.theta2,
+                    msg.dtheta2,
+                    status,
+                    msg.bench_time,
+                    0.0,
+                    attempt + 1,
+                )
                 self._last_rx_wall = time.perf_counter()
                 return self.last
             rto *= 2.0
-        raise GatewayTimeout(f"no reply from the bench at {self.where} to COMMAND seq={seq} at t={t:.9g} s after "
-                             f"{attempt + 1} attempt(s) within step_timeout={self.step_timeout:g} s")
+        raise GatewayTimeout(
+            f"no reply from the bench at {self.where} to COMMAND seq={seq} at t={t:.9g} s after "
+            f"{attempt + 1} attempt(s) within step_timeout={self.step_timeout:g} s"
+        )
 
     def _step_realtime(self, seq: int, data: bytes, t: float) -> Measurement:
         t_sent = time.perf_counter()
@@ -439,14 +509,23 @@ class GatewayClient:
             if got is None:
                 break
             f, msg = got
-            if f.type is not P.MsgType.REPLY or msg.bench_time < (self.last.bench_time if self.last else 0.0):
+            if f.type is not P.MsgType.REPLY or msg.bench_time < (
+                self.last.bench_time if self.last else 0.0
+            ):
                 continue
             now = time.perf_counter()
             rtt = now - t_sent
-            self._last_sample_wall = now - rtt / 2.0 - msg.sample_age if msg.echo_seq == seq else \
-                now - msg.sample_age
-            self.last = Measurement(msg.theta1, msg.dtheta1, msg.theta2, msg.dtheta2,
-                                    msg.status & P.BENCH_STATUS_MASK, msg.bench_time)
+            self._last_sample_wall = (
+                now - rtt / 2.0 - msg.sample_age if msg.echo_seq == seq else now - msg.sample_age
+            )
+            self.last = Measurement(
+                msg.theta1,
+                msg.dtheta1,
+                msg.theta2,
+                msg.dtheta2,
+                msg.status & P.BENCH_STATUS_MASK,
+                msg.bench_time,
+            )
             self._last_rx_wall = now
             if msg.echo_seq == seq:
                 self._rtt_sample(rtt)
@@ -457,12 +536,16 @@ class GatewayClient:
         m.data_age = max(0.0, now - self._last_sample_wall)
         if not fresh:
             self.counters["rt.no_reply"] += 1
-        m.status = (m.status & ~P.Status.STALE) | (P.Status.STALE if (not fresh or m.data_age > self.stale_after) else 0)
+        m.status = (m.status & ~P.Status.STALE) | (
+            P.Status.STALE if (not fresh or m.data_age > self.stale_after) else 0
+        )
         if m.status & P.Status.STALE:
             self.counters["rt.stale"] += 1
         if now - self._last_rx_wall > self.step_timeout:
-            raise GatewayTimeout(f"no reply from the bench at {self.where} for {now - self._last_rx_wall:.3f} s "
-                                 f"(step_timeout={self.step_timeout:g} s) at COMMAND seq={seq}, t={t:.9g} s")
+            raise GatewayTimeout(
+                f"no reply from the bench at {self.where} for {now - self._last_rx_wall:.3f} s "
+                f"(step_timeout={self.step_timeout:g} s) at COMMAND seq={seq}, t={t:.9g} s"
+            )
         if m.status & P.Status.FAULT:
             raise self._fault(m.status, seq, t)
         return m
@@ -489,7 +572,9 @@ class GatewayClient:
         try:
             if self._k_c2b is not None and self._seq + 1 < P.SEQ_MAX:
                 self._seq += 1
-                self._send(P.encode(P.Bye(P.ByeReason.NORMAL), self._k_c2b, self.session, self._seq))
+                self._send(
+                    P.encode(P.Bye(P.ByeReason.NORMAL), self._k_c2b, self.session, self._seq)
+                )
                 end = time.perf_counter() + wait
                 try:
                     while self._recv(end) is not None:
@@ -502,7 +587,7 @@ class GatewayClient:
             self.sock = None
             self._key = b""
 
-    def __enter__(self) -> "GatewayClient":
+    def __enter__(self) -> GatewayClient:
         self.connect()
         return self
 

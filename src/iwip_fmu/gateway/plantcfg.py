@@ -1,8 +1,9 @@
 """The plant configuration a HELLO carries, as a flat ``{name: value}`` dict of the plant FMU's names."""
+
 from __future__ import annotations
 
-from ..model.params import DEFAULT, PARAM_INFO
 from ..errors import ParameterError
+from ..model.params import DEFAULT, PARAM_INFO
 from ..model.plant import STATE_BOUND, PlantConfig
 from ..model.variables import GATEWAY_PLANT_OPTIONS, X0_NAMES
 
@@ -23,7 +24,9 @@ def plant_from_config(cfg: dict) -> tuple[PlantConfig, tuple[float, float, float
     x0 = tuple(float(cfg.get(k, 0.0)) for k in X0_NAMES)
     for name, v in zip(X0_NAMES, x0):
         if not abs(v) <= STATE_BOUND:  # NaN too
-            raise ParameterError(f"parameter '{name}' must be finite and within +-{STATE_BOUND:g}, got {v!r}")
+            raise ParameterError(
+                f"parameter '{name}' must be finite and within +-{STATE_BOUND:g}, got {v!r}"
+            )
     return pc, x0  # type: ignore[return-value]
 
 
@@ -33,8 +36,6 @@ def config_dict(pc: PlantConfig = PlantConfig(), x0=(0.0, 0.0, 0.0, 0.0)) -> dic
     d.update({k: getattr(pc, k) for k in PLANT_OPTIONS})
     d.update(dict(zip(X0_NAMES, x0)))
     return d
-
-
 
 
 def complete_config(partial: dict) -> dict:

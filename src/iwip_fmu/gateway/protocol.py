@@ -14,6 +14,7 @@ version, type, exact length (``truncated`` / ``oversized``), type accepted by th
 (``unexpected``), session, tag (``auth``), sequence number (``replayed``, ``duplicate``,
 ``out_of_order``) and peer address (``peer``); every drop is counted (:class:`Counters`).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -81,10 +82,14 @@ class Status(IntEnum):
     Bits 8-15 carry the fault cause (:class:`FaultCause`) while FAULT is set.
     """
 
-    WATCHDOG = 1 << 0  #: watchdog tripped: no valid COMMAND within the watchdog time, torque forced to 0
+    WATCHDOG = (
+        1 << 0
+    )  #: watchdog tripped: no valid COMMAND within the watchdog time, torque forced to 0
     CLAMPED = 1 << 1  #: the commanded torque exceeded the bench's limit and was clamped
     FAULT = 1 << 2  #: bench fault, latched for the session: torque 0; the cause is in bits 8-15
-    STALE = 1 << 3  #: gateway only: the measurement is older than the stale threshold / no reply this step
+    STALE = (
+        1 << 3
+    )  #: gateway only: the measurement is older than the stale threshold / no reply this step
     STOPPED = 1 << 4  #: reserved (never sent by a bench; ignored on receipt)
 
 
@@ -105,11 +110,13 @@ class FaultCause(IntEnum):
     INTERNAL = 5  #: the bench failed while handling the datagram
 
 
-FAULT_TEXT = {FaultCause.NONFINITE: "non-finite t, h, tau, d1 or d2",
-              FaultCause.STEP: "step h outside (0, max_step]",
-              FaultCause.TORQUE: f"|tau|, |d1| or |d2| above {TORQUE_BOUND:g} N.m",
-              FaultCause.STATE: "plant state became non-finite",
-              FaultCause.INTERNAL: "internal bench error"}
+FAULT_TEXT = {
+    FaultCause.NONFINITE: "non-finite t, h, tau, d1 or d2",
+    FaultCause.STEP: "step h outside (0, max_step]",
+    FaultCause.TORQUE: f"|tau|, |d1| or |d2| above {TORQUE_BOUND:g} N.m",
+    FaultCause.STATE: "plant state became non-finite",
+    FaultCause.INTERNAL: "internal bench error",
+}
 
 
 def fault_cause(status: int) -> int:
@@ -146,8 +153,23 @@ class ByeReason(IntEnum):
 
 
 #: plant configuration carried in HELLO, in wire order (float64, then uint32 except seed: int32)
-CONFIG_F64 = ("i1", "i2", "l", "L", "m", "M", "g", "theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0",
-              "tau_max", "b_visc", "tau_coulomb", "noise_std")
+CONFIG_F64 = (
+    "i1",
+    "i2",
+    "l",
+    "L",
+    "m",
+    "M",
+    "g",
+    "theta1_0",
+    "dtheta1_0",
+    "theta2_0",
+    "dtheta2_0",
+    "tau_max",
+    "b_visc",
+    "tau_coulomb",
+    "noise_std",
+)
 CONFIG_U32 = ("substeps", "encoder_cpr", "seed", "delay_steps")
 
 #: payload layouts per type (after the header, before the tag)
@@ -247,13 +269,22 @@ class Error:
 
 
 Message = Hello | HelloAck | Command | Reply | Heartbeat | Bye | Error
-_TYPE_OF = {Hello: MsgType.HELLO, HelloAck: MsgType.HELLO_ACK, Command: MsgType.COMMAND, Reply: MsgType.REPLY,
-            Heartbeat: MsgType.HEARTBEAT, Bye: MsgType.BYE, Error: MsgType.ERROR}
+_TYPE_OF = {
+    Hello: MsgType.HELLO,
+    HelloAck: MsgType.HELLO_ACK,
+    Command: MsgType.COMMAND,
+    Reply: MsgType.REPLY,
+    Heartbeat: MsgType.HEARTBEAT,
+    Bye: MsgType.BYE,
+    Error: MsgType.ERROR,
+}
 
 
 def encode_text(text: str) -> bytes:
     """ERROR text on the wire: printable ASCII (others -> ``?``), at most 47 bytes, NUL-padded to 48."""
-    b = bytes(c if 0x20 <= c < 0x7F else 0x3F for c in text.encode("ascii", "replace"))[:TEXT_SIZE - 1]
+    b = bytes(c if 0x20 <= c < 0x7F else 0x3F for c in text.encode("ascii", "replace"))[
+        : TEXT_SIZE - 1
+    ]
     return b.ljust(TEXT_SIZE, b"\0")
 
 
@@ -268,11 +299,28 @@ def _payload(msg: Message) -> bytes:
     s = PAYLOAD[t]
     if t is MsgType.HELLO:
         cfg = msg.config or {}
-        return s.pack(msg.nonce, msg.mode, HELLO_CONFIG if msg.config is not None else 0, 0, msg.step,
-                      *(float(cfg.get(k, 0.0)) for k in CONFIG_F64), *(int(cfg.get(k, 0)) for k in CONFIG_U32))
+        return s.pack(
+            msg.nonce,
+            msg.mode,
+            HELLO_CONFIG if msg.config is not None else 0,
+            0,
+            msg.step,
+            *(float(cfg.get(k, 0.0)) for k in CONFIG_F64),
+            *(int(cfg.get(k, 0)) for k in CONFIG_U32),
+        )
     if t is MsgType.HELLO_ACK:
-        return s.pack(msg.nonce, msg.bench_nonce, msg.mode, ACK_CONFIG_APPLIED if msg.config_applied else 0, 0,
-                      msg.period, msg.tau_limit, msg.watchdog, msg.max_step, *msg.y0)
+        return s.pack(
+            msg.nonce,
+            msg.bench_nonce,
+            msg.mode,
+            ACK_CONFIG_APPLIED if msg.config_applied else 0,
+            0,
+            msg.period,
+            msg.tau_limit,
+            msg.watchdog,
+            msg.max_step,
+            *msg.y0,
+        )
     if t is MsgType.ERROR:
         return s.pack(msg.code, 0, msg.nonce, encode_text(msg.text))
     if t is MsgType.HEARTBEAT:
@@ -290,8 +338,17 @@ def _message(t: MsgType, payload: bytes) -> Message:
         return Hello(nonce, mode, step, cfg)
     if t is MsgType.HELLO_ACK:
         nonce, bnonce, mode, flags, _, period, tau_limit, wd, max_step, *y0 = v
-        return HelloAck(nonce, bnonce, mode, bool(flags & ACK_CONFIG_APPLIED), period, tau_limit, wd, max_step,
-                        tuple(y0))
+        return HelloAck(
+            nonce,
+            bnonce,
+            mode,
+            bool(flags & ACK_CONFIG_APPLIED),
+            period,
+            tau_limit,
+            wd,
+            max_step,
+            tuple(y0),
+        )
     if t is MsgType.ERROR:
         return Error(v[0], v[2], decode_text(v[3]))
     if t is MsgType.HEARTBEAT:
@@ -323,8 +380,20 @@ class Rejected(Exception):
 
 
 #: drop reasons, in the order they are checked (``replayed``/``duplicate``/``out_of_order`` are one check)
-REASONS = ("truncated", "bad_magic", "bad_version", "bad_type", "oversized", "unexpected", "session", "auth",
-           "replayed", "duplicate", "out_of_order", "peer")
+REASONS = (
+    "truncated",
+    "bad_magic",
+    "bad_version",
+    "bad_type",
+    "oversized",
+    "unexpected",
+    "session",
+    "auth",
+    "replayed",
+    "duplicate",
+    "out_of_order",
+    "peer",
+)
 
 
 @dataclass(frozen=True)
@@ -342,15 +411,15 @@ class Frame:
         n = SIZE[self.type] - TAG_SIZE
         if not hmac.compare_digest(hmac.digest(key, self.data[:n], "sha256"), self.data[n:]):
             raise Rejected("auth", f"{self.type.name} seq={self.seq}")
-        return _message(self.type, self.data[HEADER.size:n])
+        return _message(self.type, self.data[HEADER.size : n])
 
     @property
     def zero_tag(self) -> bool:
-        return self.data[SIZE[self.type] - TAG_SIZE:] == bytes(TAG_SIZE)
+        return self.data[SIZE[self.type] - TAG_SIZE :] == bytes(TAG_SIZE)
 
     def unauthenticated(self) -> Message:
         """Decode without verifying (only for the zero-tagged ERROR/AUTH advisory)."""
-        return _message(self.type, self.data[HEADER.size:SIZE[self.type] - TAG_SIZE])
+        return _message(self.type, self.data[HEADER.size : SIZE[self.type] - TAG_SIZE])
 
 
 def parse(data: bytes) -> Frame:
@@ -384,10 +453,14 @@ def kdf_input(label: bytes, client_nonce: bytes, bench_nonce: bytes, session: in
     return label + client_nonce + bench_nonce + struct.pack("<I", session)
 
 
-def session_keys(key: bytes, client_nonce: bytes, bench_nonce: bytes, session: int) -> tuple[bytes, bytes]:
+def session_keys(
+    key: bytes, client_nonce: bytes, bench_nonce: bytes, session: int
+) -> tuple[bytes, bytes]:
     """The direction keys ``(K_c2b, K_b2c)``, each ``HMAC-SHA256(K, label | nonce_c | nonce_b | session)``."""
-    return tuple(hmac.digest(key, kdf_input(lab, client_nonce, bench_nonce, session), "sha256")
-                 for lab in (LABEL_C2B, LABEL_B2C))  # type: ignore[return-value]
+    return tuple(
+        hmac.digest(key, kdf_input(lab, client_nonce, bench_nonce, session), "sha256")
+        for lab in (LABEL_C2B, LABEL_B2C)
+    )  # type: ignore[return-value]
 
 
 def new_nonce() -> bytes:
@@ -448,8 +521,10 @@ class Counters(Counter):
 
     def summary(self) -> str:
         """One line ``accepted=N rejected=M accepted.COMMAND=... rejected.auth=...`` (sorted keys)."""
-        return " ".join([f"accepted={self.accepted}", f"rejected={self.rejected}"]
-                        + [f"{k}={v}" for k, v in sorted(self.items()) if v])
+        return " ".join(
+            [f"accepted={self.accepted}", f"rejected={self.rejected}"]
+            + [f"{k}={v}" for k, v in sorted(self.items()) if v]
+        )
 
 
 def finite(*values: float) -> bool:
@@ -473,8 +548,10 @@ def parse_key(raw: bytes, name: str = "key") -> bytes:
     """The key of a key file's content: exactly 64 hex digits, optionally followed by ``\\n`` or ``\\r\\n``."""
     body = raw[:-2] if raw.endswith(b"\r\n") else raw[:-1] if raw.endswith(b"\n") else raw
     if len(body) != KEY_HEX or any(c not in b"0123456789abcdefABCDEF" for c in body):
-        raise KeyFileError(f"key file '{name}' is not {KEY_HEX} hex digits and an optional newline "
-                           f"({len(raw)} bytes read); make one with 'iwip-fmu bench --key-file FILE --gen-key'")
+        raise KeyFileError(
+            f"key file '{name}' is not {KEY_HEX} hex digits and an optional newline "
+            f"({len(raw)} bytes read); make one with 'iwip-fmu bench --key-file FILE --gen-key'"
+        )
     return bytes.fromhex(body.decode("ascii"))
 
 
@@ -495,10 +572,14 @@ def load_key(path: str | os.PathLike) -> bytes:
         if not stat.S_ISREG(st.st_mode):
             raise KeyFileError(f"key file '{p}' is not a regular file")
         if st.st_uid not in (os.geteuid(), 0):
-            raise KeyFileError(f"key file '{p}' is owned by uid {st.st_uid}, not by this user (uid {os.geteuid()})")
+            raise KeyFileError(
+                f"key file '{p}' is owned by uid {st.st_uid}, not by this user (uid {os.geteuid()})"
+            )
         if st.st_mode & 0o077:
-            raise KeyFileError(f"key file '{p}' is accessible by group/others (mode {st.st_mode & 0o777:04o}): "
-                               f"chmod 600 '{p}'")
+            raise KeyFileError(
+                f"key file '{p}' is accessible by group/others (mode {st.st_mode & 0o777:04o}): "
+                f"chmod 600 '{p}'"
+            )
         if st.st_size > KEY_FILE_MAX:
             raise KeyFileError(f"key file '{p}' is {st.st_size} bytes, more than {KEY_FILE_MAX}")
         try:
@@ -530,7 +611,9 @@ def write_key(path: str | os.PathLike, force: bool = False) -> Path:
     try:
         fd = os.open(target, flags, 0o600)
     except FileExistsError:
-        raise KeyFileError(f"key file '{p}' exists; refusing to overwrite it (use --force to replace it)") from None
+        raise KeyFileError(
+            f"key file '{p}' exists; refusing to overwrite it (use --force to replace it)"
+        ) from None
     except OSError as e:
         raise KeyFileError(f"cannot create key file '{p}': {e.strerror or e}") from None
     try:

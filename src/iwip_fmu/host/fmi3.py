@@ -20,6 +20,7 @@ Variable types are given with FMI 2.0's names (``Float64`` -> ``Real``, ``Int32`
 in :attr:`LoadedFMU3.variables`, so scenario checks and the master treat both versions alike;
 ``fmi3_type`` keeps the FMI 3.0 name.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -31,24 +32,69 @@ from typing import Any
 from xml.etree import ElementTree
 
 from fmpy import read_model_description
-from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64, fmi3IntermediateUpdateCallback, fmi3LogMessageCallback
+from fmpy.fmi3 import (
+    FMU3Slave,
+    fmi3Boolean,
+    fmi3Float64,
+    fmi3IntermediateUpdateCallback,
+    fmi3LogMessageCallback,
+)
 
-from .fmu import (FATAL, OK, CosimError, FmuLoadError, Instance, LoadedFMU, LOGS, instance_opened, keep_loaded,
-                  load_fmu, shared_unzip_dir)
+from .fmu import (
+    FATAL,
+    LOGS,
+    OK,
+    CosimError,
+    FmuLoadError,
+    Instance,
+    LoadedFMU,
+    instance_opened,
+    keep_loaded,
+    load_fmu,
+    shared_unzip_dir,
+)
 from .fmu import instantiate as instantiate2
 
-__all__ = ["fmi_version_of", "load_any", "instantiate_any", "LoadedFMU3", "Instance3", "Var3", "FMI2_TYPE",
-           "FMI3_CALL", "is_fmi3", "fmi_name", "fmi_prefix"]
+__all__ = [
+    "fmi_version_of",
+    "load_any",
+    "instantiate_any",
+    "LoadedFMU3",
+    "Instance3",
+    "Var3",
+    "FMI2_TYPE",
+    "FMI3_CALL",
+    "is_fmi3",
+    "fmi_name",
+    "fmi_prefix",
+]
 
 #: FMI 3.0 type -> the FMI 2.0 name the master uses
-FMI2_TYPE = {"Float64": "Real", "Float32": "Real", "Int32": "Integer", "Int8": "Integer", "Int16": "Integer",
-             "UInt8": "Integer", "UInt16": "Integer", "Boolean": "Boolean", "String": "String",
-             "Enumeration": "Enumeration"}
+FMI2_TYPE = {
+    "Float64": "Real",
+    "Float32": "Real",
+    "Int32": "Integer",
+    "Int8": "Integer",
+    "Int16": "Integer",
+    "UInt8": "Integer",
+    "UInt16": "Integer",
+    "Boolean": "Boolean",
+    "String": "String",
+    "Enumeration": "Enumeration",
+}
 #: FMI 2.0 call -> FMI 3.0 call
-FMI3_CALL = {"fmi2SetupExperiment": "fmi3EnterInitializationMode", "fmi2SetReal": "fmi3SetFloat64",
-             "fmi2GetReal": "fmi3GetFloat64", "fmi2SetInteger": "fmi3SetInt32", "fmi2GetInteger": "fmi3GetInt32",
-             "fmi2SetBoolean": "fmi3SetBoolean", "fmi2GetBoolean": "fmi3GetBoolean", "fmi2SetString": "fmi3SetString",
-             "fmi2GetString": "fmi3GetString", "fmi2Instantiate": "fmi3InstantiateCoSimulation"}
+FMI3_CALL = {
+    "fmi2SetupExperiment": "fmi3EnterInitializationMode",
+    "fmi2SetReal": "fmi3SetFloat64",
+    "fmi2GetReal": "fmi3GetFloat64",
+    "fmi2SetInteger": "fmi3SetInt32",
+    "fmi2GetInteger": "fmi3GetInt32",
+    "fmi2SetBoolean": "fmi3SetBoolean",
+    "fmi2GetBoolean": "fmi3GetBoolean",
+    "fmi2SetString": "fmi3SetString",
+    "fmi2GetString": "fmi3GetString",
+    "fmi2Instantiate": "fmi3InstantiateCoSimulation",
+}
 
 
 def fmi_version_of(path: str | Path) -> str:
@@ -98,13 +144,27 @@ def _load3(p: Path, component: str) -> LoadedFMU3:
         raise FmuLoadError(f"{who}{p}: not an FMI 3.0 co-simulation FMU (no CoSimulation element)")
     try:
         unzip = Path(shared_unzip_dir(p))
-        slave = FMU3Slave(guid=md.guid, unzipDirectory=str(unzip), modelIdentifier=md.coSimulation.modelIdentifier,
-                          instanceName=component or None)
+        slave = FMU3Slave(
+            guid=md.guid,
+            unzipDirectory=str(unzip),
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=component or None,
+        )
         keep_loaded(slave.dll._name)
     except Exception as e:
         raise FmuLoadError(f"{who}{p}: cannot extract or load the FMU's library: {e}") from None
-    variables = {v.name: Var3(v.name, v.valueReference, v.causality, v.variability, FMI2_TYPE.get(v.type, v.type),
-                              v.start, v.type) for v in md.modelVariables}
+    variables = {
+        v.name: Var3(
+            v.name,
+            v.valueReference,
+            v.causality,
+            v.variability,
+            FMI2_TYPE.get(v.type, v.type),
+            v.start,
+            v.type,
+        )
+        for v in md.modelVariables
+    }
     lf = LoadedFMU3(p, md, unzip, slave, variables, stamp)
     _CACHE3[p] = lf
     return lf
@@ -128,13 +188,22 @@ class Instance3(Instance):
     def __init__(self, name: str = "", fmu: LoadedFMU | None = None):
         super().__init__(name, fmu)
         self.experiment = (False, 0.0, 0.0, False, 0.0)
-        self._ev, self._term, self._early, self._last = fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()
+        self._ev, self._term, self._early, self._last = (
+            fmi3Boolean(),
+            fmi3Boolean(),
+            fmi3Boolean(),
+            fmi3Float64(),
+        )
 
     def step_outs(self) -> tuple:
         """``fmi3DoStep``'s four out-arguments (eventHandlingNeeded, terminateSimulation, earlyReturn,
         lastSuccessfulTime) as ``byref`` objects, and the terminateSimulation flag itself."""
-        return (ctypes.byref(self._ev), ctypes.byref(self._term), ctypes.byref(self._early),
-                ctypes.byref(self._last)), self._term
+        return (
+            ctypes.byref(self._ev),
+            ctypes.byref(self._term),
+            ctypes.byref(self._early),
+            ctypes.byref(self._last),
+        ), self._term
 
     def fmi_name(self, call: str) -> str:
         """The FMI 3.0 name of the master's call ``call``."""
@@ -153,13 +222,21 @@ class Instance3(Instance):
             return OK
         if function == "fmi2EnterInitializationMode":
             return fn["fmi3EnterInitializationMode"](c, *self.experiment)
-        if function in ("fmi2SetReal", "fmi2GetReal", "fmi2SetInteger", "fmi2GetInteger", "fmi2SetString",
-                        "fmi2GetString"):
+        if function in (
+            "fmi2SetReal",
+            "fmi2GetReal",
+            "fmi2SetInteger",
+            "fmi2GetInteger",
+            "fmi2SetString",
+            "fmi2GetString",
+        ):
             vr, n, values = args
             return fn[FMI3_CALL[function]](c, vr, n, values, n)
         if function == "fmi2SetBoolean":
             vr, n, values = args
-            return fn["fmi3SetBoolean"](c, vr, n, (fmi3Boolean * n)(*[bool(x) for x in values[:n]]), n)
+            return fn["fmi3SetBoolean"](
+                c, vr, n, (fmi3Boolean * n)(*[bool(x) for x in values[:n]]), n
+            )
         if function == "fmi2FreeInstance":
             fn["fmi3FreeInstance"](c)
             return OK
@@ -193,20 +270,36 @@ def instantiate_any(f: LoadedFMU, name: str) -> Instance:
     inst.env, inst.log = env, q
     fn = f.slave._functions
     try:
-        c = fn["fmi3InstantiateCoSimulation"](name.encode(), f.model_description.guid.encode(),
-                                              str(Path(f.unzip_dir, "resources")).encode() + b"/", False, True,
-                                              False, False, None, 0, ctypes.c_void_p(env), _LOGGER[0],
-                                              fmi3IntermediateUpdateCallback())
+        c = fn["fmi3InstantiateCoSimulation"](
+            name.encode(),
+            f.model_description.guid.encode(),
+            str(Path(f.unzip_dir, "resources")).encode() + b"/",
+            False,
+            True,
+            False,
+            False,
+            None,
+            0,
+            ctypes.c_void_p(env),
+            _LOGGER[0],
+            fmi3IntermediateUpdateCallback(),
+        )
     except Exception as e:
         c = None
         q.append((FATAL, f"{type(e).__name__}: {e}"))
     if not c:
         LOGS.pop(env, None)
         m = inst.last_log()
-        raise CosimError(f"{name}: fmi3InstantiateCoSimulation failed ({f.path.name}){': ' + m if m else ''}")
+        raise CosimError(
+            f"{name}: fmi3InstantiateCoSimulation failed ({f.path.name}){': ' + m if m else ''}"
+        )
     inst.component = c
     instance_opened(str(f.unzip_dir))
-    inst.doStep, inst.getReal, inst.setReal = fn["fmi3DoStep"], fn["fmi3GetFloat64"], fn["fmi3SetFloat64"]
+    inst.doStep, inst.getReal, inst.setReal = (
+        fn["fmi3DoStep"],
+        fn["fmi3GetFloat64"],
+        fn["fmi3SetFloat64"],
+    )
     return inst
 
 
@@ -233,4 +326,3 @@ def _make_env():
     q = deque(maxlen=50)
     LOGS[env] = q
     return env, q
-

@@ -43,6 +43,7 @@ and is collected in ``slave.messages`` (error and warning messages also with
 ``logging_on=False``; the others only with it). An unexpected Python exception in the
 slave is ``fmi2Fatal`` (``.status == 4``, message ``"Fatal py exception encountered: ..."``).
 """
+
 from __future__ import annotations
 
 import atexit
@@ -51,25 +52,66 @@ import os
 import sys
 import threading
 from collections import Counter, deque
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping
+from typing import Any
 
 from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE,
-                       fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CoSimulation,
-                       fmi2False, fmi2Integer, fmi2Real, fmi2String, fmi2True, fmi2ValueReference)
+from fmpy.fmi2 import (
+    FMU2Slave,
+    defaultCallbacks,
+    fmi2Boolean,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2CoSimulation,
+    fmi2False,
+    fmi2Integer,
+    fmi2Real,
+    fmi2String,
+    fmi2True,
+    fmi2ValueReference,
+)
 
 from iwip_fmu.errors import IwipError
 
 __all__ = [
-    "Slave", "open_slave", "close_slave", "opened", "FMICallException", "STATUS",
-    "shared_unzip_dir", "keep_loaded", "instance_opened", "instance_freed",
-    "OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING", "STATUS_NAMES", "CosimError", "FmuLoadError",
-    "VarInfo", "LoadedFMU", "load_fmu", "interface_of_fmus", "Instance", "instantiate", "reset_instance",
-    "terminate_instance", "free_instance", "before_finalize", "setter_of", "set_args", "Interface",
+    "Slave",
+    "open_slave",
+    "close_slave",
+    "opened",
+    "FMICallException",
+    "STATUS",
+    "shared_unzip_dir",
+    "keep_loaded",
+    "instance_opened",
+    "instance_freed",
+    "OK",
+    "WARNING",
+    "DISCARD",
+    "ERROR",
+    "FATAL",
+    "PENDING",
+    "STATUS_NAMES",
+    "CosimError",
+    "FmuLoadError",
+    "VarInfo",
+    "LoadedFMU",
+    "load_fmu",
+    "interface_of_fmus",
+    "Instance",
+    "instantiate",
+    "reset_instance",
+    "terminate_instance",
+    "free_instance",
+    "before_finalize",
+    "setter_of",
+    "set_args",
+    "Interface",
 ]
 
 #: FMI 2 status codes -> names.
@@ -85,6 +127,7 @@ class CosimError(IwipError):
 
 class FmuLoadError(IwipError):
     """A ``.fmu`` is missing, corrupt or not a co-simulation FMU 2.0 (before any step)."""
+
 
 _lock = threading.Lock()
 _extracted: dict[tuple[str, int, int], str] = {}  # (fmu path, size, mtime_ns) -> unzip dir
@@ -127,7 +170,9 @@ class Slave:
         """Set variables by name (type dispatched from the model description)."""
         real, integer, boolean = [], [], []
         for n, v in values.items():
-            {"Real": real, "Integer": integer, "Boolean": boolean}[self.types[n]].append((self.vr[n], v))
+            {"Real": real, "Integer": integer, "Boolean": boolean}[self.types[n]].append(
+                (self.vr[n], v)
+            )
         try:
             if real:
                 self.fmu.setReal([r for r, _ in real], [float(v) for _, v in real])
@@ -208,6 +253,7 @@ def _unzip_dir(fmu_path: Path) -> str:
 
 # --- bookkeeping for masters that drive FMU2Slave themselves -------------------------
 
+
 def shared_unzip_dir(fmu_path: str | os.PathLike) -> str:
     """The process-wide extraction folder of ``fmu_path`` (extracted on first use)."""
     return _unzip_dir(Path(fmu_path))
@@ -280,7 +326,11 @@ def open_slave(
     messages: list[tuple[int, str, str]] = []
 
     def log(component, instance, status, category, message):
-        item = (int(status), (category or b"").decode("utf-8", "replace"), (message or b"").decode("utf-8", "replace"))
+        item = (
+            int(status),
+            (category or b"").decode("utf-8", "replace"),
+            (message or b"").decode("utf-8", "replace"),
+        )
         messages.append(item)
         if on_message is not None:
             on_message(*item)
@@ -295,7 +345,9 @@ def open_slave(
         addLoggerProxy(ctypes.byref(callbacks))
     except Exception:  # pragma: no cover
         pass
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir, modelIdentifier=ident, instanceName=name)
+    fmu = FMU2Slave(
+        guid=md.guid, unzipDirectory=unzip_dir, modelIdentifier=ident, instanceName=name
+    )
     keep_loaded(fmu.dll._name)
     fmu.instantiate(callbacks=callbacks, loggingOn=logging_on)
     instance_opened(unzip_dir)
@@ -329,7 +381,9 @@ def close_slave(slave: Slave) -> None:
 
 
 @contextmanager
-def opened(fmu_path: str | os.PathLike, instance_name: str | None = None, **kwargs) -> Iterator[Slave]:
+def opened(
+    fmu_path: str | os.PathLike, instance_name: str | None = None, **kwargs
+) -> Iterator[Slave]:
     """``with opened(path) as slave:`` -- :func:`open_slave`, then :func:`close_slave` on exit."""
     slave = open_slave(fmu_path, instance_name, **kwargs)
     try:
@@ -339,6 +393,7 @@ def opened(fmu_path: str | os.PathLike, instance_name: str | None = None, **kwar
 
 
 # --- the master side: loaded FMUs, raw instances ---------------------------------------
+
 
 @dataclass(frozen=True)
 class VarInfo:
@@ -373,7 +428,9 @@ class LoadedFMU:
         md = self.model_description
         deps: dict[str, set[str] | None] = {}
         for u in md.outputs:
-            deps[u.variable.name] = None if u.dependencies is None else {v.name for v in u.dependencies}
+            deps[u.variable.name] = (
+                None if u.dependencies is None else {v.name for v in u.dependencies}
+            )
         for n, v in self.variables.items():
             if v.causality == "output" and n not in deps:
                 deps[n] = None
@@ -401,7 +458,9 @@ def load_fmu(path: str | Path, component: str = "") -> LoadedFMU:
     p = Path(path).resolve()
     who = f"{component}: " if component else ""
     if not p.is_file():
-        raise FmuLoadError(f"{who}{p}: FMU not found (build the FMUs with `iwip-fmu build` or pass --fmu-dir)")
+        raise FmuLoadError(
+            f"{who}{p}: FMU not found (build the FMUs with `iwip-fmu build` or pass --fmu-dir)"
+        )
     st = p.stat()
     stamp = (st.st_size, st.st_mtime_ns)
     hit = _FMU_CACHE.get(p)
@@ -412,12 +471,20 @@ def load_fmu(path: str | Path, component: str = "") -> LoadedFMU:
     except Exception as e:
         raise FmuLoadError(f"{who}{p}: not a readable FMU: {e}") from None
     if not str(md.fmiVersion).startswith("2.") or md.coSimulation is None:
-        raise FmuLoadError(f"{who}{p}: not an FMI 2.0 co-simulation FMU (fmiVersion {md.fmiVersion})")
+        raise FmuLoadError(
+            f"{who}{p}: not an FMI 2.0 co-simulation FMU (fmiVersion {md.fmiVersion})"
+        )
     try:
         unzip = Path(shared_unzip_dir(p))
-        slave = FMU2Slave(guid=md.guid, unzipDirectory=str(unzip),
-                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=component or None)
-        keep_loaded(slave.dll._name)  # keep the library mapped and finalise it at exit (PythonFMU #229)
+        slave = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=str(unzip),
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=component or None,
+        )
+        keep_loaded(
+            slave.dll._name
+        )  # keep the library mapped and finalise it at exit (PythonFMU #229)
     except Exception as e:
         raise FmuLoadError(f"{who}{p}: cannot extract or load the FMU's library: {e}") from None
     lf = LoadedFMU(p, md, unzip, slave, {v.name: v for v in md.modelVariables}, stamp)
@@ -452,8 +519,13 @@ def _log_callback(env, instance, status, category, message):  # pragma: no cover
 def _make_callbacks():
     """Callbacks struct with a fresh componentEnvironment id and its log queue."""
     if not _CALLBACKS:
-        _CALLBACKS.extend([fmi2CallbackLoggerTYPE(_log_callback), fmi2CallbackAllocateMemoryTYPE(calloc),
-                           fmi2CallbackFreeMemoryTYPE(free)])
+        _CALLBACKS.extend(
+            [
+                fmi2CallbackLoggerTYPE(_log_callback),
+                fmi2CallbackAllocateMemoryTYPE(calloc),
+                fmi2CallbackFreeMemoryTYPE(free),
+            ]
+        )
     cb = fmi2CallbackFunctions()
     cb.logger, cb.allocateMemory, cb.freeMemory = _CALLBACKS
     env = _NEXT_ENV[0]
@@ -472,9 +544,29 @@ class Instance:
     master's run. ``log`` holds the last 50 ``(status, message)`` of this instance.
     """
 
-    __slots__ = ("name", "fmu", "component", "callbacks", "env", "log", "doStep", "getReal", "setReal",
-                 "in_vr", "in_buf", "n_in", "out_vr", "out_view", "n_out", "gather", "out_names",
-                 "out_offset", "initialized", "fatal", "failed")
+    __slots__ = (
+        "name",
+        "fmu",
+        "component",
+        "callbacks",
+        "env",
+        "log",
+        "doStep",
+        "getReal",
+        "setReal",
+        "in_vr",
+        "in_buf",
+        "n_in",
+        "out_vr",
+        "out_view",
+        "n_out",
+        "gather",
+        "out_names",
+        "out_offset",
+        "initialized",
+        "fatal",
+        "failed",
+    )
 
     def __init__(self, name: str = "", fmu: LoadedFMU | None = None):
         self.name, self.fmu, self.component = name, fmu, None
@@ -505,8 +597,12 @@ class Instance:
 
 def setter_of(vartype: str) -> str:
     """The FMI function setting a variable of ``vartype`` (``"Real"`` -> ``"fmi2SetReal"``, ...)."""
-    return {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Enumeration": "fmi2SetInteger",
-            "Boolean": "fmi2SetBoolean"}.get(vartype, "fmi2SetString")
+    return {
+        "Real": "fmi2SetReal",
+        "Integer": "fmi2SetInteger",
+        "Enumeration": "fmi2SetInteger",
+        "Boolean": "fmi2SetBoolean",
+    }.get(vartype, "fmi2SetString")
 
 
 def set_args(v: Any, value: Any) -> tuple:
@@ -531,8 +627,15 @@ def instantiate(f: LoadedFMU, name: str) -> Instance:
     rl = Path(f.unzip_dir, "resources").as_uri()
     fn = f.slave._functions
     try:
-        c = fn["fmi2Instantiate"](name.encode(), fmi2CoSimulation, f.model_description.guid.encode(), rl.encode(),
-                                  ctypes.byref(inst.callbacks), fmi2False, fmi2True)
+        c = fn["fmi2Instantiate"](
+            name.encode(),
+            fmi2CoSimulation,
+            f.model_description.guid.encode(),
+            rl.encode(),
+            ctypes.byref(inst.callbacks),
+            fmi2False,
+            fmi2True,
+        )
     except Exception as e:
         c, _ = None, inst.log.append((FATAL, f"{type(e).__name__}: {e}"))
     if not c:

@@ -11,12 +11,14 @@ for the process. Functions: ``iwip_run`` (steps ``k0..k1-1`` of the loop over an
 :class:`Unit`) and ``iwip_format`` (rows as CSV lines of ``repr`` floats, see
 :func:`format_rows`).
 """
+
 from __future__ import annotations
 
 import ctypes
 import importlib.util
 import threading
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -24,7 +26,15 @@ from iwip_fmu.errors import IwipError
 
 from .fmi3 import is_fmi3
 
-__all__ = ["NativeUnavailable", "Unit", "library", "unavailable_reason", "unit_array", "format_rows", "EXTENSION"]
+__all__ = [
+    "NativeUnavailable",
+    "Unit",
+    "library",
+    "unavailable_reason",
+    "unit_array",
+    "format_rows",
+    "EXTENSION",
+]
 
 #: The extension module holding the compiled ``cstep.c``.
 EXTENSION = "iwip_fmu.native._cstep"
@@ -37,10 +47,20 @@ class NativeUnavailable(IwipError):
 class Unit(ctypes.Structure):
     """One FMU as ``iwip_run`` sees it (``iwip_unit_t`` of ``cstep.h``)."""
 
-    _fields_ = [("c", ctypes.c_void_p), ("sr", ctypes.c_void_p), ("ds", ctypes.c_void_p), ("gr", ctypes.c_void_p),
-                ("in_vr", ctypes.c_void_p), ("n_in", ctypes.c_long), ("in_buf", ctypes.c_void_p),
-                ("gather", ctypes.c_void_p), ("out_vr", ctypes.c_void_p), ("n_out", ctypes.c_long),
-                ("out", ctypes.c_void_p), ("fmi3", ctypes.c_int)]
+    _fields_ = [
+        ("c", ctypes.c_void_p),
+        ("sr", ctypes.c_void_p),
+        ("ds", ctypes.c_void_p),
+        ("gr", ctypes.c_void_p),
+        ("in_vr", ctypes.c_void_p),
+        ("n_in", ctypes.c_long),
+        ("in_buf", ctypes.c_void_p),
+        ("gather", ctypes.c_void_p),
+        ("out_vr", ctypes.c_void_p),
+        ("n_out", ctypes.c_long),
+        ("out", ctypes.c_void_p),
+        ("fmi3", ctypes.c_int),
+    ]
 
 
 #: ``IWIP_CSTEP_ABI`` of ``cstep.h`` this binding matches (the layout of :class:`Unit`)
@@ -57,30 +77,67 @@ def _load() -> ctypes.PyDLL:
     except ImportError:
         spec = None
     if spec is None or not spec.origin:
-        raise NativeUnavailable(f"the extension {EXTENSION} is not built (install iwip-fmu with a C compiler "
-                                "present: pip install ., or pip install -e . in a checkout)")
+        raise NativeUnavailable(
+            f"the extension {EXTENSION} is not built (install iwip-fmu with a C compiler "
+            "present: pip install ., or pip install -e . in a checkout)"
+        )
     try:
         lib = ctypes.PyDLL(spec.origin)
     except OSError as e:
         raise NativeUnavailable(f"{spec.origin}: cannot load: {e}") from None
     abi = getattr(lib, "iwip_abi", None)
     if abi is None or abi() != ABI:
-        raise NativeUnavailable(f"{spec.origin}: built from an older cstep.c (ABI {abi() if abi else 1}, "
-                                f"want {ABI}); reinstall (pip install -e .)")
+        raise NativeUnavailable(
+            f"{spec.origin}: built from an older cstep.c (ABI {abi() if abi else 1}, "
+            f"want {ABI}); reinstall (pip install -e .)"
+        )
     lib.iwip_run.restype = ctypes.c_long
-    lib.iwip_run.argtypes = [ctypes.POINTER(Unit), ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_long,
-                             ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_double,
-                             ctypes.POINTER(ctypes.c_int)]
+    lib.iwip_run.argtypes = [
+        ctypes.POINTER(Unit),
+        ctypes.c_int,
+        ctypes.c_int,
+        ctypes.c_void_p,
+        ctypes.c_long,
+        ctypes.c_void_p,
+        ctypes.c_long,
+        ctypes.c_long,
+        ctypes.c_double,
+        ctypes.POINTER(ctypes.c_int),
+    ]
     lib.iwip_format.restype = ctypes.c_long
-    lib.iwip_format.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_char_p,
-                                ctypes.c_long]
-    probe = np.array([[0.0, -0.0, 0.1, 1e300, 5e-324, -1.2345678901234567e-308, float("inf"), float("nan"),
-                       1e16, 123456789.125, 2.5e-5, 1.0 / 3.0]])
+    lib.iwip_format.argtypes = [
+        ctypes.c_void_p,
+        ctypes.c_long,
+        ctypes.c_long,
+        ctypes.c_long,
+        ctypes.c_char_p,
+        ctypes.c_long,
+    ]
+    probe = np.array(
+        [
+            [
+                0.0,
+                -0.0,
+                0.1,
+                1e300,
+                5e-324,
+                -1.2345678901234567e-308,
+                float("inf"),
+                float("nan"),
+                1e16,
+                123456789.125,
+                2.5e-5,
+                1.0 / 3.0,
+            ]
+        ]
+    )
     buf = ctypes.create_string_buffer(probe.size * 32)
     m = lib.iwip_format(probe.ctypes.data, 0, 1, probe.shape[1], buf, len(buf))
     want = ",".join(repr(float(x)) for x in probe[0]) + "\n"
     if m < 0 or buf.raw[:m].decode() != want:
-        raise NativeUnavailable(f"{spec.origin}: its CSV formatter disagrees with repr() (a stale build?)")
+        raise NativeUnavailable(
+            f"{spec.origin}: its CSV formatter disagrees with repr() (a stale build?)"
+        )
     return lib
 
 
@@ -127,9 +184,17 @@ def unit_array(insts: Sequence[Any]) -> tuple[ctypes.Array, list]:
         u.sr = ctypes.cast(inst.setReal, ctypes.c_void_p).value
         u.ds = ctypes.cast(inst.doStep, ctypes.c_void_p).value
         u.gr = ctypes.cast(inst.getReal, ctypes.c_void_p).value
-        u.in_vr, u.n_in, u.in_buf = ctypes.addressof(inst.in_vr), inst.n_in, ctypes.addressof(inst.in_buf)
+        u.in_vr, u.n_in, u.in_buf = (
+            ctypes.addressof(inst.in_vr),
+            inst.n_in,
+            ctypes.addressof(inst.in_buf),
+        )
         u.gather = ctypes.addressof(gather)
-        u.out_vr, u.n_out, u.out = ctypes.addressof(inst.out_vr), inst.n_out, ctypes.addressof(inst.out_view)
+        u.out_vr, u.n_out, u.out = (
+            ctypes.addressof(inst.out_vr),
+            inst.n_out,
+            ctypes.addressof(inst.out_view),
+        )
         u.fmi3 = 1 if is_fmi3(inst) else 0
     return arr, keep
 

@@ -19,21 +19,29 @@ Probes are generic: the variables are taken from the modelDescription (the first
 parameter, the first Real output and input). ``start_values`` are set in Initialization Mode
 before each use of step mode (e.g. a gateway's ``key_file`` and ``port``).
 """
+
 from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from fmpy.fmi1 import FMICallException
 
 from .fmu import Slave, close_slave, open_slave
 
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
-STATUS = {OK: "fmi2OK", WARNING: "fmi2Warning", DISCARD: "fmi2Discard", ERROR: "fmi2Error", FATAL: "fmi2Fatal",
-          5: "fmi2Pending"}
+STATUS = {
+    OK: "fmi2OK",
+    WARNING: "fmi2Warning",
+    DISCARD: "fmi2Discard",
+    ERROR: "fmi2Error",
+    FATAL: "fmi2Fatal",
+    5: "fmi2Pending",
+}
 #: steps of the reset probe
 RESET_STEPS = 10
 
@@ -68,24 +76,35 @@ def _call(fn: Callable, *args) -> int:
 
 def _set(s: Slave, name: str, value: Any) -> int:
     vr, t = [s.vr[name]], s.types[name]
-    f = {"Real": s.fmu.setReal, "Integer": s.fmu.setInteger, "Boolean": s.fmu.setBoolean, "String": s.fmu.setString}[t]
+    f = {
+        "Real": s.fmu.setReal,
+        "Integer": s.fmu.setInteger,
+        "Boolean": s.fmu.setBoolean,
+        "String": s.fmu.setString,
+    }[t]
     if t == "String":
         value = str(value)
     return _call(f, vr, [value])
 
 
 def _to_step_mode(s: Slave, t: Target) -> None:
-    for what, st in (("fmi2SetupExperiment", _call(s.fmu.setupExperiment, None, 0.0)),
-                     ("fmi2EnterInitializationMode", _call(s.fmu.enterInitializationMode))):
+    for what, st in (
+        ("fmi2SetupExperiment", _call(s.fmu.setupExperiment, None, 0.0)),
+        ("fmi2EnterInitializationMode", _call(s.fmu.enterInitializationMode)),
+    ):
         if st != OK:
             raise ProbeFailed(f"{what} answered {STATUS.get(st, st)}: {_errors_text(s)}")
     for name, value in t.start_values.items():
         st = _set(s, name, value)
         if st != OK:
-            raise ProbeFailed(f"setting start value {name} = {value!r} answered {STATUS.get(st, st)}: {_errors_text(s)}")
+            raise ProbeFailed(
+                f"setting start value {name} = {value!r} answered {STATUS.get(st, st)}: {_errors_text(s)}"
+            )
     st = _call(s.fmu.exitInitializationMode)
     if st != OK:
-        raise ProbeFailed(f"fmi2ExitInitializationMode answered {STATUS.get(st, st)}: {_errors_text(s)}")
+        raise ProbeFailed(
+            f"fmi2ExitInitializationMode answered {STATUS.get(st, st)}: {_errors_text(s)}"
+        )
 
 
 def _errors_text(s: Slave, since: int = 0) -> str:
@@ -114,32 +133,109 @@ def _m(name, what, state, needs, act, variable=lambda t: None) -> Misuse:
 
 
 PROBES: tuple[Misuse, ...] = (
-    _m("set_fixed_parameter_after_init", "fmi2SetReal of a fixed parameter after fmi2ExitInitializationMode", "step",
-       "fixed_real", lambda s, t: [("fmi2SetReal", _set(s, t.fixed_real, 1.0))], lambda t: t.fixed_real),
-    _m("set_output", "fmi2SetReal of an output (step mode)", "step", "real_output",
-       lambda s, t: [("fmi2SetReal", _set(s, t.real_output, 0.5))], lambda t: t.real_output),
-    _m("set_output_before_init", "fmi2SetReal of an output before initialisation", "instantiated", "real_output",
-       lambda s, t: [("fmi2SetReal", _set(s, t.real_output, 0.5))], lambda t: t.real_output),
-    _m("get_unknown_vr", "fmi2GetReal of an unknown value reference", "step", "",
-       lambda s, t: [("fmi2GetReal", _call(s.fmu.getReal, [t.unknown_vr]))], lambda t: str(t.unknown_vr)),
-    _m("set_unknown_vr", "fmi2SetReal of an unknown value reference", "step", "",
-       lambda s, t: [("fmi2SetReal", _call(s.fmu.setReal, [t.unknown_vr], [0.0]))], lambda t: str(t.unknown_vr)),
-    _m("get_wrong_type", "fmi2GetInteger of a Real output", "step", "real_output",
-       lambda s, t: [("fmi2GetInteger", _call(s.fmu.getInteger, [t.vr[t.real_output]]))], lambda t: t.real_output),
-    _m("do_step_before_init", "fmi2DoStep right after fmi2Instantiate", "instantiated", "",
-       lambda s, t: [("fmi2DoStep", _call(s.fmu.doStep, 0.0, t.h))]),
-    _m("do_step_zero", "fmi2DoStep with communicationStepSize = 0", "step", "",
-       lambda s, t: [("fmi2DoStep", _call(s.fmu.doStep, 0.0, 0.0))], lambda t: "communicationStepSize"),
-    _m("do_step_negative", "fmi2DoStep with a negative communicationStepSize", "step", "",
-       lambda s, t: [("fmi2DoStep", _call(s.fmu.doStep, 0.0, -t.h))], lambda t: "communicationStepSize"),
-    _m("do_step_nan", "fmi2DoStep with communicationStepSize = NaN", "step", "",
-       lambda s, t: [("fmi2DoStep", _call(s.fmu.doStep, 0.0, math.nan))], lambda t: "communicationStepSize"),
-    _m("do_step_wrong_point", "fmi2DoStep at a currentCommunicationPoint 10 steps ahead of the FMU's time", "step", "",
-       lambda s, t: [("fmi2DoStep", _call(s.fmu.doStep, 10 * t.h, t.h))], lambda t: "currentCommunicationPoint"),
-    _m("nan_input", "a NaN input, then fmi2DoStep", "step", "real_input",
-       lambda s, t: _then_step(s, t, math.nan), lambda t: t.real_input),
-    _m("inf_input", "an infinite input, then fmi2DoStep", "step", "real_input",
-       lambda s, t: _then_step(s, t, math.inf), lambda t: t.real_input),
+    _m(
+        "set_fixed_parameter_after_init",
+        "fmi2SetReal of a fixed parameter after fmi2ExitInitializationMode",
+        "step",
+        "fixed_real",
+        lambda s, t: [("fmi2SetReal", _set(s, t.fixed_real, 1.0))],
+        lambda t: t.fixed_real,
+    ),
+    _m(
+        "set_output",
+        "fmi2SetReal of an output (step mode)",
+        "step",
+        "real_output",
+        lambda s, t: [("fmi2SetReal", _set(s, t.real_output, 0.5))],
+        lambda t: t.real_output,
+    ),
+    _m(
+        "set_output_before_init",
+        "fmi2SetReal of an output before initialisation",
+        "instantiated",
+        "real_output",
+        lambda s, t: [("fmi2SetReal", _set(s, t.real_output, 0.5))],
+        lambda t: t.real_output,
+    ),
+    _m(
+        "get_unknown_vr",
+        "fmi2GetReal of an unknown value reference",
+        "step",
+        "",
+        lambda s, t: [("fmi2GetReal", _call(s.fmu.getReal, [t.unknown_vr]))],
+        lambda t: str(t.unknown_vr),
+    ),
+    _m(
+        "set_unknown_vr",
+        "fmi2SetReal of an unknown value reference",
+        "step",
+        "",
+        lambda s, t: [("fmi2SetReal", _call(s.fmu.setReal, [t.unknown_vr], [0.0]))],
+        lambda t: str(t.unknown_vr),
+    ),
+    _m(
+        "get_wrong_type",
+        "fmi2GetInteger of a Real output",
+        "step",
+        "real_output",
+        lambda s, t: [("fmi2GetInteger", _call(s.fmu.getInteger, [t.vr[t.real_output]]))],
+        lambda t: t.real_output,
+    ),
+    _m(
+        "do_step_before_init",
+        "fmi2DoStep right after fmi2Instantiate",
+        "instantiated",
+        "",
+        lambda s, t: [("fmi2DoStep", _call(s.fmu.doStep, 0.0, t.h))],
+    ),
+    _m(
+        "do_step_zero",
+        "fmi2DoStep with communicationStepSize = 0",
+        "step",
+        "",
+        lambda s, t: [("fmi2DoStep", _call(s.fmu.doStep, 0.0, 0.0))],
+        lambda t: "communicationStepSize",
+    ),
+    _m(
+        "do_step_negative",
+        "fmi2DoStep with a negative communicationStepSize",
+        "step",
+        "",
+        lambda s, t: [("fmi2DoStep", _call(s.fmu.doStep, 0.0, -t.h))],
+        lambda t: "communicationStepSize",
+    ),
+    _m(
+        "do_step_nan",
+        "fmi2DoStep with communicationStepSize = NaN",
+        "step",
+        "",
+        lambda s, t: [("fmi2DoStep", _call(s.fmu.doStep, 0.0, math.nan))],
+        lambda t: "communicationStepSize",
+    ),
+    _m(
+        "do_step_wrong_point",
+        "fmi2DoStep at a currentCommunicationPoint 10 steps ahead of the FMU's time",
+        "step",
+        "",
+        lambda s, t: [("fmi2DoStep", _call(s.fmu.doStep, 10 * t.h, t.h))],
+        lambda t: "currentCommunicationPoint",
+    ),
+    _m(
+        "nan_input",
+        "a NaN input, then fmi2DoStep",
+        "step",
+        "real_input",
+        lambda s, t: _then_step(s, t, math.nan),
+        lambda t: t.real_input,
+    ),
+    _m(
+        "inf_input",
+        "an infinite input, then fmi2DoStep",
+        "step",
+        "real_input",
+        lambda s, t: _then_step(s, t, math.inf),
+        lambda t: t.real_input,
+    ),
 )
 
 
@@ -163,11 +259,18 @@ def target_of(fmu: str | Path, start_values: dict[str, Any] | None = None) -> Ta
     de = md.defaultExperiment
     h = float(de.stepSize) if de is not None and de.stepSize else 1e-3
     return Target(
-        Path(fmu), h, {v.name: v.valueReference for v in mv}, {v.name: v.type for v in mv},
-        first(lambda v: v.causality == "parameter" and v.variability == "fixed" and v.type == "Real"),
+        Path(fmu),
+        h,
+        {v.name: v.valueReference for v in mv},
+        {v.name: v.type for v in mv},
+        first(
+            lambda v: v.causality == "parameter" and v.variability == "fixed" and v.type == "Real"
+        ),
         first(lambda v: v.causality == "output" and v.type == "Real"),
         first(lambda v: v.causality == "input" and v.type == "Real"),
-        max(v.valueReference for v in mv) + 1000, dict(start_values or {}))
+        max(v.valueReference for v in mv) + 1000,
+        dict(start_values or {}),
+    )
 
 
 def _usable_after_error(s: Slave, t: Target, fatal: bool) -> list[str]:
@@ -179,7 +282,9 @@ def _usable_after_error(s: Slave, t: Target, fatal: bool) -> list[str]:
     if outs:
         st = _call(s.fmu.getReal, outs)
         if st != OK:
-            out.append(f"fmi2GetReal of the outputs after the error answered {STATUS.get(st, st)} (getters must still work)")
+            out.append(
+                f"fmi2GetReal of the outputs after the error answered {STATUS.get(st, st)} (getters must still work)"
+            )
     st = _call(s.fmu.reset)
     if st != OK:
         return out + [f"fmi2Reset after the error answered {STATUS.get(st, st)}: {_errors_text(s)}"]
@@ -190,7 +295,9 @@ def _usable_after_error(s: Slave, t: Target, fatal: bool) -> list[str]:
     n = len(s.messages)
     st = _call(s.fmu.doStep, 0.0, t.h)
     if st != OK:
-        out.append(f"fmi2DoStep after fmi2Reset answered {STATUS.get(st, st)}: {_errors_text(s, n)}")
+        out.append(
+            f"fmi2DoStep after fmi2Reset answered {STATUS.get(st, st)}: {_errors_text(s, n)}"
+        )
     else:
         _call(s.fmu.terminate)
     return out
@@ -203,7 +310,11 @@ def _outputs(t: Target) -> set[str]:
     if t.path not in _OUTPUTS:
         from fmpy import read_model_description
 
-        _OUTPUTS[t.path] = {v.name for v in read_model_description(str(t.path)).modelVariables if v.causality == "output"}
+        _OUTPUTS[t.path] = {
+            v.name
+            for v in read_model_description(str(t.path)).modelVariables
+            if v.causality == "output"
+        }
     return _OUTPUTS[t.path]
 
 
@@ -222,10 +333,14 @@ def run_probe(p: Misuse, t: Target) -> list[str]:
         calls = p.act(s, t)
         call, st = calls[-1]
         if st == OK:
-            return [f"{p.name}: {p.what}: silently accepted (fmi2OK from every call), expected fmi2Error"]
+            return [
+                f"{p.name}: {p.what}: silently accepted (fmi2OK from every call), expected fmi2Error"
+            ]
         problems = []
         if st != ERROR:
-            problems.append(f"{p.name}: {p.what}: {call} answered {STATUS.get(st, st)}, expected fmi2Error")
+            problems.append(
+                f"{p.name}: {p.what}: {call} answered {STATUS.get(st, st)}, expected fmi2Error"
+            )
         errs = [m for stat, _, m in s.messages[n:] if stat >= ERROR]
         var = p.variable(t)
         if not any(_names(m, call) and (var is None or _names(m, var)) for m in errs):
@@ -247,7 +362,9 @@ def reset_problems(t: Target) -> list[str]:
             if i:
                 st = _call(s.fmu.reset)
                 if st != OK:
-                    return [f"reset_equals_first_run: fmi2Reset answered {STATUS.get(st, st)}: {_errors_text(s)}"]
+                    return [
+                        f"reset_equals_first_run: fmi2Reset answered {STATUS.get(st, st)}: {_errors_text(s)}"
+                    ]
             try:
                 _to_step_mode(s, t)
             except ProbeFailed as e:
@@ -256,16 +373,22 @@ def reset_problems(t: Target) -> list[str]:
             rows = []
             for k in range(RESET_STEPS):
                 if t.real_input is not None and _set(s, t.real_input, 0.01) != OK:
-                    return [f"reset_equals_first_run: run {i + 1}: fmi2SetReal failed: {_errors_text(s)}"]
+                    return [
+                        f"reset_equals_first_run: run {i + 1}: fmi2SetReal failed: {_errors_text(s)}"
+                    ]
                 st = _call(s.fmu.doStep, k * t.h, t.h)
                 if st != OK:
-                    return [f"reset_equals_first_run: run {i + 1}: fmi2DoStep at step {k} answered "
-                            f"{STATUS.get(st, st)}: {_errors_text(s)}"]
+                    return [
+                        f"reset_equals_first_run: run {i + 1}: fmi2DoStep at step {k} answered "
+                        f"{STATUS.get(st, st)}: {_errors_text(s)}"
+                    ]
                 rows.append(list(s.fmu.getReal(outs)) if outs else [])
             runs.append(rows)
         if runs[0] != runs[1]:
             k = next(i for i, (a, b) in enumerate(zip(*runs)) if a != b)
-            return [f"reset_equals_first_run: after fmi2Reset step {k} gives {runs[1][k]}, the first run {runs[0][k]}"]
+            return [
+                f"reset_equals_first_run: after fmi2Reset step {k} gives {runs[1][k]}, the first run {runs[0][k]}"
+            ]
         return []
     finally:
         s.state = "failed"

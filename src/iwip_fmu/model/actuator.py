@@ -7,6 +7,7 @@ data; how each one was derived, and what was assumed, is in docs/actuator.md. Th
 gives no data of its bench motor, so ``"ideal"`` (``motor_kt = 0``: the command is delivered
 at any wheel speed) stays the default of every paper run. Pure and stdlib only.
 """
+
 from __future__ import annotations
 
 import math
@@ -39,14 +40,22 @@ class MotorPreset:
 
     def plant_options(self) -> dict[str, float]:
         """The plant parameters ``{motor_kt, motor_R, motor_V_max, motor_I_max}``."""
-        return {"motor_kt": self.kt, "motor_R": self.R, "motor_V_max": self.V_max, "motor_I_max": self.I_max}
+        return {
+            "motor_kt": self.kt,
+            "motor_R": self.R,
+            "motor_V_max": self.V_max,
+            "motor_I_max": self.I_max,
+        }
 
     @property
     def torque_limit(self) -> float:
         """Largest torque at rest [N.m]: ``kt min(I_max, V_max / R)`` (inf for the ideal actuator)."""
         if self.kt <= 0.0:
             return math.inf
-        i = min(self.I_max if self.I_max > 0.0 else math.inf, self.V_max / self.R if self.V_max > 0.0 else math.inf)
+        i = min(
+            self.I_max if self.I_max > 0.0 else math.inf,
+            self.V_max / self.R if self.V_max > 0.0 else math.inf,
+        )
         return self.kt * i
 
     @property
@@ -69,8 +78,17 @@ GIMBAL_TORQUE = 0.1500 * 9.80665 / 10.0  # 1500 g.cm [N.m]
 NEO550_KT = kt_from_kv(917.0)
 
 MOTOR_PRESETS: dict[str, MotorPreset] = {
-    "ideal": MotorPreset(0.0, 0.0, 0.0, 0.0, "ideal actuator (any torque at any wheel speed; the paper runs)"),
-    "gimbal-gm4108": MotorPreset(GIMBAL_KT, 11.1, 12.0, GIMBAL_TORQUE / GIMBAL_KT,
-                                 "GM4108H-120T-class gimbal motor, 12 V, current limit at the rated 0.147 N.m"),
-    "neo550-vesc": MotorPreset(NEO550_KT, 12.0 / 100.0, 12.0, 20.0, "NEO 550 + VESC, 12 V, 20 A firmware cap"),
+    "ideal": MotorPreset(
+        0.0, 0.0, 0.0, 0.0, "ideal actuator (any torque at any wheel speed; the paper runs)"
+    ),
+    "gimbal-gm4108": MotorPreset(
+        GIMBAL_KT,
+        11.1,
+        12.0,
+        GIMBAL_TORQUE / GIMBAL_KT,
+        "GM4108H-120T-class gimbal motor, 12 V, current limit at the rated 0.147 N.m",
+    ),
+    "neo550-vesc": MotorPreset(
+        NEO550_KT, 12.0 / 100.0, 12.0, 20.0, "NEO 550 + VESC, 12 V, 20 A firmware cap"
+    ),
 }

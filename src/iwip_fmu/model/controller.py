@@ -18,18 +18,21 @@ printed (22) and (28) exist as :func:`desired_trajectory_printed` and
 :func:`sliding_variable_printed`, injectable into :func:`controller_update` (the FMUs use
 the corrected readings).
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 from .params import DEFAULT, IWIPParams, ParameterError, check_nonnegative, check_positive
 
 READINGS = ("torque", "acceleration")
 
 
-def strict_feedback(theta1: float, dtheta1: float, dtheta2: float, p: IWIPParams) -> tuple[float, float, float]:
+def strict_feedback(
+    theta1: float, dtheta1: float, dtheta2: float, p: IWIPParams
+) -> tuple[float, float, float]:
     """Strict-feedback coordinates, eqs. (13)-(15).
 
     ``z1 = (I + i2) dtheta1 + i2 dtheta2`` (angular momentum) [kg.m2/s],
@@ -47,7 +50,9 @@ def desired_trajectory(z1: float, dz1: float) -> tuple[float, float]:
     return -math.atan(z1), -dz1 / (1.0 + z1 * z1)
 
 
-def sliding_variable(theta1: float, dtheta1: float, theta1d: float, dtheta1d: float, alpha1: float) -> float:
+def sliding_variable(
+    theta1: float, dtheta1: float, theta1d: float, dtheta1d: float, alpha1: float
+) -> float:
     """Sliding variable, eq. (28) with its first term read as the rate error.
 
     ``sigma = (dtheta1d - dtheta1) + alpha1 (theta1d - theta1)`` [rad/s].
@@ -65,7 +70,9 @@ def desired_trajectory_printed(z1: float, dz1: float) -> tuple[float, float]:
     return -math.atan(z1), dz1 / (1.0 + z1 * z1)
 
 
-def sliding_variable_printed(theta1: float, dtheta1: float, theta1d: float, dtheta1d: float, alpha1: float) -> float:
+def sliding_variable_printed(
+    theta1: float, dtheta1: float, theta1d: float, dtheta1d: float, alpha1: float
+) -> float:
     """Eq. (28) as printed: ``sigma = (theta1d - theta1) + alpha1 (theta1d - theta1)``.
 
     Both terms are the angle error (``dtheta1``, ``dtheta1d`` unused), so sigma has
@@ -93,7 +100,9 @@ def super_twisting(sigma: float, w: float, k1: float, k2: float, h: float) -> tu
     return -k1 * math.sqrt(abs(sigma)) * s + w, w - h * k2 * s
 
 
-def alpha_beta(theta1: float, p: IWIPParams, d1_hat: float = 0.0, d2_hat: float = 0.0) -> tuple[float, float]:
+def alpha_beta(
+    theta1: float, p: IWIPParams, d1_hat: float = 0.0, d2_hat: float = 0.0
+) -> tuple[float, float]:
     """Collocated partial-feedback-linearisation terms (8)-(10) for the IWIP.
 
     With ``m11 = I + i2``, ``m12 = m21 = m22 = i2``, ``h1 = -(m0 g sin(theta1) + d1_hat)``
@@ -184,7 +193,7 @@ class ControllerConfig:
     tau_max: float = 0.0
     anti_windup: bool = False
 
-    def validated(self) -> "ControllerConfig":
+    def validated(self) -> ControllerConfig:
         """Return ``self`` after checking; raises :class:`ParameterError` naming the parameter."""
         self.params.validated()
         check_positive("k1", self.gains.k1)
@@ -192,7 +201,9 @@ class ControllerConfig:
         check_positive("alpha1", self.gains.alpha1)
         check_nonnegative("tau_max", self.tau_max)
         if self.gains.reading not in READINGS:
-            raise ParameterError(f"parameter 'reading' must be one of {READINGS}, got {self.gains.reading!r}")
+            raise ParameterError(
+                f"parameter 'reading' must be one of {READINGS}, got {self.gains.reading!r}"
+            )
         return self
 
 
@@ -202,9 +213,15 @@ DesiredRate = Callable[[float, float], "tuple[float, float]"]
 Sliding = Callable[[float, float, float, float, float], float]
 
 
-def controller_update(w: float, y: tuple[float, float, float], d_hat: tuple[float, float], cfg: ControllerConfig,
-                      h: float, desired_rate: DesiredRate = desired_trajectory,
-                      sliding: Sliding = sliding_variable) -> tuple[float, float, float, float]:
+def controller_update(
+    w: float,
+    y: tuple[float, float, float],
+    d_hat: tuple[float, float],
+    cfg: ControllerConfig,
+    h: float,
+    desired_rate: DesiredRate = desired_trajectory,
+    sliding: Sliding = sliding_variable,
+) -> tuple[float, float, float, float]:
     """One sample of the STW controller as a pure function: ``(w_next, tau, sigma, theta1d)``.
 
     Implements (13)-(15), (21)-(22), (28), (26)-(27) and (8)-(10).
@@ -262,9 +279,16 @@ def integral_held(sigma: float, shortfall: float, tau: float) -> bool:
     return abs(shortfall) > WINDUP_TOL * (1.0 + abs(tau)) and -sign(sigma) * shortfall > 0.0
 
 
-def controller_sample(w: float, sigma: float, dt: float | None, y: tuple[float, float, float],
-                      d_hat: tuple[float, float], cfg: ControllerConfig, tau: float = 0.0,
-                      tau_m: float | None = None) -> tuple[float, float, float, float]:
+def controller_sample(
+    w: float,
+    sigma: float,
+    dt: float | None,
+    y: tuple[float, float, float],
+    d_hat: tuple[float, float],
+    cfg: ControllerConfig,
+    tau: float = 0.0,
+    tau_m: float | None = None,
+) -> tuple[float, float, float, float]:
     """A sample taken ``dt`` after the previous one, for any (variable) sample interval.
 
     First the integral of (27) advances over the interval just ended, forward Euler with
@@ -282,7 +306,9 @@ def controller_sample(w: float, sigma: float, dt: float | None, y: tuple[float, 
     (w, tau, sigma, theta1d) : tuple of float
         ``w`` is the integral at this sample (before its own interval).
     """
-    if dt is not None and not (cfg.anti_windup and tau_m is not None and integral_held(sigma, tau - tau_m, tau)):
+    if dt is not None and not (
+        cfg.anti_windup and tau_m is not None and integral_held(sigma, tau - tau_m, tau)
+    ):
         w = super_twisting(sigma, w, cfg.gains.k1, cfg.gains.k2, dt)[1]
     _, tau, sigma, th1d = controller_update(w, y, d_hat, cfg, 0.0)
     return w, tau, sigma, th1d
@@ -302,8 +328,13 @@ class STWController:
         Passed to :func:`controller_update` (the paper's printed readings, for studies).
     """
 
-    def __init__(self, cfg: ControllerConfig = ControllerConfig(), *, desired_rate: DesiredRate = desired_trajectory,
-                 sliding: Sliding = sliding_variable):
+    def __init__(
+        self,
+        cfg: ControllerConfig = ControllerConfig(),
+        *,
+        desired_rate: DesiredRate = desired_trajectory,
+        sliding: Sliding = sliding_variable,
+    ):
         self.cfg = cfg.validated()
         self.desired_rate = desired_rate
         self.sliding = sliding
@@ -311,12 +342,21 @@ class STWController:
         self.sigma = 0.0
         self.theta1d = 0.0
 
-    def step(self, theta1: float, dtheta1: float, dtheta2: float, d1_hat: float, d2_hat: float, h: float) -> float:
+    def step(
+        self, theta1: float, dtheta1: float, dtheta2: float, d1_hat: float, d2_hat: float, h: float
+    ) -> float:
         """Process one sample and return the torque command ``tau`` [N.m] held until the next.
 
         :func:`controller_update` with this controller's state; the integral ``w``
         advances by ``h``.
         """
         self.w, tau, self.sigma, self.theta1d = controller_update(
-            self.w, (theta1, dtheta1, dtheta2), (d1_hat, d2_hat), self.cfg, h, self.desired_rate, self.sliding)
+            self.w,
+            (theta1, dtheta1, dtheta2),
+            (d1_hat, d2_hat),
+            self.cfg,
+            h,
+            self.desired_rate,
+            self.sliding,
+        )
         return tau

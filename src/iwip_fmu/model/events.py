@@ -3,6 +3,7 @@
 Times are mapped to step indices once (``k = round(t / h)``), so an event happens at a
 step boundary exactly and the master and the reference agree on it bit for bit.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

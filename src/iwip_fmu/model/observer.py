@@ -8,6 +8,7 @@ constant disturbance the estimation error decays as ``exp(-phi t)`` (33) at the 
 The update is the pure function :func:`observer_update` (state in, state out);
 :class:`DisturbanceObserver` only holds the :class:`ObserverState` between samples.
 """
+
 from __future__ import annotations
 
 import math
@@ -17,7 +18,9 @@ from typing import Optional
 from .params import DEFAULT, IWIPParams, ParameterError, check_positive
 
 
-def disturbance_measurement(theta1: float, ddtheta1: float, ddtheta2: float, tau: float, p: IWIPParams) -> tuple[float, float]:
+def disturbance_measurement(
+    theta1: float, ddtheta1: float, ddtheta2: float, tau: float, p: IWIPParams
+) -> tuple[float, float]:
     """Right-hand side of (30): ``d = M(q) qdd + H(q, qd) - [0, tau]`` for the IWIP.
 
     ``M = [[I + i2, i2], [i2, i2]]`` and ``H = [-m0 g sin(theta1), 0]`` from (12).
@@ -47,7 +50,7 @@ class ObserverConfig:
     params: IWIPParams = field(default_factory=lambda: DEFAULT)
     tau_lag: int = 0
 
-    def validated(self) -> "ObserverConfig":
+    def validated(self) -> ObserverConfig:
         """Return ``self`` after checking; raises :class:`ParameterError` naming the parameter."""
         self.params.validated()
         check_positive("phi", self.phi)
@@ -60,11 +63,12 @@ class ObserverConfig:
 #: ``(d1_hat, d2_hat, prev_dtheta1, prev_dtheta2, tau_prev)`` -- the estimates [N.m], the
 #: previous sample's velocities [rad/s] and ``tau`` input [N.m] (used when ``tau_lag = 1``).
 #: ``None`` before the first sample: the first sample then differences to itself.
-ObserverState = Optional[tuple[float, float, float, float, float]]
+ObserverState = Optional[tuple[float, float, float, float, float]]  # noqa: UP045
 
 
-def observer_update(state: ObserverState, y: tuple[float, float, float], tau: float, cfg: ObserverConfig,
-                    h: float) -> tuple[tuple[float, float, float, float, float], tuple[float, float]]:
+def observer_update(
+    state: ObserverState, y: tuple[float, float, float], tau: float, cfg: ObserverConfig, h: float
+) -> tuple[tuple[float, float, float, float, float], tuple[float, float]]:
     """One sample of the observer (29)-(31) as a pure function: ``(state_next, (d1_hat, d2_hat))``.
 
     ``a = (dtheta - dtheta_prev) / h``; ``d_meas`` from (30) with the ``tau`` that acted
@@ -126,7 +130,11 @@ class DisturbanceObserver:
         """Start from ``d_hat = 0`` with the given velocities as the previous sample."""
         self.state = (0.0, 0.0, dtheta1, dtheta2, tau)
 
-    def step(self, theta1: float, dtheta1: float, dtheta2: float, tau: float, h: float) -> tuple[float, float]:
+    def step(
+        self, theta1: float, dtheta1: float, dtheta2: float, tau: float, h: float
+    ) -> tuple[float, float]:
         """Take one sample and return ``(d1_hat, d2_hat)`` [N.m] (:func:`observer_update`)."""
-        self.state, d_hat = observer_update(self.state, (theta1, dtheta1, dtheta2), tau, self.cfg, h)
+        self.state, d_hat = observer_update(
+            self.state, (theta1, dtheta1, dtheta2), tau, self.cfg, h
+        )
         return d_hat

@@ -4,6 +4,7 @@ One place defines the physical parameters, their units and the derived constants
 ``I = m l**2 + M L**2 + i1`` and ``m0 = m l + M L`` (Sec. III). Every FMU, the
 reference simulation and the tests take their defaults from here.
 """
+
 from __future__ import annotations
 
 import math
@@ -71,7 +72,7 @@ class IWIPParams:
 
     i1: float = 0.031468
     i2: float = 4.176e-4
-    l: float = 0.06
+    l: float = 0.06  # noqa: E741
     L: float = 0.044
     m: float = 3.228
     M: float = 0.86422
@@ -87,7 +88,7 @@ class IWIPParams:
         """Gravity moment arm times mass, ``m0 = m l + M L`` [kg.m] (Sec. III)."""
         return self.m * self.l + self.M * self.L
 
-    def validated(self) -> "IWIPParams":
+    def validated(self) -> IWIPParams:
         """Return ``self`` after checking every parameter is finite and positive.
 
         Raises
@@ -99,11 +100,11 @@ class IWIPParams:
             check_positive(f.name, getattr(self, f.name))
         return self
 
-    def with_(self, **changes: float) -> "IWIPParams":
+    def with_(self, **changes: float) -> IWIPParams:
         """Return a copy with some parameters changed (unknown names raise ``TypeError``)."""
         return replace(self, **changes)
 
-    def scaled(self, factor: float) -> "IWIPParams":
+    def scaled(self, factor: float) -> IWIPParams:
         """Return a copy with every inertia, length and mass multiplied by ``factor`` (``g`` kept)."""
         return replace(self, **{k: v * factor for k, v in asdict(self).items() if k != "g"})
 

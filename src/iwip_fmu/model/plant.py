@@ -5,6 +5,7 @@ State ``x = (theta1, dtheta1, theta2, dtheta2)`` [rad, rad/s, rad, rad/s]:
 relative to the body. Plain-float arithmetic throughout: NumPy on a 4-element state
 costs more than it saves.
 """
+
 from __future__ import annotations
 
 import math
@@ -34,7 +35,9 @@ MOTOR_KT_MAX = 1000.0
 MOTOR_R_MIN = 1e-6
 
 
-def joint_torque(tau: float, dtheta2: float, tau_max: float, b_visc: float, tau_coulomb: float) -> float:
+def joint_torque(
+    tau: float, dtheta2: float, tau_max: float, b_visc: float, tau_coulomb: float
+) -> float:
     """Torque acting on the wheel joint: saturated motor torque minus friction [N.m].
 
     ``tau_j = sat(tau, tau_max) - b_visc*dtheta2 - tau_coulomb*sign(dtheta2)``;
@@ -49,7 +52,9 @@ def joint_torque(tau: float, dtheta2: float, tau_max: float, b_visc: float, tau_
     return tau
 
 
-def motor_current(tau: float, dtheta2: float, kt: float, R: float, V_max: float, I_max: float) -> float:
+def motor_current(
+    tau: float, dtheta2: float, kt: float, R: float, V_max: float, I_max: float
+) -> float:
     """Current delivered by a current-controlled DC motor drive [A] (``docs/actuator.md``).
 
     The command ``tau`` asks for ``i* = tau / kt``; the drive delivers
@@ -69,7 +74,9 @@ def motor_current(tau: float, dtheta2: float, kt: float, R: float, V_max: float,
     return min(max(i, lo), hi)
 
 
-def motor_torque(tau: float, dtheta2: float, kt: float, R: float, V_max: float, I_max: float) -> float:
+def motor_torque(
+    tau: float, dtheta2: float, kt: float, R: float, V_max: float, I_max: float
+) -> float:
     """Delivered motor torque ``tau_m = kt i`` [N.m], ``i`` from :func:`motor_current`."""
     return kt * motor_current(tau, dtheta2, kt, R, V_max, I_max)
 
@@ -163,29 +170,41 @@ class PlantConfig:
     motor_V_max: float = 0.0
     motor_I_max: float = 0.0
 
-    def validated(self) -> "PlantConfig":
+    def validated(self) -> PlantConfig:
         """Return ``self`` after checking every option; raises :class:`ParameterError` naming it."""
         self.params.validated()
         if int(self.substeps) != self.substeps or self.substeps < 1:
-            raise ParameterError(f"parameter 'substeps' must be an integer >= 1, got {self.substeps!r}")
+            raise ParameterError(
+                f"parameter 'substeps' must be an integer >= 1, got {self.substeps!r}"
+            )
         if self.substeps > SUBSTEPS_MAX:
-            raise ParameterError(f"parameter 'substeps' must be <= {SUBSTEPS_MAX}, got {self.substeps!r}")
+            raise ParameterError(
+                f"parameter 'substeps' must be <= {SUBSTEPS_MAX}, got {self.substeps!r}"
+            )
         if not (self.max_step == 0.0 or MAX_STEP_MIN <= self.max_step <= STEP_BOUND):  # NaN too
-            raise ParameterError(f"parameter 'max_step' must be 0 (no limit) or in [{MAX_STEP_MIN:g}, {STEP_BOUND:g}] s, "
-                                 f"got {self.max_step!r}")
+            raise ParameterError(
+                f"parameter 'max_step' must be 0 (no limit) or in [{MAX_STEP_MIN:g}, {STEP_BOUND:g}] s, "
+                f"got {self.max_step!r}"
+            )
         for name in ("tau_max", "b_visc", "tau_coulomb", "noise_std") + MOTOR_OPTIONS:
             check_nonnegative(name, getattr(self, name))
         if self.motor_kt > MOTOR_KT_MAX:
-            raise ParameterError(f"parameter 'motor_kt' must be <= {MOTOR_KT_MAX:g} N.m/A, got {self.motor_kt!r}")
+            raise ParameterError(
+                f"parameter 'motor_kt' must be <= {MOTOR_KT_MAX:g} N.m/A, got {self.motor_kt!r}"
+            )
         if self.motor_kt > 0.0 and self.motor_V_max > 0.0 and not self.motor_R >= MOTOR_R_MIN:
-            raise ParameterError(f"parameter 'motor_R' must be >= {MOTOR_R_MIN:g} Ohm when motor_V_max > 0, "
-                                 f"got {self.motor_R!r}")
+            raise ParameterError(
+                f"parameter 'motor_R' must be >= {MOTOR_R_MIN:g} Ohm when motor_V_max > 0, "
+                f"got {self.motor_R!r}"
+            )
         for name in ("encoder_cpr", "delay_steps"):
             v = getattr(self, name)
             if int(v) != v or v < 0:
                 raise ParameterError(f"parameter '{name}' must be an integer >= 0, got {v!r}")
         if self.delay_steps > DELAY_STEPS_MAX:
-            raise ParameterError(f"parameter 'delay_steps' must be <= {DELAY_STEPS_MAX}, got {self.delay_steps!r}")
+            raise ParameterError(
+                f"parameter 'delay_steps' must be <= {DELAY_STEPS_MAX}, got {self.delay_steps!r}"
+            )
         return self
 
 
@@ -225,8 +244,10 @@ def rk4_step(x: State, tau: float, d1: float, d2: float, h: float, cfg: PlantCon
         def joint(w: float) -> float:
             return joint_torque(motor_torque(tau, w, km, rm, vm, im), w, 0.0, bv, tc)
     else:
+
         def joint(w: float) -> float:
             return joint_torque(tau, w, 0.0, bv, tc)
+
     sin = math.sin
     th1, w1, th2, w2 = x
     for _ in range(n):
@@ -267,7 +288,9 @@ def quantise(angle: float, cpr: int) -> float:
 def _bad_step(tau: float, ta: float, d1: float, d2: float, h: float) -> ParameterError:
     for name, v, shown in (("tau", ta, tau), ("d1", d1, d1), ("d2", d2, d2)):
         if not -TORQUE_BOUND <= v <= TORQUE_BOUND:
-            return ParameterError(f"input '{name}' must be finite and within +-{TORQUE_BOUND:g} N.m, got {shown!r}")
+            return ParameterError(
+                f"input '{name}' must be finite and within +-{TORQUE_BOUND:g} N.m, got {shown!r}"
+            )
     return ParameterError(f"step size h must be in (0, {STEP_BOUND:g}] s, got {h!r}")
 
 
@@ -286,7 +309,9 @@ class Plant:
         self.cfg = cfg.validated()
         for name, v in zip(("theta1_0", "dtheta1_0", "theta2_0", "dtheta2_0"), x0):
             if abs(check_finite(name, v)) > STATE_BOUND:
-                raise ParameterError(f"parameter '{name}' must be within +-{STATE_BOUND:g}, got {v!r}")
+                raise ParameterError(
+                    f"parameter '{name}' must be within +-{STATE_BOUND:g}, got {v!r}"
+                )
         self.x: State = tuple(float(v) for v in x0)  # type: ignore[assignment]
         self._rng = random.Random(int(cfg.seed))
         self._delay: deque[State] = deque(maxlen=int(cfg.delay_steps) + 1)
@@ -311,8 +336,12 @@ class Plant:
         """
         tm = self.cfg.tau_max
         ta = min(max(tau, -tm), tm) if tm > 0.0 else tau
-        if not (-TORQUE_BOUND <= ta <= TORQUE_BOUND and -TORQUE_BOUND <= d1 <= TORQUE_BOUND
-                and -TORQUE_BOUND <= d2 <= TORQUE_BOUND and 0.0 < h <= STEP_BOUND):
+        if not (
+            -TORQUE_BOUND <= ta <= TORQUE_BOUND
+            and -TORQUE_BOUND <= d1 <= TORQUE_BOUND
+            and -TORQUE_BOUND <= d2 <= TORQUE_BOUND
+            and 0.0 < h <= STEP_BOUND
+        ):
             raise _bad_step(tau, ta, d1, d2, h)
         self.x = rk4_step(self.x, tau, d1, d2, h, self.cfg)
         self._tau = ta
