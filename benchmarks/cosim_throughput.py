@@ -4,7 +4,7 @@
                                           [--skip ecos,ecospy,libcosim] [--json PATH]
 
 Everything is measured in one process run, on one set of FMU files (``fmus/build`` staged
-into a temporary folder and made native-loadable for ecos, ``iwip_fmu.build.loader``) and
+into a temporary folder and made native-loadable for ecos, ``iwip_fmu.export.loader``) and
 one SSP (the project's ``SystemStructure.ssd`` with the scenario's parameters as an SSV set,
 as ``iwip-fmu crosscheck`` does). The measurements are interleaved: every repetition runs
 each case once, in a rotated order, so slow phases of a shared machine hit every case alike;
@@ -373,7 +373,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     skip = {s.strip() for s in a.skip.split(",") if s.strip()}
 
-    from iwip_fmu.build.loader import make_all_native_loadable
+    from iwip_fmu.export.loader import make_all_native_loadable
     from iwip_fmu.orchestration.master import Master, start_values
     from iwip_fmu.orchestration.scenario import load_scenario
     from iwip_fmu.orchestration.studies.interop.crosscheck import (

@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     from iwip_fmu.orchestration import Master, Scenario
-    from iwip_fmu.orchestration.fmus import ensure_fmus
+    from iwip_fmu.orchestration.ensure import ensure_fmus
     from iwip_fmu.orchestration.scenario import SCENARIO_DIR
 
     ensure_fmus(None, a.fmu_dir)

@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     from iwip_fmu.orchestration import Master, load_scenario
-    from iwip_fmu.orchestration.fmus import ensure_fmus
+    from iwip_fmu.orchestration.ensure import ensure_fmus
 
     ensure_fmus(None, a.fmu_dir)
     sc = load_scenario(a.scenario, fmu_dir=a.fmu_dir)

@@ -69,7 +69,7 @@ class ClientPlant:
 
 class FmuPlant:
     def __init__(self, port, key_file, x0, stale_after):
-        from iwip_fmu.build.fmus import build_fmu
+        from iwip_fmu.export.builder import build_fmu
         from iwip_fmu.host.fmu import open_slave
 
         self.tmp = tempfile.TemporaryDirectory(prefix="rt_bench_")
@@ -106,7 +106,7 @@ def run_master(args, key_file: Path, tmp: Path, bench_cls=BenchProcess) -> int:
     """The scenario through the fmpy master, plant = HardwareGateway + the bench in real-time mode."""
     import dataclasses
 
-    from iwip_fmu.build.fmus import build_fmu, build_fmus
+    from iwip_fmu.export.builder import build_fmu, build_fmus
     from iwip_fmu.orchestration.master import Master
     from iwip_fmu.orchestration.pacing import Pacer
     from iwip_fmu.orchestration.scenario import load_scenario

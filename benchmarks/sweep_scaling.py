@@ -30,7 +30,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from iwip_fmu.orchestration.fmus import ensure_fmus  # noqa: E402
+from iwip_fmu.orchestration.ensure import ensure_fmus  # noqa: E402
 from iwip_fmu.orchestration.studies.sweep import (
     bundle_master,
     campaign_from_dict,

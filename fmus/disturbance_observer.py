@@ -19,9 +19,9 @@ torque of the last step), which keeps the loop's dependency graph acyclic.
 
 import importlib
 
-CORE = "iwip_fmu"  # rewritten by iwip_fmu.build.fmus to the vendored core package
+CORE = "iwip_fmu"  # rewritten by iwip_fmu.export.builder to the vendored core package
 
-_adapter = importlib.import_module(CORE + ".fmu.adapter")
+_adapter = importlib.import_module(CORE + ".slave.fmi2")
 _params = importlib.import_module(CORE + ".model.params")
 _observer = importlib.import_module(CORE + ".model.observer")
 _vars = importlib.import_module(CORE + ".model.variables")

@@ -16,15 +16,15 @@ Extra outputs: ``status`` (bit field, see ``protocol.Status``) and ``data_age`` 
 The handshake happens in ``fmi2ExitInitializationMode``; a wrong key, an unreachable bench,
 a refused configuration or a lost reply after the bounded retries fail the FMI call with
 a logged ``fmi2Error`` message naming the cause; the call returns ``fmi2Error`` (see
-``iwip_fmu.fmu.adapter``).
+``iwip_fmu.slave.fmi2``).
 """
 
 import importlib
 import math
 
-CORE = "iwip_fmu"  # rewritten by iwip_fmu.build.fmus to the vendored core package
+CORE = "iwip_fmu"  # rewritten by iwip_fmu.export.builder to the vendored core package
 
-_adapter = importlib.import_module(CORE + ".fmu.adapter")
+_adapter = importlib.import_module(CORE + ".slave.fmi2")
 _vars = importlib.import_module(CORE + ".model.variables")
 P = importlib.import_module(CORE + ".gateway.protocol")
 _client = importlib.import_module(CORE + ".gateway.client")

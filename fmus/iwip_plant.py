@@ -3,11 +3,11 @@
 A thin adapter over ``iwip_fmu.model.plant.Plant`` (eq. (12) with the disturbances of (29));
 its variables are the table ``iwip_fmu.model.variables.PLANT``. ``iwip-fmu build`` bundles
 the core under a vendored name and rewrites the ``CORE = ...`` line below to it, so the FMU
-runs the core it was built with (see ``iwip_fmu.build.fmus``).
+runs the core it was built with (see ``iwip_fmu.export.builder``).
 
 Any positive communication step: the held inputs are integrated over the step with RK4
 sub-steps no longer than ``max_step`` (``iwip_fmu.model.plant.n_substeps``); a step within
-1e-6 relative of ``h`` is taken as exactly ``h`` (``iwip_fmu.fmu.adapter``).
+1e-6 relative of ``h`` is taken as exactly ``h`` (``iwip_fmu.slave.fmi2``).
 
 Outputs depend on no input (direct feedthrough free): the measurement after a step only
 depends on the inputs held over that step. In Initialization Mode they are the initial
@@ -19,9 +19,9 @@ initial state.
 
 import importlib
 
-CORE = "iwip_fmu"  # rewritten by iwip_fmu.build.fmus to the vendored core package
+CORE = "iwip_fmu"  # rewritten by iwip_fmu.export.builder to the vendored core package
 
-_adapter = importlib.import_module(CORE + ".fmu.adapter")
+_adapter = importlib.import_module(CORE + ".slave.fmi2")
 _params = importlib.import_module(CORE + ".model.params")
 _plant = importlib.import_module(CORE + ".model.plant")
 _vars = importlib.import_module(CORE + ".model.variables")

@@ -24,9 +24,9 @@ semantics as in ``iwip_fmu.reference``:
 
 import importlib
 
-CORE = "iwip_fmu"  # rewritten by iwip_fmu.build.fmus to the vendored core package
+CORE = "iwip_fmu"  # rewritten by iwip_fmu.export.builder to the vendored core package
 
-_adapter = importlib.import_module(CORE + ".fmu.adapter")
+_adapter = importlib.import_module(CORE + ".slave.fmi2")
 _params = importlib.import_module(CORE + ".model.params")
 _controller = importlib.import_module(CORE + ".model.controller")
 _vars = importlib.import_module(CORE + ".model.variables")

@@ -12,6 +12,12 @@ Public API::
 ``run_scenario`` caches one :class:`Master` per (SSD, FMU folder) per process.
 """
 
+if __name__ != "iwip_fmu.orchestration":  # the folder imported as a top-level package (cwd = repo root)
+    raise ImportError(
+        f"this is the package iwip_fmu.orchestration, imported here as {__name__!r}: "
+        "import iwip_fmu.orchestration (pip install -e . puts it on the path)"
+    )
+
 from .master import CosimError, FmuLoadError, Master, RunResult, get_master, run_scenario
 from .metrics import compute_metrics
 from .scenario import SCENARIO_DIR, Change, Scenario, ScenarioError, list_scenarios, load_scenario

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from iwip_fmu._io import atomic_write
+from iwip_fmu.fileio import atomic_write
 
 #: Largest |value| drawn [same unit as the signal]: beyond it (a diverged run) matplotlib's
 #: autoscaling overflows, so such samples, like NaN and inf, are left out of the curve.

@@ -9,8 +9,8 @@ import pytest
 
 @pytest.fixture(scope="session")
 def built_fmus(tmp_path_factory) -> dict[str, Path]:
-    """Every FMU of ``iwip_fmu.build.FMUS``, built once into a session tmp dir: name -> .fmu path."""
-    from iwip_fmu.build.fmus import FMUS, build_fmus
+    """Every FMU of ``iwip_fmu.export.FMUS``, built once into a session tmp dir: name -> .fmu path."""
+    from iwip_fmu.export.builder import FMUS, build_fmus
 
     out = tmp_path_factory.mktemp("fmus")
     built = build_fmus(out, list(FMUS))

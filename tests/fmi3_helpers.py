@@ -24,10 +24,10 @@ def require_pythonfmu3() -> None:
 
 
 def fmi3_fmus() -> dict[str, Path]:
-    """name -> FMI 3.0 ``.fmu`` of every FMU of ``iwip_fmu.build.fmus.FMUS`` (built on first use)."""
+    """name -> FMI 3.0 ``.fmu`` of every FMU of ``iwip_fmu.export.builder.FMUS`` (built on first use)."""
     require_pythonfmu3()
     if not _BUILT:
-        from iwip_fmu.build.fmi3 import build_fmus3
+        from iwip_fmu.export.fmi3 import build_fmus3
 
         out = Path(tempfile.mkdtemp(prefix="iwip_fmi3_test_"))
         _BUILT.update(build_fmus3(out))

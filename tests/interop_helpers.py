@@ -53,8 +53,8 @@ def cc_or_skip() -> None:
 def built_fmus(tmp_path_factory) -> Path:
     """The FMUs, built (native-loadable) into a fresh folder."""
     cc_or_skip()
-    from iwip_fmu.build.fmus import build_fmus
-    from iwip_fmu.build.loader import is_native_loadable
+    from iwip_fmu.export.builder import build_fmus
+    from iwip_fmu.export.loader import is_native_loadable
 
     d = tmp_path_factory.mktemp("fmus")
     built = build_fmus(d)

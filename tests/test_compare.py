@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from iwip_fmu._io import jsonable
+from iwip_fmu.fileio import jsonable
 from iwip_fmu.orchestration.cli import main
 from iwip_fmu.orchestration.studies.compare import (
     CLAIMS,

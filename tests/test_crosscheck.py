@@ -100,7 +100,7 @@ def _assert_matches(rep, tool: str) -> None:
 
 def test_ecos_cli_on_the_ssp_matches_fmpy_jacobi(xc_report):
     """ecos run as a subprocess on the .ssp, no LD_PRELOAD; its CSV matches (as printed, 6 decimals)."""
-    from iwip_fmu.build.loader import native_env
+    from iwip_fmu.export.loader import native_env
 
     assert "LD_PRELOAD" not in native_env()
     if "ecos" in xc_report.tools:

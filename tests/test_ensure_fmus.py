@@ -7,8 +7,8 @@ import zipfile
 
 import pytest
 
-from iwip_fmu.build.fmus import built_from_current_sources
-from iwip_fmu.orchestration.fmus import ensure_fmus
+from iwip_fmu.export.builder import built_from_current_sources
+from iwip_fmu.orchestration.ensure import ensure_fmus
 
 pytestmark = pytest.mark.fmu
 

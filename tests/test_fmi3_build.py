@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from fmi3_helpers import fmi3_fmus
 
-from iwip_fmu.build.fmi3 import (
+from iwip_fmu.export.fmi3 import (
     BuildError,
     fmi3_source,
     fmi_version,
@@ -19,7 +19,7 @@ from iwip_fmu.build.fmi3 import (
     needs_libpython,
     pythonfmu3_dir,
 )
-from iwip_fmu.build.fmus import FMUS, SLAVE_DIR
+from iwip_fmu.export.builder import FMUS, SLAVE_DIR
 from iwip_fmu.model.variables import SPECS
 
 pytestmark = pytest.mark.fmu
@@ -192,7 +192,7 @@ def test_the_binary_needs_the_loader_and_has_it(fmus3):
 def test_the_rewrite_of_a_script_is_checked():
     src = (SLAVE_DIR / "iwip_plant.py").read_text()
     out = fmi3_source(src)
-    assert 'import_module(CORE + ".fmu.adapter3")' in out and "(_adapter.Fmi3Slave):" in out
+    assert 'import_module(CORE + ".slave.fmi3")' in out and "(_adapter.Fmi3Slave):" in out
     # everything else is the FMI 2.0 script, line for line
     diff = [(a, b) for a, b in zip(src.splitlines(), out.splitlines()) if a != b]
     assert len(diff) == 2 and len(src.splitlines()) == len(out.splitlines())
@@ -203,7 +203,7 @@ def test_the_rewrite_of_a_script_is_checked():
 def test_docs_tables_are_generated_from_the_tables():
     from pathlib import Path
 
-    from iwip_fmu.build.fmi3 import DOC_BEGIN, DOC_END, io_tables3
+    from iwip_fmu.export.fmi3 import DOC_BEGIN, DOC_END, io_tables3
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "fmi3.md").read_text()
     part = text.split(DOC_BEGIN, 1)[1].split(DOC_END, 1)[0]

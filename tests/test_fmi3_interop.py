@@ -10,7 +10,7 @@ import zipfile
 import pytest
 from fmi3_helpers import fmi3_fmus
 
-from iwip_fmu.build.loader import native_env
+from iwip_fmu.export.loader import native_env
 from iwip_fmu.orchestration.studies.interop.fmi3_xc import (
     LIBCOSIM_FMI3,
     crosscheck3,

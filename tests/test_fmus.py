@@ -13,8 +13,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
-from iwip_fmu.build.fmus import CORE_PREFIX
-from iwip_fmu.build.validate import validate_fmus
+from iwip_fmu.export.builder import CORE_PREFIX
+from iwip_fmu.export.validate import validate_fmus
 from iwip_fmu.host.fmu import close_slave, open_slave, opened
 from iwip_fmu.model.controller import PRESETS, ControllerConfig, STWController, STWGains
 from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig
@@ -97,7 +97,7 @@ def test_zip_bundles_vendored_core(built_fmus):
         (core,) = cores
         assert (
             f"resources/{core}/model/plant.py" in files
-            and f"resources/{core}/fmu/adapter.py" in files
+            and f"resources/{core}/slave/fmi2.py" in files
         )
         assert f"resources/{core}/gateway/protocol.py" in files  # the gateway FMU imports it
         vendored = {f.split("/", 2)[2] for f in files if f.startswith(f"resources/{core}/")}
@@ -281,7 +281,7 @@ def test_bad_parameter_fails_initialisation(built_fmus, name, param, value, text
         with pytest.raises(FMICallException) as exc:
             s.initialize(**{param: value})
         assert exc.value.function == "fmi2ExitInitializationMode"
-        assert exc.value.status == 3  # fmi2Error (the native loader, see iwip_fmu.fmu.adapter)
+        assert exc.value.status == 3  # fmi2Error (the native loader, see iwip_fmu.slave.fmi2)
         assert (
             3,
             "logStatusError",
@@ -567,7 +567,7 @@ def test_fmu_ignores_a_different_host_iwip_fmu(built_fmus, monkeypatch):
         ("iwip_fmu", fake),
         ("iwip_fmu.model.plant", fake_plant),
         ("iwip_fmu.model.params", fake),
-        ("iwip_fmu.fmu.adapter", fake),
+        ("iwip_fmu.slave.fmi2", fake),
     ):
         monkeypatch.setitem(sys.modules, name, mod)
     assert _plant_run(built_fmus["IWIPPlant"]) == ref
@@ -654,7 +654,7 @@ import sys, types, math
 from iwip_fmu.host.fmu import opened
 path, expected = sys.argv[1], float(sys.argv[2])
 # a different `iwip_fmu` in the host, before any FMU is instantiated
-for name in ("iwip_fmu", "iwip_fmu.model.plant", "iwip_fmu.model.params", "iwip_fmu.fmu.adapter", "iwip_fmu.model.controller"):
+for name in ("iwip_fmu", "iwip_fmu.model.plant", "iwip_fmu.model.params", "iwip_fmu.slave.fmi2", "iwip_fmu.model.controller"):
     sys.modules[name] = types.ModuleType(name)
 with opened(path, "iso") as s:
     s.initialize(theta1_0=0.05)
@@ -718,7 +718,7 @@ def test_two_builds_with_different_cores_in_one_process(built_fmus, tmp_path, mo
     """Each FMU runs the core it was built with, side by side in one process."""
     import shutil
 
-    import iwip_fmu.build.fmus as build
+    import iwip_fmu.export.builder as build
 
     core = tmp_path / "iwip_fmu"
     shutil.copytree(build.CORE_DIR, core, ignore=shutil.ignore_patterns("__pycache__"))

@@ -44,7 +44,7 @@ def wrong_key_file(tmp_path_factory):
 @pytest.fixture(scope="module")
 def gateway_fmu(tmp_path_factory):
     """HardwareGateway.fmu built the way ``iwip-fmu build`` builds every FMU (vendored core)."""
-    build = pytest.importorskip("iwip_fmu.build.fmus")
+    build = pytest.importorskip("iwip_fmu.export.builder")
     out = tmp_path_factory.mktemp("fmus")
     return build.build_fmu("HardwareGateway", ROOT / "fmus" / "hardware_gateway.py", out)
 

@@ -307,7 +307,7 @@ def test_h1_plant_core_has_the_same_bounds():
 
 @pytest.mark.fmu
 def test_h1_plant_fmu_refuses_out_of_bound_inputs_with_fmi2error(tmp_path):
-    build = pytest.importorskip("iwip_fmu.build.fmus")
+    build = pytest.importorskip("iwip_fmu.export.builder")
     from fmpy.fmi1 import FMICallException
 
     from iwip_fmu.host.fmu import close_slave, open_slave

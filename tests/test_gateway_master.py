@@ -25,10 +25,10 @@ SSD = ROOT / "orchestration" / "SystemStructure.ssd"
 @pytest.fixture(scope="module")
 def loop_dir(tmp_path_factory):
     """A folder with the three loop FMUs, HardwareGateway.fmu and the gateway copy of the SSD."""
-    build = pytest.importorskip("iwip_fmu.build.fmus")
+    build = pytest.importorskip("iwip_fmu.export.builder")
     d = tmp_path_factory.mktemp("gateway_loop")
     built = build.build_fmus(d)
-    if "HardwareGateway" not in built:  # registered in iwip_fmu.build.FMUS; built by hand otherwise
+    if "HardwareGateway" not in built:  # registered in iwip_fmu.export.FMUS; built by hand otherwise
         build.build_fmu("HardwareGateway", ROOT / "fmus" / "hardware_gateway.py", d)
     text = SSD.read_text()
     old = 'name="plant" type="application/x-fmu-sharedlibrary" source="resources/IWIPPlant.fmu"'

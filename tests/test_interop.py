@@ -79,7 +79,7 @@ def gain_fmu(tmp_path_factory) -> Path:
     _cc_or_skip()
     from pythonfmu import FmuBuilder
 
-    from iwip_fmu.build.loader import make_native_loadable
+    from iwip_fmu.export.loader import make_native_loadable
 
     d = tmp_path_factory.mktemp("gain")
     script = d / "xgain.py"
@@ -90,7 +90,7 @@ def gain_fmu(tmp_path_factory) -> Path:
 
 
 def test_loader_patch_is_idempotent(gain_fmu, tmp_path):
-    from iwip_fmu.build.loader import is_native_loadable, make_native_loadable
+    from iwip_fmu.export.loader import is_native_loadable, make_native_loadable
 
     before = gain_fmu.read_bytes()
     assert is_native_loadable(gain_fmu)
@@ -117,7 +117,7 @@ def test_patched_fmu_runs_in_ecos_as_a_plain_process(gain_fmu, tmp_path, preload
     """``ecos simulate --path X.fmu`` with no LD_PRELOAD and a minimal environment (the python3
     first on that PATH, if any, is not the build interpreter); also with libpython preloaded."""
     exe = _ecos_or_skip()
-    from iwip_fmu.build.loader import python_runtime
+    from iwip_fmu.export.loader import python_runtime
     from iwip_fmu.orchestration.studies.interop.tools import read_ecos_csv
 
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}  # nothing Python-specific
@@ -155,7 +155,7 @@ def test_patched_fmu_runs_in_ecos_as_a_plain_process(gain_fmu, tmp_path, preload
 def test_loader_failure_is_reported_not_a_crash(gain_fmu, tmp_path):
     """No libpython to be found: a message naming what is missing (ecos itself ignores the NULL instance)."""
     exe = _ecos_or_skip()
-    from iwip_fmu.build.loader import PythonRuntime, compile_loader, make_native_loadable
+    from iwip_fmu.export.loader import PythonRuntime, compile_loader, make_native_loadable
 
     bad = tmp_path / "Bad.fmu"
     with zipfile.ZipFile(gain_fmu) as zin, zipfile.ZipFile(bad, "w") as zout:
@@ -236,8 +236,8 @@ def test_patched_fmu_runs_in_libcosim(gain_fmu):
 def project_fmus(tmp_path_factory) -> Path:
     """The three FMUs, built and made native-loadable."""
     _cc_or_skip()
-    from iwip_fmu.build.fmus import build_fmus
-    from iwip_fmu.build.loader import is_native_loadable, make_all_native_loadable
+    from iwip_fmu.export.builder import build_fmus
+    from iwip_fmu.export.loader import is_native_loadable, make_all_native_loadable
 
     d = tmp_path_factory.mktemp("fmus")
     built = build_fmus(d)

@@ -190,7 +190,7 @@ def probe_fmu(tmp_path_factory) -> Path:
         _missing("no C compiler: the loader is compiled at build time")
     from pythonfmu import FmuBuilder
 
-    from iwip_fmu.build.loader import make_native_loadable
+    from iwip_fmu.export.loader import make_native_loadable
 
     d = tmp_path_factory.mktemp("probe")
     (d / "pyprobe.py").write_text(PROBE)
@@ -492,7 +492,7 @@ def test_probe_fmu_in_fmpy_under_each_python(probe_fmu, tmp_path, version):
 # --------------------------------------------------------------------------- glibc
 def test_loader_needs_no_newer_glibc_than_pythonfmu(built_fmus):
     """The loader's floor (symbol versions) is at most pythonfmu's; the ELF reader agrees with objdump -T."""
-    from iwip_fmu.build.doctor import required, version_key
+    from iwip_fmu.export.doctor import required, version_key
 
     fmu = built_fmus["IWIPPlant"]
     with zipfile.ZipFile(fmu) as zf:
@@ -522,7 +522,7 @@ def test_loader_needs_no_newer_glibc_than_pythonfmu(built_fmus):
 
 # --------------------------------------------------------------------------- doctor
 def test_doctor_on_a_good_machine(built_fmus):
-    from iwip_fmu.build.doctor import doctor
+    from iwip_fmu.export.doctor import doctor
 
     lines, problems = doctor([built_fmus["IWIPPlant"]])
     text = "\n".join(lines)
@@ -538,7 +538,7 @@ def test_doctor_on_a_good_machine(built_fmus):
 def test_each_fmu_states_the_supported_range(built_fmus):
     from fmpy import read_model_description
 
-    from iwip_fmu.build.loader import DESCRIPTION_NOTE, make_native_loadable
+    from iwip_fmu.export.loader import DESCRIPTION_NOTE, make_native_loadable
 
     for fmu in built_fmus.values():
         desc = read_model_description(str(fmu)).description
@@ -547,7 +547,7 @@ def test_each_fmu_states_the_supported_range(built_fmus):
 
 
 def test_doctor_counts_an_old_glibc_as_a_problem(built_fmus):
-    from iwip_fmu.build.doctor import diagnose_fmu
+    from iwip_fmu.export.doctor import diagnose_fmu
 
     d = diagnose_fmu(built_fmus["IWIPPlant"], glibc="GLIBC_2.31", glibcxx="GLIBCXX_3.4.28")
     whats = [w for w, _fix in d.problems]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from iwip_fmu.build.docs import fmus_readme, io_table
+from iwip_fmu.export.docs import fmus_readme, io_table
 from iwip_fmu.model.variables import SPECS
 
 pytestmark = pytest.mark.core
@@ -20,9 +20,9 @@ FMUS_README = ROOT / "fmus" / "README.md"
 
 
 def test_fmus_readme_is_the_generated_one():
-    """fmus/README.md is exactly what ``python -m iwip_fmu.build.docs`` writes from the tables."""
+    """fmus/README.md is exactly what ``python -m iwip_fmu.export.docs`` writes from the tables."""
     assert FMUS_README.read_text() == fmus_readme(), (
-        "fmus/README.md is out of date: run python -m iwip_fmu.build.docs"
+        "fmus/README.md is out of date: run python -m iwip_fmu.export.docs"
     )
 
 

@@ -43,7 +43,7 @@ def _missing(reason: str):
 
 
 def _toolbox_or_skip() -> None:
-    from iwip_fmu.build.validate import ToolMissing, fmutool_command
+    from iwip_fmu.export.validate import ToolMissing, fmutool_command
 
     try:
         fmutool_command()
@@ -55,7 +55,7 @@ def _toolbox_or_skip() -> None:
 def fmus(tmp_path_factory) -> Path:
     if not (shutil.which("gcc") or shutil.which("cc")):
         _missing("no C compiler: the native loader is compiled at build time")
-    from iwip_fmu.build.fmus import build_fmus
+    from iwip_fmu.export.builder import build_fmus
 
     d = tmp_path_factory.mktemp("validate_fmus")
     build_fmus(d)
@@ -68,7 +68,7 @@ def sloppy_fmu(tmp_path_factory) -> Path:
         _missing("no C compiler")
     from pythonfmu import FmuBuilder
 
-    from iwip_fmu.build.loader import make_native_loadable
+    from iwip_fmu.export.loader import make_native_loadable
 
     d = tmp_path_factory.mktemp("sloppy")
     (d / "sloppy.py").write_text(SLOPPY)
@@ -124,7 +124,7 @@ def test_project_fmus_pass_every_probe(fmus, model):
 )
 def test_fmpy_and_fmutool_find_nothing(fmus, model):
     _toolbox_or_skip()
-    from iwip_fmu.build.validate import fmpy_problems, fmutool_problems
+    from iwip_fmu.export.validate import fmpy_problems, fmutool_problems
 
     assert fmpy_problems(fmus / f"{model}.fmu") == []
     assert fmutool_problems(fmus / f"{model}.fmu") == []
@@ -133,7 +133,7 @@ def test_fmpy_and_fmutool_find_nothing(fmus, model):
 def test_fmutool_reports_a_broken_model_description(fmus, tmp_path):
     """A duplicate value reference and an unknown causality: fmutool -check says so, one line per error."""
     _toolbox_or_skip()
-    from iwip_fmu.build.validate import fmutool_problems
+    from iwip_fmu.export.validate import fmutool_problems
 
     src = fmus / "DisturbanceObserver.fmu"
     bad = tmp_path / "Broken.fmu"
@@ -151,7 +151,7 @@ def test_fmutool_reports_a_broken_model_description(fmus, tmp_path):
 
 def test_shaping_problems_none(fmus):
     """Outputs valid in Initialization Mode, nominal step, observer start (docs/interop.md): nothing found."""
-    from iwip_fmu.build.validate import fmu_shaping_problems
+    from iwip_fmu.export.validate import fmu_shaping_problems
 
     assert fmu_shaping_problems(fmus) == []
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from iwip_fmu.build.fmi3 import build_fmus3
-from iwip_fmu.build.fmus import DEFAULT_OUT, FMUS, build_fmus
+from iwip_fmu.export.fmi3 import build_fmus3
+from iwip_fmu.export.builder import DEFAULT_OUT, FMUS, build_fmus
 from iwip_fmu.errors import IwipError
 
 from ..studies.interop.container import (

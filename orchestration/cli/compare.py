@@ -7,7 +7,7 @@ import os
 import sys
 from pathlib import Path
 
-from ..fmus import ensure_fmus
+from ..ensure import ensure_fmus
 from ..studies.compare import CompareConfig, run_compare_study, verdict_lines, write_report
 
 

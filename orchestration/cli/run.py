@@ -1,7 +1,7 @@
 """``iwip-fmu run SCENARIO [--out DIR] [--fmu-dir DIR]``: run a scenario through the fmpy master.
 
 SCENARIO is a path to a TOML file or the name of a shipped scenario
-(``orchestration/scenarios/``). Missing FMUs are built first (``iwip_fmu.build.fmus``).
+(``orchestration/scenarios/``). Missing FMUs are built first (``iwip_fmu.export.builder``).
 Writes ``results.csv``, ``metrics.json`` and ``figure.png`` into ``--out``
 (default ``out/<scenario name>/`` in the current folder). Errors are :class:`iwip_fmu.errors.IwipError`
 subclasses, printed as one line by ``iwip_fmu.orchestration.cli``.
@@ -16,7 +16,7 @@ from pathlib import Path
 
 from iwip_fmu.errors import IwipError
 
-from ..fmus import ensure_fmus
+from ..ensure import ensure_fmus
 from ..master import RECORDERS, STEPPERS, get_master, make_pacer
 from ..scenario import list_scenarios, load_scenario
 

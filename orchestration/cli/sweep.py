@@ -7,9 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-from iwip_fmu._io import jsonable
+from iwip_fmu.fileio import jsonable
 
-from ..fmus import ensure_fmus
+from ..ensure import ensure_fmus
 from ..studies.sweep import CampaignError, list_campaigns, load_campaign, read_journal, run_campaign
 
 

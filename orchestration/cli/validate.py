@@ -8,8 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from iwip_fmu.build.fmus import DEFAULT_OUT
-from iwip_fmu.build.validate import CHECKS, validate_fmus
+from iwip_fmu.export.builder import DEFAULT_OUT
+from iwip_fmu.export.validate import CHECKS, validate_fmus
 from iwip_fmu.errors import IwipError
 
 _PREFIX = {"fmpy": "fmpy:", "fmutool": "fmutool:", "probes": "probe ", "shaping": "shaping:"}

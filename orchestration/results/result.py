@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from iwip_fmu._io import jsonable
+from iwip_fmu.fileio import jsonable
 
 from ..metrics import compute_metrics
 from ..scenario import Scenario

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from iwip_fmu._io import atomic_write
+from iwip_fmu.fileio import atomic_write
 
 from .cases import PUSH_DURATION, PUSH_MAGNITUDE, TIMING_LABEL, VARIANTS
 from .runner import RunOutcome

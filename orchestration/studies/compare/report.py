@@ -10,7 +10,7 @@ import math
 import time
 from pathlib import Path
 
-from iwip_fmu._io import atomic_write, jsonable
+from iwip_fmu.fileio import atomic_write, jsonable
 from iwip_fmu.model.controller import PRESETS
 from iwip_fmu.model.params import DEFAULT
 

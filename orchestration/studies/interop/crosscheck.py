@@ -38,9 +38,9 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from iwip_fmu.build.fmus import build_fmus
-from iwip_fmu.build.loader import make_all_native_loadable
-from iwip_fmu.build.validate import fmu_shaping_problems
+from iwip_fmu.export.builder import build_fmus
+from iwip_fmu.export.loader import make_all_native_loadable
+from iwip_fmu.export.validate import fmu_shaping_problems
 from iwip_fmu.errors import IwipError
 from iwip_fmu.model.events import pulse_table, pulse_value
 from iwip_fmu.orchestration.master import get_master, run_scenario, start_values

@@ -2,7 +2,7 @@
 
 The same scenario, SSP 1.0 file (``ssc:Real`` connectors, one parameter set) and pushes as
 the FMI 2.0 cross-check, with the FMU files replaced by their FMI 3.0 variants
-(:mod:`iwip_fmu.build.fmi3`; same names): the iwip-fmu master runs them (Jacobi) and ecos
+(:mod:`iwip_fmu.export.fmi3`; same names): the iwip-fmu master runs them (Jacobi) and ecos
 (CLI, a native process, and ecospy in-process) runs the SSP; every signal is compared with
 the master within the tolerance.
 
@@ -22,7 +22,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from iwip_fmu.build.fmi3 import build_fmus3, fmi_version
+from iwip_fmu.export.fmi3 import build_fmus3, fmi_version
 from iwip_fmu.errors import IwipError
 from iwip_fmu.orchestration.master import run_scenario
 from iwip_fmu.orchestration.scenario import load_scenario

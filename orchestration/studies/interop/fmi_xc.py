@@ -38,7 +38,7 @@ from xml.etree import ElementTree
 import numpy as np
 
 from iwip_fmu import __version__
-from iwip_fmu.build.loader import make_all_native_loadable
+from iwip_fmu.export.loader import make_all_native_loadable
 from iwip_fmu.host.fmu import keep_loaded, shared_unzip_dir
 from iwip_fmu.model.controller import READINGS, ControllerConfig, STWController, STWGains
 from iwip_fmu.model.events import Pulse

@@ -27,7 +27,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from iwip_fmu.build.loader import native_env
+from iwip_fmu.export.loader import native_env
 
 ECOS_NS = "http://github.com/Ecos-platform/ecos"
 

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from iwip_fmu._io import atomic_write
+from iwip_fmu.fileio import atomic_write
 
 from .campaign import Campaign
 from .summary import bin_column, largest_recoverable, recoverable_push

@@ -12,7 +12,7 @@ import os
 import socket
 from pathlib import Path
 
-from iwip_fmu._io import atomic_write, jsonable
+from iwip_fmu.fileio import atomic_write, jsonable
 
 from .targets import CampaignError
 

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from iwip_fmu._io import atomic_write, jsonable
+from iwip_fmu.fileio import atomic_write, jsonable
 
 from ...metrics import recovery
 from ...scenario import Scenario

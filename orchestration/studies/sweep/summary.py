@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from iwip_fmu._io import atomic_write, jsonable
+from iwip_fmu.fileio import atomic_write, jsonable
 
 from .campaign import DERIVED_COLUMNS, ID_COLUMNS, RESULT_COLUMNS, Campaign, Case
 from .journal import read_journal

@@ -1,9 +1,11 @@
-"""``iwip-fmu bench``: the virtual test bench, a UDP server of the core plant speaking IWGP/2.
+"""``iwip-fmu bench``: the virtual test bench, a UDP server of the core plant speaking IWGP/3.
 
 It runs the same :class:`iwip_fmu.model.plant.Plant` as the ``IWIPPlant`` FMU, so a lockstep
 run through the ``HardwareGateway`` FMU equals the plant-FMU run bit for bit. One active
 session at a time; a new session is *pending* until its first session datagram (rule R25
-of ``docs/gateway-protocol.md``), so a replayed HELLO never ends a live session.
+of ``docs/gateway-protocol.md``), so a replayed HELLO never ends a live session; a HELLO creates
+a pending session only with a fresh COOKIE of this bench (R23a, ``sessions.py``), so a replayed
+HELLO creates and evicts nothing.
 
 Modes (chosen by the client's HELLO, ``--mode`` restricts them):
 
@@ -12,8 +14,9 @@ Modes (chosen by the client's HELLO, ``--mode`` restricts them):
   REPLY datagram again without stepping (that is what makes the client's retries exact).
 * **real-time**: the bench's own clock (``--period``, default 1 ms) steps the plant, each
   tick ``t0 + k*period`` with the command in force and the watchdog as of that tick's time
-  (``--watchdog`` ms without a COMMAND → torque 0 and WATCHDOG), even when the bench
-  catches up after a stall; every COMMAND is answered at once with the latest sample.
+  (``--watchdog`` ms without a COMMAND, or a command computed from a sample older than that →
+  torque 0 and WATCHDOG, R44), even when the bench catches up after a stall; every COMMAND is
+  answered at once with the latest sample.
 
 Safety (R45, R50): ``--tau-limit`` clamps the applied torque (CLAMPED); non-finite or
 out-of-bound values, a non-finite state and any failure while handling an authenticated
@@ -27,8 +30,8 @@ P (seeded by ``--fault-seed``), ``--latency``/``--jitter`` [ms] delay the replie
 ``--stop-after T`` stops answering once the bench time reaches T seconds,
 ``--crash-after T`` exits at once (code 3).
 
-The library API is :class:`BenchConfig` and :class:`Bench`; the command line is
-:func:`add_bench_arguments`, :func:`bench_config_from_args` and :func:`run_bench`.
+The library API is :class:`BenchConfig`, :class:`Bench` and :func:`serve_bench`; the command line
+is ``orchestration/cli/bench.py``.
 """
 
 from __future__ import annotations
@@ -47,17 +50,15 @@ import time
 from dataclasses import dataclass, field
 
 from ..errors import ParameterError
-from ..model.plant import Plant, PlantConfig
+from ..model.plant import PlantConfig
 from . import protocol as P
 from .plantcfg import X0_NAMES, plant_from_config
-
-#: an unconfirmed pending session is discarded after this long [s] (R26)
-PENDING_TIMEOUT = 10.0
-#: AUTH advisories: at most one per source address per this interval [s], at most this many per second, and a
-#: table of at most this many sources (R33)
-ADVISORY_INTERVAL = 0.1
-ADVISORY_PER_SECOND = 100
-ADVISORY_SOURCES = 256
+from .sessions import (  # noqa: F401  (ADVISORY_SOURCES: re-exported for tests and tools)
+    ADVISORY_SOURCES,
+    PENDING_TIMEOUT,
+    Handshake,
+    Session,
+)
 
 
 @dataclass
@@ -99,6 +100,21 @@ class BenchConfig:
                     f"{'(' if lo_open else '['}{lo:g}, {hi:g}]{unit}, got {v!r}{unit}"
                 )
 
+        try:  # numeric IPv4 only, as the C bench: '' or a name never binds an unexpected address
+            socket.inet_pton(socket.AF_INET, self.host)
+        except (OSError, TypeError):
+            raise ParameterError(
+                f"bench option --host must be a numeric IPv4 address such as 127.0.0.1, "
+                f"got {self.host!r}"
+            ) from None
+        if (
+            isinstance(self.port, bool)
+            or int(self.port) != self.port
+            or not 0 <= self.port <= 65535
+        ):
+            raise ParameterError(
+                f"bench option --port must be an integer in 0..65535, got {self.port!r}"
+            )
         within("tau_limit", self.tau_limit, 0.0, P.TORQUE_BOUND, unit=" N.m")
         within("max_step", self.max_step, 0.0, P.STEP_BOUND, lo_open=True)
         within("watchdog", self.watchdog, 0.0, 10.0, lo_open=True)
@@ -125,47 +141,7 @@ class BenchConfig:
         return self
 
 
-@dataclass
-class Session:
-    """One session slot (active or pending) of the bench."""
-
-    id: int
-    k_c2b: bytes = field(repr=False)
-    k_b2c: bytes = field(repr=False)
-    peer: tuple
-    mode: int
-    client_nonce: bytes
-    plant: Plant
-    ack: bytes = field(repr=False)  #: the HELLO_ACK datagram, re-sent for a retried HELLO
-    created: float = 0.0
-    ack_retransmits: int = 0
-    rx: P.SeqWindow = field(default_factory=P.SeqWindow)
-    tx_seq: int = 0
-    last_rx: float = 0.0
-    cached_reply: bytes | None = field(default=None, repr=False)
-    cached_seq: int = 0  #: seq of the last COMMAND answered (lockstep)
-    retransmits: int = 0  #: of the cached REPLY
-    bench_time: float = 0.0
-    status: int = 0  #: latched WATCHDOG / FAULT bits
-    fault_cause: int = 0
-    # real-time state
-    started: bool = False
-    t0: float = 0.0
-    ticks: int = 0
-    cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: command in force (validated, clamped)
-    cmd_clamped: bool = False
-    cmd_arrival: float = 0.0
-    last_tick_time: float = 0.0  #: t_k of the latest sample
-    in_trip: bool = False
-
-    def status_word(self, clamped: bool = False) -> int:
-        s = self.status | (P.Status.CLAMPED if clamped else 0)
-        if s & P.Status.FAULT:
-            s |= self.fault_cause << P.FAULT_CAUSE_SHIFT
-        return s
-
-
-class Bench:
+class Bench(Handshake):
     """The virtual bench; :meth:`serve` runs until :meth:`stop` (or a signal, ``exit_after``).
 
     :meth:`handle` processes one datagram with its arrival time (public for tests).
@@ -187,8 +163,7 @@ class Bench:
         self._txn = 0
         self._stop = False
         self._stopped_answering = False
-        self._advisory_src: dict[tuple, float] = {}
-        self._advisory_window = (0.0, 0)
+        self._init_handshake()
         self._v1_logged = -math.inf
         # the physics of the bench's own configuration, used when a HELLO brings none
         self._own = (cfg.plant.validated(), cfg.x0)
@@ -243,19 +218,6 @@ class Bench:
         s.tx_seq += 1
         return P.encode(msg, s.k_b2c, s.id, s.tx_seq)
 
-    def _end(self, s: Session, why: str, bye: int | None = None) -> None:
-        """End session ``s`` (active or pending), with a BYE ``bye`` to its peer unless None."""
-        if bye is not None and s.tx_seq + 1 < P.SEQ_MAX:
-            s.tx_seq += 1
-            self._sendto(P.encode(P.Bye(bye), s.k_b2c, s.id, s.tx_seq), s.peer)
-        if s is self.active:
-            self.active = None
-            self.log(f"session {s.id:08x} ended ({why}); bench time {s.bench_time:.6f} s")
-            self.counters["session.ended"] += 1
-        elif s is self.pending:
-            self.pending = None
-            self.counters["session.pending_discarded"] += 1
-
     # ------------------------------------------------------------------ receive path
     def handle(self, data: bytes, addr, now: float) -> None:
         """Process one datagram that arrived at ``now`` (``time.perf_counter`` seconds). Never raises."""
@@ -281,16 +243,12 @@ class Bench:
                 self._in_session(f, addr, now)
         except P.Rejected as r:
             self.counters.reject(r.reason)
-            if (
-                r.reason == "bad_version"
-                and len(data) == 212
-                and data[4] == 1
-                and data[5] == 1
-                and now - self._v1_logged > 10.0
-            ):
-                self._v1_logged = now
+            old = data[4] if len(data) > 5 and data[5] == 1 and len(data) == 212 else 0
+            if r.reason == "bad_version" and old in (1, 2) and now - self._v1_logged > 10.0:
+                self._v1_logged = now  # R3: once per 10 s, whatever the source
                 self.log(
-                    f"IWGP/1 HELLO from {addr[0]}:{addr[1]} refused: this bench speaks IWGP/{P.VERSION}"
+                    f"IWGP/{old} HELLO from {addr[0]}:{addr[1]} refused: this bench speaks "
+                    f"IWGP/{P.VERSION}"
                 )
         except (
             Exception
@@ -299,115 +257,6 @@ class Bench:
             self.log(
                 f"internal error while handling a datagram from {addr[0]}:{addr[1]}: {type(e).__name__}: {e}"
             )
-
-    def _advisory_allowed(self, addr, now: float) -> bool:
-        last = self._advisory_src.get(addr)
-        if last is not None and now - last < ADVISORY_INTERVAL:
-            return False
-        start, n = self._advisory_window
-        if now - start >= 1.0:
-            start, n = now, 0
-        if n >= ADVISORY_PER_SECOND:
-            return False
-        if last is None and len(self._advisory_src) >= ADVISORY_SOURCES:
-            # evict only sources whose 100 ms are over; a source the table cannot remember gets none (R33)
-            for src in [a for a, t in self._advisory_src.items() if now - t >= ADVISORY_INTERVAL]:
-                del self._advisory_src[src]
-            if len(self._advisory_src) >= ADVISORY_SOURCES:
-                return False
-        self._advisory_src[addr] = now
-        self._advisory_window = (start, n + 1)
-        return True
-
-    def _hello(self, f: P.Frame, addr, now: float) -> None:
-        c = self.cfg
-        try:
-            msg = f.verify(c.key)
-        except P.Rejected:
-            # unauthenticated advisory so that a client with the wrong key fails clearly (R33)
-            if self._advisory_allowed(addr, now):
-                nonce = f.data[P.HEADER.size : P.HEADER.size + P.NONCE_SIZE]
-                self._sendto(
-                    P.encode(
-                        P.Error(P.ErrorCode.AUTH, nonce, "HELLO tag does not verify: wrong key"),
-                        None,
-                        0,
-                        0,
-                    ),
-                    addr,
-                )
-            raise
-        pend, act = self.pending, self.active
-        if pend is not None and msg.nonce == pend.client_nonce:  # R23: a retry of the pending HELLO
-            if addr != pend.peer:
-                raise P.Rejected("replayed", "HELLO of the pending session from another address")
-            if pend.ack_retransmits >= P.RETRANSMIT_MAX:
-                raise P.Rejected("duplicate", "HELLO retried too often")
-            pend.ack_retransmits += 1
-            self.counters["retransmit.HELLO_ACK"] += 1
-            self._send(pend.ack, addr)
-            return
-        if act is not None and msg.nonce == act.client_nonce:
-            raise P.Rejected(
-                "duplicate" if addr == act.peer else "replayed", "HELLO of the active session"
-            )
-        self.counters.accept(f.type)
-
-        def refuse(code, text):
-            self.counters["refused.HELLO"] += 1
-            self._send(P.encode(P.Error(code, msg.nonce, text), c.key, 0, 0), addr)
-            self.log(f"HELLO from {addr[0]}:{addr[1]} refused: {text}")
-
-        if msg.mode not in c.modes:
-            return refuse(
-                P.ErrorCode.MODE, f"mode {msg.mode} not offered (bench offers {list(c.modes)})"
-            )
-        applied = False
-        pc, x0 = self._own
-        try:
-            if msg.config is not None and c.accept_config:
-                pc, x0 = plant_from_config(msg.config)
-                applied = True
-            plant = Plant(pc, x0)
-            y0 = plant.measurement()
-        except (ParameterError, ValueError, OverflowError, TypeError) as e:
-            return refuse(P.ErrorCode.CONFIG, str(e))
-        except Exception as e:  # never exit because of a datagram
-            self.counters["safety.exception"] += 1
-            return refuse(P.ErrorCode.CONFIG, f"internal error: {type(e).__name__}")
-        taken = {s.id for s in (act, pend) if s is not None}
-        sid = 0
-        while sid == 0 or sid in taken:
-            sid = int.from_bytes(P.new_nonce()[:4], "little")
-        bnonce = P.new_nonce()
-        ack = P.encode(
-            P.HelloAck(
-                msg.nonce,
-                bnonce,
-                msg.mode,
-                applied,
-                c.period,
-                c.tau_limit,
-                c.watchdog,
-                c.max_step,
-                y0,
-            ),
-            c.key,
-            sid,
-            0,
-        )
-        k_c2b, k_b2c = P.session_keys(c.key, msg.nonce, bnonce, sid)
-        if pend is not None:
-            self._end(pend, "replaced by a new pending session")
-        self.pending = Session(
-            sid, k_c2b, k_b2c, addr, msg.mode, msg.nonce, plant, ack, created=now, last_rx=now
-        )
-        self.counters["session.pending"] += 1
-        self.log(
-            f"session {sid:08x} offered to {addr[0]}:{addr[1]}: mode={P.Mode(msg.mode).name.lower()} "
-            f"config={'from HELLO' if applied else 'bench'} (pending until its first datagram)"
-        )
-        self._send(ack, addr)
 
     def _in_session(self, f: P.Frame, addr, now: float) -> None:
         a, pend = self.active, self.pending
@@ -421,6 +270,8 @@ class Bench:
         if s is None:
             raise P.Rejected("session", f"{f.session:08x}")
         msg = f.verify(s.k_c2b)
+        if f.seq == P.SEQ_MAX and f.type is not P.MsgType.BYE:  # R36b
+            raise P.Rejected("replayed", f"{f.type.name} with the reserved seq 2^32-1")
         if (
             f.type is P.MsgType.COMMAND
             and s.mode == P.Mode.LOCKSTEP
@@ -473,24 +324,13 @@ class Bench:
             )
             self._fault(s, P.FaultCause.INTERNAL)
             if f.type is not P.MsgType.BYE and s is self.active:
-                y = s.plant.measurement()
+                y = s.y
                 d = self._to_session(
                     s,
                     P.Reply(f.seq, s.status_word(), s.bench_time, y[0], y[2], y[1], y[3], 0.0, 0.0),
                 )
                 if d is not None:
                     self._send(d, addr)
-
-    def _promote(self, s: Session) -> None:
-        """R25: the pending session's first datagram was accepted; it replaces the active one."""
-        old = self.active
-        self.pending = None
-        if old is not None:
-            self.counters["session.taken_over"] += 1
-            self._end(old, f"taken over by session {s.id:08x}", bye=P.ByeReason.TAKEN_OVER)
-        self.active = s
-        self.counters["session.opened"] += 1
-        self.log(f"session {s.id:08x} active with {s.peer[0]}:{s.peer[1]}")
 
     def _fault(self, s: Session, cause: int) -> None:
         if not s.status & P.Status.FAULT:
@@ -501,9 +341,15 @@ class Bench:
         s.status |= P.Status.FAULT
         self.counters["safety.fault"] += 1
 
-    def _check_command(self, cmd: P.Command) -> tuple[float, float, float, bool, int]:
-        """R45: ``(tau, d1, d2, clamped, cause)``; ``cause`` 0 when the command is within bounds."""
-        if not P.finite(cmd.t, cmd.h, cmd.tau, cmd.d1, cmd.d2):
+    def _check_command(
+        self, cmd: P.Command, s: Session | None = None
+    ) -> tuple[float, float, float, bool, int]:
+        """R45, R45a: ``(tau, d1, d2, clamped, cause)``; ``cause`` 0 when the command is within bounds.
+
+        ``s``: the real-time session whose samples ``basis`` must name (lockstep: None, no basis).
+        """
+        basis = cmd.basis if s is not None else 0.0
+        if not P.finite(cmd.t, cmd.h, cmd.tau, cmd.d1, cmd.d2, basis):
             return 0.0, 0.0, 0.0, False, P.FaultCause.NONFINITE
         if not 0.0 < cmd.h <= self.cfg.max_step:
             return 0.0, 0.0, 0.0, False, P.FaultCause.STEP
@@ -514,6 +360,8 @@ class Bench:
         b = P.TORQUE_BOUND
         if abs(tau) > b or abs(cmd.d1) > b or abs(cmd.d2) > b:
             return 0.0, 0.0, 0.0, clamped, P.FaultCause.TORQUE
+        if s is not None and not 0.0 <= basis <= s.bench_time + 0.5 * self.cfg.period:
+            return 0.0, 0.0, 0.0, clamped, P.FaultCause.BASIS
         return tau, cmd.d1, cmd.d2, clamped, 0
 
     def _lockstep(self, s: Session, seq: int, cmd: P.Command, addr) -> None:
@@ -524,12 +372,13 @@ class Bench:
             tau, clamped = 0.0, False
             if not cause:
                 self.counters["safety.fault"] += 1
-            y = s.plant.measurement()
         else:
-            y = s.plant.step(tau, d1, d2, cmd.h)
-            s.bench_time = cmd.t + cmd.h
-            if not P.finite(*y):
-                self._fault(s, P.FaultCause.STATE)
+            y = self._plant_step(s, tau, d1, d2, cmd.h)
+            if y is None:  # R50: a non-finite state; the REPLY repeats the last measurement
+                tau, clamped = 0.0, False
+            else:
+                s.y, s.bench_time = y, cmd.t + cmd.h
+        y = s.y
         rep = P.Reply(seq, s.status_word(clamped), s.bench_time, y[0], y[2], y[1], y[3], tau, 0.0)
         self._check_faults(s.bench_time)
         if self._stopped_answering:  # the step reaching --stop-after is computed but never answered
@@ -538,6 +387,21 @@ class Bench:
         if d is not None:
             s.cached_reply, s.cached_seq, s.retransmits = d, seq, 0
             self._send(d, addr)
+
+    def _plant_step(self, s: Session, tau: float, d1: float, d2: float, h: float) -> tuple | None:
+        """One plant step; None after latching FAULT STATE if the state became non-finite (R50).
+
+        The Python core raises on an infinite state (``sin``, ``round``) where C gets NaN: both are
+        cause 4 STATE, and the plant is not stepped again in the session.
+        """
+        try:
+            y = s.plant.step(tau, d1, d2, h)
+        except (ValueError, OverflowError, ArithmeticError):
+            y = None
+        if y is None or not P.finite(*y):
+            self._fault(s, P.FaultCause.STATE)
+            return None
+        return tuple(y)
 
     def _check_faults(self, bench_time: float) -> None:
         c = self.cfg
@@ -559,13 +423,18 @@ class Bench:
     def _rt_command(self, s: Session, seq: int, cmd: P.Command, addr, now: float) -> None:
         if not s.started:
             s.started, s.t0, s.last_tick_time = True, now, now
-        tau, d1, d2, clamped, cause = self._check_command(cmd)
+        tau, d1, d2, clamped, cause = self._check_command(cmd, s)
         if cause:
             self._fault(s, cause)  # R43: this very REPLY carries FAULT
         if s.status & P.Status.FAULT:
             tau, d1, d2, clamped = 0.0, 0.0, 0.0, False
+        else:  # R44: the tick time of the sample the command was computed from
+            s.cmd_basis_time = s.t0 + int(cmd.basis / self.cfg.period + 0.5) * self.cfg.period
         s.cmd, s.cmd_clamped, s.cmd_arrival = (tau, d1, d2), clamped, now
-        y = s.plant.measurement()
+        if not s.status & P.Status.FAULT and now - s.cmd_basis_time > self.cfg.watchdog:
+            s.status |= P.Status.WATCHDOG  # R44: its sample is already too old: never applied
+            tau = 0.0
+        y = s.y
         rep = P.Reply(
             seq,
             s.status_word(clamped),
@@ -595,7 +464,7 @@ class Bench:
                 t_k = s.t0 + k * c.period
                 if s.status & P.Status.FAULT:
                     tau = d1 = d2 = 0.0
-                elif t_k - s.cmd_arrival > c.watchdog:
+                elif t_k - s.cmd_arrival > c.watchdog or t_k - s.cmd_basis_time > c.watchdog:
                     if not s.in_trip:
                         s.in_trip = True
                         self.counters["safety.watchdog_trips"] += 1
@@ -604,9 +473,10 @@ class Bench:
                 else:
                     s.in_trip = False
                     tau, d1, d2 = s.cmd
-                y = s.plant.step(tau, d1, d2, c.period)
-                if not P.finite(*y):
-                    self._fault(s, P.FaultCause.STATE)
+                if s.fault_cause != P.FaultCause.STATE:  # a non-finite plant is not stepped again
+                    y = self._plant_step(s, tau, d1, d2, c.period)
+                    if y is not None:
+                        s.y = y
                 s.ticks, s.bench_time, s.last_tick_time = k, k * c.period, t_k
                 self.counters["rt.ticks"] += 1
         except Exception as e:  # R50

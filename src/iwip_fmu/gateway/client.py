@@ -1,9 +1,10 @@
-"""IWGP/2 client: the gateway side of the protocol (used by the ``HardwareGateway`` FMU).
+"""IWGP/3 client: the gateway side of the protocol (used by the ``HardwareGateway`` FMU).
 
-:class:`GatewayClient` does the handshake (:meth:`~GatewayClient.connect`: HELLO until a valid
-HELLO_ACK, then a HEARTBEAT that makes the bench switch to the new session), one exchange per
-communication step (:meth:`~GatewayClient.step`) and the goodbye (:meth:`~GatewayClient.close`).
-Rule numbers (R..) refer to ``docs/gateway-protocol.md``.
+:class:`GatewayClient` does the handshake (:meth:`~GatewayClient.connect`: HELLO, the bench's
+COOKIE, HELLO with the cookie until a valid HELLO_ACK, then a HEARTBEAT that makes the bench switch
+to the new session; a fresh nonce and a new round when the bench does not confirm, R27), one
+exchange per communication step (:meth:`~GatewayClient.step`) and the goodbye
+(:meth:`~GatewayClient.close`). Rule numbers (R..) refer to ``docs/gateway-protocol.md``.
 
 Lockstep: a COMMAND is sent and re-sent with the *same* sequence number until the matching
 REPLY arrives; the bench steps once per sequence number, so retries never change the result.
@@ -12,9 +13,11 @@ as in TCP, at least ``min_rto``), doubled on every resend; all attempts fit in
 ``step_timeout``; ``retries`` bounds the resends. Then :class:`GatewayTimeout` names the
 sequence number and the communication time.
 
-Real time: one COMMAND per step, never re-sent (the next one supersedes it); the reply is
-awaited at most ``stale_after``; without a fresh reply the previous measurement is kept and
-flagged STALE; no valid reply for ``step_timeout`` → :class:`GatewayTimeout`.
+Real time: one COMMAND per step, never re-sent (the next one supersedes it), naming the
+measurement it was computed from (``basis``); the reply is awaited at most ``stale_after``;
+without a fresh reply the previous measurement is kept and flagged STALE; no valid reply for
+``step_timeout`` → :class:`GatewayTimeout`; a torque whose measurement stays older than the bench's
+watchdog for ``step_timeout`` (R44c) → :class:`GatewayStale`.
 """
 
 from __future__ import annotations
@@ -35,6 +38,18 @@ class GatewayError(IwipError):
 
 class GatewayTimeout(GatewayError):
     """No valid reply within the step timeout (lost datagrams, bench dead or stopped)."""
+
+
+class GatewayStale(GatewayError):
+    """Real time: the commands reach the bench too late (their measurement older than its watchdog)."""
+
+
+#: handshake rounds (a fresh nonce each) when the bench does not confirm the session (R27)
+HANDSHAKE_ROUNDS = 3
+#: COOKIEs followed per handshake attempt (a bench re-issues one for an expired cookie)
+COOKIES_PER_ATTEMPT = 4
+#: real time: send times and bases of this many recent COMMANDs are kept (R44c)
+SENT_WINDOW = 4096
 
 
 @dataclass
@@ -62,7 +77,7 @@ _I32 = (-(1 << 31), (1 << 31) - 1)
 
 
 class GatewayClient:
-    """One IWGP/2 session with a bench (one :meth:`connect` per object, R30).
+    """One IWGP/3 session with a bench (one :meth:`connect` per object, R30).
 
     Parameters
     ----------
@@ -147,6 +162,12 @@ class GatewayClient:
         self._srtt: float | None = None
         self._rttvar = 0.0
         self.sock: socket.socket | None = None
+        # real time (R44c): basis wall time of recent COMMANDs by seq, the newest one answered
+        self._sent: dict[int, float] = {}
+        self._answered = 0
+        self._answered_basis = 0.0
+        self._stale_since: float | None = None
+        self.command_age = 0.0  #: real time: age of the sample behind the newest torque answered [s]
 
     def __repr__(self) -> str:
         return f"GatewayClient({self.where}, mode={self.mode}, session={self.session:08x})"
@@ -255,6 +276,8 @@ class GatewayClient:
                 if self._k_b2c is None or f.session != self.session:
                     raise P.Rejected("session", f"{f.session:08x}")
                 msg = f.verify(self._k_b2c)
+                if f.seq == P.SEQ_MAX and f.type is not P.MsgType.BYE:  # R36b
+                    raise P.Rejected("replayed", f"{f.type.name} with the reserved seq 2^32-1")
                 w = self._rx.check(f.seq)
                 if w != "new":
                     raise P.Rejected(
@@ -265,6 +288,7 @@ class GatewayClient:
                         else "replayed",
                         f"seq={f.seq}",
                     )
+                self._check_values(f, msg)
                 self._rx.accept(f.seq)
                 self.counters.accept(f.type)
             except P.Rejected as r:
@@ -275,6 +299,23 @@ class GatewayClient:
                 self._end_session(f"the bench ended session {self.session:08x}: {why}")
                 raise GatewayError(f"bench at {self.where}: {self.ended}")
             return f, msg
+
+    def _check_values(self, f: P.Frame, msg) -> None:
+        """R28a: an authentic REPLY or HEARTBEAT with a non-finite value fails the step (the window does
+        not move: the datagram is not accepted)."""
+        if f.type is P.MsgType.REPLY:
+            vals = (msg.bench_time, msg.theta1, msg.theta2, msg.dtheta1, msg.dtheta2)
+            vals += (msg.tau_applied, msg.sample_age)
+        elif f.type is P.MsgType.HEARTBEAT:
+            vals = (msg.bench_time,)
+        else:
+            return
+        if not P.finite(*vals):
+            self.counters["rejected.nonfinite"] += 1
+            raise GatewayError(
+                f"bench at {self.where} sent a {f.type.name} seq={f.seq} with a non-finite value "
+                f"(bench_time, measurement, tau_applied or sample_age): {vals!r}; step failed"
+            )
 
     # ------------------------------------------------------------------ session
     def connect(self) -> P.HelloAck:

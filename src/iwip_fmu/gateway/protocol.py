@@ -1,12 +1,13 @@
-"""IWGP/2, the hardware-gateway wire protocol: fixed-size little-endian UDP datagrams, HMAC-SHA256.
+"""IWGP/3, the hardware-gateway wire protocol: fixed-size little-endian UDP datagrams, HMAC-SHA256.
 
 Byte layouts, the normative rules (MUST/SHOULD), test vectors and the rationale are in
 ``docs/gateway-protocol.md``; this module is the reference implementation (pure stdlib:
 ``struct``, ``hmac``, ``hashlib``, ``secrets``).
 
 Every datagram is ``header (16 B) | payload (fixed per type) | tag (32 B)`` where
-``tag = HMAC-SHA256(key, header | payload)``. HELLO, HELLO_ACK and ERROR are tagged with the
-shared long-term key ``K``; every datagram of a session with one of two direction keys
+``tag = HMAC-SHA256(key, header | payload)``. HELLO, COOKIE, HELLO_ACK and ERROR are tagged with
+the shared long-term key ``K``; a HELLO creates bench state only when it carries a fresh COOKIE
+of the bench (:func:`cookie_mac`, a stateless round trip); every datagram of a session with one of two direction keys
 (:func:`session_keys`): ``K_c2b`` from gateway to bench, ``K_b2c`` from bench to gateway, so
 a datagram of one session is worthless in any other and cannot be reflected to its sender.
 Receivers check, in this order (:data:`REASONS`): length >= header (``truncated``), magic,
@@ -22,6 +23,7 @@ import hmac
 import math
 import os
 import secrets
+import socket
 import stat
 import struct
 from collections import Counter
@@ -33,7 +35,7 @@ from ..errors import IwipError
 from ..model.plant import DELAY_STEPS_MAX, STATE_BOUND, STEP_BOUND, SUBSTEPS_MAX, TORQUE_BOUND  # noqa: F401
 
 MAGIC = b"IWGP"
-VERSION = 2
+VERSION = 3
 #: header: magic, version, type, flags, session id, sequence number
 HEADER = struct.Struct("<4sBBHII")
 TAG_SIZE = 32
@@ -41,9 +43,14 @@ NONCE_SIZE = 16
 #: largest sequence number; a sender never sends another datagram in the session after it
 SEQ_MAX = 0xFFFFFFFF
 #: KDF labels (ASCII, no terminator: 10 bytes each) and the key-id label (13 bytes)
-LABEL_C2B = b"IWGP/2 c2b"
-LABEL_B2C = b"IWGP/2 b2c"
+LABEL_C2B = b"IWGP/3 c2b"
+LABEL_B2C = b"IWGP/3 b2c"
 LABEL_KEY_ID = b"IWGP/1 key-id"
+#: cookie MAC label (13 bytes, no terminator) and the cookie's size on the wire [bytes]
+LABEL_COOKIE = b"IWGP/3 cookie"
+COOKIE_SIZE = 16
+#: a cookie is valid for this long after the bench issued it [s] (R23b)
+COOKIE_LIFETIME = 2.0
 
 # bounds (docs/gateway-protocol.md R45) are the plant core's: |tau| after the clamp, |d1|, |d2|
 # [N.m]; largest h (a bench's max_step is at most this) [s]; substeps; delay_steps; |x0|
@@ -61,11 +68,12 @@ class MsgType(IntEnum):
     HEARTBEAT = 5
     BYE = 6
     ERROR = 7
+    COOKIE = 8
 
 
 #: types each side accepts (check 6); the gateway takes HELLO_ACK and ERROR only while handshaking
 BENCH_ACCEPTS = frozenset({MsgType.HELLO, MsgType.COMMAND, MsgType.HEARTBEAT, MsgType.BYE})
-CLIENT_HANDSHAKE_ACCEPTS = frozenset({MsgType.HELLO_ACK, MsgType.ERROR})
+CLIENT_HANDSHAKE_ACCEPTS = frozenset({MsgType.HELLO_ACK, MsgType.ERROR, MsgType.COOKIE})
 CLIENT_SESSION_ACCEPTS = frozenset({MsgType.REPLY, MsgType.HEARTBEAT, MsgType.BYE})
 
 
@@ -82,14 +90,12 @@ class Status(IntEnum):
     Bits 8-15 carry the fault cause (:class:`FaultCause`) while FAULT is set.
     """
 
-    WATCHDOG = (
-        1 << 0
-    )  #: watchdog tripped: no valid COMMAND within the watchdog time, torque forced to 0
+    #: watchdog tripped: no valid COMMAND within the watchdog time, or the command's sample too old
+    WATCHDOG = 1 << 0
     CLAMPED = 1 << 1  #: the commanded torque exceeded the bench's limit and was clamped
     FAULT = 1 << 2  #: bench fault, latched for the session: torque 0; the cause is in bits 8-15
-    STALE = (
-        1 << 3
-    )  #: gateway only: the measurement is older than the stale threshold / no reply this step
+    #: gateway only: the measurement is older than the stale threshold / no reply this step
+    STALE = 1 << 3
     STOPPED = 1 << 4  #: reserved (never sent by a bench; ignored on receipt)
 
 
@@ -108,6 +114,7 @@ class FaultCause(IntEnum):
     TORQUE = 3  #: |d1| or |d2| > TORQUE_BOUND, or |tau| > TORQUE_BOUND after the clamp
     STATE = 4  #: the plant state became non-finite
     INTERNAL = 5  #: the bench failed while handling the datagram
+    BASIS = 6  #: real time: the COMMAND's basis is negative or names no sample yet taken
 
 
 FAULT_TEXT = {
@@ -116,6 +123,7 @@ FAULT_TEXT = {
     FaultCause.TORQUE: f"|tau|, |d1| or |d2| above {TORQUE_BOUND:g} N.m",
     FaultCause.STATE: "plant state became non-finite",
     FaultCause.INTERNAL: "internal bench error",
+    FaultCause.BASIS: "basis names no sample of this session",
 }
 
 
@@ -174,18 +182,20 @@ CONFIG_U32 = ("substeps", "encoder_cpr", "seed", "delay_steps")
 
 #: payload layouts per type (after the header, before the tag)
 PAYLOAD: dict[MsgType, struct.Struct] = {
-    MsgType.HELLO: struct.Struct(f"<{NONCE_SIZE}sBBHd{len(CONFIG_F64)}dIIiI"),
+    MsgType.HELLO: struct.Struct(f"<{NONCE_SIZE}sBBHd{len(CONFIG_F64)}dIIiIQ{COOKIE_SIZE}s"),
     MsgType.HELLO_ACK: struct.Struct(f"<{NONCE_SIZE}s{NONCE_SIZE}sBBHdddd4d"),
-    MsgType.COMMAND: struct.Struct("<5d"),
+    MsgType.COMMAND: struct.Struct("<6d"),
     MsgType.REPLY: struct.Struct("<II7d"),
     MsgType.HEARTBEAT: struct.Struct("<dII"),
     MsgType.BYE: struct.Struct("<II"),
     MsgType.ERROR: struct.Struct(f"<II{NONCE_SIZE}s48s"),
+    MsgType.COOKIE: struct.Struct(f"<{NONCE_SIZE}sQ{COOKIE_SIZE}s"),
 }
 #: total datagram size per type [bytes]
 SIZE: dict[MsgType, int] = {t: HEADER.size + s.size + TAG_SIZE for t, s in PAYLOAD.items()}
 MAX_SIZE = max(SIZE.values())
 HELLO_CONFIG = 1 << 0  #: HELLO flag: the configuration fields are valid, apply them
+HELLO_COOKIE = 1 << 1  #: HELLO flag: the cookie fields carry a COOKIE of the bench (R23a)
 ACK_CONFIG_APPLIED = 1 << 0  #: HELLO_ACK flag: the bench applied the configuration
 TEXT_SIZE = 48
 
@@ -200,6 +210,10 @@ class Hello:
     mode: int
     step: float
     config: dict | None = None
+    cookie_time: int = 0  #: the COOKIE's issue time (bench clock, us), echoed; 0 without a cookie
+    cookie: bytes | None = (
+        None  #: the COOKIE's 16-byte MAC, echoed; None: no cookie (hflags bit 1 clear)
+    )
 
 
 @dataclass(frozen=True)
@@ -218,14 +232,28 @@ class HelloAck:
 
 
 @dataclass(frozen=True)
+class Cookie:
+    """Bench -> client: answer to a HELLO without a valid cookie; the bench keeps no state for it (R23a)."""
+
+    nonce: bytes  #: the HELLO's nonce, echoed
+    cookie_time: int  #: issue time on the bench's clock [us], opaque to the client
+    cookie: bytes  #: :func:`cookie_mac` (16 bytes)
+
+
+@dataclass(frozen=True)
 class Command:
-    """Client -> bench: communication time ``t``, step ``h`` [s], torque ``tau`` and pushes ``d1``, ``d2`` [N.m]."""
+    """Client -> bench: communication time ``t``, step ``h`` [s], torque ``tau`` and pushes ``d1``, ``d2`` [N.m].
+
+    ``basis``: the ``bench_time`` of the measurement ``tau`` was computed from (real time, R44);
+    lockstep ignores it.
+    """
 
     t: float
     h: float
     tau: float
     d1: float = 0.0
     d2: float = 0.0
+    basis: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -268,8 +296,9 @@ class Error:
     text: str
 
 
-Message = Hello | HelloAck | Command | Reply | Heartbeat | Bye | Error
+Message = Hello | HelloAck | Command | Reply | Heartbeat | Bye | Error | Cookie
 _TYPE_OF = {
+    Cookie: MsgType.COOKIE,
     Hello: MsgType.HELLO,
     HelloAck: MsgType.HELLO_ACK,
     Command: MsgType.COMMAND,
@@ -299,14 +328,19 @@ def _payload(msg: Message) -> bytes:
     s = PAYLOAD[t]
     if t is MsgType.HELLO:
         cfg = msg.config or {}
+        flags = (HELLO_CONFIG if msg.config is not None else 0) | (
+            HELLO_COOKIE if msg.cookie is not None else 0
+        )
         return s.pack(
             msg.nonce,
             msg.mode,
-            HELLO_CONFIG if msg.config is not None else 0,
+            flags,
             0,
             msg.step,
             *(float(cfg.get(k, 0.0)) for k in CONFIG_F64),
             *(int(cfg.get(k, 0)) for k in CONFIG_U32),
+            msg.cookie_time if msg.cookie is not None else 0,
+            msg.cookie if msg.cookie is not None else bytes(COOKIE_SIZE),
         )
     if t is MsgType.HELLO_ACK:
         return s.pack(
@@ -333,8 +367,10 @@ def _payload(msg: Message) -> bytes:
 def _message(t: MsgType, payload: bytes) -> Message:
     v = PAYLOAD[t].unpack(payload)
     if t is MsgType.HELLO:
-        nonce, mode, flags, _, step, *rest = v
+        nonce, mode, flags, _, step, *rest, ctime, cookie = v
         cfg = dict(zip(CONFIG_F64 + CONFIG_U32, rest)) if flags & HELLO_CONFIG else None
+        if flags & HELLO_COOKIE:
+            return Hello(nonce, mode, step, cfg, ctime, cookie)
         return Hello(nonce, mode, step, cfg)
     if t is MsgType.HELLO_ACK:
         nonce, bnonce, mode, flags, _, period, tau_limit, wd, max_step, *y0 = v
@@ -355,6 +391,8 @@ def _message(t: MsgType, payload: bytes) -> Message:
         return Heartbeat(v[0], v[1], v[2])
     if t is MsgType.BYE:
         return Bye(v[0])
+    if t is MsgType.COOKIE:
+        return Cookie(*v)
     return (Command if t is MsgType.COMMAND else Reply)(*v)
 
 
@@ -461,6 +499,23 @@ def session_keys(
         hmac.digest(key, kdf_input(lab, client_nonce, bench_nonce, session), "sha256")
         for lab in (LABEL_C2B, LABEL_B2C)
     )  # type: ignore[return-value]
+
+
+def address_bytes(addr: tuple) -> bytes:
+    """A UDP source address as the cookie MAC sees it: 4 bytes IPv4 then the port, 2 bytes big-endian."""
+    return socket.inet_aton(addr[0]) + int(addr[1]).to_bytes(2, "big")
+
+
+def cookie_input(addr: bytes, client_nonce: bytes, cookie_time: int) -> bytes:
+    """``"IWGP/3 cookie" | address (6 B) | nonce_c | cookie_time (u64 LE)``: 43 bytes (R23a)."""
+    return LABEL_COOKIE + addr + client_nonce + struct.pack("<Q", cookie_time)
+
+
+def cookie_mac(secret: bytes, addr: bytes, client_nonce: bytes, cookie_time: int) -> bytes:
+    """The cookie: the first 16 bytes of ``HMAC-SHA256(bench secret, cookie_input(...))`` (R23a)."""
+    return hmac.digest(secret, cookie_input(addr, client_nonce, cookie_time), "sha256")[
+        :COOKIE_SIZE
+    ]
 
 
 def new_nonce() -> bytes:

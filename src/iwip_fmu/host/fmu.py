@@ -36,7 +36,7 @@ libraries are intact. This is the only module that touches fmpy internals.
 
 Errors: a slave's reported error (bad parameter, non-finite input, wrong step size) makes
 the call return ``fmi2Error`` (the native loader of every built FMU, see
-:mod:`iwip_fmu.fmu.adapter`); fmpy raises ``fmpy.fmi1.FMICallException`` (``.function``,
+:mod:`iwip_fmu.slave.fmi2`); fmpy raises ``fmpy.fmi1.FMICallException`` (``.function``,
 ``.status == 3``). The slave's message (``"<Model> '<instance>': parameter 'i2' must be
 finite and > 0, got -1.0"``) reaches the logger with status 3, category ``logStatusError``,
 and is collected in ``slave.messages`` (error and warning messages also with
@@ -676,7 +676,7 @@ def free_instance(inst: Instance) -> None:
     """fmi2Terminate (if initialised and not failed) and fmi2FreeInstance, never dlclose.
 
     A fatal pythonfmu instance is freed without fmi2Terminate: the IWIP slaves keep the
-    references pythonfmu releases twice (iwip_fmu.fmu.adapter), so freeing is safe. The
+    references pythonfmu releases twice (iwip_fmu.slave.fmi2), so freeing is safe. The
     resources folder each fmi2Instantiate puts on sys.path leaves it with the last
     instance of its unzip folder (:func:`instance_freed`).
     """

@@ -1,7 +1,7 @@
 """One declaration table per FMU: every variable's name, causality, type, start, unit, bounds.
 
 The analogue of a Reference-FMUs ``config.h``: the slave scripts (``fmus/*.py``), the
-modelDescription (``iwip_fmu.fmu.adapter.AdapterSlave.to_xml``), the I/O tables of
+modelDescription (``iwip_fmu.slave.fmi2.AdapterSlave.to_xml``), the I/O tables of
 ``fmus/README.md``, the interface scenarios are checked against when no FMU is built, the
 gateway's plant-shaped interface, the reference adapter and the container outputs all read
 these tables. Pure and stdlib only.

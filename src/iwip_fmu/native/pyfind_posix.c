@@ -22,7 +22,7 @@
  *
  * glibc: the symbols glibc 2.34 moved from libdl/libpthread into libc are bound to their
  * GLIBC_2.2.5 versions (and libdl/libpthread linked), so the loader needs no newer glibc
- * than pythonfmu's own binary (iwip_fmu.build.doctor measures both).
+ * than pythonfmu's own binary (iwip_fmu.export.doctor measures both).
  */
 #define _GNU_SOURCE
 #include "pyhost.h"

@@ -32,7 +32,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* Recognised by iwip_fmu.build.loader (bump when the loader changes). */
+/* Recognised by iwip_fmu.export.loader (bump when the loader changes). */
 __attribute__((used)) static const char iwip_loader_id[] = "iwip pyhost_loader 5";
 
 typedef void *fmi2Component;
@@ -117,7 +117,7 @@ EXPORT int iwip_loader_probe(char *out, size_t n)
  * the host's callbacks with our logger and the record as componentEnvironment (pythonfmu
  * 0.7.0 keeps a pointer to that struct, so it lives in the record).  Our logger formats
  * the message, forwards it to the host, and counts messages of status fmi2Error with
- * category "logStatusError" (iwip_fmu.fmu.adapter.AdapterSlave.fail): a call during which
+ * category "logStatusError" (iwip_fmu.slave.fmi2.AdapterSlave.fail): a call during which
  * one arrives returns fmi2Error, and the instance stays in the error state (FMI 2.0:
  * then only getters, fmi2Reset and fmi2FreeInstance are allowed; the others return
  * fmi2Error without reaching pythonfmu).  After fmi2Fatal (a Python exception: pythonfmu's

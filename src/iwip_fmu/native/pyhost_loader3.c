@@ -4,7 +4,7 @@
  *
  * pythonfmu3 0.3.4's Linux binary, like pythonfmu's, uses the Python C API without linking
  * libpython: a native host's dlopen fails on an undefined symbol.  This file is compiled
- * at FMU build time (iwip_fmu.build.fmi3) with pyfind_posix.c into
+ * at FMU build time (iwip_fmu.export.fmi3) with pyfind_posix.c into
  * binaries/x86_64-linux/<id>.so; pythonfmu3's binary becomes <id>_pythonfmu.so next to it
  * and is loaded on the first fmi3InstantiateCoSimulation, after the platform part found a
  * Python (search order: docs/portability.md).  fmi3GetVersion answers without Python.
@@ -12,7 +12,7 @@
  * The instance record (as in pyhost_loader.c): pythonfmu3 turns a Python exception into
  * fmi3Fatal and ignores what every Python method but do_step returns, so the loader
  * counts the messages of status fmi3Error with category "logStatusError" that the slave
- * logs (iwip_fmu.fmu.adapter3.AdapterSlave3.fail): a call during which one arrives
+ * logs (iwip_fmu.slave.fmi3.AdapterSlave3.fail): a call during which one arrives
  * returns fmi3Error, and the instance stays in the error state (FMI 3.0 section 2.3.1:
  * then only getters, fmi3Reset and fmi3FreeInstance; the others return fmi3Error without
  * reaching Python).  After fmi3Fatal nothing is forwarded, fmi3FreeInstance included
@@ -35,7 +35,7 @@
 
 #include "fmi3FunctionTypes.h"
 
-/* Recognised by iwip_fmu.build.fmi3 (bump when the loader changes). */
+/* Recognised by iwip_fmu.export.fmi3 (bump when the loader changes). */
 __attribute__((used)) static const char iwip_loader_id[] = "iwip pyhost_loader3 1";
 
 static void *g_real = NULL;

@@ -1,11 +1,11 @@
-"""The FMI 3.0 twin of :mod:`iwip_fmu.fmu.adapter`: a pythonfmu3 slave base from the same tables.
+"""The FMI 3.0 twin of :mod:`iwip_fmu.slave.fmi2`: a pythonfmu3 slave base from the same tables.
 
 The slave scripts in ``fmus/`` are written once. ``iwip-fmu build --fmi-version 3``
-(:mod:`iwip_fmu.build.fmi3`) rewrites, in the copy it packs, the adapter import
-(``.fmu.adapter`` -> ``.fmu.adapter3``) and the base class (``_adapter.AdapterSlave`` ->
+(:mod:`iwip_fmu.export.fmi3`) rewrites, in the copy it packs, the adapter import
+(``.slave.fmi2`` -> ``.slave.fmi3``) and the base class (``_adapter.AdapterSlave`` ->
 ``_adapter.Fmi3Slave``, the name pythonfmu3's binary looks for in the script); the class
 body (the physics calls) is the same code. So this base offers what the scripts use from
-:class:`iwip_fmu.fmu.adapter.AdapterSlave`: ``spec``, the variables as attributes,
+:class:`iwip_fmu.slave.fmi2.AdapterSlave`: ``spec``, the variables as attributes,
 ``initialize``/``step``/``on_terminate``/``provisional_outputs``, ``fail``,
 ``bad_inputs``, ``bad_outputs``, ``log``, ``start_time``, ``instance_name``.
 
@@ -111,7 +111,7 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
     """Base of the IWIP FMI 3.0 slaves: the declared variables, the FMI 3.0 state machine, errors.
 
     The state machine, the checks and the messages (FMI 2.0 call names, rewritten by
-    :meth:`fail`) are :class:`iwip_fmu.fmu.common.SlaveCore`'s.
+    :meth:`fail`) are :class:`iwip_fmu.slave.common.SlaveCore`'s.
     """
 
     INSTANTIATE = "fmi3InstantiateCoSimulation"

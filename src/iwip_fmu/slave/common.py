@@ -1,7 +1,7 @@
 """What the FMI 2.0 and FMI 3.0 slave bases share (no pythonfmu import: both versions use it).
 
-:class:`SlaveCore` is mixed into :class:`iwip_fmu.fmu.adapter.AdapterSlave` (pythonfmu,
-FMI 2.0) and :class:`iwip_fmu.fmu.adapter3.AdapterSlave3` (pythonfmu3, FMI 3.0), before
+:class:`SlaveCore` is mixed into :class:`iwip_fmu.slave.fmi2.AdapterSlave` (pythonfmu,
+FMI 2.0) and :class:`iwip_fmu.slave.fmi3.AdapterSlave3` (pythonfmu3, FMI 3.0), before
 the pythonfmu base. It holds the version-independent part: the table-driven registration
 of the variables, the co-simulation state machine (FMI 2.0 section 4.2.4, FMI 3.0 section
 4.2.1: Instantiated, Initialization Mode, Step Mode, Terminated), the step checks and the

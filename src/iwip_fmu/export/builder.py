@@ -1,4 +1,4 @@
-"""Build the IWIP FMUs (``iwip-fmu build``; validation: :mod:`iwip_fmu.build.validate`).
+"""Build the IWIP FMUs (``iwip-fmu build``; validation: :mod:`iwip_fmu.export.validate`).
 
 Vendoring and isolation
 -----------------------
@@ -31,17 +31,17 @@ Same sources give the same names, so two builds of identical code may share modu
 modelDescription
 ----------------
 The slave classes write their whole ``modelDescription.xml`` from their declaration table
-(``iwip_fmu.model.variables``; ``iwip_fmu.fmu.adapter.AdapterSlave.to_xml``, which
+(``iwip_fmu.model.variables``; ``iwip_fmu.slave.fmi2.AdapterSlave.to_xml``, which
 pythonfmu's builder calls): units, ``UnitDefinitions``, min/max, ``ModelStructure`` with
 dependencies and ``InitialUnknowns``, ``DefaultExperiment``, ``needsExecutionTool="false"``.
 The build does not rewrite the zip.
 
 Native loader
 -------------
-Every FMU built here gets the loader of :mod:`iwip_fmu.build.loader` as its Linux binary
+Every FMU built here gets the loader of :mod:`iwip_fmu.export.loader` as its Linux binary
 (``make_native_loadable``; needs ``gcc``): it loads in native hosts (ecos as a plain
 process) and turns a slave's logged error into a real ``fmi2Error`` (see
-:mod:`iwip_fmu.fmu.adapter`).
+:mod:`iwip_fmu.slave.fmi2`).
 
 ``iwip-fmu build --closed-loop [SCENARIO]`` also writes ``IWIPClosedLoop.fmu``, the three
 loop FMUs in one container FMU (:mod:`iwip_fmu.orchestration.studies.interop.container`).
@@ -95,7 +95,7 @@ VENDORED = (
     "model/observer.py",
     "model/events.py",
     "model/variables.py",
-    "fmu",
+    "slave",
     "gateway/__init__.py",
     "gateway/protocol.py",
     "gateway/client.py",

@@ -27,7 +27,7 @@ and enforces the FMI 2.0 co-simulation state machine (section 4.2.4):
 Errors (see :meth:`AdapterSlave.fail`): pythonfmu 0.7.0 turns a Python exception into
 ``fmi2Fatal``, ignores the return value of ``exit_initialization_mode`` and maps
 ``do_step() -> False`` to ``fmi2Discard``. Every FMU the project builds therefore has the
-loader of :mod:`iwip_fmu.build.loader` as its binary, which wraps each instance: a call
+loader of :mod:`iwip_fmu.export.loader` as its binary, which wraps each instance: a call
 during which the slave logs a message with status ``fmi2Error`` and category
 ``logStatusError`` returns ``fmi2Error``, and the instance stays in the error state
 (FMI 2.0: only getters, ``fmi2Reset`` and ``fmi2FreeInstance`` are then accepted).
@@ -94,7 +94,7 @@ _KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String
 class AdapterSlave(SlaveCore, Fmi2Slave):
     """Base of the IWIP slaves: the declared variables, the FMI state machine, error reporting.
 
-    The state machine, the checks and the messages are :class:`iwip_fmu.fmu.common.SlaveCore`'s.
+    The state machine, the checks and the messages are :class:`iwip_fmu.slave.common.SlaveCore`'s.
     """
 
     def __init__(self, **kwargs):

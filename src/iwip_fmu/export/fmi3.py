@@ -3,11 +3,11 @@
 One source for both versions: the same slave scripts (``fmus/*.py``), the same declaration
 tables (:mod:`iwip_fmu.model.variables`), the same vendored core. The copy of a script
 packed into an FMI 3.0 FMU has, besides the ``CORE = ...`` line of
-:mod:`iwip_fmu.build.fmus`, two lines rewritten (each must occur exactly once, else
+:mod:`iwip_fmu.export.builder`, two lines rewritten (each must occur exactly once, else
 :class:`BuildError`):
 
-* the adapter import ``CORE + ".fmu.adapter"`` -> ``CORE + ".fmu.adapter3"``
-  (:mod:`iwip_fmu.fmu.adapter3`, pythonfmu3's base);
+* the adapter import ``CORE + ".slave.fmi2"`` -> ``CORE + ".slave.fmi3"``
+  (:mod:`iwip_fmu.slave.fmi3`, pythonfmu3's base);
 * the base class ``(_adapter.AdapterSlave)`` -> ``(_adapter.Fmi3Slave)``: pythonfmu3's
   builder and binary find the slave class by a ``class X(...Fmi3Slave...)`` pattern.
 
@@ -37,7 +37,7 @@ from pathlib import Path
 from xml.etree import ElementTree
 
 from ..model.variables import SPECS
-from .fmus import FMUS, BuildError, fmu_names, pack_slave, script_path
+from .builder import FMUS, BuildError, fmu_names, pack_slave, script_path
 from .loader import NATIVE_DIR, NativeLoaderError, c_string, python_runtime, run_cc
 from .loader import model_identifier as loader_model_identifier
 
@@ -51,7 +51,7 @@ REAL_SUFFIX3 = "_pythonfmu.so"
 LOADER3_MARKER = b"iwip pyhost_loader3 1"
 LOADER3_SOURCES = (NATIVE_DIR / "pyhost_loader3.c", NATIVE_DIR / "pyfind_posix.c")
 
-ADAPTER_LINE = re.compile(r'(import_module\(CORE \+ "\.fmu\.adapter)("\))')
+ADAPTER_LINE = re.compile(r'(import_module\(CORE \+ "\.slave\.fmi)2("\))')
 BASE_LINE = re.compile(r"^(class \w+\()_adapter\.AdapterSlave(\):)", re.MULTILINE)
 
 
@@ -72,7 +72,7 @@ def fmi3_source(source: str, script: Path | str = "script") -> str:
     source, n2 = BASE_LINE.subn(r"\g<1>_adapter.Fmi3Slave\g<2>", source)
     if n1 != 1 or n2 != 1:
         raise BuildError(
-            f'{script}: an FMI 3.0 build needs exactly one `import_module(CORE + ".fmu.adapter")` '
+            f'{script}: an FMI 3.0 build needs exactly one `import_module(CORE + ".slave.fmi2")` '
             f"(found {n1}) and one `class X(_adapter.AdapterSlave):` (found {n2})"
         )
     return source
@@ -217,7 +217,7 @@ def build_fmu3(name: str, script: Path, out_dir: Path, loader: Path | None = Non
 
 
 def build_fmus3(out_dir: Path, names: list[str] | None = None) -> dict[str, Path]:
-    """Build the FMI 3.0 variants of :data:`iwip_fmu.build.fmus.FMUS` (or ``names``) into ``out_dir``."""
+    """Build the FMI 3.0 variants of :data:`iwip_fmu.export.builder.FMUS` (or ``names``) into ``out_dir``."""
     names = fmu_names(names)
     with tempfile.TemporaryDirectory(prefix="iwip_fmu_loader3_") as tmp:
         loader = compile_loader3(Path(tmp) / "loader3.so")
@@ -244,7 +244,7 @@ def needs_libpython(binary: str | os.PathLike) -> bool:
 
 
 #: the markers around the generated part of docs/fmi3.md
-DOC_BEGIN, DOC_END = "<!-- generated: iwip_fmu.build.fmi3.io_tables3 -->", "<!-- end generated -->"
+DOC_BEGIN, DOC_END = "<!-- generated: iwip_fmu.export.fmi3.io_tables3 -->", "<!-- end generated -->"
 
 
 def io_tables3() -> str:

@@ -35,7 +35,7 @@ from iwip_fmu.gateway.protocol import write_key
 from iwip_fmu.host.fmu import close_slave, open_slave
 from iwip_fmu.host.probes import probe_problems
 
-from .fmus import DEFAULT_OUT
+from .builder import DEFAULT_OUT
 
 #: the judges, in the order they run (``iwip-fmu validate --checks``)
 CHECKS = ("fmpy", "fmutool", "probes", "shaping")

@@ -3,7 +3,7 @@
 For the machine and each FMU it reports
 
 * the platforms in the FMU (``binaries/<platform>``) and whether each binary is the loader
-  (:mod:`iwip_fmu.build.loader`) or pythonfmu's plain binary;
+  (:mod:`iwip_fmu.export.loader`) or pythonfmu's plain binary;
 * the Python a native host would load, and from where: the FMU's own Linux loader is asked
   (``iwip_loader_probe``, the loader's search run without loading anything, see
   docs/portability.md), so the answer is the loader's, not a copy of its rules;

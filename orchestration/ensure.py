@@ -7,7 +7,7 @@ import sys
 import zipfile
 from pathlib import Path
 
-from iwip_fmu.build.fmus import FMUS, build_fmus, built_from_current_sources
+from iwip_fmu.export.builder import FMUS, build_fmus, built_from_current_sources
 
 from .ssp import DEFAULT_FMU_DIR, SSD_PATH, read_ssd
 
