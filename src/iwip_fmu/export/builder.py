@@ -99,6 +99,7 @@ VENDORED = (
     "gateway/__init__.py",
     "gateway/protocol.py",
     "gateway/client.py",
+    "gateway/clienthello.py",
     "gateway/plantcfg.py",
 )
 

@@ -27,29 +27,16 @@ import socket
 import time
 from dataclasses import dataclass
 
-from ..errors import IwipError
 from . import protocol as P
+from .clienthello import (  # noqa: F401  (the errors are part of this module's API)
+    HANDSHAKE_ROUNDS,
+    SENT_WINDOW,
+    ClientHandshake,
+    GatewayError,
+    GatewayStale,
+    GatewayTimeout,
+)
 from .plantcfg import complete_config
-
-
-class GatewayError(IwipError):
-    """The gateway cannot go on (handshake refused, wrong key, bench fault, session ended...)."""
-
-
-class GatewayTimeout(GatewayError):
-    """No valid reply within the step timeout (lost datagrams, bench dead or stopped)."""
-
-
-class GatewayStale(GatewayError):
-    """Real time: the commands reach the bench too late (their measurement older than its watchdog)."""
-
-
-#: handshake rounds (a fresh nonce each) when the bench does not confirm the session (R27)
-HANDSHAKE_ROUNDS = 3
-#: COOKIEs followed per handshake attempt (a bench re-issues one for an expired cookie)
-COOKIES_PER_ATTEMPT = 4
-#: real time: send times and bases of this many recent COMMANDs are kept (R44c)
-SENT_WINDOW = 4096
 
 
 @dataclass
@@ -76,7 +63,7 @@ _BYE_TEXT = {
 _I32 = (-(1 << 31), (1 << 31) - 1)
 
 
-class GatewayClient:
+class GatewayClient(ClientHandshake):
     """One IWGP/3 session with a bench (one :meth:`connect` per object, R30).
 
     Parameters
@@ -167,7 +154,9 @@ class GatewayClient:
         self._answered = 0
         self._answered_basis = 0.0
         self._stale_since: float | None = None
-        self.command_age = 0.0  #: real time: age of the sample behind the newest torque answered [s]
+        self.command_age = (
+            0.0  #: real time: age of the sample behind the newest torque answered [s]
+        )
 
     def __repr__(self) -> str:
         return f"GatewayClient({self.where}, mode={self.mode}, session={self.session:08x})"
@@ -319,15 +308,19 @@ class GatewayClient:
 
     # ------------------------------------------------------------------ session
     def connect(self) -> P.HelloAck:
-        """Handshake: HELLO (long-term key, fresh nonce) until a valid HELLO_ACK echoes the nonce (R27-R29,
-        R34), then a HEARTBEAT in the new session until the bench answers it (the session is then active).
+        """Handshake (R27-R29, R34): HELLO (long-term key, fresh nonce), the bench's COOKIE, HELLO with
+        the cookie and the same nonce until a valid HELLO_ACK echoes the nonce; then a HEARTBEAT in the
+        new session until the bench answers it (the session is then active). A bench that does not
+        confirm may have replaced the pending session: a new round with a fresh nonce follows, at most
+        :data:`HANDSHAKE_ROUNDS` in all.
 
         Raises
         ------
         GatewayError
-            Wrong key (the bench's advisory, or an ACK whose tag does not verify with ours), a
-            refused mode or configuration, an invalid HELLO_ACK, no answer after ``retries + 1``
-            attempts, or a second call on the same object.
+            Wrong key (an advisory for every attempt, or an ACK whose tag does not verify with
+            ours), a refused mode or configuration, an invalid HELLO_ACK, no answer after
+            ``retries + 1`` attempts, no confirmation in any round, or a second call on the
+            same object.
         """
         if self._used:
             raise GatewayError(
@@ -335,113 +328,38 @@ class GatewayClient:
             )
         self._used = True
         self._open()
-        nonce = P.new_nonce()
-        hello = P.encode(P.Hello(nonce, self.mode, self.step_size, self.config), self._key, 0, 0)
         per_attempt = max(self.step_timeout, 0.5)
-        wrong_key = auth_hint = False
-        ack = None
-        for attempt in range(self.retries + 1):  # noqa: B007
-            t_sent = time.perf_counter()
-            self._send(hello)
-            got = self._await_ack(nonce, t_sent + per_attempt)
-            if isinstance(got, tuple):
-                f, ack = got
-                self._rtt_sample(time.perf_counter() - t_sent)
+        unconfirmed: list[str] = []
+        for _ in range(HANDSHAKE_ROUNDS):
+            nonce = P.new_nonce()
+            f, ack = self._hello_round(nonce, per_attempt)
+            self._seq, self._rx = 0, P.SeqWindow()  # R30: a new session state per handshake
+            self.session = f.session
+            self._k_c2b, self._k_b2c = P.session_keys(self._key, nonce, ack.bench_nonce, f.session)
+            self.ack = ack
+            if self._confirm(per_attempt):
                 break
-            wrong_key |= got == "ack_auth"
-            auth_hint |= got == "auth_hint"
-            if (
-                auth_hint
-            ):  # R34: a valid ACK could have come until the end of this attempt; none did
-                raise GatewayError(
-                    f"bench at {self.where} rejected the HELLO's HMAC tag: the key in {self.key_label} "
-                    f"(key id {P.key_id(self._key)}) is not the bench's key; nothing was actuated"
-                )
-        if ack is None:
-            if wrong_key:
-                raise GatewayError(
-                    f"the bench at {self.where} answered but its HELLO_ACK does not verify with the "
-                    f"key in {self.key_label} (key id {P.key_id(self._key)}): wrong key; nothing was "
-                    f"actuated"
-                )
+            unconfirmed.append(f"{f.session:08x}")
+            self.counters["handshake.unconfirmed"] += 1
+        else:
+            self._k_c2b = self._k_b2c = None
             raise GatewayError(
-                f"no authenticated answer from a bench at {self.where} to {self.retries + 1} HELLO(s) "
-                f"in {(self.retries + 1) * per_attempt:g} s: is the bench running, on that port, "
-                f"speaking IWGP/{P.VERSION} (an IWGP/1 bench does not answer), with the key in "
-                f"{self.key_label}? nothing was actuated"
+                f"bench at {self.where} sent a HELLO_ACK but did not answer in session(s) "
+                f"{', '.join(unconfirmed)} within {(self.retries + 1) * per_attempt:g} s each "
+                f"({HANDSHAKE_ROUNDS} handshakes, each with a fresh nonce): its pending session was "
+                f"replaced (by another client) or the gateway's datagrams do not reach it; nothing "
+                f"was actuated"
             )
-        self.session = f.session
-        self._k_c2b, self._k_b2c = P.session_keys(self._key, nonce, ack.bench_nonce, f.session)
-        self.ack = ack
-        self._confirm(per_attempt)
         y = ack.y0
         self.last = Measurement(y[0], y[1], y[2], y[3], 0, 0.0, 0.0)
         self._last_rx_wall = self._last_sample_wall = time.perf_counter()
         return ack
 
-    def _await_ack(self, nonce: bytes, deadline: float):
-        """``(frame, ack)`` for a valid HELLO_ACK, else why the attempt ended: "ack_auth", "auth_hint", None."""
-        result = None
-        while True:
-            f = self._recv_frame(deadline)
-            if f is None:
-                return result
-            try:
-                if f.type not in P.CLIENT_HANDSHAKE_ACCEPTS:
-                    raise P.Rejected("unexpected", f.type.name)
-                if f.type is P.MsgType.ERROR:
-                    if f.zero_tag:
-                        err = f.unauthenticated()
-                        if err.code != P.ErrorCode.AUTH or err.nonce != nonce:
-                            raise P.Rejected(
-                                "auth", "zero-tag ERROR that is not this HELLO's AUTH advisory"
-                            )
-                        self.counters["auth_hint"] += 1
-                        result = "auth_hint"  # R34: a hint; keep waiting for a valid ACK
-                        continue
-                    err = f.verify(self._key)
-                    if err.nonce != nonce:
-                        raise P.Rejected("replayed", "ERROR for another HELLO")
-                    self.counters.accept(f.type)
-                    raise GatewayError(f"bench at {self.where} refused the session: {err.text}")
-                try:
-                    ack = f.verify(self._key)
-                except P.Rejected:
-                    result = result or "ack_auth"
-                    raise
-                if ack.nonce != nonce:
-                    raise P.Rejected("replayed", "HELLO_ACK for another HELLO")
-            except P.Rejected as r:
-                self.counters.reject(r.reason)
-                continue
-            self.counters.accept(f.type)
-            self._check_ack(f, ack)
-            return f, ack
+    def _confirm(self, per_attempt: float) -> bool:
+        """R27: HEARTBEATs in the new session until one is answered (the bench then switches to it).
 
-    def _check_ack(self, f: P.Frame, ack: P.HelloAck) -> None:
-        """R28: an authentic HELLO_ACK that breaks the rules fails the handshake, naming the field."""
-        bad = None
-        if ack.mode != self.mode:
-            bad = f"mode {ack.mode} instead of the requested {self.mode}"
-        elif f.session == 0:
-            bad = "session id 0"
-        elif not (math.isfinite(ack.period) and ack.period > 0.0):
-            bad = f"period {ack.period!r}"
-        elif not 0.0 <= ack.tau_limit <= P.TORQUE_BOUND:
-            bad = f"tau_limit {ack.tau_limit!r}"
-        elif not (math.isfinite(ack.watchdog) and ack.watchdog > 0.0):
-            bad = f"watchdog {ack.watchdog!r}"
-        elif not 0.0 < ack.max_step <= P.STEP_BOUND:
-            bad = f"max_step {ack.max_step!r}"
-        elif not P.finite(*ack.y0):
-            bad = f"y0 {ack.y0!r}"
-        if bad:
-            raise GatewayError(
-                f"bench at {self.where} sent an invalid HELLO_ACK ({bad}); nothing was actuated"
-            )
-
-    def _confirm(self, per_attempt: float) -> None:
-        """R27: HEARTBEATs in the new session until one is answered (the bench then switches to it)."""
+        False when none is answered within ``retries + 1`` attempts.
+        """
         for _ in range(self.retries + 1):
             seq = self._next_seq()
             t0 = time.perf_counter()
@@ -453,11 +371,8 @@ class GatewayClient:
                     break
                 if got[0].type is P.MsgType.HEARTBEAT and got[1].echo_seq == seq:
                     self._rtt_sample(time.perf_counter() - t0)
-                    return
-        raise GatewayError(
-            f"bench at {self.where} sent a HELLO_ACK but did not answer in session "
-            f"{self.session:08x} within {(self.retries + 1) * per_attempt:g} s; nothing was actuated"
-        )
+                    return True
+        return False
 
     def _check_step(self, t: float, h: float, tau: float, d1: float, d2: float) -> None:
         """The bounds of R45 the bench would FAULT on, refused here with a clear message instead."""
@@ -484,7 +399,8 @@ class GatewayClient:
             raise GatewayError(self.ended or "step before a successful handshake")
         self._check_step(t, h, tau, d1, d2)
         seq = self._next_seq()
-        data = P.encode(P.Command(t, h, tau, d1, d2), self._k_c2b, self.session, seq)
+        basis = self.last.bench_time  # the measurement tau was computed from (R44)
+        data = P.encode(P.Command(t, h, tau, d1, d2, basis), self._k_c2b, self.session, seq)
         if self.mode == P.Mode.LOCKSTEP:
             return self._step_lockstep(seq, data, t)
         return self._step_realtime(seq, data, t)
@@ -542,6 +458,11 @@ class GatewayClient:
 
     def _step_realtime(self, seq: int, data: bytes, t: float) -> Measurement:
         t_sent = time.perf_counter()
+        if not self._sent and not self._answered:  # the bench's clock starts with this COMMAND
+            self._last_sample_wall = self._answered_basis = t_sent
+        self._sent[seq] = self._last_sample_wall  # when the sample behind this torque was taken
+        if len(self._sent) > SENT_WINDOW:
+            del self._sent[next(iter(self._sent))]
         self._send(data)
         deadline = t_sent + self.stale_after
         fresh = False
@@ -568,6 +489,11 @@ class GatewayClient:
                 msg.bench_time,
             )
             self._last_rx_wall = now
+            if msg.echo_seq > self._answered and msg.echo_seq in self._sent:
+                self._answered = msg.echo_seq
+                self._answered_basis = self._sent[msg.echo_seq]
+                for k in [k for k in self._sent if k <= msg.echo_seq]:
+                    del self._sent[k]
             if msg.echo_seq == seq:
                 self._rtt_sample(rtt)
                 fresh = True
@@ -589,7 +515,29 @@ class GatewayClient:
             )
         if m.status & P.Status.FAULT:
             raise self._fault(m.status, seq, t)
+        self._check_command_age(now, seq, t)
         return m
+
+    def _check_command_age(self, now: float, seq: int, t: float) -> None:
+        """R44c: the torque in force at the bench was computed from a sample at least as recent as the
+        one behind the newest COMMAND the bench answered; older than the bench's watchdog for
+        ``step_timeout`` in a row means the commands keep arriving stale: :class:`GatewayStale`."""
+        self.command_age = age = now - self._answered_basis
+        limit = self.ack.watchdog
+        if age <= limit:
+            self._stale_since = None
+            return
+        self.counters["rt.command_stale"] += 1
+        if self._stale_since is None:
+            self._stale_since = now
+        elif now - self._stale_since > self.step_timeout:
+            raise GatewayStale(
+                f"stale torque at the bench at {self.where}: at COMMAND seq={seq}, t={t:.9g} s the "
+                f"newest command the bench answered (seq={self._answered}) was computed from a "
+                f"measurement {age:.3f} s old, more than the bench's watchdog {limit:g} s for "
+                f"{now - self._stale_since:.3f} s (step_timeout={self.step_timeout:g} s); the bench "
+                f"holds torque 0 for such commands"
+            )
 
     def heartbeat(self, timeout: float = 0.5) -> float | None:
         """Send a HEARTBEAT and return the round-trip time [s], or None without an answer."""
