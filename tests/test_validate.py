@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -196,3 +198,41 @@ def test_validate_exit_code_is_capped(monkeypatch, tmp_path):
         cli_validate, "validate_fmus", lambda d, checks: {"X.fmu": [f"p{i}" for i in range(300)]}
     )
     assert main(["validate", str(tmp_path)]) == cli_validate.MAX_EXIT
+
+
+_WITHOUT_TOOLBOX = (
+    "import sys; sys.modules['fmu_manipulation_toolbox'] = None\n"  # as if not installed
+    "from iwip_fmu.orchestration.cli import main\n"
+    "sys.exit(main(sys.argv[1:]))\n"
+)
+
+
+def _validate_without_toolbox(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-c", _WITHOUT_TOOLBOX, "validate", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_a_missing_checker_is_skipped_not_a_problem_of_the_fmus(fmus):
+    """Issue 24: without fmu-manipulation-toolbox the FMUs are judged by the other checkers, the
+    missing one is one ``skipped:`` line, and the exit code counts FMU problems only (0 here)."""
+    r = _validate_without_toolbox(str(fmus), "--checks", "fmpy,fmutool")
+    lines = r.stdout.splitlines()
+    skipped = [ln for ln in lines if ln.startswith("skipped: fmutool")]
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert len(skipped) == 1 and "pip install fmu-manipulation-toolbox" in skipped[0]
+    assert "IWIPPlant.fmu: 0 problem(s) (fmpy 0, fmutool 0)" in r.stdout
+    assert not any(ln.startswith("  - ") for ln in lines), r.stdout
+
+
+def test_strict_makes_a_missing_checker_an_error(fmus):
+    r = _validate_without_toolbox(str(fmus), "--checks", "fmpy,fmutool", "--strict")
+    errors = [ln for ln in r.stdout.splitlines() if ln.startswith("error: checker fmutool")]
+    assert r.returncode == 1 and len(errors) == 1, r.stdout + r.stderr
+    # with the toolbox installed, --strict changes nothing
+    from iwip_fmu.orchestration.cli import main
+
+    assert main(["validate", str(fmus), "--checks", "fmpy,fmutool", "--strict"]) == 0

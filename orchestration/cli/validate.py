@@ -1,6 +1,8 @@
 """``iwip-fmu validate [DIR]``: fmpy's validation, ``fmutool -check`` and the FMI state-machine probes of every FMU.
 
-Exit code = the number of problems, capped at :data:`MAX_EXIT` so that it never wraps modulo 256.
+Exit code = the number of problems of the FMUs, capped at :data:`MAX_EXIT` so that it never wraps
+modulo 256. A checker that is not installed is one ``skipped: ...`` line, not a problem of the FMUs;
+with ``--strict`` each missing checker counts as one error (for CI).
 """
 
 from __future__ import annotations
@@ -8,9 +10,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from iwip_fmu.export.builder import DEFAULT_OUT
-from iwip_fmu.export.validate import CHECKS, validate_fmus
 from iwip_fmu.errors import IwipError
+from iwip_fmu.export.builder import DEFAULT_OUT
+from iwip_fmu.export.validate import CHECKS, missing_checkers, validate_fmus
 
 _PREFIX = {"fmpy": "fmpy:", "fmutool": "fmutool:", "probes": "probe ", "shaping": "shaping:"}
 #: the largest exit code (an exit status is taken modulo 256)
@@ -31,6 +33,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=",".join(CHECKS),
         help=f"comma-separated subset of {','.join(CHECKS)} (default: all)",
     )
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="a checker that is not installed is an error (default: reported as skipped)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,11 +48,18 @@ def run(args: argparse.Namespace) -> int:
         raise IwipError(
             f"--checks: unknown check(s) {', '.join(bad) or '(none given)'}; known: {', '.join(CHECKS)}"
         )
+    missing = missing_checkers(checks)
     results = validate_fmus(args.dir, checks)
     if not results:
         print(f"no .fmu files in {args.dir}")
         return 1
     total = 0
+    for name, why in missing.items():
+        if getattr(args, "strict", False):
+            print(f"error: checker {name} could not run (--strict): {why}")
+            total += 1
+        else:
+            print(f"skipped: {name} ({why}); the FMUs were judged without it")
     for name, problems in results.items():
         total += len(problems)
         counts = ", ".join(

@@ -17,6 +17,10 @@
 ``HardwareGateway`` needs a bench to leave Initialization Mode: :func:`validate_fmus` starts
 the virtual bench (``iwip-fmu bench``, a subprocess on 127.0.0.1) with a fresh key file for
 its probes.
+
+A judge that is not installed (fmutool without fmu-manipulation-toolbox) judges nothing: it is
+reported once by :func:`missing_checkers` ("skipped: ..."), never as a problem of an FMU;
+``iwip-fmu validate --strict`` makes it an error (for CI).
 """
 
 from __future__ import annotations
@@ -66,6 +70,17 @@ def fmutool_command() -> list[str]:
             "fmu-manipulation-toolbox is not installed (pip install fmu-manipulation-toolbox)"
         ) from e
     return [sys.executable, "-m", "fmu_manipulation_toolbox.cli.fmutool"]
+
+
+def missing_checkers(checks: tuple[str, ...] = CHECKS) -> dict[str, str]:
+    """The judges of ``checks`` that cannot run on this machine: name -> why and what to install."""
+    missing = {}
+    if "fmutool" in checks:
+        try:
+            fmutool_command()
+        except ToolMissing as e:
+            missing["fmutool"] = str(e)
+    return missing
 
 
 def fmutool_problems(fmu: str | os.PathLike, timeout: float = 120.0) -> list[str]:
@@ -187,16 +202,13 @@ def validate_fmu(
     """The problems of one FMU, each line prefixed with its judge (``"fmpy: "``, ``"fmutool: "``, ``"probe "``).
 
     ``start_values`` are set in Initialization Mode before the probes use step mode. A judge
-    that is not installed is itself a problem (nothing is skipped silently).
+    that is not installed judges nothing here (:func:`missing_checkers` says so once).
     """
     out: list[str] = []
     if "fmpy" in checks:
         out += [f"fmpy: {p}" for p in fmpy_problems(fmu)]
-    if "fmutool" in checks:
-        try:
-            out += [f"fmutool: {p}" for p in fmutool_problems(fmu)]
-        except ToolMissing as e:
-            out.append(f"fmutool: {e}")
+    if "fmutool" in checks and "fmutool" not in missing_checkers(("fmutool",)):
+        out += [f"fmutool: {p}" for p in fmutool_problems(fmu)]
     if "probes" in checks:
         try:
             out += [f"probe {p}" for p in probe_problems(fmu, start_values)]
