@@ -1,4 +1,4 @@
-/* The bench side of IWGP/2, written from docs/gateway-protocol.md (rules R1-R64 cited as
+/* The bench side of IWGP/3, written from docs/gateway-protocol.md (rules R1-R64 cited as
  * "Rn"). See bench.h. No allocation, no OS calls, no stdio: everything through iwip_hal. */
 #include "bench_int.h"
 
@@ -12,9 +12,10 @@ const char *const iwip_counter_names[IWIP_C_N] = {
 };
 
 /* ---- labels: ASCII without a terminator (R1, R10) ---- */
-static const char LABEL_C2B[] = "IWGP/2 c2b";
-static const char LABEL_B2C[] = "IWGP/2 b2c";
+static const char LABEL_C2B[] = "IWGP/3 c2b";
+static const char LABEL_B2C[] = "IWGP/3 b2c";
 static const char LABEL_KEYID[] = "IWGP/1 key-id";
+static const char LABEL_COOKIE[] = "IWGP/3 cookie";
 #define LEN(s) (sizeof(s) - 1)
 
 void iwip_bench_default_config(iwip_bench_config *c)
@@ -109,10 +110,16 @@ void iwip__logline(iwip_bench *b, const char *a, uint32_t sid, const char *t)
 void iwip_bench_init(iwip_bench *b, const iwip_bench_config *c, const iwip_hal *hal, const uint8_t *key,
                      size_t keylen)
 {
+    uint8_t secret[32];
     memset(b, 0, sizeof *b);
     b->cfg = *c;
     b->hal = hal;
     iwip_hmac_prepare(&b->key, key, keylen);
+    if (hal->random(hal->ctx, secret, sizeof secret) == 0) { /* R23a: the cookie secret, per start */
+        iwip_hmac_prepare(&b->cookie_key, secret, sizeof secret);
+        b->have_cookie_key = 1;
+    }
+    iwip_wipe(secret, sizeof secret);
 }
 
 void iwip_key_id(const uint8_t *key, size_t keylen, char out[9])
@@ -191,6 +198,46 @@ static void send_error(iwip_bench *b, uint32_t code, const uint8_t *nonce, const
     for (i = 0; text[i] && i < E_TEXT_LEN - 1; i++) /* at most 47 bytes: byte 47 stays NUL */
         d[E_TEXT + i] = (uint8_t)((text[i] >= 0x20 && text[i] <= 0x7e) ? text[i] : '?');
     iwip__tag_and_send(b, code == IWGP_ERR_AUTH ? NULL : &b->key, d, sizeof d, to);
+}
+
+/* R23a: the cookie, the first 16 bytes of HMAC(secret, "IWGP/3 cookie" | source | nonce_c | time_le64). */
+static void cookie_mac(const iwip_bench *b, const iwip_addr *from, const uint8_t *nonce, uint64_t t,
+                       uint8_t out[IWIP_COOKIE_SIZE])
+{
+    uint8_t msg[LEN(LABEL_COOKIE) + IWIP_ADDR_MAX + IWGP_NONCE + 8], mac[32];
+    size_t n = LEN(LABEL_COOKIE);
+    memcpy(msg, LABEL_COOKIE, n);
+    memcpy(msg + n, from->b, from->len);
+    n += from->len;
+    memcpy(msg + n, nonce, IWGP_NONCE);
+    n += IWGP_NONCE;
+    iwgp_put_u64(msg + n, t);
+    iwip_hmac_2(&b->cookie_key, msg, n + 8, NULL, 0, mac);
+    memcpy(out, mac, IWIP_COOKIE_SIZE);
+}
+
+/* R23a: the stateless answer to a HELLO without a valid cookie, tagged with K. */
+static void send_cookie(iwip_bench *b, const uint8_t *nonce, uint64_t now, const iwip_addr *to)
+{
+    uint8_t d[IWGP_SIZE_COOKIE];
+    memset(d, 0, sizeof d);
+    iwgp_put_header(d, IWGP_COOKIE, 0, 0);
+    memcpy(d + K_NONCE, nonce, IWGP_NONCE);
+    iwgp_put_u64(d + K_TIME, now);
+    cookie_mac(b, to, nonce, now, d + K_COOKIE);
+    iwip__tag_and_send(b, &b->key, d, sizeof d, to);
+}
+
+/* R22b: log lines caused by HELLOs, at most one per IWIP_HELLO_LOG_INTERVAL_US. */
+static void hello_log(iwip_bench *b, uint64_t now, const char *a, uint32_t sid, const char *t)
+{
+    if (b->hello_logged && now - b->hello_logged_us < IWIP_HELLO_LOG_INTERVAL_US) {
+        b->counts[IWIP_C_LOG_SUPPRESSED]++;
+        return;
+    }
+    b->hello_logged = 1;
+    b->hello_logged_us = now;
+    iwip__logline(b, a, sid, t);
 }
 
 /* ---------------------------------------------------------------- sessions */
@@ -309,7 +356,9 @@ static void on_hello(iwip_bench *b, const uint8_t *d, const iwip_addr *from, uin
     char err[64];
     uint8_t bnonce[IWGP_NONCE], sidb[4];
     uint32_t sid = 0;
-    int applied, i, tries;
+    uint64_t ctime = iwgp_get_u64(d + H_COOKIE_TIME);
+    uint8_t want[IWIP_COOKIE_SIZE];
+    int applied, i, tries, has_cookie = (d[H_FLAGS] & H_HAS_COOKIE) != 0;
 
     if (p->used && memcmp(p->client_nonce, nonce, IWGP_NONCE) == 0) { /* R23: a retry of the pending HELLO */
         if (!addr_eq(&p->peer, from)) {
@@ -327,6 +376,24 @@ static void on_hello(iwip_bench *b, const uint8_t *d, const iwip_addr *from, uin
         b->counts[addr_eq(&a->peer, from) ? IWIP_C_REJ_DUPLICATE : IWIP_C_REJ_REPLAYED]++;
         return;
     }
+    if (!b->have_cookie_key) { /* no cookie secret: no session can be offered */
+        b->counts[IWIP_C_SAFETY_EXCEPTION]++;
+        return;
+    }
+    if (has_cookie && ctime <= now && now - ctime <= IWIP_COOKIE_LIFETIME_US)
+        cookie_mac(b, from, nonce, ctime, want);
+    if (!has_cookie || ctime > now || now - ctime > IWIP_COOKIE_LIFETIME_US ||
+        !iwip_ct_equal(want, d + H_COOKIE, IWIP_COOKIE_SIZE)) { /* R23a: answer statelessly */
+        b->counts[IWIP_C_COOKIE_SENT]++;
+        if (has_cookie)
+            b->counts[IWIP_C_COOKIE_INVALID]++;
+        send_cookie(b, nonce, now, from);
+        return;
+    }
+    if (p->used && ctime <= p->cookie_time) { /* R23b: a cookie older than the pending session's */
+        b->counts[IWIP_C_REJ_REPLAYED]++;
+        return;
+    }
     b->counts[IWIP_C_ACC_HELLO]++;
     if (mode > 1 || !(b->cfg.modes & (1u << mode)) || (mode == IWGP_LOCKSTEP && !b->hal->advance)) {
         b->counts[IWIP_C_REFUSED_HELLO]++;
@@ -335,7 +402,7 @@ static void on_hello(iwip_bench *b, const uint8_t *d, const iwip_addr *from, uin
                             : (mode ? "mode 1 (real time) not offered by this bench"
                                     : "mode 0 (lockstep) not offered by this bench"),
                    from);
-        iwip__logline(b, "HELLO refused: mode not offered", 0, "");
+        hello_log(b, now, "HELLO refused: mode not offered", 0, "");
         return;
     }
     err[0] = 0;
@@ -346,13 +413,15 @@ static void on_hello(iwip_bench *b, const uint8_t *d, const iwip_addr *from, uin
         applied = b->hal->prepare(b->hal->ctx, NULL, x0, y0, err, sizeof err);
     }
     if (applied >= 0 && !iwip__all_finite(y0, 4)) {
+        /* the port accepted a plant it should have refused (hal.h): the pending plant is replaced */
         applied = -1;
         memcpy(err, "initial measurement is not finite", 34);
+        end_session(b, p, -1, "its plant was replaced by a refused configuration");
     }
     if (applied < 0) {
         b->counts[IWIP_C_REFUSED_HELLO]++;
         send_error(b, IWGP_ERR_CONFIG, nonce, err[0] ? err : "configuration refused", from);
-        iwip__logline(b, "HELLO refused: ", 0, err);
+        hello_log(b, now, "HELLO refused: ", 0, err);
         return;
     }
     /* prepare() has replaced the pending slot's plant: from here on the old pending session is gone */
@@ -380,6 +449,8 @@ static void on_hello(iwip_bench *b, const uint8_t *d, const iwip_addr *from, uin
     derive(b, &p->k_c2b, LABEL_C2B, LEN(LABEL_C2B), nonce, bnonce, sid);
     derive(b, &p->k_b2c, LABEL_B2C, LEN(LABEL_B2C), nonce, bnonce, sid);
     p->created_us = p->last_rx_us = now;
+    p->cookie_time = ctime;
+    memcpy(p->y, y0, sizeof p->y);
     iwgp_put_header(p->ack, IWGP_HELLO_ACK, sid, 0);
     memcpy(p->ack + A_NONCE, nonce, IWGP_NONCE);
     memcpy(p->ack + A_BNONCE, bnonce, IWGP_NONCE);
@@ -393,7 +464,7 @@ static void on_hello(iwip_bench *b, const uint8_t *d, const iwip_addr *from, uin
     for (i = 0; i < 4; i++)
         iwgp_put_f64(p->ack + A_Y0 + 8 * i, y0[i]);
     b->counts[IWIP_C_SESS_PENDING]++;
-    iwip__logline(b, "offered (pending until its first datagram)", sid, "");
+    hello_log(b, now, "offered (pending until its first datagram)", sid, "");
     iwip__tag_and_send(b, &b->key, p->ack, IWGP_SIZE_HELLO_ACK, from);
     iwip_wipe(bnonce, sizeof bnonce);
 }
@@ -420,6 +491,10 @@ static void in_session(iwip_bench *b, const uint8_t *d, size_t n, unsigned type,
     iwip_hmac_2(&s->k_c2b, d, n - IWGP_TAG, NULL, 0, tag);
     if (!iwip_ct_equal(tag, d + n - IWGP_TAG, IWGP_TAG)) {
         b->counts[IWIP_C_REJ_AUTH]++;
+        return;
+    }
+    if (seq == IWIP_SEQ_MAX && type != IWGP_BYE) { /* R36b: reserved for the final BYE */
+        b->counts[IWIP_C_REJ_REPLAYED]++;
         return;
     }
     from_peer = addr_eq(from, &s->peer);
@@ -534,11 +609,13 @@ void iwip_bench_receive(iwip_bench *b, const uint8_t *d, size_t n, const iwip_ad
     }
     if (d[IWGP_OFF_VERSION] != IWGP_VERSION) { /* 3, R3 */
         b->counts[IWIP_C_REJ_BAD_VERSION]++;
-        if (d[IWGP_OFF_VERSION] == 1 && d[IWGP_OFF_TYPE] == IWGP_HELLO && n == 212 &&
-            (!b->v1_logged || rx_us - b->v1_logged_us > 10000000u)) {
+        if ((d[IWGP_OFF_VERSION] == 1 || d[IWGP_OFF_VERSION] == 2) && d[IWGP_OFF_TYPE] == IWGP_HELLO &&
+            n == 212 && (!b->v1_logged || rx_us - b->v1_logged_us > 10000000u)) {
             b->v1_logged = 1;
             b->v1_logged_us = rx_us;
-            iwip__logline(b, "IWGP/1 HELLO refused: this bench speaks IWGP/2", 0, "");
+            iwip__logline(b, d[IWGP_OFF_VERSION] == 1 ? "IWGP/1 HELLO refused: this bench speaks IWGP/3"
+                                                      : "IWGP/2 HELLO refused: this bench speaks IWGP/3",
+                          0, "");
         }
         return;
     }

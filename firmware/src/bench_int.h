@@ -12,6 +12,9 @@
 #define H_F64 44
 #define H_U32 164
 #define H_CONFIG_VALID 0x01u
+#define H_HAS_COOKIE 0x02u
+#define H_COOKIE_TIME 180
+#define H_COOKIE 188
 #define A_NONCE 16 /* HELLO_ACK */
 #define A_BNONCE 32
 #define A_MODE 48
@@ -26,6 +29,7 @@
 #define C_TAU 32
 #define C_D1 40
 #define C_D2 48
+#define C_BASIS 56
 #define R_ECHO 16 /* REPLY */
 #define R_STATUS 20
 #define R_TIME 24
@@ -40,6 +44,9 @@
 #define E_NONCE 24
 #define E_TEXT 40
 #define E_TEXT_LEN 48
+#define K_NONCE 16 /* COOKIE */
+#define K_TIME 32
+#define K_COOKIE 40
 
 #define WINDOW 64
 
@@ -53,7 +60,7 @@ int iwip__all_finite(const double *v, int n);
 
 uint32_t iwip__status_word(const iwip_session *s, int clamped);
 void iwip__fault(iwip_bench *b, iwip_session *s, int cause);
-int iwip__check_command(iwip_bench *b, const uint8_t *d, double c[3], int *clamped);
+int iwip__check_command(iwip_bench *b, const iwip_session *rt, const uint8_t *d, double c[3], int *clamped);
 void iwip__run_ticks(iwip_bench *b, uint64_t now);
 void iwip__rt_command(iwip_bench *b, iwip_session *s, uint32_t echo, const uint8_t *d, uint64_t now,
                       const iwip_addr *to);

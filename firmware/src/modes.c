@@ -1,4 +1,4 @@
-/* IWGP/2 bench core, part 2: bounds and the FAULT latch (R45, R50-R52), real time at tick time
+/* IWGP/3 bench core, part 2: bounds and the FAULT latch (R45, R50-R52), real time at tick time
  * (R41-R44), lockstep exactly once (R38, R40). See bench.c for sessions and the receive path. */
 #include "bench_int.h"
 
@@ -20,7 +20,7 @@ void iwip__fault(iwip_bench *b, iwip_session *s, int cause)
     if (!(s->status & IWGP_ST_FAULT)) {
         static const char *const text[] = {"", "non-finite t, h, tau, d1 or d2", "step h outside (0, max_step]",
                                            "torque or push beyond 1000 N.m", "non-finite plant state",
-                                           "internal error"};
+                                           "internal error", "basis names no sample of this session"};
         s->fault_cause = (uint8_t)cause;
         s->status |= IWGP_ST_FAULT;
         iwip__logline(b, "FAULT latched, torque 0: ", s->id, text[cause]);
@@ -29,15 +29,17 @@ void iwip__fault(iwip_bench *b, iwip_session *s, int cause)
     iwip__stop_actuating(b);
 }
 
-/* R45 on a COMMAND: the cause (0 = within bounds); tau clamped to tau_limit, *clamped set. */
-int iwip__check_command(iwip_bench *b, const uint8_t *d, double c[3], int *clamped)
+/* R45, R45a on a COMMAND: the cause (0 = within bounds); tau clamped to tau_limit, *clamped set.
+ * rt: the real-time session whose samples the basis must name (lockstep: NULL, the basis is ignored). */
+int iwip__check_command(iwip_bench *b, const iwip_session *rt, const uint8_t *d, double c[3], int *clamped)
 {
     double t = iwgp_get_f64(d + C_T), h = iwgp_get_f64(d + C_H), lim = b->cfg.tau_limit;
+    double basis = rt ? iwgp_get_f64(d + C_BASIS) : 0.0;
     c[0] = iwgp_get_f64(d + C_TAU);
     c[1] = iwgp_get_f64(d + C_D1);
     c[2] = iwgp_get_f64(d + C_D2);
     *clamped = 0;
-    if (!(isfinite(t) && isfinite(h) && iwip__all_finite(c, 3)))
+    if (!(isfinite(t) && isfinite(h) && iwip__all_finite(c, 3) && isfinite(basis)))
         return IWIP_CAUSE_NONFINITE;
     if (!(h > 0.0 && h <= b->cfg.max_step))
         return IWIP_CAUSE_STEP;
@@ -48,6 +50,8 @@ int iwip__check_command(iwip_bench *b, const uint8_t *d, double c[3], int *clamp
     }
     if (fabs(c[0]) > IWIP_TORQUE_BOUND || fabs(c[1]) > IWIP_TORQUE_BOUND || fabs(c[2]) > IWIP_TORQUE_BOUND)
         return IWIP_CAUSE_TORQUE;
+    if (rt && !(basis >= 0.0 && basis <= rt->bench_time + 0.5 * b->cfg.period))
+        return IWIP_CAUSE_BASIS; /* names a sample not yet taken */
     return IWIP_CAUSE_NONE;
 }
 
@@ -71,7 +75,7 @@ void iwip__run_ticks(iwip_bench *b, uint64_t now)
         double tau = 0.0, d1 = 0.0, d2 = 0.0, y[4];
         if (s->status & IWGP_ST_FAULT) {
             /* torque 0 */
-        } else if (t_k - s->cmd_arrival_us > wd) {
+        } else if (t_k - s->cmd_arrival_us > wd || t_k - s->cmd_basis_us > wd) { /* R44 */
             if (!s->in_trip) {
                 s->in_trip = 1;
                 b->counts[IWIP_C_SAFETY_WATCHDOG]++;
@@ -84,13 +88,17 @@ void iwip__run_ticks(iwip_bench *b, uint64_t now)
             d2 = s->cmd[2];
         }
         b->hal->apply_torque(b->hal->ctx, tau, d1, d2);
-        if (b->hal->advance && b->hal->advance(b->hal->ctx, b->cfg.period) != 0) {
-            b->counts[IWIP_C_SAFETY_EXCEPTION]++;
-            iwip__fault(b, s, IWIP_CAUSE_INTERNAL);
+        if (s->fault_cause != IWIP_CAUSE_STATE) { /* a non-finite plant is not stepped again (R50) */
+            if (b->hal->advance && b->hal->advance(b->hal->ctx, b->cfg.period) != 0) {
+                b->counts[IWIP_C_SAFETY_EXCEPTION]++;
+                iwip__fault(b, s, IWIP_CAUSE_INTERNAL);
+            }
+            b->hal->read_sensors(b->hal->ctx, y);
+            if (iwip__all_finite(y, 4))
+                memcpy(s->y, y, sizeof s->y);
+            else
+                iwip__fault(b, s, IWIP_CAUSE_STATE);
         }
-        b->hal->read_sensors(b->hal->ctx, y);
-        if (!iwip__all_finite(y, 4) && !(s->status & IWGP_ST_FAULT))
-            iwip__fault(b, s, IWIP_CAUSE_STATE);
         s->ticks = k;
         s->bench_time = (double)k * b->cfg.period;
         s->sample_us = t_k;
@@ -117,7 +125,7 @@ void iwip__rt_command(iwip_bench *b, iwip_session *s, uint32_t echo, const uint8
                        const iwip_addr *to)
 {
     uint8_t r[IWGP_SIZE_REPLY];
-    double c[3], y[4];
+    double c[3], tau;
     int clamped, cause;
     uint32_t seq;
     if (!s->started) {
@@ -125,21 +133,28 @@ void iwip__rt_command(iwip_bench *b, iwip_session *s, uint32_t echo, const uint8
         s->t0_us = now;
         s->sample_us = now;
     }
-    cause = iwip__check_command(b, d, c, &clamped);
+    cause = iwip__check_command(b, s, d, c, &clamped);
     if (cause)
         iwip__fault(b, s, cause); /* R43: this very REPLY carries FAULT */
     if (s->status & IWGP_ST_FAULT) {
         c[0] = c[1] = c[2] = 0.0;
         clamped = 0;
+    } else { /* R44: the tick time of the sample the command was computed from */
+        double kb = iwgp_get_f64(d + C_BASIS) / b->cfg.period + 0.5;
+        s->cmd_basis_us = s->t0_us + (uint64_t)kb * period_us(b);
     }
     memcpy(s->cmd, c, sizeof s->cmd);
     s->cmd_clamped = (uint8_t)clamped;
     s->cmd_arrival_us = now;
-    b->hal->read_sensors(b->hal->ctx, y);
+    tau = c[0];
+    if (!(s->status & IWGP_ST_FAULT) && now > s->cmd_basis_us && now - s->cmd_basis_us > iwip__us(b->cfg.watchdog)) {
+        s->status |= IWGP_ST_WATCHDOG; /* R44: its sample is already too old: never applied */
+        tau = 0.0;
+    }
     seq = iwip__next_seq(b, s);
     if (!seq)
         return;
-    put_reply(r, s, seq, echo, iwip__status_word(s, clamped), y, c[0],
+    put_reply(r, s, seq, echo, iwip__status_word(s, clamped), s->y, tau,
               now > s->sample_us ? (double)(now - s->sample_us) * 1e-6 : 0.0);
     s->status &= ~(uint32_t)IWGP_ST_WATCHDOG; /* latched until sent once in a REPLY (R44) */
     iwip__tag_and_send(b, &s->k_b2c, r, sizeof r, to);
@@ -150,7 +165,7 @@ void iwip__rt_command(iwip_bench *b, iwip_session *s, uint32_t echo, const uint8
 void iwip__lockstep_command(iwip_bench *b, iwip_session *s, uint32_t echo, const uint8_t *d, const iwip_addr *to)
 {
     double c[3], y[4];
-    int clamped, cause = iwip__check_command(b, d, c, &clamped);
+    int clamped, cause = iwip__check_command(b, NULL, d, c, &clamped);
     uint32_t seq;
     if (cause)
         iwip__fault(b, s, cause);
@@ -158,8 +173,7 @@ void iwip__lockstep_command(iwip_bench *b, iwip_session *s, uint32_t echo, const
         b->counts[IWIP_C_SAFETY_FAULT]++;
     if (s->status & IWGP_ST_FAULT) {
         c[0] = 0.0;
-        clamped = 0;
-        b->hal->read_sensors(b->hal->ctx, y); /* the last measurement again; the plant is not stepped */
+        clamped = 0; /* the last measurement again (s->y); the plant is not stepped */
     } else {
         double h = iwgp_get_f64(d + C_H);
         b->hal->apply_torque(b->hal->ctx, c[0], c[1], c[2]);
@@ -169,19 +183,22 @@ void iwip__lockstep_command(iwip_bench *b, iwip_session *s, uint32_t echo, const
             c[0] = 0.0;
             clamped = 0;
         } else {
-            s->bench_time = iwgp_get_f64(d + C_T) + h;
-        }
-        b->hal->read_sensors(b->hal->ctx, y);
-        if (!iwip__all_finite(y, 4) && !(s->status & IWGP_ST_FAULT)) {
-            iwip__fault(b, s, IWIP_CAUSE_STATE);
-            c[0] = 0.0;
+            b->hal->read_sensors(b->hal->ctx, y);
+            if (iwip__all_finite(y, 4)) {
+                memcpy(s->y, y, sizeof s->y);
+                s->bench_time = iwgp_get_f64(d + C_T) + h;
+            } else { /* R50: the REPLY repeats the last finite measurement */
+                iwip__fault(b, s, IWIP_CAUSE_STATE);
+                c[0] = 0.0;
+                clamped = 0;
+            }
         }
         iwip__stop_actuating(b); /* R40: actuate for h (inside advance), then hold 0 until the next COMMAND */
     }
     seq = iwip__next_seq(b, s);
     if (!seq)
         return;
-    put_reply(s->reply, s, seq, echo, iwip__status_word(s, clamped), y, c[0], 0.0);
+    put_reply(s->reply, s, seq, echo, iwip__status_word(s, clamped), s->y, c[0], 0.0);
     s->have_reply = 1;
     s->reply_seq = echo;
     s->retransmits = 0;

@@ -11,6 +11,7 @@ size_t iwgp_size(unsigned type)
     case IWGP_HEARTBEAT: return IWGP_SIZE_HEARTBEAT;
     case IWGP_BYE: return IWGP_SIZE_BYE;
     case IWGP_ERROR: return IWGP_SIZE_ERROR;
+    case IWGP_COOKIE: return IWGP_SIZE_COOKIE;
     default: return 0;
     }
 }

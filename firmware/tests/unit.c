@@ -1,5 +1,5 @@
 /* C unit tests of the bench core: SHA-256/HMAC vectors (FIPS 180-4, RFC 4231), the spec's
- * IWGP/2 test vectors, the parser's edge cases, the replay rules, sessions, bounds, the clamp,
+ * IWGP/3 test vectors, the parser's edge cases, the replay rules, sessions, bounds, the clamp,
  * the FAULT latch and the real-time watchdog, on a fake HAL with a fake clock.
  * Built with -fsanitize=address,undefined by `make check`; exit status = number of failures. */
 #include <math.h>
@@ -234,15 +234,20 @@ static void put_tag(const uint8_t *key, size_t kl, uint8_t *d, size_t n)
 
 static void ctag(const iwip_hmac_key *k, uint8_t *d, size_t n) { iwip_hmac_2(k, d, n - 32, NULL, 0, d + n - 32); }
 
-static size_t make_hello(uint8_t *d, const uint8_t nonce[16], unsigned mode, const double *f15, const uint32_t *u4,
-                         const uint8_t *key)
+/* a HELLO; with cookie != NULL it echoes a COOKIE's time and MAC (hflags bit 1, R23a) */
+static size_t make_hello_c(uint8_t *d, const uint8_t nonce[16], unsigned mode, const double *f15, const uint32_t *u4,
+                           const uint8_t *key, uint64_t ctime, const uint8_t *cookie)
 {
     int i;
     memset(d, 0, IWGP_SIZE_HELLO);
     iwgp_put_header(d, IWGP_HELLO, 0, 0);
     memcpy(d + 16, nonce, 16);
     d[32] = (uint8_t)mode;
-    d[33] = f15 ? 1 : 0;
+    d[33] = (uint8_t)((f15 ? 1 : 0) | (cookie ? 2 : 0));
+    if (cookie) {
+        iwgp_put_u64(d + 180, ctime);
+        memcpy(d + 188, cookie, 16);
+    }
     iwgp_put_f64(d + 36, 1e-3);
     for (i = 0; f15 && i < 15; i++)
         iwgp_put_f64(d + 44 + 8 * i, f15[i]);
@@ -252,6 +257,28 @@ static size_t make_hello(uint8_t *d, const uint8_t nonce[16], unsigned mode, con
     return IWGP_SIZE_HELLO;
 }
 
+static size_t make_hello(uint8_t *d, const uint8_t nonce[16], unsigned mode, const double *f15, const uint32_t *u4,
+                         const uint8_t *key)
+{
+    return make_hello_c(d, nonce, mode, f15, u4, key, 0, NULL);
+}
+
+/* the COOKIE of the last answer (F.out[0]): 1 if it is one, verified with K and echoing nonce */
+static uint8_t last_cookie[16];
+static uint64_t last_cookie_time;
+static int got_cookie(const uint8_t nonce[16])
+{
+    uint8_t tag[32];
+    const uint8_t *k = F.out[0];
+    if (F.nout != 1 || F.outn[0] != IWGP_SIZE_COOKIE || k[5] != IWGP_COOKIE)
+        return 0;
+    iwip_hmac(KEY, 32, k, IWGP_SIZE_COOKIE - 32, tag);
+    if (memcmp(tag, k + IWGP_SIZE_COOKIE - 32, 32) || memcmp(k + 16, nonce, 16))
+        return 0;
+    last_cookie_time = iwgp_get_u64(k + 32);
+    memcpy(last_cookie, k + 40, 16);
+    return 1;
+}
 static void derive_c(const uint8_t *key, const char *label, const uint8_t *nc, const uint8_t *nb, uint32_t sid,
                      iwip_hmac_key *out)
 {
@@ -275,6 +302,12 @@ static int connect_(client *c, unsigned mode, const double *f15, const uint32_t 
         c->nonce[i] = (uint8_t)(rand() & 0xff);
     F.nout = 0;
     iwip_bench_receive(&B, d, make_hello(d, c->nonce, mode, f15, u4, KEY), &PEER, F.now);
+    if (!got_cookie(c->nonce)) /* R23a: no state for a HELLO without a cookie */
+        return -4;
+    F.now += 10; /* a later cookie than any pending session's (R23b) */
+    F.nout = 0;
+    iwip_bench_receive(&B, d, make_hello_c(d, c->nonce, mode, f15, u4, KEY, last_cookie_time, last_cookie), &PEER,
+                       F.now);
     if (F.nout != 1 || F.outn[0] != IWGP_SIZE_HELLO_ACK)
         return -1;
     a = F.out[0];
@@ -283,11 +316,12 @@ static int connect_(client *c, unsigned mode, const double *f15, const uint32_t 
         return -2;
     c->session = iwgp_get_u32(a + 8);
     c->seq = 0;
-    derive_c(KEY, "IWGP/2 c2b", c->nonce, a + 32, c->session, &c->c2b);
-    derive_c(KEY, "IWGP/2 b2c", c->nonce, a + 32, c->session, &c->b2c);
+    derive_c(KEY, "IWGP/3 c2b", c->nonce, a + 32, c->session, &c->c2b);
+    derive_c(KEY, "IWGP/3 b2c", c->nonce, a + 32, c->session, &c->b2c);
     return c->session ? 0 : -3;
 }
 
+static double basis_override = -1.0;
 static size_t make_command(const client *c, uint8_t *d, uint32_t seq, double t, double h, double tau, double d1,
                            double d2)
 {
@@ -298,6 +332,9 @@ static size_t make_command(const client *c, uint8_t *d, uint32_t seq, double t, 
     iwgp_put_f64(d + 32, tau);
     iwgp_put_f64(d + 40, d1);
     iwgp_put_f64(d + 48, d2);
+    /* the basis (R44): the latest sample of this session unless a test sets basis_override >= 0 */
+    iwgp_put_f64(d + 56, !(basis_override < 0.0) ? basis_override
+                                                : (B.active.used && B.active.id == c->session ? B.active.bench_time : 0.0));
     ctag(&c->c2b, d, IWGP_SIZE_COMMAND);
     return IWGP_SIZE_COMMAND;
 }
@@ -348,20 +385,22 @@ static void test_parser(void)
     iwgp_put_header(d, IWGP_COMMAND, 0, 1);
     d[4] = 1; /* IWGP/1 is refused */
     iwip_bench_receive(&B, d, 88, &PEER, F.now);
-    d[4] = 3;
+    d[4] = 4;
     iwip_bench_receive(&B, d, 88, &PEER, F.now);
-    CHECK(cnt(IWIP_C_REJ_BAD_VERSION) == 2);
+    d[4] = 2; /* IWGP/2 too (R3) */
+    iwip_bench_receive(&B, d, 88, &PEER, F.now);
+    CHECK(cnt(IWIP_C_REJ_BAD_VERSION) == 3);
     iwgp_put_header(d, 0, 0, 1);
     iwip_bench_receive(&B, d, 88, &PEER, F.now);
-    iwgp_put_header(d, 8, 0, 1);
+    iwgp_put_header(d, 9, 0, 1);
     iwip_bench_receive(&B, d, 88, &PEER, F.now);
     iwgp_put_header(d, 255, 0, 1);
     iwip_bench_receive(&B, d, 88, &PEER, F.now);
     CHECK(cnt(IWIP_C_REJ_BAD_TYPE) == 3);
     /* every length but the exact one is truncated / oversized, for every type */
-    for (n = 16; n <= 213; n++) {
+    for (n = 16; n <= IWGP_MAX_SIZE + 1; n++) {
         unsigned t;
-        for (t = 1; t <= 7; t++) {
+        for (t = 1; t <= 8; t++) {
             iwgp_put_header(d, t, 0, 1);
             before = cnt(IWIP_C_REJ_TRUNCATED) + cnt(IWIP_C_REJ_OVERSIZED);
             iwip_bench_receive(&B, d, n, &PEER, F.now);
@@ -377,7 +416,9 @@ static void test_parser(void)
     iwip_bench_receive(&B, d, IWGP_SIZE_REPLY, &PEER, F.now);
     iwgp_put_header(d, IWGP_ERROR, 0, 0);
     iwip_bench_receive(&B, d, IWGP_SIZE_ERROR, &PEER, F.now);
-    CHECK(cnt(IWIP_C_REJ_UNEXPECTED) == before + 3);
+    iwgp_put_header(d, IWGP_COOKIE, 0, 0);
+    iwip_bench_receive(&B, d, IWGP_SIZE_COOKIE, &PEER, F.now);
+    CHECK(cnt(IWIP_C_REJ_UNEXPECTED) == before + 4);
     /* in-session types without a session */
     iwgp_put_header(d, IWGP_COMMAND, 0x1234, 1);
     iwip_bench_receive(&B, d, IWGP_SIZE_COMMAND, &PEER, F.now);
@@ -549,14 +590,45 @@ static void test_hello_retry_replay_and_takeover(void)
     CHECK(command(&c2, 1, 0.0, 1e-3, 0.1, 0, 0, NULL, NULL) == 0);
     F.nout = 0;
     iwip_bench_receive(&B, hello, sizeof hello, &OTHER, F.now); /* recorded in the bench's previous life */
-    CHECK(F.nout == 1 && B.pending.used && B.active.used && B.active.id == c2.session);
+    /* F1 (IWGP/3 R23a): a HELLO without a cookie creates nothing; it gets a COOKIE for its source */
+    CHECK(got_cookie(c.nonce) && !B.pending.used && B.active.used && B.active.id == c2.session);
+    CHECK(cnt(IWIP_C_COOKIE_SENT) == 2 && cnt(IWIP_C_SESS_PENDING) == 1);
+    {
+        /* that cookie is bound to OTHER: echoed from PEER it is invalid, answered again, nothing created */
+        uint8_t ck[16], rec[IWGP_SIZE_HELLO];
+        uint64_t ct = last_cookie_time;
+        client cp;
+        memcpy(ck, last_cookie, 16);
+        F.nout = 0;
+        iwip_bench_receive(&B, d, make_hello_c(d, c.nonce, IWGP_LOCKSTEP, NULL, NULL, KEY, ct, ck), &PEER, F.now);
+        CHECK(got_cookie(c.nonce) && !B.pending.used && cnt(IWIP_C_COOKIE_INVALID) == 1);
+        /* a pending session of a real client; its recorded cookie-HELLO replayed later changes nothing */
+        CHECK(connect_(&cp, IWGP_LOCKSTEP, NULL, NULL) == 0 && B.pending.used);
+        make_hello_c(rec, cp.nonce, IWGP_LOCKSTEP, NULL, NULL, KEY, last_cookie_time, last_cookie);
+        {
+            client cq;
+            uint32_t pend = 0;
+            CHECK(connect_(&cq, IWGP_LOCKSTEP, NULL, NULL) == 0); /* the client restarts: a fresh nonce */
+            pend = B.pending.id;
+            F.nout = 0;
+            iwip_bench_receive(&B, rec, sizeof rec, &PEER, F.now); /* R23b: an older cookie: replayed */
+            CHECK(F.nout == 0 && B.pending.id == pend && cnt(IWIP_C_REJ_REPLAYED) == 1);
+            F.now += 2000001; /* expired: a new COOKIE, still nothing changed */
+            iwip_bench_receive(&B, rec, sizeof rec, &PEER, F.now);
+            CHECK(got_cookie(cp.nonce) && B.pending.id == pend);
+            /* a cookie time in the future (forged by a key holder) is invalid too */
+            F.nout = 0;
+            iwip_bench_receive(&B, d, make_hello_c(d, cp.nonce, 0, NULL, NULL, KEY, F.now + 5, ck), &PEER, F.now);
+            CHECK(got_cookie(cp.nonce) && B.pending.id == pend);
+        }
+    }
     for (i = 2; i < 50; i++)
         CHECK(command(&c2, (uint32_t)i, 0.0, 1e-3, 0.1, 0, 0, NULL, NULL) == 0);
     CHECK(B.active.id == c2.session && cnt(IWIP_C_SESS_TAKEN_OVER) == 0);
     /* R26: the unconfirmed pending session is discarded after 10 s */
     F.now += 10000001;
     iwip_bench_poll(&B);
-    CHECK(!B.pending.used && cnt(IWIP_C_SESS_PENDING_DISCARDED) == 1);
+    CHECK(!B.pending.used && cnt(IWIP_C_SESS_PENDING_DISCARDED) == 2);
     /* a real new session takes over on its first datagram; the old peer gets BYE TAKEN_OVER */
     CHECK(command(&c2, 50, 0.0, 1e-3, 0.1, 0, 0, NULL, NULL) == 0);
     {
@@ -594,8 +666,11 @@ static void test_mode_and_config_refusals(void)
     CHECK(memcmp(tag, F.out[0] + IWGP_SIZE_ERROR - 32, 32) == 0); /* tagged with K */
     /* R22: the retry gets its own ERROR again */
     F.nout = 0;
-    iwip_bench_receive(&B, d, make_hello(d, c.nonce, IWGP_REALTIME, NULL, NULL, KEY), &PEER, F.now);
+    iwip_bench_receive(&B, d, make_hello_c(d, c.nonce, IWGP_REALTIME, NULL, NULL, KEY, last_cookie_time, last_cookie),
+                       &PEER, F.now);
     CHECK(F.nout == 1 && iwgp_get_u32(F.out[0] + 16) == IWGP_ERR_MODE && cnt(IWIP_C_REFUSED_HELLO) == 2);
+    /* F7 (R22b): the refused HELLOs' log lines are rate-limited; the second came within 100 ms */
+    CHECK(cnt(IWIP_C_LOG_SUPPRESSED) == 1);
     CHECK(connect_(&c, 2, NULL, NULL) == -1 && iwgp_get_u32(F.out[0] + 16) == IWGP_ERR_MODE);
     f15[7] = NAN; /* H1: theta1_0 = NaN */
     CHECK(connect_(&c, IWGP_LOCKSTEP, f15, u4) == -1);
@@ -697,7 +772,9 @@ static void test_realtime_watchdog_at_tick_time(void)
     /* M6: a 100 ms stall of the bench, then a command with tau = 2 arrives: the stalled ticks see the
      * old command until the watchdog (20 ms) and 0 after it, never the new command (R42, R44) */
     F.now += 100000;
+    basis_override = 0.110; /* computed from the sample of the last stalled tick: fresh */
     CHECK((command(&c, 12, 0, 1e-3, 2.0, 0, 0, y, NULL) & IWGP_ST_WATCHDOG) != 0); /* reported once */
+    basis_override = -1.0;
     CHECK(F.nadv == 110);
     for (i = 10; i < 110; i++) {
         CHECK(F.applied[i] != 2.0);
@@ -796,6 +873,95 @@ static void test_bye_and_expiry(void)
           iwgp_get_u32(F.out[0] + 16) == IWIP_BYE_SEQ_EXHAUSTED && !B.active.used);
 }
 
+
+/* IWGP/3: the findings of the second review that the core decides (F2, F3, F5, F12; F1 above) */
+static int nonfinite_y0;
+static int f_prepare_nan(void *c, const iwip_plant_config *cfg, const double x0[4], double y0[4], char *err, size_t n)
+{
+    int r = f_prepare(c, cfg, x0, y0, err, n);
+    if (nonfinite_y0)
+        y0[1] = INFINITY; /* a port that does not check y0 itself */
+    return r;
+}
+
+static void test_iwgp3_findings(void)
+{
+    client c;
+    double y[4], ta;
+    long st;
+    uint8_t d[IWGP_MAX_SIZE];
+    iwip_hal h2 = HAL;
+    int i, nadv;
+    /* F12 (R36b): a COMMAND with seq 2^32-1 is dropped; the session goes on */
+    reset(3);
+    CHECK(connect_(&c, IWGP_LOCKSTEP, NULL, NULL) == 0);
+    CHECK(command(&c, 1, 0.0, 1e-3, 0.1, 0, 0, y, NULL) == 0);
+    F.nout = 0;
+    iwip_bench_receive(&B, d, make_command(&c, d, 0xFFFFFFFFu, 1e-3, 1e-3, 0.1, 0, 0), &PEER, F.now);
+    CHECK(F.nout == 0 && cnt(IWIP_C_REJ_REPLAYED) == 1 && B.active.rx_highest == 1);
+    CHECK(command(&c, 2, 1e-3, 1e-3, 0.1, 0, 0, y, NULL) == 0);
+    /* F2 (R44): real time, a command computed from a sample older than the watchdog is never applied */
+    reset(3);
+    CHECK(connect_(&c, IWGP_REALTIME, NULL, NULL) == 0);
+    CHECK(command(&c, 1, 0.0, 1e-3, 1.0, 0, 0, y, &ta) == 0 && ta == 1.0);
+    for (i = 2; i <= 40; i++) { /* every command still names the first sample (basis 0): 1 ms apart */
+        F.now += 1000;
+        iwip_bench_poll(&B);
+        basis_override = 0.0;
+        st = command(&c, (uint32_t)i, 0, 1e-3, 1.0, 0, 0, y, &ta);
+        basis_override = -1.0;
+        if (i <= 21) /* up to exactly 20 ms old */
+            CHECK(st == 0 && ta == 1.0);
+        else
+            CHECK((st & IWGP_ST_WATCHDOG) && ta == 0.0); /* older than 20 ms at arrival */
+    }
+    CHECK(cnt(IWIP_C_SAFETY_WATCHDOG) == 1);
+    nadv = F.nadv;
+    for (i = 20; i < nadv; i++) /* the ticks after 20 ms applied 0 although commands kept arriving */
+        CHECK(F.applied[i] == 0.0);
+    F.now += 1000;
+    CHECK(command(&c, 41, 0, 1e-3, 1.0, 0, 0, y, &ta) == IWGP_ST_WATCHDOG && ta == 1.0); /* fresh again */
+    F.now += 1000;
+    iwip_bench_poll(&B);
+    CHECK(F.applied[F.nadv - 1] == 1.0);
+    /* a basis naming a sample not yet taken: FAULT, cause 6 BASIS; a NaN basis: cause 1 */
+    basis_override = B.active.bench_time + 0.01;
+    st = command(&c, 42, 0, 1e-3, 1.0, 0, 0, y, &ta);
+    basis_override = -1.0;
+    CHECK(st == (long)(IWGP_ST_FAULT | 6u << 8) && ta == 0.0);
+    reset(3);
+    CHECK(connect_(&c, IWGP_REALTIME, NULL, NULL) == 0);
+    basis_override = NAN;
+    CHECK(command(&c, 1, 0.0, 1e-3, 1.0, 0, 0, y, &ta) == (long)(IWGP_ST_FAULT | 1u << 8));
+    basis_override = -1.0;
+    /* lockstep ignores the basis (bit for bit the plant run) */
+    reset(3);
+    CHECK(connect_(&c, IWGP_LOCKSTEP, NULL, NULL) == 0);
+    basis_override = 1e300;
+    CHECK(command(&c, 1, 0.0, 1e-3, 1.0, 0, 0, y, &ta) == 0 && ta == 1.0);
+    basis_override = -1.0;
+    /* F3 (R22a): a port that returns a non-finite y0: the HELLO is refused, and the pending session whose
+     * plant the port replaced is ended (the Linux port prepares in a scratch plant and refuses itself) */
+    h2.prepare = f_prepare_nan;
+    reset(3);
+    B.hal = &h2;
+    CHECK(connect_(&c, IWGP_LOCKSTEP, NULL, NULL) == 0 && B.pending.used);
+    nonfinite_y0 = 1;
+    CHECK(connect_(&c, IWGP_LOCKSTEP, NULL, NULL) == -1 && iwgp_get_u32(F.out[0] + 16) == IWGP_ERR_CONFIG);
+    CHECK(!B.pending.used && cnt(IWIP_C_SESS_PENDING_DISCARDED) == 1);
+    nonfinite_y0 = 0;
+    /* F5 (R50): a state overflow in real time is cause 4, once; the plant is not stepped again */
+    reset(3);
+    CHECK(connect_(&c, IWGP_REALTIME, NULL, NULL) == 0);
+    CHECK(command(&c, 1, 0.0, 1e-3, 0.0, 900.0, 0, y, NULL) == 0);
+    F.now += 5000;
+    iwip_bench_poll(&B);
+    CHECK(B.active.status & IWGP_ST_FAULT && B.active.fault_cause == IWIP_CAUSE_STATE);
+    CHECK(F.nadv == 1 && cnt(IWIP_C_RT_TICKS) == 5 && cnt(IWIP_C_SAFETY_FAULT) == 1);
+    st = command(&c, 2, 0.0, 1e-3, 0.5, 0, 0, y, &ta);
+    CHECK(st == (long)(IWGP_ST_FAULT | 4u << 8) && ta == 0.0 && isfinite(y[0]) && isfinite(y[1]));
+}
+
 /* ---------------------------------------------------------------- the spec's test vectors (C1) */
 
 typedef struct {
@@ -803,7 +969,7 @@ typedef struct {
     uint8_t v[256];
     size_t n;
 } vec;
-static vec V[32];
+static vec V[48];
 static int NV;
 
 static const vec *getv(const char *name)
@@ -828,14 +994,14 @@ static int load_vectors(const char *path)
     n = fread(text, 1, sizeof text - 1, f);
     fclose(f);
     text[n] = 0;
-    p = strstr(text, "<!-- iwgp2-test-vectors -->");
+    p = strstr(text, "<!-- iwgp3-test-vectors -->");
     if (!p || !(p = strstr(p, "```")))
         return -1;
     p += 3;
     for (line = strtok(p, "\n"); line && strncmp(line, "```", 3) != 0; line = strtok(NULL, "\n")) {
         char *eq = strchr(line, '='), *h;
         size_t k = 0;
-        if (!eq || NV == 32)
+        if (!eq || NV == 48)
             continue;
         while (line[k] && line[k] != ' ' && line + k < eq && k < 31) {
             V[NV].name[k] = line[k];
@@ -861,7 +1027,7 @@ static int load_vectors(const char *path)
 }
 
 /* a HAL for the vectors: scripted random bytes, the real plant for y0, scripted sensors */
-static uint8_t vrand[64];
+static uint8_t vrand[96];
 static size_t vrand_n, vrand_i;
 static double vsens[4];
 static iwip_plant vplant;
@@ -926,7 +1092,7 @@ static void test_spec_vectors(const char *spec)
     /* the KDF inputs: label || nonce_c || nonce_b || S_le32, 46 bytes */
     {
         uint8_t m[46];
-        memcpy(m, "IWGP/2 c2b", 10);
+        memcpy(m, "IWGP/3 c2b", 10);
         memcpy(m + 10, nc->v, 16);
         memcpy(m + 26, nb->v, 16);
         memcpy(m + 42, sid->v, 4);
@@ -942,7 +1108,7 @@ static void test_spec_vectors(const char *spec)
             const uint8_t *key;
         } t[] = {{"HELLO", K->v},        {"HELLO_ACK", K->v},  {"ERROR_CONFIG", K->v}, {"HEARTBEAT_c2b", c2b},
                  {"HEARTBEAT_b2c", b2c}, {"COMMAND", c2b},     {"REPLY", b2c},         {"BYE_c2b", c2b},
-                 {"BYE_b2c", b2c}};
+                 {"BYE_b2c", b2c},       {"COOKIE", K->v},     {"HELLO_COOKIE", K->v}};
         size_t i;
         for (i = 0; i < sizeof t / sizeof t[0]; i++) {
             char tn[40];
@@ -957,18 +1123,40 @@ static void test_spec_vectors(const char *spec)
             CHECK(body->n + 32 == iwgp_size(body->v[5]));
         }
     }
-    /* the bench itself produces the vectors: HELLO -> HELLO_ACK, HEARTBEAT -> HEARTBEAT, COMMAND -> REPLY,
-     * BYE -> BYE; and the advisory for the HELLO with another key */
+    /* the cookie (R23a): HMAC(bench secret, "IWGP/3 cookie" | address | nonce_c | time_le64), 16 bytes */
+    {
+        const vec *sec = getv("bench_secret"), *ci = getv("cookie_input"), *ck = getv("cookie");
+        uint8_t mac[32], m[64];
+        if (sec && ci && ck && getv("cookie_addr") && getv("cookie_time_le")) {
+            memcpy(m, "IWGP/3 cookie", 13);
+            memcpy(m + 13, getv("cookie_addr")->v, 6);
+            memcpy(m + 19, nc->v, 16);
+            memcpy(m + 35, getv("cookie_time_le")->v, 8);
+            CHECK(ci->n == 43 && memcmp(m, ci->v, 43) == 0);
+            iwip_hmac(sec->v, sec->n, ci->v, ci->n, mac);
+            CHECK(ck->n == 16 && memcmp(mac, ck->v, 16) == 0);
+        }
+    }
+    /* the bench itself produces the vectors: HELLO -> COOKIE, HELLO_COOKIE -> HELLO_ACK, HEARTBEAT ->
+     * HEARTBEAT, COMMAND -> REPLY, BYE -> BYE; and the advisory for the HELLO with another key */
     memset(&F, 0, sizeof F);
     F.now = 5000000;
     iwip_bench_default_config(&cfg);
-    iwip_bench_init(&vb, &cfg, &vh, K->v, K->n);
-    memcpy(vrand, sid->v, 4);
-    memcpy(vrand + 4, nb->v, 16);
-    vrand_n = 20;
+    if (!getv("bench_secret") || !getv("HELLO_COOKIE") || !getv("HELLO_COOKIE.tag"))
+        return;
+    memcpy(vrand, getv("bench_secret")->v, 32); /* drawn by iwip_bench_init */
+    memcpy(vrand + 32, sid->v, 4);
+    memcpy(vrand + 36, nb->v, 16);
+    vrand_n = 52;
     vrand_i = 0;
+    iwip_bench_init(&vb, &cfg, &vh, K->v, K->n);
     memcpy(buf, getv("HELLO")->v, getv("HELLO")->n);
     memcpy(buf + getv("HELLO")->n, getv("HELLO.tag")->v, 32);
+    iwip_bench_receive(&vb, buf, IWGP_SIZE_HELLO, &PEER, F.now);
+    CHECK(F.nout == 1 && same(F.out[0], F.outn[0], getv("COOKIE"), getv("COOKIE.tag")) && !vb.pending.used);
+    F.nout = 0;
+    memcpy(buf, getv("HELLO_COOKIE")->v, getv("HELLO_COOKIE")->n);
+    memcpy(buf + getv("HELLO_COOKIE")->n, getv("HELLO_COOKIE.tag")->v, 32);
     iwip_bench_receive(&vb, buf, IWGP_SIZE_HELLO, &PEER, F.now);
     CHECK(F.nout == 1 && same(F.out[0], F.outn[0], getv("HELLO_ACK"), getv("HELLO_ACK.tag")));
     memcpy(buf, getv("HEARTBEAT_c2b")->v, 32);
@@ -979,8 +1167,8 @@ static void test_spec_vectors(const char *spec)
     vsens[1] = 0.5;
     vsens[2] = 0.0;
     vsens[3] = -0.25;
-    memcpy(buf, getv("COMMAND")->v, 56);
-    memcpy(buf + 56, getv("COMMAND.tag")->v, 32);
+    memcpy(buf, getv("COMMAND")->v, 64);
+    memcpy(buf + 64, getv("COMMAND.tag")->v, 32);
     iwip_bench_receive(&vb, buf, IWGP_SIZE_COMMAND, &PEER, F.now);
     CHECK(F.nout == 3 && same(F.out[2], F.outn[2], getv("REPLY"), getv("REPLY.tag")));
     memcpy(buf, getv("BYE_c2b")->v, 24);
@@ -1055,6 +1243,7 @@ int main(int argc, char **argv)
     test_bounds_clamp_and_fault_latch();
     test_realtime_watchdog_at_tick_time();
     test_bye_and_expiry();
+    test_iwgp3_findings();
     test_lockstep_needs_advance();
     test_key_files();
     test_plant_bounds();

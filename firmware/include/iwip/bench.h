@@ -1,4 +1,4 @@
-/* The bench side of IWGP/2 (docs/gateway-protocol.md): sessions, replay rules, lockstep and
+/* The bench side of IWGP/3 (docs/gateway-protocol.md): sessions, replay rules, lockstep and
  * real-time modes, watchdog, torque clamp, FAULT latch, status bits, bounds, counters.
  *
  * Portable C99; no dynamic memory, no OS calls: everything goes through iwip_hal (hal.h).
@@ -33,7 +33,8 @@
     X(SAFETY_WATCHDOG, "safety.watchdog_trips") X(RT_TICKS, "rt.ticks") X(RT_LATE, "rt.late_ticks")             \
     X(SESS_PENDING, "session.pending") X(SESS_PENDING_DISCARDED, "session.pending_discarded")                   \
     X(SESS_OPENED, "session.opened") X(SESS_TAKEN_OVER, "session.taken_over") X(SESS_ENDED, "session.ended")    \
-    X(ADVISORY_SENT, "advisory.sent") X(ADVISORY_SUPPRESSED, "advisory.suppressed")
+    X(ADVISORY_SENT, "advisory.sent") X(ADVISORY_SUPPRESSED, "advisory.suppressed")                             \
+    X(COOKIE_SENT, "cookie.sent") X(COOKIE_INVALID, "cookie.invalid") X(LOG_SUPPRESSED, "log.suppressed")
 
 enum iwip_counter {
 #define IWIP_C_ENUM(id, name) IWIP_C_##id,
@@ -49,13 +50,16 @@ extern const char *const iwip_counter_names[IWIP_C_N];
 #define IWIP_SEQ_MAX 0xFFFFFFFFu       /* reserved for the final BYE SEQ_EXHAUSTED */
 #define IWIP_PENDING_TIMEOUT_US 10000000u
 #define IWIP_ADVISORY_INTERVAL_US 100000u /* per source */
-#define IWIP_ADVISORY_PER_SECOND 100u     /* in total */
+#define IWIP_ADVISORY_PER_SECOND 100u     /* in total, per fixed 1 s window */
+#define IWIP_COOKIE_LIFETIME_US 2000000u  /* R23a: a cookie is valid this long after it was issued */
+#define IWIP_COOKIE_SIZE 16u
+#define IWIP_HELLO_LOG_INTERVAL_US 100000u /* R22b: HELLO-caused log lines at most this often */
 #ifndef IWIP_ADVISORY_SOURCES
 #define IWIP_ADVISORY_SOURCES 32 /* sources remembered for the per-source limit */
 #endif
 
 enum iwip_fault_cause { IWIP_CAUSE_NONE, IWIP_CAUSE_NONFINITE, IWIP_CAUSE_STEP, IWIP_CAUSE_TORQUE, IWIP_CAUSE_STATE,
-                        IWIP_CAUSE_INTERNAL };
+                        IWIP_CAUSE_INTERNAL, IWIP_CAUSE_BASIS };
 enum iwip_bye_reason { IWIP_BYE_NORMAL, IWIP_BYE_TAKEN_OVER, IWIP_BYE_IDLE, IWIP_BYE_SHUTDOWN, IWIP_BYE_SEQ_EXHAUSTED };
 
 /* Bench options (the CLI flags of a Linux port; constants on a microcontroller). R45 bounds. */
@@ -83,6 +87,8 @@ typedef struct {
     uint8_t ack[IWGP_SIZE_HELLO_ACK];
     uint32_t ack_retransmits;
     uint64_t created_us, last_rx_us;
+    uint64_t cookie_time; /* issue time [us] of the cookie that created this session (R23b) */
+    double y[4];          /* the latest finite measurement (real time: of the latest tick) */
     uint32_t rx_highest; /* highest accepted seq (0: none yet; seq 0 is never accepted) */
     uint64_t rx_bits;    /* bit i: rx_highest - i was accepted (seq 0 counts as accepted, R36a) */
     uint32_t tx_seq;
@@ -95,6 +101,7 @@ typedef struct {
     /* real time */
     uint8_t started, in_trip, cmd_clamped;
     uint64_t t0_us, ticks, cmd_arrival_us, sample_us;
+    uint64_t cmd_basis_us; /* tick time of the sample the command in force was computed from (R44) */
     double cmd[3]; /* tau (clamped), d1, d2 in force; zeros under FAULT */
 } iwip_session;
 
@@ -107,6 +114,10 @@ typedef struct {
     iwip_bench_config cfg;
     const iwip_hal *hal;
     iwip_hmac_key key; /* the long-term key, kept only as HMAC pad states */
+    iwip_hmac_key cookie_key; /* R23a: the cookie secret (hal->random at init), as HMAC pad states */
+    uint8_t have_cookie_key;  /* 0 if hal->random failed: every HELLO is dropped (counted) */
+    uint64_t hello_logged_us;
+    uint8_t hello_logged;
     iwip_session active, pending;
     uint64_t counts[IWIP_C_N];
     uint64_t advisory_window_us, v1_logged_us;
@@ -115,7 +126,8 @@ typedef struct {
     iwip_advisory_src advisory_src[IWIP_ADVISORY_SOURCES];
 } iwip_bench;
 
-/* key: the shared long-term key (16..64 bytes recommended; any length works). */
+/* key: the shared long-term key (16..64 bytes recommended; any length works). Draws the cookie
+ * secret (32 bytes) from hal->random. */
 void iwip_bench_init(iwip_bench *b, const iwip_bench_config *c, const iwip_hal *hal, const uint8_t *key,
                      size_t keylen);
 /* Handle one datagram received from `from` at monotonic time rx_us (the arrival time). */

@@ -30,7 +30,11 @@ typedef struct iwip_hal {
      * whatever an earlier, unconfirmed pending session had prepared (one pending slot).
      * cfg: the HELLO's configuration, or NULL for the bench's own; x0: initial state (cfg only).
      * Writes the initial measurement to y0. Returns 1 if cfg was applied, 0 if the bench used its
-     * own physics (a real rig always returns 0), -1 if cfg is refused (message in err). */
+     * own physics (a real rig always returns 0), -1 if cfg is refused (message in err). A refused
+     * configuration -- also one whose initial measurement y0 is not finite -- MUST leave the plant of
+     * the pending session as it was (IWGP/3 R22a: a refused HELLO leaves no state): prepare into a
+     * scratch plant and keep it only on success. (If a port returns >= 0 with a non-finite y0 anyway,
+     * the core refuses the HELLO and ends the pending session, whose plant is then gone.) */
     int (*prepare)(void *ctx, const iwip_plant_config *cfg, const double x0[4], double y0[4], char *err,
                    size_t errlen);
     /* The prepared plant becomes the one actuated (the pending session was confirmed). */
@@ -50,7 +54,8 @@ typedef struct iwip_hal {
     /* ---- platform ---- */
     /* Monotonic time in microseconds (never goes back; wraps after 584 000 years). */
     uint64_t (*now_us)(void *ctx);
-    /* n bytes from a CSPRNG (nonces, session ids); 0 on success. */
+    /* n bytes from a CSPRNG (nonces, session ids, and the 32-byte cookie secret drawn once in
+     * iwip_bench_init); 0 on success. */
     int (*random)(void *ctx, uint8_t *buf, size_t n);
     /* Send one datagram to `to` (best effort). */
     void (*send)(void *ctx, const uint8_t *data, size_t n, const iwip_addr *to);

@@ -8,7 +8,7 @@
 #include <stdint.h>
 #include <string.h>
 
-#define IWGP_VERSION 2
+#define IWGP_VERSION 3
 #define IWGP_HEADER 16
 #define IWGP_TAG 32
 #define IWGP_NONCE 16
@@ -20,7 +20,8 @@ enum iwgp_type {
     IWGP_REPLY = 4,
     IWGP_HEARTBEAT = 5,
     IWGP_BYE = 6,
-    IWGP_ERROR = 7
+    IWGP_ERROR = 7,
+    IWGP_COOKIE = 8
 };
 
 enum iwgp_mode { IWGP_LOCKSTEP = 0, IWGP_REALTIME = 1 };
@@ -36,14 +37,15 @@ enum iwgp_status {
 enum iwgp_error_code { IWGP_ERR_AUTH = 1, IWGP_ERR_CONFIG = 2, IWGP_ERR_MODE = 3, IWGP_ERR_SESSION = 4 };
 
 /* datagram sizes per type (header + payload + tag); 0 = unknown type */
-#define IWGP_SIZE_HELLO 212
+#define IWGP_SIZE_HELLO 236
 #define IWGP_SIZE_HELLO_ACK 148
-#define IWGP_SIZE_COMMAND 88
+#define IWGP_SIZE_COMMAND 96
 #define IWGP_SIZE_REPLY 112
 #define IWGP_SIZE_HEARTBEAT 64
 #define IWGP_SIZE_BYE 56
 #define IWGP_SIZE_ERROR 120
-#define IWGP_MAX_SIZE 212
+#define IWGP_SIZE_COOKIE 88
+#define IWGP_MAX_SIZE 236
 
 size_t iwgp_size(unsigned type);
 

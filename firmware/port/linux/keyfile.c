@@ -107,14 +107,42 @@ int iwip_key_generate(const char *path, int force, char *err, size_t errlen)
     }
     text[2 * IWIP_KEY_SIZE] = '\n';
     iwip_wipe(key, sizeof key);
-    if (force) {
-        if ((size_t)snprintf(tmp, sizeof tmp, "%s.tmp-%ld", path, (long)getpid()) >= sizeof tmp) {
-            snprintf(err, errlen, "key file path too long");
+    if (force) { /* R63: a random temporary name beside the file, a few tries (never predictable) */
+        int tries;
+        fd = -1;
+        for (tries = 0; tries < 8 && fd < 0; tries++) {
+            uint8_t r[8];
+            char suffix[17];
+            size_t j;
+            if (getrandom(r, sizeof r, 0) != (ssize_t)sizeof r) {
+                snprintf(err, errlen, "cannot get random bytes for a temporary name: %s", strerror(errno));
+                iwip_wipe(text, sizeof text);
+                return -1;
+            }
+            for (j = 0; j < sizeof r; j++) {
+                suffix[2 * j] = hex[r[j] >> 4];
+                suffix[2 * j + 1] = hex[r[j] & 15];
+            }
+            suffix[16] = 0;
+            if ((size_t)snprintf(tmp, sizeof tmp, "%s.%s.tmp", path, suffix) >= sizeof tmp) {
+                snprintf(err, errlen, "key file path too long");
+                iwip_wipe(text, sizeof text);
+                return -1;
+            }
+            fd = open(tmp, O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0600);
+            if (fd < 0 && errno != EEXIST)
+                break;
+        }
+        if (fd < 0) {
+            snprintf(err, errlen, "cannot create the temporary key file '%s' beside '%s': %s", tmp, path,
+                     strerror(errno));
+            iwip_wipe(text, sizeof text);
             return -1;
         }
         target = tmp;
+    } else {
+        fd = open(target, O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0600);
     }
-    fd = open(target, O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0600);
     if (fd < 0) {
         if (errno == EEXIST)
             snprintf(err, errlen, "key file '%s' exists; refusing to overwrite it (use --force)", path);

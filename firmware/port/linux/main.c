@@ -1,4 +1,4 @@
-/* iwip-bench: the IWGP/2 bench for Linux, serving the simulated plant (plant.h) on UDP.
+/* iwip-bench: the IWGP/3 bench for Linux, serving the simulated plant (plant.h) on UDP.
  *
  * The port around the portable core (bench.h): a UDP socket, CLOCK_MONOTONIC, getrandom(),
  * the simulated plant as the "hardware", the command line of `iwip-fmu bench`, fault
@@ -47,7 +47,7 @@ static const char USAGE[] =
     "                  [--session-timeout 60] [--rt-priority N]\n"
     "                  [--drop P] [--latency MS] [--jitter MS] [--fault-seed S]\n"
     "                  [--stop-after T] [--crash-after T] [--exit-after T] [--stats FILE]\n"
-    "The IWGP/2 bench in C (docs/gateway-protocol.md), serving the simulated IWIP plant.\n"
+    "The IWGP/3 bench in C (docs/gateway-protocol.md), serving the simulated IWIP plant.\n"
     "  --key-file KEY      shared key file: exactly 64 hex digits, mode 0600; never logged\n"
     "  --gen-key           write a new random key to --key-file first (refuses an existing file without --force)\n"
     "  --host, --port      address to bind (port 0 = any free one; see the 'ready' line)\n"
@@ -250,9 +250,11 @@ typedef struct {
     int fd;
     options *o;
     iwip_bench *bench;
-    /* the simulated hardware: two plants, so that a pending session never disturbs the running one */
-    iwip_plant plant[2];
-    int act; /* index of the actuated plant */
+    /* the simulated hardware: the actuated plant, the pending session's, and a scratch one that a new
+     * HELLO's plant is prepared in, so that neither a pending session nor a refused HELLO disturbs the
+     * others (hal.h, prepare) */
+    iwip_plant plant[3];
+    int act, pend, spare; /* a permutation of 0, 1, 2 */
     double tau, d1, d2;
     /* fault injection */
     uint64_t rng;
@@ -300,7 +302,8 @@ static int hal_prepare(void *ctx, const iwip_plant_config *cfg, const double x0[
                        size_t errlen)
 {
     port *p = (port *)ctx;
-    iwip_plant *pl = &p->plant[1 - p->act];
+    iwip_plant *pl = &p->plant[p->spare];
+    int t, i;
     if (cfg) {
         if (iwip_plant_init(pl, cfg, x0, err, errlen) != 0)
             return -1;
@@ -308,13 +311,23 @@ static int hal_prepare(void *ctx, const iwip_plant_config *cfg, const double x0[
         return -1;
     }
     iwip_plant_measurement(pl, y0);
+    for (i = 0; i < 4; i++)
+        if (!isfinite(y0[i])) { /* refused: the pending plant stays as it was */
+            snprintf(err, errlen, "initial measurement is not finite");
+            return -1;
+        }
+    t = p->pend; /* keep it: the scratch plant becomes the pending one */
+    p->pend = p->spare;
+    p->spare = t;
     return cfg ? 1 : 0;
 }
 
 static void hal_activate(void *ctx)
 {
     port *p = (port *)ctx;
-    p->act = 1 - p->act;
+    int t = p->act;
+    p->act = p->pend;
+    p->pend = t;
 }
 
 static void hal_apply(void *ctx, double tau, double d1, double d2)
@@ -532,6 +545,9 @@ int main(int argc, char **argv)
     P.o = &o;
     P.rng = o.fault_seed;
     P.bench = &the_bench;
+    P.act = 0;
+    P.pend = 1;
+    P.spare = 2;
     if (iwip_plant_init(&P.plant[0], &o.plant, o.x0, err, sizeof err) != 0)
         return die(err);
     P.fd = socket(AF_INET, SOCK_DGRAM | SOCK_CLOEXEC, 0);
