@@ -1,4 +1,4 @@
-"""IWGP/2 protocol unit tests: layouts, round trips, rejection reasons, sequence windows, test vectors
+"""IWGP/3 protocol unit tests: layouts, round trips, rejection reasons, sequence windows, test vectors
 (against the code and against ``openssl dgst -mac HMAC``), key files, pacing, the in-process bench."""
 
 from __future__ import annotations
@@ -41,8 +41,10 @@ MESSAGES = [
         1e-3,
         {**{k: 1.0 for k in P.CONFIG_F64}, **{k: 3 for k in P.CONFIG_U32}, "seed": -7},
     ),
+    P.Hello(b"c" * 16, P.Mode.REALTIME, 1e-3, None, 123456789, b"k" * 16),
     P.HelloAck(b"n" * 16, b"b" * 16, 1, True, 1e-3, 5.0, 0.02, 0.5, (0.05, -0.1, 1.5, 2.5)),
-    P.Command(0.123, 1e-3, -0.25, 0.5, -0.125),
+    P.Command(0.123, 1e-3, -0.25, 0.5, -0.125, 0.122),
+    P.Cookie(b"n" * 16, 2**40 + 5, b"q" * 16),
     P.Reply(7, P.Status.CLAMPED | P.Status.WATCHDOG, 1.0, 0.1, 0.2, 0.3, 0.4, 0.5, 1e-4),
     P.Heartbeat(2.5, 3, 9),
     P.Bye(2),
@@ -61,20 +63,28 @@ def test_round_trip_fixed_size(msg):
 
 
 def test_header_layout_is_little_endian_and_documented():
-    d = P.encode(P.Command(1.0, 1e-3, 2.0), KEY, 0x01020304, 0x0A0B0C0D)
-    assert d[:4] == b"IWGP" and d[4] == 2 and d[5] == P.MsgType.COMMAND and d[6:8] == b"\0\0"
+    d = P.encode(P.Command(1.0, 1e-3, 2.0, basis=0.999), KEY, 0x01020304, 0x0A0B0C0D)
+    assert d[:4] == b"IWGP" and d[4] == 3 and d[5] == P.MsgType.COMMAND and d[6:8] == b"\0\0"
     assert d[8:12] == bytes([4, 3, 2, 1]) and d[12:16] == bytes([0x0D, 0x0C, 0x0B, 0x0A])
-    assert struct.unpack_from("<5d", d, 16) == (1.0, 1e-3, 2.0, 0.0, 0.0)
+    assert struct.unpack_from("<6d", d, 16) == (1.0, 1e-3, 2.0, 0.0, 0.0, 0.999)
     # sizes in docs/gateway-protocol.md
     assert {t.name: s for t, s in P.SIZE.items()} == {
-        "HELLO": 212,
+        "HELLO": 236,
         "HELLO_ACK": 148,
-        "COMMAND": 88,
+        "COMMAND": 96,
         "REPLY": 112,
         "HEARTBEAT": 64,
         "BYE": 56,
         "ERROR": 120,
+        "COOKIE": 88,
     }
+    # the HELLO's cookie: hflags bit 1, time (u64) at 180, MAC at 188; the COOKIE's at 32 and 40
+    h = P.encode(MESSAGES[3], KEY, 0, 0)
+    assert h[33] == P.HELLO_COOKIE and struct.unpack_from("<Q", h, 180) == (123456789,)
+    assert h[188:204] == b"k" * 16 and P.encode(MESSAGES[0], KEY, 0, 0)[180:204] == bytes(24)
+    k = P.encode(MESSAGES[6], KEY, 0, 0)
+    assert k[16:32] == b"n" * 16 and struct.unpack_from("<Q", k, 32) == (2**40 + 5,)
+    assert k[40:56] == b"q" * 16
     text = DOC.read_text()
     for t, s in P.SIZE.items():
         assert re.search(rf"\| {t.name} \|.*\| {s} \|", text), t.name
@@ -112,7 +122,8 @@ def test_rejections_per_reason():
     assert _reason(good + bytes(2000)) == "oversized"
     assert _reason(b"XXXX" + good[4:]) == "bad_magic"
     assert _reason(good[:4] + b"\x01" + good[5:]) == "bad_version"  # IWGP/1 is refused
-    assert _reason(good[:4] + b"\x03" + good[5:]) == "bad_version"
+    assert _reason(good[:4] + b"\x02" + good[5:]) == "bad_version"  # and IWGP/2
+    assert _reason(good[:4] + b"\x04" + good[5:]) == "bad_version"
     assert _reason(good[:5] + b"\x63" + good[6:]) == "bad_type"
     assert _reason(good, OTHER) == "auth"
     flipped = bytearray(good)
@@ -121,7 +132,7 @@ def test_rejections_per_reason():
     # a changed header field (the sequence number, the reserved flags) breaks the tag too
     assert _reason(good[:12] + struct.pack("<I", 2) + good[16:]) == "auth"
     assert _reason(good[:6] + b"\x01\x00" + good[8:]) == "auth"
-    with pytest.raises(P.Rejected, match="IWGP/1, this side speaks IWGP/2"):
+    with pytest.raises(P.Rejected, match="IWGP/1, this side speaks IWGP/3"):
         P.parse(good[:4] + b"\x01" + good[5:])
 
 
@@ -197,6 +208,8 @@ def test_counters_summary():
 def test_fault_cause_in_status_bits():
     s = P.Status.FAULT | (P.FaultCause.STEP << P.FAULT_CAUSE_SHIFT)
     assert P.fault_cause(s) == 2 and "step h" in P.describe_fault(s)
+    s = P.Status.FAULT | (P.FaultCause.BASIS << P.FAULT_CAUSE_SHIFT)
+    assert P.fault_cause(s) == 6 and "basis" in P.describe_fault(s)
     assert P.BENCH_STATUS_MASK & P.Status.STALE == 0
 
 
@@ -206,7 +219,7 @@ def test_fault_cause_in_status_bits():
 def doc_vectors() -> dict[str, str]:
     """The ``name = hex`` lines of the test-vector block of docs/gateway-protocol.md."""
     text = DOC.read_text()
-    block = text.split("<!-- iwgp2-test-vectors -->", 1)[1].split("```", 2)[1]
+    block = text.split("<!-- iwgp3-test-vectors -->", 1)[1].split("```", 2)[1]
     out = {}
     for line in block.strip().splitlines():
         name, value = (s.strip() for s in line.split("=", 1))
@@ -214,9 +227,22 @@ def doc_vectors() -> dict[str, str]:
     return out
 
 
+VEC_CONFIG = {**config_dict(), "theta1_0": 0.05, "seed": -1}
+VEC_COOKIE_TIME = 5_000_000  #: [us], the bench clock of the C unit test that replays the vectors
+
+
+def _vec_cookie(nc: bytes) -> bytes:
+    v = doc_vectors()
+    return P.cookie_mac(
+        bytes.fromhex(v["bench_secret"]), bytes.fromhex(v["cookie_addr"]), nc, VEC_COOKIE_TIME
+    )
+
+
 VEC_MESSAGES = {
-    "HELLO": (
-        lambda nc, nb: P.Hello(nc, 0, 1e-3, {**config_dict(), "theta1_0": 0.05, "seed": -1}),
+    "HELLO": (lambda nc, nb: P.Hello(nc, 0, 1e-3, VEC_CONFIG), "K", 0, 0),
+    "COOKIE": (lambda nc, nb: P.Cookie(nc, VEC_COOKIE_TIME, _vec_cookie(nc)), "K", 0, 0),
+    "HELLO_COOKIE": (
+        lambda nc, nb: P.Hello(nc, 0, 1e-3, VEC_CONFIG, VEC_COOKIE_TIME, _vec_cookie(nc)),
         "K",
         0,
         0,
@@ -241,7 +267,7 @@ VEC_MESSAGES = {
     ),
     "HEARTBEAT_c2b": (lambda nc, nb: P.Heartbeat(0.0, 0, 0), "K_c2b", None, 1),
     "HEARTBEAT_b2c": (lambda nc, nb: P.Heartbeat(0.0, 0, 1), "K_b2c", None, 1),
-    "COMMAND": (lambda nc, nb: P.Command(0.0, 1e-3, 0.25, 0.0, 0.0), "K_c2b", None, 2),
+    "COMMAND": (lambda nc, nb: P.Command(0.0, 1e-3, 0.25, 0.0, 0.0, 0.0), "K_c2b", None, 2),
     "REPLY": (
         lambda nc, nb: P.Reply(2, 0, 1e-3, 0.05, 0.0, 0.5, -0.25, 0.25, 0.0),
         "K_b2c",
@@ -268,6 +294,12 @@ def test_vectors_match_code():
     assert v["kdf_c2b"] == P.kdf_input(P.LABEL_C2B, nc, nb, S).hex()
     assert v["kdf_b2c"] == P.kdf_input(P.LABEL_B2C, nc, nb, S).hex()
     assert v["key_id"] == P.key_id(K)
+    addr = P.address_bytes(("127.0.0.1", 0x1234))
+    assert v["cookie_addr"] == addr.hex() and v["cookie_time_le"] == struct.pack(
+        "<Q", VEC_COOKIE_TIME
+    ).hex()
+    assert v["cookie_input"] == P.cookie_input(addr, nc, VEC_COOKIE_TIME).hex()
+    assert v["cookie"] == _vec_cookie(nc).hex()
     assert set(VEC_MESSAGES) | {n + ".tag" for n in VEC_MESSAGES} <= set(v)
     for name, (make, kname, session, seq) in VEC_MESSAGES.items():
         d = P.encode(make(nc, nb), keys[kname], S if session is None else session, seq)
@@ -275,7 +307,7 @@ def test_vectors_match_code():
         assert d[-32:].hex() == v[name + ".tag"], name
         f = P.parse(d)
         msg = f.unauthenticated() if kname is None else f.verify(keys[kname])
-        assert msg == make(nc, nb) or name == "HELLO", name
+        assert msg == make(nc, nb) or name.startswith("HELLO"), name
     # the two BYEs: same bytes, different tags (direction keys)
     assert v["BYE_c2b"] == v["BYE_b2c"] and v["BYE_c2b.tag"] != v["BYE_b2c.tag"]
 
@@ -303,8 +335,13 @@ def test_vectors_match_openssl():
     assert _openssl_hmac(v["K"], bytes.fromhex(v["kdf_c2b"])) == v["K_c2b"]
     assert _openssl_hmac(v["K"], bytes.fromhex(v["kdf_b2c"])) == v["K_b2c"]
     assert (
-        bytes.fromhex(v["kdf_c2b"])[:10] == b"IWGP/2 c2b" and len(bytes.fromhex(v["kdf_b2c"])) == 46
+        bytes.fromhex(v["kdf_c2b"])[:10] == b"IWGP/3 c2b" and len(bytes.fromhex(v["kdf_b2c"])) == 46
     )
+    # the cookie: the first 16 bytes of HMAC(bench secret, cookie_input), 43 bytes of input
+    ci = bytes.fromhex(v["cookie_input"])
+    assert ci[:13] == b"IWGP/3 cookie" and len(ci) == 43
+    assert _openssl_hmac(v["bench_secret"], ci)[:32] == v["cookie"]
+    assert v["cookie"] in v["COOKIE"] and v["cookie"] in v["HELLO_COOKIE"]
     for name, (_, kname, _, _) in VEC_MESSAGES.items():
         if kname is None:
             assert v[name + ".tag"] == "00" * 32
