@@ -57,9 +57,23 @@ class Peer:
         finally:
             self.sock.settimeout(2.0)
 
-    def hello(self, mode=P.Mode.LOCKSTEP, config=None, nonce=None, now=0.0) -> bytes:
+    #: HELLOs are handled a microsecond apart, so that every cookie is later than the last (R23b)
+    clock = 0
+
+    def hello(self, mode=P.Mode.LOCKSTEP, config=None, nonce=None, now=0.0, cookie=True) -> bytes:
+        """A HELLO; with ``cookie`` the whole round trip (HELLO, COOKIE, HELLO with the cookie, R23a).
+
+        Returns the last HELLO sent (the one with the cookie)."""
         nonce = nonce or P.new_nonce()
+        Peer.clock += 1
+        now += Peer.clock * 1e-6
         d = P.encode(P.Hello(nonce, mode, 1e-3, config), KEY, 0, 0)
+        self.send(d, now)
+        if not cookie:
+            return d
+        f, k = self.recv(KEY)
+        assert f.type is P.MsgType.COOKIE and k.nonce == nonce, f.type
+        d = P.encode(P.Hello(nonce, mode, 1e-3, config, k.cookie_time, k.cookie), KEY, 0, 0)
         self.send(d, now)
         return d
 
@@ -82,11 +96,22 @@ class Peer:
         if deliver:
             self.send(P.encode(P.Heartbeat(0.0, 0, 0), self.kc, self.sid, self.seq), now)
 
-    def command(self, t=0.0, h=1e-3, tau=0.0, d1=0.0, d2=0.0, now=0.0, seq=None):
+    def basis(self, t: float, now: float) -> float:
+        """The basis of an ideal gateway (R44b): lockstep ``t``; real time the latest sample the bench
+        has at ``now`` (its ticks due by then run before the COMMAND is handled, R42)."""
+        s = self.b.active
+        if s is None or s.id != self.sid or s.mode == P.Mode.LOCKSTEP:
+            return t
+        if not s.started:
+            return 0.0
+        return int((now - s.t0) / self.b.cfg.period) * self.b.cfg.period
+
+    def command(self, t=0.0, h=1e-3, tau=0.0, d1=0.0, d2=0.0, now=0.0, seq=None, basis=None):
         if seq is None:
             self.seq += 1
             seq = self.seq
-        self.send(P.encode(P.Command(t, h, tau, d1, d2), self.kc, self.sid, seq), now)
+        b = self.basis(t, now) if basis is None else basis
+        self.send(P.encode(P.Command(t, h, tau, d1, d2, b), self.kc, self.sid, seq), now)
         return seq
 
     def reply(self):
@@ -333,9 +358,11 @@ def test_h1_plant_fmu_refuses_out_of_bound_inputs_with_fmi2error(tmp_path):
 
 
 def test_h2_replayed_hello_after_restart_keeps_live_session(bench):
-    """A HELLO recorded in bench run 1, replayed into run 2 during a live session: only a pending session."""
+    """A HELLO recorded in bench run 1 (with its cookie, and without), replayed into run 2 during a live
+    session: IWGP/3 creates no state at all, only COOKIEs to the replayer (R23a)."""
     b1 = bench()
     rec = Peer(b1)
+    plain = P.encode(P.Hello(P.new_nonce(), 0, 1e-3, None), KEY, 0, 0)
     recorded = rec.hello()
     assert rec.recv(KEY)[0].type is P.MsgType.HELLO_ACK
     b1.close()
@@ -346,24 +373,21 @@ def test_h2_replayed_hello_after_restart_keeps_live_session(bench):
     attacker = Peer(b2)
     for k in range(200):
         if k in (50, 51, 120):
-            attacker.send(
-                recorded
-            )  # answered with a HELLO_ACK to the attacker, but nothing else happens
+            attacker.send(recorded)  # its cookie is run 1's: invalid, answered with a new COOKIE
+            attacker.send(plain)
         p.command(t=k * 1e-3, tau=0.1)
         r = p.reply()
         assert (r.theta1, r.dtheta1, r.theta2, r.dtheta2) == plant.step(0.1, 0.0, 0.0, 1e-3)
-        assert b2.active is live
-    assert b2.pending is not None and b2.pending.peer == attacker.addr
-    assert b2.counters["session.taken_over"] == 0 and b2.counters["retransmit.HELLO_ACK"] == 2
-    # the attacker cannot confirm the pending session: it has no K_c2b
-    fake = P.encode(P.Heartbeat(0.0, 0, 0), OTHER, b2.pending.id, 1)
-    attacker.send(fake)
-    assert b2.active is live and b2.counters["rejected.auth"] == 1
-    # and the pending slot expires (R26)
-    b2.poll(time.perf_counter() + b2.cfg.pending_timeout + 1.0)
-    assert (
-        b2.pending is None and b2.active is None
-    )  # the live one idled out too: no datagram for 11 s
+        assert b2.active is live and b2.pending is None
+    assert b2.counters["session.taken_over"] == 0 and b2.counters["retransmit.HELLO_ACK"] == 0
+    assert b2.counters["cookie.invalid"] == 3 and b2.counters["session.pending"] == 1
+    for _ in range(6):
+        assert attacker.recv(KEY)[0].type is P.MsgType.COOKIE
+    # a session datagram for a made-up session id is dropped before any key is tried
+    attacker.send(P.encode(P.Heartbeat(0.0, 0, 0), OTHER, live.id ^ 1, 1))
+    assert b2.active is live and b2.counters["rejected.session"] == 1
+    b2.poll(time.perf_counter() + b2.cfg.session_timeout + 1.0)
+    assert b2.pending is None and b2.active is None  # the live one idled out: no datagram for 61 s
 
 
 def test_h2_takeover_only_after_first_session_datagram_with_bye_to_old_peer():
@@ -378,7 +402,10 @@ def test_h2_takeover_only_after_first_session_datagram_with_bye_to_old_peer():
         # a second HELLO, not confirmed: c1 unaffected
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.settimeout(2.0)
-        s.sendto(P.encode(P.Hello(P.new_nonce(), 0, 1e-3, None), KEY, 0, 0), b.address)
+        n = P.new_nonce()
+        s.sendto(P.encode(P.Hello(n, 0, 1e-3, None), KEY, 0, 0), b.address)
+        _, k = P.decode(s.recv(4096), KEY)
+        s.sendto(P.encode(P.Hello(n, 0, 1e-3, None, k.cookie_time, k.cookie), KEY, 0, 0), b.address)
         assert P.parse(s.recv(4096)).type is P.MsgType.HELLO_ACK
         c1.step(1e-3, 1e-3, 0.1)
         s.close()
@@ -919,10 +946,15 @@ def bench_and_peer():
 
 
 def _handshake(b, peer, mode=P.Mode.LOCKSTEP):
-    """HELLO → HELLO_ACK, then the confirming HEARTBEAT seq 1 (R27): the session is active."""
+    """HELLO → COOKIE → HELLO → HELLO_ACK, then the confirming HEARTBEAT seq 1 (R27): the session is
+    active."""
     addr = peer.getsockname()
     nonce = P.new_nonce()
     b.handle(P.encode(P.Hello(nonce, mode, 1e-3, None), KEY, 0, 0), addr, 0.0)
+    _, k = P.decode(peer.recv(4096), KEY)
+    b.handle(
+        P.encode(P.Hello(nonce, mode, 1e-3, None, k.cookie_time, k.cookie), KEY, 0, 0), addr, 0
+    )
     f, ack = P.decode(peer.recv(4096), KEY)
     assert f.type is P.MsgType.HELLO_ACK and ack.nonce == nonce and ack.mode == mode
     kc, kb = P.session_keys(KEY, nonce, ack.bench_nonce, f.session)

@@ -295,9 +295,10 @@ def test_vectors_match_code():
     assert v["kdf_b2c"] == P.kdf_input(P.LABEL_B2C, nc, nb, S).hex()
     assert v["key_id"] == P.key_id(K)
     addr = P.address_bytes(("127.0.0.1", 0x1234))
-    assert v["cookie_addr"] == addr.hex() and v["cookie_time_le"] == struct.pack(
-        "<Q", VEC_COOKIE_TIME
-    ).hex()
+    assert (
+        v["cookie_addr"] == addr.hex()
+        and v["cookie_time_le"] == struct.pack("<Q", VEC_COOKIE_TIME).hex()
+    )
     assert v["cookie_input"] == P.cookie_input(addr, nc, VEC_COOKIE_TIME).hex()
     assert v["cookie"] == _vec_cookie(nc).hex()
     assert set(VEC_MESSAGES) | {n + ".tag" for n in VEC_MESSAGES} <= set(v)
