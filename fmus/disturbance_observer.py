@@ -21,13 +21,21 @@ import importlib
 
 CORE = "iwip_fmu"  # rewritten by iwip_fmu.export.builder to the vendored core package
 
-_adapter = importlib.import_module(CORE + ".slave.fmi2")
+_slave = importlib.import_module(CORE + ".slave.base")
 _params = importlib.import_module(CORE + ".model.params")
 _observer = importlib.import_module(CORE + ".model.observer")
 _vars = importlib.import_module(CORE + ".model.variables")
+_state = importlib.import_module(CORE + ".model.state")
+Call = _slave.Call
 
 
-class DisturbanceObserver(_adapter.AdapterSlave):
+def _make_config(values):
+    """The observer configuration of the parameter ``values`` (instance ``__dict__`` or saved)."""
+    p = _params.IWIPParams(**{n: values[n] for n in _vars.MODEL_NAMES})
+    return _observer.ObserverConfig(values["phi"], p, values["tau_lag"]).validated()
+
+
+class DisturbanceObserver(_slave.AdapterSlave):
     """Disturbance observer of the IWIP, eq. (31)."""
 
     spec = _vars.OBSERVER
@@ -40,14 +48,13 @@ class DisturbanceObserver(_adapter.AdapterSlave):
     def initialize(self):
         try:
             self.h = _params.check_positive("h", self.h)
-            p = _params.IWIPParams(**{n: getattr(self, n) for n in _vars.MODEL_NAMES})
-            cfg = _observer.ObserverConfig(self.phi, p, self.tau_lag).validated()
+            cfg = _make_config(self.__dict__)
         except _params.ParameterError as e:
-            return self.fail(f"fmi2ExitInitializationMode: {e}")
+            return self.fail(f"{self.call_name(Call.EXIT_INIT)}: {e}")
         b, c = self.dtheta1, self.dtheta2
         s = self.theta1 + b + c + self.tau
         if s - s != 0.0:
-            return self.bad_inputs(self.start_time, "fmi2ExitInitializationMode")
+            return self.bad_inputs(self.start_time, Call.EXIT_INIT)
         self._cfg = cfg
         self._state = (0.0, 0.0, b, c, 0.0)  # DisturbanceObserver.reset(dtheta1, dtheta2)
         self.d1_hat = self.d2_hat = 0.0
@@ -65,3 +72,14 @@ class DisturbanceObserver(_adapter.AdapterSlave):
         self._state = state
         self.d1_hat, self.d2_hat = d1, d2
         return True
+
+    def model_state(self):
+        return {"state": list(self._state)}  # observer_update's (31) filter state
+
+    @classmethod
+    def restore_model(cls, values, model):
+        if model is None:
+            return {"_cfg": None, "_state": None}
+        if not isinstance(model, dict) or set(model) != {"state"}:
+            raise _state.StateError("observer state must have the one field state")
+        return {"_cfg": _make_config(values), "_state": _state.floats(model["state"], "state", 5)}

@@ -24,8 +24,9 @@ import math
 
 CORE = "iwip_fmu"  # rewritten by iwip_fmu.export.builder to the vendored core package
 
-_adapter = importlib.import_module(CORE + ".slave.fmi2")
+_slave = importlib.import_module(CORE + ".slave.base")
 _vars = importlib.import_module(CORE + ".model.variables")
+Call = _slave.Call
 P = importlib.import_module(CORE + ".gateway.protocol")
 _client = importlib.import_module(CORE + ".gateway.client")
 GatewayClient, GatewayError = _client.GatewayClient, _client.GatewayError
@@ -33,7 +34,7 @@ GatewayClient, GatewayError = _client.GatewayClient, _client.GatewayError
 _CONFIG_NAMES = tuple(P.CONFIG_F64 + P.CONFIG_U32)
 
 
-class HardwareGateway(_adapter.AdapterSlave):
+class HardwareGateway(_slave.AdapterSlave):
     """Gateway to a test bench (real or ``iwip-fmu bench``) with the IWIPPlant interface."""
 
     spec = _vars.GATEWAY
@@ -56,12 +57,13 @@ class HardwareGateway(_adapter.AdapterSlave):
         self._close()  # a re-initialised instance opens a new session (one GatewayClient per session)
         if not self.key_file:
             return self.fail(
-                "fmi2ExitInitializationMode: parameter 'key_file' is empty: set it to the path of the key file shared with the bench"
+                f"{self.call_name(Call.EXIT_INIT)}: parameter 'key_file' is empty: "
+                "set it to the path of the key file shared with the bench"
             )
         try:
             key = P.load_key(self.key_file)
         except P.KeyFileError as e:
-            return self.fail(f"fmi2ExitInitializationMode: {e}")
+            return self.fail(f"{self.call_name(Call.EXIT_INIT)}: {e}")
         config = {k: getattr(self, k) for k in _CONFIG_NAMES} if self.send_config else None
         try:
             client = GatewayClient(
@@ -78,7 +80,7 @@ class HardwareGateway(_adapter.AdapterSlave):
             del key
             ack = client.connect()
         except GatewayError as e:
-            return self.fail(f"fmi2ExitInitializationMode: handshake failed: {e}")
+            return self.fail(f"{self.call_name(Call.EXIT_INIT)}: handshake failed: {e}")
         self._client = client
         self.theta1, self.dtheta1, self.theta2, self.dtheta2 = ack.y0
         self.status = 0
@@ -98,11 +100,13 @@ class HardwareGateway(_adapter.AdapterSlave):
         if not (math.isfinite(tau) and math.isfinite(d1) and math.isfinite(d2)):
             return self.bad_inputs(current_time)
         if self._client is None:
-            return self.fail(f"fmi2DoStep at t={current_time!r} s without a bench session")
+            return self.fail(
+                f"{self.call_name(Call.DO_STEP)} at t={current_time!r} s without a bench session"
+            )
         try:
             m = self._client.step(current_time, step_size, tau, d1, d2)
         except GatewayError as e:
-            return self.fail(f"fmi2DoStep at t={current_time!r} s: {e}")
+            return self.fail(f"{self.call_name(Call.DO_STEP)} at t={current_time!r} s: {e}")
         self.theta1, self.dtheta1, self.theta2, self.dtheta2 = (
             m.theta1,
             m.dtheta1,

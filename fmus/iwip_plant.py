@@ -21,13 +21,21 @@ import importlib
 
 CORE = "iwip_fmu"  # rewritten by iwip_fmu.export.builder to the vendored core package
 
-_adapter = importlib.import_module(CORE + ".slave.fmi2")
+_slave = importlib.import_module(CORE + ".slave.base")
 _params = importlib.import_module(CORE + ".model.params")
 _plant = importlib.import_module(CORE + ".model.plant")
 _vars = importlib.import_module(CORE + ".model.variables")
+Call = _slave.Call
 
 
-class IWIPPlant(_adapter.AdapterSlave):
+def _make_plant(values):
+    """The plant of the parameter ``values`` (a mapping: the instance's ``__dict__`` or a saved state)."""
+    p = _params.IWIPParams(**{n: values[n] for n in _vars.MODEL_NAMES})
+    cfg = _plant.PlantConfig(params=p, **{n: values[n] for n in _vars.PLANT_OPTIONS})
+    return _plant.Plant(cfg, tuple(values[n] for n in _vars.X0_NAMES))
+
+
+class IWIPPlant(_slave.AdapterSlave):
     """Inertia wheel inverted pendulum plant (Table I, eqs. (12), (29))."""
 
     spec = _vars.PLANT
@@ -38,16 +46,11 @@ class IWIPPlant(_adapter.AdapterSlave):
         self._provisional = (None, None)
         self._params = self.spec.names("parameter")
 
-    def _make_plant(self):
-        p = _params.IWIPParams(**{n: getattr(self, n) for n in _vars.MODEL_NAMES})
-        cfg = _plant.PlantConfig(params=p, **{n: getattr(self, n) for n in _vars.PLANT_OPTIONS})
-        return _plant.Plant(cfg, tuple(getattr(self, n) for n in _vars.X0_NAMES))
-
     def provisional_outputs(self):
         key = tuple(getattr(self, n) for n in self._params)
         if self._provisional[0] != key:
             try:
-                plant = self._make_plant()
+                plant = _make_plant(self.__dict__)
                 y = plant.measurement() + plant.motor_output()
             except _params.ParameterError:  # reported by exit_initialization_mode
                 y = tuple(float(getattr(self, n)) for n in _vars.X0_NAMES) + (0.0, 0.0)
@@ -57,9 +60,9 @@ class IWIPPlant(_adapter.AdapterSlave):
     def initialize(self):
         try:
             self.h = _params.check_positive("h", self.h)
-            plant = self._make_plant()
+            plant = _make_plant(self.__dict__)
         except _params.ParameterError as e:
-            return self.fail(f"fmi2ExitInitializationMode: {e}")
+            return self.fail(f"{self.call_name(Call.EXIT_INIT)}: {e}")
         self._plant = plant
         self.theta1, self.dtheta1, self.theta2, self.dtheta2 = plant.measurement()
         self.tau_m, self.i_m = plant.motor_output()
@@ -75,10 +78,21 @@ class IWIPPlant(_adapter.AdapterSlave):
         except (
             _params.ParameterError
         ) as e:  # the core's bounds (|tau|, |d1|, |d2| <= 1000 N.m, h <= 1 s)
-            return self.fail(f"fmi2DoStep at t={t!r} s: {e}")
+            return self.fail(f"{self.call_name(Call.DO_STEP)} at t={t!r} s: {e}")
         s = y[0] + y[1] + y[2] + y[3]
         if s - s != 0.0:
             return self.bad_outputs(t, y)
         self.theta1, self.dtheta1, self.theta2, self.dtheta2 = y
         self.tau_m, self.i_m = self._plant.motor_output()
         return True
+
+    def model_state(self):
+        return self._plant.get_state()  # Plant.get_state: true state, noise, delay line, command
+
+    @classmethod
+    def restore_model(cls, values, model):
+        if model is None:
+            return {"_plant": None}
+        plant = _make_plant(values)
+        plant.set_state(model)
+        return {"_plant": plant}

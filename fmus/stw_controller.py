@@ -26,13 +26,31 @@ import importlib
 
 CORE = "iwip_fmu"  # rewritten by iwip_fmu.export.builder to the vendored core package
 
-_adapter = importlib.import_module(CORE + ".slave.fmi2")
+_slave = importlib.import_module(CORE + ".slave.base")
 _params = importlib.import_module(CORE + ".model.params")
 _controller = importlib.import_module(CORE + ".model.controller")
 _vars = importlib.import_module(CORE + ".model.variables")
+_state = importlib.import_module(CORE + ".model.state")
+Call = _slave.Call
 
 
-class STWController(_adapter.AdapterSlave):
+def _make_config(values):
+    """The controller configuration of the parameter ``values`` (instance ``__dict__`` or saved)."""
+    reading = values["reading"]
+    if reading not in (0, 1):
+        raise _params.ParameterError(
+            f"parameter 'reading' must be 0 (torque) or 1 (acceleration), got {reading!r}"
+        )
+    p = _params.IWIPParams(**{n: values[n] for n in _vars.MODEL_NAMES})
+    gains = _controller.STWGains(
+        values["k1"], values["k2"], values["alpha1"], _controller.READINGS[reading]
+    )
+    return _controller.ControllerConfig(
+        gains, p, bool(values["use_observer"]), values["tau_max"], bool(values["anti_windup"])
+    ).validated()
+
+
+class STWController(_slave.AdapterSlave):
     """Disturbance-observer-based super-twisting controller of the IWIP."""
 
     spec = _vars.CONTROLLER
@@ -44,24 +62,11 @@ class STWController(_adapter.AdapterSlave):
         self._provisional = (None, None)
         self._params = self.spec.names("parameter")
 
-    def _make_config(self):
-        if self.reading not in (0, 1):
-            raise _params.ParameterError(
-                f"parameter 'reading' must be 0 (torque) or 1 (acceleration), got {self.reading!r}"
-            )
-        p = _params.IWIPParams(**{n: getattr(self, n) for n in _vars.MODEL_NAMES})
-        gains = _controller.STWGains(
-            self.k1, self.k2, self.alpha1, _controller.READINGS[self.reading]
-        )
-        return _controller.ControllerConfig(
-            gains, p, bool(self.use_observer), self.tau_max, bool(self.anti_windup)
-        ).validated()
-
     def provisional_outputs(self):
         key = tuple(getattr(self, n) for n in self._params + self.input_names)
         if self._provisional[0] != key:
             try:
-                cfg = self._make_config()
+                cfg = _make_config(self.__dict__)
                 _, tau, sigma, th1d = _controller.controller_sample(
                     0.0,
                     0.0,
@@ -78,15 +83,15 @@ class STWController(_adapter.AdapterSlave):
 
     def initialize(self):
         try:
-            cfg = self._make_config()
+            cfg = _make_config(self.__dict__)
             self.h = _params.check_positive("h", self.h)
         except _params.ParameterError as e:
-            return self.fail(f"fmi2ExitInitializationMode: {e}")
+            return self.fail(f"{self.call_name(Call.EXIT_INIT)}: {e}")
         self._cfg = cfg
         self._w = 0.0
-        return self._sample(self.start_time, None, "fmi2ExitInitializationMode")
+        return self._sample(self.start_time, None, Call.EXIT_INIT)
 
-    def _sample(self, t, dt, call="fmi2DoStep"):
+    def _sample(self, t, dt, call=Call.DO_STEP):
         a, b, c, d, e = self.theta1, self.dtheta1, self.dtheta2, self.d1_hat, self.d2_hat
         s = a + b + c + d + e
         if s - s != 0.0:  # NaN or inf among the inputs
@@ -110,3 +115,14 @@ class STWController(_adapter.AdapterSlave):
 
     def step(self, t, dt):
         return self._sample(t, dt)
+
+    def model_state(self):
+        return {"w": self._w}  # the STW integral of (27); sigma, tau are variables
+
+    @classmethod
+    def restore_model(cls, values, model):
+        if model is None:
+            return {"_cfg": None, "_w": 0.0}
+        if not isinstance(model, dict) or set(model) != {"w"}:
+            raise _state.StateError("controller state must have the one field w")
+        return {"_cfg": _make_config(values), "_w": _state.number(model["w"], "w")}

@@ -27,8 +27,8 @@ def fmi3_fmus() -> dict[str, Path]:
     """name -> FMI 3.0 ``.fmu`` of every FMU of ``iwip_fmu.export.builder.FMUS`` (built on first use)."""
     require_pythonfmu3()
     if not _BUILT:
-        from iwip_fmu.export.fmi3 import build_fmus3
+        from iwip_fmu.export.builder import build_fmus
 
         out = Path(tempfile.mkdtemp(prefix="iwip_fmi3_test_"))
-        _BUILT.update(build_fmus3(out))
+        _BUILT.update(build_fmus(out, fmi_version=3))
     return dict(_BUILT)

@@ -11,15 +11,14 @@ import numpy as np
 import pytest
 from fmi3_helpers import fmi3_fmus
 
+from iwip_fmu.errors import BuildError
+from iwip_fmu.export.builder import FLAVORS, FMUS, SLAVE_DIR
 from iwip_fmu.export.fmi3 import (
-    BuildError,
-    fmi3_source,
     fmi_version,
-    is_native_loadable3,
+    is_native_loadable,
     needs_libpython,
     pythonfmu3_dir,
 )
-from iwip_fmu.export.builder import FMUS, SLAVE_DIR
 from iwip_fmu.model.variables import SPECS
 
 pytestmark = pytest.mark.fmu
@@ -179,7 +178,7 @@ def test_the_binary_needs_the_loader_and_has_it(fmus3):
     real = pythonfmu3_dir() / "resources" / "binaries" / "x86_64-linux" / "libpythonfmu-export.so"
     assert needs_libpython(real)  # why the loader: pythonfmu3's .so does not link libpython
     for path in fmus3.values():
-        assert is_native_loadable3(path)
+        assert is_native_loadable(path)
         with zipfile.ZipFile(path) as zf:
             names = set(zf.namelist())
         ident = path.stem
@@ -189,23 +188,41 @@ def test_the_binary_needs_the_loader_and_has_it(fmus3):
         } <= names
 
 
-def test_the_rewrite_of_a_script_is_checked():
-    src = (SLAVE_DIR / "iwip_plant.py").read_text()
-    out = fmi3_source(src)
-    assert 'import_module(CORE + ".slave.fmi3")' in out and "(_adapter.Fmi3Slave):" in out
-    # everything else is the FMI 2.0 script, line for line
+@pytest.mark.parametrize("script", sorted({str(p) for p in FMUS.values()}))
+def test_the_one_rewrite_of_a_script_is_checked(script):
+    """FMI 3.0 changes one line of a script (the base class text pythonfmu3 looks for);
+    FMI 2.0 none; the import of the base is the same in both (slave/flavor.py picks it)."""
+    src = (SLAVE_DIR / script).read_text()
+    assert FLAVORS[2].script(src) == src
+    out = FLAVORS[3].script(src)
+    assert "(_slave.Fmi3Slave):" in out and 'import_module(CORE + ".slave.base")' in out
     diff = [(a, b) for a, b in zip(src.splitlines(), out.splitlines()) if a != b]
-    assert len(diff) == 2 and len(src.splitlines()) == len(out.splitlines())
+    assert len(diff) == 1 and len(src.splitlines()) == len(out.splitlines())
     with pytest.raises(BuildError, match="exactly one"):
-        fmi3_source(src.replace("(_adapter.AdapterSlave)", "(Base)"))
+        FLAVORS[3].script(src.replace("(_slave.AdapterSlave)", "(Base)"))
+
+
+def test_the_slave_code_spells_no_fmi_call_name():
+    """Messages are built from the call table (iwip_fmu.fmi_names), never by regex: no quoted
+    fmi2.../fmi3... call name in the slave scripts nor in the shared slave core."""
+    import re
+
+    from iwip_fmu.export.builder import CORE_DIR
+
+    files = [SLAVE_DIR / p for p in {str(p) for p in FMUS.values()}]
+    files.append(CORE_DIR / "slave" / "common.py")
+    for f in files:
+        code = [ln for ln in f.read_text().splitlines() if not ln.lstrip().startswith("#")]
+        hits = [ln for ln in code if re.search(r"[\"'{]fmi[23][A-Z]", ln)]
+        assert not hits, f"{f.name}: {hits}"
 
 
 def test_docs_tables_are_generated_from_the_tables():
     from pathlib import Path
 
-    from iwip_fmu.export.fmi3 import DOC_BEGIN, DOC_END, io_tables3
+    from iwip_fmu.export.fmi3 import DOC_BEGIN, DOC_END, io_tables
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "fmi3.md").read_text()
     part = text.split(DOC_BEGIN, 1)[1].split(DOC_END, 1)[0]
-    assert part.strip() == io_tables3().strip()
-    assert "| 0 | `i1` | parameter | Real | Float64 |" in io_tables3()
+    assert part.strip() == io_tables().strip()
+    assert "| 0 | `i1` | parameter | Real | Float64 |" in io_tables()

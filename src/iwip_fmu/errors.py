@@ -9,3 +9,11 @@ class IwipError(Exception):
 
 class ParameterError(IwipError, ValueError):
     """A parameter value is not physical; the message names the parameter and value."""
+
+
+class BuildError(IwipError):
+    """A slave script or a built FMU is not as expected (``iwip-fmu build``)."""
+
+
+class StateError(IwipError, ValueError):
+    """A saved FMU state cannot be used (another FMU or build, truncated, altered...); the message says why."""

@@ -50,6 +50,12 @@ class Call(Enum):
     TERMINATE = "terminate"
     RESET = "reset"
     FREE = "free"
+    GET_STATE = "get_state"
+    SET_STATE = "set_state"
+    FREE_STATE = "free_state"
+    STATE_SIZE = "state_size"
+    SERIALIZE = "serialize"
+    DESERIALIZE = "deserialize"
 
 
 #: The FMI versions (major numbers) known here.
@@ -74,6 +80,12 @@ NAMES: dict[int, dict[Call, str]] = {
         Call.TERMINATE: "fmi2Terminate",
         Call.RESET: "fmi2Reset",
         Call.FREE: "fmi2FreeInstance",
+        Call.GET_STATE: "fmi2GetFMUstate",
+        Call.SET_STATE: "fmi2SetFMUstate",
+        Call.FREE_STATE: "fmi2FreeFMUstate",
+        Call.STATE_SIZE: "fmi2SerializedFMUstateSize",
+        Call.SERIALIZE: "fmi2SerializeFMUstate",
+        Call.DESERIALIZE: "fmi2DeSerializeFMUstate",
     },
     3: {
         Call.INSTANTIATE: "fmi3InstantiateCoSimulation",
@@ -92,6 +104,12 @@ NAMES: dict[int, dict[Call, str]] = {
         Call.TERMINATE: "fmi3Terminate",
         Call.RESET: "fmi3Reset",
         Call.FREE: "fmi3FreeInstance",
+        Call.GET_STATE: "fmi3GetFMUState",
+        Call.SET_STATE: "fmi3SetFMUState",
+        Call.FREE_STATE: "fmi3FreeFMUState",
+        Call.STATE_SIZE: "fmi3SerializedFMUStateSize",
+        Call.SERIALIZE: "fmi3SerializeFMUState",
+        Call.DESERIALIZE: "fmi3DeserializeFMUState",
     },
 }
 

@@ -23,6 +23,9 @@ Every FMU is FMI 2.0 co-simulation, accepts any positive communication step
 as exactly `h`) and has a `DefaultExperiment` (start 0, step 1 ms). The unit column is the
 `unit` attribute of the modelDescription (Real variables; for Integers it is documentation
 only: FMI 2.0 has no unit on Integer). min/max are the modelDescription's bounds.
+IWIPPlant, STWController and DisturbanceObserver save, restore and serialize their whole state
+(`canGetAndSetFMUstate`, `canSerializeFMUstate`: docs/model.md, "FMU state");
+HardwareGateway does not (a bench has physical state).
 """
 
 

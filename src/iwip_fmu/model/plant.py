@@ -13,6 +13,7 @@ import random
 from collections import deque
 from dataclasses import dataclass, field
 
+from . import state as S
 from .params import DEFAULT, IWIPParams, ParameterError, check_finite, check_nonnegative
 
 State = tuple[float, float, float, float]
@@ -365,3 +366,50 @@ class Plant:
     def measurement(self) -> State:
         """Current (possibly quantised, noisy, delayed) ``(theta1, dtheta1, theta2, dtheta2)``."""
         return self._delay[0]
+
+    # --- the saved state (FMU state, issue 23) ----------------------------------------------
+
+    def get_state(self) -> dict:
+        """Everything besides :attr:`cfg` that decides the future measurements, as plain values.
+
+        ``{"x": the true state (4 floats), "rng": the noise generator's state
+        (``random.Random.getstate()``: version, 625 words, the cached second Gaussian or None),
+        "delay": the delay line, oldest first (1 to ``delay_steps + 1`` measurements of 4 floats),
+        "tau": the held command after ``tau_max``}``. :meth:`set_state` of a plant with the same
+        :attr:`cfg` continues bit for bit as this one.
+        """
+        version, words, gauss = self._rng.getstate()
+        return {
+            "x": list(self.x),
+            "rng": [version, list(words), gauss],
+            "delay": [list(m) for m in self._delay],
+            "tau": self._tau,
+        }
+
+    def set_state(self, state: dict) -> None:
+        """Continue from ``state`` (:meth:`get_state`); checks every field first.
+
+        Raises :class:`~iwip_fmu.errors.StateError` naming the field (the plant is then unchanged).
+        """
+        if not isinstance(state, dict) or set(state) != {"x", "rng", "delay", "tau"}:
+            raise S.StateError("plant state must have the fields x, rng, delay, tau")
+        x = S.floats(state["x"], "x", 4)
+        version, words, gauss = S.array(state["rng"], "rng", 3)
+        S.integer(version, "rng[0]", 3, 3)
+        words = tuple(
+            S.integer(w, f"rng[1][{i}]", 0, 2**32 - 1)
+            for i, w in enumerate(S.array(words, "rng[1]", 625))
+        )
+        if not 0 <= words[-1] <= 624:  # the position in the Mersenne Twister's words
+            raise S.StateError(f"state field rng[1][624] must be in [0, 624], got {words[-1]}")
+        gauss = None if gauss is None else S.number(gauss, "rng[2]")
+        lines = S.array(state["delay"], "delay", most=self._delay.maxlen)
+        if not lines:
+            raise S.StateError("state field delay must hold at least one measurement")
+        delay = [S.floats(m, f"delay[{i}]", 4) for i, m in enumerate(lines)]
+        tau = S.number(state["tau"], "tau")
+        rng = random.Random()
+        rng.setstate((3, words, gauss))
+        self.x, self._rng, self._tau = x, rng, tau
+        self._delay.clear()
+        self._delay.extend(delay)

@@ -110,6 +110,11 @@ class FmuSpec:
         (``ModelStructure/InitialUnknowns``).
     stop_time, step : float
         ``DefaultExperiment`` [s].
+    handles_state : bool
+        Whether the FMU saves, restores and serializes its state (``canGetAndSetFMUstate``,
+        ``canSerializeFMUstate``; :mod:`iwip_fmu.slave.state`).
+    no_state_reason : str
+        Why not, when ``handles_state`` is false (in the messages of the refused calls).
     """
 
     name: str
@@ -119,6 +124,8 @@ class FmuSpec:
     initial_dependencies: dict[str, tuple[str, ...]] = field(default_factory=dict)
     stop_time: float = 1.0
     step: float = 1e-3
+    handles_state: bool = True
+    no_state_reason: str = ""
 
     def __post_init__(self):
         names = [v.name for v in self.variables]
@@ -431,6 +438,13 @@ GATEWAY_PLANT_OPTIONS: dict[str, type] = {
 }
 
 
+#: why the gateway has no FMU state (issue 23 item 3)
+_BENCH_STATE = (
+    "the bench is a physical system (or a process standing for one) whose state moves on in "
+    "real time and cannot be set back"
+)
+
+
 def _sent(v: Var) -> Var:
     return Var(
         v.name,
@@ -447,7 +461,8 @@ def _sent(v: Var) -> Var:
 GATEWAY = FmuSpec(
     "HardwareGateway",
     "Hardware gateway with the IWIPPlant interface: each step sends tau (d1, d2) to a test bench over IWGP/2 "
-    "(UDP, HMAC-SHA256) and returns its measurements",
+    "(UDP, HMAC-SHA256) and returns its measurements. It cannot save or restore its state "
+    "(canGetAndSetFMUstate=false): " + _BENCH_STATE,
     MODEL
     + tuple(
         _sent(v)
@@ -528,6 +543,8 @@ GATEWAY = FmuSpec(
         "status": (),
     },
     stop_time=1.0,
+    handles_state=False,
+    no_state_reason=_BENCH_STATE,
 )
 
 #: model name -> declaration

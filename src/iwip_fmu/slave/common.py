@@ -8,10 +8,11 @@ of the variables, the co-simulation state machine (FMI 2.0 section 4.2.4, FMI 3.
 snap to ``h``, the setter checks and their messages, the provisional output getters and
 :meth:`SlaveCore.bad_inputs`/:meth:`SlaveCore.bad_outputs`.
 
-Messages are written with FMI 2.0 call names; the FMI 3.0 base's ``fail`` rewrites them
-(``fmi2DoStep`` -> ``fmi3DoStep``, ...). What a version names differently is a class
-attribute of its base (:attr:`SlaveCore.INSTANTIATE`, :meth:`SlaveCore.type_name`,
-:meth:`SlaveCore.set_call`). Each base supplies ``fail``, ``log`` and the modelDescription;
+Messages name the FMI calls by role (:class:`iwip_fmu.fmi_names.Call`): :meth:`SlaveCore.call_name`
+gives the standard's name in the base's version (:attr:`SlaveCore.FMI_VERSION`), so the same
+code writes ``fmi2DoStep`` in an FMI 2.0 FMU and ``fmi3DoStep`` in an FMI 3.0 one (no text is
+rewritten). What else a version names differently is a class attribute of its base
+(:meth:`SlaveCore.type_name`). Each base supplies ``fail``, ``log`` and the modelDescription;
 the helpers :func:`fmt`, :func:`unit_definitions`, :func:`variable_attrs`,
 :func:`add_bounds` and :func:`default_experiment` write what both modelDescriptions share.
 """
@@ -19,10 +20,17 @@ the helpers :func:`fmt`, :func:`unit_definitions`, :func:`variable_attrs`,
 from __future__ import annotations
 
 import math
+import sys
+import uuid
+import weakref
 from typing import ClassVar
 from xml.etree.ElementTree import Element, SubElement
 
+from ..errors import StateError
+from ..fmi_names import NAMES, Call
+from ..model import state as S
 from ..model import variables as V
+from .state import FmuState, decode
 
 #: relative tolerance of the snap to the nominal step ``h`` (libcosim passes 1 ms as e.g.
 #: 0.0009999999999994458 s: integer-ns time points differenced as doubles)
@@ -32,7 +40,19 @@ STEP_RTOL = 1e-6
 CASTS = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 DUMMY = {"Real": float("nan"), "Integer": 0, "Boolean": False, "String": ""}
 ZERO = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}
-VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
+#: the getter and setter call of each table type
+GETTERS = {
+    "Real": Call.GET_REAL,
+    "Integer": Call.GET_INTEGER,
+    "Boolean": Call.GET_BOOLEAN,
+    "String": Call.GET_STRING,
+}
+SETTERS = {
+    "Real": Call.SET_REAL,
+    "Integer": Call.SET_INTEGER,
+    "Boolean": Call.SET_BOOLEAN,
+    "String": Call.SET_STRING,
+}
 
 # the co-simulation states (FMI 2.0 section 4.2.4, FMI 3.0 section 4.2.1)
 INSTANTIATED, INITIALIZATION, STEP_MODE, TERMINATED = (
@@ -41,6 +61,22 @@ INSTANTIATED, INITIALIZATION, STEP_MODE, TERMINATED = (
     "step mode",
     "terminated",
 )
+MODES = (INSTANTIATED, INITIALIZATION, STEP_MODE, TERMINATED)
+
+#: The build this core belongs to: its package name, ``iwip_fmu_core_<hash>`` inside an FMU
+#: (the hash of the core, the slave script and the FMI version: :mod:`iwip_fmu.export.builder`),
+#: ``iwip_fmu`` in the source tree. Part of the GUID / instantiation token and of a saved state.
+BUILD_ID = __name__.partition(".")[0]
+
+
+def instantiation_token(spec: V.FmuSpec, fmi_version: int) -> str:
+    """The GUID (FMI 2.0) / ``instantiationToken`` (FMI 3.0) of ``spec`` built from this core.
+
+    A name-based UUID of the version, the model and :data:`BUILD_ID`: every build of other
+    sources gets another one, and the slave knows its own at run time (a saved state carries it).
+    """
+    key = f"iwip-fmu/fmi{fmi_version}/{spec.name}/{BUILD_ID}"
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, key)) + "}"
 
 
 def fmt(value, type_: str) -> str:
@@ -104,8 +140,12 @@ class SlaveCore:
     """The version-independent part of the IWIP slave bases (mixed in before the pythonfmu base)."""
 
     spec: ClassVar[V.FmuSpec]
-    #: the FMI call that creates an instance, named in the state errors
-    INSTANTIATE: ClassVar[str] = "fmi2Instantiate"
+    #: the FMI major version of the base (2 or 3): the call names of the messages
+    FMI_VERSION: ClassVar[int] = 2
+
+    def call_name(self, call: Call | str) -> str:
+        """The standard's name of ``call`` in this base's FMI version (a string is taken as it is)."""
+        return call if isinstance(call, str) else NAMES[self.FMI_VERSION][call]
 
     def declare(self, kinds: dict, causality, variability, initial) -> None:
         """Register every variable of :attr:`spec` (pythonfmu classes ``kinds`` and enums), set its start.
@@ -116,6 +156,8 @@ class SlaveCore:
         spec = self.spec
         self.modelName = spec.name
         self.description = spec.description
+        self.guid = instantiation_token(spec, self.FMI_VERSION)  # pythonfmu writes it (FMI 2.0)
+        self._own_class()
         self.start_time = 0.0
         self.fmu_state = INSTANTIATED
         self.time = 0.0
@@ -160,22 +202,26 @@ class SlaveCore:
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         if self.fmu_state != INSTANTIATED:
+            n = self.call_name
             return self.fail(
-                f"fmi2SetupExperiment in {self.fmu_state} (allowed only after {self.INSTANTIATE})"
+                f"{n(Call.SETUP)} in {self.fmu_state} (allowed only after {n(Call.INSTANTIATE)})"
             )
         self.start_time = self.time = float(start_time)
 
     def enter_initialization_mode(self):
         if self.fmu_state != INSTANTIATED:
+            n = self.call_name
             return self.fail(
-                f"fmi2EnterInitializationMode in {self.fmu_state} (allowed only after {self.INSTANTIATE})"
+                f"{n(Call.ENTER_INIT)} in {self.fmu_state} "
+                f"(allowed only after {n(Call.INSTANTIATE)})"
             )
         self._enter(INITIALIZATION)
 
     def exit_initialization_mode(self):
         if self.fmu_state != INITIALIZATION:
             return self.fail(
-                f"fmi2ExitInitializationMode in {self.fmu_state} (allowed only in initialization mode)"
+                f"{self.call_name(Call.EXIT_INIT)} in {self.fmu_state} "
+                "(allowed only in initialization mode)"
             )
         if self.initialize():
             self.time = self.start_time
@@ -184,28 +230,30 @@ class SlaveCore:
     def terminate(self):
         if self.fmu_state != STEP_MODE:
             return self.fail(
-                f"fmi2Terminate in {self.fmu_state} (allowed only after initialization)"
+                f"{self.call_name(Call.TERMINATE)} in {self.fmu_state} "
+                "(allowed only after initialization)"
             )
         self._enter(TERMINATED)
         self.on_terminate()
 
     def do_step(self, current_time, step_size):
+        n = self.call_name
         if self.fmu_state != STEP_MODE:
             return self.fail(
-                f"fmi2DoStep at t={current_time!r} s in {self.fmu_state} "
-                "(allowed only between fmi2ExitInitializationMode and fmi2Terminate)"
+                f"{n(Call.DO_STEP)} at t={current_time!r} s in {self.fmu_state} "
+                f"(allowed only between {n(Call.EXIT_INIT)} and {n(Call.TERMINATE)})"
             )
         if not (step_size > 0.0 and math.isfinite(step_size)):
             return self.fail(
-                f"fmi2DoStep: communicationStepSize must be finite and > 0, got {step_size!r} "
-                f"at t={current_time!r} s"
+                f"{n(Call.DO_STEP)}: communicationStepSize must be finite and > 0, "
+                f"got {step_size!r} at t={current_time!r} s"
             )
         if abs(current_time - self.time) > STEP_RTOL * max(
             step_size, self._last_step
         ) + 1e-12 * abs(self.time):
             return self.fail(
-                f"fmi2DoStep: currentCommunicationPoint {current_time!r} s differs from the FMU's "
-                f"time {self.time!r} s (the end of the last step)"
+                f"{n(Call.DO_STEP)}: currentCommunicationPoint {current_time!r} s differs from "
+                f"the FMU's time {self.time!r} s (the end of the last step)"
             )
         h = getattr(self, "h", 0.0)
         dt = h if abs(step_size - h) <= STEP_RTOL * h else step_size
@@ -265,7 +313,11 @@ class SlaveCore:
 
     def set_call(self, type_: str) -> str:
         """The FMI setter of table type ``type_``."""
-        return f"fmi2Set{type_}"
+        return self.call_name(SETTERS[type_])
+
+    def get_call(self, type_: str) -> str:
+        """The FMI getter of table type ``type_``."""
+        return self.call_name(GETTERS[type_])
 
     def _bad_reference(self, call: str, vr: int, type_: str) -> bool:
         v = self._var.get(vr)
@@ -290,10 +342,13 @@ class SlaveCore:
             if v.causality == "output":
                 return self.fail(f"{call}: variable '{v.name}' is an output; outputs cannot be set")
             if self.fmu_state == TERMINATED:
-                return self.fail(f"{call}: variable '{v.name}' cannot be set after fmi2Terminate")
+                return self.fail(
+                    f"{call}: variable '{v.name}' cannot be set after "
+                    f"{self.call_name(Call.TERMINATE)}"
+                )
             return self.fail(
                 f"{call}: parameter '{v.name}' is fixed; it can be set only before "
-                "fmi2ExitInitializationMode"
+                f"{self.call_name(Call.EXIT_INIT)}"
             )
         return self.fail(f"{call}: refused")
 
@@ -312,16 +367,18 @@ class SlaveCore:
 
     # --- errors ----------------------------------------------------------------------------
 
-    def bad_inputs(self, t: float, call: str = "fmi2DoStep") -> bool:
+    def bad_inputs(self, t: float, call: Call | str = Call.DO_STEP) -> bool:
         """Fail naming ``call`` and the first non-finite input (slow path, after a cheap check failed)."""
+        call = self.call_name(call)
         for name in self.input_names:
             v = getattr(self, name)
             if not math.isfinite(v):
                 return self.fail(f"{call}: input '{name}' must be finite, got {v!r} at t={t!r} s")
         return self.fail(f"{call}: non-finite input at t={t!r} s")
 
-    def bad_outputs(self, t: float, values, call: str = "fmi2DoStep") -> bool:
+    def bad_outputs(self, t: float, values, call: Call | str = Call.DO_STEP) -> bool:
         """Fail naming ``call`` and the first non-finite value of ``values`` (:attr:`output_names` order)."""
+        call = self.call_name(call)
         for name, v in zip(self.output_names, values):
             if not math.isfinite(v):
                 return self.fail(
@@ -329,3 +386,211 @@ class SlaveCore:
                     "(check parameters and step size)"
                 )
         return self.fail(f"{call}: non-finite output at t={t!r} s")
+
+    # --- the FMU state (fmi2GetFMUstate... / fmi3GetFMUState..., issue 23) --------------------
+    # pythonfmu(3) calls _get_fmu_state / _set_fmu_state on the instance and keeps the returned
+    # object as the host's FMUstate (freed by a DECREF); it serializes with the *class* methods
+    # _fmu_state_to_bytes / _fmu_state_from_bytes. So that those can report to the right
+    # instance, every instance owns its class: each instantiation leaves a fresh subclass of the
+    # script's class as the module attribute pythonfmu instantiates next (_own_class).
+
+    _state_base: ClassVar[type | None] = None
+    _owner: ClassVar[weakref.ref | None] = None
+
+    def _own_class(self) -> None:
+        cls = type(self)
+        cls._owner = weakref.ref(self)
+        module = sys.modules.get(cls.__module__)
+        if module is None or getattr(module, cls.__name__, None) is not cls:
+            return
+        base = cls._state_base or cls
+        fresh = type(cls)(
+            cls.__name__,
+            (base,),
+            {
+                "__module__": cls.__module__,
+                "__qualname__": cls.__qualname__,
+                "__doc__": cls.__doc__,
+                "_state_base": base,
+                "_owner": None,
+            },
+        )
+        setattr(module, cls.__name__, fresh)
+
+    @classmethod
+    def _state_owner(cls):
+        ref = cls.__dict__.get("_owner")
+        return ref() if ref is not None else None
+
+    @classmethod
+    def state_identity(cls) -> dict:
+        """What a saved state must match: model identifier, FMI version, GUID/token, build."""
+        return {
+            "model": cls.spec.name,
+            "fmi": cls.FMI_VERSION,
+            "token": instantiation_token(cls.spec, cls.FMI_VERSION),
+            "build": BUILD_ID,
+        }
+
+    @classmethod
+    def _state_call(cls, call: Call) -> str:
+        return NAMES[cls.FMI_VERSION][call]
+
+    @classmethod
+    def _no_state(cls) -> str:
+        return (
+            f"{cls.spec.name} does not save or restore its state "
+            f"(canGetAndSetFMUstate is false: {cls.spec.no_state_reason})"
+        )
+
+    def model_state(self) -> dict | None:
+        """The slave's model state beyond its variables, as plain values (step mode and later).
+
+        Overridden by the slave scripts (the plant's :meth:`iwip_fmu.model.plant.Plant.get_state`,
+        the controller's integral, the observer's filter state); None: nothing.
+        """
+        return None
+
+    @classmethod
+    def restore_model(cls, values: dict, model: dict | None) -> dict:
+        """The private attributes that restore ``model`` (:meth:`model_state`, None before
+        initialisation) given the saved variable ``values``; raises
+        :class:`~iwip_fmu.errors.StateError` (or the model's ``ParameterError``) when it does not fit.
+        Must not touch any instance: it also checks deserialized buffers."""
+        if model is not None:
+            raise StateError("this FMU saves no model state")
+        return {}
+
+    def capture_state(self) -> dict:
+        """Everything that decides the future outputs, as plain values (the body of a state)."""
+        mode = self.fmu_state
+        return {
+            "mode": mode,
+            "time": self.time,
+            "start_time": self.start_time,
+            "last_step": self._last_step,
+            "values": [CASTS[v.type](getattr(self, v.name)) for v in self.spec.variables],
+            "model": self.model_state() if mode in (STEP_MODE, TERMINATED) else None,
+        }
+
+    @classmethod
+    def plan_restore(cls, data) -> tuple[str, dict]:
+        """``(mode, attributes)`` restoring the state body ``data``, every field checked first
+        (new model objects each time; no instance is touched). Raises :class:`StateError`."""
+        keys = {"mode", "time", "start_time", "last_step", "values", "model"}
+        if not isinstance(data, dict) or set(data) != keys:
+            raise StateError(f"the state must have the fields {sorted(keys)}")
+        mode = data["mode"]
+        if mode not in MODES:
+            raise StateError(f"state field mode must be one of {MODES}, got {mode!r}")
+        attrs = {
+            "time": S.number(data["time"], "time"),
+            "start_time": S.number(data["start_time"], "start_time"),
+            "_last_step": S.number(data["last_step"], "last_step"),
+        }
+        variables = cls.spec.variables
+        values = S.array(data["values"], "values", len(variables))
+        for v, x in zip(variables, values):
+            what = f"values[{v.name}]"
+            if v.type == "Real":
+                x = S.number(x, what)
+            elif v.type == "Integer":
+                x = S.integer(x, what, -(2**31), 2**31 - 1)
+            elif not isinstance(x, CASTS[v.type]):
+                raise StateError(f"state field {what} must be a {v.type}, got {type(x).__name__}")
+            attrs[v.name] = x
+        model = data["model"]
+        if (model is None) != (mode in (INSTANTIATED, INITIALIZATION)):
+            raise StateError(f"state field model does not fit mode {mode!r}")
+        attrs.update(cls.restore_model(dict(attrs), model))
+        return mode, attrs
+
+    @classmethod
+    def _mismatch(cls, identity: dict) -> str:
+        mine = cls.state_identity()
+        name = cls.spec.name
+        if identity.get("model") != mine["model"]:
+            return f"the state is of FMU {identity.get('model')!r}, this FMU is {name!r}"
+        if identity.get("fmi") != mine["fmi"]:
+            return f"the state is of an FMI {identity.get('fmi')} FMU, this is FMI {mine['fmi']}"
+        if identity.get("build") != mine["build"]:
+            return (
+                f"the state is from another build of {name} (core {identity.get('build')!r}, "
+                f"this FMU's is {mine['build']!r})"
+            )
+        if identity != mine:
+            return f"the state's GUID/instantiation token {identity.get('token')!r} is not {name}'s"
+        return ""
+
+    def _get_fmu_state(self):
+        """pythonfmu's hook of ``fmi2GetFMUstate``/``fmi3GetFMUState``: an :class:`FmuState`."""
+        if not self.spec.handles_state:
+            self.fail(f"{self.call_name(Call.GET_STATE)}: {self._no_state()}")
+            return FmuState(None, None, self._no_state())
+        return FmuState(self.state_identity(), self.capture_state())
+
+    def _set_fmu_state(self, state) -> None:
+        """pythonfmu's hook of ``fmi2SetFMUstate``/``fmi3SetFMUState``: continue from ``state``.
+
+        Everything is checked before anything changes: a refused state leaves the instance as it
+        was (``fmi2Error``/``fmi3Error``, the message says why).
+        """
+        call = self.call_name(Call.SET_STATE)
+        if not self.spec.handles_state:
+            return self.fail(f"{call}: {self._no_state()}")
+        if not isinstance(state, FmuState):
+            return self.fail(f"{call}: not an FMU state of {self.spec.name}")
+        if state.refused:
+            return self.fail(f"{call}: the state was refused: {state.refused}")
+        reason = self._mismatch(state.identity or {})
+        if reason:
+            return self.fail(f"{call}: {reason}")
+        try:
+            mode, attrs = self.plan_restore(state.data)
+        except Exception as e:  # a hook must not raise (fmi2Fatal): the message names it
+            return self.fail(f"{call}: {_reason(e)}")
+        self.__dict__.update(attrs)
+        self._enter(mode)
+
+    @classmethod
+    def _fmu_state_to_bytes(cls, state) -> bytes:
+        """pythonfmu's hook of ``fmi2SerializedFMUstateSize``/``fmi2SerializeFMUstate``."""
+        if isinstance(state, FmuState) and not state.refused and state.identity is not None:
+            try:
+                return state.blob()
+            except StateError as e:
+                reason = str(e)
+        else:
+            reason = state.refused if isinstance(state, FmuState) else "not an FMU state"
+        owner = cls._state_owner()
+        if owner is not None:
+            owner.fail(f"{cls._state_call(Call.SERIALIZE)}: {reason}")
+        return b""
+
+    @classmethod
+    def _fmu_state_from_bytes(cls, buf: bytes):
+        """pythonfmu's hook of ``fmi2DeSerializeFMUstate``: the :class:`FmuState` of ``buf``.
+
+        A buffer of another FMU or build, truncated, altered, oversized or malformed is refused:
+        the instance logs why (``fmi2Error``/``fmi3Error``) and gets a state that is refused again
+        by ``fmi2SetFMUstate``; nothing of the instance changes.
+        """
+        try:
+            if not cls.spec.handles_state:
+                raise StateError(cls._no_state())
+            identity, data = decode(bytes(buf))
+            reason = cls._mismatch(identity)
+            if reason:
+                raise StateError(reason)
+            cls.plan_restore(data)
+            return FmuState(identity, data)
+        except Exception as e:  # a hook must not raise (fmi2Fatal): the message names it
+            reason = _reason(e)
+        owner = cls._state_owner()
+        if owner is not None:
+            owner.fail(f"{cls._state_call(Call.DESERIALIZE)}: {reason}")
+        return FmuState(None, None, reason)
+
+
+def _reason(e: Exception) -> str:
+    return str(e) if isinstance(e, (StateError, ValueError)) else f"{type(e).__name__}: {e}"

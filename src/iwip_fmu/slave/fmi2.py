@@ -81,12 +81,9 @@ __all__ = [
     "STEP_RTOL",
     "INSTANTIATED",
     "INITIALIZATION",
-    "STEP_COMPLETE",
+    "STEP_MODE",
     "TERMINATED",
 ]
-
-# FMI 2.0 co-simulation states (section 4.2.4); the step state is "step complete" in FMI 2.0
-STEP_COMPLETE = STEP_MODE
 
 _KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 
@@ -118,6 +115,8 @@ class AdapterSlave(SlaveCore, Fmi2Slave):
                 model_options or {},
                 needsExecutionTool=False,
                 canHandleVariableCommunicationStepSize=True,
+                canGetAndSetFMUstate=spec.handles_state,
+                canSerializeFMUstate=spec.handles_state,
             )
         )
         for tag in ("ModelVariables", "ModelStructure", "DefaultExperiment", "UnitDefinitions"):
@@ -170,7 +169,7 @@ class AdapterSlave(SlaveCore, Fmi2Slave):
         cast = CASTS[type_]
         for vr in key:
             if self._type.get(vr) != type_:
-                self._bad_reference(f"fmi2Get{type_}", vr, type_)
+                self._bad_reference(self.get_call(type_), vr, type_)
                 return [DUMMY[type_]] * len(key)
         if type_ == "Real" and self.initialized():
             self._real_get[key] = operator.attrgetter(*(self._var[vr].name for vr in key))

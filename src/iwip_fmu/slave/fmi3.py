@@ -1,9 +1,10 @@
 """The FMI 3.0 twin of :mod:`iwip_fmu.slave.fmi2`: a pythonfmu3 slave base from the same tables.
 
-The slave scripts in ``fmus/`` are written once. ``iwip-fmu build --fmi-version 3``
-(:mod:`iwip_fmu.export.fmi3`) rewrites, in the copy it packs, the adapter import
-(``.slave.fmi2`` -> ``.slave.fmi3``) and the base class (``_adapter.AdapterSlave`` ->
-``_adapter.Fmi3Slave``, the name pythonfmu3's binary looks for in the script); the class
+The slave scripts in ``fmus/`` are written once. They take their base from
+:mod:`iwip_fmu.slave.base`, which picks this module in a core vendored into an FMI 3.0 FMU
+(``slave/flavor.py``, written by :func:`iwip_fmu.export.builder.build_fmus`); the build
+rewrites one thing in the copy it packs, the base class text (``_slave.AdapterSlave`` ->
+``_slave.Fmi3Slave``, the name pythonfmu3's binary looks for in the script); the class
 body (the physics calls) is the same code. So this base offers what the scripts use from
 :class:`iwip_fmu.slave.fmi2.AdapterSlave`: ``spec``, the variables as attributes,
 ``initialize``/``step``/``on_terminate``/``provisional_outputs``, ``fail``,
@@ -27,23 +28,21 @@ What differs from FMI 2.0 (docs/fmi3.md):
   ``fmi3SetTime`` (:meth:`AdapterSlave3.set_time`);
 * errors: the loader turns a message logged by :meth:`fail` (status ``fmi3Error``,
   category ``logStatusError``) into ``fmi3Error`` for the call, as the FMI 2.0 loader does;
-  the FMI 2.0 call names in the scripts' messages are written with their FMI 3.0 names
-  (``fmi2DoStep`` -> ``fmi3DoStep``, ``fmi2SetReal`` -> ``fmi3SetFloat64``, ...);
+  the messages name the calls by role (:class:`iwip_fmu.fmi_names.Call`), so they read
+  ``fmi3DoStep``, ``fmi3SetFloat64``, ... here (:attr:`AdapterSlave3.FMI_VERSION` = 3);
 * log messages are plain text (FMI 3.0's logger has no printf format): no ``%`` doubling.
 
 Same as FMI 2.0: any positive step (one within :data:`STEP_RTOL` relative of ``h`` is taken
 as exactly ``h``), fixed parameters settable only before ``fmi3ExitInitializationMode``,
 outputs never, nothing after ``fmi3Terminate``; unknown references and wrong types are
 errors; provisional outputs in Initialization Mode. Left out deliberately: clocks,
-scheduled execution, event mode, early return, intermediate update, FMU state
-get/set/serialise, directional/adjoint derivatives, arrays, Float32/Int8..UInt64/Binary
+scheduled execution, event mode, early return, intermediate update, directional/adjoint
+derivatives, arrays, Float32/Int8..UInt64/Binary
 variables (none in the tables).
 """
 
 from __future__ import annotations
 
-import re
-import uuid
 from datetime import UTC, datetime
 from xml.etree.ElementTree import Element, SubElement
 
@@ -51,6 +50,7 @@ from pythonfmu3 import Boolean, Float64, Fmi3Causality, Fmi3Initial, Fmi3Variabi
 from pythonfmu3 import Fmi3Slave as _PythonFmu3Slave
 from pythonfmu3.enums import Fmi3Status
 
+from ..fmi_names import TYPES3
 from .common import (
     CASTS,
     DUMMY,
@@ -63,6 +63,7 @@ from .common import (
     add_bounds,
     default_experiment,
     fmt,
+    instantiation_token,
     unit_definitions,
     variable_attrs,
 )
@@ -70,51 +71,28 @@ from .common import (
 __all__ = [
     "AdapterSlave3",
     "Fmi3Slave",
-    "fmi3_call",
-    "FMI3_TYPES",
-    "FMI3_CALLS",
     "TIME",
     "STEP_RTOL",
     "INSTANTIATED",
     "INITIALIZATION",
     "STEP_MODE",
-    "STEP_COMPLETE",
     "TERMINATED",
 ]
 
-#: the FMI 3.0 type of each table type
-FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
-#: FMI 2.0 call names in the scripts' messages -> FMI 3.0 names (others: ``fmi2X`` -> ``fmi3X``)
-FMI3_CALLS = {
-    "fmi2SetReal": "fmi3SetFloat64",
-    "fmi2GetReal": "fmi3GetFloat64",
-    "fmi2SetInteger": "fmi3SetInt32",
-    "fmi2GetInteger": "fmi3GetInt32",
-    "fmi2SetupExperiment": "fmi3EnterInitializationMode",
-}
 #: name of the independent variable
 TIME = "time"
 
 _KINDS = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
-_CALL = re.compile(r"\bfmi2(\w+)")
-
-# the slave scripts' name for the step state (adapter.STEP_COMPLETE)
-STEP_COMPLETE = STEP_MODE
-
-
-def fmi3_call(text: str) -> str:
-    """``text`` with every FMI 2.0 call name replaced by its FMI 3.0 name."""
-    return _CALL.sub(lambda m: FMI3_CALLS.get(m[0], "fmi3" + m[1]), text)
 
 
 class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
     """Base of the IWIP FMI 3.0 slaves: the declared variables, the FMI 3.0 state machine, errors.
 
-    The state machine, the checks and the messages (FMI 2.0 call names, rewritten by
-    :meth:`fail`) are :class:`iwip_fmu.slave.common.SlaveCore`'s.
+    The state machine, the checks and the messages (FMI 3.0 call names from
+    :data:`iwip_fmu.fmi_names.NAMES`) are :class:`iwip_fmu.slave.common.SlaveCore`'s.
     """
 
-    INSTANTIATE = "fmi3InstantiateCoSimulation"
+    FMI_VERSION = 3
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -139,9 +117,7 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
                 "fmiVersion": "3.0",
                 "modelName": spec.name,
                 "description": spec.description,
-                "instantiationToken": "{"
-                + str(uuid.uuid5(uuid.NAMESPACE_URL, "iwip-fmu/fmi3/" + spec.name))
-                + "}",
+                "instantiationToken": instantiation_token(spec, 3),
                 "generationTool": "iwip-fmu (pythonfmu3)",
                 "generationDateAndTime": datetime.now(UTC).isoformat(timespec="seconds"),
                 "variableNamingConvention": "flat",
@@ -154,8 +130,8 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
                 "modelIdentifier": spec.name,
                 "needsExecutionTool": "false",
                 "canBeInstantiatedOnlyOncePerProcess": "false",
-                "canGetAndSetFMUState": "false",
-                "canSerializeFMUState": "false",
+                "canGetAndSetFMUState": fmt(spec.handles_state, "Boolean"),
+                "canSerializeFMUState": fmt(spec.handles_state, "Boolean"),
                 "canHandleVariableCommunicationStepSize": "true",
                 "providesIntermediateUpdate": "false",
                 "canReturnEarlyAfterIntermediateUpdate": "false",
@@ -176,7 +152,7 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
             attrs = add_bounds(variable_attrs(i, v), v)
             if v.start is not None and v.type != "String":
                 attrs["start"] = fmt(v.start, v.type)
-            node = SubElement(mv, FMI3_TYPES[v.type], attrs)
+            node = SubElement(mv, TYPES3[v.type], attrs)
             if v.type == "String":
                 SubElement(node, "Start", value=str(v.start))
         SubElement(
@@ -245,7 +221,7 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
                 out.append(float(self.time))
                 continue
             if self._type.get(vr) != type_:
-                self._bad_reference(f"fmi3Get{FMI3_TYPES[type_]}", vr, type_)
+                self._bad_reference(self.get_call(type_), vr, type_)
                 return [DUMMY[type_]] * len(vrs)
             out.append(cast(self.vars[vr].getter()))
         return out
@@ -277,10 +253,7 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
 
     def type_name(self, type_: str) -> str:
         """The FMI 3.0 name of table type ``type_`` (``Real`` -> ``Float64``, ...)."""
-        return FMI3_TYPES.get(type_, type_)
-
-    def set_call(self, type_: str) -> str:
-        return f"fmi3Set{FMI3_TYPES[type_]}"
+        return TYPES3.get(type_, type_)
 
     def _bad_reference(self, call: str, vr: int, type_: str) -> bool:
         if vr == self.time_vr:
@@ -303,13 +276,13 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
         super().log(str(msg), status, category, debug)
 
     def fail(self, message: str) -> bool:
-        """Log ``message`` (FMI 2.0 call names written as FMI 3.0's) as an ``fmi3Error``; return False.
+        """Log ``message`` as an ``fmi3Error`` naming this instance; return False.
 
         The line reads ``"<ModelName> '<instance>': <message>"`` (status ``fmi3Error``,
         category ``logStatusError``); the loader makes the current call return ``fmi3Error``.
         """
         self.log(
-            f"{self.modelName} '{self.instance_name}': {fmi3_call(message)}",
+            f"{self.modelName} '{self.instance_name}': {message}",
             status=Fmi3Status.error,
             category="logStatusError",
         )
