@@ -11,9 +11,9 @@ import pytest
 from fmi3_helpers import fmi3_fmus
 
 from iwip_fmu.export.loader import native_env
-from iwip_fmu.orchestration.studies.interop.fmi3_xc import (
-    LIBCOSIM_FMI3,
-    crosscheck3,
+from iwip_fmu.orchestration.studies.interop.crosscheck import (
+    LIBCOSIM_UNSUPPORTED,
+    crosscheck,
     libcosim_guard,
 )
 
@@ -32,7 +32,7 @@ def _need(module: str):
 def test_ecos_cli_and_ecospy_equal_the_master_on_fmi3_fmus(tmp_path):
     _need("ecospy")
     fmus = fmi3_fmus()
-    rep = crosscheck3(out=tmp_path, fmu_dir=next(iter(fmus.values())).parent)
+    rep = crosscheck(out=tmp_path, fmu_dir=next(iter(fmus.values())).parent, fmi_version=3)
     assert rep.tools["ecos"].ok, rep.tools["ecos"].note
     assert rep.tools["ecospy"].ok, rep.tools["ecospy"].note
     for tool in ("ecos", "ecospy"):
@@ -41,7 +41,7 @@ def test_ecos_cli_and_ecospy_equal_the_master_on_fmi3_fmus(tmp_path):
         assert worst <= 1e-9
     assert rep.n_steps == 30000 and rep.failures == 0
     lc = rep.tools["libcosim"]
-    assert not lc.ok and lc.note.startswith(LIBCOSIM_FMI3)
+    assert not lc.ok and lc.note.startswith(LIBCOSIM_UNSUPPORTED)
 
 
 def test_libcosim_guard_reads_only_the_model_description(fmu_dir):

@@ -12,7 +12,8 @@ import pytest
 from fmi3_helpers import fmi3_fmus
 from master_helpers import nan_scenario, read_csv, short
 
-from iwip_fmu.host.fmi3 import Instance3, LoadedFMU3, load_any
+from iwip_fmu.host.fmi3 import Fmi3Instance
+from iwip_fmu.host.loading import load_fmu
 from iwip_fmu.orchestration import CosimError, Master, load_scenario
 
 pytestmark = pytest.mark.integration
@@ -59,9 +60,9 @@ def _sha(path):
 
 
 def test_the_master_loads_them_as_fmi3(master3):
-    assert all(isinstance(f, LoadedFMU3) for f in master3.fmus.values())
+    assert all(f.fmi_major == 3 and f.fmi_version == "3.0" for f in master3.fmus.values())
     f = master3.fmus["plant"]
-    assert f.variables["tau"].type == "Real" and f.variables["tau"].fmi3_type == "Float64"
+    assert f.variables["tau"].type == "Real" and f.variables["tau"].fmi_type == "Float64"
     assert f.variables["time"].causality == "independent"
     assert f.feedthrough()["theta1"] == set()
 
@@ -71,7 +72,7 @@ def test_paper_runs_are_byte_identical_to_fmi2(master3, tmp_path, name, scheme):
     sc = replace(load_scenario(name), scheme=scheme)
     res = master3.run(sc, out_dir=tmp_path, figure=False)
     assert _sha(res.out_dir / "results.csv") == PINNED[(name, scheme)], f"{name} ({scheme})"
-    assert all(isinstance(i, Instance3) for i in master3.pool.values())
+    assert all(isinstance(i, Fmi3Instance) for i in master3.pool.values())
 
 
 @pytest.mark.parametrize("stepper", ("python", "native"))
@@ -101,7 +102,7 @@ def test_mixed_systems_equal_the_fmi2_run(fmu_dir, tmp_path, mix):
     for comp, file in files.items():
         shutil.copy(f3[file[:-4]] if mix.get(comp) == 3 else fmu_dir / file, d / file)
     m = Master(fmu_dir=d)
-    assert {c for c, f in m.fmus.items() if isinstance(f, LoadedFMU3)} == set(mix)
+    assert {c for c, f in m.fmus.items() if f.fmi_major == 3} == set(mix)
     sc = replace(load_scenario("paper_dostw"), stop_time=5.0)
     a = m.run(sc, out_dir=tmp_path / "a", figure=False)
     b = Master(fmu_dir=fmu_dir).run(sc, out_dir=tmp_path / "b", figure=False)
@@ -138,8 +139,8 @@ def test_bad_parameter_fails_in_initialisation_naming_fmi3(master3, tmp_path):
         master3.run(sc, out_dir=tmp_path, figure=False)
 
 
-def test_load_any_dispatches_on_the_version(fmu_dir):
-    f2 = load_any(fmu_dir / "IWIPPlant.fmu", "plant")
-    f3 = load_any(fmi3_fmus()["IWIPPlant"], "plant")
-    assert not isinstance(f2, LoadedFMU3) and isinstance(f3, LoadedFMU3)
+def test_load_fmu_dispatches_on_the_version(fmu_dir):
+    f2 = load_fmu(fmu_dir / "IWIPPlant.fmu", "plant")
+    f3 = load_fmu(fmi3_fmus()["IWIPPlant"], "plant")
+    assert (f2.fmi_major, f3.fmi_major) == (2, 3)
     assert f2.interface()["tau"] == f3.interface()["tau"]

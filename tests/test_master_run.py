@@ -7,6 +7,7 @@ import json
 import math
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -290,3 +291,48 @@ def test_many_consecutive_runs_do_not_grow_memory(master):
     )
     assert marks[-1] - r0 < 20.0
     assert marks[-1] - marks[0] < 10.0
+
+
+@pytest.mark.parametrize("stepper", ("python", "native"))
+def test_streamed_run_writes_the_same_bytes_in_a_bounded_window(master, tmp_path, stepper):
+    """keep_results=False: rows stream through a window of chunk + 1 rows; same results.csv,
+    metrics equal (the sums to rounding), RunResult.results None."""
+    from stepping_native import require_native
+
+    from iwip_fmu.orchestration.master.run import Run
+
+    if stepper == "native":
+        require_native()
+    sc = short("paper_dostw", stop=1.5)
+    ref = master.run(sc, out_dir=tmp_path / "ref", figure=False, stepper=stepper)
+    run = Run(master, sc, tmp_path / "s", False, 97, True, None, "auto", stepper, False)
+    res = run.execute()
+    assert run.rec.data.shape[0] == 98 and res.results is None
+    assert (tmp_path / "s" / "results.csv").read_bytes() == (
+        tmp_path / "ref" / "results.csv"
+    ).read_bytes()
+    assert (tmp_path / "s" / "figure.png").read_bytes()[:4] == b"\x89PNG"
+    for k, v in ref.metrics.items():
+        w = res.metrics[k]
+        if isinstance(v, float) and k in (
+            "ise_theta1",
+            "tau_rms",
+            "tau_total_variation",
+            "dtau_std",
+        ):
+            assert math.isclose(w, v, rel_tol=1e-12), k
+        else:
+            assert w == v, k
+
+
+def test_impossible_outputs_are_refused_before_any_fmi_call(master, tmp_path):
+    from iwip_fmu.orchestration.master.run import Run
+    from iwip_fmu.orchestration.results.recorder import OutputError
+
+    sc = short("paper_stw", stop=0.05)
+    with pytest.raises(OutputError, match=r"^output folder /proc/nope: cannot be created"):
+        Run(master, sc, Path("/proc/nope"), False, 1000, False).execute()
+    huge = replace(load_scenario("paper_stw"), stop_time=1e9)
+    with pytest.raises(OutputError, match=r"in-memory results need .* GiB available"):
+        Run(master, huge, None, False, 1000, False).execute()
+    assert master.run(sc).metrics["n_samples"] == 51  # nothing was instantiated or broken

@@ -15,7 +15,8 @@ import pytest
 from master_helpers import short
 from stepping_native import require_native
 
-from iwip_fmu.host.fmu import CosimError, Instance
+from iwip_fmu.host.fmi2 import Fmi2Instance
+from iwip_fmu.host.loading import CosimError
 from iwip_fmu.host.native import unit_array
 from iwip_fmu.orchestration import Master
 from iwip_fmu.orchestration.master.stepping import python_step, resolve_stepper
@@ -32,7 +33,9 @@ DS = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_d
 
 def fail(u, call, t, status):
     u.failed = True
-    raise CosimError(f"{u.name}: {call} failed at t = {t:.3f} s: {u.last_log()} (status {status})")
+    raise CosimError(
+        f"{u.name}: {u.name_of(call)} failed at t = {t:.3f} s: {u.last_log()} (status {status})"
+    )
 
 
 def check(u, t):
@@ -50,8 +53,8 @@ def check(u, t):
 def fake_unit(
     sig, calls, keep, name, gather, out_off, do_status=0, out_value=1.5, fail_at=None, native=False
 ):
-    """An Instance over fake FMI functions: records its calls, writes ``out_value`` to sig[out_off]."""
-    u = Instance(name)
+    """An FMI 2.0 instance over fake FMI functions: records its calls, writes ``out_value`` to sig[out_off]."""
+    u = Fmi2Instance(name)
     u.component, u.n_in, u.n_out = 1, len(gather), 1
     u.in_vr, u.in_buf = (ctypes.c_uint * 2)(0, 1), (ctypes.c_double * 2)()
     u.out_vr = (ctypes.c_uint * 1)(0)

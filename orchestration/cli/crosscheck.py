@@ -11,8 +11,14 @@ from pathlib import Path
 
 from iwip_fmu.errors import IwipError
 
-from ..studies.interop.crosscheck import DEFAULT_SCENARIO, TOL, TOOLS, crosscheck, format_report
-from ..studies.interop.fmi3_xc import TOOLS3, crosscheck3
+from ..studies.interop.crosscheck import (
+    DEFAULT_SCENARIO,
+    TOL,
+    TOOLS,
+    TOOLS_BY_VERSION,
+    crosscheck,
+    format_report,
+)
 from ..studies.interop.fmi_xc import write_cross_check_files
 
 
@@ -55,7 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=("2", "3"),
         default="2",
         help="FMI version of the FMUs (default 2); 3: the FMI 3.0 variants (built if --fmu-dir is not "
-        f"given) in the master, ecos and ecospy, libcosim reported unsupported (tools {','.join(TOOLS3)})",
+        f"given) in the master, ecos and ecospy, libcosim reported unsupported (tools {','.join(TOOLS_BY_VERSION[3])})",
     )
     p.add_argument(
         "--fmi-files",
@@ -83,22 +89,11 @@ def run(args: argparse.Namespace) -> int:
             print(p)
         return 0
     tools = tuple(t.strip() for t in args.tools.split(",") if t.strip())
-    if getattr(args, "fmi_version", "2") == "3":
-        if args.tools == ",".join(TOOLS):
-            tools = TOOLS3
-        rep = crosscheck3(
-            args.scenario or DEFAULT_SCENARIO,
-            args.out,
-            args.fmu_dir,
-            tools,
-            args.tol,
-            parallel=not args.no_parallel,
-            step=args.step,
-        )
-        print(format_report(rep))
-        return min(rep.failures, 100)
+    version = int(getattr(args, "fmi_version", "2"))
+    if version == 3 and args.tools == ",".join(TOOLS):
+        tools = TOOLS_BY_VERSION[3]
     unknown = [t for t in tools if t not in TOOLS]
-    if unknown or not tools:
+    if version == 2 and (unknown or not tools):
         raise IwipError(
             f"--tools: unknown tool(s) {', '.join(unknown) or '(none given)'}; known: {', '.join(TOOLS)}"
         )
@@ -110,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
         args.tol,
         parallel=not args.no_parallel,
         step=args.step,
+        fmi_version=version,
     )
     print(format_report(rep))
     return min(rep.failures, 100)

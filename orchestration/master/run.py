@@ -5,6 +5,14 @@ Row ``k`` of ``results.csv`` holds the outputs at ``t_k`` and the inputs applied
 ``[t_k, t_k+1)`` (as in the reference); rows are flushed every ``chunk`` steps, so a failed
 or interrupted run leaves everything before the failing step on disk (and the row of the
 failing step, whose inputs caused it).
+
+Memory: with ``keep_results=False`` the rows stream to ``results.csv`` through a window of
+``chunk + 1`` rows and the metrics are accumulated as they go
+(:class:`iwip_fmu.orchestration.results.recorder.Recorder`), so a run of any length runs in
+constant memory; ``True`` keeps every row for :attr:`RunResult.results`; ``None`` keeps them
+when they fit in a quarter of the available memory. The output folder is created and
+checked, and in-memory results are checked against the available memory, before the first
+FMI call (:class:`iwip_fmu.orchestration.results.recorder.OutputError`).
 """
 
 from __future__ import annotations
@@ -18,23 +26,28 @@ from typing import Any
 
 import numpy as np
 
-from iwip_fmu.host.fmi3 import fmi_name, fmi_prefix, instantiate_any
-from iwip_fmu.host.fmu import (
+from iwip_fmu.fmi_names import Call, setter_call
+from iwip_fmu.host.cosim import (
     FATAL,
     OK,
-    STATUS_NAMES,
     WARNING,
     CosimError,
     Instance,
     free_instance,
+    instantiate,
     reset_instance,
-    set_args,
-    setter_of,
     terminate_instance,
 )
 
 from ..figure import plot_results
 from ..results.csv import CsvSink
+from ..results.recorder import (
+    Recorder,
+    available_memory,
+    check_memory,
+    check_output_folder,
+    results_bytes,
+)
 from ..results.result import RunResult, run_metrics, write_metrics
 from ..scenario import Scenario
 from .events import EventSchedule
@@ -73,7 +86,8 @@ class Run:
     :meth:`execute` does it and returns the :class:`RunResult`.
 
     ``recorder``: ``"auto"``, ``"inline"``, ``"process"`` or ``"none"`` (see
-    :mod:`iwip_fmu.orchestration.results.csv`); ``stepper``: see :mod:`.stepping`.
+    :mod:`iwip_fmu.orchestration.results.csv`); ``stepper``: see :mod:`.stepping`;
+    ``keep_results``: see the module docstring.
     """
 
     def __init__(
@@ -87,6 +101,7 @@ class Run:
         pacer=None,
         recorder: str = "auto",
         stepper: str = "auto",
+        keep_results: bool | None = None,
     ):
         self.m, self.sc, self.out, self.chunk, self.figure = (
             master,
@@ -101,40 +116,40 @@ class Run:
         self.columns = master.columns(sc)
         self.col = {c: i for i, c in enumerate(self.columns)}
         self.csv: CsvSink | None = None
-        self.rows_written = 0
+        self.keep_results = keep_results
+        self.rec: Recorder | None = None
         self.by_name: dict[str, Instance] = {}
 
     # ---- FMI helpers
     def _instantiate(self, comp: str) -> Instance:
-        """An idle instance from the master's pool after fmi2Reset, else a new one."""
+        """An idle instance from the master's pool after a reset, else a new one."""
         inst = self.m.pool.pop(comp, None)
         if inst is not None:
             if reset_instance(inst):
                 self.instances.append(inst)
                 return inst
             free_instance(inst)
-        inst = instantiate_any(self.m.fmus[comp], comp)
+        inst = instantiate(self.m.fmus[comp], comp)
         self.instances.append(inst)
         return inst
 
     def fail(
-        self, inst: Instance, call: str, t: float, status: int | None = None, detail: str = ""
+        self, inst: Instance, call: Call, t: float, status: int | None = None, detail: str = ""
     ) -> None:
-        """Mark ``inst`` failed and raise :class:`CosimError` naming it, ``call`` and ``t``."""
+        """Mark ``inst`` failed and raise :class:`CosimError` naming it, ``call`` (by its name
+        in ``inst``'s FMI version) and ``t``."""
         inst.failed = True
         if status == FATAL:
             inst.fatal = True
         st = (
-            f" (status {fmi_prefix(inst)}{STATUS_NAMES[status]})"
+            f" (status {inst.status_name(status)})"
             if status is not None and 0 <= status < 6
             else ""
         )
         msg = detail or inst.last_log() or "no log message"
-        raise CosimError(
-            f"{inst.name}: {fmi_name(inst, call)} failed at t = {fmt_t(t)} s: {msg}{st}"
-        )
+        raise CosimError(f"{inst.name}: {inst.name_of(call)} failed at t = {fmt_t(t)} s: {msg}{st}")
 
-    def check_finite(self, inst: Instance, t: float, after: str = "fmi2DoStep") -> None:
+    def check_finite(self, inst: Instance, t: float, after: Call = Call.DO_STEP) -> None:
         """Raise :class:`CosimError` listing ``inst``'s non-finite outputs, if any."""
         bad = [
             f"{nm} = {inst.out_view[j]!r}"
@@ -143,12 +158,13 @@ class Run:
         ]
         if bad:
             raise CosimError(
-                f"{inst.name}: {fmi_name(inst, after)} at t = {fmt_t(t)} s returned a non-finite output: {', '.join(bad)}"
+                f"{inst.name}: {inst.name_of(after)} at t = {fmt_t(t)} s returned a non-finite output: {', '.join(bad)}"
             )
 
-    def _call(self, inst: Instance, call: str, t: float, *args) -> None:
+    def _call(self, inst: Instance, call: Call, t: float, method, *args) -> None:
+        """``method(*args)`` (an FMI call of ``inst``); a failing status raises via :meth:`fail`."""
         try:
-            st = inst.call(call, *args)
+            st = method(*args)
         except Exception as e:  # ctypes or the FMU raised
             st, detail = None, f"{type(e).__name__}: {e}"
         if st is None:
@@ -157,38 +173,44 @@ class Run:
             self.fail(inst, call, t, st)
 
     def _set_value(self, inst: Instance, var: str, value: Any, t: float) -> None:
-        call = setter_of(inst.fmu.variables[var].type)
-        try:
-            st = inst.call(call, *set_args(inst.fmu.variables[var], value))
-        except Exception as e:  # ctypes or the FMU raised
-            st, detail = None, f"{type(e).__name__}: {e}"
-        if st is None:
-            self.fail(inst, call, t, detail=detail)
-        if st not in (OK, WARNING):
-            self.fail(inst, call, t, st)
+        call = setter_call(inst.fmu.variables[var].type)
+        self._call(inst, call, t, inst.set_value, var, value)
 
     def _set_parameter(self, target: str, value: Any, t: float) -> None:
         comp, _, var = target.partition(".")
         self._set_value(self.by_name[comp], var, value, t)
 
     # ---- output files
+    def _plan(self) -> Recorder:
+        """The recorder of this run, after checking what it needs (before any FMI call)."""
+        sc, n, ncol = self.sc, self.sc.n_steps, len(self.columns)
+        keep = self.keep_results
+        if keep is None:
+            have = available_memory()
+            keep = self.out is None or have is None or results_bytes(n + 1, ncol) <= have // 4
+        if keep:
+            check_memory(
+                n + 1, ncol, f"{sc.name}: stop_time {n * sc.step:g} s at step {sc.step:g} s"
+            )
+        if self.out is not None:
+            check_output_folder(self.out)
+        ws = getattr(self.pacer, "wall_step", None) if self.pacer is not None else None
+        if ws:  # flush in pieces that fit into a step's slack (~8 us a row)
+            self.chunk = max(1, min(self.chunk, int(0.4 * ws / 8e-6)))
+        return Recorder(self.columns, n, self.chunk, keep, None, sc.event_times)
+
     def _open_csv(self) -> None:
         if self.out is None:
             return
-        self.out.mkdir(parents=True, exist_ok=True)
         for name in ("results.csv", "metrics.json", "figure.png"):
             try:
                 (self.out / name).unlink()
             except FileNotFoundError:
                 pass
         if self.recorder != "none":
-            self.csv = CsvSink(self.out / "results.csv", self.columns, self.recorder)
-
-    def _flush(self, data: np.ndarray, upto: int) -> None:
-        """Write rows ``[rows_written, upto)`` of ``data``."""
-        if self.csv is not None and upto > self.rows_written:
-            self.csv.write(data, self.rows_written, upto)
-        self.rows_written = max(self.rows_written, upto)
+            self.csv = self.rec.csv = CsvSink(
+                self.out / "results.csv", self.columns, self.recorder, rewind=self.rec.keep
+            )
 
     def _prepare(self, comp: str, sig, starts: dict[str, dict[str, Any]]) -> Instance:
         """Instantiate ``comp``, prebuild its I/O buffers over ``sig``, set its start values."""
@@ -233,21 +255,25 @@ class Run:
         return inst
 
     def _initialize(self, sig, stop: float) -> None:
-        """fmi2SetupExperiment .. fmi2ExitInitializationMode in Gauss-Seidel order, each on the
-        outputs of the FMUs initialised before it."""
+        """Set up the experiment .. exit initialisation mode in Gauss-Seidel order, each FMU on
+        the outputs of the FMUs initialised before it."""
         for comp in self.m.order:
             inst = self.by_name[comp]
-            self._call(inst, "fmi2SetupExperiment", 0.0, 0, 0.0, 0.0, 1, stop)
-            self._call(inst, "fmi2EnterInitializationMode", 0.0)
+            self._call(inst, Call.SETUP, 0.0, inst.setup, 0.0, stop)
+            self._call(inst, Call.ENTER_INIT, 0.0, inst.enter_init)
             inst.initialized = True
             for j, si in inst.gather:
                 inst.in_buf[j] = sig[si]
             if inst.n_in:
-                self._call(inst, "fmi2SetReal", 0.0, inst.in_vr, inst.n_in, inst.in_buf)
-            self._call(inst, "fmi2ExitInitializationMode", 0.0)
+                self._call(
+                    inst, Call.SET_REAL, 0.0, inst.set_reals, inst.in_vr, inst.n_in, inst.in_buf
+                )
+            self._call(inst, Call.EXIT_INIT, 0.0, inst.exit_init)
             if inst.n_out:
-                self._call(inst, "fmi2GetReal", 0.0, inst.out_vr, inst.n_out, inst.out_view)
-                self.check_finite(inst, 0.0, "fmi2ExitInitializationMode")
+                self._call(
+                    inst, Call.GET_REAL, 0.0, inst.get_reals, inst.out_vr, inst.n_out, inst.out_view
+                )
+                self.check_finite(inst, 0.0, Call.EXIT_INIT)
 
     # ---- the run
     def execute(self) -> RunResult:
@@ -256,9 +282,9 @@ class Run:
         h, n = sc.step, sc.n_steps
         stop = n * h
         ncol = len(self.columns)
+        rec = self.rec = self._plan()
         sig = (ctypes.c_double * ncol)()  # the signal vector: time + every recorded variable
         sig_np = np.frombuffer(sig, dtype=np.float64)
-        data = np.empty((n + 1, ncol))
         starts = start_values(m, sc)
         t_loop = c_loop = 0.0
         error: BaseException | None = None
@@ -288,20 +314,16 @@ class Run:
                     leave=False,
                     mininterval=0.5,
                 )
-            chunk = self.chunk
-            ws = getattr(self.pacer, "wall_step", None) if self.pacer is not None else None
-            if ws:  # flush in pieces that fit into a step's slack (~8 us a row)
-                chunk = self.chunk = max(1, min(chunk, int(0.4 * ws / 8e-6)))
             loop = LoopState(
                 order=[self.by_name[c] for c in m.order],
                 gs=sc.scheme == "gauss-seidel",
                 sig=sig,
-                data=data,
+                data=rec.data,
                 h=h,
                 n=n,
-                chunk=chunk,
+                chunk=self.chunk,
                 apply_events=events.apply,
-                flush=self._flush,
+                flush=rec.flush,
                 bar=bar,
                 wait=self.pacer.wait if self.pacer is not None else None,
                 fail=self.fail,
@@ -317,11 +339,11 @@ class Run:
             if n == next_bp:
                 events.apply(n)
             sig[0] = n * h
-            data[n] = sig_np
+            rec.data[n - rec.base] = sig_np
             nrec = n + 1
             t_loop = _time.perf_counter() - t0
             c_loop = _time.process_time() - c0
-            self._flush(data, n + 1)
+            rec.flush(n + 1)
         except BaseException as e:  # write what we have, then re-raise after teardown
             error = e
             if not isinstance(
@@ -332,7 +354,7 @@ class Run:
             # every recorded row is complete: row k holds the values at t_k, before the failing step
             nrec = max(nrec, loop.nrec if loop is not None else 0)
             try:
-                self._flush(data, nrec)
+                rec.flush(nrec)
             except Exception:
                 pass
         finally:
@@ -341,24 +363,27 @@ class Run:
             self._teardown()
             if self.csv is not None:
                 try:
-                    self.csv.close(data, self.rows_written)
+                    rec.close()
                 except OSError as e:
                     if error is None:
                         error = e
-        return self._finish(data, error, t_loop, c_loop)
+        return self._finish(error, t_loop, c_loop)
 
-    def _finish(
-        self, data: np.ndarray, error: BaseException | None, t_loop: float, c_loop: float
-    ) -> RunResult:
-        sc = self.sc
-        nrows = self.rows_written if error is not None else sc.n_steps + 1
-        results = {c: data[:nrows, i].copy() for i, c in enumerate(self.columns)}
+    def _finish(self, error: BaseException | None, t_loop: float, c_loop: float) -> RunResult:
+        sc, rec = self.sc, self.rec
+        results = rec.results()
         recorder = self.csv.mode if self.csv is not None else "none"
         pacing = self.pacer.stats().as_dict() if self.pacer is not None else None
-        metrics = run_metrics(sc, results, error, pacing, recorder, self.stepper)
+        summary = None
+        if rec.metrics is not None and rec.written > 1:
+            try:
+                summary = rec.metrics.result()
+            except Exception as e:  # pragma: no cover - metrics must never hide the run's result
+                summary = {"error": f"metrics failed: {e}"}
+        metrics = run_metrics(sc, results, error, pacing, recorder, self.stepper, summary)
         if self.out is not None:
             write_metrics(self.out, metrics)
-            if self.figure and nrows > 1:
+            if self.figure and rec.written > 1:
                 try:
                     plot_results(results, self.out / "figure.png", title=sc.description or sc.name)
                 except Exception:  # the figure is a convenience; never mask the run's outcome
@@ -367,7 +392,7 @@ class Run:
         if error is not None:
             raise error
         return RunResult(
-            results,
+            results if rec.keep else None,
             metrics,
             self.out,
             t_loop,
@@ -381,7 +406,7 @@ class Run:
 
     def _teardown(self) -> None:
         """Terminate every instance; healthy ones go back to the master's pool (reused after
-        fmi2Reset by the next run), failed ones are freed."""
+        a reset by the next run), failed ones are freed."""
         for inst in reversed(self.instances):
             if inst.failed or inst.fatal or not self.m.reuse_instances:
                 free_instance(inst)

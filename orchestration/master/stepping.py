@@ -2,7 +2,7 @@
 
 Both do the same per macro step ``k`` (same bits, same error messages): record row ``k``
 (``t_k = k * h`` in ``sig[0]``), then per FMU gather its inputs from the signal vector, one
-``fmi2SetReal``, ``fmi2DoStep``, one ``fmi2GetReal`` straight into the signal vector and a
+set-reals call, the step, one get-reals call straight into the signal vector and a
 finiteness check. Gauss-Seidel interleaves these per FMU in the master's order; Jacobi
 gathers every input first, then steps every FMU, then reads every output. Events, flushes,
 the progress bar and the pacer are handled between native segments (or per step in Python).
@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from iwip_fmu.host.fmi3 import fmi_name, is_fmi3
-from iwip_fmu.host.fmu import CosimError, Instance
+from iwip_fmu.fmi_names import Call
+from iwip_fmu.host.cosim import CosimError, Instance
 from iwip_fmu.host.native import NativeUnavailable, library, unit_array
 
 __all__ = ["STEPPERS", "resolve_stepper", "python_step", "run_python", "run_native", "fmt_t"]
@@ -78,7 +78,15 @@ def python_step(
     NaN/inf output (``s - s != 0`` on the sum of the outputs) ``check(unit, t)``, which
     raise :class:`CosimError`.
     """
-    env: dict[str, Any] = {"sig": sig, "h": h, "fail": fail, "check": check}
+    env: dict[str, Any] = {
+        "sig": sig,
+        "h": h,
+        "fail": fail,
+        "check": check,
+        "SET_REAL": Call.SET_REAL,
+        "DO_STEP": Call.DO_STEP,
+        "GET_REAL": Call.GET_REAL,
+    }
     gather, stepping, reading = [], [], []
     for i, u in enumerate(units):
         env.update(
@@ -96,30 +104,30 @@ def python_step(
         )
         g = [f"ib{i}[{j}] = sig[{si}]" for j, si in u.gather]
         st = []
-        # FMI 3.0 (host.fmi3.Instance3): nValues after the values; fmi3DoStep's out-arguments
-        fmi3 = is_fmi3(u)
+        # FMI 3.0 (host.fmi3.Fmi3Instance): nValues after the values; DoStep's out-arguments
+        fmi3 = u.fmi_major == 3
         n_in = f", {u.n_in}" if fmi3 else ""
         n_out = f", {u.n_out}" if fmi3 else ""
         if u.n_in:
             st += [
                 f"st = sr{i}(c{i}, iv{i}, {u.n_in}, ib{i}{n_in})",
-                f"if st > 1: fail(u{i}, 'fmi2SetReal', t, st)",
+                f"if st > 1: fail(u{i}, SET_REAL, t, st)",
             ]
         if fmi3:
             outs, term = u.step_outs()
             env.update({f"so{i}": outs, f"te{i}": term})
             st += [
                 f"st = ds{i}(c{i}, t, h, True, *so{i})",
-                f"if st > 1 or te{i}.value: fail(u{i}, 'fmi2DoStep', t, st, "
+                f"if st > 1 or te{i}.value: fail(u{i}, DO_STEP, t, st, "
                 f"'' if st > 1 else 'the FMU asked to terminate the simulation')",
             ]
         else:
-            st += [f"st = ds{i}(c{i}, t, h, 1)", f"if st > 1: fail(u{i}, 'fmi2DoStep', t, st)"]
+            st += [f"st = ds{i}(c{i}, t, h, 1)", f"if st > 1: fail(u{i}, DO_STEP, t, st)"]
         rd = []
         if u.n_out:
             rd += [
                 f"st = gr{i}(c{i}, ov{i}, {u.n_out}, o{i}{n_out})",
-                f"if st > 1: fail(u{i}, 'fmi2GetReal', t, st)",
+                f"if st > 1: fail(u{i}, GET_REAL, t, st)",
                 "s = " + " + ".join(f"o{i}[{j}]" for j in range(u.n_out)),
                 f"if s - s != 0.0: check(u{i}, t)",
             ]
@@ -146,7 +154,11 @@ def python_step(
 
 
 class LoopState:
-    """What a loop needs from its run and leaves behind (``nrec``: rows recorded)."""
+    """What a loop needs from its run and leaves behind (``nrec``: rows recorded).
+
+    ``data`` is the run's row buffer (:class:`iwip_fmu.orchestration.results.recorder.Recorder`):
+    row ``k`` goes to ``data[k - base]``; ``flush(k)`` takes the rows before ``k`` and returns
+    the new ``base``."""
 
     __slots__ = (
         "order",
@@ -164,10 +176,11 @@ class LoopState:
         "check",
         "names",
         "nrec",
+        "base",
     )
 
     def __init__(self, **kw):
-        self.nrec = 0
+        self.nrec = self.base = 0
         for k, v in kw.items():
             setattr(self, k, v)
 
@@ -181,6 +194,7 @@ def run_python(s: LoopState, bp, next_bp: int) -> int:
     step = python_step(order, s.gs, sig, h, s.fail, s.check)
     next_flush = chunk
     nrec = 0
+    base = s.base
     try:
         for k in range(n):
             if wait is not None:
@@ -190,10 +204,10 @@ def run_python(s: LoopState, bp, next_bp: int) -> int:
                 next_bp = next(bp)
             t = k * h
             sig[0] = t
-            data[k] = sig_np
+            data[k - base] = sig_np
             nrec = k + 1
             if k == next_flush:
-                flush(data, k)
+                base = flush(k)
                 next_flush += chunk
                 if bar is not None:
                     bar.update(chunk)
@@ -206,7 +220,7 @@ def run_python(s: LoopState, bp, next_bp: int) -> int:
                     f"{s.names}: step at t = {fmt_t(t)} s failed: {type(e).__name__}: {e}"
                 ) from e
     finally:
-        s.nrec = nrec
+        s.nrec, s.base = nrec, base
     return next_bp
 
 
@@ -220,11 +234,13 @@ def run_native(s: LoopState, lib, bp, next_bp: int) -> int:
     apply_events, flush, bar, wait = s.apply_events, s.flush, s.bar, s.wait
     units, keep = unit_array(order)
     fail = (ctypes.c_int * 3)()
-    sig_p, data_p, ncol = ctypes.addressof(sig), data.ctypes.data, data.shape[1]
+    sig_p, data0, ncol = ctypes.addressof(sig), data.ctypes.data, data.shape[1]
     gs = 1 if s.gs else 0
     next_flush = chunk
     k = 0
     s.nrec = 0
+    base = s.base
+    data_p = (data0 - 8 * ncol * base) % (1 << 64)  # row k at data[k - base]
     while k < n:
         if wait is not None:
             wait(k)
@@ -232,7 +248,8 @@ def run_native(s: LoopState, lib, bp, next_bp: int) -> int:
             apply_events(k)
             next_bp = next(bp)
         if k == next_flush:
-            flush(data, k)
+            base = s.base = flush(k)
+            data_p = (data0 - 8 * ncol * base) % (1 << 64)  # C: data + k * ncol, wrapping
             next_flush += chunk
             if bar is not None:
                 bar.update(chunk)
@@ -245,11 +262,11 @@ def run_native(s: LoopState, lib, bp, next_bp: int) -> int:
             if fail[1] == 3:
                 s.check(inst, t)
                 raise CosimError(
-                    f"{inst.name}: {fmi_name(inst, 'fmi2DoStep')} at t = {fmt_t(t)} s returned a non-finite output"
+                    f"{inst.name}: {inst.name_of(Call.DO_STEP)} at t = {fmt_t(t)} s returned a non-finite output"
                 )
             if fail[1] == 4:
-                s.fail(inst, "fmi2DoStep", t, fail[2], "the FMU asked to terminate the simulation")
-            s.fail(inst, ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")[fail[1]], t, fail[2])
+                s.fail(inst, Call.DO_STEP, t, fail[2], "the FMU asked to terminate the simulation")
+            s.fail(inst, (Call.SET_REAL, Call.DO_STEP, Call.GET_REAL)[fail[1]], t, fail[2])
         k = stop
         s.nrec = k
     del keep

@@ -11,6 +11,7 @@ frames of ``<BQ`` (command, payload length) + payload:
 EOF on stdin closes any open file and exits (so a master that dies leaves every row it
 sent on disk). SIGINT is ignored: a Ctrl-C reaches the master, which closes properly.
 """
+
 import json
 import signal
 import struct

@@ -18,6 +18,7 @@ file is rewritten from the rows in memory); :attr:`CsvSink.mode` says which one 
 The child is process-wide (started lazily, stopped at exit); a forked process never writes
 into its parent's child.
 """
+
 from __future__ import annotations
 
 import atexit
@@ -68,7 +69,9 @@ class _Writer:
     """The process-wide formatting child; ``lock`` is held by the one sink using it."""
 
     proc: subprocess.Popen | None = None
-    failed = False  # no interpreter could be started: inline from then on (a dead child is replaced)
+    failed = (
+        False  # no interpreter could be started: inline from then on (a dead child is replaced)
+    )
     lock = threading.Lock()
 
     @classmethod
@@ -81,8 +84,14 @@ class _Writer:
         if cls.failed or not sys.executable or (mode != "process" and not idle_core()):
             return None
         try:
-            cls.proc = subprocess.Popen([sys.executable, "-I", _CHILD], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                        stderr=subprocess.DEVNULL, bufsize=0, close_fds=True)
+            cls.proc = subprocess.Popen(
+                [sys.executable, "-I", _CHILD],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                bufsize=0,
+                close_fds=True,
+            )
         except OSError:
             cls.failed = True
             return None
@@ -135,10 +144,13 @@ class CsvSink:
     :meth:`close` the buffer and the number of rows written so far (for a fallback rewrite).
     """
 
-    def __init__(self, path: str | Path, columns: list[str], recorder: str = "auto"):
+    def __init__(
+        self, path: str | Path, columns: list[str], recorder: str = "auto", rewind: bool = True
+    ):
         if recorder not in ("auto", "inline", "process"):
             raise ValueError(f"recorder must be one of auto, inline, process; got {recorder!r}")
         self.path, self.columns = Path(path), columns
+        self.rewind = rewind  # the caller's buffer holds every row (for a fallback rewrite)
         self.header = ",".join(f'"{c}"' for c in columns) + "\n"
         self.proc = None
         self.f = None
@@ -146,7 +158,13 @@ class CsvSink:
             p = _Writer.get(recorder)
             if p is not None:
                 try:
-                    meta = json.dumps({"path": str(self.path.resolve()), "ncols": len(columns), "header": self.header})
+                    meta = json.dumps(
+                        {
+                            "path": str(self.path.resolve()),
+                            "ncols": len(columns),
+                            "header": self.header,
+                        }
+                    )
                     _Writer.send(p, 1, meta.encode("utf-8"))
                     self.proc = p
                 except OSError:  # the child died: the next sink starts a new one
@@ -167,7 +185,7 @@ class CsvSink:
         self.f.flush()
 
     def _fallback(self, data: np.ndarray, upto: int) -> None:
-        """The child failed: rewrite everything in-process."""
+        """The child failed: rewrite everything in-process (only if every row is in ``data``)."""
         p, self.proc = self.proc, None
         self.mode = "inline"
         try:
@@ -176,6 +194,11 @@ class CsvSink:
             pass
         _Writer.proc = None
         _Writer.lock.release()
+        if not self.rewind:
+            raise OSError(
+                f"{self.path}: the CSV writer process failed and the rows are streamed, so they "
+                "cannot be rewritten (recorder 'inline' formats them in this process)"
+            )
         self._open_inline()
         if upto > 0:
             self._write_inline(data, 0, upto)

@@ -1,4 +1,5 @@
 """What a run returns (:class:`RunResult`) and its ``metrics.json``."""
+
 from __future__ import annotations
 
 import json
@@ -22,8 +23,9 @@ class RunResult:
 
     Attributes
     ----------
-    results : dict
-        ``{column: ndarray}``, the columns of ``results.csv`` (see ``Master.columns``).
+    results : dict or None
+        ``{column: ndarray}``, the columns of ``results.csv`` (see ``Master.columns``); None
+        for a run whose rows were only streamed to ``results.csv`` (``keep_results``).
     metrics : dict
         :func:`iwip_fmu.orchestration.metrics.compute_metrics` of the results, plus the run's
         scenario, scheme, step, stop time, status, ``recorder`` and ``stepper``.
@@ -42,7 +44,7 @@ class RunResult:
         Which step loop ran: ``"native"`` or ``"python"``.
     """
 
-    results: dict[str, np.ndarray]
+    results: dict[str, np.ndarray] | None
     metrics: dict
     out_dir: Path | None
     wall_time: float = 0.0
@@ -59,16 +61,37 @@ class RunResult:
         return 1e6 * self.wall_time / max(self.n_steps, 1)
 
 
-def run_metrics(sc: Scenario, results: dict[str, np.ndarray], error: BaseException | None,
-                pacing: dict | None, recorder: str, stepper: str) -> dict[str, Any]:
-    """The ``metrics.json`` content of a run of ``sc`` (``results`` possibly partial)."""
+def run_metrics(
+    sc: Scenario,
+    results: dict[str, np.ndarray],
+    error: BaseException | None,
+    pacing: dict | None,
+    recorder: str,
+    stepper: str,
+    summary: dict | None = None,
+) -> dict[str, Any]:
+    """The ``metrics.json`` content of a run of ``sc`` (``results`` possibly partial).
+
+    ``summary``: the metrics accumulated while streaming
+    (:class:`iwip_fmu.orchestration.results.recorder.StreamMetrics`) instead of
+    :func:`iwip_fmu.orchestration.metrics.compute_metrics` of ``results``.
+    """
     nrows = len(results.get("time", ()))
     try:
-        metrics = compute_metrics(results, sc.event_times) if nrows > 1 else {}
+        if summary is not None:
+            metrics = dict(summary)
+        else:
+            metrics = compute_metrics(results, sc.event_times) if nrows > 1 else {}
     except Exception as e:  # pragma: no cover - metrics must never hide the run's result
         metrics = {"error": f"metrics failed: {e}"}
-    metrics = {"scenario": sc.name, "scheme": sc.scheme, "step": sc.step, "stop_time": sc.n_steps * sc.step,
-               "status": "ok" if error is None else "failed", **metrics}
+    metrics = {
+        "scenario": sc.name,
+        "scheme": sc.scheme,
+        "step": sc.step,
+        "stop_time": sc.n_steps * sc.step,
+        "status": "ok" if error is None else "failed",
+        **metrics,
+    }
     if error is not None:
         metrics["error"] = str(error)
     if pacing is not None:

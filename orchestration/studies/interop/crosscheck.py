@@ -1,6 +1,6 @@
 """``iwip-fmu crosscheck``: the paper scenario in the fmpy master (Jacobi), ecos, libcosim and fmucontainer.
 
-One set of FMU files (built, then made native-loadable by :mod:`.native`) and one SSP
+One set of FMU files (built, then made native-loadable by :mod:`iwip_fmu.export.loader`) and one SSP
 (:func:`iwip_fmu.orchestration.ssp.pack_ssp`: ``SystemStructure.ssd`` + ``resources/*.fmu``) go to
 every master. What the scenario adds to the SSP is carried by standard means only:
 
@@ -23,6 +23,14 @@ number of (tool, signal) pairs over the tolerance. ecos's CLI writes its CSV wit
 ``std::to_string`` (6 decimals), so its CLI run is judged with that rounding taken into
 account (its CSV is compared with the fmpy values printed the same way), and the ecos engine is also read at full precision
 in-process through ecospy (the same libecos).  See docs/interop.md.
+
+``fmi_version=3`` (``iwip-fmu crosscheck --fmi-version 3``): the same scenario, SSP 1.0 file
+(``ssc:Real`` connectors, one parameter set) and pushes, with the FMU files replaced by their
+FMI 3.0 variants (same names), in the master, ecos and ecospy. libcosim (libcosimpy 0.0.6)
+has no FMI 3.0 importer (libcosim issue #741) and crashes in ``add_local_slave`` on the NULL
+it then gets, so :func:`libcosim_guard` reports :data:`LIBCOSIM_UNSUPPORTED` from the
+modelDescriptions before any libcosim call; fmu-manipulation-toolbox's container is not run
+on FMI 3.0 FMUs (not verified).
 """
 
 from __future__ import annotations
@@ -38,10 +46,11 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from iwip_fmu.errors import IwipError
 from iwip_fmu.export.builder import build_fmus
 from iwip_fmu.export.loader import make_all_native_loadable
 from iwip_fmu.export.validate import fmu_shaping_problems
-from iwip_fmu.errors import IwipError
+from iwip_fmu.host.loading import fmi_version_of
 from iwip_fmu.model.events import pulse_table, pulse_value
 from iwip_fmu.orchestration.master import get_master, run_scenario, start_values
 from iwip_fmu.orchestration.scenario import load_scenario
@@ -71,10 +80,12 @@ SIGNALS = (
 #: also reported (not counted)
 EXTRA_SIGNALS = ("plant.theta2", "controller.sigma")
 TOL = 1e-9
-#: half a unit of the 6th decimal that ecos's CSV prints
-ECOS_CSV_QUANTUM = 5e-7
 DEFAULT_SCENARIO = "paper_dostw"
 TOOLS = ("ecos", "ecospy", "libcosim", "fmucontainer")
+#: the tools of the cross-check per FMI version (FMI 3.0: libcosim is reported, never called)
+TOOLS_BY_VERSION = {2: TOOLS, 3: ("ecos", "ecospy", "libcosim")}
+#: what is reported for libcosim on FMI 3.0 FMUs
+LIBCOSIM_UNSUPPORTED = "FMI 3.0 not supported by libcosim"
 
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 
@@ -395,41 +406,56 @@ def crosscheck(
     scenario: str = DEFAULT_SCENARIO,
     out: Path | None = None,
     fmu_dir: Path | None = None,
-    tools: tuple[str, ...] = TOOLS,
+    tools: tuple[str, ...] | None = None,
     tol: float = TOL,
     parallel: bool = True,
     step: float | None = None,
+    fmi_version: int = 2,
 ) -> CrosscheckReport:
     """Run the scenario (Jacobi) in the fmpy master and the third-party tools and compare.
 
     ``step``: the communication step of every run (default: the scenario's); the scenario's
-    stop time and pulse times stay, so they must be multiples of it.
+    stop time and pulse times stay, so they must be multiples of it. ``fmi_version``: 2 or 3,
+    the FMUs' version (``tools`` default :data:`TOOLS_BY_VERSION` of it).
     """
-
-    out = Path(out or "out/crosscheck").resolve()
+    if fmi_version not in TOOLS_BY_VERSION:
+        raise IwipError(f"--fmi-version must be 2 or 3, got {fmi_version!r}")
+    known = TOOLS_BY_VERSION[fmi_version]
+    tools = known if tools is None else tools
+    v3 = fmi_version == 3
+    out = Path(out or ("out/crosscheck-fmi3" if v3 else "out/crosscheck")).resolve()
     out.mkdir(parents=True, exist_ok=True)
     fmus = out / "fmus"
     fmus.mkdir(exist_ok=True)
-    stage_fmus(fmu_dir, fmus)
-    make_all_native_loadable(sorted(fmus.glob("*.fmu")))
+    if v3:
+        unknown = [t for t in tools if t not in known]
+        if unknown:
+            raise IwipError(
+                f"--fmi-version 3: unknown tool(s) {', '.join(unknown)}; known: {', '.join(known)}"
+            )
+        files = stage_fmus_v3(fmu_dir, fmus)
+    else:
+        stage_fmus(fmu_dir, fmus)
+        make_all_native_loadable(sorted(fmus.glob("*.fmu")))
 
     sc = replace(load_scenario(scenario), scheme="jacobi")
     if step is not None:
         sc = _at_step(sc, step)
-    unknown = [t for t in tools if t not in TOOLS]
+    unknown = [t for t in tools if t not in known]
     if unknown:
-        raise IwipError(f"unknown tool(s) {', '.join(unknown)}; known: {', '.join(TOOLS)}")
+        raise IwipError(f"unknown tool(s) {', '.join(unknown)}; known: {', '.join(known)}")
     t0 = time.perf_counter()
-    ref = run_scenario(sc, out_dir=out / "fmpy", fmu_dir=fmus)
+    ref = run_scenario(sc, out_dir=out / ("master" if v3 else "fmpy"), fmu_dir=fmus)
     fmpy_wall = time.perf_counter() - t0
     ref_data = ref.results
     signals = [s for s in SIGNALS + EXTRA_SIGNALS if s in ref_data]
     values = scenario_start_values(sc, fmus)
     actions = scenario_actions(sc)
     plain, folder, set_name = make_scenario_ssp(sc, fmus, out, values)
-    (out / "ecos_scenario_actions.json").write_text(
-        json.dumps([a.__dict__ for a in actions], indent=1)
-    )
+    if not v3:
+        (out / "ecos_scenario_actions.json").write_text(
+            json.dumps([a.__dict__ for a in actions], indent=1)
+        )
 
     results: dict[str, ToolResult] = {}
     for tool in tools:
@@ -439,6 +465,9 @@ def crosscheck(
             )
         elif tool == "ecospy":
             results[tool] = run_ecospy(folder, set_name, sc, actions, signals)
+        elif tool == "libcosim" and v3:
+            note = libcosim_guard(files)
+            results[tool] = ToolResult("libcosim", "-", False, note=note or "not run")
         elif tool == "libcosim":
             results[tool] = run_libcosim_tool(folder, sc, actions, signals)
         else:
@@ -452,13 +481,16 @@ def crosscheck(
     }
     failures = 0
     for t, r in results.items():
+        if v3 and t == "libcosim" and not r.ok:
+            continue  # reported, not counted: no FMI 3.0 in libcosim
         if not r.ok:
             failures += len(SIGNALS)
             continue
         failures += sum(1 for s in SIGNALS if s in diffs[t] and not diffs[t][s]["max_abs"] <= tol)
-    problems = fmu_shaping_problems(fmus) if failures else []
+    problems = fmu_shaping_problems(fmus) if failures and not v3 else []
+    name = f"{sc.name} (FMI 3.0)" if v3 else sc.name
     rep = CrosscheckReport(
-        sc.name, sc.n_steps, sc.step, fmpy_wall, results, diffs, tol, failures, problems
+        name, sc.n_steps, sc.step, fmpy_wall, results, diffs, tol, failures, problems
     )
     (out / "crosscheck.json").write_text(json.dumps(rep.as_dict(), indent=2) + "\n")
     return rep
@@ -492,6 +524,40 @@ def stage_fmus(fmu_dir: Path | None, dest: Path) -> None:
         build_fmus(src)
     for n in names:
         shutil.copyfile(src / n, dest / n)
+
+
+def libcosim_guard(fmus: list[Path]) -> str | None:
+    """:data:`LIBCOSIM_UNSUPPORTED` (naming the FMUs) if any of ``fmus`` is FMI 3.0, else None.
+
+    Reads only the modelDescriptions: libcosimpy 0.0.6 segfaults on an FMI 3.0 FMU.
+    """
+    three = [p.name for p in fmus if fmi_version_of(p).startswith("3.")]
+    if three:
+        return f"{LIBCOSIM_UNSUPPORTED} ({', '.join(three)}: libcosim issue #741; not called)"
+    return None
+
+
+def stage_fmus_v3(fmu_dir: Path | None, dest: Path) -> list[Path]:
+    """The SSD's FMUs as FMI 3.0 files in ``dest``: copied from ``fmu_dir`` or built there."""
+    names = [Path(c.source).name for c in read_ssd(SSD_PATH).components.values()]
+    if fmu_dir is None:
+        print(f"iwip-fmu crosscheck: building the FMI 3.0 FMUs into {dest} ...", file=sys.stderr)
+        build_fmus(dest, [n[:-4] for n in names], fmi_version=3)
+    else:
+        src = Path(fmu_dir)
+        missing = [n for n in names if not (src / n).is_file()]
+        if missing:
+            raise IwipError(f"{src}: missing {', '.join(missing)}")
+        for n in names:
+            shutil.copyfile(src / n, dest / n)
+    out = [dest / n for n in names]
+    wrong = [p.name for p in out if not fmi_version_of(p).startswith("3.")]
+    if wrong:
+        raise IwipError(
+            f"--fmi-version 3: {', '.join(wrong)} in {fmu_dir} are not FMI 3.0 FMUs "
+            "(iwip-fmu build --fmi-version 3)"
+        )
+    return out
 
 
 def format_report(rep: CrosscheckReport) -> str:

@@ -24,8 +24,6 @@ import numpy as np
 
 from iwip_fmu.errors import IwipError
 
-from .fmi3 import is_fmi3
-
 __all__ = [
     "NativeUnavailable",
     "Unit",
@@ -172,7 +170,7 @@ def unit_array(insts: Sequence[Any]) -> tuple[ctypes.Array, list]:
 
     Each item needs ``component``, ``setReal``/``doStep``/``getReal`` (ctypes functions),
     ``in_vr``, ``n_in``, ``in_buf``, ``gather`` (``((j, signal index), ...)``), ``out_vr``,
-    ``n_out`` and ``out_view`` (ctypes arrays), as :class:`iwip_fmu.host.fmu.Instance` after
+    ``n_out`` and ``out_view`` (ctypes arrays), as :class:`iwip_fmu.host.instance.Instance` after
     the master's run has prepared it.
     """
     arr = (Unit * len(insts))()
@@ -195,7 +193,7 @@ def unit_array(insts: Sequence[Any]) -> tuple[ctypes.Array, list]:
             inst.n_out,
             ctypes.addressof(inst.out_view),
         )
-        u.fmi3 = 1 if is_fmi3(inst) else 0
+        u.fmi3 = 1 if inst.fmi_major == 3 else 0
     return arr, keep
 
 

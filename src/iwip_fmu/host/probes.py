@@ -1,6 +1,6 @@
 """FMI 2.0 state-machine probes: misuse a co-simulation FMU through fmpy and judge its answer.
 
-Each probe opens a fresh instance (:func:`iwip_fmu.host.fmu.open_slave`), brings it to the
+Each probe opens a fresh instance (:func:`iwip_fmu.host.session.open_slave`), brings it to the
 state the misuse needs (``instantiated``, or ``step`` = after ``fmi2ExitInitializationMode``),
 makes the one wrong call and expects, per FMI 2.0 section 2.1.3 / 4.2.4:
 
@@ -31,7 +31,7 @@ from typing import Any
 
 from fmpy.fmi1 import FMICallException
 
-from .fmu import Slave, close_slave, open_slave
+from .session import Slave, close_slave, open_slave
 
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 STATUS = {
