@@ -3,7 +3,7 @@ sanitizer build, the wrong key, the command line and key files.
 
 ``make -C firmware check`` builds with AddressSanitizer + UndefinedBehaviorSanitizer
 (``-fno-sanitize-recover``: any report aborts the process) and runs the C unit tests (SHA-256,
-RFC 4231 HMAC cases 1-7, the spec's IWGP/2 test vectors reproduced by the bench itself, parser
+RFC 4231 HMAC cases 1-7, the spec's IWGP/3 test vectors reproduced by the bench itself, parser
 edge cases, replay rules, sessions, bounds, FAULT, watchdog, key files).
 """
 
@@ -80,29 +80,29 @@ def _fuzz_datagrams(rng: random.Random, live_session: int, captured: list[bytes]
                 "truncated",
             )
         )
-        v = rng.choice([0, 1, 3, 255])
+        v = rng.choice([0, 1, 2, 255])
         t = rng.choice(list(P.MsgType))
         out.append((b"IWGP" + bytes([v, t]) + rng.randbytes(sizes[t] - 6), "bad_version"))
-        bt = rng.choice([0, 8, 9, 100, 255])
-        out.append((b"IWGP\x02" + bytes([bt]) + rng.randbytes(rng.randrange(10, 250)), "bad_type"))
+        bt = rng.choice([0, 9, 10, 100, 255])
+        out.append((b"IWGP\x03" + bytes([bt]) + rng.randbytes(rng.randrange(10, 250)), "bad_type"))
         t = rng.choice(list(P.MsgType))
         n = sizes[t]
         if rng.random() < 0.5:
             out.append(
-                (b"IWGP\x02" + bytes([t]) + rng.randbytes(rng.randrange(10, n - 6)), "truncated")
+                (b"IWGP\x03" + bytes([t]) + rng.randbytes(rng.randrange(10, n - 6)), "truncated")
             )
         else:
             extra = rng.choice([1, 2, 50, 1500, 4000])
-            out.append((b"IWGP\x02" + bytes([t]) + rng.randbytes(n - 6 + extra), "oversized"))
-        t = rng.choice([P.MsgType.HELLO_ACK, P.MsgType.REPLY, P.MsgType.ERROR])
-        out.append((b"IWGP\x02" + bytes([t]) + rng.randbytes(sizes[t] - 6), "unexpected"))
+            out.append((b"IWGP\x03" + bytes([t]) + rng.randbytes(n - 6 + extra), "oversized"))
+        t = rng.choice([P.MsgType.HELLO_ACK, P.MsgType.REPLY, P.MsgType.ERROR, P.MsgType.COOKIE])
+        out.append((b"IWGP\x03" + bytes([t]) + rng.randbytes(sizes[t] - 6), "unexpected"))
         t = rng.choice([P.MsgType.COMMAND, P.MsgType.HEARTBEAT, P.MsgType.BYE])
         sid = rng.randrange(1, 2**32)
         if sid == live_session:
             sid ^= 1
         out.append(
             (
-                b"IWGP\x02"
+                b"IWGP\x03"
                 + bytes([t])
                 + b"\0\0"
                 + sid.to_bytes(4, "little")
@@ -118,7 +118,7 @@ def _fuzz_datagrams(rng: random.Random, live_session: int, captured: list[bytes]
         else:
             out.append(
                 (
-                    b"IWGP\x02\x01"
+                    b"IWGP\x03\x01"
                     + rng.randbytes(P.SIZE[P.MsgType.HELLO] - 6)[:2]
                     + bytes(8)
                     + rng.randbytes(P.SIZE[P.MsgType.HELLO] - 16),
@@ -272,7 +272,7 @@ def test_cli_ready_line_flags_and_key_files(c_bench, tmp_path):
     )
     assert r.returncode == 0, r.stderr
     m = re.match(
-        r"bench: ready host=127\.0\.0\.1 port=(\d+) protocol=IWGP/2 modes=lockstep,realtime "
+        r"bench: ready host=127\.0\.0\.1 port=(\d+) protocol=IWGP/3 modes=lockstep,realtime "
         r"key-id=([0-9a-f]{8})\n$",
         r.stdout,
     )

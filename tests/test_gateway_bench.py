@@ -279,7 +279,9 @@ def test_hostile_relay_lockstep_still_exact(key_file, gateway_fmu):
     assert (
         counts.get("session.taken_over", 0) == 0 and counts["session.opened"] == 2
     )  # never displaced
-    assert counts["session.pending"] == 3 and counts["retransmit.REPLY"] > 50
+    # IWGP/3 (R23a): the replayed HELLOs got COOKIEs and created no pending session
+    assert counts["session.pending"] == 2 and counts["cookie.sent"] >= 3
+    assert counts["retransmit.REPLY"] > 50
     for reason in ("auth", "duplicate", "unexpected", "session"):
         assert counts.get(f"rejected.{reason}", 0) > 0, (reason, counts)
     assert sum(n.values()) > 2 * cfg.n_steps

@@ -1,4 +1,4 @@
-"""IWGP/2 hardening: one regression test per finding of the gateway review (H1, H2, M1-M7, L1-L12),
+"""IWGP/2-3 hardening: one regression test per finding of the gateway review (H1, H2, M1-M7, L1-L12),
 plus the in-process receive path of the bench. Benches run in this process (``Bench.handle`` with
 explicit arrival times, or ``Bench.serve`` in a thread) or as a real subprocess; 127.0.0.1 only,
 every test bounded in time and datagram count. Rule numbers refer to docs/gateway-protocol.md.

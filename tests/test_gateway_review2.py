@@ -639,3 +639,86 @@ def test_same_datagrams_same_decisions_on_both_benches(key_file):
             counts = b.stop()
         logs.append((out, {k: v for k, v in counts.items() if k.startswith(keep)}))
     assert logs[0] == logs[1]
+
+
+# --------------------------------------------------------------------------- end to end (HIL runs)
+
+
+@pytest.fixture(scope="module")
+def loop_dir(tmp_path_factory):
+    """The loop FMUs and HardwareGateway.fmu (as tests/test_gateway_master.py builds them)."""
+    from test_gateway_master import loop_dir as make_loop_dir
+
+    return make_loop_dir.__wrapped__(tmp_path_factory)
+
+
+def _hil(loop_dir, key_file, port, stop_time, **plant):
+    import dataclasses
+
+    from iwip_fmu.orchestration.scenario import load_scenario
+
+    sc = load_scenario("paper_dostw_gateway", fmu_dir=loop_dir)
+    sv = {c: dict(v) for c, v in sc.start_values.items()}
+    sv.setdefault("plant", {}).update(key_file=str(key_file), port=port, **plant)
+    return dataclasses.replace(sc, start_values=sv, stop_time=stop_time)
+
+
+def test_f1_hil_run_with_replayed_hello_injection_is_byte_identical(
+    bench_cls, key_file, loop_dir, tmp_path
+):
+    """F1 end to end: `paper_dostw_gateway` (2 s) through an observer that injects a recorded HELLO
+    pair after every HELLO it sees completes, and its results are bit for bit the plant-FMU run's."""
+    import dataclasses
+
+    import numpy as np
+
+    from iwip_fmu.orchestration.master import Master
+    from iwip_fmu.orchestration.scenario import load_scenario
+
+    plant_sc = dataclasses.replace(load_scenario("paper_dostw", fmu_dir=loop_dir), stop_time=2.0)
+    want = Master(ROOT / "orchestration" / "SystemStructure.ssd", loop_dir)
+    want = want.run(plant_sc, out_dir=tmp_path / "plant", figure=False).results
+    key = P.load_key(key_file)
+    with bench_cls(key_file) as b:
+        rec = Relay(b.port)
+        c = GatewayClient("127.0.0.1", rec.port, key, step_timeout=1.0)
+        c.connect()  # run 1, recorded by the observer
+        c.close()
+        recorded = [d for d in rec.seen_c2b if d[5] == P.MsgType.HELLO]
+        rec.close()
+        inj = Injector(b.port, recorded)
+        sc = _hil(loop_dir, key_file, inj.port, 2.0)
+        t0 = time.perf_counter()
+        got = Master(sc.system, loop_dir).run(sc, out_dir=tmp_path / "hil", figure=False).results
+        took = time.perf_counter() - t0
+        inj.close()
+        counts = b.stop()
+    for col in want:
+        np.testing.assert_array_equal(got[col], want[col], err_msg=col)
+    assert inj.injected >= 4 and counts["session.opened"] == 2 and took < 60
+    assert counts.get("session.pending_discarded", 0) == 0
+
+
+def test_f2_hil_realtime_run_with_delayed_commands_stops_naming_the_stale_torque(
+    bench_cls, key_file, loop_dir, tmp_path
+):
+    """F2 end to end: the HIL run in real time (paced to wall time), every COMMAND held 150 ms on the
+    path: the master stops with the gateway's fmi2Error naming the stale torque, its age and the
+    limit, instead of exiting 0; the rows before the failing step are kept."""
+    from iwip_fmu.orchestration.master import CosimError, Master
+    from iwip_fmu.orchestration.pacing import Pacer
+
+    with bench_cls(key_file, "--mode", "realtime") as b:
+        relay = DelayRelay(b.port, 0.150)
+        sc = _hil(loop_dir, key_file, relay.port, 4.0, mode=1, step_timeout=0.5)
+        out = tmp_path / "rt"
+        with pytest.raises(CosimError) as e:
+            Master(sc.system, loop_dir).run(sc, out_dir=out, figure=False, pacer=Pacer(1e-3))
+        relay.close()
+        counts = b.stop()
+    msg = str(e.value)
+    assert "stale torque" in msg and "watchdog 0.02 s" in msg and "s old" in msg, msg
+    assert counts["safety.watchdog_trips"] >= 1
+    assert all(r.tau_applied == 0.0 for r in relay.replies if r.bench_time > 0.030)
+    rows = (out / "results.csv").read_text().splitlines()
+    assert 100 < len(rows) < 4001, len(rows)
