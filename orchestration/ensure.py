@@ -8,6 +8,8 @@ import zipfile
 from pathlib import Path
 
 from iwip_fmu.export.builder import FMUS, build_fmus, built_from_current_sources
+from iwip_fmu.export.lqr import MODEL_NAME as LQR_NAME
+from iwip_fmu.export.lqr import build_lqr
 
 from .ssp import DEFAULT_FMU_DIR, SSD_PATH, read_ssd
 
@@ -37,7 +39,10 @@ def ensure_fmus(ssd: str | Path | None = None, fmu_dir: str | Path | None = None
     if any(s.resolve_source(c, fmu_dir).parent.resolve() != target.resolve() for c in missing):
         return  # not ours to build: the master reports the missing file
     print(f"iwip-fmu run: building the FMUs into {target} ...", file=sys.stderr)
-    build_fmus(target)
+    if any(s.resolve_source(c, fmu_dir).stem != LQR_NAME for c in missing):
+        build_fmus(target)
+    if any(s.resolve_source(c, fmu_dir).stem == LQR_NAME for c in missing):
+        build_lqr(target)  # the plain-C baseline (issue 27)
 
 
 def _fmi2(path: Path) -> bool:

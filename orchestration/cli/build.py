@@ -1,4 +1,5 @@
-"""``iwip-fmu build [--out DIR] [--only NAME...] [--fmi-version 2|3|both] [--closed-loop [SCENARIO]]``."""
+"""``iwip-fmu build [--out DIR] [--only NAME...] [--fmi-version 2|3|both] [--closed-loop [SCENARIO]]
+[--lqr]``."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ import argparse
 from pathlib import Path
 
 from iwip_fmu.export.fmi3 import build_fmus3
+from iwip_fmu.export.lqr import MODEL_NAME as LQR_NAME
+from iwip_fmu.export.lqr import build_lqr
 from iwip_fmu.export.builder import DEFAULT_OUT, FMUS, build_fmus
 from iwip_fmu.errors import IwipError
 
@@ -45,6 +48,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "with SCENARIO (name or .toml) the start values "
         "of its Jacobi run are baked in, else only the observer's tau_lag = 1",
     )
+    p.add_argument(
+        "--lqr",
+        action="store_true",
+        help="also build LQRController.fmu, the linear state-feedback baseline in plain C "
+        "(iwip_fmu/native/lqr; needs a C compiler; docs/lqr.md), FMI 2.0 or 3.0 as --fmi-version",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -58,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
         built = (build_fmus3 if v == "3" else build_fmus)(out, args.only)
         for name, path in built.items():
             print(f"{name}: {path}")
+        if getattr(args, "lqr", False):
+            print(f"{LQR_NAME}: {build_lqr(out, v)}")
     for v, out in (
         targets if args.closed_loop is not None else ()
     ):  # one container per version folder

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..ensure import ensure_fmus
 from ..studies.compare import CompareConfig, run_compare_study, verdict_lines, write_report
+from ..studies.compare.foreign import Foreign
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -38,6 +39,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="worker processes for the sensitivity/robustness/bisection runs (default: min(2, CPUs)); "
         "the numbers do not depend on it",
     )
+    p.add_argument(
+        "--controller",
+        type=Path,
+        default=None,
+        metavar="PATH.fmu",
+        help="the third column: this controller FMU in the controller's place (inputs theta1, "
+        "dtheta1, dtheta2, d1_hat, d2_hat, output tau; checked before any run) instead of the "
+        "LQR baseline built from iwip_fmu/native/lqr",
+    )
+    p.add_argument(
+        "--label", default=None, help="name of the third column (default: LQR, or the FMU's stem)"
+    )
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
 
 
@@ -47,9 +60,12 @@ def run(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else Path("out") / "compare"
     log = None if args.quiet else (lambda s: print(f"iwip-fmu compare: {s}", file=sys.stderr))
     jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
-    data = run_compare_study(
-        CompareConfig(quick=args.quick, fmu_dir=args.fmu_dir, jobs=max(1, jobs)), log=log
+    ctrl = getattr(args, "controller", None)
+    label = getattr(args, "label", None) or (ctrl.stem if ctrl is not None else "LQR")
+    cfg = CompareConfig(
+        quick=args.quick, fmu_dir=args.fmu_dir, jobs=max(1, jobs), foreign=Foreign(ctrl, label)
     )
+    data = run_compare_study(cfg, log=log)
     report, figs = write_report(data, out)
     if not args.quiet:
         for ln in verdict_lines(report.read_text()):

@@ -64,6 +64,7 @@ from ..ssp import SSD_PATH, SystemStructure, read_ssd
 from . import system as _system
 from .run import Run, start_values
 from .stepping import STEPPERS, resolve_stepper
+from .units import check_connector_units
 from .system import system_interface
 
 __all__ = [
@@ -133,6 +134,7 @@ class Master:
         self.fmu_dir = fmu_dir
         self.fmus: dict[str, LoadedFMU] = _system.load_fmus(self.system, fmu_dir)
         _system.check_connections(self.system, self.fmus)
+        check_connector_units(self.system, self.fmus)  # issue 27: units too
         #: Stepping order (Gauss-Seidel; also the initialisation order).
         self.order: list[str] = _system.gauss_seidel_order(self.system, self.fmus)
         #: ``{input "comp.var": source "comp.var"}``

@@ -119,7 +119,8 @@ class ActuatorRunner(Runner):
         return RunOutcome(case, res if keep else None, m)
 
 
-def _summary(m: dict) -> dict:
+def motor_summary(m: dict) -> dict:
+    """The actuator row of one run's metrics (fall, wheel rate, saturation, peaks)."""
     keys = (
         "fell_at",
         "peak_abs_dtheta2",
@@ -165,7 +166,7 @@ def run_actuator_study(
                 case = MotorCase(**{**asdict(c), "motor": motor, "anti_windup": aw})
                 o = runners[ssd].run(case)
                 ms[variant] = o.metrics
-                row = _summary(o.metrics)
+                row = motor_summary(o.metrics)
                 if not (quick and key != "delivered"):
                     base = MotorCase(
                         GAINS,

@@ -15,6 +15,7 @@ from iwip_fmu.model.controller import PRESETS
 from iwip_fmu.model.params import DEFAULT
 
 from .actuator import actuator_lines
+from .foreign_report import foreign_lines, foreign_summary
 from .cases import (
     BISECT_PUSH_AT,
     BISECT_START,
@@ -545,6 +546,8 @@ def render_report(data: dict, figures: dict[str, list[str]]) -> str:
     L += _discussion(data)
     if "actuator" in data:
         L += actuator_lines(data)
+    if "foreign" in data:
+        L += foreign_lines(data)
     # -- summary
     L += ["## Summary", ""]
     for preset in PRESETS_COMPARED:
@@ -577,6 +580,8 @@ def render_report(data: dict, figures: dict[str, list[str]]) -> str:
         for s in VARIANTS
     )
     L.append(f"- Largest recoverable push: {bis}.")
+    if "foreign" in data:
+        L.append(foreign_summary(data))
     L.append("")
     return "\n".join(L)
 

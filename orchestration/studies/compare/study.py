@@ -9,7 +9,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,8 @@ from .cases import (
     sensitivity_rows,
 )
 from .claims import claim_verdicts
+from .foreign import Foreign, precheck, run_foreign_study
+from .foreign_report import foreign_verdicts
 from .pool import Task, WorkerPool, run_task
 from .runner import Runner, RunOutcome
 
@@ -40,6 +42,9 @@ class CompareConfig:
     jobs: int = 1
     #: the actuator section (:mod:`.actuator`; its runs are not counted in ``n_runs``)
     actuator: bool = True
+    #: the third controller (:mod:`.foreign`; default the LQR baseline; None: no third column;
+    #: its runs are not counted in ``n_runs``)
+    foreign: Foreign | None = field(default_factory=Foreign)
 
 
 def study_plan(quick: bool) -> list[tuple[str, str, str, Task]]:
@@ -113,6 +118,8 @@ def run_compare_study(cfg: CompareConfig, log: Callable[[str], None] | None = No
     """
     t_start = time.perf_counter()
     say = log or (lambda s: None)
+    if cfg.foreign is not None:
+        precheck(cfg.foreign, cfg.fmu_dir)  # a wrong interface stops here, before any run
     runner = Runner(cfg.fmu_dir)
     plan = study_plan(cfg.quick)
     data: dict[str, Any] = {
@@ -129,6 +136,13 @@ def run_compare_study(cfg: CompareConfig, log: Callable[[str], None] | None = No
         data["_outcomes"] = _main_comparison(runner, data, say)
         data["ambiguities"] = _ambiguities(runner)
         say("printed-equation variants done")
+        if cfg.foreign is not None:  # in this process, while the workers run the plan
+            mm = {
+                f"{p}|{v}": data["main"][f"{p}|equal|{v}"]["metrics"]
+                for p in PRESETS_COMPARED
+                for v in VARIANTS
+            }
+            data["foreign"] = run_foreign_study(cfg.foreign, cfg.fmu_dir, cfg.quick, mm, say)
         n_runs, sim_s = runner.n_runs, runner.sim_seconds
         results = []
         for i, item in enumerate(plan):
@@ -160,5 +174,7 @@ def run_compare_study(cfg: CompareConfig, log: Callable[[str], None] | None = No
     data["jobs"] = cfg.jobs
     if cfg.actuator:
         data["actuator"] = run_actuator_study(cfg.fmu_dir, cfg.quick, say)
+    if "foreign" in data:
+        foreign_verdicts(data)
     data["run_time"] = time.perf_counter() - t_start
     return data
