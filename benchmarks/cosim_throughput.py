@@ -1,7 +1,8 @@
 """Co-simulation throughput: the fmpy master against ecos and libcosim on the same FMUs and SSP.
 
     python benchmarks/cosim_throughput.py [--scenario paper_dostw] [--repeat 5] [--fmu-dir DIR]
-                                          [--skip ecos,ecospy,libcosim] [--json PATH]
+                                          [--fmu-dir3 DIR] [--loaders REV]
+                                          [--skip ecos,ecospy,libcosim,chost,fmi3] [--json PATH]
 
 Everything is measured in one process run, on one set of FMU files (``fmus/build`` staged
 into a temporary folder and made native-loadable for ecos, ``iwip_fmu.export.loader``) and
@@ -25,6 +26,16 @@ the table shows the median over the repetitions. Cases:
   alone in a tight loop, split per call (set/get loops alone; doStep = rest): running one FMU
   alone is cheaper (warm caches) than the three in turn. ``FMU floor (ctypes)``: each FMU
   alone called from a Python loop through ctypes (what a pure-Python master pays at least).
+* ``C host`` / ``C host (FMI 3.0)`` -- the floor's calls (same FMUs, same replayed inputs,
+  same start values) made by a plain C program (``benchmarks/chost.c``, compiled here with the
+  system C compiler), which dlopens the FMU binaries itself: no Python in the process
+  until the FMUs' loader starts one, and the stepping thread (the program's main thread) has no
+  Python thread state of its own, as in any C or C++ tool. Time = its step loop, measured in
+  the program (process start, loading and initialisation excluded).
+* ``fmpy GS (FMI 3.0)`` -- the fmpy master on the FMI 3.0 FMUs (``--fmu-dir3``, else built
+  here), same scenario; with ``C host (FMI 3.0)`` it compares FMI 3.0 against FMI 2.0.
+* ``--loaders REV``: every staged FMU gets the loaders compiled from git revision ``REV``'s
+  sources instead of this tree's (the "before" of a loader change, e.g. ``3347bc8``).
 * ``master overhead`` = loop - floor (time the master spends outside FMI calls: gathering
   inputs, status/NaN checks, events, the row copy and results.csv).
 * ``ecos CLI`` (``--noParallel``) -- the native ``ecos simulate`` (ecospy's binary) on the
@@ -175,6 +186,7 @@ class FloorCase:
                 out_view=(fmi2Real * nout)(),
                 rows=rows,
                 big=big,
+                fmi_major=2,
             )
             if native:
                 u.unit, u.keep = unit_array([u])
@@ -350,6 +362,133 @@ class LibcosimCase:
         return timing["wall"], timing["cpu"], sc.n_steps
 
 
+def compile_chost(tmp: Path) -> Path:
+    """``benchmarks/chost.c`` compiled into ``tmp`` with the system C compiler."""
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        raise RuntimeError("no C compiler (cc/gcc) for benchmarks/chost.c")
+    exe = tmp / "chost"
+    r = subprocess.run(
+        [cc, "-O2", "-o", str(exe), str(HERE / "chost.c"), "-ldl"], capture_output=True, text=True
+    )
+    if r.returncode != 0:
+        raise RuntimeError(f"compiling benchmarks/chost.c failed: {r.stderr[-800:]}")
+    return exe
+
+
+class CHostCase:
+    """The floor's calls from a plain C process (``benchmarks/chost.c``), FMI 2.0 or 3.0."""
+
+    def __init__(self, exe: Path, fmi: int, fmu_paths: dict, floor: FloorCase, master, out: Path):
+        from fmpy import extract, read_model_description
+
+        out.mkdir(parents=True, exist_ok=True)
+        self.exe, self.fmi, self.n, self.h = exe, fmi, floor.n, floor.h
+        self.specs, rows = [], []
+        for u in floor.units:
+            md = read_model_description(str(fmu_paths[u.name]))
+            d = extract(str(fmu_paths[u.name]), unzipdir=str(out / u.name))
+            token = md.guid if fmi == 2 else md.instantiationToken
+            variables = master.fmus[u.name].variables
+            starts = ",".join(
+                f"{'r' if variables[k].type == 'Real' else 'i'}{variables[k].valueReference}={float(v)!r}"
+                for k, v in floor.starts.get(u.name, {}).items()
+                if variables[k].type in ("Real", "Integer")
+            )
+            ins = ",".join(str(v) for v in u.in_vr) or "-"
+            outs = ",".join(str(v) for v in u.out_vr) or "-"
+            self.specs.append(
+                f"{d}|{md.coSimulation.modelIdentifier}|{token}|{ins}|{outs}|{starts or '-'}"
+            )
+            rows.append(u.rows.ravel())
+        self.inputs = out / "inputs.bin"
+        np.concatenate(rows).astype(np.float64).tofile(self.inputs)
+
+    def __call__(self):
+        cmd = [str(self.exe), str(self.fmi), str(self.n), repr(self.h), str(self.inputs)]
+        r = subprocess.run(cmd + self.specs, capture_output=True, text=True, timeout=600)
+        if r.returncode != 0 or "wall=" not in r.stdout:
+            raise RuntimeError(f"chost rc={r.returncode}: {r.stderr[-600:]}")
+        got = dict(kv.split("=") for kv in r.stdout.split())
+        return float(got["wall"]), float(got["cpu"]), int(got["n"])
+
+
+def loaders_from_revision(rev: str, tmp: Path) -> dict[int, Path]:
+    """The Linux loaders (FMI 2.0, 3.0) compiled from git revision ``rev``'s sources, as that
+    revision's ``iwip-fmu build`` compiled them (with the build interpreter baked in)."""
+    from iwip_fmu.export.loader import c_compiler, python_runtime
+
+    repo = HERE.parent
+    src = tmp / f"loaders_{rev}"
+    src.mkdir()
+    listing = subprocess.run(
+        ["git", "-C", str(repo), "ls-tree", "-r", "--name-only", rev, "src/iwip_fmu/native"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    for name in listing:
+        if name.endswith((".c", ".h")):
+            dest = src / Path(name).relative_to("src/iwip_fmu/native")
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            dest.write_bytes(
+                subprocess.run(
+                    ["git", "-C", str(repo), "show", f"{rev}:{name}"],
+                    capture_output=True,
+                    check=True,
+                ).stdout
+            )
+    rt = python_runtime()
+    import pythonfmu3
+
+    fmi3_headers = Path(pythonfmu3.__file__).parent / "pythonfmu-export" / "src" / "fmi"
+    files = {
+        2: ["pyhost_fmi2.c", "pyhost_core.c"]
+        if (src / "pyhost_core.c").is_file()
+        else ["pyhost_loader.c"],
+        3: ["pyhost_fmi3.c", "pyhost_core.c"]
+        if (src / "pyhost_core.c").is_file()
+        else ["pyhost_loader3.c"],
+    }
+    out = {}
+    for v, names in files.items():
+        lib = tmp / f"loader{v}_{rev}.so"
+        cmd = [
+            c_compiler() or "cc",
+            "-shared",
+            "-fPIC",
+            "-O2",
+            "-fvisibility=hidden",
+            f"-I{src}",
+            f"-I{fmi3_headers}",
+            f'-DIWIP_LIBPYTHON_PATH="{rt.libpython_path}"',
+            f'-DIWIP_PYTHON_EXECUTABLE="{rt.executable}"',
+            "-o",
+            str(lib),
+            *[str(src / n) for n in names],
+            str(src / "pyfind_posix.c"),
+            "-ldl",
+            "-lpthread",
+        ]
+        subprocess.run(cmd, check=True, capture_output=True)
+        out[v] = lib
+    return out
+
+
+def swap_linux_loader(fmu: Path, lib: Path) -> None:
+    """Replace the (already patched) FMU's Linux loader by ``lib``, in place."""
+    import zipfile
+
+    from iwip_fmu.export.loader import fmu_loader_version, model_identifier
+
+    with zipfile.ZipFile(fmu) as zin:
+        entry = f"{fmu_loader_version(zin).folders['linux64']}/{model_identifier(zin)}.so"
+        items = [(i, zin.read(i)) for i in zin.infolist()]
+    with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info, data in items:
+            zout.writestr(info, lib.read_bytes() if info.filename == entry else data)
+
+
 # --------------------------------------------------------------------------- main
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -364,7 +503,19 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--skip",
         default="",
-        help="comma-separated cases to skip: ecos, ecos-serial, ecospy, libcosim, nocsv, child",
+        help="comma-separated cases to skip: ecos, ecos-serial, ecospy, libcosim, nocsv, child, chost, fmi3",
+    )
+    ap.add_argument(
+        "--fmu-dir3",
+        type=Path,
+        default=None,
+        help="built FMI 3.0 FMUs (default: built into a temporary folder)",
+    )
+    ap.add_argument(
+        "--loaders",
+        default=None,
+        metavar="REV",
+        help="give every FMU the Linux loaders of git revision REV (a 'before' measurement)",
     )
     ap.add_argument("--json", type=Path, default=None, help="also write the medians as JSON here")
     ap.add_argument(
@@ -391,6 +542,17 @@ def main(argv=None) -> int:
         fmus.mkdir()
         stage_fmus(a.fmu_dir, fmus)
         make_all_native_loadable(sorted(fmus.glob("*.fmu")))
+        fmus3 = None
+        if "fmi3" not in skip:
+            fmus3 = tmp / "fmus3"
+            fmus3.mkdir()
+            stage_fmus(a.fmu_dir3, fmus3, fmi_version=3)
+            make_all_native_loadable(sorted(fmus3.glob("*.fmu")))
+        if a.loaders:
+            old = loaders_from_revision(a.loaders, tmp)
+            for d, v in ((fmus, 2), (fmus3, 3)):
+                for f in sorted(d.glob("*.fmu")) if d else ():
+                    swap_linux_loader(f, old[v])
         sc0 = load_scenario(a.scenario)
         gs, jac = replace(sc0, scheme="gauss-seidel"), replace(sc0, scheme="jacobi")
         m = Master(fmu_dir=fmus, stepper=a.stepper, recorder="inline")
@@ -414,6 +576,19 @@ def main(argv=None) -> int:
         cases["FMU floor"] = floor
         floor_py = FloorCase(m, gs, ref.results, lib=None)
         cases["FMU floor (ctypes)"] = floor_py
+        m3 = None
+        if fmus3 is not None:
+            m3 = Master(fmu_dir=fmus3, stepper=a.stepper, recorder="inline")
+            m3.run(gs, figure=False)  # warm-up
+            (tmp / "gs3").mkdir()
+            cases["fmpy GS (FMI 3.0)"] = FmpyCase(m3, gs, tmp / "gs3", stepper=a.stepper)
+        if "chost" not in skip:
+            exe = compile_chost(tmp)
+            paths2 = {c: m.fmus[c].path for c in m.order}
+            cases["C host"] = CHostCase(exe, 2, paths2, floor, m, tmp / "chost2")
+            if m3 is not None:
+                paths3 = {c: m3.fmus[c].path for c in m3.order}
+                cases["C host (FMI 3.0)"] = CHostCase(exe, 3, paths3, floor, m, tmp / "chost3")
         signals = [s for s in SIGNALS + EXTRA_SIGNALS if s in ref.results]
         actions = scenario_actions(jac)
         _, folder, set_name = make_scenario_ssp(jac, fmus, tmp, start_values(m, jac))
@@ -474,6 +649,8 @@ def main(argv=None) -> int:
         floor.close()
         floor_py.close()
         m.close()
+        if m3 is not None:
+            m3.close()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -533,6 +710,12 @@ def main(argv=None) -> int:
                 + ("  (the child's CPU is not counted)" if "child" in k else "")
             )
     print(f"  floor / loop (GS)     = {fw / loop[0]:.2f} / {fc / loop[1]:.2f}")
+    for k in ("C host", "ecospy", "libcosim", "ecos CLI --noParallel"):
+        if k in med:
+            print(f"  {k} / FMU floor{' ' * (22 - len(k))}= {ratio(k, 'FMU floor')}")
+    for k3, k2 in (("C host (FMI 3.0)", "C host"), ("fmpy GS (FMI 3.0)", "fmpy GS")):
+        if k3 in med and k2 in med:
+            print(f"  {k3} / {k2} = {ratio(k3, k2)}")
 
     def med_split(sp):
         return (
@@ -563,6 +746,7 @@ def main(argv=None) -> int:
                 {
                     "scenario": gs.name,
                     "n_steps": n,
+                    "loaders": a.loaders or "this tree",
                     "repeat": a.repeat,
                     "median_us_per_step": {
                         k: {"wall": w, "cpu": c} for k, (w, c, _) in med.items()

@@ -418,14 +418,28 @@ def test_error_state_refuses_further_calls_until_reset(built_fmus):
         close_slave(s)
 
 
-def test_unexpected_exception_stays_fatal(built_fmus):
-    """A Python exception that is not a reported error (here pythonfmu's own JSON decoding of a
-    garbage FMU state in fmi2DeSerializeFMUstate) is fmi2Fatal."""
+def _adapter_class(fmu_path, name):
+    """The ``AdapterSlave`` base of the FMU's slave class as imported by pythonfmu in this process."""
+    with zipfile.ZipFile(fmu_path) as z:
+        module = z.read("resources/slavemodule.txt").decode().strip()
+    mro = getattr(sys.modules[module], name).__mro__
+    return next(c for c in mro if c.__name__ == "AdapterSlave")
+
+
+def test_unexpected_exception_stays_fatal(built_fmus, monkeypatch):
+    """A Python exception that is not a reported error (here a slave method made to raise) is
+    fmi2Fatal, and after it nothing reaches pythonfmu any more."""
     s = open_slave(built_fmus["IWIPPlant"], "f")
     try:
-        s.fmu.setupExperiment(startTime=0.0)
+        s.initialize()
+
+        def boom(self, *args):
+            raise ZeroDivisionError("unexpected")
+
+        monkeypatch.setattr(_adapter_class(built_fmus["IWIPPlant"], "IWIPPlant"), "get_real", boom)
         with pytest.raises(FMICallException) as exc:
-            s.fmu.deSerializeFMUstate(b"not a state")
+            s.fmu.getReal([s.vr["theta2"]])
+        monkeypatch.undo()
         assert exc.value.status == 4
         assert any(st == 4 and "Fatal py exception encountered" in m for st, _, m in s.messages)
         with pytest.raises(FMICallException) as exc:  # nothing reaches pythonfmu any more
@@ -433,6 +447,20 @@ def test_unexpected_exception_stays_fatal(built_fmus):
         assert exc.value.status == 4
     finally:
         close_slave(s)  # does not free the dead instance a second time
+
+
+def test_garbage_fmu_state_is_an_error(built_fmus):
+    """A garbage buffer in fmi2DeSerializeFMUstate is fmi2Error, and the instance stays usable
+    (the call does not change it: the loader's PURE kind)."""
+    s = open_slave(built_fmus["IWIPPlant"], "g")
+    try:
+        s.initialize()
+        with pytest.raises(FMICallException) as exc:
+            s.fmu.deSerializeFMUstate(b"not a state")
+        assert exc.value.status == 3
+        s.do_step(0.0, H)  # not in the error state
+    finally:
+        close_slave(s)
 
 
 def test_errors_are_logged_without_logging_on(built_fmus):
@@ -598,6 +626,35 @@ def test_many_instantiate_free_cycles(built_fmus):
     assert len(sys.path) == n_path
 
 
+def test_freeing_one_instance_keeps_another_instances_path(built_fmus):
+    """Freeing an instance takes only its own ``sys.path`` entry: another live instance of the same
+    unzip folder keeps its entry, also one opened outside the counted host API (raw fmpy, as a
+    third-party host in the same process does). Failed on a fresh clone: 90 == 92 after the cycles."""
+    from iwip_fmu.host.fmu import shared_unzip_dir
+
+    path = built_fmus["IWIPPlant"]
+    unzip = shared_unzip_dir(path)
+    md = read_model_description(str(path))
+    raw = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=unzip,
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="raw",
+    )
+    raw.instantiate()
+    try:
+        res = [p for p in sys.path if "resources" in p and p.startswith(str(unzip))]
+        assert len(res) >= 1
+        n_path = len(sys.path)
+        for i in range(3):
+            with opened(path, f"counted{i}") as s:
+                s.initialize()
+        assert len(sys.path) == n_path
+        assert [p for p in sys.path if "resources" in p and p.startswith(str(unzip))] == res
+    finally:
+        raw.freeInstance()
+
+
 CYCLES = r"""
 import sys
 from iwip_fmu.host.fmu import opened, open_slave, close_slave
@@ -618,14 +675,27 @@ for i in range(30):  # failed instances (fmi2Error)
             pass
         close_slave(s)
         gc.collect()
-for i in range(10):  # unexpected exceptions (fmi2Fatal): pythonfmu decoding a garbage FMU state
+import zipfile
+def boom(self, *args):
+    raise ZeroDivisionError("unexpected")
+for i in range(10):  # unexpected exceptions (fmi2Fatal): a slave method made to raise
     for p in paths:
         s = open_slave(p, "fatal%d" % i)
-        s.fmu.setupExperiment(startTime=0.0)
+        s.initialize()
+        module = zipfile.ZipFile(p).read("resources/slavemodule.txt").decode().strip()
+        name = s.fmu.modelIdentifier
+        adapter = next(c for c in getattr(sys.modules[module], name).__mro__ if c.__name__ == "AdapterSlave")
+        saved = adapter.get_real
+        adapter.get_real = boom
         try:
-            s.fmu.deSerializeFMUstate(b"garbage")
+            s.fmu.getReal([0])
+            raise SystemExit("no fmi2Fatal")
+        except SystemExit:
+            raise
         except Exception as e:
             assert e.status == 4, e
+        finally:
+            adapter.get_real = saved
         close_slave(s)
         gc.collect()
 print("ok")

@@ -167,16 +167,14 @@ def test_loader_failure_is_reported_not_a_crash(gain_fmu, tmp_path):
                 if info.filename == "binaries/linux64/XGain_pythonfmu.so":
                     info.filename = "binaries/linux64/XGain.so"
                 zout.writestr(info, data)
-    lib = compile_loader(
-        tmp_path / "bad.so",
-        PythonRuntime(
-            "/nonexistent/libpython3.11.so.1.0",
-            "libpython3.99.so.1.0",
-            "/nonexistent/python3",
-            "3.99",
-        ),
+    lib = compile_loader(tmp_path / "bad.so")
+    runtime = PythonRuntime(
+        "/nonexistent/libpython3.11.so.1.0",
+        "libpython3.99.so.1.0",
+        "/nonexistent/python3",
+        "3.99",
     )
-    assert make_native_loadable(bad, loader=lib)
+    assert make_native_loadable(bad, loader=lib, runtime=runtime)
     proc = subprocess.run(
         [
             str(exe),

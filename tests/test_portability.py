@@ -523,11 +523,14 @@ def test_loader_needs_no_newer_glibc_than_pythonfmu(built_fmus):
 # --------------------------------------------------------------------------- doctor
 def test_doctor_on_a_good_machine(built_fmus):
     from iwip_fmu.export.doctor import doctor
+    from iwip_fmu.export.loader import LOADER_MARKER
 
     lines, problems = doctor([built_fmus["IWIPPlant"]])
     text = "\n".join(lines)
     assert problems == 0, text
-    assert "linux64: IWIPPlant.so (loader 5), IWIPPlant_pythonfmu.so (pythonfmu)" in text
+    rev = LOADER_MARKER.decode().rsplit(" ", 1)[-1]
+    assert f"linux64: IWIPPlant.so (loader {rev}), IWIPPlant_pythonfmu.so (pythonfmu)" in text
+    assert "via the build machine's libpython" in text, text  # read from resources/iwip_python.txt
     assert "imports the FMU's module: yes" in text
     assert re.search(
         r"Python for a native host: CPython 3\.\d+ /\S+libpython3\.\d+\.so\.1\.0", text

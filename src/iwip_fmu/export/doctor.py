@@ -31,7 +31,14 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .loader import LOADER_FAMILY, LOADER_MARKER, SUPPORTED, model_identifier
+from .loader import (
+    BUILD_INFO,
+    LOADER_FAMILY,
+    SUPPORTED,
+    VERSIONS,
+    fmu_loader_version,
+    model_identifier,
+)
 
 SHT_GNU_VERDEF = 0x6FFFFFFD
 SHT_GNU_VERNEED = 0x6FFFFFFE
@@ -158,8 +165,9 @@ class FmuDiagnosis:
 
 
 def _binary_kind(name: str, data: bytes) -> str:
-    if LOADER_MARKER in data:
-        return f"loader {LOADER_MARKER.decode().rsplit(' ', 1)[-1]}"
+    for v in VERSIONS.values():
+        if v.marker in data:
+            return f"loader {v.marker.decode().rsplit(' ', 1)[-1]}"
     if LOADER_FAMILY in data:
         return "older loader"
     return "pythonfmu"
@@ -216,6 +224,9 @@ def diagnose_fmu(
     glibcxx = glibcxx if glibcxx is not None else libstdcxx_present()
     with tempfile.TemporaryDirectory(prefix="iwip_doctor_") as tmp, zipfile.ZipFile(path) as zf:
         ident = model_identifier(zf)
+        version = fmu_loader_version(zf)
+        folder = version.folders["linux64"]
+        revision = version.marker.decode().rsplit(" ", 1)[-1]
         names = zf.namelist()
         for plat in sorted(
             {n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2}
@@ -244,10 +255,10 @@ def diagnose_fmu(
                 )
             )
             return d
-        loader = f"binaries/linux64/{ident}.so"
+        loader = f"{folder}/{ident}.so"
         if loader not in names:
             d.problems.append(
-                ("no binaries/linux64 binary", "rebuild the FMU on Linux with `iwip-fmu build`")
+                (f"no {folder} binary", "rebuild the FMU on Linux with `iwip-fmu build`")
             )
             return d
         for n, need in d.glibc.items():
@@ -266,18 +277,23 @@ def diagnose_fmu(
                         "install a newer libstdc++6 (GCC 12 or later)",
                     )
                 )
-        if LOADER_MARKER not in zf.read(loader):
+        if version.marker not in zf.read(loader):
             d.problems.append(
                 (
-                    f"{loader} is not loader {LOADER_MARKER.decode().rsplit(' ', 1)[-1]}: native hosts "
+                    f"{loader} is not loader {revision}: native hosts "
                     "cannot find a Python by themselves",
                     "rebuild the FMU with `iwip-fmu build`",
                 )
             )
             return d
-        so = Path(tmp) / "loader" / f"{ident}.so"
-        so.parent.mkdir()
+        # the FMU's layout: the loader reads ../../resources/iwip_python.txt next to itself
+        so = Path(tmp) / "fmu" / loader
+        so.parent.mkdir(parents=True)
         so.write_bytes(zf.read(loader))
+        if f"resources/{BUILD_INFO}" in names:
+            info = Path(tmp) / "fmu" / "resources" / BUILD_INFO
+            info.parent.mkdir()
+            info.write_bytes(zf.read(f"resources/{BUILD_INFO}"))
         d.python = probe(so)
         if d.python.get("found") != "1":
             d.problems.append(

@@ -8,7 +8,8 @@
  *      libpython in one process cannot work, so nothing below is tried then;
  *   1. $IWIP_FMU_LIBPYTHON: a libpython3.X.so.1.0, or a python3 executable whose sysconfig
  *      names it. Set but unusable is an error (the search does not go on silently);
- *   2. the build machine's libpython (IWIP_LIBPYTHON_PATH, baked in at build time);
+ *   2. the build machine's libpython: the FMU's resources/iwip_python.txt ("libpython=",
+ *      "executable=" lines written at FMU build time; the binary carries no build path);
  *   3. the python3 on PATH: its sysconfig LIBDIR/INSTSONAME, read by running it as a child
  *      process (`python3 -E -S -c ...`), not by starting a second interpreter in the host;
  *   4. libpython3.X.so.1.0 for X = 13 down to 10 in the dynamic linker's search path
@@ -51,6 +52,9 @@ __asm__(".symver dlclose,dlclose@GLIBC_2.2.5");
 __asm__(".symver dlerror,dlerror@GLIBC_2.2.5");
 __asm__(".symver dladdr,dladdr@GLIBC_2.2.5");
 __asm__(".symver pthread_once,pthread_once@GLIBC_2.2.5");
+__asm__(".symver pthread_key_create,pthread_key_create@GLIBC_2.2.5");
+__asm__(".symver pthread_setspecific,pthread_setspecific@GLIBC_2.2.5");
+__asm__(".symver pthread_getspecific,pthread_getspecific@GLIBC_2.2.5");
 __asm__(".symver posix_spawn,posix_spawn@GLIBC_2.2.5");
 #endif
 
@@ -61,6 +65,7 @@ __asm__(".symver posix_spawn,posix_spawn@GLIBC_2.2.5");
 #define IWIP_PYTHON_EXECUTABLE ""
 #endif
 #define IWIP_REAL_SUFFIX "_pythonfmu.so"
+#define IWIP_BUILD_INFO "iwip_python.txt"
 
 extern char **environ;
 
@@ -84,6 +89,49 @@ void iwip_once(void (*fn)(void))
 void *iwip_sym(void *module, const char *name)
 {
     return module ? dlsym(module, name) : NULL;
+}
+
+/* The C API is in the global scope: the host's own interpreter, or the libpython
+ * iwip_load opened RTLD_GLOBAL. */
+void *iwip_pysym(const char *name)
+{
+    return dlsym(RTLD_DEFAULT, name);
+}
+
+static pthread_key_t g_tls_key;
+static int g_tls_ok;
+static void (*g_tls_exit)(void *);
+
+static void tls_destructor(void *value)
+{
+    if (g_tls_exit) g_tls_exit(value);
+}
+
+int iwip_pin_self(void)
+{
+    Dl_info info;
+    if (!dladdr((void *)&iwip_pin_self, &info) || !info.dli_fname) return 0;
+    return dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE) != NULL;
+}
+
+static void tls_init(void)
+{
+    g_tls_ok = pthread_key_create(&g_tls_key, tls_destructor) == 0;
+    /* The key's destructor lives in this library: keep it mapped past a host's dlclose. */
+    if (g_tls_ok) (void)iwip_pin_self();
+}
+
+void iwip_tls_set(void *value, void (*at_exit)(void *))
+{
+    static pthread_once_t once = PTHREAD_ONCE_INIT;
+    g_tls_exit = at_exit;
+    pthread_once(&once, tls_init);
+    if (g_tls_ok) pthread_setspecific(g_tls_key, value);
+}
+
+void *iwip_tls_get(void)
+{
+    return g_tls_ok ? pthread_getspecific(g_tls_key) : NULL;
 }
 
 static int is_file(const char *p, int mode)
@@ -421,8 +469,40 @@ static int looks_like_library(const char *p)
 }
 
 /* Steps 1-4 of the search (step 0, the host's own Python, is checked by the callers). */
+/* `key`'s value in the FMU's resources/iwip_python.txt (the loader is
+ * <fmu>/binaries/<platform>/<id>.so), else `fallback` (a -D at compile time, "" by default). */
+static void build_info(const char *key, char *out, size_t n, const char *fallback)
+{
+    Dl_info info;
+    char path[PATH_MAX], line[PATH_MAX + 64];
+    size_t klen = strlen(key);
+    int up;
+    FILE *f;
+    snprintf(out, n, "%s", fallback);
+    if (!dladdr((void *)&build_info, &info) || !info.dli_fname || strlen(info.dli_fname) >= sizeof path) return;
+    snprintf(path, sizeof path, "%s", info.dli_fname);
+    for (up = 0; up < 3; up++) { /* <id>.so, <platform>, binaries */
+        char *slash = strrchr(path, '/');
+        if (!slash) return;
+        *slash = 0;
+    }
+    if (strlen(path) + sizeof "/resources/" IWIP_BUILD_INFO >= sizeof path) return;
+    strcat(path, "/resources/" IWIP_BUILD_INFO);
+    if (!(f = fopen(path, "r"))) return;
+    while (fgets(line, sizeof line, f)) {
+        size_t len = strlen(line);
+        while (len && (line[len - 1] == '\n' || line[len - 1] == '\r')) line[--len] = 0;
+        if (strncmp(line, key, klen) == 0 && line[klen] == '=') {
+            snprintf(out, n, "%s", line + klen + 1);
+            break;
+        }
+    }
+    fclose(f);
+}
+
 static int search(Search *s)
 {
+    char lib[PATH_MAX], exe[PATH_MAX];
     const char *env = getenv("IWIP_FMU_LIBPYTHON");
     if (env && *env) {
         int ok = looks_like_library(env) ? candidate(s, env, "IWIP_FMU_LIBPYTHON", NULL, 1)
@@ -431,10 +511,12 @@ static int search(Search *s)
         return ok;
     }
     iwip_append(s->report, s->n, "IWIP_FMU_LIBPYTHON: not set");
-    if (IWIP_LIBPYTHON_PATH[0]) {
-        if (candidate(s, IWIP_LIBPYTHON_PATH, "the build machine's libpython", IWIP_PYTHON_EXECUTABLE, 0)) return 1;
+    build_info("libpython", lib, sizeof lib, IWIP_LIBPYTHON_PATH);
+    build_info("executable", exe, sizeof exe, IWIP_PYTHON_EXECUTABLE);
+    if (lib[0]) {
+        if (candidate(s, lib, "the build machine's libpython", exe, 0)) return 1;
     } else {
-        iwip_append(s->report, s->n, "the build machine's libpython: none (static interpreter)");
+        iwip_append(s->report, s->n, "the build machine's libpython: none (static interpreter or no resources/" IWIP_BUILD_INFO ")");
     }
     return from_path(s) || from_library_dirs(s);
 }

@@ -63,6 +63,36 @@ void *iwip_sym(void *module, const char *name)
     return module ? (void *)GetProcAddress((HMODULE)module, name) : NULL;
 }
 
+static HMODULE g_python_dll; /* the python3X.dll iwip_load uses */
+
+/* pythonfmu's DLL finalises from DllMain (DLL_PROCESS_DETACH), not from a C++ exit handler
+ * racing an ELF destructor: nothing to reorder on Windows. */
+int iwip_pin_self(void)
+{
+    return 0;
+}
+
+void *iwip_pysym(const char *name)
+{
+    return g_python_dll ? (void *)GetProcAddress(g_python_dll, name) : NULL;
+}
+
+/* No destructor on Windows (a thread-exit callback would run under the loader lock or
+ * during ExitProcess, where taking the GIL can deadlock): a thread's state stays until
+ * Python is finalised. */
+static DWORD g_tls = TLS_OUT_OF_INDEXES;
+
+void iwip_tls_set(void *value, void (*at_exit)(void *))
+{
+    (void)at_exit;
+    if (g_tls != TLS_OUT_OF_INDEXES) TlsSetValue(g_tls, value);
+}
+
+void *iwip_tls_get(void)
+{
+    return g_tls == TLS_OUT_OF_INDEXES ? NULL : TlsGetValue(g_tls);
+}
+
 static void narrow(const wchar_t *w, char *out, size_t n)
 {
     if (!WideCharToMultiByte(CP_UTF8, 0, w, -1, out, (int)n, NULL, NULL)) snprintf(out, n, "?");
@@ -304,6 +334,8 @@ void *iwip_load(IwipChoice *c, char *err, size_t n)
         py = GetModuleHandleA(strrchr(c->lib, '\\') ? strrchr(c->lib, '\\') + 1 : c->lib);
     }
     if (py) configure(py, c);
+    g_python_dll = py;
+    g_tls = TlsAlloc(); /* iwip_load runs once (iwip_once) */
     module = LoadLibraryExW(real, NULL, LOAD_WITH_ALTERED_SEARCH_PATH);
     if (!module) {
         char a[WPATH];

@@ -1,6 +1,7 @@
 /*
- * pyhost.h - what pyhost_loader.c (the FMI side, platform-neutral) needs from the platform
- * part: pyfind_posix.c (Linux, dlopen) or pyfind_win32.c (Windows, LoadLibrary).
+ * pyhost.h - what the loader core (pyhost_core.c, platform- and FMI-version-neutral) needs
+ * from the platform part: pyfind_posix.c (Linux, dlopen) or pyfind_win32.c (Windows,
+ * LoadLibrary).
  *
  * The platform part finds a CPython (the search order is in docs/portability.md), makes its
  * C API reachable for pythonfmu's binary, points a not yet started interpreter at its own
@@ -48,6 +49,23 @@ void *iwip_load(IwipChoice *choice, char *err, size_t n);
 int iwip_probe(IwipChoice *choice, char *report, size_t n);
 void *iwip_sym(void *module, const char *name);
 void iwip_once(void (*fn)(void));
+
+/* A symbol of the Python C API of the interpreter iwip_load found (NULL before, or if
+ * missing): the stable-ABI functions the core uses for the per-thread state. */
+void *iwip_pysym(const char *name);
+
+/* Keep the loader mapped for the rest of the process (POSIX: RTLD_NODELETE); returns 1 where
+ * its exit handler then runs at process exit only (POSIX), 0 where none is registered. */
+int iwip_pin_self(void);
+
+/* The per-thread slot of the lasting Python thread state (pyhost_core.c). iwip_tls_set
+ * stores `value` for the calling thread; `at_exit` (given once, at the first set) is called
+ * with it when that thread ends (POSIX: a pthread key destructor; the loader is then kept
+ * mapped, RTLD_NODELETE, so the destructor stays callable after a host's dlclose). On
+ * Windows no destructor runs: a thread's state lives until Python is finalised (one per
+ * thread, never one per call). */
+void iwip_tls_set(void *value, void (*at_exit)(void *));
+void *iwip_tls_get(void);
 
 /* appends "; " + formatted text to buf (bounded) */
 void iwip_append(char *buf, size_t n, const char *fmt, ...);
