@@ -197,7 +197,8 @@ class Run:
         ws = getattr(self.pacer, "wall_step", None) if self.pacer is not None else None
         if ws:  # flush in pieces that fit into a step's slack (~8 us a row)
             self.chunk = max(1, min(self.chunk, int(0.4 * ws / 8e-6)))
-        return Recorder(self.columns, n, self.chunk, keep, None, sc.event_times)
+        trace = self.figure and self.out is not None
+        return Recorder(self.columns, n, self.chunk, keep, None, sc.event_times, trace)
 
     def _open_csv(self) -> None:
         if self.out is None:

@@ -225,6 +225,7 @@ class Recorder:
         keep: bool,
         csv: CsvSink | None = None,
         event_times=(),
+        trace: bool = True,
     ):
         self.columns, self.keep, self.csv = columns, keep, csv
         self.data = np.empty((n + 1 if keep else min(n, chunk) + 1, len(columns)))
@@ -232,6 +233,7 @@ class Recorder:
         self.written = 0  # rows [0, written) flushed
         self.metrics = None if keep else StreamMetrics(columns, event_times)
         self.stride = 1 if keep else max(1, math.ceil((n + 1) / TRACE_ROWS))
+        self.trace = trace and not keep  # the figure's rows of a streamed run
         self._trace: list[np.ndarray] = []
 
     def flush(self, upto: int) -> int:
@@ -246,8 +248,8 @@ class Recorder:
             return base
         rows = self.data[a - base : b - base]
         self.metrics.add(rows)
-        first = (-a) % self.stride
-        self._trace.append(rows[first :: self.stride].copy())
+        if self.trace:
+            self._trace.append(rows[(-a) % self.stride :: self.stride].copy())
         if b - base < self.data.shape[0]:  # row b (if already recorded) to the front
             self.data[0] = self.data[b - base]
         self.base = b
@@ -259,7 +261,8 @@ class Recorder:
             self.csv.close(self.data, self.written - self.base if not self.keep else self.written)
 
     def results(self) -> dict[str, np.ndarray]:
-        """``{column: values}`` of the rows flushed: all (``keep``) or the figure's trace."""
+        """``{column: values}`` of the rows flushed: all (``keep``) or the figure's trace (every
+        ``stride``-th row; empty without ``trace``)."""
         if self.keep:
             return {c: self.data[: self.written, i].copy() for i, c in enumerate(self.columns)}
         rows = np.concatenate(self._trace) if self._trace else np.empty((0, len(self.columns)))

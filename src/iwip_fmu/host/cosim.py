@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from . import fmi2, fmi3
 from .instance import Instance, free_instance, reset_instance, terminate_instance
+from .libraries import before_finalize
 from .loading import (
     FATAL,
     OK,
@@ -20,7 +21,6 @@ from .loading import (
     Interface,
     LoadedFMU,
     VarInfo,
-    before_finalize,
     interface_of_fmus,
     load_fmu,
 )

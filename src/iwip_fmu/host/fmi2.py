@@ -32,7 +32,8 @@ from fmpy.fmi2 import (
 from iwip_fmu.fmi_names import Call, call_name, setter_call
 
 from .instance import Instance
-from .loading import FATAL, LOGS, CosimError, LoadedFMU, instance_opened, log_message, new_log
+from .libraries import LOGS, instance_opened, log_message, new_log
+from .loading import FATAL, CosimError, LoadedFMU
 
 __all__ = ["Fmi2Instance", "instantiate", "set_args"]
 

@@ -1,7 +1,8 @@
 """The former single module of the host side, kept as a re-export of its new homes so
 callers can move one at a time (new code imports from these directly):
 
-* :mod:`.loading` -- one load/extract/cache/log path for FMI 2.0 and 3.0 (:func:`load_fmu`);
+* :mod:`.loading` and :mod:`.libraries` -- one load/extract/cache/log path for FMI 2.0 and
+  3.0 (:func:`load_fmu`);
 * :mod:`.instance`, :mod:`.fmi2`, :mod:`.fmi3`, :mod:`.cosim` -- one instance API with an
   adapter per FMI version (:func:`instantiate`);
 * :mod:`.session` -- fmpy's high-level ``FMU2Slave`` opened and closed safely (:func:`open_slave`).
@@ -14,11 +15,18 @@ from iwip_fmu.fmi_names import call_name, setter_call
 from .cosim import instantiate
 from .fmi2 import set_args
 from .instance import Instance, free_instance, reset_instance, terminate_instance
+from .libraries import (
+    LOGS,
+    before_finalize,
+    instance_freed,
+    instance_opened,
+    keep_loaded,
+    shared_unzip_dir,
+)
 from .loading import (
     DISCARD,
     ERROR,
     FATAL,
-    LOGS,
     OK,
     PENDING,
     STATUS,
@@ -29,13 +37,8 @@ from .loading import (
     Interface,
     LoadedFMU,
     VarInfo,
-    before_finalize,
-    instance_freed,
-    instance_opened,
     interface_of_fmus,
-    keep_loaded,
     load_fmu,
-    shared_unzip_dir,
 )
 from .session import FMICallException, Slave, close_slave, open_slave, opened
 

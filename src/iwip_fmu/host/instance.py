@@ -33,7 +33,8 @@ from typing import Any
 
 from iwip_fmu.fmi_names import Call, call_name, status_name
 
-from .loading import ERROR, LOGS, OK, WARNING, LoadedFMU, instance_freed
+from .libraries import LOGS, instance_freed
+from .loading import ERROR, OK, WARNING, LoadedFMU
 
 __all__ = ["Instance", "reset_instance", "terminate_instance", "free_instance"]
 
@@ -178,7 +179,7 @@ def free_instance(inst: Instance) -> None:
     A fatal pythonfmu instance is freed without terminating it: the IWIP slaves keep the
     references pythonfmu releases twice (iwip_fmu.slave.fmi2), so freeing is safe. The
     resources folder each instantiation puts on sys.path leaves it with the last instance
-    of its unzip folder (:func:`iwip_fmu.host.loading.instance_freed`).
+    of its unzip folder (:func:`iwip_fmu.host.libraries.instance_freed`).
     """
     if inst.component is None:
         return

@@ -1,48 +1,26 @@
-"""Load pythonfmu FMUs (FMI 2.0 and 3.0) into one long-lived process, safely: one extraction
-cache, one library registry finalised at exit, one log dispatch, one :func:`load_fmu`.
-
-Teardown pattern (pythonfmu 0.7.0 / pythonfmu3, fmpy 0.3.x, Linux), and why
--------------------------------------------------------------------------
-* pythonfmu's export library carries ``STB_GNU_UNIQUE`` symbols, so glibc never unloads it:
-  fmpy's ``freeInstance()`` -> ``dlclose`` is a no-op (fmpy #147 does not bite), but every
-  *new unzip directory* maps one more copy of the library, each with its own static state.
-  Each FMU file is therefore extracted once per process (cached by path, size and mtime)
-  and that directory is reused for every instance (:func:`shared_unzip_dir`).
-* At process exit the library's ELF destructor calls ``finalizePythonInterpreter()``, which
-  resets a ``std::shared_ptr`` that the C++ exit handlers have already destroyed (PythonFMU
-  #229: invalid read, occasionally ``free(): corrupted unsorted chunks``). One handle on each
-  loaded library is kept (:func:`keep_loaded`) and its ``finalizePythonInterpreter()`` is called
-  from an ``atexit`` hook while everything is still alive; the late call then does nothing.
-  Hooks that must run before that (a master freeing its pool) use :func:`before_finalize`.
-* Each instantiation inserts the resources folder into ``sys.path``; :func:`instance_freed`
-  removes it when the last instance of that unzip directory is freed.
-
-Logging: one process-wide logger callback per FMI version, dispatched by the instance's
-environment id into :data:`LOGS` (:func:`new_log`); fmpy's native proxy keeps a single static
-Python target, so per-instance Python loggers behind it would overwrite each other.
+"""Load an FMI 2.0 or 3.0 co-simulation FMU into the process (:func:`load_fmu`): one read of
+its modelDescription, one extraction (:func:`iwip_fmu.host.libraries.shared_unzip_dir`), its
+library loaded and kept (:func:`iwip_fmu.host.libraries.keep_loaded`), cached per file while
+its size and mtime do not change; plus the errors and status codes of the host side.
 """
 
 from __future__ import annotations
 
-import atexit
-import ctypes
-import os
-import sys
-import threading
 import zipfile
-from collections import Counter, deque
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree
 
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
 from iwip_fmu.errors import IwipError
 from iwip_fmu.fmi_names import STATUS_NAMES, TYPES2
+
+from .libraries import keep_loaded, shared_unzip_dir
 
 __all__ = [
     "CosimError",
@@ -62,14 +40,6 @@ __all__ = [
     "fmi_version_of",
     "load_fmu",
     "interface_of_fmus",
-    "shared_unzip_dir",
-    "keep_loaded",
-    "instance_opened",
-    "instance_freed",
-    "before_finalize",
-    "LOGS",
-    "new_log",
-    "log_message",
 ]
 
 #: FMI status codes -> names (lower case).
@@ -84,84 +54,6 @@ class CosimError(IwipError):
 
 class FmuLoadError(IwipError):
     """A ``.fmu`` is missing, corrupt or not a co-simulation FMU 2.0/3.0 (before any step)."""
-
-
-_lock = threading.Lock()
-_extracted: dict[tuple[str, int, int], str] = {}  # (fmu path, size, mtime_ns) -> unzip dir
-_libraries: dict[str, ctypes.CDLL] = {}  # library path -> handle kept until exit
-_live: Counter[str] = Counter()  # unzip dir -> live instances
-_before_finalize: list[Callable[[], None]] = []
-
-
-def before_finalize(hook: Callable[[], None]) -> None:
-    """Run ``hook`` at interpreter exit before the pythonfmu libraries are finalised (e.g. a
-    master freeing its idle instances while the libraries are intact); last registered first."""
-    _before_finalize.append(hook)
-
-
-def _finalize_libraries() -> None:
-    for hook in reversed(_before_finalize):
-        try:
-            hook()
-        except Exception:  # pragma: no cover
-            pass
-    # PythonFMU #229: reset the library's interpreter state while the C++ runtime is alive.
-    for lib in _libraries.values():
-        try:
-            lib.finalizePythonInterpreter()
-        except Exception:  # pragma: no cover - symbol missing in another pythonfmu version
-            pass
-
-
-atexit.register(_finalize_libraries)
-
-
-def shared_unzip_dir(fmu_path: str | os.PathLike) -> str:
-    """The process-wide extraction folder of ``fmu_path`` (extracted on first use)."""
-    fmu_path = Path(fmu_path)
-    st = fmu_path.stat()
-    key = (str(fmu_path.resolve()), st.st_size, st.st_mtime_ns)
-    with _lock:
-        d = _extracted.get(key)
-        if d is None or not os.path.isdir(d):
-            d = _extracted[key] = extract(str(fmu_path))
-    return d
-
-
-def keep_loaded(library_path: str) -> None:
-    """Keep the FMU library ``library_path`` mapped; finalise its pythonfmu state at exit."""
-    with _lock:
-        if library_path not in _libraries:
-            _libraries[library_path] = ctypes.CDLL(library_path)
-
-
-def instance_opened(unzip_dir: str) -> None:
-    """Count one live instance of ``unzip_dir`` (after the instantiation call)."""
-    with _lock:
-        _live[str(unzip_dir)] += 1
-
-
-def instance_freed(unzip_dir: str) -> None:
-    """Uncount one instance (after freeing it); drop its resources from ``sys.path`` with the last.
-
-    While other instances of ``unzip_dir`` live (e.g. a master's pool), one entry stays: each
-    instantiation inserts another, so the duplicates are dropped here.
-    """
-    unzip_dir = str(unzip_dir)
-    with _lock:
-        _live[unzip_dir] -= 1
-        res = os.path.normpath(os.path.join(unzip_dir, "resources"))
-        last = _live[unzip_dir] <= 0
-        if last:
-            del _live[unzip_dir]
-        kept, seen = [], False
-        for p in sys.path:
-            if os.path.normpath(p) == res:
-                if last or seen:
-                    continue
-                seen = True
-            kept.append(p)
-        sys.path[:] = kept
 
 
 @dataclass(frozen=True)
@@ -189,6 +81,8 @@ class Var:
     type: str
     start: Any
     fmi_type: str
+    unit: str | None = None
+    declaredType: Any = None
 
 
 @dataclass
@@ -295,6 +189,8 @@ def load_fmu(path: str | Path, component: str = "") -> LoadedFMU:
                 TYPES2.get(v.type, v.type),
                 v.start,
                 v.type,
+                getattr(v, "unit", None),
+                getattr(v, "declaredType", None),
             )
             for v in md.modelVariables
         }
@@ -307,28 +203,3 @@ def load_fmu(path: str | Path, component: str = "") -> LoadedFMU:
 def interface_of_fmus(sources: Mapping[str, str | Path]) -> Interface:
     """``{component: {variable: VarInfo}}`` from the modelDescriptions of ``{component: .fmu path}``."""
     return {c: load_fmu(p, c).interface() for c, p in sources.items()}
-
-
-#: ``{environment id: deque of (status, message)}``: the last 50 messages of each live instance.
-LOGS: dict[int, deque] = {}
-_next_env = [1]
-
-
-def new_log() -> tuple[int, deque]:
-    """A fresh environment id (given to the FMU at instantiation) and its message queue."""
-    with _lock:
-        env = _next_env[0]
-        _next_env[0] += 1
-    q: deque = deque(maxlen=50)
-    LOGS[env] = q
-    return env, q
-
-
-def log_message(env: int | None, status: int, message: bytes | None) -> None:
-    """Queue ``message`` for the instance of environment ``env`` (called from the loggers)."""
-    try:
-        q = LOGS.get(env or 0)
-        if q is not None:
-            q.append((status, message.decode("utf-8", "replace") if message else ""))
-    except Exception:  # pragma: no cover - never raise into C
-        pass

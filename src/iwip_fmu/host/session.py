@@ -4,7 +4,7 @@ long-lived process, safely (the validator's probes, the gateway bench, the tests
 Use :func:`open_slave` / :func:`close_slave` (or ``with opened(path) as s:``) instead of
 ``FMU2Slave(...).instantiate()`` / ``freeInstance()``; the FMI calls in between are plain
 fmpy calls on ``slave.fmu``. The extraction, the library registry and the ``sys.path``
-bookkeeping are :mod:`.loading`'s (see its docstring for why).
+bookkeeping are :mod:`.libraries`' (see its docstring for why).
 
 * A failed instance (``fmi2Error`` or ``fmi2Fatal``) is freed without calling
   ``fmi2Terminate`` (refused in the error state); after ``fmi2Fatal`` the FMU's loader frees
@@ -36,7 +36,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
-from .loading import instance_freed, instance_opened, keep_loaded, shared_unzip_dir
+from .libraries import instance_freed, instance_opened, keep_loaded, shared_unzip_dir
 
 __all__ = ["Slave", "open_slave", "close_slave", "opened", "FMICallException"]
 
