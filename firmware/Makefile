@@ -2,7 +2,13 @@
 #   make            build/iwip-bench (the Linux bench) and build/libiwip_plant.so (ctypes, tests)
 #   make check      the same with AddressSanitizer + UndefinedBehaviorSanitizer under build/asan/,
 #                   then run the C unit tests (test vectors, replay rules, parser edge cases, bounds)
-#   make sizes      size(1) of the protocol core for this host (and Cortex-M if arm-none-eabi-gcc exists)
+#   make sizes      size(1) of the protocol core for this host (and Cortex-M if arm-none-eabi-gcc exists),
+#                   and flash/RAM of the mps2 firmware image
+#   make mps2       build/mps2/iwip-bench.elf: the bench as Cortex-M7 firmware for QEMU's mps2-an500
+#                   (emulator build: options and the DRBG seed on the semihosting command line)
+#   make mps2-board build/mps2-board/iwip-bench.elf: the same without semihosting (real-board template)
+#   make mcu-check  the framing/DRBG unit tests (host), then boot the mps2 image in qemu-system-arm and
+#                   exchange a few frames over its serial port (tests/mcu_smoke.py); part of `make check`
 #   make clean
 # Only the system C compiler and libc/libm. -ffp-contract=off and no -ffast-math: the simulated
 # plant must round exactly like the Python core (bit-identical lockstep runs).
@@ -27,7 +33,7 @@ UNIT    := tests/unit.c
 B := build
 A := build/asan
 
-.PHONY: all check asan sizes clean
+.PHONY: all check asan sizes clean mps2 mps2-board mcu-check
 all: $(B)/iwip-bench $(B)/libiwip_plant.so
 
 $(B) $(A):
@@ -47,8 +53,37 @@ $(A)/iwip-bench: $(CORE) $(SIM) $(PORT) $(HDRS) | $(A)
 $(A)/unit: $(CORE) $(SIM) port/linux/keyfile.c $(UNIT) $(HDRS) | $(A)
 	$(CC) $(CPPFLAGS) $(PORT_CPPFLAGS) $(CFLAGS) $(SAN) -Iport/linux -o $@ $(CORE) $(SIM) port/linux/keyfile.c $(UNIT) -lm
 
-check: all asan
+check: all asan mcu-check
 	./$(A)/unit ../docs/gateway-protocol.md
+
+# ---- the bench on a Cortex-M (port/mps2): gcc-arm-none-eabi + newlib, qemu-system-arm
+ARM_MCU  ?= -mcpu=cortex-m7 -mthumb -mfpu=fpv5-d16 -mfloat-abi=hard
+MCU_SRC  := $(CORE) src/frame.c src/drbg.c $(SIM)
+MPS2_SRC := port/mps2/startup.c port/mps2/board.c port/mps2/main.c
+MPS2_HDR := $(HDRS) port/mps2/board.h port/mps2/mps2.ld
+MCU_FLAGS = $(CPPFLAGS) -Iport/mps2 $(CSTD) -O2 $(WARN) $(FP) $(ARM_MCU) -ffunction-sections -fdata-sections \
+	-nostartfiles --specs=nano.specs -Wl,--gc-sections -Tport/mps2/mps2.ld
+PYTHON   ?= python3
+QEMU_ARM ?= qemu-system-arm
+
+mps2: $(B)/mps2/iwip-bench.elf
+mps2-board: $(B)/mps2-board/iwip-bench.elf
+
+$(B)/mps2 $(B)/mps2-board:
+	mkdir -p $@
+
+$(B)/mps2/iwip-bench.elf: $(MCU_SRC) $(MPS2_SRC) $(MPS2_HDR) | $(B)/mps2
+	$(ARM_CC) $(MCU_FLAGS) -DIWIP_MPS2_EMULATOR -Wl,-Map=$(B)/mps2/iwip-bench.map -o $@ $(MCU_SRC) $(MPS2_SRC) -lm
+
+$(B)/mps2-board/iwip-bench.elf: $(MCU_SRC) $(MPS2_SRC) $(MPS2_HDR) | $(B)/mps2-board
+	$(ARM_CC) $(MCU_FLAGS) -Wl,-Map=$(B)/mps2-board/iwip-bench.map -o $@ $(MCU_SRC) $(MPS2_SRC) -lm
+
+$(A)/mcu_unit: src/frame.c src/drbg.c src/sha256.c tests/mcu_unit.c $(HDRS) | $(A)
+	$(CC) $(CPPFLAGS) $(CFLAGS) $(SAN) -o $@ src/frame.c src/drbg.c src/sha256.c tests/mcu_unit.c
+
+mcu-check: $(A)/mcu_unit $(B)/mps2/iwip-bench.elf
+	./$(A)/mcu_unit
+	$(PYTHON) tests/mcu_smoke.py --qemu $(QEMU_ARM) --image $(B)/mps2/iwip-bench.elf
 
 # RAM/flash of the protocol core (sha256 + wire + bench; no plant, no port): object sizes, the core
 # linked with stub HAL functions (tests/size_probe.c), sizeof(iwip_bench), and the deepest stack frame.
@@ -80,6 +115,14 @@ sizes: | $(B)
 	    while read a n t s; do printf "%s = %d bytes\n" "$$s" "0x$$n"; done; \
 	  cat $(B)/sha256.m4.su $(B)/wire.m4.su $(B)/bench.m4.su $(B)/modes.m4.su | sort -t'	' -k2 -n | tail -1 | sed 's/^/deepest stack frame: /'; \
 	else echo "no $(ARM_CC): Cortex-M sizes skipped"; fi
+	@if command -v $(ARM_CC) >/dev/null 2>&1; then \
+	  $(MAKE) --no-print-directory $(B)/mps2/iwip-bench.elf >/dev/null || exit 1; \
+	  echo "== firmware image build/mps2/iwip-bench.elf ($(ARM_MCU), -O2; core + framing + DRBG + simulated plant + port)"; \
+	  arm-none-eabi-size -A $(B)/mps2/iwip-bench.elf | grep -E '^\.(vectors|text|ARM.exidx|data|bss|stack) '; \
+	  arm-none-eabi-size -A $(B)/mps2/iwip-bench.elf | awk '/^\.(vectors|text|ARM.exidx|data) /{f+=$$2} /^\.(data|bss|stack) /{r+=$$2} \
+	    END{printf "flash %d bytes, RAM %d bytes (incl. stack)\n", f, r}'; \
+	  arm-none-eabi-nm -S --size-sort $(B)/mps2/iwip-bench.elf | awk '$$4=="P"||$$4=="the_bench"||$$4=="arena"{printf "  %-10s %d bytes\n", $$4, strtonum("0x"$$2)}'; \
+	fi
 
 clean:
 	rm -rf $(B)

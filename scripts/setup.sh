@@ -24,6 +24,14 @@ if ! command -v make >/dev/null; then
   apt-get install -y -qq make >/dev/null
 fi
 python3 -m pip install -q --disable-pip-version-check -e '.[test,interop,sweep]'
+# the bench as Cortex-M firmware (firmware/port/mps2, make -C firmware mps2 / mcu-check): the Arm
+# cross compiler with newlib, and QEMU to boot the image (tests/test_firmware_mcu.py)
+if ! command -v arm-none-eabi-gcc >/dev/null || [ ! -d /usr/lib/arm-none-eabi/newlib ] \
+   || ! command -v qemu-system-arm >/dev/null; then
+  apt-get update -qq
+  apt-get install -y -qq --no-install-recommends gcc-arm-none-eabi libnewlib-arm-none-eabi \
+    qemu-system-arm >/dev/null
+fi
 # Portable FMUs (tests/test_portability.py): the win64 loader is cross-compiled with mingw-w64, checked under wine
 if ! command -v x86_64-w64-mingw32-gcc >/dev/null || ! command -v wine >/dev/null; then
   apt-get update -qq

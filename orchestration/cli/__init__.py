@@ -26,6 +26,7 @@ SUBCOMMANDS: dict[str, str] = {
     "bench": "serve the plant over the gateway protocol (virtual test bench)",
     "compare": "STW vs DO-STW through the master: paper Figs. 3-5, claim verdicts, report",
     "doctor": "can this machine run the FMUs (platforms, Python, glibc); exit code = number of problems",
+    "serial-bridge": "relay the gateway's UDP datagrams to a bench on a serial link (a board) and back",
 }
 
 
@@ -46,7 +47,7 @@ def create_parser(command: str | None = None) -> argparse.ArgumentParser:
     for name, help_ in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_, description=help_)
         if command is None or name == command:
-            mod = importlib.import_module(f"{__name__}.{name}")
+            mod = importlib.import_module(f"{__name__}.{name.replace('-', '_')}")
             mod.add_arguments(p)
             p.set_defaults(_run=mod.run)
     return parser

@@ -1,0 +1,301 @@
+"""The bench on a microcontroller: the Cortex-M7 firmware image (firmware/port/mps2) booted in
+qemu-system-arm (mps2-an500), its UART on a TCP socket, reached through ``iwip-fmu serial-bridge``.
+
+* the shipped ``paper_dostw_gateway`` scenario, 30 s lockstep, through bridge and board: results.csv
+  byte-identical to the plant-FMU run (the board's doubles are IEEE-754 binary64 on the M7's FPU;
+  newlib's ``sin``/``cos`` agree with glibc's on every argument this run feeds them);
+* gateway process tests of the Linux C bench rerun unchanged against the board (lockstep exactness,
+  the hostile relay, a bench that stops answering or dies, wrong key, clamp/config refusal, the
+  flood, the review's H1 triggers with torque 0 on every fault) and the 10 000-datagram fuzz;
+* the serial link itself hostile: truncated, overlong, badly escaped and corrupted frames injected
+  both ways during a live session: dropped and counted by the board and by the bridge, the
+  session exact, the board always answering;
+* randomness: the emulator build refuses to start without a boot seed, the board build refuses a
+  seed (no TRNG on the MPS2: it never serves).
+Real time is not judged here: QEMU runs the guest as fast as the host lets it, its clocks follow
+the host's, and a busy host stretches the emulated CPU arbitrarily (firmware/README.md).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import random
+import shutil
+import socket
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "firmware" / "tests"))
+import fwbuild  # noqa: E402
+import mcubench  # noqa: E402
+import test_firmware_bench as fb  # noqa: E402
+import test_gateway_bench as gb  # noqa: E402
+import test_gateway_hardening as gh  # noqa: E402
+import test_gateway_master as gm  # noqa: E402
+from test_gateway_bench import gateway_fmu, key_file, wrong_key_file  # noqa: E402,F401  (fixtures)
+from test_gateway_master import loop_dir  # noqa: E402,F401  (fixture)
+
+from iwip_fmu.gateway import protocol as P  # noqa: E402
+from iwip_fmu.gateway import serial_bridge as SB  # noqa: E402
+from iwip_fmu.gateway.client import GatewayClient  # noqa: E402
+from iwip_fmu.model.plant import Plant, PlantConfig  # noqa: E402
+
+pytestmark = [pytest.mark.network, pytest.mark.integration]
+
+BOARD_IMAGE = fwbuild.FIRMWARE / "build" / "mps2-board" / "iwip-bench.elf"
+_built: set[str] = set()
+
+
+def make_image(target: str = "mps2") -> None:
+    """``make -C firmware mps2``; a missing cross compiler or QEMU fails under CI=true, skips elsewhere."""
+    if target in _built:
+        return
+    missing = [t for t in ("arm-none-eabi-gcc", mcubench.QEMU) if shutil.which(t) is None]
+    if missing:
+        msg = f"cannot run the mps2 firmware: {', '.join(missing)} not found (scripts/setup.sh installs them)"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(msg)
+        pytest.skip(msg)
+    fwbuild.make(target)
+    _built.add(target)
+
+
+def rerun_with_board(module, names, namespace: dict) -> None:
+    """``test_mcu_<name>`` for every test ``name`` of ``module``, its ``BenchProcess`` the emulated board."""
+    import functools
+
+    for name in names:
+        fn = getattr(module, name)
+
+        def make(fn=fn):
+            @functools.wraps(fn)
+            def wrapper(*a, **kw):
+                make_image()
+                orig = module.BenchProcess
+                module.BenchProcess = cls = mcubench.mcu_bench_class()
+                try:
+                    result = fn(*a, **kw)
+                finally:
+                    module.BenchProcess = orig
+                assert cls.started > 0, f"{fn.__name__} booted no board"
+                return result
+
+            wrapper.__name__ = "test_mcu_" + fn.__name__[len("test_") :]
+            return wrapper
+
+        namespace[make().__name__] = make()
+
+
+rerun_with_board(
+    gb,
+    [
+        "test_lockstep_client_equals_core_plant",
+        "test_hostile_relay_lockstep_still_exact",
+        "test_stop_answering_gives_timeout_naming_seq_and_time",
+        "test_bench_killed_mid_run_fails_within_timeout",
+        "test_wrong_key_actuates_nothing",
+        "test_torque_clamp_and_config_refusal",
+        "test_flood_of_bad_datagrams_is_counted_and_harmless",
+    ],
+    globals(),
+)
+rerun_with_board(gh, ["test_h1_real_bench_process_survives_every_trigger"], globals())
+
+
+def test_mcu_fuzz_10000_datagrams(key_file):  # noqa: F811
+    """The Linux C bench's 10 000-datagram fuzz, unchanged, through the bridge against the board."""
+    make_image()
+    fb.test_fuzz_10000_datagrams_against_the_sanitizer_build(mcubench.mcu_bench_class(), key_file)
+
+
+def _max_diff(a: Path, b: Path) -> tuple[float, int]:
+    """Largest absolute difference over every numeric cell of two results.csv, and the rows."""
+    with a.open() as fa, b.open() as fb_:
+        ra, rb = list(csv.reader(fa)), list(csv.reader(fb_))
+    assert ra[0] == rb[0] and len(ra) == len(rb)
+    worst = 0.0
+    for x, y in zip(ra[1:], rb[1:], strict=True):
+        for u, v in zip(x, y, strict=True):
+            if u != v:
+                worst = max(worst, abs(float(u) - float(v)))
+    return worst, len(ra) - 1
+
+
+def test_mcu_shipped_gateway_scenario_lockstep(loop_dir, key_file, tmp_path):  # noqa: F811
+    """`paper_dostw_gateway` as shipped (30 s lockstep, pushes at 10.5 s and 21 s) against the emulated
+    board through the serial bridge: results.csv byte for byte the plant-FMU run's."""
+    from iwip_fmu.orchestration.master import Master
+    from iwip_fmu.orchestration.scenario import load_scenario
+
+    make_image()
+    sc = load_scenario("paper_dostw_gateway", fmu_dir=loop_dir)
+    plant_sc = load_scenario("paper_dostw", fmu_dir=loop_dir)
+    Master(gm.SSD, loop_dir).run(plant_sc, out_dir=tmp_path / "plant", figure=False)
+    t0 = time.monotonic()
+    with mcubench.mcu_bench_class()(key_file) as bench:
+        # a longer step_timeout than the shipped 1 s: an emulated UART on a loaded host can stall
+        # for longer (results do not depend on it in lockstep)
+        Master(sc.system, loop_dir).run(
+            gm.with_gateway(sc, key_file, bench.port, step_timeout=10.0),
+            out_dir=tmp_path / "gateway",
+            figure=False,
+        )
+        counts = bench.stop()
+    wall = time.monotonic() - t0
+    want, got = tmp_path / "plant" / "results.csv", tmp_path / "gateway" / "results.csv"
+    diff, rows = _max_diff(want, got)
+    print(
+        f"mcu lockstep: {rows} rows, max |difference| vs the plant FMU {diff:.3e}, {wall:.1f} s wall"
+    )
+    assert counts["accepted.COMMAND"] == round(sc.stop_time / sc.step) and counts["rejected"] == 0
+    assert counts.get("safety.fault", 0) == 0 and counts.get("serial.dropped.bad_crc", 0) == 0
+    assert want.read_bytes() == got.read_bytes(), f"max difference {diff:.3e}"
+
+
+class _Tamper:
+    """Bytes written to the board (c2b) with a bad frame put in front of every ``every``-th frame."""
+
+    KINDS = ("truncated", "overlong", "bad_escape", "bad_crc", "noise")
+
+    def __init__(self, every: int = 7, seed: int = 26):
+        self.every, self.n, self.rng = every, 0, random.Random(seed)
+        self.injected = dict.fromkeys(self.KINDS, 0)
+
+    def bad_frame(self, frame: bytes) -> tuple[str, bytes]:
+        kind = self.KINDS[self.n // self.every % len(self.KINDS)]
+        body = SB.datagram_frame(("127.0.0.1", 9), self.rng.randbytes(60))
+        if kind == "truncated":  # the frame cut by a lost byte run: two bytes, then END
+            return kind, body[:3] + bytes((SB.END,))
+        if kind == "overlong":
+            return kind, bytes((SB.END,)) + bytes([0x41]) * (SB.FRAME_MAX + 10) + bytes((SB.END,))
+        if kind == "bad_escape":
+            return kind, body[:10] + bytes((SB.ESC, 0x41)) + body[10:]
+        if kind == "bad_crc":  # a copy of the real frame with one bit flipped: never parsed
+            b = bytearray(frame)
+            i = self.rng.randrange(2, len(b) - 6)
+            while b[i] in (SB.END, SB.ESC) or b[i] ^ 1 in (SB.END, SB.ESC):
+                i += 1
+            b[i] ^= 1
+            return kind, bytes(b)
+        return kind, bytes((SB.END, SB.END))  # line noise between frames: an empty frame, ignored
+
+    def __call__(self, frame: bytes) -> bytes:
+        self.n += 1
+        if self.n % self.every:
+            return frame
+        kind, bad = self.bad_frame(frame)
+        self.injected[kind] += 1
+        return bad + frame
+
+
+def test_mcu_hostile_serial_link_frames_dropped_and_counted(key_file):  # noqa: F811
+    """A live lockstep session while the link corrupts frames both ways: every truncated, overlong,
+    badly escaped or corrupted frame is dropped and counted (board: serial.dropped.*, bridge: its
+    decoder), never parsed; the session stays bit-exact and the board never stops answering."""
+    make_image()
+    key = P.load_key(key_file)
+    tamper = _Tamper()
+    b2c_bad = {"bad_crc": 0, "truncated": 0}
+    seen = [0]
+
+    def b2c(d: bytes) -> bytes:  # the board's stream: a flipped bit or a cut frame now and then
+        seen[0] += 1
+        if seen[0] % 29 == 0 and len(d) > 12:
+            b2c_bad["truncated"] += 1
+            return bytes((SB.END,)) + d[1:4] + bytes((SB.END,)) + d
+        if seen[0] % 31 == 0 and len(d) > 12:
+            b = bytearray(d)
+            i = 5
+            while b[i] in (SB.END, SB.ESC) or b[i] ^ 4 in (SB.END, SB.ESC):
+                i += 1
+            b[i] ^= 4
+            b2c_bad["bad_crc"] += 1
+            return bytes(b) + SB.encode_frame(SB.KIND_LOG, b"bench: noise check")
+        return d
+
+    board = mcubench.Board(key)
+    bridge = SB.SerialBridge(board.serial, c2b=tamper, b2c=b2c, log=lambda line: None)
+    try:
+        bridge.start(30)
+        plant = Plant(PlantConfig(), (0.05, 0.0, 0.0, 0.0))
+        c = GatewayClient(
+            "127.0.0.1", bridge.port, key, config={"theta1_0": 0.05}, step_timeout=0.2, retries=20
+        )
+        c.connect()
+        for k in range(300):
+            m = c.step(k * 1e-3, 1e-3, 0.01)
+            assert (m.theta1, m.dtheta1, m.theta2, m.dtheta2) == plant.step(0.01, 0.0, 0.0, 1e-3), k
+        c.close()
+        counts = bridge.board_counts()
+        mine = bridge.all_counts()
+    finally:
+        bridge.stop()
+        board.close()
+    print("hostile serial: injected", tamper.injected, b2c_bad, "board", counts, "bridge", mine)
+    assert sum(tamper.injected.values()) >= 40
+    for kind in ("truncated", "overlong", "bad_escape", "bad_crc"):
+        assert counts.get(f"serial.dropped.{kind}", 0) == tamper.injected[kind] > 0, kind
+    assert counts["accepted.COMMAND"] == 300 and counts.get("safety.fault", 0) == 0
+    assert counts.get("serial.rx_overruns", 0) == 0
+    # the board->host direction: what the bridge's decoder dropped is what was broken (a cut frame
+    # is one truncated or bad-CRC frame; the real frame after it arrives whole)
+    dropped = sum(mine.get(f"serial.dropped.{k}", 0) for k in ("truncated", "bad_crc"))
+    assert b2c_bad["truncated"] > 0 and b2c_bad["bad_crc"] > 0
+    assert dropped == b2c_bad["truncated"] + b2c_bad["bad_crc"], mine
+
+
+def _boot_output(
+    image: Path, *args: str, seed: bool = True, timeout: float = 20.0
+) -> tuple[int | None, str]:
+    """Boot ``image`` without a bridge: QEMU's exit code (None if it still runs) and all it printed,
+    plus the board's first answer to an INFO frame on its serial port."""
+    board = mcubench.Board(b"k" * 32, *args, image=image, seed=None if seed else b"")
+    text = ""
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and board.proc.poll() is None:
+            try:
+                with socket.create_connection(("127.0.0.1", board.serial_port), 1) as s:
+                    s.settimeout(0.5)
+                    dec = SB.FrameDecoder()
+                    s.sendall(SB.encode_frame(SB.KIND_INFO))
+                    end = time.monotonic() + 3
+                    while time.monotonic() < end and not text:
+                        try:
+                            for p in dec.feed(s.recv(4096)):
+                                if p[0] == SB.KIND_LOG:
+                                    text = p[1:].decode()
+                        except TimeoutError:
+                            s.sendall(SB.encode_frame(SB.KIND_INFO))
+                    break
+            except OSError:
+                time.sleep(0.1)
+        rc = board.proc.poll()
+    finally:
+        board.close()
+    return rc, text + "".join(board.output)
+
+
+def test_mcu_entropy_the_boot_seed_is_the_emulators_only():
+    """The emulator build does not start without its boot seed; the board build (no semihosting, no
+    TRNG on the MPS2) refuses to serve and says why on every INFO request; with a seed the emulator
+    build serves and says where its entropy came from."""
+    make_image()
+    make_image("mps2-board")
+    rc, out = _boot_output(mcubench.IMAGE, seed=False)
+    assert rc == 1 and "needs --emulator-seed" in out, out
+    rc, out = _boot_output(BOARD_IMAGE)
+    assert (
+        rc is None and "bench: error: no entropy source" in out and "emulator build only" in out
+    ), out
+    rc, out = _boot_output(mcubench.IMAGE, "--mode", "lockstep")
+    assert rc is None and "bench: ready protocol=IWGP/" in out and "entropy=emulator-seed" in out, (
+        out
+    )
+    rc, out = _boot_output(mcubench.IMAGE, "--latency", "2")
+    assert rc == 1 and "--latency: unknown option" in out, out
