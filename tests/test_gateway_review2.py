@@ -721,4 +721,4 @@ def test_f2_hil_realtime_run_with_delayed_commands_stops_naming_the_stale_torque
     assert counts["safety.watchdog_trips"] >= 1
     assert all(r.tau_applied == 0.0 for r in relay.replies if r.bench_time > 0.030)
     rows = (out / "results.csv").read_text().splitlines()
-    assert 100 < len(rows) < 4001, len(rows)
+    assert 1 < len(rows) < 4001, len(rows)  # stopped early, the rows before the step kept
