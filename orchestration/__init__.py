@@ -12,7 +12,9 @@ Public API::
 ``run_scenario`` caches one :class:`Master` per (SSD, FMU folder) per process.
 """
 
-if __name__ != "iwip_fmu.orchestration":  # the folder imported as a top-level package (cwd = repo root)
+if (
+    __name__ != "iwip_fmu.orchestration"
+):  # the folder imported as a top-level package (cwd = repo root)
     raise ImportError(
         f"this is the package iwip_fmu.orchestration, imported here as {__name__!r}: "
         "import iwip_fmu.orchestration (pip install -e . puts it on the path)"
