@@ -52,7 +52,8 @@ from iwip_fmu.export.loader import make_all_native_loadable
 from iwip_fmu.export.validate import fmu_shaping_problems
 from iwip_fmu.host.loading import fmi_version_of
 from iwip_fmu.model.events import pulse_table, pulse_value
-from iwip_fmu.orchestration.master import get_master, run_scenario, start_values
+from iwip_fmu.orchestration.figure import plot_results
+from iwip_fmu.orchestration.master import get_master, start_values
 from iwip_fmu.orchestration.scenario import load_scenario
 from iwip_fmu.orchestration.ssp import DEFAULT_FMU_DIR, SSD_PATH, pack_ssp, read_ssd
 
@@ -88,6 +89,12 @@ TOOLS_BY_VERSION = {2: TOOLS, 3: ("ecos", "ecospy", "libcosim")}
 LIBCOSIM_UNSUPPORTED = "FMI 3.0 not supported by libcosim"
 
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+
+#: How every host is timed (the fmpy master and each third-party host alike).
+TIMING = (
+    "wall clock of loading the FMUs and stepping them, recording the compared signals "
+    "(no SSP packing, FMU or container build, figure)"
+)
 
 
 # --------------------------------------------------------------------------- inputs of the run
@@ -322,10 +329,10 @@ def run_fmucontainer_tool(
         version = toolbox_version()
     except ToolMissing as e:
         return ToolResult("fmucontainer", "-", False, note=str(e))
-    t0 = time.perf_counter()
     fmu = build_toolbox_container(
         plain_ssp, out / "IWIPToolboxContainer.fmu", sc.step, values, variables
     )
+    t0 = time.perf_counter()  # timed as every host: load + steps (not the container's build)
     try:
         data = run_toolbox_container(fmu, sc.n_steps, sc.step, actions, variables)
     except RuntimeError as e:
@@ -379,6 +386,11 @@ class CrosscheckReport:
     failures: int
     fmu_problems: list[str] = field(default_factory=list)
 
+    def fastest_peer(self) -> ToolResult | None:
+        """The third-party host that ran fastest (on :data:`TIMING`), or None if none ran."""
+        ran = [r for r in self.tools.values() if r.ok and r.wall > 0.0]
+        return min(ran, key=lambda r: r.wall) if ran else None
+
     def as_dict(self) -> dict:
         return {
             "scenario": self.scenario,
@@ -399,6 +411,9 @@ class CrosscheckReport:
             },
             "max_abs_diff": self.diffs,
             "fmu_problems": self.fmu_problems,
+            "timing": TIMING,
+            "fastest_peer": None if (p := self.fastest_peer()) is None else p.tool,
+            "master_speedup": None if p is None else p.wall / max(self.fmpy_wall, 1e-12),
         }
 
 
@@ -433,9 +448,8 @@ def crosscheck(
             raise IwipError(
                 f"--fmi-version 3: unknown tool(s) {', '.join(unknown)}; known: {', '.join(known)}"
             )
-        files = stage_fmus_v3(fmu_dir, fmus)
-    else:
-        stage_fmus(fmu_dir, fmus)
+    files = stage_fmus(fmu_dir, fmus, fmi_version)
+    if not v3:
         make_all_native_loadable(sorted(fmus.glob("*.fmu")))
 
     sc = replace(load_scenario(scenario), scheme="jacobi")
@@ -444,9 +458,11 @@ def crosscheck(
     unknown = [t for t in tools if t not in known]
     if unknown:
         raise IwipError(f"unknown tool(s) {', '.join(unknown)}; known: {', '.join(known)}")
-    t0 = time.perf_counter()
-    ref = run_scenario(sc, out_dir=out / ("master" if v3 else "fmpy"), fmu_dir=fmus)
+    ref_dir = out / ("master" if v3 else "fmpy")
+    t0 = time.perf_counter()  # TIMING: load + steps + recording, as every host below
+    ref = get_master(sc.system, fmus).run(sc, out_dir=ref_dir, figure=False)
     fmpy_wall = time.perf_counter() - t0
+    plot_results(ref.results, ref_dir / "figure.png", title=sc.description or sc.name)
     ref_data = ref.results
     signals = [s for s in SIGNALS + EXTRA_SIGNALS if s in ref_data]
     values = scenario_start_values(sc, fmus)
@@ -510,20 +526,37 @@ def _at_step(sc, step: float):
     return replace(sc, step=step)
 
 
-def stage_fmus(fmu_dir: Path | None, dest: Path) -> None:
-    """Copy the built FMUs (default ``fmus/build``; built there if missing) into ``dest``."""
+def stage_fmus(fmu_dir: Path | None, dest: Path, fmi_version: int = 2) -> list[Path]:
+    """The SSD's FMUs copied into ``dest``; returns their paths.
 
-    src = Path(fmu_dir) if fmu_dir else DEFAULT_FMU_DIR
+    FMI 2.0: from ``fmu_dir`` (default ``fmus/build``, built there if missing). FMI 3.0: from
+    ``fmu_dir``, else built into ``dest``; every file must be FMI 3.0.
+    """
     names = [Path(c.source).name for c in read_ssd(SSD_PATH).components.values()]
-    if not all((src / n).is_file() for n in names):
-        if fmu_dir is not None:
-            missing = [n for n in names if not (src / n).is_file()]
+    if fmi_version == 3 and fmu_dir is None:
+        print(f"iwip-fmu crosscheck: building the FMI 3.0 FMUs into {dest} ...", file=sys.stderr)
+        build_fmus(dest, [n[:-4] for n in names], fmi_version=3)
+        src = dest
+    else:
+        src = Path(fmu_dir) if fmu_dir else DEFAULT_FMU_DIR
+        missing = [n for n in names if not (src / n).is_file()]
+        if missing and (fmu_dir is not None or fmi_version == 3):
+            if fmi_version == 3:
+                raise IwipError(f"{src}: missing {', '.join(missing)}")
             raise FileNotFoundError(f"{src}: missing {', '.join(missing)}")
-
-        print(f"iwip-fmu crosscheck: building the FMUs into {src} ...", file=sys.stderr)
-        build_fmus(src)
-    for n in names:
-        shutil.copyfile(src / n, dest / n)
+        if missing:
+            print(f"iwip-fmu crosscheck: building the FMUs into {src} ...", file=sys.stderr)
+            build_fmus(src)
+        for n in names:
+            shutil.copyfile(src / n, dest / n)
+    out = [dest / n for n in names]
+    wrong = [p.name for p in out if not fmi_version_of(p).startswith("3.")]
+    if fmi_version == 3 and wrong:
+        raise IwipError(
+            f"--fmi-version 3: {', '.join(wrong)} in {fmu_dir} are not FMI 3.0 FMUs "
+            "(iwip-fmu build --fmi-version 3)"
+        )
+    return out
 
 
 def libcosim_guard(fmus: list[Path]) -> str | None:
@@ -537,29 +570,6 @@ def libcosim_guard(fmus: list[Path]) -> str | None:
     return None
 
 
-def stage_fmus_v3(fmu_dir: Path | None, dest: Path) -> list[Path]:
-    """The SSD's FMUs as FMI 3.0 files in ``dest``: copied from ``fmu_dir`` or built there."""
-    names = [Path(c.source).name for c in read_ssd(SSD_PATH).components.values()]
-    if fmu_dir is None:
-        print(f"iwip-fmu crosscheck: building the FMI 3.0 FMUs into {dest} ...", file=sys.stderr)
-        build_fmus(dest, [n[:-4] for n in names], fmi_version=3)
-    else:
-        src = Path(fmu_dir)
-        missing = [n for n in names if not (src / n).is_file()]
-        if missing:
-            raise IwipError(f"{src}: missing {', '.join(missing)}")
-        for n in names:
-            shutil.copyfile(src / n, dest / n)
-    out = [dest / n for n in names]
-    wrong = [p.name for p in out if not fmi_version_of(p).startswith("3.")]
-    if wrong:
-        raise IwipError(
-            f"--fmi-version 3: {', '.join(wrong)} in {fmu_dir} are not FMI 3.0 FMUs "
-            "(iwip-fmu build --fmi-version 3)"
-        )
-    return out
-
-
 def format_report(rep: CrosscheckReport) -> str:
     lines = [
         f"scenario {rep.scenario} (Jacobi), {rep.n_steps} steps of {rep.step} s; fmpy master {rep.fmpy_wall:.1f} s"
@@ -567,6 +577,13 @@ def format_report(rep: CrosscheckReport) -> str:
     for t, r in rep.tools.items():
         lines.append(
             f"{t} {r.version}: " + (f"ran in {r.wall:.1f} s" if r.ok else f"FAILED: {r.note}")
+        )
+    peer = rep.fastest_peer()
+    if peer is not None:
+        lines.append(
+            f"fastest third-party host: {peer.tool} {peer.wall:.2f} s, fmpy master "
+            f"{rep.fmpy_wall:.2f} s: the master {peer.wall / max(rep.fmpy_wall, 1e-12):.2f}x as fast "
+            f"(timed as: {TIMING})"
         )
     tools = [t for t in rep.tools if t in rep.diffs]
     if tools:
