@@ -29,7 +29,6 @@ from iwip_fmu.fmi_names import Call, call_name, setter_call
 from .instance import Instance
 from .libraries import LOGS, instance_opened, log_message, new_log
 from .loading import FATAL, CosimError, LoadedFMU
-from .loading import load_fmu as load_any  # noqa: F401  (old name, until master/system.py moves)
 
 __all__ = ["Fmi3Instance", "instantiate", "set_args"]
 
