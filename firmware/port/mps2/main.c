@@ -22,6 +22,10 @@
 #include "iwip/frame.h"
 #include "iwip/plant.h"
 
+#ifndef IWIP_MPS2_SPIN_US
+#define IWIP_MPS2_SPIN_US 0u /* >0: stay awake this long [us] for the rest of a frame instead of sleeping between bytes */
+#endif
+
 /* ---------------------------------------------------------------- the provisioning page */
 
 #define PROV_MAGIC "IWIPKEY1"
@@ -46,8 +50,10 @@ typedef struct {
 
 typedef struct {
     options o;
-    iwip_plant plant[2]; /* the simulated hardware: the pending session's plant never disturbs the running one */
-    int act;
+    /* the simulated hardware: the actuated plant, the pending session's, and a scratch slot a new
+     * HELLO is prepared in (kept only on success: a refused HELLO leaves no state, hal.h) */
+    iwip_plant plant[3];
+    int act, pend;
     double tau, d1, d2;
     iwip_drbg drbg;
     iwip_frame_rx rx;
@@ -102,17 +108,31 @@ static int hal_prepare(void *ctx, const iwip_plant_config *cfg, const double x0[
                        size_t errlen)
 {
     port *p = (port *)ctx;
-    iwip_plant *pl = &p->plant[1 - p->act];
+    int s = 3 - p->act - p->pend, i; /* the slot that is neither actuated nor pending */
+    iwip_plant *pl = &p->plant[s];
     if (iwip_plant_init(pl, cfg ? cfg : &p->o.plant, cfg ? x0 : p->o.x0, err, errlen) != 0)
         return -1;
     iwip_plant_measurement(pl, y0);
+    for (i = 0; i < 4; i++)
+        if (!isfinite(y0[i])) {
+            const char *m = "the initial measurement is not finite";
+            size_t k;
+            for (k = 0; err && m[k] && k + 1 < errlen; k++)
+                err[k] = m[k];
+            if (err && errlen)
+                err[k] = 0;
+            return -1;
+        }
+    p->pend = s;
     return cfg ? 1 : 0;
 }
 
 static void hal_activate(void *ctx)
 {
     port *p = (port *)ctx;
-    p->act = 1 - p->act;
+    int old = p->act;
+    p->act = p->pend;
+    p->pend = old; /* any slot but the actuated one */
 }
 
 static void hal_apply(void *ctx, double tau, double d1, double d2)
@@ -538,6 +558,8 @@ int main(void)
     keylen = pv->len;
     memcpy(key, pv->key, keylen);
 
+    P.act = 0;
+    P.pend = 1;
     P.rng = P.o.fault_seed;
     memset(&hal, 0, sizeof hal);
     hal.ctx = &P;
@@ -566,8 +588,8 @@ int main(void)
             iwip_bench_poll(&the_bench);
             check_faults(&P);
         }
-        if (P.rx.n || P.rx.esc) /* inside a frame: its next byte is on its way */
-            board_wait_byte(2000);
+        if (IWIP_MPS2_SPIN_US && (P.rx.n || P.rx.esc)) /* inside a frame: its next byte is on its way */
+            board_wait_byte(IWIP_MPS2_SPIN_US);
         else
             board_idle();
     }

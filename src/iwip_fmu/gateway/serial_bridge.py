@@ -53,6 +53,16 @@ PEERS_MAX = 64  #: UDP peers remembered; the board may answer only these
 _ESCAPE = {END: bytes((ESC, ESC_END)), ESC: bytes((ESC, ESC_ESC))}
 
 
+_ERR_LOCK = threading.Lock()
+
+
+def err_line(line: str) -> None:
+    """One whole line on stderr (the relay thread and the main thread both write lines)."""
+    with _ERR_LOCK:
+        sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+
+
 class SerialBridgeError(IwipError):
     """The serial link cannot be opened, or the board does not answer."""
 
@@ -273,7 +283,7 @@ class SerialBridge:
             raise ParameterError(f"--udp-port must be in 0..65535, got {udp_port}")
         self.serial_spec, self.baud = serial, baud
         self.c2b, self.b2c = c2b, b2c
-        self.log = log or (lambda line: print(line, file=sys.stderr, flush=True))
+        self.log = log or err_line
         self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.udp.bind((host, udp_port))
@@ -476,7 +486,7 @@ def serve_serial_bridge(
             stop.wait(0.2)
         bridge.board_counts()  # the board's answer is logged as a line
         counts = bridge.all_counts()
-        print(f"bridge: counts {json.dumps(counts)}", file=sys.stderr, flush=True)
+        err_line(f"bridge: counts {json.dumps(counts)}")
         if stats:
             with open(stats, "w") as f:
                 json.dump(counts, f, indent=1)
