@@ -59,7 +59,7 @@ def test_make_check_runs_the_c_unit_tests():
         ["make", "-C", str(fwbuild.FIRMWARE), "check"], capture_output=True, text=True, timeout=600
     )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    m = re.search(r"unit: (\d+) checks, (\d+) failures", r.stdout)
+    m = re.search(r"^unit: (\d+) checks, (\d+) failures", r.stdout, re.M)  # not mcu_unit
     assert m and int(m.group(1)) > 1000 and m.group(2) == "0", r.stdout[-2000:]
     assert not SANITIZER.search(r.stderr), r.stderr[-3000:]
     for exe in (fwbuild.BENCH, fwbuild.ASAN_BENCH):
