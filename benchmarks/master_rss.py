@@ -1,11 +1,11 @@
 """Max RSS of one run against its length: streamed results (constant memory) vs in-memory.
 
-    python benchmarks/master_rss.py [--stops 30,300] [--fmu-dir fmus/build] [--cli]
+    python benchmarks/master_rss.py [--stops 30,300] [--fmu-dir fmus/build] [--modes stream,keep,cli]
 
 Each run is a fresh child process (paper_dostw at 1 ms, its stop time replaced) whose peak
 resident set size is read with ``os.wait4``. Modes: ``stream`` (``keep_results=False``: the
 rows go to results.csv through a window of ``chunk + 1`` rows), ``keep`` (every row in
-memory for ``RunResult.results``) and, with ``--cli``, ``iwip-fmu run`` itself. Prints MB
+memory for ``RunResult.results``) and ``cli``: ``iwip-fmu run`` itself (it streams). Prints MB
 per mode and stop time and the growth per simulated second.
 """
 
@@ -48,10 +48,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stops", default="30,300", help="stop times [s], comma-separated")
     ap.add_argument("--fmu-dir", default="", help="built FMUs (default fmus/build)")
-    ap.add_argument("--cli", action="store_true", help="also measure `iwip-fmu run`")
+    ap.add_argument(
+        "--modes", default="stream,keep,cli", help="comma-separated subset of stream,keep,cli"
+    )
     a = ap.parse_args(argv)
     stops = [float(s) for s in a.stops.split(",")]
-    modes = ["stream", "keep"] + (["cli"] if a.cli else [])
+    modes = [m for m in a.modes.split(",") if m]
     table: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory(prefix="iwip_rss_") as tmp:
         for mode in modes:

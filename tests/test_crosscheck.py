@@ -259,3 +259,17 @@ def test_crosscheck_cli_refusals(project_fmus, tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and text in err and "Traceback" not in err, err
     assert not (tmp_path / "x").exists()
+
+
+def test_every_host_is_timed_on_one_basis_and_the_fastest_is_named(xc_report):
+    """issue 22 item 6: the report names the fastest third-party host and the master's ratio,
+    every host timed as TIMING says (load + steps + recording)."""
+    from iwip_fmu.orchestration.studies.interop.crosscheck import TIMING, format_report
+
+    d = xc_report.as_dict()
+    ran = {t: r.wall for t, r in xc_report.tools.items() if r.ok}
+    if not ran:
+        missing("no third-party host installed")
+    assert d["timing"] == TIMING and d["fastest_peer"] == min(ran, key=ran.get)
+    assert d["master_speedup"] == pytest.approx(min(ran.values()) / xc_report.fmpy_wall)
+    assert f"fastest third-party host: {d['fastest_peer']} " in format_report(xc_report)
