@@ -219,6 +219,45 @@ def test_f1_gateway_connects_despite_hello_injection(bench_cls, key_file):
     assert counts["session.opened"] == 2 and counts.get("session.taken_over", 0) == 0
 
 
+def test_f1_gateway_restarts_with_a_fresh_nonce_when_not_confirmed(bench_cls, key_file):
+    """R27: the path drops every HEARTBEAT of the first offered session (as if a replay had replaced
+    it): the gateway starts a new handshake with a fresh nonce and connects; when no round is ever
+    confirmed, the error names the sessions and says what happened."""
+    key = P.load_key(key_file)
+    state = {"first": None, "nonces": set()}
+
+    def c2b(d):
+        f = P.parse(d)
+        if f.type is P.MsgType.HELLO:
+            state["nonces"].add(d[16:32])
+        if f.type is P.MsgType.HEARTBEAT and f.session in (state["first"], state.get("all")):
+            return []
+        return [d]
+
+    def b2c(d):
+        f = P.parse(d)
+        if f.type is P.MsgType.HELLO_ACK and state["first"] is None:
+            state["first"] = f.session
+        return [d]
+
+    with bench_cls(key_file) as b:
+        relay = Relay(b.port, c2b=c2b, b2c=b2c)
+        c = GatewayClient("127.0.0.1", relay.port, key, step_timeout=0.5, retries=1)
+        c.connect()
+        assert c.session != state["first"] and c.step(0.0, 1e-3, 0.1).status == 0
+        assert c.counters["handshake.unconfirmed"] == 1 and len(state["nonces"]) == 2
+        c.close()
+        relay.c2b = lambda d: [] if P.parse(d).type is P.MsgType.HEARTBEAT else [d]
+        c = GatewayClient("127.0.0.1", relay.port, key, step_timeout=0.5, retries=1)
+        with pytest.raises(GatewayError) as e:
+            c.connect()
+        relay.close()
+        b.stop()
+    msg = str(e.value)
+    assert "did not answer in session(s)" in msg and "3 handshakes" in msg, msg
+    assert "fresh nonce" in msg and "replaced" in msg and "nothing was actuated" in msg, msg
+
+
 # --------------------------------------------------------------------------- F2
 
 
