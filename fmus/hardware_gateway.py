@@ -1,4 +1,4 @@
-"""HardwareGateway: the IWIPPlant interface, served by a bench over IWGP/2 (docs/gateway-protocol.md).
+"""HardwareGateway: the IWIPPlant interface, served by a bench over IWGP/3 (docs/gateway-protocol.md).
 
 Same inputs (``tau``, ``d1``, ``d2`` [N.m]), outputs (``theta1``, ``dtheta1``, ``theta2``,
 ``dtheta2``) and plant parameters as ``IWIPPlant``, so swapping plant and gateway is one line
@@ -14,7 +14,8 @@ read at initialisation, kept in memory only, never written into the FMU, results
 Extra outputs: ``status`` (bit field, see ``protocol.Status``) and ``data_age`` [s] (real time).
 
 The handshake happens in ``fmi2ExitInitializationMode``; a wrong key, an unreachable bench,
-a refused configuration or a lost reply after the bounded retries fail the FMI call with
+a refused configuration, a lost reply after the bounded retries or, in real time, commands that
+keep reaching the bench with a measurement older than its watchdog (R44c) fail the FMI call with
 a logged ``fmi2Error`` message naming the cause; the call returns ``fmi2Error`` (see
 ``iwip_fmu.slave.fmi2``).
 """
