@@ -86,12 +86,13 @@ def split_target(
     src: str,
     where: str,
     target: str,
-    interface: Mapping[str, Mapping[str, Any]],
+    interface: Mapping[str, Mapping[str, Any] | None],
     *,
     error: type[Exception],
 ) -> tuple[str, str, Any]:
     """``(component, variable, info)`` of a ``"component.variable"`` string known to ``interface``
-    (``{component: {variable: info}}``)."""
+    (``{component: {variable: info}}``; a component mapped to None has no declared variables:
+    any name is accepted and ``info`` is None)."""
     comp, dot, var = target.partition(".")
     if not dot or not comp or not var:
         raise error(f'{src}: {where}: expected "component.variable", got {target!r}')
@@ -99,8 +100,11 @@ def split_target(
         raise error(
             f"{src}: {where}: unknown component {comp!r}{suggest(comp, interface)}; expected one of: {', '.join(interface)}"
         )
-    if var not in interface[comp]:
+    declared = interface[comp]
+    if declared is None:
+        return comp, var, None
+    if var not in declared:
         raise error(
-            f"{src}: {where}: component {comp!r} has no variable {var!r}{suggest(var, interface[comp])}"
+            f"{src}: {where}: component {comp!r} has no variable {var!r}{suggest(var, declared)}"
         )
-    return comp, var, interface[comp][var]
+    return comp, var, declared[var]

@@ -21,10 +21,6 @@ from iwip_fmu.reference import LoopConfig, simulate
 
 from .scenario import Scenario
 
-_MODEL = MODEL_NAMES
-_X0 = X0_NAMES
-_PLANT_OPTS = PLANT_OPTIONS
-
 #: reference column -> master column
 COLUMN_MAP = {
     "time": "time",
@@ -61,16 +57,16 @@ def to_loop_config(sc: Scenario) -> LoopConfig:
     def take(vals: dict, names) -> dict:
         return {n: float(vals.pop(n)) for n in list(names) if n in vals}
 
-    pparams = DEFAULT.with_(**take(pv, _MODEL))
-    x0 = tuple(float(pv.pop(n, 0.0)) for n in _X0)
+    pparams = DEFAULT.with_(**take(pv, MODEL_NAMES))
+    x0 = tuple(float(pv.pop(n, 0.0)) for n in X0_NAMES)
     popts = {
-        n: cast(pv.pop(n, PLANT.var(n).start)) for n, cast in _PLANT_OPTS.items()
+        n: cast(pv.pop(n, PLANT.var(n).start)) for n, cast in PLANT_OPTIONS.items()
     }  # the FMU's defaults
     if pv:
         raise ValueError(f"{sc.source}: [plant] {', '.join(pv)} have no reference equivalent")
     plant = PlantConfig(params=pparams, **popts)
 
-    cparams = DEFAULT.with_(**take(cv, _MODEL))
+    cparams = DEFAULT.with_(**take(cv, MODEL_NAMES))
     g = STWGains()
     gains = STWGains(
         float(cv.pop("k1", g.k1)),
@@ -92,7 +88,7 @@ def to_loop_config(sc: Scenario) -> LoopConfig:
     if cv:
         raise ValueError(f"{sc.source}: [controller] {', '.join(cv)} have no reference equivalent")
 
-    oparams = DEFAULT.with_(**take(ov, _MODEL))
+    oparams = DEFAULT.with_(**take(ov, MODEL_NAMES))
     obs = ObserverConfig(
         phi=float(ov.pop("phi", 5.0)),
         params=oparams,

@@ -36,9 +36,10 @@ controller's sample time ``h`` to the communication step and the observer's ``ta
 
 Event times are mapped to steps by ``round(t / step)`` (:mod:`iwip_fmu.model.events`).
 Every error is one :class:`ScenarioError` naming the file, the key and what was expected.
-Variable names are checked against the FMUs' modelDescriptions when the FMUs are
-available (always at run time, by the master) and otherwise against
-:data:`STATIC_INTERFACE`.
+Names are checked twice, on purpose: here against the declaration tables of the FMUs the
+system structure names (:func:`static_interface`, :data:`iwip_fmu.model.variables.SPECS`;
+parsing never loads an FMU), and by the master against the loaded FMUs' modelDescriptions
+before the first FMI call (:meth:`Scenario.check` with ``fmus``).
 """
 
 from __future__ import annotations
@@ -50,13 +51,12 @@ from pathlib import Path
 from typing import Any
 
 from iwip_fmu.errors import IwipError
-from iwip_fmu.host.fmu import VarInfo, interface_of_fmus
 from iwip_fmu.model.controller import PRESETS, READINGS
 from iwip_fmu.model.events import Pulse
 from iwip_fmu.model.variables import SPECS
 
 from . import checks
-from .ssp import SSD_PATH, read_ssd
+from .ssp import SystemStructure, as_system
 
 SCHEMES = ("gauss-seidel", "jacobi")
 #: Folder of the shipped scenarios.
@@ -67,10 +67,13 @@ class ScenarioError(IwipError):
     """A scenario is invalid; the message names the file, the key and what was expected."""
 
 
-#: ``{component: {variable: VarInfo}}``; the components' interfaces as specified (issue 2).
-Interface = dict[str, dict[str, VarInfo]]
+#: ``{component: {variable: info} or None}``: what the checks know of each component. ``info``
+#: has ``causality``, ``variability`` and ``type``: a :class:`iwip_fmu.model.variables.Var` of
+#: the declaration tables at parse time, the loaded FMU's variable at run time. None: the
+#: component's FMU has no declaration table; its names are checked by the master only.
+Interface = dict[str, dict[str, Any] | None]
 
-#: component -> FMU model name of the shipped SSD (the fallback when no SSD can be read)
+#: component -> FMU model name of the shipped SSD
 _SHIPPED_MODELS = {
     "plant": "IWIPPlant",
     "controller": "STWController",
@@ -81,32 +84,28 @@ _SHIPPED_MODELS = {
 def spec_interface(models: dict[str, str]) -> Interface:
     """``{component: FMU model name}`` -> the interface declared in :data:`iwip_fmu.model.variables.SPECS`.
 
-    Needs no built FMU. A component whose model has no declaration table is left out.
+    Needs no built FMU. A component whose model has no declaration table maps to None.
     """
     return {
-        comp: {v.name: VarInfo(v.causality, v.variability, v.type) for v in SPECS[model].variables}
+        comp: {v.name: v for v in SPECS[model].variables} if model in SPECS else None
         for comp, model in models.items()
-        if model in SPECS
     }
 
 
-def static_interface(system: str | Path | None = None) -> Interface:
-    """The declared interface of the FMUs that ``system`` (default: the shipped SSD) names.
+def static_interface(system: SystemStructure | str | Path | None = None) -> Interface:
+    """The declared interface of the FMUs that ``system`` (a structure, a path, or None for
+    the shipped SSD) names.
 
     Each component maps to the declaration table of the FMU its SSD ``source`` names (the
     file stem is the model name), so the gateway SSD gives the ``HardwareGateway``
-    interface without built FMUs.
+    interface without built FMUs. Raises :class:`iwip_fmu.orchestration.ssp.SspError` for an
+    unreadable SSD.
     """
-    try:
-        s = read_ssd(system or SSD_PATH)
-        models = {c: Path(comp.source).stem for c, comp in s.components.items()}
-    except Exception:  # unreadable SSD: the shipped components (the master re-checks at run time)
-        models = _SHIPPED_MODELS
-    return spec_interface(models)
+    s = as_system(system)
+    return spec_interface({c: Path(comp.source).stem for c, comp in s.components.items()})
 
 
-#: Fallback interface of the shipped SSD when the FMUs are not built (the master re-checks
-#: against the FMUs); derived from the declaration tables.
+#: Interface of the shipped SSD, from the declaration tables.
 STATIC_INTERFACE: Interface = spec_interface(_SHIPPED_MODELS)
 
 #: Integer variables that also accept a name: ``{(component, variable): {name: value}}``.
@@ -200,19 +199,23 @@ class Scenario:
         base_dir : path, optional
             Folder against which ``simulation.system`` resolves (default: current folder).
         interface : Interface, optional
-            Variables to check names against; default: the FMUs' modelDescriptions if
-            the FMUs are found (in ``fmu_dir``, default ``fmus/build``), else
-            :data:`STATIC_INTERFACE`. The master re-checks against its FMUs before a run.
+            Variables to check names against; default: :func:`static_interface` of the
+            scenario's system (read here). The master re-checks against its FMUs before a run.
+        fmu_dir : path, optional
+            Unused (names are checked against the declaration tables, never against built
+            FMUs); accepted for existing callers.
         """
         base = Path(base_dir) if base_dir is not None else Path.cwd()
-        return _parse(d, source, base, interface, fmu_dir)
+        return _parse(d, source, base, interface)
 
-    def check(self, interface: Interface) -> None:
+    def check(self, interface: Interface, fmus: dict[str, str | Path] | None = None) -> None:
         """Check component and variable names, causalities and types against ``interface``.
 
-        Raises :class:`ScenarioError` naming the file and key.
+        ``fmus`` (``{component: FMU file}``): the FMUs ``interface`` was read from, named in
+        the message (the master's check against the modelDescriptions). Raises
+        :class:`ScenarioError` naming the file and key.
         """
-        _check_names(self, interface)
+        _check_names(self, interface, fmus)
 
 
 def shipped_path(name_or_path: str | Path, folder: Path, kind: str, error: type[Exception]) -> Path:
@@ -251,10 +254,21 @@ def list_scenarios() -> list[str]:
     return sorted(q.stem for q in SCENARIO_DIR.glob("*.toml"))
 
 
+def scenario_system(name_or_path: str | Path) -> Path | None:
+    """The system structure a scenario file names (``[simulation] system``, resolved against
+    the file's folder), None for the shipped one; what a command reads before the scenario
+    is checked against its interface. Raises :class:`ScenarioError` as :func:`load_scenario`."""
+    p = scenario_path(name_or_path)
+    return _system_of(read_toml(p, ScenarioError), str(p), p.parent)
+
+
 def load_scenario(
     path: str | Path, interface: Interface | None = None, fmu_dir: str | Path | None = None
 ) -> Scenario:
     """Load and validate a TOML scenario (a path or the name of a shipped scenario).
+
+    ``interface`` (default: :func:`static_interface` of the scenario's system): see
+    :meth:`Scenario.from_dict`; ``fmu_dir`` is unused, accepted for existing callers.
 
     Raises
     ------
@@ -264,9 +278,7 @@ def load_scenario(
     """
     p = scenario_path(path)
     d = read_toml(p, ScenarioError)
-    return Scenario.from_dict(
-        d, source=str(p), base_dir=p.parent, interface=interface, fmu_dir=fmu_dir
-    )
+    return Scenario.from_dict(d, source=str(p), base_dir=p.parent, interface=interface)
 
 
 # --------------------------------------------------------------------------- parsing
@@ -280,15 +292,6 @@ _string = functools.partial(checks.string, error=ScenarioError)
 _table = functools.partial(checks.table, error=ScenarioError)
 _array = functools.partial(checks.array, error=ScenarioError)
 _split = functools.partial(checks.split_target, error=ScenarioError)
-
-
-def default_interface(system: Path | None, fmu_dir: str | Path | None = None) -> Interface:
-    """The FMUs' interface if they are built (``fmu_dir`` or the default folder), else the static one."""
-    try:
-        s = read_ssd(system or SSD_PATH)
-        return interface_of_fmus({c: s.resolve_source(c, fmu_dir) for c in s.components})
-    except Exception:  # FMUs not built (or unreadable): the master re-checks at run time
-        return static_interface(system)
 
 
 _SIM_KEYS = ("stop_time", "step", "scheme", "system")
@@ -311,11 +314,23 @@ def _event_tables(src: str, d: dict, name: str, keys):
         yield w, t
 
 
-def _parse(
-    d: dict, src: str, base_dir: Path, interface: Interface | None, fmu_dir=None
-) -> Scenario:
+def _system_of(d: dict, src: str, base_dir: Path) -> Path | None:
+    """``[simulation] system`` resolved against ``base_dir`` and checked to exist (None: absent)."""
     _table(src, "top level", d)
     sim = _table(src, "[simulation]", d.get("simulation", {}))
+    if "system" not in sim:
+        return None
+    system = (base_dir / _string(src, "[simulation] system", sim["system"])).resolve()
+    if not system.exists():
+        raise ScenarioError(
+            f"{src}: [simulation] system: expected an existing .ssd, folder or .ssp, got {sim['system']!r} ({system})"
+        )
+    return system
+
+
+def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None) -> Scenario:
+    system = _system_of(d, src, base_dir)
+    sim = d.get("simulation", {})
     for k in sim:
         if k not in _SIM_KEYS:
             raise _unknown(src, "[simulation]", k, _SIM_KEYS)
@@ -331,16 +346,8 @@ def _parse(
         raise ScenarioError(
             f"{src}: [simulation] scheme: expected one of {', '.join(SCHEMES)}, got {scheme!r}"
         )
-    system = None
-    if "system" in sim:
-        system = (base_dir / _string(src, "[simulation] system", sim["system"])).resolve()
-        if not system.exists():
-            raise ScenarioError(
-                f"{src}: [simulation] system: expected an existing .ssd, folder or .ssp, got {sim['system']!r} ({system})"
-            )
-
     if interface is None:
-        interface = default_interface(system, fmu_dir)
+        interface = static_interface(system)
     top_keys = ("description", "simulation", "output", "pulse", "change") + tuple(interface)
     for k in d:
         if k not in top_keys:
@@ -356,9 +363,8 @@ def _parse(
         vals: dict[str, Any] = {}
         if "preset" in tab:
             name = _string(src, f"[{comp}] preset", tab["preset"])
-            if comp != "controller" and not (
-                "k1" in interface[comp] and "reading" in interface[comp]
-            ):
+            declared = interface[comp] or {}
+            if comp != "controller" and not ("k1" in declared and "reading" in declared):
                 raise ScenarioError(f"{src}: [{comp}] preset: presets apply to the controller only")
             if name not in PRESETS:
                 raise ScenarioError(
@@ -439,7 +445,7 @@ def _parse(
     return sc
 
 
-def _check_value(src: str, where: str, info: VarInfo, v: Any) -> None:
+def _check_value(src: str, where: str, info: Any, v: Any) -> None:
     t = info.type
     ok = {
         "Real": isinstance(v, (int, float)) and not isinstance(v, bool),
@@ -461,46 +467,73 @@ def _check_value(src: str, where: str, info: VarInfo, v: Any) -> None:
         )
 
 
-def _check_names(sc: Scenario, interface: Interface) -> None:
+def _check_names(
+    sc: Scenario, interface: Interface, fmus: dict[str, str | Path] | None = None
+) -> None:
     src = sc.source
+
+    def fail(comp: str, msg: str) -> ScenarioError:
+        if fmus and comp in fmus:
+            msg += f" (modelDescription of {fmus[comp]})"
+        return ScenarioError(msg)
+
+    def split(where: str, target: str):
+        try:
+            return _split(src, where, target, interface)
+        except ScenarioError as e:
+            raise fail(target.partition(".")[0], str(e)) from None
+
     for comp, vals in sc.start_values.items():
         if comp not in interface:
             raise ScenarioError(
                 f"{src}: [{comp}]: unknown component{_suggest(comp, interface)}; expected one of: {', '.join(interface)}"
             )
+        declared = interface[comp]
+        if declared is None:  # no declaration table: the master checks against the FMU
+            continue
         for k, v in vals.items():
             where = f"[{comp}] {k}"
-            if k not in interface[comp]:
-                allowed = [
-                    n for n, i in interface[comp].items() if i.causality in ("parameter", "input")
-                ]
-                raise ScenarioError(
-                    f"{src}: {where}: unknown key{_suggest(k, allowed)}; expected a parameter or input of {comp!r}: {', '.join(allowed)}"
+            if k not in declared:
+                allowed = [n for n, i in declared.items() if i.causality in ("parameter", "input")]
+                raise fail(
+                    comp,
+                    f"{src}: {where}: unknown key{_suggest(k, allowed)}; expected a parameter or input of {comp!r}: {', '.join(allowed)}",
                 )
-            info = interface[comp][k]
+            info = declared[k]
             if info.causality not in ("parameter", "input") or info.variability == "constant":
-                raise ScenarioError(
-                    f"{src}: {where}: expected a parameter or input, but {comp}.{k} has causality {info.causality!r}"
+                raise fail(
+                    comp,
+                    f"{src}: {where}: expected a parameter or input, but {comp}.{k} has causality {info.causality!r}",
                 )
-            _check_value(src, where, info, v)
+            try:
+                _check_value(src, where, info, v)
+            except ScenarioError as e:
+                raise fail(comp, str(e)) from None
     for i, p in enumerate(sc.pulses):
         where = f"[[pulse]] #{i + 1} target"
-        comp, var, info = _split(src, where, p.target, interface)
+        comp, var, info = split(where, p.target)
+        if info is None:
+            continue
         if info.causality != "input" or info.type != "Real":
-            raise ScenarioError(
-                f"{src}: {where}: expected a Real input, but {p.target} is a {info.type} {info.causality}"
+            raise fail(
+                comp,
+                f"{src}: {where}: expected a Real input, but {p.target} is a {info.type} {info.causality}",
             )
     for i, c in enumerate(sc.changes):
         where = f"[[change]] #{i + 1} target"
-        comp, var, info = _split(src, where, c.target, interface)
+        comp, var, info = split(where, c.target)
+        if info is None:
+            continue
         if info.causality == "parameter":
             if info.variability != "tunable":
-                raise ScenarioError(
-                    f"{src}: {where}: expected a tunable parameter or an input, but {c.target} is a {info.variability} parameter (set it in [{comp}] instead)"
+                raise fail(
+                    comp,
+                    f"{src}: {where}: expected a tunable parameter or an input, but {c.target} is a {info.variability} parameter (set it in [{comp}] instead)",
                 )
         elif info.causality != "input":
-            raise ScenarioError(
-                f"{src}: {where}: expected a tunable parameter or an input, but {c.target} has causality {info.causality!r}"
+            raise fail(
+                comp,
+                f"{src}: {where}: expected a tunable parameter or an input, but {c.target} has causality {info.causality!r}",
             )
         if (
             info.type == "Real"
@@ -508,10 +541,14 @@ def _check_names(sc: Scenario, interface: Interface) -> None:
             and not isinstance(c.value, bool)
         ):
             continue  # NaN/inf allowed on purpose: they test the FMUs' error paths
-        _check_value(src, f"[[change]] #{i + 1} value", info, c.value)
+        try:
+            _check_value(src, f"[[change]] #{i + 1} value", info, c.value)
+        except ScenarioError as e:
+            raise fail(comp, str(e)) from None
     for i, e in enumerate(sc.extra_outputs):
-        comp, var, info = _split(src, f"[output] extra[{i}]", e, interface)
-        if info.type != "Real":
-            raise ScenarioError(
-                f"{src}: [output] extra[{i}]: expected a Real variable, but {e} is {info.type}"
+        comp, var, info = split(f"[output] extra[{i}]", e)
+        if info is not None and info.type != "Real":
+            raise fail(
+                comp,
+                f"{src}: [output] extra[{i}]: expected a Real variable, but {e} is {info.type}",
             )

@@ -7,23 +7,37 @@ libcosim) load the same file, either from a folder holding ``SystemStructure.ssd
 
 Swapping the plant for another FMU with the same interface is one line: the ``source``
 attribute of the ``plant`` component.
+
+A command reads the SSD once (:func:`read_ssd`) and hands the :class:`SystemStructure` on to
+the scenario checks, ``ensure_fmus`` and the master; :meth:`SystemStructure.fmu_paths`
+resolves every component's FMU once per structure and FMU folder. Reading never touches an
+FMU: the schema check reads the SSP 1.0 XSDs that fmpy installs as files, without importing
+fmpy (the parse path stays clear of the FMI host side, see the import contracts).
 """
 
 from __future__ import annotations
 
 import atexit
+import functools
+import importlib.util
 import shutil
 import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from urllib.parse import urlparse
+from urllib.request import url2pathname
+
+from lxml import etree
 
 from iwip_fmu.errors import IwipError
+from iwip_fmu.export.builder import DEFAULT_OUT
 
 #: The shipped system structure.
 SSD_PATH = Path(__file__).resolve().parent / "SystemStructure.ssd"
-#: Default folder of the built FMUs: ``fmus/build`` under the current folder (as ``iwip-fmu build``).
-DEFAULT_FMU_DIR = Path("fmus") / "build"
+#: Default folder of the built FMUs: ``fmus/build`` under the current folder, the folder
+#: ``iwip-fmu build`` writes (the same object as :data:`iwip_fmu.export.builder.DEFAULT_OUT`).
+DEFAULT_FMU_DIR = DEFAULT_OUT
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -95,24 +109,37 @@ class SystemStructure:
     name: str
     components: dict[str, Component]
     connections: tuple[Connection, ...]
+    #: ``{fmu_dir key: {component: Path}}``: the resolved FMU paths (:meth:`fmu_paths`).
+    _paths: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def base_dir(self) -> Path:
         """Folder against which relative ``source`` URIs resolve (the SSD's folder)."""
         return self.path.parent
 
-    def resolve_source(self, component: str, fmu_dir: str | Path | None = None) -> Path:
-        """Path of the FMU of ``component``.
+    def fmu_paths(self, fmu_dir: str | Path | None = None) -> dict[str, Path]:
+        """``{component: path of its FMU}`` in SSD order, resolved once per ``fmu_dir``.
 
         With ``fmu_dir`` given, ``resources/X.fmu`` resolves to ``fmu_dir/X.fmu``. Otherwise
         relative to the SSD's folder if that file exists (a folder/.ssp with ``resources/``),
-        else to :data:`DEFAULT_FMU_DIR`.
+        else to :data:`DEFAULT_FMU_DIR`; a ``file:`` URI is taken as is. The answer is kept
+        for the life of this structure (building the FMUs into that folder does not change
+        it); read the SSD again to see FMUs placed next to it later.
         """
-        src = self.components[component].source
-        if src.startswith("file:"):
-            from urllib.parse import urlparse
-            from urllib.request import url2pathname
+        key = None if fmu_dir is None else str(Path(fmu_dir))
+        paths = self._paths.get(key)
+        if paths is None:
+            paths = self._paths[key] = {
+                c: self._resolve(comp.source, fmu_dir) for c, comp in self.components.items()
+            }
+        return dict(paths)
 
+    def resolve_source(self, component: str, fmu_dir: str | Path | None = None) -> Path:
+        """Path of the FMU of ``component`` (see :meth:`fmu_paths`)."""
+        return self.fmu_paths(fmu_dir)[component]
+
+    def _resolve(self, src: str, fmu_dir: str | Path | None) -> Path:
+        if src.startswith("file:"):
             return Path(url2pathname(urlparse(src).path))
         name = Path(src).name
         if fmu_dir is not None:
@@ -123,17 +150,41 @@ class SystemStructure:
         return DEFAULT_FMU_DIR / name
 
 
-def _validate(root, where: Path) -> None:
-    from lxml import etree
-
+@functools.cache
+def _schema() -> etree.XMLSchema | None:
+    """The SSP 1.0 ``SystemStructureDescription.xsd`` fmpy installs (read as a file: fmpy is
+    not imported); None if it is not there or not loadable (the SSD is then not schema-checked)."""
+    spec = importlib.util.find_spec("fmpy")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    xsd = (
+        Path(next(iter(spec.submodule_search_locations)))
+        / "ssp/schema/SystemStructureDescription.xsd"
+    )
     try:
-        from fmpy.ssp.ssd import validate_tree
+        return etree.XMLSchema(file=str(xsd))
+    except (etree.XMLSchemaParseError, OSError):
+        return None
 
-        validate_tree(root, "SystemStructureDescription.xsd")
-    except etree.XMLSchemaParseError:  # schema not loadable: skip schema validation
+
+def _validate(root, where: Path) -> None:
+    schema = _schema()
+    if schema is None or schema.validate(root):
         return
-    except Exception as e:  # fmpy raises a plain Exception with the schema log
-        raise SspError(f"{where}: {e}") from None
+    log = "".join(
+        f"\n{e.level_name} (line {e.line}, column {e.column}): {e.message}"
+        for e in schema.error_log
+    )
+    raise SspError(f"{where}: Failed to validate SystemStructure.ssd:{log}")
+
+
+def as_system(ssd: SystemStructure | str | Path | None = None) -> SystemStructure:
+    """``ssd`` if it is a :class:`SystemStructure` already, else :func:`read_ssd` of it (None:
+    the shipped :data:`SSD_PATH`). For callers that take either; a command reads once and
+    passes the structure on."""
+    if isinstance(ssd, SystemStructure):
+        return ssd
+    return read_ssd(ssd if ssd is not None else SSD_PATH)
 
 
 def read_ssd(path: str | Path = SSD_PATH, validate: bool = True) -> SystemStructure:
@@ -146,8 +197,6 @@ def read_ssd(path: str | Path = SSD_PATH, validate: bool = True) -> SystemStruct
         Missing/unreadable file, XML or schema error, duplicate or unknown component in a
         connection, connection to a connector the component does not declare.
     """
-    from lxml import etree
-
     origin = Path(path)
     p = origin
     if p.is_dir():
@@ -228,7 +277,9 @@ def read_ssd(path: str | Path = SSD_PATH, validate: bool = True) -> SystemStruct
     return SystemStructure(p, origin, root.get("name", ""), components, tuple(connections))
 
 
-def pack_ssp(fmu_dir: str | Path, out_path: str | Path, ssd: str | Path = SSD_PATH) -> Path:
+def pack_ssp(
+    fmu_dir: str | Path, out_path: str | Path, ssd: SystemStructure | str | Path = SSD_PATH
+) -> Path:
     """Write an ``.ssp`` (zip) holding ``SystemStructure.ssd`` and ``resources/<X>.fmu``.
 
     Every component's FMU is taken from ``fmu_dir`` by the file name of its ``source``;
@@ -240,7 +291,7 @@ def pack_ssp(fmu_dir: str | Path, out_path: str | Path, ssd: str | Path = SSD_PA
     SspError
         A component's FMU is missing from ``fmu_dir``.
     """
-    s = read_ssd(ssd)
+    s = as_system(ssd)
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     members = []
@@ -265,9 +316,11 @@ def pack_ssp(fmu_dir: str | Path, out_path: str | Path, ssd: str | Path = SSD_PA
     return out
 
 
-def write_ssp_folder(fmu_dir: str | Path, out_dir: str | Path, ssd: str | Path = SSD_PATH) -> Path:
+def write_ssp_folder(
+    fmu_dir: str | Path, out_dir: str | Path, ssd: SystemStructure | str | Path = SSD_PATH
+) -> Path:
     """Write the unpacked form: ``out_dir/SystemStructure.ssd`` and ``out_dir/resources/*.fmu``."""
-    s = read_ssd(ssd)
+    s = as_system(ssd)
     out = Path(out_dir)
     (out / "resources").mkdir(parents=True, exist_ok=True)
     shutil.copyfile(s.path, out / "SystemStructure.ssd")

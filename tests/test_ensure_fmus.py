@@ -7,8 +7,10 @@ import zipfile
 
 import pytest
 
+import iwip_fmu.orchestration.ensure as ensure_module
 from iwip_fmu.export.builder import built_from_current_sources
 from iwip_fmu.orchestration.ensure import ensure_fmus
+from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
 
 pytestmark = pytest.mark.fmu
 
@@ -34,3 +36,14 @@ def test_fmus_from_other_sources_are_named(fmu_dir, tmp_path, capsys):
     ensure_fmus(None, d)
     err = capsys.readouterr().err
     assert "IWIPPlant.fmu" in err and "STWController.fmu" not in err and "iwip-fmu build" in err
+
+
+@pytest.mark.parametrize("command", ("run", "sweep", "compare"))
+def test_the_build_message_names_the_command(tmp_path, capsys, monkeypatch, command):
+    built = []
+    monkeypatch.setattr(ensure_module, "build_fmus", lambda target: built.append(target))
+    system = read_ssd(SSD_PATH)
+    ensure_fmus(system, tmp_path / "empty", command=command)
+    assert built == [tmp_path / "empty"]
+    err = capsys.readouterr().err
+    assert err.startswith(f"iwip-fmu {command}: building the FMUs into {tmp_path / 'empty'} ...")

@@ -21,9 +21,10 @@ from iwip_fmu.orchestration import (
     pack_ssp,
     write_ssp_folder,
 )
-from iwip_fmu.orchestration.master.system import gauss_seidel_order, layout, system_interface
+from iwip_fmu.orchestration.master.system import gauss_seidel_order, layout
 from iwip_fmu.orchestration.reference_adapter import reference_results
-from iwip_fmu.orchestration.ssp import SSD_PATH
+from iwip_fmu.orchestration.scenario import static_interface
+from iwip_fmu.orchestration.ssp import SSD_PATH, read_ssd
 
 pytestmark = pytest.mark.integration
 
@@ -69,9 +70,34 @@ def test_columns(master):
     )
 
 
-def test_system_interface_is_the_masters(master, fmu_dir):
-    assert system_interface(None, fmu_dir) == master.interface()
-    assert set(master.interface()) == {"plant", "observer", "controller"}
+def test_the_tables_checked_at_parse_time_are_the_loaded_modelDescriptions(master):
+    """The two name checks (tables when parsing, modelDescriptions in the master) agree."""
+    tables, loaded = static_interface(master.system), master.interface()
+    assert set(loaded) == set(tables) == {"plant", "observer", "controller"}
+    for comp, variables in loaded.items():
+        assert list(variables) == list(tables[comp]), comp
+        for name, v in variables.items():
+            t = tables[comp][name]
+            assert (v.causality, v.variability, v.type) == (t.causality, t.variability, t.type)
+
+
+def test_master_takes_the_commands_structure(fmu_dir):
+    system = read_ssd(SSD_PATH)
+    m = Master(system, fmu_dir)
+    assert m.system is system
+    assert {c: f.path for c, f in m.fmus.items()} == system.fmu_paths(fmu_dir)
+
+
+def test_scenario_mismatch_with_the_fmu_names_the_fmu_and_variable(master, fmu_dir):
+    # a name the tables accept but this FMU does not declare: the master's check names both
+    itf = static_interface(master.system)
+    itf["plant"] = {**itf["plant"], "phantom": itf["plant"]["theta1_0"]}
+    sc = Scenario.from_dict({"plant": {"phantom": 1.0}}, source="mm", interface=itf)
+    with pytest.raises(ScenarioError) as e:
+        master.run(sc)
+    msg = str(e.value)
+    assert "\n" not in msg and "[plant] phantom: unknown key" in msg
+    assert f"modelDescription of {fmu_dir / 'IWIPPlant.fmu'}" in msg
 
 
 def test_algebraic_loop_is_refused(fmu_dir, tmp_path):

@@ -20,7 +20,7 @@ SMOKE = "smoke"
 
 @pytest.fixture(scope="module")
 def campaign(fmu_dir):
-    return load_campaign(SMOKE, fmu_dir=fmu_dir)
+    return load_campaign(SMOKE)
 
 
 def test_cases_deterministic_and_paired(campaign):
@@ -88,14 +88,14 @@ def test_validation_errors_name_file_and_key(tmp_path, fmu_dir, patch, expect):
     d = {"base": "paper_dostw", "seed": 1, **patch}
     src = str(tmp_path / "camp.toml")
     with pytest.raises(CampaignError) as ei:
-        camp = campaign_from_dict(d, source=src, base_dir=tmp_path, fmu_dir=fmu_dir)
+        camp = campaign_from_dict(d, source=src, base_dir=tmp_path)
         camp.cases()
     msg = str(ei.value)
     assert msg.startswith(src) and expect in msg, msg
 
 
 def test_shipped_campaigns_load_with_sane_sizes(fmu_dir):
-    sizes = {n: load_campaign(n, fmu_dir=fmu_dir) for n in ("smoke", "gain_map", "dfki_robustness")}
+    sizes = {n: load_campaign(n) for n in ("smoke", "gain_map", "dfki_robustness")}
     assert sizes["smoke"].n_cases == 20
     for name, c in sizes.items():
         cases = c.cases()
@@ -145,9 +145,7 @@ def test_targets_presets_relative_and_integers(tmp_path, fmu_dir):
             {"name": "plant.encoder_cpr", "dist": "choice", "values": [0, 4096], "weights": [1, 3]},
         ],
     }
-    camp = campaign_from_dict(
-        d, source=str(tmp_path / "t.toml"), base_dir=tmp_path, fmu_dir=fmu_dir
-    )
+    camp = campaign_from_dict(d, source=str(tmp_path / "t.toml"), base_dir=tmp_path)
     cases = camp.cases()
     assert len(cases) == 6
     for c in cases:
@@ -187,12 +185,8 @@ def test_variant_is_the_new_spelling_of_scheme(tmp_path, fmu_dir):
         {"name": "DO-STW", "overrides": {"controller.use_observer": True}},
     ]
     src = str(tmp_path / "v.toml")
-    old = campaign_from_dict(
-        {**base, "scheme": tabs}, source=src, base_dir=tmp_path, fmu_dir=fmu_dir
-    )
-    new = campaign_from_dict(
-        {**base, "variant": tabs}, source=src, base_dir=tmp_path, fmu_dir=fmu_dir
-    )
+    old = campaign_from_dict({**base, "scheme": tabs}, source=src, base_dir=tmp_path)
+    new = campaign_from_dict({**base, "variant": tabs}, source=src, base_dir=tmp_path)
     assert old.variants == new.variants and [v.name for v in new.variants] == ["STW", "DO-STW"]
     assert [(c.key, c.variant, c.inputs) for c in old.cases()] == [
         (c.key, c.variant, c.inputs) for c in new.cases()
@@ -206,15 +200,12 @@ def test_variant_is_the_new_spelling_of_scheme(tmp_path, fmu_dir):
             {**base, "scheme": tabs, "variant": tabs},
             source=src,
             base_dir=tmp_path,
-            fmu_dir=fmu_dir,
         )
     with pytest.raises(
         CampaignError, match=r"\[\[variant\]\] #2 name: expected a unique variant name"
     ):
-        campaign_from_dict(
-            {**base, "variant": [tabs[0], tabs[0]]}, source=src, base_dir=tmp_path, fmu_dir=fmu_dir
-        )
-    one = campaign_from_dict(base, source=src, base_dir=tmp_path, fmu_dir=fmu_dir)
+        campaign_from_dict({**base, "variant": [tabs[0], tabs[0]]}, source=src, base_dir=tmp_path)
+    one = campaign_from_dict(base, source=src, base_dir=tmp_path)
     assert [v.name for v in one.variants] == ["default"] and one.n_cases == 2
 
 
@@ -228,18 +219,14 @@ def test_relative_axis_without_fmus_uses_table_i(tmp_path):
         "seed": 9,
         "axis": [{"name": "plant.m", "relative": True, "values": [0.5, 2.0]}],
     }
-    camp = campaign_from_dict(
-        d, source=str(tmp_path / "r.toml"), base_dir=tmp_path, fmu_dir=tmp_path / "no_fmus"
-    )
+    camp = campaign_from_dict(d, source=str(tmp_path / "r.toml"), base_dir=tmp_path)
     assert [c.scenario.value("plant", "m") for c in camp.cases()] == [
         0.5 * DEFAULT.m,
         2.0 * DEFAULT.m,
     ]
     # not a Table I parameter and not set by the base scenario: the declared start value (max_step = 1 ms)
     d2 = {**d, "axis": [{"name": "plant.max_step", "relative": True, "values": [0.5]}]}
-    camp = campaign_from_dict(
-        d2, source=str(tmp_path / "r.toml"), base_dir=tmp_path, fmu_dir=tmp_path / "no_fmus"
-    )
+    camp = campaign_from_dict(d2, source=str(tmp_path / "r.toml"), base_dir=tmp_path)
     assert "max_step" not in camp.base_dict.get("plant", {})
     assert camp.cases()[0].scenario.value("plant", "max_step") == 0.5 * 1e-3
     bad = {
@@ -248,6 +235,4 @@ def test_relative_axis_without_fmus_uses_table_i(tmp_path):
         "axis": [{"name": "controller.preset", "relative": True, "values": [1.0]}],
     }
     with pytest.raises(CampaignError, match="relative = true needs numeric targets"):
-        campaign_from_dict(
-            bad, source=str(tmp_path / "r.toml"), base_dir=tmp_path, fmu_dir=tmp_path / "no_fmus"
-        )
+        campaign_from_dict(bad, source=str(tmp_path / "r.toml"), base_dir=tmp_path)

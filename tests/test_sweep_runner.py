@@ -68,7 +68,7 @@ def client():
 
 @pytest.fixture(scope="module")
 def campaign(fmu_dir):
-    return load_campaign(SMOKE, fmu_dir=fmu_dir)
+    return load_campaign(SMOKE)
 
 
 @pytest.fixture(scope="module")
@@ -216,9 +216,7 @@ def test_failing_case_is_a_row(tmp_path, client, fmu_dir):
         "scenario": {"simulation": {"stop_time": 0.5}, "pulse": []},
         "axis": [{"name": "controller.k2", "values": [0.15, 0.0]}],
     }
-    camp = campaign_from_dict(
-        d, source=str(tmp_path / "bad.toml"), base_dir=tmp_path, fmu_dir=fmu_dir
-    )
+    camp = campaign_from_dict(d, source=str(tmp_path / "bad.toml"), base_dir=tmp_path)
     res = run_campaign(camp, tmp_path / "bad", client=client, fmu_dir=fmu_dir, figures=False)
     df = res.table
     assert list(df["case"]) == [0, 1] and res.complete
@@ -251,9 +249,7 @@ def test_case_that_kills_its_worker_is_a_crashed_row_rerun_on_resume(tmp_path, c
         "scenario": {"pulse": []},
         "axis": [{"name": "simulation.stop_time", "values": [0.2, 60.0]}],
     }
-    camp = campaign_from_dict(
-        d, source=str(tmp_path / "crash.toml"), base_dir=tmp_path, fmu_dir=fmu_dir
-    )
+    camp = campaign_from_dict(d, source=str(tmp_path / "crash.toml"), base_dir=tmp_path)
     long_case = camp.cases(fmu_bundle(None, fmu_dir)["id"])[1]
     key = f"iwip-case-1-{long_case.key}"
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):

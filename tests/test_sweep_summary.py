@@ -89,9 +89,7 @@ def test_summary_of_a_journaled_table(tmp_path):
         "axis": [{"name": "push.magnitude", "values": [1.0, 2.0, 3.0]}],
         "summary": {"versus": ["push_magnitude"]},
     }
-    camp = campaign_from_dict(
-        d, source=str(tmp_path / "s.toml"), base_dir=tmp_path, fmu_dir=tmp_path
-    )
+    camp = campaign_from_dict(d, source=str(tmp_path / "s.toml"), base_dir=tmp_path)
     cases = camp.cases()
     ok = {
         0: True,

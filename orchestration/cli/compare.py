@@ -56,7 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the comparison and write the report; return 0."""
-    ensure_fmus(None, args.fmu_dir)
+    ensure_fmus(None, args.fmu_dir, command="compare")
     out = args.out if args.out is not None else Path("out") / "compare"
     log = None if args.quiet else (lambda s: print(f"iwip-fmu compare: {s}", file=sys.stderr))
     jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)

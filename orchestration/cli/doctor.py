@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from iwip_fmu.export.doctor import doctor
 from iwip_fmu.export.builder import DEFAULT_OUT
+from iwip_fmu.export.doctor import doctor
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -1,7 +1,9 @@
 """``iwip-fmu run SCENARIO [--out DIR] [--fmu-dir DIR]``: run a scenario through the fmpy master.
 
 SCENARIO is a path to a TOML file or the name of a shipped scenario
-(``orchestration/scenarios/``). Missing FMUs are built first (``iwip_fmu.export.builder``).
+(``orchestration/scenarios/``). Set-up runs one way: the SSD is read once, the scenario is
+checked against its FMUs' declaration tables, missing FMUs are built
+(``iwip_fmu.export.builder``), then the master loads the FMUs, checks them and runs.
 Writes ``results.csv``, ``metrics.json`` and ``figure.png`` into ``--out``
 (default ``out/<scenario name>/`` in the current folder). Errors are :class:`iwip_fmu.errors.IwipError`
 subclasses, printed as one line by ``iwip_fmu.orchestration.cli``.
@@ -18,7 +20,14 @@ from iwip_fmu.errors import IwipError
 
 from ..ensure import ensure_fmus
 from ..master import RECORDERS, STEPPERS, get_master, make_pacer
-from ..scenario import list_scenarios, load_scenario
+from ..scenario import (
+    list_scenarios,
+    load_scenario,
+    scenario_path,
+    scenario_system,
+    static_interface,
+)
+from ..ssp import SSD_PATH, read_ssd
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -78,17 +87,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the scenario; return 0 (errors raise IwipError)."""
-    sc = load_scenario(args.scenario, fmu_dir=args.fmu_dir)
+    path = scenario_path(args.scenario)
+    system = read_ssd(args.ssd or scenario_system(path) or SSD_PATH)  # parse -> system: once
+    sc = load_scenario(path, interface=static_interface(system))
     if args.scheme:
         sc = replace(sc, scheme=args.scheme)
-    ssd = args.ssd or sc.system
-    ensure_fmus(ssd, args.fmu_dir)
+    ensure_fmus(system, args.fmu_dir, command="run")  # build, before anything loads an FMU
     out = args.out if args.out is not None else Path("out") / sc.name
     progress = sys.stderr.isatty() and sc.n_steps >= 5000
     rt = getattr(args, "realtime", None)
     if rt is not None and not rt > 0.0:
         raise IwipError(f"--realtime: the real-time factor must be > 0, got {rt!r}")
-    res = get_master(ssd, args.fmu_dir).run(
+    res = get_master(system, args.fmu_dir).run(  # the master loads and checks the FMUs
         sc,
         out_dir=out,
         progress=progress,
@@ -96,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
         pacer=make_pacer(rt, sc.step),
         stepper=args.stepper,
         recorder=args.recorder,
+        keep_results=False,  # rows stream to results.csv: memory independent of the run length
     )
     if not args.quiet:
         m = res.metrics

@@ -10,6 +10,7 @@ from pathlib import Path
 from iwip_fmu.fileio import jsonable
 
 from ..ensure import ensure_fmus
+from ..ssp import read_ssd
 from ..studies.sweep import CampaignError, list_campaigns, load_campaign, read_journal, run_campaign
 
 
@@ -64,13 +65,13 @@ def run(args: argparse.Namespace) -> int:
     """Run the campaign; 0 when every case has a result, 2 when some are missing."""
     if args.workers is not None and args.workers < 0:
         raise CampaignError("--workers: expected an integer >= 0")
-    camp = load_campaign(args.campaign, fmu_dir=args.fmu_dir)
-    ssd = args.ssd or camp.system
+    # parse -> system (read once, by the campaign when --ssd is not given) -> build -> master
+    camp = load_campaign(args.campaign, system=read_ssd(args.ssd) if args.ssd else None)
     if args.list:
         for c in camp.cases():
             print(c.case, c.variant, json.dumps(jsonable({**c.inputs, **c.derived})))
         return 0
-    ensure_fmus(ssd, args.fmu_dir)
+    ensure_fmus(camp.structure, args.fmu_dir, command="sweep")
     out = args.out if args.out is not None else Path("out") / "sweeps" / camp.name
     try:
         res = run_campaign(
@@ -78,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
             out,
             workers=args.workers,
             scheduler=args.scheduler,
-            ssd=ssd,
+            ssd=camp.structure,
             fmu_dir=args.fmu_dir,
             limit=args.limit,
             figures=not args.no_figures,

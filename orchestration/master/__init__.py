@@ -1,6 +1,11 @@
-"""The co-simulation master: fmpy's low-level FMI 2.0 API wired by the SSP file.
+"""The co-simulation master: FMI 2.0 and 3.0 co-simulation FMUs wired by the SSP file.
 
-Sampling semantics are those of :mod:`iwip_fmu.model.reference` (the two agree to rounding):
+The last step of a command (parse -> system -> build -> master): a :class:`Master` takes the
+command's :class:`~iwip_fmu.orchestration.ssp.SystemStructure`, is the only place that loads
+FMUs (:func:`.system.load_fmus`, through :mod:`iwip_fmu.host`), checks the connections and
+each scenario against the loaded modelDescriptions, and runs.
+
+Sampling semantics are those of :mod:`iwip_fmu.reference` (the two agree to rounding):
 
 * **initialisation**, per FMU in Gauss-Seidel order: ``fmi2SetupExperiment``,
   ``fmi2EnterInitializationMode``, its inputs from the upstream outputs already
@@ -59,13 +64,12 @@ from iwip_fmu.host.native import NativeUnavailable
 from ..pacing import Pacer
 from ..results.csv import RECORDERS
 from ..results.result import RunResult
-from ..scenario import Scenario, ScenarioError, load_scenario
-from ..ssp import SSD_PATH, SystemStructure, read_ssd
+from ..scenario import Scenario, ScenarioError, load_scenario, scenario_system, static_interface
+from ..ssp import SSD_PATH, SystemStructure, as_system, read_ssd
 from . import system as _system
 from .run import Run, start_values
 from .stepping import STEPPERS, resolve_stepper
 from .units import check_connector_units
-from .system import system_interface
 
 __all__ = [
     "Master",
@@ -80,11 +84,7 @@ __all__ = [
     "STEPPERS",
     "RECORDERS",
     "load_fmu",
-    "interface_of_fmus",
 ]
-
-#: ``interface_of_fmus(ssd, fmu_dir)``: the interface of an SSD's FMUs (see :func:`.system.system_interface`).
-interface_of_fmus = system_interface
 
 _LIVE_MASTERS: weakref.WeakSet[Master] = weakref.WeakSet()
 
@@ -100,8 +100,10 @@ class Master:
 
     Parameters
     ----------
-    ssd : path
-        ``SystemStructure.ssd``, a folder holding it or an ``.ssp`` (default: the shipped one).
+    ssd : SystemStructure or path
+        The command's structure (:func:`iwip_fmu.orchestration.ssp.read_ssd`), or
+        ``SystemStructure.ssd``, a folder holding it or an ``.ssp``, read here (default: the
+        shipped one).
     fmu_dir : path, optional
         Folder in which ``resources/X.fmu`` resolves to ``X.fmu`` (default: next to the SSD
         if present there, else ``fmus/build``).
@@ -115,12 +117,14 @@ class Master:
 
     Loading reads every modelDescription, checks every connection endpoint (exists,
     output -> input, Real) and derives the Gauss-Seidel order; all before any FMI call.
+    :meth:`run` checks the scenario's names against the loaded modelDescriptions (a
+    mismatch is one :class:`ScenarioError` naming the FMU and the variable).
     :meth:`run` reuses idle instances after ``fmi2Reset`` (the libraries stay loaded).
     """
 
     def __init__(
         self,
-        ssd: str | Path | None = None,
+        ssd: SystemStructure | str | Path | None = None,
         fmu_dir: str | Path | None = None,
         *,
         stepper: str = "auto",
@@ -130,7 +134,7 @@ class Master:
         self.recorder = _check_option("recorder", recorder, RECORDERS)
         if stepper == "native":
             resolve_stepper("native")  # fail now, before loading anything
-        self.system: SystemStructure = read_ssd(ssd or SSD_PATH)
+        self.system: SystemStructure = as_system(ssd)
         self.fmu_dir = fmu_dir
         self.fmus: dict[str, LoadedFMU] = _system.load_fmus(self.system, fmu_dir)
         _system.check_connections(self.system, self.fmus)
@@ -186,6 +190,7 @@ class Master:
         *,
         stepper: str | None = None,
         recorder: str | None = None,
+        keep_results: bool | None = None,
     ) -> RunResult:
         """Run ``scenario``; write ``results.csv``, ``metrics.json`` and ``figure.png`` to ``out_dir``.
 
@@ -203,6 +208,11 @@ class Master:
         stepper, recorder : str, optional
             This run's options (default: the master's); what ran is in
             :attr:`RunResult.stepper` / :attr:`RunResult.recorder` and ``metrics.json``.
+        keep_results : bool or None
+            True: every row in memory for :attr:`RunResult.results` (refused before the run if
+            it cannot fit); False: rows only streamed to ``results.csv``, constant memory,
+            ``results`` None; None (default): kept when they fit in a quarter of the available
+            memory (:mod:`.run`).
 
         Raises
         ------
@@ -216,7 +226,7 @@ class Master:
         """
         stepper = _check_option("stepper", stepper or self.stepper, STEPPERS)
         recorder = _check_option("recorder", recorder or self.recorder, RECORDERS)
-        scenario.check(self.interface())
+        scenario.check(self.interface(), {c: f.path for c, f in self.fmus.items()})
         for ch in scenario.changes:
             if ch.target in self.sources:
                 raise ScenarioError(
@@ -230,7 +240,9 @@ class Master:
                     f"from {self.sources[p.target]}; pulses act on unconnected inputs"
                 )
         out = Path(out_dir) if out_dir is not None else None
-        return Run(self, scenario, out, progress, chunk, figure, pacer, recorder, stepper).execute()
+        return Run(
+            self, scenario, out, progress, chunk, figure, pacer, recorder, stepper, keep_results
+        ).execute()
 
     def close(self) -> None:
         """Free the idle instances kept for reuse (the libraries stay loaded, see the module doc).
@@ -268,9 +280,15 @@ before_finalize(_close_all_masters)  # idle instances are freed while the librar
 _MASTERS: dict[tuple, Master] = {}
 
 
-def get_master(ssd: str | Path | None = None, fmu_dir: str | Path | None = None) -> Master:
-    """A cached :class:`Master` for ``(ssd, fmu_dir)``; rebuilt when an FMU file or the SSD changed."""
-    key = (str(Path(ssd or SSD_PATH).resolve()), str(Path(fmu_dir).resolve()) if fmu_dir else None)
+def get_master(
+    ssd: SystemStructure | str | Path | None = None, fmu_dir: str | Path | None = None
+) -> Master:
+    """A cached :class:`Master` for ``(ssd, fmu_dir)``; rebuilt when an FMU file or the SSD changed.
+
+    ``ssd``: a :class:`~iwip_fmu.orchestration.ssp.SystemStructure` (keyed by what it was
+    read from) or a path (None: the shipped SSD)."""
+    origin = ssd.origin if isinstance(ssd, SystemStructure) else Path(ssd or SSD_PATH)
+    key = (str(origin.resolve()), str(Path(fmu_dir).resolve()) if fmu_dir else None)
     m = _MASTERS.get(key)
     if m is not None and not m.is_stale():
         return m
@@ -298,6 +316,7 @@ def run_scenario(
     *,
     stepper: str = "auto",
     recorder: str = "auto",
+    keep_results: bool | None = None,
 ) -> RunResult:
     """Run a scenario (a :class:`Scenario`, a path or a shipped scenario's name).
 
@@ -305,11 +324,15 @@ def run_scenario(
     scenario's ``simulation.system`` or the shipped ``SystemStructure.ssd``. ``realtime``:
     None (as fast as possible), a target real-time factor (``1.0`` = wall clock) or a
     :class:`iwip_fmu.orchestration.pacing.Pacer` (see :func:`make_pacer`); the lateness statistics
-    go into ``metrics.json`` under ``"pacing"``. ``stepper``/``recorder``: see :class:`Master`.
+    go into ``metrics.json`` under ``"pacing"``. ``stepper``/``recorder``/``keep_results``: see
+    :meth:`Master.run`.
     """
-    if not isinstance(scenario, Scenario):
-        scenario = load_scenario(scenario)
-    m = get_master(ssd or scenario.system, fmu_dir)
+    if isinstance(scenario, Scenario):
+        system = as_system(ssd or scenario.system)
+    else:  # parse -> system: the SSD read once, the scenario checked against its tables
+        system = read_ssd(ssd or scenario_system(scenario) or SSD_PATH)
+        scenario = load_scenario(scenario, interface=static_interface(system))
+    m = get_master(system, fmu_dir)
     return m.run(
         scenario,
         out_dir=out_dir,
@@ -317,4 +340,5 @@ def run_scenario(
         pacer=make_pacer(realtime, scenario.step),
         stepper=stepper,
         recorder=recorder,
+        keep_results=keep_results,
     )

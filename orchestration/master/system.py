@@ -9,11 +9,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from iwip_fmu.host.fmi3 import load_any
-from iwip_fmu.host.fmu import Interface, LoadedFMU
+from iwip_fmu.host.loading import LoadedFMU, load_fmu
 
 from ..scenario import Scenario
-from ..ssp import SSD_PATH, SspError, SystemStructure, read_ssd
+from ..ssp import SspError, SystemStructure
 
 __all__ = [
     "load_fmus",
@@ -22,20 +21,13 @@ __all__ = [
     "connection_sources",
     "layout",
     "columns",
-    "system_interface",
 ]
 
 
 def load_fmus(system: SystemStructure, fmu_dir: str | Path | None = None) -> dict[str, LoadedFMU]:
     """``{component: LoadedFMU}`` in SSD order (``fmu_dir``: where ``resources/X.fmu`` resolves);
-    FMI 2.0 and 3.0 FMUs alike (:func:`iwip_fmu.host.fmi3.load_any`)."""
-    return {c: load_any(system.resolve_source(c, fmu_dir), c) for c in system.components}
-
-
-def system_interface(ssd: str | Path | None = None, fmu_dir: str | Path | None = None) -> Interface:
-    """``{component: {variable: VarInfo}}`` from the modelDescriptions of the SSD's FMUs."""
-    s = read_ssd(ssd or SSD_PATH)
-    return {c: load_any(s.resolve_source(c, fmu_dir), c).interface() for c in s.components}
+    FMI 2.0 and 3.0 FMUs alike (:func:`iwip_fmu.host.loading.load_fmu`)."""
+    return {c: load_fmu(p, c) for c, p in system.fmu_paths(fmu_dir).items()}
 
 
 def check_connections(system: SystemStructure, fmus: dict[str, LoadedFMU]) -> None:

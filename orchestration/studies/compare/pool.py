@@ -4,9 +4,9 @@ Why a process pool here and not the sweep's Dask runner: the comparison is part 
 install (Dask is the optional ``[sweep]`` extra), its units of work are heterogeneous (a
 pair of cases, or a bisection whose next magnitude depends on the last run) and it runs on
 one host. The workers do load their FMUs as the sweep's do: the coordinator reads the FMU
-bundle once (:func:`~iwip_fmu.orchestration.studies.sweep.bundle.fmu_bundle`) and each
+bundle once (:func:`~iwip_fmu.orchestration.master.bundle.fmu_bundle`) and each
 spawned worker writes it once and loads its own master from it
-(:func:`~iwip_fmu.orchestration.studies.sweep.bundle.bundle_master`), so no ctypes object
+(:func:`~iwip_fmu.orchestration.master.bundle.bundle_master`), so no ctypes object
 crosses a process boundary. Every run is independent and deterministic, so the numbers do
 not depend on the number of workers.
 """
@@ -18,7 +18,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from ..sweep.bundle import bundle_master, fmu_bundle
+from ...master.bundle import bundle_master, fmu_bundle
 from .runner import Runner, bisect_push
 
 #: A unit of work: ``("cases", (Case, ...))`` -> list of metrics, or

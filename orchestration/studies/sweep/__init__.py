@@ -4,14 +4,14 @@ A campaign (TOML, ``orchestration/campaigns/``; format and semantics in docs/cam
 expands a base scenario into cases, run once per controller variant (STW, DO-STW, ...) by
 the fmpy master on a Dask cluster or serially in-process; results are one table (Parquet +
 CSV), one row per case, a summary and figures. Modules: :mod:`.campaign` (model, parsing),
-:mod:`.targets`, :mod:`.bundle` (FMUs for workers), :mod:`.journal`, :mod:`.runner`,
-:mod:`.summary`, :mod:`.figures`.
+:mod:`.targets`, :mod:`.journal`, :mod:`.runner`, :mod:`.summary`, :mod:`.figures`; the FMUs
+for the workers come from :mod:`iwip_fmu.orchestration.master.bundle` (shared with compare).
 
     camp = load_campaign("smoke")
     res = run_campaign(camp, "out/sweeps/smoke", workers=2)   # -> SweepResult(.table, ...)
 """
 
-from .bundle import bundle_master, fmu_bundle, materialize_bundle
+from ...master.bundle import bundle_master, fmu_bundle, materialize_bundle
 from .campaign import (
     CAMPAIGN_DIR,
     DERIVED_COLUMNS,

@@ -24,11 +24,12 @@ from ...scenario import (
     Interface,
     Scenario,
     ScenarioError,
-    default_interface,
     read_toml,
     scenario_path,
     shipped_path,
+    static_interface,
 )
+from ...ssp import SystemStructure, as_system
 from .targets import CampaignError, apply_target, base_value, is_integer_target, target_kind
 
 #: Folder of the shipped campaigns.
@@ -170,7 +171,9 @@ class Campaign:
     axes: tuple[Axis, ...]
     summary: dict
     interface: Interface
-    fmu_dir: str | Path | None = None  # where default start values are looked up
+    #: The system structure the names were checked against (read once while loading; the
+    #: sweep builds, bundles and runs this one).
+    structure: SystemStructure | None = None
 
     @property
     def name(self) -> str:
@@ -256,9 +259,7 @@ class Campaign:
             for t in a.targets:
                 vv = v
                 if a.relative:
-                    vv = float(v) * base_value(
-                        d, t, self.interface, self.source, a.name, self.system, self.fmu_dir
-                    )
+                    vv = float(v) * base_value(d, t, self.interface, self.source, a.name)
                 apply_target(d, t, vv, self.interface)
         try:
             sc = Scenario.from_dict(
@@ -306,18 +307,22 @@ def list_campaigns() -> list[str]:
 
 
 def load_campaign(
-    path: str | Path, interface: Interface | None = None, fmu_dir: str | Path | None = None
+    path: str | Path,
+    interface: Interface | None = None,
+    system: SystemStructure | str | Path | None = None,
 ) -> Campaign:
     """Load and validate a campaign file (a path or a shipped campaign's name).
 
-    Names are checked against ``interface`` (default: the modelDescriptions of the FMUs in
-    ``fmu_dir`` or ``fmus/build`` when built, else the static interface).
-    Raises :class:`CampaignError` naming the file, the key and what was expected.
+    ``system``: the structure to run on (default: the base scenario's, else the shipped one;
+    read once, kept as :attr:`Campaign.structure`). Names are checked against ``interface``
+    (default: :func:`iwip_fmu.orchestration.scenario.static_interface` of that structure:
+    the declaration tables, no FMU is read). Raises :class:`CampaignError` naming the file,
+    the key and what was expected.
     """
     p = campaign_path(path)
     d = read_toml(p, CampaignError)
     return campaign_from_dict(
-        d, source=str(p), base_dir=p.parent, interface=interface, fmu_dir=fmu_dir
+        d, source=str(p), base_dir=p.parent, interface=interface, system=system
     )
 
 
@@ -440,9 +445,10 @@ def campaign_from_dict(
     source: str = "<dict>",
     base_dir: str | Path | None = None,
     interface: Interface | None = None,
-    fmu_dir: str | Path | None = None,
+    system: SystemStructure | str | Path | None = None,
 ) -> Campaign:
-    """Validate a campaign given as a dict (the parsed TOML) and build it.
+    """Validate a campaign given as a dict (the parsed TOML) and build it
+    (``interface``, ``system``: see :func:`load_campaign`).
 
     Raises :class:`CampaignError` naming ``source``, the key and what was expected.
     """
@@ -453,8 +459,13 @@ def campaign_from_dict(
         if k not in _TOP_KEYS:
             raise checks.unknown(src, "top level", k, _TOP_KEYS, error=CampaignError)
     base_path, base_dict = _base(src, bdir, d)
+    sim = base_dict.get("simulation")
+    named = sim.get("system") if isinstance(sim, dict) else None
+    if not (isinstance(named, str) and Path(named).exists()):
+        named = None  # absent, or invalid and named by the check of the base below
+    structure = as_system(system if system is not None else named)
     if interface is None:
-        interface = default_interface(base_dict.get("simulation", {}).get("system"), fmu_dir)
+        interface = static_interface(structure)
     # validate the merged base as a scenario (the campaign's own keys come on top)
     try:
         Scenario.from_dict(
@@ -476,12 +487,17 @@ def campaign_from_dict(
     seed_target = checks.string(
         src,
         "seed_target",
-        d.get("seed_target", "plant.seed" if "seed" in interface.get("plant", {}) else ""),
+        d.get("seed_target", "plant.seed" if "seed" in (interface.get("plant") or {}) else ""),
         error=CampaignError,
     )
     if seed_target:
         kind = target_kind(src, "seed_target", seed_target, interface)
-        if kind[0] != "var" or kind[3] is None or kind[3].type != "Integer":
+        info = kind[3] if kind[0] == "var" else None
+        if (
+            kind[0] != "var"
+            or (info is None and kind[2] == "preset")
+            or (info is not None and info.type != "Integer")
+        ):
             raise CampaignError(
                 f'{src}: seed_target: expected an Integer parameter "component.variable" or "", got {seed_target!r}'
             )
@@ -532,7 +548,7 @@ def campaign_from_dict(
         tuple(axes),
         summary,
         interface,
-        fmu_dir,
+        structure,
     )
 
 
@@ -573,7 +589,10 @@ def _parse_axis(src: str, i: int, a: Any, interface: Interface, taken: list[str]
         for t, k in zip(targets, kinds):
             if (
                 k[0] == "var"
-                and (k[3] is None or k[3].type not in ("Real", "Integer"))
+                and (
+                    (k[3] is None and k[2] == "preset")
+                    or (k[3] is not None and k[3].type not in ("Real", "Integer"))
+                )
                 or k[0] == "push"
                 and k[2] == "target"
                 or k[0] == "sim"

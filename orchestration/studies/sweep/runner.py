@@ -20,9 +20,10 @@ import numpy as np
 
 from iwip_fmu.fileio import atomic_write, jsonable
 
+from ...master.bundle import bundle_master, fmu_bundle
 from ...metrics import recovery
 from ...scenario import Scenario
-from .bundle import bundle_master, fmu_bundle
+from ...ssp import SystemStructure
 from .campaign import Campaign, Case, load_campaign
 from .figures import write_figures
 from .journal import out_lock, read_journal, write_entry
@@ -146,7 +147,7 @@ def run_campaign(
     workers: int | None = None,
     scheduler: str | None = None,
     client=None,
-    ssd: str | Path | None = None,
+    ssd: SystemStructure | str | Path | None = None,
     fmu_dir: str | Path | None = None,
     limit: int | None = None,
     progress: bool | None = None,
@@ -178,7 +179,7 @@ def run_campaign(
     out = Path(out)
     (out / "journal").mkdir(parents=True, exist_ok=True)
     with out_lock(out):
-        bundle = fmu_bundle(ssd or camp.system, fmu_dir)
+        bundle = fmu_bundle(ssd if ssd is not None else camp.structure, fmu_dir)
         cases = camp.cases(bundle["id"])
         atomic_write(
             out / "campaign.json",

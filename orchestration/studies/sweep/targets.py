@@ -7,19 +7,13 @@ selects a preset), ``simulation.stop_time|step|scheme``, ``push.FIELD`` (every p
 
 from __future__ import annotations
 
-import functools
 import math
-from pathlib import Path
 from typing import Any
 
-from fmpy import read_model_description
-
 from iwip_fmu.model.params import DEFAULT, PARAM_INFO
-from iwip_fmu.model.variables import SPECS
 
 from ... import checks
 from ...scenario import Interface, ScenarioError
-from ...ssp import SSD_PATH, read_ssd
 
 
 class CampaignError(ScenarioError):
@@ -43,8 +37,8 @@ def target_kind(src: str, where: str, target: str, interface: Interface) -> tupl
     """Classify and check a target.
 
     Returns ``("sim", key)``, ``("push", index or None, field)`` or ``("var", comp, var, info)``
-    (``info`` None for ``controller.preset``). Raises :class:`CampaignError` naming ``src`` and
-    ``where``.
+    (``info`` None for ``controller.preset`` and for a component without a declaration table,
+    whose names the master checks). Raises :class:`CampaignError` naming ``src`` and ``where``.
     """
     if not isinstance(target, str):
         raise CampaignError(f"{src}: {where}: expected a target string, got {target!r}")
@@ -67,9 +61,11 @@ def target_kind(src: str, where: str, target: str, interface: Interface) -> tupl
             )
         return ("push", idx, PULSE_FIELDS[parts[0]])
     comp, _, var = target.partition(".")
-    if var == "preset" and comp in interface and "k1" in interface[comp]:
+    if var == "preset" and "k1" in (interface.get(comp) or {}):
         return ("var", comp, var, None)
     comp, var, info = checks.split_target(src, where, target, interface, error=CampaignError)
+    if info is None:
+        return ("var", comp, var, None)
     if info.causality not in ("parameter", "input") or info.variability == "constant":
         raise CampaignError(
             f"{src}: {where}: expected a parameter or input, but {target} has causality {info.causality!r}"
@@ -115,15 +111,7 @@ def apply_target(d: dict, target: str, value: Any, interface: Interface) -> None
         tab[var] = value
 
 
-def base_value(
-    d: dict,
-    target: str,
-    interface: Interface,
-    src: str,
-    axis: str,
-    ssd: str | Path | None = None,
-    fmu_dir: str | Path | None = None,
-) -> float:
+def base_value(d: dict, target: str, interface: Interface, src: str, axis: str) -> float:
     """The value a relative axis multiplies: the scenario's, else the variable's default
     (:func:`default_start`). Raises :class:`CampaignError` if it is not a number."""
     kind = target_kind(src, f"[[axis]] {axis!r} targets", target, interface)
@@ -139,12 +127,7 @@ def base_value(
         _, comp, var, _info = kind
         v = d.get(comp, {}).get(var)
         if v is None:
-            v = default_start(
-                comp,
-                var,
-                None if ssd is None else str(ssd),
-                None if fmu_dir is None else str(fmu_dir),
-            )
+            v = default_start(comp, var, interface)
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise CampaignError(
             f"{src}: [[axis]] {axis!r}: relative = true needs a numeric base value of {target!r} "
@@ -153,37 +136,16 @@ def base_value(
     return float(v)
 
 
-@functools.cache
-def default_start(
-    comp: str, var: str, ssd: str | None = None, fmu_dir: str | None = None
-) -> float | None:
+def default_start(comp: str, var: str, interface: Interface) -> float | None:
     """Default of ``comp.var``: Table I for the model parameters (every FMU's default), else
-    the start value in the declaration table of the component's FMU
-    (:data:`iwip_fmu.model.variables.SPECS`, by the SSD source's model name), else in the
-    built FMU's modelDescription (read as XML, the FMU is not loaded); None if unknown."""
+    the start value ``interface`` declares (the declaration tables,
+    :data:`iwip_fmu.model.variables.SPECS`; no FMU is read); None if unknown."""
     if var in PARAM_INFO:
         return getattr(DEFAULT, var)
-    try:
-        source = read_ssd(ssd or SSD_PATH).resolve_source(comp, fmu_dir)
-    except Exception:  # unreadable SSD or unknown component: the caller names the target
+    start = getattr((interface.get(comp) or {}).get(var), "start", None)
+    if start in (None, "") or isinstance(start, bool):
         return None
-    spec = SPECS.get(source.stem)
-    if spec is not None:
-        starts = [v.start for v in spec.variables if v.name == var]
-    else:
-        try:
-            starts = [
-                v.start
-                for v in read_model_description(str(source), validate=False).modelVariables
-                if v.name == var
-            ]
-        except Exception:  # not built or unreadable
-            return None
     try:
-        return (
-            float(starts[0])
-            if starts and starts[0] not in (None, "") and not isinstance(starts[0], bool)
-            else None
-        )
+        return float(start)
     except (TypeError, ValueError):
         return None

@@ -13,23 +13,26 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from ...master import FmuLoadError, Master, get_master
-from ...ssp import SSD_PATH, read_ssd
+from ..ssp import SystemStructure, as_system
+from . import FmuLoadError, Master, get_master
 
 
-def fmu_bundle(ssd: str | Path | None = None, fmu_dir: str | Path | None = None) -> dict:
+def fmu_bundle(
+    ssd: SystemStructure | str | Path | None = None, fmu_dir: str | Path | None = None
+) -> dict:
     """The system structure and the FMUs it names, as bytes: what the workers receive.
+
+    ``ssd``: the command's structure (or a path read here; None: the shipped SSD).
 
     ``{"id": content hash, "ssd": (file name, bytes), "fmus": {file name: bytes}}``. The id
     hashes the SSD and the zip entries' CRCs except modelDescription.xml (whose guid and
     date change with every build of identical sources). Raises :class:`FmuLoadError` naming
     the component and file of a missing or unreadable FMU, before any case runs.
     """
-    s = read_ssd(ssd or SSD_PATH)
+    s = as_system(ssd)
     fmus: dict[str, bytes] = {}
     h = hashlib.sha256(s.path.read_bytes())
-    for c in s.components:
-        p = s.resolve_source(c, fmu_dir)
+    for c, p in s.fmu_paths(fmu_dir).items():
         if not p.is_file():
             raise FmuLoadError(
                 f"{c}: {p}: FMU not found (build the FMUs with `iwip-fmu build` or pass --fmu-dir)"
