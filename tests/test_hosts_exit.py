@@ -83,8 +83,7 @@ def staged(built_fmus, tmp_path_factory) -> Path:
 
 def test_fmpy_ecospy_libcosim_in_one_process_exit_cleanly(staged, tmp_path):
     _tools_or_skip()
-    runs = int(os.environ.get("IWIP_EXIT_RUNS", "3"))
-    for i in range(runs):
+    for i in range(3):
         out = tmp_path / f"run{i}"
         out.mkdir()
         r = subprocess.run(
