@@ -5,8 +5,8 @@ qemu-system-arm (mps2-an500), its UART on a TCP socket, reached through ``iwip-f
   through the first push: within 1e-9 of the plant-FMU run (the board's doubles are IEEE-754
   binary64 on the M7's FPU; only newlib's ``sin``/``cos`` can differ from glibc's, in the last bit;
   benchmarks/mcu_lockstep.py runs the full 30 s);
-* gateway process tests of the Linux C bench rerun unchanged against the board (a dying bench,
-  wrong key, clamp/config refusal, the review's H1 triggers with torque 0 on every fault) and the
+* gateway process tests of the Linux C bench rerun unchanged against the board (wrong key,
+  clamp/config refusal, the review's H1 triggers with torque 0 on every fault) and the
   C bench's datagram fuzz (1 000 datagrams) during a live session;
 * the serial link itself hostile: truncated, overlong, badly escaped and corrupted frames injected
   both ways during a live session: dropped and counted by the board and by the bridge, the
@@ -95,13 +95,13 @@ def rerun_with_board(module, names, namespace: dict) -> None:
 
 # Process tests that hold under emulation: they judge answers and counts, not how fast they come.
 # Not rerun here: the Linux tests with sub-second step timeouts (a bench that stops answering, the
-# hostile UDP relay with its pauses) or 10 000-datagram floods (1.5 MB through a UART that QEMU
+# hostile UDP relay with its pauses), the dying bench (40 s of waiting for timeouts; the bridge
+# adds nothing to it), 10 000-datagram floods (1.5 MB through a UART that QEMU
 # feeds one byte per main-loop iteration: minutes), and the 1 500-step random-torque lockstep run,
 # which swings theta1 to 1 rad where newlib's sin/cos and glibc's differ in the last bit (README).
 rerun_with_board(
     gb,
     [
-        "test_bench_killed_mid_run_fails_within_timeout",
         "test_wrong_key_actuates_nothing",
         "test_torque_clamp_and_config_refusal",
     ],
@@ -276,22 +276,36 @@ def test_mcu_hostile_serial_link_frames_dropped_and_counted(key_file):  # noqa: 
     key = P.load_key(key_file)
     tamper = _Tamper()
     b2c_bad = {"bad_crc": 0, "truncated": 0}
+    rest = bytearray()
     seen = [0]
 
-    def b2c(d: bytes) -> bytes:  # the board's stream: a flipped bit or a cut frame now and then
-        seen[0] += 1
-        if seen[0] % 29 == 0 and len(d) > 12:
-            b2c_bad["truncated"] += 1
-            return bytes((SB.END,)) + d[1:4] + bytes((SB.END,)) + d
-        if seen[0] % 31 == 0 and len(d) > 12:
-            b = bytearray(d)
-            i = 5
-            while b[i] in (SB.END, SB.ESC) or b[i] ^ 4 in (SB.END, SB.ESC):
-                i += 1
-            b[i] ^= 4
-            b2c_bad["bad_crc"] += 1
-            return bytes(b) + SB.encode_frame(SB.KIND_LOG, b"bench: noise check")
-        return d
+    def b2c(d: bytes) -> bytes:
+        """The board's stream, re-framed: every real frame passes intact; before every 13th a cut
+        copy (truncated), before every 17th a copy with one bit flipped (bad CRC)."""
+        rest.extend(d)
+        out = bytearray()
+        while SB.END in rest:
+            i = rest.index(SB.END)
+            body = bytes(rest[:i])
+            del rest[: i + 1]
+            if not body:
+                continue
+            seen[0] += 1
+            if seen[0] % 13 == 0 and SB.ESC not in body[:3]:
+                out += bytes((SB.END,)) + body[:3] + bytes((SB.END,))
+                b2c_bad["truncated"] += 1
+            if seen[0] % 17 == 0:
+                j = next(
+                    k
+                    for k in range(4, len(body))
+                    if body[k - 1] != SB.ESC and SB.ESC not in (body[k], body[k] ^ 4)
+                )
+                bad = bytearray(body)
+                bad[j] ^= 4
+                out += bytes((SB.END,)) + bad + bytes((SB.END,))
+                b2c_bad["bad_crc"] += 1
+            out += bytes((SB.END,)) + body + bytes((SB.END,))
+        return bytes(out)
 
     board = mcubench.Board(key)
     bridge = SB.SerialBridge(board.serial, c2b=tamper, b2c=b2c, log=lambda line: None)
@@ -317,11 +331,10 @@ def test_mcu_hostile_serial_link_frames_dropped_and_counted(key_file):  # noqa: 
         assert counts.get(f"serial.dropped.{kind}", 0) == tamper.injected[kind] > 0, kind
     assert counts["accepted.COMMAND"] == 300 and counts.get("safety.fault", 0) == 0
     assert counts.get("serial.rx_overruns", 0) == 0
-    # the board->host direction: what the bridge's decoder dropped is what was broken (a cut frame
-    # is one truncated or bad-CRC frame; the real frame after it arrives whole)
-    dropped = sum(mine.get(f"serial.dropped.{k}", 0) for k in ("truncated", "bad_crc"))
-    assert b2c_bad["truncated"] > 0 and b2c_bad["bad_crc"] > 0
-    assert dropped == b2c_bad["truncated"] + b2c_bad["bad_crc"], mine
+    # the board->host direction: the bridge's decoder dropped exactly the broken copies
+    for kind in ("truncated", "bad_crc"):
+        assert mine.get(f"serial.dropped.{kind}", 0) == b2c_bad[kind] > 0, (kind, mine)
+    assert mine.get("serial.dropped.bad_escape", 0) == mine.get("serial.dropped.overlong", 0) == 0
 
 
 def _boot_output(
