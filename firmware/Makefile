@@ -81,9 +81,14 @@ $(B)/mps2-board/iwip-bench.elf: $(MCU_SRC) $(MPS2_SRC) $(MPS2_HDR) | $(B)/mps2-b
 $(A)/mcu_unit: src/frame.c src/drbg.c src/sha256.c tests/mcu_unit.c $(HDRS) | $(A)
 	$(CC) $(CPPFLAGS) $(CFLAGS) $(SAN) -o $@ src/frame.c src/drbg.c src/sha256.c tests/mcu_unit.c
 
-mcu-check: $(A)/mcu_unit $(B)/mps2/iwip-bench.elf
+# without the cross compiler or QEMU the emulated run is skipped with a message (scripts/setup.sh
+# installs both; tests/test_firmware_mcu.py fails under CI=true without them)
+mcu-check: $(A)/mcu_unit
 	./$(A)/mcu_unit
-	$(PYTHON) tests/mcu_smoke.py --qemu $(QEMU_ARM) --image $(B)/mps2/iwip-bench.elf
+	@if command -v $(ARM_CC) >/dev/null 2>&1 && command -v $(QEMU_ARM) >/dev/null 2>&1; then \
+	  $(MAKE) --no-print-directory $(B)/mps2/iwip-bench.elf $(B)/mps2-board/iwip-bench.elf && \
+	  $(PYTHON) tests/mcu_smoke.py --qemu $(QEMU_ARM) --image $(B)/mps2/iwip-bench.elf; \
+	else echo "mcu-check: no $(ARM_CC) or $(QEMU_ARM): the emulated run is skipped"; fi
 
 # RAM/flash of the protocol core (sha256 + wire + bench; no plant, no port): object sizes, the core
 # linked with stub HAL functions (tests/size_probe.c), sizeof(iwip_bench), and the deepest stack frame.
@@ -121,7 +126,10 @@ sizes: | $(B)
 	  arm-none-eabi-size -A $(B)/mps2/iwip-bench.elf | grep -E '^\.(vectors|text|ARM.exidx|data|bss|stack) '; \
 	  arm-none-eabi-size -A $(B)/mps2/iwip-bench.elf | awk '/^\.(vectors|text|ARM.exidx|data) /{f+=$$2} /^\.(data|bss|stack) /{r+=$$2} \
 	    END{printf "flash %d bytes, RAM %d bytes (incl. stack)\n", f, r}'; \
-	  arm-none-eabi-nm -S --size-sort $(B)/mps2/iwip-bench.elf | awk '$$4=="P"||$$4=="the_bench"||$$4=="arena"{printf "  %-10s %d bytes\n", $$4, strtonum("0x"$$2)}'; \
+	  arm-none-eabi-nm -S -t d --size-sort $(B)/mps2/iwip-bench.elf | \
+	    awk '$$4=="P"{print "  of which the port (3 simulated plants with their delay rings, DRBG, frame buffer): " $$2+0 " bytes"} \
+	      $$4=="the_bench"{print "  of which the bench core (iwip_bench): " $$2+0 " bytes"} \
+	      $$4=="arena"{print "  of which newlib'"'"'s Bigint arena (strtod, printf of doubles): " $$2+0 " bytes"}'; \
 	fi
 
 clean:
