@@ -609,6 +609,16 @@ def test_f10_host_and_port_are_validated(bench_cls, key_file, args, opt):
     assert len(err) == 1 and opt in err[0] and "Traceback" not in r.stderr, r.stderr
 
 
+@pytest.mark.parametrize("args", [["--host", "localhost"], ["--port", "65536"]])
+def test_f10_a_refused_option_writes_no_key(bench_cls, tmp_path, args):
+    """--gen-key with a refused --host or --port: one line naming the option, and no key file left
+    behind (the options are checked before the key is written), on both benches."""
+    path = tmp_path / "new.key"
+    r = _bench_cli(bench_cls, "--key-file", str(path), "--gen-key", *args, "--exit-after", "0")
+    assert r.returncode != 0 and args[0] in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not path.exists() and list(tmp_path.iterdir()) == []
+
+
 # --------------------------------------------------------------------------- F11, F12
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from dataclasses import replace
 
 from iwip_fmu.errors import ParameterError
 from iwip_fmu.gateway import protocol as P
@@ -111,12 +112,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def bench_config_from_args(args: argparse.Namespace) -> BenchConfig:
-    """Translate parsed arguments into a validated :class:`BenchConfig` (writes/reads the key file)."""
+    """Translate parsed arguments into a validated :class:`BenchConfig` (writes/reads the key file).
+
+    Every option is checked before the key file is touched: a refused ``--host`` or ``--port``
+    with ``--gen-key`` writes no key.
+    """
     if args.force and not args.gen_key:
         raise ParameterError("--force only goes with --gen-key")
+    checked = _config(args, key=bytes(32))  # raises on a bad option, before any file is written
     if args.gen_key:
         P.write_key(args.key_file, force=args.force)
-    key = P.load_key(args.key_file)
+    return replace(checked, key=P.load_key(args.key_file))
+
+
+def _config(args: argparse.Namespace, key: bytes) -> BenchConfig:
     own = {k: getattr(args, f"p_{k}") for k in PARAM_INFO if getattr(args, f"p_{k}") is not None}
     own.update({k: getattr(args, k) for k in PLANT_OPTIONS})
     own.update({k: getattr(args, k) for k in X0_NAMES})

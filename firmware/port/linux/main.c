@@ -536,6 +536,11 @@ int main(int argc, char **argv)
         return rc > 0 ? 0 : 2;
     if (check_options(&o, err, sizeof err) != 0)
         return die(err);
+    memset(&sa, 0, sizeof sa); /* every option is checked before --gen-key writes a key */
+    if (inet_pton(AF_INET, o.host, &sa.sin_addr) != 1) {
+        snprintf(err, sizeof err, "--host must be an IPv4 address, got '%s'", o.host);
+        return die(err);
+    }
     if (o.gen_key && iwip_key_generate(o.key_file, o.force, err, sizeof err) != 0)
         return die(err);
     if (iwip_key_load(o.key_file, key, err, sizeof err) != 0)
@@ -554,13 +559,8 @@ int main(int argc, char **argv)
     if (P.fd < 0)
         return die(strerror(errno));
     setsockopt(P.fd, SOL_SOCKET, SO_RCVBUF, &one, sizeof one);
-    memset(&sa, 0, sizeof sa);
     sa.sin_family = AF_INET;
     sa.sin_port = htons((uint16_t)o.port);
-    if (inet_pton(AF_INET, o.host, &sa.sin_addr) != 1) {
-        snprintf(err, sizeof err, "--host must be an IPv4 address, got '%s'", o.host);
-        return die(err);
-    }
     if (bind(P.fd, (struct sockaddr *)&sa, sizeof sa) != 0) {
         snprintf(err, sizeof err, "cannot bind %s:%ld: %s", o.host, o.port, strerror(errno));
         return die(err);
