@@ -47,7 +47,7 @@ class DisturbanceObserver(_slave.AdapterSlave):
 
     def initialize(self):
         try:
-            self.h = _params.check_positive("h", self.h)
+            self.h = _params.check_step(self.h)
             cfg = _make_config(self.__dict__)
         except _params.ParameterError as e:
             return self.fail(f"{self.call_name(Call.EXIT_INIT)}: {e}")

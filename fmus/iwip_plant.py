@@ -59,7 +59,7 @@ class IWIPPlant(_slave.AdapterSlave):
 
     def initialize(self):
         try:
-            self.h = _params.check_positive("h", self.h)
+            self.h = _params.check_step(self.h)
             plant = _make_plant(self.__dict__)
         except _params.ParameterError as e:
             return self.fail(f"{self.call_name(Call.EXIT_INIT)}: {e}")

@@ -84,7 +84,7 @@ class STWController(_slave.AdapterSlave):
     def initialize(self):
         try:
             cfg = _make_config(self.__dict__)
-            self.h = _params.check_positive("h", self.h)
+            self.h = _params.check_step(self.h)
         except _params.ParameterError as e:
             return self.fail(f"{self.call_name(Call.EXIT_INIT)}: {e}")
         self._cfg = cfg

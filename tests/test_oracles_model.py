@@ -29,7 +29,7 @@ from iwip_fmu.model.controller import (
     levant_gains,
 )
 from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig, observer_update
-from iwip_fmu.model.params import DEFAULT, ParameterError
+from iwip_fmu.model.params import DEFAULT, FLOORS, ParameterError
 from iwip_fmu.model.plant import (
     MAX_STEP_MIN,
     TORQUE_BOUND,
@@ -81,11 +81,11 @@ def test_table_one_and_derived_constants_by_hand():
     ],
 )
 def test_each_parameter_is_checked_and_named(name, bad):
-    with pytest.raises(ParameterError, match=f"parameter '{name}' must be finite and > 0"):
+    sign = ">=" if name == "g" else ">"  # g = 0 is a horizontal rig (issue 24 item 3)
+    with pytest.raises(ParameterError, match=f"parameter '{name}' must be finite and {sign} 0"):
         DEFAULT.with_(**{name: bad}).validated()
-    assert (
-        DEFAULT.with_(**{name: 1e-12}).validated().as_dict()[name] == 1e-12
-    )  # small but positive is fine
+    floor = FLOORS[name]  # the declared min: small but accepted
+    assert DEFAULT.with_(**{name: floor}).validated().as_dict()[name] == floor
 
 
 # -- controller ------------------------------------------------------------------------------------

@@ -34,12 +34,18 @@ def test_every_real_has_a_known_unit_and_no_bracket_prefix(name):
 
 
 def test_physical_bounds():
+    """The declared min is the smallest accepted value (issue 24 item 3; tests/test_declared_ranges.py)."""
+    from iwip_fmu.model.params import FLOORS, GAIN_MIN, STEP_MIN
+
     for spec in (V.PLANT, V.CONTROLLER, V.OBSERVER):
-        for n in ("i1", "i2", "l", "L", "m", "M", "g"):
-            assert spec.var(n).min == 0.0
-    for n in ("k1", "k2", "alpha1", "tau_max"):
-        assert V.CONTROLLER.var(n).min == 0.0
-    assert V.OBSERVER.var("phi").min == 0.0
+        for n in ("i1", "i2", "l", "L", "m", "M"):
+            assert 0.0 < spec.var(n).min == FLOORS[n]
+        assert spec.var("g").min == 0.0  # g = 0 accepted
+        assert spec.var("h").min == STEP_MIN > 0.0
+    for n in ("k1", "k2", "alpha1"):
+        assert V.CONTROLLER.var(n).min == GAIN_MIN > 0.0
+    assert V.CONTROLLER.var("tau_max").min == 0.0
+    assert V.OBSERVER.var("phi").min == GAIN_MIN
     assert (V.CONTROLLER.var("reading").min, V.CONTROLLER.var("reading").max) == (0, 1)
 
 

@@ -25,7 +25,14 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from .params import DEFAULT, IWIPParams, ParameterError, check_nonnegative, check_positive
+from .params import (
+    DEFAULT,
+    GAIN_MIN,
+    IWIPParams,
+    ParameterError,
+    check_at_least,
+    check_nonnegative,
+)
 
 READINGS = ("torque", "acceleration")
 
@@ -196,9 +203,9 @@ class ControllerConfig:
     def validated(self) -> ControllerConfig:
         """Return ``self`` after checking; raises :class:`ParameterError` naming the parameter."""
         self.params.validated()
-        check_positive("k1", self.gains.k1)
-        check_positive("k2", self.gains.k2)
-        check_positive("alpha1", self.gains.alpha1)
+        check_at_least("k1", self.gains.k1, GAIN_MIN)
+        check_at_least("k2", self.gains.k2, GAIN_MIN)
+        check_at_least("alpha1", self.gains.alpha1, GAIN_MIN)
         check_nonnegative("tau_max", self.tau_max)
         if self.gains.reading not in READINGS:
             raise ParameterError(

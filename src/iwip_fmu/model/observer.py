@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional
 
-from .params import DEFAULT, IWIPParams, ParameterError, check_positive
+from .params import DEFAULT, GAIN_MIN, IWIPParams, ParameterError, check_at_least
 
 
 def disturbance_measurement(
@@ -53,7 +53,7 @@ class ObserverConfig:
     def validated(self) -> ObserverConfig:
         """Return ``self`` after checking; raises :class:`ParameterError` naming the parameter."""
         self.params.validated()
-        check_positive("phi", self.phi)
+        check_at_least("phi", self.phi, GAIN_MIN)
         if self.tau_lag not in (0, 1):
             raise ParameterError(f"parameter 'tau_lag' must be 0 or 1, got {self.tau_lag!r}")
         return self

@@ -24,6 +24,24 @@ PARAM_INFO: dict[str, tuple[str, str]] = {
 }
 
 
+#: The smallest accepted value of each parameter of Table I (the declared ``min``, docs/model.md
+#: "Declared ranges"): a positive physical floor for the masses [kg], lengths [m] and inertias
+#: [kg.m2]; ``g`` may be 0 (a horizontal rig, a spin-up test): its floor is 0 itself.
+FLOORS: dict[str, float] = {
+    "i1": 1e-9,
+    "i2": 1e-9,
+    "l": 1e-6,
+    "L": 1e-6,
+    "m": 1e-6,
+    "M": 1e-6,
+    "g": 0.0,
+}
+#: The smallest accepted nominal step ``h`` [s] (1 ns: libcosim's time resolution).
+STEP_MIN = 1e-9
+#: The smallest accepted gain (STW ``k1``, ``k2``, ``alpha1``; observer ``phi``).
+GAIN_MIN = 1e-9
+
+
 def check_positive(name: str, value: float) -> float:
     """Return ``float(value)`` or raise :class:`ParameterError` unless it is finite and > 0."""
     v = float(value)
@@ -38,6 +56,22 @@ def check_nonnegative(name: str, value: float) -> float:
     if not math.isfinite(v) or v < 0.0:
         raise ParameterError(f"parameter '{name}' must be finite and >= 0, got {value!r}")
     return v
+
+
+def check_at_least(name: str, value: float, floor: float) -> float:
+    """Return ``float(value)`` unless it is not finite, not > 0 (:func:`check_positive`'s message)
+    or below the positive ``floor``, the parameter's declared ``min`` (:class:`ParameterError`)."""
+    v = check_positive(name, value)
+    if v < floor:
+        raise ParameterError(
+            f"parameter '{name}' must be >= {floor!r} (its declared min), got {value!r}"
+        )
+    return v
+
+
+def check_step(value: float) -> float:
+    """The nominal step ``h`` [s]: finite and >= :data:`STEP_MIN` (:func:`check_at_least`)."""
+    return check_at_least("h", value, STEP_MIN)
 
 
 def check_finite(name: str, value: float) -> float:
@@ -89,7 +123,8 @@ class IWIPParams:
         return self.m * self.l + self.M * self.L
 
     def validated(self) -> IWIPParams:
-        """Return ``self`` after checking every parameter is finite and positive.
+        """Return ``self`` after checking every parameter is finite and at least its floor
+        (:data:`FLOORS`: ``g >= 0``, the others positive).
 
         Raises
         ------
@@ -97,7 +132,12 @@ class IWIPParams:
             Naming the first offending parameter and its value.
         """
         for f in fields(self):
-            check_positive(f.name, getattr(self, f.name))
+            floor = FLOORS[f.name]
+            v = getattr(self, f.name)
+            if floor > 0.0:
+                check_at_least(f.name, v, floor)
+            else:
+                check_nonnegative(f.name, v)
         return self
 
     def with_(self, **changes: float) -> IWIPParams:

@@ -16,17 +16,20 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from .controller import PRESETS, READINGS
-from .params import DEFAULT, PARAM_INFO
+from .params import DEFAULT, FLOORS, GAIN_MIN, PARAM_INFO, STEP_MIN
 from .plant import (
     DELAY_STEPS_MAX,
     MAX_STEP_MIN,
     MOTOR_KT_MAX,
     MOTOR_OPTIONS,
+    STATE_BOUND,
     STEP_BOUND,
     SUBSTEPS_MAX,
 )
 
 CAUSALITIES = ("parameter", "input", "output")
+#: The smallest positive double: the declared ``min`` of a parameter that takes any value > 0.
+ANY_POSITIVE = 5e-324
 TYPES = ("Real", "Integer", "Boolean", "String")
 
 #: unit -> SI base-unit exponents (None: not expressible with integer exponents)
@@ -58,8 +61,8 @@ class Var:
     ``variability`` defaults to ``fixed`` for parameters, ``continuous`` for Real inputs
     and outputs, ``discrete`` otherwise. ``unit`` is written as the ``unit`` attribute of a
     Real (FMI 2.0 has none on Integer; there it is documentation only). ``min``/``max``
-    are the physical bounds (inclusive, as FMI's); the model's checks may be stricter
-    (e.g. masses ``> 0``).
+    are the accepted range (inclusive, as FMI's): the model accepts every bound and refuses
+    the value just outside it (``tests/test_ranges.py``; docs/model.md "Declared ranges").
     """
 
     name: str
@@ -170,17 +173,20 @@ def _out(name, unit, text, type_="Real") -> Var:
 
 #: The model parameters of Table I (every FMU carries its own copy).
 MODEL: tuple[Var, ...] = tuple(
-    _par(name, "Real", getattr(DEFAULT, name), unit, f"{text} (Table I)", 0.0)
+    _par(name, "Real", getattr(DEFAULT, name), unit, f"{text} (Table I)", FLOORS[name])
     for name, (unit, text) in PARAM_INFO.items()
 )
 MODEL_NAMES = tuple(v.name for v in MODEL)
 
 #: Initial plant state (eq. (12)'s x at the start time).
-X0: tuple[Var, ...] = (
-    _par("theta1_0", "Real", 0.0, "rad", "initial pendulum angle from the upright vertical"),
-    _par("dtheta1_0", "Real", 0.0, "rad/s", "initial pendulum rate"),
-    _par("theta2_0", "Real", 0.0, "rad", "initial wheel angle relative to the body"),
-    _par("dtheta2_0", "Real", 0.0, "rad/s", "initial wheel rate relative to the body"),
+X0: tuple[Var, ...] = tuple(
+    _par(name, "Real", 0.0, unit, text, -STATE_BOUND, STATE_BOUND)
+    for name, unit, text in (
+        ("theta1_0", "rad", "initial pendulum angle from the upright vertical"),
+        ("dtheta1_0", "rad/s", "initial pendulum rate"),
+        ("theta2_0", "rad", "initial wheel angle relative to the body"),
+        ("dtheta2_0", "rad/s", "initial wheel rate relative to the body"),
+    )
 )
 X0_NAMES = tuple(v.name for v in X0)
 
@@ -269,7 +275,7 @@ def _nominal_step(what: str) -> Var:
         "s",
         f"nominal communication step: a step within 1e-6 relative of h is taken as "
         f"exactly h (masters' rounding); any other positive step is {what}",
-        0.0,
+        STEP_MIN,
     )
 
 
@@ -324,7 +330,7 @@ _CTRL_PARAMS: tuple[Var, ...] = (
         _PRESET.k1,
         "N.m/(rad/s)^0.5",
         "STW gain K1 of (26); the unit is the torque reading's (reading 1: rad/s2/(rad/s)^0.5)",
-        0.0,
+        GAIN_MIN,
     ),
     _par(
         "k2",
@@ -332,7 +338,7 @@ _CTRL_PARAMS: tuple[Var, ...] = (
         _PRESET.k2,
         "N.m/s",
         "STW integral gain K2 of (27); the unit is the torque reading's (reading 1: rad/s3)",
-        0.0,
+        GAIN_MIN,
     ),
     _par(
         "alpha1",
@@ -340,7 +346,7 @@ _CTRL_PARAMS: tuple[Var, ...] = (
         _PRESET.alpha1,
         "1/s",
         "weight of the angle error in the sliding variable (28)",
-        0.0,
+        GAIN_MIN,
     ),
     _par(
         "reading",
@@ -403,7 +409,7 @@ OBSERVER = FmuSpec(
     "DisturbanceObserver",
     "Disturbance observer (31) of the IWIP",
     (
-        _par("phi", "Real", 5.0, "1/s", "observer gain, L1 = diag(phi, phi)", 0.0),
+        _par("phi", "Real", 5.0, "1/s", "observer gain, L1 = diag(phi, phi)", GAIN_MIN),
         _par(
             "tau_lag",
             "Integer",
@@ -486,7 +492,7 @@ GATEWAY = FmuSpec(
             1.0,
             "s",
             "lockstep: budget of one step incl. retries; real time: link-loss timeout",
-            0.0,
+            ANY_POSITIVE,
         ),
         _par(
             "retries",
@@ -495,6 +501,7 @@ GATEWAY = FmuSpec(
             "",
             "lockstep: resends of a command (same sequence number) within step_timeout",
             0,
+            1000,
         ),
         _par(
             "stale_after",
@@ -502,7 +509,7 @@ GATEWAY = FmuSpec(
             0.002,
             "s",
             "real time: longest wait for a reply; older data is flagged stale",
-            0.0,
+            ANY_POSITIVE,
         ),
         _par("send_config", "Boolean", True, "", "send the plant parameters to the bench in HELLO"),
         _in("tau", "N.m", "motor torque command, sent to the bench"),

@@ -538,8 +538,10 @@ class SlaveCore:
         call = self.call_name(Call.SET_STATE)
         if not self.spec.handles_state:
             return self.fail(f"{call}: {self._no_state()}")
-        if not isinstance(state, FmuState):
-            return self.fail(f"{call}: not an FMU state of {self.spec.name}")
+        if not isinstance(state, FmuState):  # another FMU's (its own core's class) or not a state
+            identity = getattr(state, "identity", None)
+            reason = self._mismatch(identity) if isinstance(identity, dict) else ""
+            return self.fail(f"{call}: {reason or f'not an FMU state of {self.spec.name}'}")
         if state.refused:
             return self.fail(f"{call}: the state was refused: {state.refused}")
         reason = self._mismatch(state.identity or {})
