@@ -15,7 +15,12 @@ from iwip_fmu.model.controller import PRESETS
 from iwip_fmu.orchestration import Scenario, ScenarioError, list_scenarios, load_scenario, read_ssd
 from iwip_fmu.orchestration.metrics import compute_metrics
 from iwip_fmu.orchestration.reference_adapter import reference_results, to_loop_config
-from iwip_fmu.orchestration.scenario import SCENARIO_DIR, STATIC_INTERFACE
+from iwip_fmu.orchestration.scenario import (
+    SCENARIO_DIR,
+    STATIC_INTERFACE,
+    scenario_system,
+    static_interface,
+)
 from iwip_fmu.orchestration.ssp import SSD_PATH, SspError
 
 pytestmark = pytest.mark.core
@@ -310,6 +315,16 @@ def test_ssd_is_schema_valid_ssp_1_0():
     validate_tree(root, "SystemStructureDescription.xsd")
 
 
+def test_read_ssd_checks_the_schema_without_fmpy(tmp_path):
+    """read_ssd validates against the SSP 1.0 XSD (fmpy's schema file, fmpy not imported)."""
+    p = tmp_path / "SystemStructure.ssd"
+    p.write_text(SSD_PATH.read_text().replace("<ssd:System ", '<ssd:System bogus="1" ', 1))
+    with pytest.raises(SspError, match=r"(?s)Failed to validate .*attribute 'bogus'") as e:
+        read_ssd(p)
+    assert str(e.value).startswith(f"{p}: ")
+    assert read_ssd(p, validate=False).components  # the schema check is what refused it
+
+
 def test_ssd_connection_to_undeclared_connector(tmp_path):
     text = SSD_PATH.read_text().replace(
         'startElement="plant" startConnector="theta1" endElement="observer"',
@@ -340,6 +355,33 @@ def test_ssd_bad_xml_and_missing(tmp_path):
 
 
 # --- metrics ---------------------------------------------------------------------------
+
+
+def test_names_come_from_the_tables_of_the_ssds_fmus(tmp_path):
+    """Parsing reads the SSD, never an FMU: the interface is the declaration tables of the FMUs
+    its sources name; a component whose FMU has no table is left to the master's check."""
+    text = SSD_PATH.read_text().replace("resources/IWIPPlant.fmu", "resources/OtherPlant.fmu")
+    (tmp_path / "SystemStructure.ssd").write_text(text)
+    system = read_ssd(tmp_path / "SystemStructure.ssd")
+    itf = static_interface(system)
+    assert itf["plant"] is None and itf["controller"] == STATIC_INTERFACE["controller"]
+    d = {
+        "plant": {"anything": 1.0},
+        "controller": {"k1": 2.0},
+        "pulse": [{"target": "plant.d9", "start": 0.1, "duration": 0.1, "magnitude": 1.0}],
+        "output": {"extra": ["plant.whatever"]},
+    }
+    sc = Scenario.from_dict(d, source="open", interface=itf)
+    assert sc.start_values["plant"] == {"anything": 1.0}
+    with pytest.raises(ScenarioError, match=r"\[controller\] k9: unknown key"):
+        Scenario.from_dict({"controller": {"k9": 1.0}}, source="open", interface=itf)
+    p = tmp_path / "s.toml"
+    p.write_text('[simulation]\nsystem = "SystemStructure.ssd"\n[plant]\nanything = 1\n')
+    assert scenario_system(p) == (tmp_path / "SystemStructure.ssd").resolve()
+    assert load_scenario(p).start_values["plant"] == {"anything": 1}  # its own SSD's tables
+    assert scenario_system("paper_stw") is None
+    with pytest.raises(SspError, match="cannot parse the SSD"):
+        static_interface(tmp_path / "s.toml")  # an unreadable SSD is an error, no fallback
 
 
 def test_metrics_on_a_synthetic_run():
