@@ -545,10 +545,10 @@ def _check_names(
             _check_value(src, f"[[change]] #{i + 1} value", info, c.value)
         except ScenarioError as e:
             raise fail(comp, str(e)) from None
-    for i, e in enumerate(sc.extra_outputs):
-        comp, var, info = split(f"[output] extra[{i}]", e)
+    for i, name in enumerate(sc.extra_outputs):
+        comp, var, info = split(f"[output] extra[{i}]", name)
         if info is not None and info.type != "Real":
             raise fail(
                 comp,
-                f"{src}: [output] extra[{i}]: expected a Real variable, but {e} is {info.type}",
+                f"{src}: [output] extra[{i}]: expected a Real variable, but {name} is {info.type}",
             )
