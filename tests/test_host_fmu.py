@@ -1,18 +1,19 @@
-"""The master side of the FMI host (iwip_fmu.host.fmu): the loaded-FMU cache, raw instances
-with their log, reset/terminate/free and the sys.path bookkeeping."""
+"""The master side of the FMI host (iwip_fmu.host.loading, .instance, .fmi2, .fmi3, .cosim): the
+loaded-FMU cache, one instance API for FMI 2.0 and 3.0 with their log, reset/terminate/free and
+the sys.path bookkeeping."""
 
 from __future__ import annotations
 
+import ctypes
 import shutil
 import sys
 from pathlib import Path
 
 import pytest
+from fmi3_helpers import fmi3_fmus
 
-from iwip_fmu.host.fmu import (
-    ERROR,
-    OK,
-    WARNING,
+from iwip_fmu.fmi_names import NAMES, Call, call_name, setter_call
+from iwip_fmu.host.cosim import (
     FmuLoadError,
     Instance,
     VarInfo,
@@ -21,9 +22,11 @@ from iwip_fmu.host.fmu import (
     interface_of_fmus,
     load_fmu,
     reset_instance,
-    setter_of,
     terminate_instance,
 )
+from iwip_fmu.host.fmi2 import Fmi2Instance
+from iwip_fmu.host.fmi3 import Fmi3Instance
+from iwip_fmu.host.loading import ERROR, OK, WARNING
 
 pytestmark = pytest.mark.fmu
 
@@ -97,7 +100,7 @@ def test_an_fmu_error_is_logged_for_the_instance(built_fmus):
         st = inst.call("fmi2ExitInitializationMode") if st in (OK, WARNING) else st
         assert st == ERROR
         assert "'h'" in inst.last_log() and "\n" not in inst.last_log()
-        assert setter_of(v.type) == "fmi2SetReal"
+        assert inst.name_of(setter_call(v.type)) == "fmi2SetReal"
     finally:
         inst.failed = True
         free_instance(inst)
@@ -116,3 +119,43 @@ def test_last_log_prefers_the_error_line():
     )
     assert inst.last_log() == "x: parameter 'k1' must be > 0"
     assert Instance("y").last_log() == ""
+
+
+@pytest.mark.core
+def test_both_adapters_have_the_same_methods_and_name_every_call():
+    api = ("setup", "enter_init", "exit_init", "set_reals", "get_reals", "do_step", "set_value")
+    api += ("terminate", "reset", "free", "name_of", "status_name")
+    for cls in (Fmi2Instance, Fmi3Instance):
+        assert all(callable(getattr(cls, m)) for m in api), cls
+    assert set(NAMES[2]) == set(NAMES[3]) == set(Call)
+    assert Fmi3Instance("p").name_of(Call.SET_REAL) == "fmi3SetFloat64"
+    assert Fmi2Instance("p").status_name(ERROR) == "fmi2Error"
+    assert call_name(Call.SETUP, 3) == "fmi3EnterInitializationMode"
+
+
+def test_fmi2_and_fmi3_instances_step_alike_through_one_api(built_fmus):
+    """The same method calls on the FMI 2.0 and the FMI 3.0 plant give the same outputs."""
+    outs = {}
+    for path in (built_fmus["IWIPPlant"], fmi3_fmus()["IWIPPlant"]):
+        f = load_fmu(path, "plant")
+        inst = instantiate(f, f"plant{f.fmi_major}")
+        assert inst.fmi_major == f.fmi_major and type(inst).fmi_major == f.fmi_major
+        try:
+            vr = (ctypes.c_uint * 1)(f.variables["theta1"].valueReference)
+            u_vr = (ctypes.c_uint * 1)(f.variables["tau"].valueReference)
+            y, u = (ctypes.c_double * 1)(), (ctypes.c_double * 1)(0.01)
+            assert inst.set_value("h", 1e-3) == OK
+            assert inst.setup(0.0, 1.0) == OK and inst.enter_init() == OK
+            inst.initialized = True
+            assert inst.exit_init() == OK
+            trace = []
+            for k in range(20):
+                assert inst.set_reals(u_vr, 1, u) == OK
+                assert inst.do_step(k * 1e-3, 1e-3) == OK
+                assert inst.get_reals(vr, 1, y) == OK
+                trace.append(y[0])
+            outs[f.fmi_major] = trace
+            assert terminate_instance(inst) and reset_instance(inst)
+        finally:
+            free_instance(inst)
+    assert outs[2] == outs[3] and len(set(outs[2])) > 1
