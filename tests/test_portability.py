@@ -549,6 +549,70 @@ def test_each_fmu_states_the_supported_range(built_fmus):
         assert make_native_loadable(fmu) is False  # idempotent: patched once, note once
 
 
+@pytest.fixture(scope="module")
+def fmi3_fmus(tmp_path_factory) -> dict[str, Path]:
+    from iwip_fmu.export.builder import build_fmus
+
+    return build_fmus(
+        tmp_path_factory.mktemp("fmi3"), ["IWIPPlant", "STWController"], fmi_version=3
+    )
+
+
+def test_fmi3_fmus_get_the_same_note_and_loaders(fmi3_fmus):
+    """FMI 3.0 FMUs: the same description note as FMI 2.0 (issue 24 item 4), from the one patch
+    path, with the FMI 3.0 loaders for x86_64-linux and x86_64-windows."""
+    from fmpy import read_model_description
+
+    from iwip_fmu.export.loader import VERSIONS, description_note, make_native_loadable
+
+    note = description_note(3)
+    assert note.replace("glibc 2.17 and GCC 6's", "glibc 2.32 and GCC 12's") == description_note(2)
+    for name, fmu in fmi3_fmus.items():
+        desc = read_model_description(str(fmu)).description
+        assert desc.endswith(note) and desc.count("CPython 3.10-3.13") == 1, desc
+        with zipfile.ZipFile(fmu) as zf:
+            for folder, ext in (("x86_64-linux", "so"), ("x86_64-windows", "dll")):
+                assert VERSIONS[3].marker in zf.read(f"binaries/{folder}/{name}.{ext}")
+                assert f"binaries/{folder}/{name}_pythonfmu.{ext}" in zf.namelist()
+        assert make_native_loadable(fmu) is False  # idempotent
+
+
+def test_a_loader_that_cannot_be_had_is_said_once_and_not_promised(
+    probe_fmu, tmp_path, monkeypatch, capsys
+):
+    """No prebuilt loader and no mingw: the build says once what is missing and what the FMUs
+    lack; an FMU patched then keeps pythonfmu's own DLL and its note does not promise Windows."""
+    from fmpy import read_model_description
+
+    from iwip_fmu.export import loader
+
+    monkeypatch.setattr(loader, "PREBUILT_DIR", tmp_path / "no-prebuilt")
+    monkeypatch.setattr(loader, "mingw_compiler", lambda: None)
+    monkeypatch.setattr(loader, "_said", set())
+    for i in range(2):
+        lib = loader.compile_loader(tmp_path / f"loader{i}.so")
+        assert lib.is_file() and not loader.win64_loader_path(lib).exists()
+    err = capsys.readouterr().err
+    assert err.count("no win64 loader for the FMI 2.0 FMUs") == 1, err
+    assert "x86_64-w64-mingw32-gcc" in err and "imports python3.dll" in err, err
+    # an FMU of pythonfmu's own binaries (the probe's, restored), patched without a win64 loader
+    raw = tmp_path / "PyProbe.fmu"
+    with zipfile.ZipFile(probe_fmu) as zin, zipfile.ZipFile(raw, "w") as zout:
+        for info in zin.infolist():
+            name = info.filename
+            if name in ("binaries/linux64/PyProbe.so", "binaries/win64/PyProbe.dll"):
+                continue
+            data = zin.read(info)
+            info.filename = name.replace("_pythonfmu.", ".")
+            zout.writestr(info, data)
+    assert loader.make_native_loadable(raw, loader=lib) is True
+    desc = read_model_description(str(raw)).description
+    assert desc.endswith(loader.description_note(2, ("linux64",))) and "Windows" not in desc, desc
+    with zipfile.ZipFile(raw) as zf:
+        assert "binaries/win64/PyProbe_pythonfmu.dll" not in zf.namelist()
+        assert loader.LOADER_FAMILY not in zf.read("binaries/win64/PyProbe.dll")
+
+
 def test_doctor_counts_an_old_glibc_as_a_problem(built_fmus):
     from iwip_fmu.export.doctor import diagnose_fmu
 
