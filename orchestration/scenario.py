@@ -411,10 +411,10 @@ def _parse(d: dict, src: str, base_dir: Path, interface: Interface | None) -> Sc
             raise ScenarioError(
                 f"{src}: [[pulse]] #{i + 1} start: expected a time <= stop_time = {stop!r}, got {ev.start!r}"
             )
-    for i, ev in enumerate(changes):
-        if round(ev.time / step) > n:
+    for i, ch in enumerate(changes):
+        if round(ch.time / step) > n:
             raise ScenarioError(
-                f"{src}: [[change]] #{i + 1} time: expected a time <= stop_time = {stop!r}, got {ev.time!r}"
+                f"{src}: [[change]] #{i + 1} time: expected a time <= stop_time = {stop!r}, got {ch.time!r}"
             )
 
     out = _table(src, "[output]", d.get("output", {}))
