@@ -293,3 +293,20 @@ def test_rerun_gives_identical_numbers(data, fmu_dir):
         )
     )
     assert other != data["robustness"]["encoder-noise"]["levant-acceleration"]["metrics"]["STW"]
+
+
+# --------------------------------------------------------------------------- the third column (issue 27)
+
+
+def test_the_lqr_baseline_is_the_third_column(generated, data):
+    """``iwip-fmu compare`` without --controller puts the LQR baseline next to STW and DO-STW."""
+    md = (generated / "paper-reproduction.md").read_text()
+    assert "## A third controller: LQR" in md
+    f = data["foreign"]
+    assert f["label"] == "LQR" and f["fmu"].startswith("LQRController.fmu")
+    for p in PRESETS_COMPARED:
+        assert f"| DO-STW ({p}) |" in md or f"DO-STW ({p})" in md
+        assert set(f["verdicts"]["paper"][p]) == {"C1", "C2", "C3", "C4"}
+    assert f["main"]["metrics"]["recovered"] is True
+    assert f["bisection"]["largest_recovered"] > 0
+    assert "- DO-STW against LQR (C1–C4, paper scenario):" in md

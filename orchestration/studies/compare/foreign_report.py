@@ -125,8 +125,13 @@ def foreign_lines(data: dict) -> list[str]:
             "internal model): " + ", ".join(f"`{k}`" for k in f["not_applicable"]) + ".",
         ]
     L += ["", "### Largest recoverable push (single push at 10 s, run to 20 s)", ""]
-    cells = [num(data["bisection"][f"{p}|{v}"]["largest_recovered"]) for p, v in _cols()]
-    L += table(_head(lab) + ["unit"], [cells + [num(f["bisection"]["largest_recovered"]), "N·m"]])
+    bis = [data["bisection"][f"{p}|{v}"] for p, v in _cols()] + [f["bisection"]]
+    rows = [
+        ["largest recoverable push [N·m]"] + [num(b["largest_recovered"]) for b in bis],
+        ["peak \\|τ\\| at that push [N·m]"]
+        + [num((b.get("at_largest") or {}).get("tau_peak_abs")) for b in bis],
+    ]
+    L += table([""] + _head(lab), rows)
     L += _motor_lines(data, f)
     L += ["", "### Verdict", ""] + [f"- {s}" for s in _plain(data, f)] + [""]
     return L
@@ -201,14 +206,21 @@ def _plain(data: dict, f: dict) -> list[str]:
             + push
             + "."
         )
-    b = {p: data["bisection"][f"{p}|DO-STW"]["largest_recovered"] for p in PRESETS_COMPARED}
+    b = {p: data["bisection"][f"{p}|DO-STW"] for p in PRESETS_COMPARED}
     out.append(
-        f"Largest recoverable push with the ideal actuator: {lab} "
-        f"{num(f['bisection']['largest_recovered'])} N·m, DO-STW "
-        + ", ".join(f"{num(x)} N·m" for x in b.values())
+        f"Largest recoverable push with the ideal actuator (no torque limit): {lab} "
+        f"{_push(f['bisection'])}, DO-STW "
+        + ", ".join(_push(x) for x in b.values())
         + f" ({', '.join(PRESETS_COMPARED)})."
     )
     return out
+
+
+def _push(b: dict) -> str:
+    tau = (b.get("at_largest") or {}).get("tau_peak_abs")
+    return f"{num(b['largest_recovered'])} N·m" + (
+        f" (peak |τ| {num(tau)} N·m there)" if tau is not None else ""
+    )
 
 
 def _answer(vs: dict[str, str]) -> str:
