@@ -15,7 +15,6 @@ from iwip_fmu.model.controller import PRESETS
 from iwip_fmu.model.params import DEFAULT
 
 from .actuator import actuator_lines
-from .foreign_report import foreign_lines, foreign_summary
 from .cases import (
     BISECT_PUSH_AT,
     BISECT_START,
@@ -40,6 +39,7 @@ from .cases import (
 from .claims import c1_tolerance_rows
 from .figures import plot_figures
 from .fmt import num, seconds_short, table
+from .foreign_report import foreign_lines, foreign_summary
 
 
 def claim_line(cid: str, name: str, preset: str, timing: str, v: dict) -> str:
