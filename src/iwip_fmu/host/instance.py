@@ -18,7 +18,16 @@ method                    FMI 2.0                           FMI 3.0
 ``terminate()``           ``fmi2Terminate``                 ``fmi3Terminate``
 ``reset()``               ``fmi2Reset``                     ``fmi3Reset``
 ``free()``                ``fmi2FreeInstance``              ``fmi3FreeInstance``
+``get_state(s)``          ``fmi2GetFMUstate``               ``fmi3GetFMUState``
+``set_state(s)``          ``fmi2SetFMUstate``               ``fmi3SetFMUState``
+``free_state(s)``         ``fmi2FreeFMUstate``              ``fmi3FreeFMUState``
+``serialize_state(s)``    ``fmi2SerializeFMUstate``         ``fmi3SerializeFMUState``
+``deserialize_state``     ``fmi2DeSerializeFMUstate``       ``fmi3DeserializeFMUState``
 ========================  ================================  ==================================
+
+The FMU-state calls have the same signatures in both versions; a state handle ``s`` is a
+``ctypes.c_void_p`` (NULL for a new one). ``serialize_state`` returns ``(status, bytes)``
+(``fmi2SerializedFMUstateSize`` first).
 
 :meth:`Instance.name_of` names a :class:`iwip_fmu.fmi_names.Call` in the instance's version,
 for messages. The hot path does not go through these methods: ``setReal``/``doStep``/
@@ -28,6 +37,7 @@ version's signature (``fmi_major``; FMI 3.0: ``step_outs()``).
 
 from __future__ import annotations
 
+import ctypes
 from collections import deque
 from typing import Any
 
@@ -147,6 +157,41 @@ class Instance:
         """Free the component (never dlclose)."""
         self._fn(Call.FREE)(self.component)
         return OK
+
+    # --- FMU state (same signatures in FMI 2.0 and 3.0)
+    def get_state(self, state: ctypes.c_void_p) -> int:
+        """Save the FMU's state into ``state`` (NULL: a new state; else overwritten)."""
+        return self._fn(Call.GET_STATE)(self.component, ctypes.byref(state))
+
+    def set_state(self, state: ctypes.c_void_p) -> int:
+        """Restore the FMU's state from ``state``."""
+        return self._fn(Call.SET_STATE)(self.component, state)
+
+    def free_state(self, state: ctypes.c_void_p) -> int:
+        """Free ``state`` and set it to NULL (FMI 2.0 section 2.1.8 says the FMU does; pythonfmu's
+        layer does not); NULL is a no-op."""
+        if not state:
+            return OK
+        st = self._fn(Call.FREE_STATE)(self.component, ctypes.byref(state))
+        state.value = None
+        return st
+
+    def serialize_state(self, state: ctypes.c_void_p) -> tuple[int, bytes]:
+        """``(status, the serialized state)`` of ``state`` (empty bytes on failure)."""
+        size = ctypes.c_size_t()
+        st = self._fn(Call.STATE_SIZE)(self.component, state, ctypes.byref(size))
+        if st not in (OK, WARNING):
+            return st, b""
+        fn = self._fn(Call.SERIALIZE)
+        buf = (fn.argtypes[2]._type_ * size.value)()
+        st = fn(self.component, state, buf, size.value)
+        return st, bytes(buf) if st in (OK, WARNING) else b""
+
+    def deserialize_state(self, data: bytes, state: ctypes.c_void_p) -> int:
+        """Deserialize ``data`` into ``state`` (NULL: a new state; else overwritten)."""
+        fn = self._fn(Call.DESERIALIZE)
+        buf = (fn.argtypes[1]._type_ * len(data)).from_buffer_copy(data)
+        return fn(self.component, buf, len(data), ctypes.byref(state))
 
 
 def reset_instance(inst: Instance) -> bool:
