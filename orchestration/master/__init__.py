@@ -226,6 +226,15 @@ class Master:
         """
         stepper = _check_option("stepper", stepper or self.stepper, STEPPERS)
         recorder = _check_option("recorder", recorder or self.recorder, RECORDERS)
+        self.check_scenario(scenario)
+        out = Path(out_dir) if out_dir is not None else None
+        return Run(
+            self, scenario, out, progress, chunk, figure, pacer, recorder, stepper, keep_results
+        ).execute()
+
+    def check_scenario(self, scenario: Scenario) -> None:
+        """Check ``scenario``'s names against the loaded FMUs and that its events act on
+        unconnected inputs or parameters; :class:`ScenarioError` otherwise (before any FMI call)."""
         scenario.check(self.interface(), {c: f.path for c, f in self.fmus.items()})
         for ch in scenario.changes:
             if ch.target in self.sources:
@@ -239,10 +248,6 @@ class Master:
                     f"{scenario.source}: [[pulse]] target {p.target!r}: this input is connected "
                     f"from {self.sources[p.target]}; pulses act on unconnected inputs"
                 )
-        out = Path(out_dir) if out_dir is not None else None
-        return Run(
-            self, scenario, out, progress, chunk, figure, pacer, recorder, stepper, keep_results
-        ).execute()
 
     def close(self) -> None:
         """Free the idle instances kept for reuse (the libraries stay loaded, see the module doc).

@@ -21,6 +21,7 @@ import ctypes
 import math
 import sys
 import time as _time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -276,6 +277,25 @@ class Run:
                 )
                 self.check_finite(inst, 0.0, Call.EXIT_INIT)
 
+    def schedule(self, sig) -> EventSchedule:
+        """The run's event schedule over the signal vector ``sig``."""
+        sc = self.sc
+        return EventSchedule(sc, sc.step, sc.n_steps, sig, self.col, self._set_parameter)
+
+    def begin(self, sig, stop: float) -> tuple[EventSchedule, Iterator[int], int, int]:
+        """Before the loop: ``(schedule, breakpoint iterator, next breakpoint, first step)``,
+        the events at step 0 applied and every FMU initialised (:meth:`_initialize`). A run
+        continued from a saved system overrides this
+        (:class:`iwip_fmu.orchestration.master.snapshot.ResumedRun`)."""
+        events = self.schedule(sig)
+        bp = events.iter()
+        next_bp = next(bp)
+        if next_bp == 0:
+            events.apply(0)
+            next_bp = next(bp)
+        self._initialize(sig, stop)
+        return events, bp, next_bp, 0
+
     # ---- the run
     def execute(self) -> RunResult:
         """Run; write the files; return the result or raise the run's error after writing them."""
@@ -296,13 +316,7 @@ class Run:
             self._open_csv()
             for comp in m.system.components:
                 self._prepare(comp, sig, starts)
-            events = EventSchedule(sc, h, n, sig, self.col, self._set_parameter)
-            bp = events.iter()
-            next_bp = next(bp)
-            if next_bp == 0:
-                events.apply(0)
-                next_bp = next(bp)
-            self._initialize(sig, stop)
+            events, bp, next_bp, k0 = self.begin(sig, stop)
             show = self.progress if self.progress is not None else n >= 10_000
             if show and sys.stderr.isatty():
                 from tqdm import tqdm
@@ -330,6 +344,8 @@ class Run:
                 fail=self.fail,
                 check=self.check_finite,
                 names=", ".join(m.order),
+                start=k0,
+                base=rec.base,
             )
             t0 = _time.perf_counter()
             c0 = _time.process_time()

@@ -158,7 +158,8 @@ class LoopState:
 
     ``data`` is the run's row buffer (:class:`iwip_fmu.orchestration.results.recorder.Recorder`):
     row ``k`` goes to ``data[k - base]``; ``flush(k)`` takes the rows before ``k`` and returns
-    the new ``base``."""
+    the new ``base``. A loop runs steps ``start..n-1`` (``start`` > 0: a run continued from a
+    saved system, :mod:`.snapshot`; rows before ``start`` are already recorded)."""
 
     __slots__ = (
         "order",
@@ -177,26 +178,32 @@ class LoopState:
         "names",
         "nrec",
         "base",
+        "start",
     )
 
     def __init__(self, **kw):
-        self.nrec = self.base = 0
+        self.nrec = self.base = self.start = 0
         for k, v in kw.items():
             setattr(self, k, v)
+        self.nrec = self.start
+
+    def first_flush(self) -> int:
+        """The first flush point of the loop: the first multiple of ``chunk`` > 0 and >= ``start``."""
+        return self.chunk * max(1, -(-self.start // self.chunk))
 
 
 def run_python(s: LoopState, bp, next_bp: int) -> int:
-    """Steps ``0..n-1`` with the generated step; returns the next breakpoint. ``s.nrec`` =
+    """Steps ``start..n-1`` with the generated step; returns the next breakpoint. ``s.nrec`` =
     rows recorded (also when a step raises: row ``k`` of the failing step is recorded)."""
     order, sig, data, h, n, chunk = s.order, s.sig, s.data, s.h, s.n, s.chunk
     apply_events, flush, bar, wait = s.apply_events, s.flush, s.bar, s.wait
     sig_np = np.frombuffer(sig, dtype=np.float64)
     step = python_step(order, s.gs, sig, h, s.fail, s.check)
-    next_flush = chunk
-    nrec = 0
+    next_flush = s.first_flush()
+    nrec = s.start
     base = s.base
     try:
-        for k in range(n):
+        for k in range(s.start, n):
             if wait is not None:
                 wait(k)
             if k == next_bp:
@@ -225,7 +232,7 @@ def run_python(s: LoopState, bp, next_bp: int) -> int:
 
 
 def run_native(s: LoopState, lib, bp, next_bp: int) -> int:
-    """Steps ``0..n-1`` in ``iwip_run``, in segments between the event breakpoints and the
+    """Steps ``start..n-1`` in ``iwip_run``, in segments between the event breakpoints and the
     flush points (events and flushes in Python, as in :func:`run_python`); with a pacer
     (``s.wait``) one step at a time, ``wait(k)`` first. Returns the next breakpoint; a
     failing step raises as the generated step does (``s.nrec`` = rows recorded). The GIL is
@@ -236,9 +243,8 @@ def run_native(s: LoopState, lib, bp, next_bp: int) -> int:
     fail = (ctypes.c_int * 3)()
     sig_p, data0, ncol = ctypes.addressof(sig), data.ctypes.data, data.shape[1]
     gs = 1 if s.gs else 0
-    next_flush = chunk
-    k = 0
-    s.nrec = 0
+    next_flush = s.first_flush()
+    k = s.nrec = s.start
     base = s.base
     data_p = (data0 - 8 * ncol * base) % (1 << 64)  # row k at data[k - base]
     while k < n:

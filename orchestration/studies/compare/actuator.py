@@ -30,6 +30,7 @@ import numpy as np
 from iwip_fmu.model.actuator import MOTOR_PRESETS
 
 from ...master import CosimError, get_master
+from ...master.snapshot import branches_of
 from ...scenario import Scenario
 from ...ssp import SSD_PATH
 from .cases import (
@@ -107,7 +108,9 @@ class ActuatorRunner(Runner):
         d["output"] = {"extra": ["plant.tau_m"]}
         sc = Scenario.from_dict(d, source=f"compare: {case.label()}", interface=self.interface)
         try:
-            res = self.master.run(sc, out_dir=None, progress=False, figure=False).results
+            res = (
+                branches_of(self.master).run(sc, out_dir=None, progress=False, figure=False).results
+            )
         except CosimError as e:  # non-finite outputs count as a fall at the failing time
             err = str(e)
             return RunOutcome(

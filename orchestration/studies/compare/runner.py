@@ -17,6 +17,7 @@ from iwip_fmu.model.controller import STWController
 from iwip_fmu.reference import simulate
 
 from ...master import CosimError, Master, get_master
+from ...master.snapshot import branches_of
 from ...reference_adapter import to_loop_config
 from ...scenario import STATIC_INTERFACE, Scenario
 from .cases import (
@@ -117,7 +118,7 @@ class Runner:
                 case.scenario_dict(), source=f"compare: {case.label()}", interface=self.interface
             )
             try:
-                r = self.master.run(sc, out_dir=None, progress=False, figure=False)
+                r = branches_of(self.master).run(sc, out_dir=None, progress=False, figure=False)
                 res, err = r.results, ""
             except CosimError as e:  # non-finite outputs count as a fall at the failing time
                 res, err = None, str(e)

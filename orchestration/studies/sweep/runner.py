@@ -21,6 +21,7 @@ import numpy as np
 from iwip_fmu.fileio import atomic_write, jsonable
 
 from ...master.bundle import bundle_master, fmu_bundle
+from ...master.snapshot import branches_of
 from ...metrics import recovery
 from ...scenario import Scenario
 from ...ssp import SystemStructure
@@ -86,7 +87,7 @@ def run_case(spec: dict, bundle: dict) -> dict:
     try:
         master = bundle_master(bundle)
         sc = spec["scenario"]
-        res = master.run(sc, out_dir=None, progress=False, figure=False)
+        res = branches_of(master).run(sc, out_dir=None, progress=False, figure=False)
         row.update(success_of(res.results, sc, spec["tol"], spec["hold"]))
         m = {k: v for k, v in res.metrics.items() if k not in ("scenario", "status", "error")}
         flat: dict[str, Any] = {}
