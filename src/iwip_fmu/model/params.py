@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields, replace
+from functools import cached_property
 
 from ..errors import IwipError, ParameterError  # noqa: F401  (re-exported for the slave scripts)
 
@@ -112,12 +113,12 @@ class IWIPParams:
     M: float = 0.86422
     g: float = 9.8
 
-    @property
+    @cached_property  # computed once per parameter set: the plants read it every step
     def I(self) -> float:  # noqa: E743 - the paper's name
         """Pendulum inertia about the pivot, ``I = m l^2 + M L^2 + i1`` [kg.m2] (Sec. III)."""
         return self.m * self.l**2 + self.M * self.L**2 + self.i1
 
-    @property
+    @cached_property
     def m0(self) -> float:
         """Gravity moment arm times mass, ``m0 = m l + M L`` [kg.m] (Sec. III)."""
         return self.m * self.l + self.M * self.L

@@ -20,6 +20,7 @@ the helpers :func:`fmt`, :func:`unit_definitions`, :func:`variable_attrs`,
 from __future__ import annotations
 
 import math
+import operator
 import sys
 import uuid
 import weakref
@@ -62,6 +63,8 @@ INSTANTIATED, INITIALIZATION, STEP_MODE, TERMINATED = (
     "terminated",
 )
 MODES = (INSTANTIATED, INITIALIZATION, STEP_MODE, TERMINATED)
+#: most value-reference lists a setter or getter cache keeps (then it starts again)
+CACHE_MAX = 256
 
 #: The build this core belongs to: its package name, ``iwip_fmu_core_<hash>`` inside an FMU
 #: (the hash of the core, the slave script and the FMI version: :mod:`iwip_fmu.export.builder`),
@@ -199,6 +202,8 @@ class SlaveCore:
             ):
                 settable[v.type][vr] = v.name
         self._settable = settable
+        self._set_names: dict[tuple, tuple[str, ...]] = {}
+        self._real_get: dict[tuple, operator.attrgetter] = {}
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         if self.fmu_state != INSTANTIATED:
@@ -237,26 +242,27 @@ class SlaveCore:
         self.on_terminate()
 
     def do_step(self, current_time, step_size):
-        n = self.call_name
         if self.fmu_state != STEP_MODE:
+            n = self.call_name
             return self.fail(
                 f"{n(Call.DO_STEP)} at t={current_time!r} s in {self.fmu_state} "
                 f"(allowed only between {n(Call.EXIT_INIT)} and {n(Call.TERMINATE)})"
             )
-        if not (step_size > 0.0 and math.isfinite(step_size)):
+        if not 0.0 < step_size < math.inf:  # NaN fails too
             return self.fail(
-                f"{n(Call.DO_STEP)}: communicationStepSize must be finite and > 0, "
+                f"{self.call_name(Call.DO_STEP)}: communicationStepSize must be finite and > 0, "
                 f"got {step_size!r} at t={current_time!r} s"
             )
-        if abs(current_time - self.time) > STEP_RTOL * max(
+        time = self.time
+        if current_time != time and abs(current_time - time) > STEP_RTOL * max(
             step_size, self._last_step
-        ) + 1e-12 * abs(self.time):
+        ) + 1e-12 * abs(time):
             return self.fail(
-                f"{n(Call.DO_STEP)}: currentCommunicationPoint {current_time!r} s differs from "
+                f"{self.call_name(Call.DO_STEP)}: currentCommunicationPoint {current_time!r} s differs from "
                 f"the FMU's time {self.time!r} s (the end of the last step)"
             )
         h = getattr(self, "h", 0.0)
-        dt = h if abs(step_size - h) <= STEP_RTOL * h else step_size
+        dt = h if step_size == h or abs(step_size - h) <= STEP_RTOL * h else step_size
         self.time = current_time + step_size
         self._last_step = step_size
         return self.step(current_time, dt)
@@ -299,13 +305,28 @@ class SlaveCore:
     def set_string(self, vrs, values):
         self._set(vrs, values, "String")
 
+    # Fast paths: a setter checks a value-reference list once per FMI state and keeps its
+    # variable names (_set_names), a Real getter keeps one attrgetter per list in step mode
+    # (_real_get); both are emptied by every state change (_enter) and bounded (CACHE_MAX).
+
     def _set(self, vrs, values, type_: str):
-        names = self._settable[type_]
-        if not all(vr in names for vr in vrs):
-            return self._refuse_set(vrs, values, type_)
-        d = self.__dict__
-        for vr, v in zip(vrs, values):
-            d[names[vr]] = v
+        key = (type_, *vrs)
+        names = self._set_names.get(key)
+        if names is None:
+            table = self._settable[type_]
+            if not all(vr in table for vr in vrs):
+                return self._refuse_set(vrs, values, type_)
+            if len(self._set_names) >= CACHE_MAX:
+                self._set_names.clear()
+            names = self._set_names[key] = tuple(table[vr] for vr in vrs)
+        self.__dict__.update(zip(names, values))
+
+    def _cache_reals(self, key: tuple) -> None:
+        """Keep an attrgetter for the (checked) Real value references ``key`` once initialised."""
+        if self.initialized():
+            if len(self._real_get) >= CACHE_MAX:
+                self._real_get.clear()
+            self._real_get[key] = operator.attrgetter(*(self._var[vr].name for vr in key))
 
     def type_name(self, type_: str) -> str:
         """The FMI name of table type ``type_`` in messages (FMI 2.0: the table's)."""

@@ -45,7 +45,6 @@ inputs without advancing any state.
 
 from __future__ import annotations
 
-import operator
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import (
@@ -145,10 +144,6 @@ class AdapterSlave(SlaveCore, Fmi2Slave):
                 _unknown(node, index, name, spec.initial_dependencies)
         return root
 
-    def _enter(self, state: str) -> None:
-        super()._enter(state)
-        self._real_get = {}
-
     # --- getters and setters -------------------------------------------------------------
     # Fast Real access: one cached attrgetter per value-reference list in step mode; the
     # checks (unknown reference, type) run once per list, then the cache hits.
@@ -159,7 +154,7 @@ class AdapterSlave(SlaveCore, Fmi2Slave):
         if get is None:
             return self._get(key, "Real")
         v = get(self)
-        return [float(x) for x in v] if len(key) > 1 else [float(v)]
+        return list(v) if len(key) > 1 else [v]
 
     def get_integer(self, vrs):
         return self._get(tuple(vrs), "Integer")
@@ -171,8 +166,8 @@ class AdapterSlave(SlaveCore, Fmi2Slave):
             if self._type.get(vr) != type_:
                 self._bad_reference(self.get_call(type_), vr, type_)
                 return [DUMMY[type_]] * len(key)
-        if type_ == "Real" and self.initialized():
-            self._real_get[key] = operator.attrgetter(*(self._var[vr].name for vr in key))
+        if type_ == "Real":
+            self._cache_reals(key)
         return [cast(self.vars[vr].getter()) for vr in key]
 
     def set_real(self, vrs, values):

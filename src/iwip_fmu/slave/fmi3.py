@@ -202,7 +202,15 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
     # --- getters and setters -------------------------------------------------------------
 
     def get_float64(self, vrs):
-        return self._get(vrs, "Real")
+        key = tuple(vrs)
+        get = self._real_get.get(key)
+        if get is not None:
+            v = get(self)
+            return list(v) if len(key) > 1 else [v]
+        out = self._get(key, "Real")
+        if self.time_vr not in key and all(self._type.get(vr) == "Real" for vr in key):
+            self._cache_reals(key)
+        return out
 
     def get_int32(self, vrs):
         return self._get(vrs, "Integer")
