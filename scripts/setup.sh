@@ -33,6 +33,13 @@ if ! command -v arm-none-eabi-gcc >/dev/null || [ ! -d /usr/lib/arm-none-eabi/ne
     qemu-system-arm >/dev/null
 fi
 # Portable FMUs (tests/test_portability.py): the win64 loader is cross-compiled with mingw-w64, checked under wine
+# tests/test_hosts_exit.py: valgrind and strace on the FMUs hosted by C threads and by ecospy/libcosim
+if ! command -v valgrind >/dev/null || ! command -v strace >/dev/null; then
+  apt-get update -qq
+  apt-get install -y -qq --no-install-recommends valgrind strace >/dev/null
+fi
+# tests/test_package.py: the wheel's manylinux policy
+command -v auditwheel >/dev/null || python3 -m pip install -q --disable-pip-version-check auditwheel
 if ! command -v x86_64-w64-mingw32-gcc >/dev/null || ! command -v wine >/dev/null; then
   apt-get update -qq
   apt-get install -y -qq --no-install-recommends gcc-mingw-w64-x86-64 wine wine64 >/dev/null
