@@ -39,7 +39,7 @@ import numpy as np
 
 from iwip_fmu import __version__
 from iwip_fmu.export.loader import make_all_native_loadable
-from iwip_fmu.host.fmu import keep_loaded, shared_unzip_dir
+from iwip_fmu.host.libraries import keep_loaded, shared_unzip_dir
 from iwip_fmu.model.controller import READINGS, ControllerConfig, STWController, STWGains
 from iwip_fmu.model.events import Pulse
 from iwip_fmu.model.observer import DisturbanceObserver, ObserverConfig
@@ -242,7 +242,7 @@ def simulate_alone(
     """``fmpy.simulate_fmu`` of one FMU from its inputs (default start values): ``{name: values}``.
 
     The FMU is extracted once per process and its library kept loaded
-    (:mod:`iwip_fmu.host.fmu`): ``simulate_fmu`` on the ``.fmu`` itself would unload each
+    (:mod:`iwip_fmu.host.libraries`): ``simulate_fmu`` on the ``.fmu`` itself would unload each
     pythonfmu library after its run, and three such unloads corrupt the heap at exit.
     """
     from fmpy import platform, read_model_description, sharedLibraryExtension, simulate_fmu
