@@ -11,8 +11,11 @@ kept or streamed rows; a scenario that differs before ``t`` is refused naming wh
 from __future__ import annotations
 
 import ctypes
+import importlib
 import pickle
+import re
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -234,3 +237,32 @@ def test_state_handles_round_trip_through_the_instance_api(master):
     assert inst.deserialize_state(blob, st2) == 0 and inst.set_state(st2) == 0
     assert inst.free_state(st) == 0 and inst.free_state(st2) == 0 and not st.value
     assert inst.free_state(ctypes.c_void_p()) == 0
+
+
+#: the third-party co-simulation hosts reachable here: (module, its C library, C API prefix, Python class)
+HOSTS = (
+    ("libcosimpy", "libcosimc/libcosimc.so", "cosim_", "CosimExecution", "CosimExecution"),
+    ("ecospy", "binaries/libecosc.so", "ecos_", "EcosSimulation", "EcosSimulation"),
+)
+
+
+@pytest.mark.interop
+@pytest.mark.parametrize("module, lib, prefix, pymod, cls", HOSTS, ids=[h[0] for h in HOSTS])
+def test_the_third_party_hosts_offer_no_state_save_and_restore(module, lib, prefix, pymod, cls):
+    """Item 5: libcosimpy 0.0.6 (libcosimc 0.11.2) and ecospy 0.7.2 expose no FMU-state or
+    execution-state save/restore (libcosim's C++ execution::export_current_state/import_state
+    and ecos's model_instance::get_state/set_state are not in their C APIs). If a version adds
+    it, this fails: then test the round trip through it."""
+    mod = importlib.import_module(module)
+    so = Path(mod.__file__).parent / lib
+    names = {
+        m.group()[:-1].decode()
+        for m in re.finditer(
+            rb"(?<![A-Za-z0-9_])" + prefix.encode() + rb"[a-z_]*\x00", so.read_bytes()
+        )
+    }
+    assert len(names) > 40  # the C API was read
+    words = re.compile("state|snapshot|save|restore|serializ")
+    assert not [n for n in names if words.search(n)]
+    api = importlib.import_module(f"{module}.{pymod}")
+    assert not [a for a in dir(getattr(api, cls)) if words.search(a.lower()) and a[0] != "_"]
