@@ -239,7 +239,8 @@ def test_state_handles_round_trip_through_the_instance_api(master):
     assert inst.free_state(ctypes.c_void_p()) == 0
 
 
-#: the third-party co-simulation hosts reachable here: (module, its C library, C API prefix, Python class)
+#: the third-party co-simulation hosts reachable here:
+#: (module, its C library, C API prefix, Python module, class)
 HOSTS = (
     ("libcosimpy", "libcosimc/libcosimc.so", "cosim_", "CosimExecution", "CosimExecution"),
     ("ecospy", "binaries/libecosc.so", "ecos_", "EcosSimulation", "EcosSimulation"),

@@ -150,8 +150,8 @@ class _SavingSchedule(EventSchedule):
 
 
 class SavingRun(Run):
-    """A :class:`~.run.Run` that saves a :class:`SystemSnapshot` at each step of ``save_at``
-    (``0 < k < n``) into :attr:`snapshots`. ``strict`` False: a run that does not keep its rows
+    """A :class:`~iwip_fmu.orchestration.master.run.Run` that saves a :class:`SystemSnapshot`
+    at each step of ``save_at`` (``0 < k < n``) into ``snapshots``. ``strict`` False: a run that does not keep its rows
     saves nothing instead of raising."""
 
     def __init__(self, *args, save_at=(), strict: bool = True, **kw):
@@ -320,12 +320,14 @@ def _steps(sc: Scenario, at) -> list[int]:
 def save_run(
     master, scenario: Scenario, at, out_dir: str | Path | None = None, **options
 ) -> tuple[RunResult, list[SystemSnapshot]]:
-    """Run ``scenario`` on ``master`` from zero (as :meth:`Master.run` with the same
-    ``options``), saving a snapshot at each time of ``at`` [s] (on the step grid,
-    ``0 < t < stop_time``); returns the result and the snapshots in time order.
+    """Run ``scenario`` on ``master`` from zero (as
+    :meth:`iwip_fmu.orchestration.master.Master.run` with the same ``options``), saving a
+    snapshot at each time of ``at`` [s] (on the step grid, ``0 < t < stop_time``); returns
+    the result and the snapshots in time order.
 
     Raises :class:`SnapshotError` when a time is off the run or the rows are not kept in
-    memory; the run's own errors as :meth:`Master.run` (the snapshots taken before are lost)."""
+    memory; the run's own errors as :meth:`iwip_fmu.orchestration.master.Master.run` (the
+    snapshots taken before are lost)."""
     _check_options(options)
     run = SavingRun(*_args(master, scenario, out_dir, options), save_at=_steps(scenario, at))
     return run.execute(), run.snapshots
@@ -370,8 +372,8 @@ class Branches:
     :meth:`run` looks for the latest snapshot whose :func:`prefix_key` matches the scenario,
     continues it (else runs from zero), and saves a snapshot at the scenario's first event
     after that point; at most ``limit`` snapshots are kept (least recently used go first).
-    ``enabled`` False: every run from zero (:meth:`Master.run`). Statistics: ``n_resumed``,
-    ``steps_skipped`` (macro steps not re-simulated).
+    ``enabled`` False: every run from zero (:meth:`iwip_fmu.orchestration.master.Master.run`).
+    Statistics: ``n_resumed``, ``steps_skipped`` (macro steps not re-simulated).
     """
 
     def __init__(self, master, limit: int = 8, enabled: bool | None = None):
@@ -395,7 +397,8 @@ class Branches:
         return best
 
     def run(self, sc: Scenario, out_dir: str | Path | None = None, **options) -> RunResult:
-        """Run ``sc`` (options as :meth:`Master.run`); the result is that of a run from zero."""
+        """Run ``sc`` (options as :meth:`iwip_fmu.orchestration.master.Master.run`); the result
+        is that of a run from zero."""
         if not self.enabled or options.get("keep_results") is False:
             return self.master.run(sc, out_dir, **options)
         _check_options(options)

@@ -159,7 +159,8 @@ class LoopState:
     ``data`` is the run's row buffer (:class:`iwip_fmu.orchestration.results.recorder.Recorder`):
     row ``k`` goes to ``data[k - base]``; ``flush(k)`` takes the rows before ``k`` and returns
     the new ``base``. A loop runs steps ``start..n-1`` (``start`` > 0: a run continued from a
-    saved system, :mod:`.snapshot`; rows before ``start`` are already recorded)."""
+    saved system, :mod:`iwip_fmu.orchestration.master.snapshot`; rows before ``start`` are
+    already recorded)."""
 
     __slots__ = (
         "order",
