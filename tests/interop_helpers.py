@@ -60,3 +60,24 @@ def built_fmus(tmp_path_factory) -> Path:
     built = build_fmus(d)
     assert all(is_native_loadable(p) for p in built.values())
     return d
+
+
+def check_cross_check_folder(folder: Path) -> dict[str, float]:
+    """Re-run a cross-check folder as an importer would; max |result - ref| per output."""
+    import numpy as np
+
+    from iwip_fmu.orchestration.studies.interop.fmi_xc import read_xc_csv, simulate_alone
+
+    opt = dict(
+        line.split(",", 1)
+        for line in (folder / f"{folder.name}_ref.opt").read_text().splitlines()
+        if "," in line
+    )
+    stop, h = float(opt["StopTime"]), float(opt["StepSize"])
+    fmu = folder / f"{folder.name}.fmu"
+    ref = read_xc_csv(folder / f"{folder.name}_ref.csv")
+    in_path = folder / f"{folder.name}_in.csv"
+    inputs = read_xc_csv(in_path) if in_path.exists() else None
+    outs = [c for c in ref if c != "time"]
+    got = simulate_alone(fmu, inputs, stop, h, outs)
+    return {o: float(np.max(np.abs(got[o] - ref[o]))) for o in outs}

@@ -120,8 +120,9 @@ def test_a_wrong_reference_is_caught(project_fmus, tmp_path):
 
 def test_fmi_cross_check_files(project_fmus, tmp_path):
     """``iwip-fmu crosscheck --fmi-files DIR``: the cross-check folder layout with the FMU and the core's files."""
+    from interop_helpers import check_cross_check_folder
+
     from iwip_fmu.orchestration.cli import main
-    from iwip_fmu.orchestration.studies.interop.fmi_xc import check_cross_check_folder
 
     assert main(["crosscheck", "--fmi-files", str(tmp_path), "--fmu-dir", str(project_fmus)]) == 0
     root = next((tmp_path / "fmus" / "2.0" / "cs" / "linux64" / "iwip-fmu").iterdir())

@@ -33,7 +33,6 @@ from __future__ import annotations
 import os
 import shutil
 from pathlib import Path
-from xml.etree import ElementTree
 
 import numpy as np
 
@@ -59,17 +58,6 @@ XC_MODELS = ("IWIPPlant", "STWController", "DisturbanceObserver")
 REL_TOL = 1e-4
 MAX_BYTES = 1_000_000
 TOOL_NAME = "iwip-fmu"
-
-
-def _model_io(fmu: Path) -> tuple[str, list[str], list[str]]:
-    import zipfile
-
-    with zipfile.ZipFile(fmu) as zf:
-        root = ElementTree.fromstring(zf.read("modelDescription.xml"))
-    svs = root.find("ModelVariables")
-    ins = [sv.get("name") for sv in svs if sv.get("causality") == "input"]
-    outs = [sv.get("name") for sv in svs if sv.get("causality") == "output"]
-    return root.get("modelName"), ins, outs
 
 
 def _fmt(x: float) -> str:
@@ -342,20 +330,3 @@ def check_against_reference(fmu: str | os.PathLike, ref_dir: str | os.PathLike) 
         validate_result(as_struct[0], as_struct[1], stop_time=stop)
     )
     return diffs
-
-
-def check_cross_check_folder(folder: Path) -> dict[str, float]:
-    """Re-run a cross-check folder as an importer would; max |result - ref| per output."""
-    opt = dict(
-        line.split(",", 1)
-        for line in (folder / f"{folder.name}_ref.opt").read_text().splitlines()
-        if "," in line
-    )
-    stop, h = float(opt["StopTime"]), float(opt["StepSize"])
-    fmu = folder / f"{folder.name}.fmu"
-    ref = read_xc_csv(folder / f"{folder.name}_ref.csv")
-    in_path = folder / f"{folder.name}_in.csv"
-    inputs = read_xc_csv(in_path) if in_path.exists() else None
-    outs = [c for c in ref if c != "time"]
-    got = simulate_alone(fmu, inputs, stop, h, outs)
-    return {o: float(np.max(np.abs(got[o] - ref[o]))) for o in outs}

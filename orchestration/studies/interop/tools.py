@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import os
-import shutil
 import stat
 import subprocess
 import time
@@ -275,18 +274,3 @@ def run_libcosim(
                 t[s] = tn * 1e-9
         out[v] = arr
     return t, out
-
-
-def extract_ssp(ssp: str | os.PathLike, dest: str | os.PathLike) -> Path:
-    """Unzip an ``.ssp`` into ``dest`` (libcosim reads an SSP folder); a folder is returned as is."""
-    ssp = Path(ssp)
-    if ssp.is_dir():
-        return ssp
-    import zipfile
-
-    dest = Path(dest)
-    if dest.exists():
-        shutil.rmtree(dest)
-    with zipfile.ZipFile(ssp) as zf:
-        zf.extractall(dest)
-    return dest

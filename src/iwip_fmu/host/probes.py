@@ -402,7 +402,3 @@ def probe_problems(fmu: str | Path, start_values: dict[str, Any] | None = None) 
     for p in PROBES:
         out += run_probe(p, t)
     return out + reset_problems(t)
-
-
-#: number of probes :func:`probe_problems` runs (misuses + the reset probe)
-N_PROBES = len(PROBES) + 1
