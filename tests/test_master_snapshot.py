@@ -14,6 +14,7 @@ import ctypes
 import importlib
 import pickle
 import re
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -23,6 +24,7 @@ from fmi3_helpers import fmi3_fmus
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
+from iwip_fmu.export import lqr
 from iwip_fmu.orchestration.master import CosimError, Master
 from iwip_fmu.orchestration.master.snapshot import (
     SnapshotError,
@@ -237,6 +239,29 @@ def test_state_handles_round_trip_through_the_instance_api(master):
     assert inst.deserialize_state(blob, st2) == 0 and inst.set_state(st2) == 0
     assert inst.free_state(st) == 0 and inst.free_state(st2) == 0 and not st.value
     assert inst.free_state(ctypes.c_void_p()) == 0
+
+
+def test_a_system_with_a_stateless_fmu_runs_from_zero(fmu_dir, tmp_path):
+    """The LQR controller (plain C) declares no FMU state: saving is refused naming it, the
+    studies' Branches run every case from zero (the LQR column of compare, lqr_push_map)."""
+    d = tmp_path / "fmus"
+    d.mkdir()
+    for f in Path(fmu_dir).glob("*.fmu"):
+        shutil.copyfile(f, d / f.name)
+    lqr.build_lqr(d, "2")
+    ssd = Path(lqr.__file__).resolve().parents[3] / "orchestration" / "SystemStructure_lqr.ssd"
+    with Master(ssd, d) as m:
+        sc = Scenario.from_dict(
+            {"simulation": {"stop_time": 0.5}, "pulse": BASE["pulse"]},
+            source="lqr.toml",
+            interface=m.interface(),
+        )
+        with pytest.raises(SnapshotError, match=r"'controller' \(LQRController.fmu\) does not"):
+            save_run(m, sc, [0.2], None, figure=False)
+        b = branches_of(m)
+        r1, r2 = b.run(sc, figure=False), b.run(sc, figure=False)
+        assert b.n_resumed == 0 and not b.snapshots
+        assert np.array_equal(r1.results["plant.theta1"], r2.results["plant.theta1"])
 
 
 #: the third-party co-simulation hosts reachable here:

@@ -55,6 +55,7 @@ __all__ = [
     "SnapshotError",
     "SystemSnapshot",
     "prefix_key",
+    "unsavable",
     "save_run",
     "resume",
     "Branches",
@@ -123,6 +124,19 @@ def prefix_key(master, sc: Scenario, k: int) -> tuple:
     )
 
 
+def unsavable(master) -> str:
+    """Why the system of ``master`` cannot be saved ("" if it can): a component whose FMU does
+    not declare ``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` (FMI 3.0: ``...FMUState``)."""
+    for comp, f in master.fmus.items():
+        cs = f.model_description.coSimulation
+        if not (cs.canGetAndSetFMUstate and cs.canSerializeFMUstate):
+            return (
+                f"component {comp!r} ({f.path.name}) does not declare canGetAndSetFMUstate and "
+                "canSerializeFMUstate: its state cannot be saved"
+            )
+    return ""
+
+
 def _breakpoints(sc: Scenario) -> list[int]:
     """The steps ``0 < k < n`` at which ``sc`` has an event, ascending."""
     h, n = sc.step, sc.n_steps
@@ -151,8 +165,9 @@ class _SavingSchedule(EventSchedule):
 
 class SavingRun(Run):
     """A :class:`~iwip_fmu.orchestration.master.run.Run` that saves a :class:`SystemSnapshot`
-    at each step of ``save_at`` (``0 < k < n``) into ``snapshots``. ``strict`` False: a run that does not keep its rows
-    saves nothing instead of raising."""
+    at each step of ``save_at`` (``0 < k < n``) into ``snapshots``. ``strict`` False: a run
+    that does not keep its rows, or whose FMUs cannot save their state (:func:`unsavable`),
+    saves nothing instead of raising :class:`SnapshotError`."""
 
     def __init__(self, *args, save_at=(), strict: bool = True, **kw):
         super().__init__(*args, **kw)
@@ -163,6 +178,11 @@ class SavingRun(Run):
                 f"{self.sc.name}: a snapshot can be saved at a step 0 < k < {n} only; got {bad[0]}"
             )
         self.save_at, self.strict = sorted(set(save_at)), strict
+        why = unsavable(self.m) if self.save_at else ""
+        if why and strict:
+            raise SnapshotError(f"{self.sc.name}: {why}")
+        if why:
+            self.save_at = []
         self.snapshots: list[SystemSnapshot] = []
 
     def set_parameter(self, target: str, value: Any, t: float) -> None:
@@ -399,7 +419,7 @@ class Branches:
     def run(self, sc: Scenario, out_dir: str | Path | None = None, **options) -> RunResult:
         """Run ``sc`` (options as :meth:`iwip_fmu.orchestration.master.Master.run`); the result
         is that of a run from zero."""
-        if not self.enabled or options.get("keep_results") is False:
+        if not self.enabled or options.get("keep_results") is False or unsavable(self.master):
             return self.master.run(sc, out_dir, **options)
         _check_options(options)
         snap = self.find(sc)
