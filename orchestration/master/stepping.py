@@ -104,29 +104,28 @@ def python_step(
         )
         g = [f"ib{i}[{j}] = sig[{si}]" for j, si in u.gather]
         st = []
-        # FMI 3.0 (host.fmi3.Fmi3Instance): nValues after the values; DoStep's out-arguments
-        fmi3 = u.fmi_major == 3
-        n_in = f", {u.n_in}" if fmi3 else ""
-        n_out = f", {u.n_out}" if fmi3 else ""
+        # the call shapes are the adapter's (FMI 3.0: nValues after the values, DoStep's
+        # out-arguments and terminate flag: iwip_fmu.host.fmi3.Fmi3Instance)
+        values_call, step_outs = u.VALUES_CALL, u.step_outs()
         if u.n_in:
-            st += [
-                f"st = sr{i}(c{i}, iv{i}, {u.n_in}, ib{i}{n_in})",
-                f"if st > 1: fail(u{i}, SET_REAL, t, st)",
-            ]
-        if fmi3:
-            outs, term = u.step_outs()
+            call = values_call.format(f=f"sr{i}", c=f"c{i}", vr=f"iv{i}", n=u.n_in, buf=f"ib{i}")
+            st += [f"st = {call}", f"if st > 1: fail(u{i}, SET_REAL, t, st)"]
+        step = u.STEP_CALL.format(f=f"ds{i}", c=f"c{i}", outs=f"so{i}")
+        if step_outs is not None:
+            outs, term = step_outs
             env.update({f"so{i}": outs, f"te{i}": term})
             st += [
-                f"st = ds{i}(c{i}, t, h, True, *so{i})",
+                f"st = {step}",
                 f"if st > 1 or te{i}.value: fail(u{i}, DO_STEP, t, st, "
                 f"'' if st > 1 else 'the FMU asked to terminate the simulation')",
             ]
         else:
-            st += [f"st = ds{i}(c{i}, t, h, 1)", f"if st > 1: fail(u{i}, DO_STEP, t, st)"]
+            st += [f"st = {step}", f"if st > 1: fail(u{i}, DO_STEP, t, st)"]
         rd = []
         if u.n_out:
+            call = values_call.format(f=f"gr{i}", c=f"c{i}", vr=f"ov{i}", n=u.n_out, buf=f"o{i}")
             rd += [
-                f"st = gr{i}(c{i}, ov{i}, {u.n_out}, o{i}{n_out})",
+                f"st = {call}",
                 f"if st > 1: fail(u{i}, GET_REAL, t, st)",
                 "s = " + " + ".join(f"o{i}[{j}]" for j in range(u.n_out)),
                 f"if s - s != 0.0: check(u{i}, t)",

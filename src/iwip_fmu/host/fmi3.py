@@ -57,6 +57,8 @@ class Fmi3Instance(Instance):
 
     __slots__ = ("experiment", "_ev", "_term", "_early", "_last")
     fmi_major = 3
+    VALUES_CALL = "{f}({c}, {vr}, {n}, {buf}, {n})"
+    STEP_CALL = "{f}({c}, t, h, True, *{outs})"
 
     def __init__(self, name: str = "", fmu: LoadedFMU | None = None):
         super().__init__(name, fmu)

@@ -81,6 +81,11 @@ class Instance:
     )
     #: The FMI major version of the adapter.
     fmi_major = 0
+    #: The hot-path getter/setter call as source text for the master's generated step
+    #: (``{f}`` the ctypes function, ``{c}`` the component, ``{vr}``, ``{n}``, ``{buf}``).
+    VALUES_CALL = "{f}({c}, {vr}, {n}, {buf})"
+    #: The hot-path step call as source text (``{f}``, ``{c}``; ``{outs}`` :meth:`step_outs`).
+    STEP_CALL = "{f}({c}, t, h, 1)"
 
     def __init__(self, name: str = "", fmu: LoadedFMU | None = None):
         self.name, self.fmu, self.component = name, fmu, None
@@ -112,6 +117,10 @@ class Instance:
         """The raw call ``function(component, *args)`` by its name in this FMU's version (e.g.
         ``"fmi2SetupExperiment"``); the FMI status. Prefer the methods below."""
         return self.fmu.slave._functions[function](self.component, *args)
+
+    def step_outs(self) -> tuple | None:
+        """The step call's out-arguments and its terminate flag, if the version has them."""
+        return None
 
     def _fn(self, call: Call):
         return self.fmu.slave._functions[call_name(call, self.fmi_major)]
