@@ -148,6 +148,7 @@ class GatewayClient(ClientHandshake):
         self._last_sample_wall = 0.0  # wall time the current measurement was sampled at (estimate)
         self._srtt: float | None = None
         self._rttvar = 0.0
+        self._backoff = 1.0
         self.sock: socket.socket | None = None
         # real time (R44c): basis wall time of recent COMMANDs by seq, the newest one answered
         self._sent: dict[int, float] = {}
@@ -191,7 +192,10 @@ class GatewayClient(ClientHandshake):
     def _rto(self) -> float:
         if self._srtt is None:
             return self.step_timeout / (self.retries + 1)
-        return max(self.min_rto, self._srtt + 4.0 * self._rttvar)
+        base = max(self.min_rto, self._srtt + 4.0 * self._rttvar)
+        # RFC 6298 (5.7): a backed-off timeout is kept until a first attempt is answered again, so
+        # a link slower than the estimate is not sent every COMMAND twice (Karn: no sample then)
+        return min(base * self._backoff, self.step_timeout / (self.retries + 1) + base)
 
     def _rtt_sample(self, rtt: float) -> None:
         if self._srtt is None:
@@ -435,6 +439,9 @@ class GatewayClient(ClientHandshake):
                     continue
                 if attempt == 0:  # Karn's rule: only unambiguous samples
                     self._rtt_sample(time.perf_counter() - now)
+                    self._backoff = 1.0
+                else:
+                    self._backoff *= 2.0**attempt
                 status = msg.status & P.BENCH_STATUS_MASK
                 if status & P.Status.FAULT:
                     raise self._fault(status, seq, t)
