@@ -527,3 +527,22 @@ def test_the_size_bound_holds_for_the_largest_state(fmus):
     assert q.get(*Y) == p.get(*Y)
     p.close()
     q.close()
+
+
+@pytest.mark.parametrize("version", (2, 3))
+def test_after_reset_a_refusal_is_still_reported_by_the_call(fmus, version):
+    """fmi2Reset makes a new Python instance: the state calls still report to it."""
+    p = Fmu(fmus[version]["IWIPPlant"], version, "reset")
+    p.set(**PLANT)
+    p.init()
+    p.step(0.0, 1e-3)
+    s = p.get_state()
+    blob = p.serialize(s)
+    p.f.reset()
+    p.fails(lambda: p.deserialize(blob[:-1]), "truncated")
+    good = p.deserialize(blob)
+    p.set_state(good)
+    p.step(1e-3, 1e-3)
+    for x in (s, good):
+        p.free_state(x)
+    p.close()

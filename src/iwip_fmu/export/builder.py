@@ -268,12 +268,10 @@ def vendor_core(dest: Path, name: str, fmi_version: int = 2) -> Path:
         out = target / f.relative_to(CORE_DIR)
         out.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(f, out)
-    flavor_file = target / "slave" / "flavor.py"
-    text = flavor_file.read_text()
-    text, n = re.subn(r"^FMI_VERSION = \d+$", f"FMI_VERSION = {int(fmi_version)}", text, flags=re.M)
-    if n != 1:
-        raise BuildError(f"{flavor_file}: needs exactly one line `FMI_VERSION = N`, found {n}")
-    flavor_file.write_text(text)
+    (target / "slave" / "flavor.py").write_text(
+        '"""The FMI version of this vendored core (written by iwip_fmu.export.builder)."""\n\n'
+        f"FMI_VERSION = {int(fmi_version)}\n"
+    )
     return target
 
 

@@ -417,10 +417,19 @@ class SlaveCore:
 
     _state_base: ClassVar[type | None] = None
     _owner: ClassVar[weakref.ref | None] = None
+    _shared: ClassVar[bool] = False
 
     def _own_class(self) -> None:
         cls = type(self)
-        cls._owner = weakref.ref(self)
+        other = cls._state_owner()  # after fmi2Reset: the replaced instance of the same name
+        if cls.__dict__.get("_shared") or (
+            other is not None and other is not self and other.instance_name != self.instance_name
+        ):
+            # two live instances of one class (instantiated concurrently from two threads): no
+            # owner, so a refusal is reported by fmi2SetFMUstate instead of the wrong instance
+            cls._owner, cls._shared = None, True
+        else:
+            cls._owner = weakref.ref(self)
         module = sys.modules.get(cls.__module__)
         if module is None or getattr(module, cls.__name__, None) is not cls:
             return
@@ -434,6 +443,7 @@ class SlaveCore:
                 "__doc__": cls.__doc__,
                 "_state_base": base,
                 "_owner": None,
+                "_shared": False,
             },
         )
         setattr(module, cls.__name__, fresh)
