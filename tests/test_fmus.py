@@ -271,7 +271,12 @@ def test_model_parameter_copies_are_independent(built_fmus):
             "parameter 'reading' must be 0 (torque) or 1 (acceleration), got 2",
         ),
         ("DisturbanceObserver", "phi", -5.0, "parameter 'phi' must be finite and > 0, got -5.0"),
-        ("DisturbanceObserver", "g", float("nan"), "parameter 'g' must be finite and >= 0, got nan"),
+        (
+            "DisturbanceObserver",
+            "g",
+            float("nan"),
+            "parameter 'g' must be finite and >= 0, got nan",
+        ),
         ("DisturbanceObserver", "tau_lag", 2, "parameter 'tau_lag' must be 0 or 1, got 2"),
     ],
 )
