@@ -9,7 +9,7 @@ Public API::
     m = Master()                                       # load/check the FMUs once ...
     for s in many: m.run(s)                            # ... and run many times (fresh instances)
 
-``run_scenario`` caches one :class:`Master` per (SSD, FMU folder) per process.
+``run_scenario`` caches one :class:`master.Master` per (SSD, FMU folder) per process.
 """
 
 if (

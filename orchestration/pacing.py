@@ -1,9 +1,9 @@
 """Real-time pacing for the master: absolute deadlines from a step counter, lateness statistics.
 
 ``Pacer(step, rtf)`` maps communication step ``k`` to the wall-clock deadline
-``t0 + k * step / rtf`` (``t0`` taken at :meth:`Pacer.start` or at the first :meth:`Pacer.wait`).
+``t0 + k * step / rtf`` (``t0`` taken at :meth:`iwip_fmu.orchestration.pacing.Pacer.start` or at the first :meth:`iwip_fmu.orchestration.pacing.Pacer.wait`).
 Deadlines come from the counter, never from "now + step", so sleep overshoot does not
-accumulate (as libcosim's real-time timer with a target real-time factor). :meth:`Pacer.wait`
+accumulate (as libcosim's real-time timer with a target real-time factor). :meth:`iwip_fmu.orchestration.pacing.Pacer.wait`
 sleeps coarsely until ~``spin`` before the deadline and then spins on
 ``time.perf_counter``; it records the lateness ``now - deadline`` of every step (>= 0 when
 the deadline had already passed). A step that starts more than ``tolerance`` after its
@@ -103,7 +103,7 @@ class Pacer:
         self.lateness: list[float] = []
 
     def start(self, k0: int = 0) -> None:
-        """Anchor step ``k0`` at the current wall time (called implicitly by the first :meth:`wait`)."""
+        """Anchor step ``k0`` at the current wall time (called implicitly by the first :meth:`Pacer.wait`)."""
         self.t0, self.k0 = self._clock(), k0
 
     def deadline(self, k: int) -> float:
@@ -128,7 +128,7 @@ class Pacer:
 
     # master hook --------------------------------------------------------------
     def __call__(self, k: int, t: float | None = None) -> float:
-        """Same as :meth:`wait` (so a master can take any ``callable(k, t)`` as its pacing hook)."""
+        """Same as :meth:`Pacer.wait` (so a master can take any ``callable(k, t)`` as its pacing hook)."""
         return self.wait(k)
 
     def stats(self) -> PacingStats:
@@ -146,7 +146,7 @@ def set_realtime_priority(priority: int) -> bool:
     """Best effort: run this process under ``SCHED_FIFO`` at ``priority`` (Linux, needs the privilege).
 
     Returns True on success, False where not permitted or not supported (nothing changes then).
-    Spinning in :meth:`Pacer.wait` is bounded by ``spin`` per step, so a FIFO process cannot
+    Spinning in :meth:`iwip_fmu.orchestration.pacing.Pacer.wait` is bounded by ``spin`` per step, so a FIFO process cannot
     monopolise a core.
     """
     if priority <= 0 or not hasattr(os, "sched_setscheduler"):

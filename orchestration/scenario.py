@@ -35,11 +35,11 @@ controller's sample time ``h`` to the communication step and the observer's ``ta
 0 for Gauss-Seidel, 1 for Jacobi, unless the scenario sets them.
 
 Event times are mapped to steps by ``round(t / step)`` (:mod:`iwip_fmu.model.events`).
-Every error is one :class:`ScenarioError` naming the file, the key and what was expected.
+Every error is one :exc:`ScenarioError` naming the file, the key and what was expected.
 Names are checked twice, on purpose: here against the declaration tables of the FMUs the
 system structure names (:func:`static_interface`, :data:`iwip_fmu.model.variables.SPECS`;
 parsing never loads an FMU), and by the master against the loaded FMUs' modelDescriptions
-before the first FMI call (:meth:`Scenario.check` with ``fmus``).
+before the first FMI call (:meth:`iwip_fmu.orchestration.scenario.Scenario.check` with ``fmus``).
 """
 
 from __future__ import annotations
@@ -132,6 +132,7 @@ class Scenario:
     source : str
         File (or label) it came from; used in every error message.
     description : str
+        Free text from the file.
     stop_time, step : float
         [s]; ``stop_time`` is a multiple of ``step``.
     scheme : str
@@ -143,7 +144,9 @@ class Scenario:
     presets : dict
         ``{component: preset name}`` as given (informational).
     pulses : tuple of Pulse
+        Additive input pulses, in file order.
     changes : tuple of Change
+        Variable changes at given times, in file order.
     extra_outputs : tuple of str
         ``"component.variable"`` recorded in addition to the connected signals.
     """
@@ -213,7 +216,7 @@ class Scenario:
 
         ``fmus`` (``{component: FMU file}``): the FMUs ``interface`` was read from, named in
         the message (the master's check against the modelDescriptions). Raises
-        :class:`ScenarioError` naming the file and key.
+        :exc:`ScenarioError` naming the file and key.
         """
         _check_names(self, interface, fmus)
 
@@ -257,7 +260,7 @@ def list_scenarios() -> list[str]:
 def scenario_system(name_or_path: str | Path) -> Path | None:
     """The system structure a scenario file names (``[simulation] system``, resolved against
     the file's folder), None for the shipped one; what a command reads before the scenario
-    is checked against its interface. Raises :class:`ScenarioError` as :func:`load_scenario`."""
+    is checked against its interface. Raises :exc:`ScenarioError` as :func:`load_scenario`."""
     p = scenario_path(name_or_path)
     return _system_of(read_toml(p, ScenarioError), str(p), p.parent)
 
@@ -268,7 +271,7 @@ def load_scenario(
     """Load and validate a TOML scenario (a path or the name of a shipped scenario).
 
     ``interface`` (default: :func:`static_interface` of the scenario's system): see
-    :meth:`Scenario.from_dict`; ``fmu_dir`` is unused, accepted for existing callers.
+    :meth:`iwip_fmu.orchestration.scenario.Scenario.from_dict`; ``fmu_dir`` is unused, accepted for existing callers.
 
     Raises
     ------

@@ -9,7 +9,7 @@ Swapping the plant for another FMU with the same interface is one line: the ``so
 attribute of the ``plant`` component.
 
 A command reads the SSD once (:func:`read_ssd`) and hands the :class:`SystemStructure` on to
-the scenario checks, ``ensure_fmus`` and the master; :meth:`SystemStructure.fmu_paths`
+the scenario checks, ``ensure_fmus`` and the master; :meth:`iwip_fmu.orchestration.ssp.SystemStructure.fmu_paths`
 resolves every component's FMU once per structure and FMU folder. Reading never touches an
 FMU: the schema check reads the SSP 1.0 XSDs that fmpy installs as files, without importing
 fmpy (the parse path stays clear of the FMI host side, see the import contracts).
@@ -102,6 +102,7 @@ class SystemStructure:
     components : dict
         ``{instance name: Component}`` in document order.
     connections : tuple of Connection
+        In document order.
     """
 
     path: Path
@@ -109,7 +110,7 @@ class SystemStructure:
     name: str
     components: dict[str, Component]
     connections: tuple[Connection, ...]
-    #: ``{fmu_dir key: {component: Path}}``: the resolved FMU paths (:meth:`fmu_paths`).
+    #: ``{fmu_dir key: {component: Path}}``: the resolved FMU paths (:meth:`SystemStructure.fmu_paths`).
     _paths: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
@@ -135,7 +136,7 @@ class SystemStructure:
         return dict(paths)
 
     def resolve_source(self, component: str, fmu_dir: str | Path | None = None) -> Path:
-        """Path of the FMU of ``component`` (see :meth:`fmu_paths`)."""
+        """Path of the FMU of ``component`` (see :meth:`SystemStructure.fmu_paths`)."""
         return self.fmu_paths(fmu_dir)[component]
 
     def _resolve(self, src: str, fmu_dir: str | Path | None) -> Path:

@@ -78,7 +78,7 @@ def _copy_without_links(dst: Path) -> Path:
 
 def _lint(project: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, str(project / "scripts" / "lint_imports.py"), str(project)],
+        [sys.executable, str(project / "scripts" / "static_checks.py"), str(project)],
         capture_output=True,
         text=True,
         timeout=300,

@@ -112,7 +112,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def bench_config_from_args(args: argparse.Namespace) -> BenchConfig:
-    """Translate parsed arguments into a validated :class:`BenchConfig` (writes/reads the key file).
+    """Translate parsed arguments into a validated :class:`~iwip_fmu.gateway.bench.BenchConfig` (writes/reads the key file).
 
     Every option is checked before the key file is touched: a refused ``--host`` or ``--port``
     with ``--gen-key`` writes no key.

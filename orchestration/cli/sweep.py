@@ -1,4 +1,4 @@
-"""``iwip-fmu sweep CAMPAIGN``: a robustness campaign on Dask (:func:`run_campaign`)."""
+"""``iwip-fmu sweep CAMPAIGN``: a robustness campaign on Dask (``run_campaign``)."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 The last step of a command (parse -> system -> build -> master): a :class:`Master` takes the
 command's :class:`~iwip_fmu.orchestration.ssp.SystemStructure`, is the only place that loads
-FMUs (:func:`.system.load_fmus`, through :mod:`iwip_fmu.host`), checks the connections and
+FMUs (:func:`system.load_fmus`, through :mod:`iwip_fmu.host`), checks the connections and
 each scenario against the loaded modelDescriptions, and runs.
 
 Sampling semantics are those of :mod:`iwip_fmu.reference` (the two agree to rounding):
@@ -13,20 +13,20 @@ Sampling semantics are those of :mod:`iwip_fmu.reference` (the two agree to roun
   outputs. For the IWIP loop: the plant gives ``y0``, the observer resets with ``y0``
   (``d_hat = 0``), the controller computes ``tau0`` from ``y0`` and ``d_hat = 0``;
 * **gauss-seidel**: per step the FMUs step in the order derived from the declared output
-  dependencies (:func:`.system.gauss_seidel_order`: plant -> observer -> controller), each
+  dependencies (:func:`system.gauss_seidel_order`: plant -> observer -> controller), each
   on the newest outputs of the FMUs before it;
 * **jacobi**: every FMU steps on the outputs at ``t_k`` (all inputs gathered first);
 * time is ``k * h`` from an integer step counter; events (pulses, changes) are mapped to
-  steps once and applied before step ``k``'s inputs are set (:mod:`.events`).
+  steps once and applied before step ``k``'s inputs are set (:mod:`~iwip_fmu.orchestration.master.events`).
 
 The observer's ``tau_lag`` is set from the scheme (0 Gauss-Seidel, 1 Jacobi) and the
 controller's sample time ``h`` to the communication step, unless the scenario sets them
-(:func:`start_values`).
+(:func:`run.start_values`).
 
-Options (of :class:`Master` and :meth:`Master.run`; ``iwip-fmu run --stepper/--recorder``),
+Options (of :class:`Master` and :meth:`iwip_fmu.orchestration.master.Master.run`; ``iwip-fmu run --stepper/--recorder``),
 recorded in ``metrics.json`` as ``"stepper"`` and ``"recorder"``:
 
-* ``stepper``: ``"auto"`` | ``"native"`` | ``"python"`` (:mod:`.stepping`): the compiled loop
+* ``stepper``: ``"auto"`` | ``"native"`` | ``"python"`` (:mod:`~iwip_fmu.orchestration.master.stepping`): the compiled loop
   (``iwip_fmu/native/cstep.c``, built at install) or the generated Python step, same bits;
 * ``recorder``: ``"auto"`` | ``"inline"`` | ``"process"`` | ``"none"``
   (:mod:`iwip_fmu.orchestration.results.csv`): who formats ``results.csv``, same bytes.
@@ -38,7 +38,7 @@ Teardown: ``fmi2Terminate`` per instance after a run; healthy instances stay in 
 master's pool and the next run reuses them after ``fmi2Reset`` (pythonfmu 0.7.0 compiles
 the slave module on every ``fmi2Instantiate`` and never frees the class); failed ones get
 ``fmi2FreeInstance``. The shared libraries are never unloaded (see :mod:`iwip_fmu.host.fmu`):
-a loaded FMU is cached per process. :meth:`Master.close` frees the pool; at exit every live
+a loaded FMU is cached per process. :meth:`iwip_fmu.orchestration.master.Master.close` frees the pool; at exit every live
 master is closed before the libraries are finalised.
 """
 
@@ -108,18 +108,18 @@ class Master:
         Folder in which ``resources/X.fmu`` resolves to ``X.fmu`` (default: next to the SSD
         if present there, else ``fmus/build``).
     stepper : str
-        Default step loop of :meth:`run`: ``"auto"`` (native if built, else Python with one
-        warning), ``"native"`` (raises :class:`NativeUnavailable` now if it cannot be used)
+        Default step loop of :mod:`~iwip_fmu.orchestration.master.run`: ``"auto"`` (native if built, else Python with one
+        warning), ``"native"`` (raises :exc:`~iwip_fmu.host.native.NativeUnavailable` now if it cannot be used)
         or ``"python"``.
     recorder : str
-        Default ``results.csv`` writer of :meth:`run`: ``"auto"``, ``"inline"``,
+        Default ``results.csv`` writer of :mod:`~iwip_fmu.orchestration.master.run`: ``"auto"``, ``"inline"``,
         ``"process"`` or ``"none"``.
 
     Loading reads every modelDescription, checks every connection endpoint (exists,
     output -> input, Real) and derives the Gauss-Seidel order; all before any FMI call.
-    :meth:`run` checks the scenario's names against the loaded modelDescriptions (a
-    mismatch is one :class:`ScenarioError` naming the FMU and the variable).
-    :meth:`run` reuses idle instances after ``fmi2Reset`` (the libraries stay loaded).
+    :mod:`~iwip_fmu.orchestration.master.run` checks the scenario's names against the loaded modelDescriptions (a
+    mismatch is one ``iwip_fmu.orchestration.ScenarioError`` naming the FMU and the variable).
+    :mod:`~iwip_fmu.orchestration.master.run` reuses idle instances after ``fmi2Reset`` (the libraries stay loaded).
     """
 
     def __init__(
@@ -204,15 +204,15 @@ class Master:
         pacer : iwip_fmu.orchestration.pacing.Pacer, optional
             Real-time pacing: ``pacer.wait(k)`` is called at the start of every step ``k``
             (absolute deadlines from the step counter, no drift); its statistics go into
-            ``metrics["pacing"]`` (``metrics.json``) and :attr:`RunResult.pacing`.
+            ``metrics["pacing"]`` (``metrics.json``) and ``iwip_fmu.orchestration.master.RunResult.pacing``.
         stepper, recorder : str, optional
             This run's options (default: the master's); what ran is in
-            :attr:`RunResult.stepper` / :attr:`RunResult.recorder` and ``metrics.json``.
+            ``iwip_fmu.orchestration.master.RunResult.stepper`` / ``iwip_fmu.orchestration.master.RunResult.recorder`` and ``metrics.json``.
         keep_results : bool or None
-            True: every row in memory for :attr:`RunResult.results` (refused before the run if
+            True: every row in memory for ``iwip_fmu.orchestration.master.RunResult.results`` (refused before the run if
             it cannot fit); False: rows only streamed to ``results.csv``, constant memory,
             ``results`` None; None (default): kept when they fit in a quarter of the available
-            memory (:mod:`.run`).
+            memory (:mod:`~iwip_fmu.orchestration.master.run`).
 
         Raises
         ------
@@ -234,7 +234,7 @@ class Master:
 
     def check_scenario(self, scenario: Scenario) -> None:
         """Check ``scenario``'s names against the loaded FMUs and that its events act on
-        unconnected inputs or parameters; :class:`ScenarioError` otherwise (before any FMI call)."""
+        unconnected inputs or parameters; ``iwip_fmu.orchestration.ScenarioError`` otherwise (before any FMI call)."""
         scenario.check(self.interface(), {c: f.path for c, f in self.fmus.items()})
         for ch in scenario.changes:
             if ch.target in self.sources:
@@ -323,14 +323,14 @@ def run_scenario(
     recorder: str = "auto",
     keep_results: bool | None = None,
 ) -> RunResult:
-    """Run a scenario (a :class:`Scenario`, a path or a shipped scenario's name).
+    """Run a scenario (a ``iwip_fmu.orchestration.Scenario``, a path or a shipped scenario's name).
 
     The FMUs are loaded once per process (see :func:`get_master`); ``ssd`` defaults to the
     scenario's ``simulation.system`` or the shipped ``SystemStructure.ssd``. ``realtime``:
     None (as fast as possible), a target real-time factor (``1.0`` = wall clock) or a
     :class:`iwip_fmu.orchestration.pacing.Pacer` (see :func:`make_pacer`); the lateness statistics
     go into ``metrics.json`` under ``"pacing"``. ``stepper``/``recorder``/``keep_results``: see
-    :meth:`Master.run`.
+    :meth:`iwip_fmu.orchestration.master.Master.run`.
     """
     if isinstance(scenario, Scenario):
         system = as_system(ssd or scenario.system)

@@ -26,7 +26,7 @@ def fmu_bundle(
 
     ``{"id": content hash, "ssd": (file name, bytes), "fmus": {file name: bytes}}``. The id
     hashes the SSD and the zip entries' CRCs except modelDescription.xml (whose guid and
-    date change with every build of identical sources). Raises :class:`FmuLoadError` naming
+    date change with every build of identical sources). Raises ``iwip_fmu.orchestration.master.FmuLoadError`` naming
     the component and file of a missing or unreadable FMU, before any case runs.
     """
     s = as_system(ssd)
@@ -93,7 +93,7 @@ def materialize_bundle(bundle: dict, root: str | Path | None = None) -> tuple[Pa
 
 
 def bundle_master(bundle: dict, root: str | Path | None = None) -> Master:
-    """The process's :class:`Master` for a bundle (written by :func:`materialize_bundle`,
-    loaded once per process through :func:`get_master`)."""
+    """The process's :class:`~iwip_fmu.orchestration.master.Master` for a bundle (written by :func:`materialize_bundle`,
+    loaded once per process through :func:`~iwip_fmu.orchestration.master.get_master`)."""
     ssd, fmu_dir = materialize_bundle(bundle, root)
     return get_master(ssd, fmu_dir)

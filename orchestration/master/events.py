@@ -1,7 +1,7 @@
 """The events of a run on the step grid: pulses and changes (FMPy's ``Input``).
 
 Every pulse edge and change is mapped to a step once (``round(t / h)``, see
-:func:`iwip_fmu.model.events.pulse_table`); :meth:`EventSchedule.apply` is called at such a
+:func:`iwip_fmu.model.events.pulse_table`); :meth:`iwip_fmu.orchestration.master.events.EventSchedule.apply` is called at such a
 breakpoint ``k`` before step ``k``'s inputs are set. An unconnected input is held in the
 signal vector (its value = its base, set by changes, plus the active pulses); a tunable
 parameter is set on the FMU and takes effect for step ``k``.

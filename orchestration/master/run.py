@@ -1,5 +1,7 @@
 """One run of a scenario on a master's FMUs: instances, start values, initialisation, the
-step loop (:mod:`.stepping`), events (:mod:`.events`), recording (:mod:`..results`), teardown.
+step loop (:mod:`~iwip_fmu.orchestration.master.stepping`), events
+(:mod:`~iwip_fmu.orchestration.master.events`), recording (:mod:`~iwip_fmu.orchestration.results`),
+teardown.
 
 Row ``k`` of ``results.csv`` holds the outputs at ``t_k`` and the inputs applied over
 ``[t_k, t_k+1)`` (as in the reference); rows are flushed every ``chunk`` steps, so a failed

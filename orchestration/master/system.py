@@ -31,7 +31,7 @@ def load_fmus(system: SystemStructure, fmu_dir: str | Path | None = None) -> dic
 
 
 def check_connections(system: SystemStructure, fmus: dict[str, LoadedFMU]) -> None:
-    """Raise :class:`SspError` naming the SSD, the connection and the FMU file for a bad endpoint."""
+    """Raise ``iwip_fmu.orchestration.SspError`` naming the SSD, the connection and the FMU file for a bad endpoint."""
     ssd = system.path
     for c in system.connections:
         for elem, var, want in (
@@ -76,7 +76,7 @@ def gauss_seidel_order(system: SystemStructure, fmus: dict[str, LoadedFMU]) -> l
 
     ``a`` steps before ``b`` when an output of ``a`` feeds an input of ``b`` that some output
     of ``b`` depends on (modelDescription ``ModelStructure``; a missing dependency list
-    counts as "all inputs"). Raises :class:`SspError` on an algebraic loop.
+    counts as "all inputs"). Raises ``iwip_fmu.orchestration.SspError`` on an algebraic loop.
     """
     comps = list(system.components)
     edges: dict[str, set[str]] = {c: set() for c in comps}  # a -> b: b must step after a

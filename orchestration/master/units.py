@@ -1,6 +1,6 @@
 """Units of the SSD's connectors against the loaded modelDescriptions (issue 27).
 
-:func:`~.system.check_connections` checks every connected name, its causality and type; this
+:func:`~iwip_fmu.orchestration.master.system.check_connections` checks every connected name, its causality and type; this
 adds the unit: a connector whose SSD ``ssc:Real/@unit`` differs from the FMU variable's
 ``unit`` (or that the FMU declares without a unit) is refused in one line naming the SSD, the
 component, the FMU file, the connector and both units, before any FMI call. A connector
@@ -34,7 +34,7 @@ def connector_units(system: SystemStructure) -> dict[tuple[str, str], str]:
 
 
 def check_connector_units(system: SystemStructure, fmus: dict[str, LoadedFMU]) -> None:
-    """Raise :class:`SspError` for the first connector whose unit the FMU does not declare."""
+    """Raise ``iwip_fmu.orchestration.SspError`` for the first connector whose unit the FMU does not declare."""
     for (comp, name), unit in connector_units(system).items():
         f = fmus.get(comp)
         v = f.variables.get(name) if f is not None else None

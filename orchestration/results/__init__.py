@@ -1,4 +1,4 @@
-"""Recording a run: the ``results.csv`` sink (:mod:`.csv`) and the run's result and ``metrics.json`` (:mod:`.result`)."""
+"""Recording a run: the ``results.csv`` sink (:mod:`~iwip_fmu.orchestration.results.csv`) and the run's result and ``metrics.json`` (:mod:`~iwip_fmu.orchestration.results.result`)."""
 
 from .csv import RECORDERS, CsvSink, format_rows, shutdown_writer, writer_process
 from .result import RunResult, run_metrics, write_metrics

@@ -1,4 +1,4 @@
-"""Child process that formats and writes ``results.csv`` for :mod:`.csv` (stdlib only; run as a script).
+"""Child process that formats and writes ``results.csv`` for :mod:`~iwip_fmu.orchestration.results.csv` (stdlib only; run as a script).
 
 Formatting floats with ``repr`` costs ~0.5 us a value, a fifth of a macro step; done here,
 on another core, the master only copies raw float64 rows into a pipe. Protocol on stdin,

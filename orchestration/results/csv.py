@@ -3,7 +3,7 @@
 Formatting floats with ``repr`` costs ~0.45 us a value (~5.5 us a step for 12 columns, a
 fifth of a macro step). The *recorder* chooses who does it:
 
-* ``"process"`` -- a formatting child process (:mod:`._csvwriter`) on another core; the
+* ``"process"`` -- a formatting child process (``_csvwriter``) on another core; the
   master only pipes raw rows;
 * ``"inline"`` -- this process (natively through :func:`iwip_fmu.host.native.format_rows`
   when available, else Python's ``repr``; the same bytes);
@@ -12,8 +12,8 @@ fifth of a macro step). The *recorder* chooses who does it:
 
 Both write the same bytes. A sink falls back in-process when no interpreter can be
 started, another thread is writing through the child, or the child fails (then the whole
-file is rewritten from the rows in memory); :attr:`CsvSink.mode` says which one wrote.
-:meth:`CsvSink.close` returns once every row is on disk.
+file is rewritten from the rows in memory); ``CsvSink.mode`` says which one wrote.
+:meth:`iwip_fmu.orchestration.results.csv.CsvSink.close` returns once every row is on disk.
 
 The child is process-wide (started lazily, stopped at exit); a forked process never writes
 into its parent's child.
@@ -139,9 +139,9 @@ if hasattr(os, "register_at_fork"):
 class CsvSink:
     """``results.csv`` at ``path`` with ``columns``; ``recorder`` is ``"auto"``, ``"inline"`` or ``"process"``.
 
-    :attr:`mode` is who formats the rows (``"process"`` or ``"inline"``; a fallback turns it
-    into ``"inline"``). :meth:`write` takes rows ``a..b-1`` of the run's row buffer,
-    :meth:`close` the buffer and the number of rows written so far (for a fallback rewrite).
+    ``mode`` is who formats the rows (``"process"`` or ``"inline"``; a fallback turns it
+    into ``"inline"``). :meth:`CsvSink.write` takes rows ``a..b-1`` of the run's row buffer,
+    :meth:`CsvSink.close` the buffer and the number of rows written so far (for a fallback rewrite).
     """
 
     def __init__(

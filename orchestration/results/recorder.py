@@ -6,7 +6,7 @@ run's metrics (:class:`StreamMetrics`) and into a bounded trace for the figure. 
 
 * ``keep=True`` -- the buffer holds every row of the run (``n + 1``), as
   :attr:`iwip_fmu.orchestration.results.result.RunResult.results` needs;
-* ``keep=False`` -- a window of ``chunk + 1`` rows, rebased at each flush (:meth:`flush`
+* ``keep=False`` -- a window of ``chunk + 1`` rows, rebased at each flush (:meth:`Recorder.flush`
   returns the new base: the loops write row ``k`` at ``k - base``); the metrics are
   accumulated flush by flush and the figure gets every ``stride``-th row (at most
   :data:`TRACE_ROWS`), so memory does not grow with the run.
@@ -50,7 +50,7 @@ class OutputError(IwipError):
 
 
 def check_output_folder(out: Path) -> None:
-    """Create ``out`` and check a file can be created in it; :class:`OutputError` otherwise."""
+    """Create ``out`` and check a file can be created in it; :exc:`OutputError` otherwise."""
     try:
         out.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=out):
@@ -85,7 +85,7 @@ def _gib(b: float) -> str:
 
 
 def check_memory(n_rows: int, n_cols: int, what: str) -> None:
-    """:class:`OutputError` if ``n_rows`` x ``n_cols`` in-memory results cannot fit."""
+    """:exc:`OutputError` if ``n_rows`` x ``n_cols`` in-memory results cannot fit."""
     need, have = results_bytes(n_rows, n_cols), available_memory()
     if have is not None and need > have:
         raise OutputError(

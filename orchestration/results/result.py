@@ -1,4 +1,4 @@
-"""What a run returns (:class:`RunResult`) and its ``metrics.json``."""
+"""What a run returns (:class:`~iwip_fmu.orchestration.results.result.RunResult`) and its ``metrics.json``."""
 
 from __future__ import annotations
 
@@ -34,6 +34,7 @@ class RunResult:
     wall_time : float
         Seconds spent in the step loop.
     n_steps : int
+        Communication steps taken.
     cpu_time : float
         CPU seconds of this process in the step loop (``time.process_time``).
     pacing : dict or None

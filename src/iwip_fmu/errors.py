@@ -1,4 +1,4 @@
-"""The error hierarchy of iwip-fmu: every error the CLI reports as one line derives from :class:`IwipError`."""
+"""The error hierarchy of iwip-fmu: every error the CLI reports as one line derives from :exc:`~iwip_fmu.errors.IwipError`."""
 
 from __future__ import annotations
 

@@ -10,7 +10,7 @@ Code names a call by its role (:class:`Call`) and asks for its name in one versi
     'fmi3Error'
 
 FMI 3.0 has no ``SetupExperiment``: its experiment is given to ``fmi3EnterInitializationMode``,
-so :attr:`Call.SETUP` is named after that call in FMI 3.0 (as the slaves' messages do).
+so :attr:`iwip_fmu.fmi_names.Call.SETUP` is named after that call in FMI 3.0 (as the slaves' messages do).
 """
 
 from __future__ import annotations
@@ -164,6 +164,6 @@ def status_name(status: int, version: int) -> str:
 
 def setter_call(vartype: str) -> Call:
     """The call setting a variable of the (FMI 2.0 named) type ``vartype``: ``"Real"`` ->
-    :attr:`Call.SET_REAL`, ``"Integer"``/``"Enumeration"`` -> :attr:`Call.SET_INTEGER`,
-    ``"Boolean"`` -> :attr:`Call.SET_BOOLEAN`, anything else :attr:`Call.SET_STRING`."""
+    :attr:`iwip_fmu.fmi_names.Call.SET_REAL`, ``"Integer"``/``"Enumeration"`` -> :attr:`iwip_fmu.fmi_names.Call.SET_INTEGER`,
+    ``"Boolean"`` -> :attr:`iwip_fmu.fmi_names.Call.SET_BOOLEAN`, anything else :attr:`iwip_fmu.fmi_names.Call.SET_STRING`."""
     return _SETTERS.get(vartype, Call.SET_STRING)

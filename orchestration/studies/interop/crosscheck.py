@@ -11,7 +11,7 @@ every master. What the scenario adds to the SSP is carried by standard means onl
 - the pushes on ``plant.d1`` as each tool's timed actions: an ecos ``--scenarioConfig``
   XML, a libcosim override manipulator set before the step.
 
-fmu-manipulation-toolbox's ``fmucontainer`` (:mod:`.fmutoolbox`) reads the same ``IWIP.ssp``
+fmu-manipulation-toolbox's ``fmucontainer`` (:mod:`~iwip_fmu.orchestration.studies.interop.fmutoolbox`) reads the same ``IWIP.ssp``
 but ignores parameter bindings: it gets the start values as container start values and
 the pushes as a container input; fmpy runs the container.
 
@@ -323,7 +323,7 @@ def run_fmucontainer_tool(
     variables: list[str],
     out: Path,
 ) -> ToolResult:
-    """fmu-manipulation-toolbox's container FMU built from the plain ``IWIP.ssp``, run by fmpy (:mod:`.fmutoolbox`)."""
+    """fmu-manipulation-toolbox's container FMU built from the plain ``IWIP.ssp``, run by fmpy (:mod:`~iwip_fmu.orchestration.studies.interop.fmutoolbox`)."""
 
     try:
         version = toolbox_version()

@@ -40,7 +40,7 @@ CONTAINER_INPUTS = {"d1": ("plant", "d1"), "d2": ("plant", "d2")}
 
 
 def toolbox_version() -> str:
-    """Installed fmu-manipulation-toolbox version (raises :class:`ToolMissing` if none)."""
+    """Installed fmu-manipulation-toolbox version (raises :exc:`~iwip_fmu.orchestration.studies.interop.tools.ToolMissing` if none)."""
     try:
         from importlib.metadata import version
 

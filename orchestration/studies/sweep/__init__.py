@@ -3,8 +3,8 @@
 A campaign (TOML, ``orchestration/campaigns/``; format and semantics in docs/campaigns.md)
 expands a base scenario into cases, run once per controller variant (STW, DO-STW, ...) by
 the fmpy master on a Dask cluster or serially in-process; results are one table (Parquet +
-CSV), one row per case, a summary and figures. Modules: :mod:`.campaign` (model, parsing),
-:mod:`.targets`, :mod:`.journal`, :mod:`.runner`, :mod:`.summary`, :mod:`.figures`; the FMUs
+CSV), one row per case, a summary and figures. Modules: :mod:`~iwip_fmu.orchestration.studies.sweep.campaign` (model, parsing),
+:mod:`~iwip_fmu.orchestration.studies.sweep.targets`, :mod:`~iwip_fmu.orchestration.studies.sweep.journal`, :mod:`~iwip_fmu.orchestration.studies.sweep.runner`, :mod:`~iwip_fmu.orchestration.studies.sweep.summary`, :mod:`~iwip_fmu.orchestration.studies.sweep.figures`; the FMUs
 for the workers come from :mod:`iwip_fmu.orchestration.master.bundle` (shared with compare).
 
     camp = load_campaign("smoke")

@@ -3,7 +3,7 @@
 The file format is specified in docs/campaigns.md. A campaign expands a base scenario into
 cases: the grid points (product of the grid axes) times ``samples`` random draws, each run
 once per controller *variant* (``[[variant]]``, also spelled ``[[scheme]]`` as in the
-shipped files). Every case is validated through :meth:`Scenario.from_dict`.
+shipped files). Every case is validated through ``iwip_fmu.orchestration.Scenario.from_dict``.
 """
 
 from __future__ import annotations
@@ -205,10 +205,10 @@ class Campaign:
 
     def cases(self, fmu_id: str = "") -> list[Case]:
         """Every case, in case order (``case = point * n_variants + variant_index``), each
-        validated through :meth:`Scenario.from_dict`.
+        validated through ``iwip_fmu.orchestration.Scenario.from_dict``.
 
         A point's random values and the case seed come from ``SeedSequence([seed, point])``:
-        all variants of a point see the same draws and noise. Raises :class:`CampaignError`
+        all variants of a point see the same draws and noise. Raises ``iwip_fmu.orchestration.studies.sweep.CampaignError``
         (file, case, its values, the scenario's message) if the scenario checks reject a case.
         """
         out: list[Case] = []
@@ -314,9 +314,9 @@ def load_campaign(
     """Load and validate a campaign file (a path or a shipped campaign's name).
 
     ``system``: the structure to run on (default: the base scenario's, else the shipped one;
-    read once, kept as :attr:`Campaign.structure`). Names are checked against ``interface``
+    read once, kept as :attr:`iwip_fmu.orchestration.studies.sweep.campaign.Campaign.structure`). Names are checked against ``interface``
     (default: :func:`iwip_fmu.orchestration.scenario.static_interface` of that structure:
-    the declaration tables, no FMU is read). Raises :class:`CampaignError` naming the file,
+    the declaration tables, no FMU is read). Raises ``iwip_fmu.orchestration.studies.sweep.CampaignError`` naming the file,
     the key and what was expected.
     """
     p = campaign_path(path)
@@ -450,7 +450,7 @@ def campaign_from_dict(
     """Validate a campaign given as a dict (the parsed TOML) and build it
     (``interface``, ``system``: see :func:`load_campaign`).
 
-    Raises :class:`CampaignError` naming ``source``, the key and what was expected.
+    Raises ``iwip_fmu.orchestration.studies.sweep.CampaignError`` naming ``source``, the key and what was expected.
     """
     src = source
     bdir = Path(base_dir) if base_dir is not None else Path.cwd()

@@ -49,7 +49,7 @@ def out_lock(out: str | Path):
     """``OUT/.sweep.lock`` while a run uses ``out`` (two coordinators would run cases twice).
 
     A lock left by a dead process on this host is taken over; a live one raises
-    :class:`CampaignError` naming its pid and host.
+    ``iwip_fmu.orchestration.studies.sweep.CampaignError`` naming its pid and host.
     """
     p = Path(out) / ".sweep.lock"
     me = f"{os.getpid()} {socket.gethostname()}"

@@ -1,5 +1,5 @@
-"""Running a campaign: one case (:func:`run_case`, on a worker or in-process) and the whole
-campaign on Dask (:func:`run_campaign`: missing cases only, journaled as they finish, then
+"""Running a campaign: one case (:func:`~iwip_fmu.orchestration.studies.sweep.runner.run_case`, on a worker or in-process) and the whole
+campaign on Dask (:func:`~iwip_fmu.orchestration.studies.sweep.runner.run_campaign`: missing cases only, journaled as they finish, then
 the table, summary and figures rebuilt). See docs/campaigns.md, "Execution and resume".
 """
 
@@ -72,8 +72,8 @@ def run_case(spec: dict, bundle: dict) -> dict:
     """Run one case (on a worker process or in-process); never raises for a failing case.
 
     ``spec``: ``{"case", "key", "scenario" (Scenario, system None), "tol", "hold"}``.
-    The FMUs come from ``bundle`` (:func:`fmu_bundle`), written once per process folder and
-    loaded once per process (:func:`bundle_master`).
+    The FMUs come from ``bundle`` (``iwip_fmu.orchestration.studies.sweep.fmu_bundle``), written once per process folder and
+    loaded once per process (``iwip_fmu.orchestration.studies.sweep.bundle_master``).
     """
     row: dict[str, Any] = {
         "case": spec["case"],

@@ -38,7 +38,7 @@ def target_kind(src: str, where: str, target: str, interface: Interface) -> tupl
 
     Returns ``("sim", key)``, ``("push", index or None, field)`` or ``("var", comp, var, info)``
     (``info`` None for ``controller.preset`` and for a component without a declaration table,
-    whose names the master checks). Raises :class:`CampaignError` naming ``src`` and ``where``.
+    whose names the master checks). Raises :exc:`CampaignError` naming ``src`` and ``where``.
     """
     if not isinstance(target, str):
         raise CampaignError(f"{src}: {where}: expected a target string, got {target!r}")
@@ -113,7 +113,7 @@ def apply_target(d: dict, target: str, value: Any, interface: Interface) -> None
 
 def base_value(d: dict, target: str, interface: Interface, src: str, axis: str) -> float:
     """The value a relative axis multiplies: the scenario's, else the variable's default
-    (:func:`default_start`). Raises :class:`CampaignError` if it is not a number."""
+    (:func:`default_start`). Raises :exc:`CampaignError` if it is not a number."""
     kind = target_kind(src, f"[[axis]] {axis!r} targets", target, interface)
     v = None
     if kind[0] == "sim":

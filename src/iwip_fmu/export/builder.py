@@ -6,7 +6,7 @@ pythonfmu runs every FMU in the host's interpreter, so all FMUs share ``sys.modu
 (PythonFMU #228): an FMU importing ``iwip_fmu`` would silently run whatever ``iwip_fmu``
 the host has imported. Each build therefore
 
-* copies ``src/iwip_fmu`` (without :data:`NOT_VENDORED`: ``interop/`` and ``native/``,
+* copies ``src/iwip_fmu`` (without ``NOT_VENDORED``: ``interop/`` and ``native/``,
   which no slave imports) into the FMU's ``resources/`` as the package
   ``iwip_fmu_core_<hash>``, where ``<hash>`` is the first 10 hex digits of the SHA-256 of
   the core's sources, the model name and the slave script (the core uses only relative
@@ -174,13 +174,13 @@ class Flavor:
         return source.replace(BASE_TEXT, self.base_text)
 
     def builder(self):
-        """pythonfmu's (or pythonfmu3's) ``FmuBuilder`` (:class:`BuildError` naming the fix if missing)."""
+        """pythonfmu's (or pythonfmu3's) ``FmuBuilder`` (:exc:`~iwip_fmu.errors.BuildError` naming the fix if missing)."""
         if self.version == 3:
             fmi3.pythonfmu3_dir()
         return importlib.import_module(f"{self.package}.builder").FmuBuilder
 
     def slave_class(self, module) -> type:
-        """The one slave class ``module`` defines (:class:`BuildError` otherwise)."""
+        """The one slave class ``module`` defines (:exc:`~iwip_fmu.errors.BuildError` otherwise)."""
         base = getattr(importlib.import_module(self.package), self.slave_base)
         classes = [
             c
@@ -368,7 +368,7 @@ def build_fmu(
 
 
 def fmu_names(names: list[str] | None = None) -> list[str]:
-    """``names`` (default: every FMU of :data:`FMUS`), checked: an unknown one is a :class:`BuildError`."""
+    """``names`` (default: every FMU of :data:`FMUS`), checked: an unknown one is a :exc:`~iwip_fmu.errors.BuildError`."""
     names = list(FMUS) if names is None else list(names)
     unknown = [n for n in names if n not in FMUS]
     if unknown:

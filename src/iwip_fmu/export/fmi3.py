@@ -43,7 +43,7 @@ LOADER_MARKER = loader.VERSIONS[3].marker
 
 
 def pythonfmu3_dir() -> Path:
-    """The installed pythonfmu3 package (:class:`BuildError` naming the fix if missing)."""
+    """The installed pythonfmu3 package (:exc:`~iwip_fmu.errors.BuildError` naming the fix if missing)."""
     try:
         import pythonfmu3
     except ImportError:

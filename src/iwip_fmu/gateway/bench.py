@@ -65,7 +65,7 @@ from .sessions import (  # noqa: F401  (ADVISORY_SOURCES: re-exported for tests 
 class BenchConfig:
     """Everything the bench needs; see ``iwip-fmu bench --help`` for the meaning of each field.
 
-    Times in seconds. :meth:`validated` checks the operator limits of R45.
+    Times in seconds. :meth:`BenchConfig.validated` checks the operator limits of R45.
     """
 
     key: bytes = field(repr=False)
@@ -90,7 +90,7 @@ class BenchConfig:
     exit_after: float = math.inf
 
     def validated(self) -> BenchConfig:
-        """Return ``self`` after checking every limit; raises :class:`ParameterError` naming the option."""
+        """Return ``self`` after checking every limit; raises :exc:`~iwip_fmu.errors.ParameterError` naming the option."""
 
         def within(name, v, lo, hi, lo_open=False, unit=" s"):
             ok = (lo < v if lo_open else lo <= v) and v <= hi  # False for NaN
@@ -142,9 +142,9 @@ class BenchConfig:
 
 
 class Bench(Handshake):
-    """The virtual bench; :meth:`serve` runs until :meth:`stop` (or a signal, ``exit_after``).
+    """The virtual bench; :meth:`Bench.serve` runs until :meth:`Bench.stop` (or a signal, ``exit_after``).
 
-    :meth:`handle` processes one datagram with its arrival time (public for tests).
+    :meth:`Bench.handle` processes one datagram with its arrival time (public for tests).
     """
 
     def __init__(self, cfg: BenchConfig, log=None):
@@ -175,7 +175,7 @@ class Bench(Handshake):
 
     # ------------------------------------------------------------------ plumbing
     def stop(self, *_):
-        """Ask :meth:`serve` to return (signal-handler compatible)."""
+        """Ask :meth:`Bench.serve` to return (signal-handler compatible)."""
         self._stop = True
 
     def _send(self, data: bytes, addr, delay: bool = True) -> None:
@@ -488,7 +488,7 @@ class Bench(Handshake):
 
     # ------------------------------------------------------------------ main loop
     def poll(self, now: float) -> None:
-        """Timers: real-time ticks, queued replies, idle and pending expiry (called by :meth:`serve`)."""
+        """Timers: real-time ticks, queued replies, idle and pending expiry (called by :meth:`Bench.serve`)."""
         c = self.cfg
         self._flush_tx(now)
         s = self.active

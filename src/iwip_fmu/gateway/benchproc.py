@@ -35,7 +35,7 @@ def default_entry() -> str:
 class BenchProcess:
     """``python -m iwip_fmu.orchestration.cli bench --port 0 --key-file KEY ARGS...`` with the port read from its ready line.
 
-    Use as a context manager; :meth:`stop` sends SIGTERM and returns the parsed exit counts.
+    Use as a context manager; :meth:`BenchProcess.stop` sends SIGTERM and returns the parsed exit counts.
     """
 
     def __init__(
@@ -126,8 +126,8 @@ class Relay:
     The gateway talks to ``127.0.0.1:relay.port``; the bench sees the relay's address as its peer.
     ``c2b(datagram)`` / ``b2c(datagram)`` return the list of datagrams to forward in that direction
     (tamper, duplicate or drop there; a float in the ``b2c`` list is a pause in seconds);
-    :meth:`inject_to_bench` / :meth:`inject_to_client` send extra datagrams. ``seen_c2b`` /
-    ``seen_b2c`` keep every datagram received. :meth:`close` stops the thread.
+    :meth:`Relay.inject_to_bench` / :meth:`Relay.inject_to_client` send extra datagrams. ``seen_c2b`` /
+    ``seen_b2c`` keep every datagram received. :meth:`Relay.close` stops the thread.
     """
 
     def __init__(self, bench_port: int, c2b=None, b2c=None):

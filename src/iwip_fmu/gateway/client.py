@@ -1,23 +1,23 @@
 """IWGP/3 client: the gateway side of the protocol (used by the ``HardwareGateway`` FMU).
 
-:class:`GatewayClient` does the handshake (:meth:`~GatewayClient.connect`: HELLO, the bench's
+:class:`GatewayClient` does the handshake (:meth:`GatewayClient.connect`: HELLO, the bench's
 COOKIE, HELLO with the cookie until a valid HELLO_ACK, then a HEARTBEAT that makes the bench switch
 to the new session; a fresh nonce and a new round when the bench does not confirm, R27), one
-exchange per communication step (:meth:`~GatewayClient.step`) and the goodbye
-(:meth:`~GatewayClient.close`). Rule numbers (R..) refer to ``docs/gateway-protocol.md``.
+exchange per communication step (:meth:`GatewayClient.step`) and the goodbye
+(:meth:`GatewayClient.close`). Rule numbers (R..) refer to ``docs/gateway-protocol.md``.
 
 Lockstep: a COMMAND is sent and re-sent with the *same* sequence number until the matching
 REPLY arrives; the bench steps once per sequence number, so retries never change the result.
 The wait before the first resend is an RTT-based retransmission timeout (``srtt + 4 rttvar``
 as in TCP, at least ``min_rto``), doubled on every resend; all attempts fit in
-``step_timeout``; ``retries`` bounds the resends. Then :class:`GatewayTimeout` names the
+``step_timeout``; ``retries`` bounds the resends. Then :exc:`~iwip_fmu.gateway.clienthello.GatewayTimeout` names the
 sequence number and the communication time.
 
 Real time: one COMMAND per step, never re-sent (the next one supersedes it), naming the
 measurement it was computed from (``basis``); the reply is awaited at most ``stale_after``;
 without a fresh reply the previous measurement is kept and flagged STALE; no valid reply for
-``step_timeout`` → :class:`GatewayTimeout`; a torque whose measurement stays older than the bench's
-watchdog for ``step_timeout`` (R44c) → :class:`GatewayStale`.
+``step_timeout`` → :exc:`~iwip_fmu.gateway.clienthello.GatewayTimeout`; a torque whose measurement stays older than the bench's
+watchdog for ``step_timeout`` (R44c) → :exc:`~iwip_fmu.gateway.clienthello.GatewayStale`.
 """
 
 from __future__ import annotations
@@ -64,14 +64,14 @@ _I32 = (-(1 << 31), (1 << 31) - 1)
 
 
 class GatewayClient(ClientHandshake):
-    """One IWGP/3 session with a bench (one :meth:`connect` per object, R30).
+    """One IWGP/3 session with a bench (one :meth:`GatewayClient.connect` per object, R30).
 
     Parameters
     ----------
     host, port : str, int
         Bench address.
     key : bytes
-        Shared 32-byte key (read it with :func:`protocol.load_key`); kept in memory only.
+        Shared 32-byte key (read it with :func:`iwip_fmu.gateway.protocol.load_key`); kept in memory only.
     mode : int
         0 lockstep, 1 real time.
     step_timeout : float
@@ -257,7 +257,7 @@ class GatewayClient(ClientHandshake):
     def _recv(self, deadline: float):
         """Next accepted session datagram ``(frame, message)`` before ``deadline``, or None (checks 6-9).
 
-        A BYE from the bench ends the session: :class:`GatewayError` naming its reason (R47).
+        A BYE from the bench ends the session: :exc:`~iwip_fmu.gateway.clienthello.GatewayError` naming its reason (R47).
         """
         while True:
             f = self._recv_frame(deadline)
@@ -316,7 +316,7 @@ class GatewayClient(ClientHandshake):
         the cookie and the same nonce until a valid HELLO_ACK echoes the nonce; then a HEARTBEAT in the
         new session until the bench answers it (the session is then active). A bench that does not
         confirm may have replaced the pending session: a new round with a fresh nonce follows, at most
-        :data:`HANDSHAKE_ROUNDS` in all.
+        :data:`~iwip_fmu.gateway.clienthello.HANDSHAKE_ROUNDS` in all.
 
         Raises
         ------
@@ -528,7 +528,7 @@ class GatewayClient(ClientHandshake):
     def _check_command_age(self, now: float, seq: int, t: float) -> None:
         """R44c: the torque in force at the bench was computed from a sample at least as recent as the
         one behind the newest COMMAND the bench answered; older than the bench's watchdog for
-        ``step_timeout`` in a row means the commands keep arriving stale: :class:`GatewayStale`."""
+        ``step_timeout`` in a row means the commands keep arriving stale: :exc:`~iwip_fmu.gateway.clienthello.GatewayStale`."""
         self.command_age = age = now - self._answered_basis
         limit = self.ack.watchdog
         if age <= limit:

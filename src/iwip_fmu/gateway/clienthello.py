@@ -96,7 +96,7 @@ class ClientHandshake:
 
     def _await_ack(self, nonce: bytes, deadline: float):
         """The next event of a handshake attempt before ``deadline``: ``(frame, ack)`` for a valid
-        HELLO_ACK, a :class:`protocol.Cookie`, "auth_hint" (this HELLO's advisory), "ack_auth" (an ACK
+        HELLO_ACK, a :class:`iwip_fmu.gateway.protocol.Cookie`, "auth_hint" (this HELLO's advisory), "ack_auth" (an ACK
         whose tag does not verify), or None at the deadline."""
         while True:
             f = self._recv_frame(deadline)

@@ -13,9 +13,9 @@ PLANT_OPTIONS = GATEWAY_PLANT_OPTIONS
 
 
 def plant_from_config(cfg: dict) -> tuple[PlantConfig, tuple[float, float, float, float]]:
-    """Build a validated :class:`PlantConfig` and ``x0`` from a flat ``{name: value}`` dict.
+    """Build a validated :class:`~iwip_fmu.model.plant.PlantConfig` and ``x0`` from a flat ``{name: value}`` dict.
 
-    Missing names take the core defaults; raises :class:`ParameterError` naming the parameter
+    Missing names take the core defaults; raises :exc:`~iwip_fmu.errors.ParameterError` naming the parameter
     (the core's checks and bounds, and finite ``|x0| <= STATE_BOUND``).
     """
     params = DEFAULT.with_(**{k: float(cfg[k]) for k in PARAM_INFO if k in cfg})

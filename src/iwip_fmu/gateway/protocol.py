@@ -461,7 +461,7 @@ class Frame:
 
 
 def parse(data: bytes) -> Frame:
-    """Check the framing of ``data`` (checks 1-5); raises :class:`Rejected` with the first failing reason."""
+    """Check the framing of ``data`` (checks 1-5); raises :exc:`Rejected` with the first failing reason."""
     if len(data) < HEADER.size:
         raise Rejected("truncated", f"{len(data)} bytes")
     magic, version, t, flags, session, seq = HEADER.unpack_from(data)
@@ -481,7 +481,7 @@ def parse(data: bytes) -> Frame:
 
 
 def decode(data: bytes, key: bytes) -> tuple[Frame, Message]:
-    """:func:`parse` then :meth:`Frame.verify`: the one-shot receive path of tests and tools."""
+    """:func:`parse` then :meth:`iwip_fmu.gateway.protocol.Frame.verify`: the one-shot receive path of tests and tools."""
     f = parse(data)
     return f, f.verify(key)
 
@@ -527,9 +527,9 @@ class SeqWindow:
     """Sequence numbers of one direction of a session: accept iff ``seq > highest``.
 
     The 64-bit bitmap only *classifies* drops (it never makes an older seq acceptable, unlike
-    IPsec's window): :meth:`check` gives ``"new"`` (higher than the highest accepted),
+    IPsec's window): :meth:`SeqWindow.check` gives ``"new"`` (higher than the highest accepted),
     ``"latest"`` (equal), ``"replayed"`` (seen before, or 64 or more below the highest),
-    ``"out_of_order"`` (below the highest, inside the bitmap, not seen). :meth:`accept` records
+    ``"out_of_order"`` (below the highest, inside the bitmap, not seen). :meth:`SeqWindow.accept` records
     a ``"new"`` one. ``highest`` starts at 0, so seq 0 is never accepted.
     """
 

@@ -15,10 +15,10 @@ as oversized.
 The framing is the firmware's (``firmware/include/iwip/frame.h``): SLIP (RFC 1055) of
 ``kind || body || crc32le``, a leading and a trailing END, at most :data:`FRAME_MAX` decoded
 bytes. A frame that is overlong, badly escaped, truncated or fails its CRC is dropped and counted,
-never parsed -- by the board and by :class:`FrameDecoder` here. Kinds: :data:`KIND_DATAGRAM`
-(body = address length, peer address, datagram), :data:`KIND_INFO` and :data:`KIND_COUNTS`
-(read-only requests, answered with a :data:`KIND_LOG` line ``bench: ready ...`` /
-``bench: counts {...}``), :data:`KIND_LOG` (a line from the board, no key material).
+never parsed -- by the board and by :class:`FrameDecoder` here. Kinds: ``KIND_DATAGRAM``
+(body = address length, peer address, datagram), ``KIND_INFO`` and ``KIND_COUNTS``
+(read-only requests, answered with a ``KIND_LOG`` line ``bench: ready ...`` /
+``bench: counts {...}``), ``KIND_LOG`` (a line from the board, no key material).
 
 The serial link is ``tcp:HOST:PORT`` (an emulator's serial port, e.g. ``qemu-system-arm -serial
 tcp:127.0.0.1:PORT,server=on,wait=off``), ``unix:PATH``, or a device path opened as a file in raw
@@ -83,7 +83,7 @@ def encode_frame(kind: int, body: bytes = b"") -> bytes:
 
 
 class FrameDecoder:
-    """SLIP decoder with the firmware's rules; :meth:`feed` returns the good payloads (CRC removed).
+    """SLIP decoder with the firmware's rules; :meth:`FrameDecoder.feed` returns the good payloads (CRC removed).
 
     ``counts``: ``frames`` accepted; dropped ``overlong`` (over :data:`FRAME_MAX` decoded bytes),
     ``bad_escape`` (ESC followed by anything but ESC_END/ESC_ESC, or right before END),
@@ -264,9 +264,9 @@ class SerialBridge:
     """Relay UDP datagrams on ``host:udp_port`` to frames on ``serial`` and back (see the module doc).
 
     ``c2b(frame_bytes)`` / ``b2c(raw_bytes)`` (tests): transform the bytes written to / read from
-    the serial link (corrupt, truncate, insert noise). :meth:`start` connects, asks the board for
-    its ready line and starts the relay thread; :meth:`stop` ends it. ``counts`` are the bridge's
-    own counters; :meth:`board_counts` asks the board for its counters (read-only).
+    the serial link (corrupt, truncate, insert noise). :meth:`SerialBridge.start` connects, asks the board for
+    its ready line and starts the relay thread; :meth:`SerialBridge.stop` ends it. ``counts`` are the bridge's
+    own counters; :meth:`SerialBridge.board_counts` asks the board for its counters (read-only).
     """
 
     def __init__(

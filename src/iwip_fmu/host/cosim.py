@@ -1,7 +1,7 @@
 """The master's entry points to the host side, one for both FMI versions.
 
-:func:`load_fmu` reads, extracts and loads an FMI 2.0 or 3.0 FMU (:mod:`.loading`);
-:func:`instantiate` picks the adapter of its version (:mod:`.fmi2`, :mod:`.fmi3`), whose
+:func:`~iwip_fmu.host.loading.load_fmu` reads, extracts and loads an FMI 2.0 or 3.0 FMU (:mod:`~iwip_fmu.host.loading`);
+:func:`instantiate` picks the adapter of its version (:mod:`~iwip_fmu.host.fmi2`, :mod:`~iwip_fmu.host.fmi3`), whose
 instances share one API (:class:`iwip_fmu.host.instance.Instance`):
 ``setup``/``enter_init``/``exit_init``/``set_reals``/``get_reals``/``do_step``/``set_value``/
 ``terminate``/``reset``/``free`` and ``name_of(call)`` for messages.
@@ -52,6 +52,6 @@ ADAPTERS = {2: fmi2.instantiate, 3: fmi3.instantiate}
 def instantiate(f: LoadedFMU, name: str) -> Instance:
     """Instantiate the loaded FMU ``f`` as ``name`` with the adapter of its FMI version.
 
-    Raises :class:`CosimError` naming the instance, the file and the FMU's last log message.
+    Raises :exc:`~iwip_fmu.host.loading.CosimError` naming the instance, the file and the FMU's last log message.
     """
     return ADAPTERS[f.fmi_major](f, name)

@@ -1,4 +1,4 @@
-"""FMI 2.0 adapter of the host's instance API (:mod:`.instance`): only what FMI 2.0 spells
+"""FMI 2.0 adapter of the host's instance API (:mod:`~iwip_fmu.host.instance`): only what FMI 2.0 spells
 its own way -- the call signatures, the callbacks struct, the value types.
 
 Errors: a slave's reported error (bad parameter, non-finite input, wrong step size) makes
@@ -103,7 +103,7 @@ class Fmi2Instance(Instance):
 def instantiate(f: LoadedFMU, name: str) -> Fmi2Instance:
     """``fmi2Instantiate`` ``f`` as ``name`` (co-simulation, loggingOn, the dispatching logger).
 
-    Raises :class:`CosimError` naming the instance, the file and the FMU's last log message.
+    Raises ``iwip_fmu.orchestration.CosimError`` naming the instance, the file and the FMU's last log message.
     """
     inst = Fmi2Instance(name, f)
     inst.env, inst.log = new_log()

@@ -1,4 +1,4 @@
-"""FMI 3.0 adapter of the host's instance API (:mod:`.instance`): only what FMI 3.0 spells
+"""FMI 3.0 adapter of the host's instance API (:mod:`~iwip_fmu.host.instance`): only what FMI 3.0 spells
 its own way -- no ``SetupExperiment`` (the experiment goes to ``fmi3EnterInitializationMode``),
 ``nValues`` after the values of every getter and setter, ``fmi3DoStep``'s four out-arguments,
 ``Float64``/``Int32``/``Boolean`` (C ``bool``) values and the logger's signature.
@@ -77,7 +77,7 @@ class Fmi3Instance(Instance):
         ), self._term
 
     def setup(self, t0: float, t1: float) -> int:
-        """Keep the experiment (no tolerance, stop time ``t1``) for :meth:`enter_init`."""
+        """Keep the experiment (no tolerance, stop time ``t1``) for :meth:`Fmi3Instance.enter_init`."""
         self.experiment = (False, 0.0, float(t0), True, float(t1))
         return 0
 
@@ -106,7 +106,7 @@ class Fmi3Instance(Instance):
 def instantiate(f: LoadedFMU, name: str) -> Fmi3Instance:
     """``fmi3InstantiateCoSimulation`` of ``f`` as ``name`` (loggingOn, the dispatching logger).
 
-    Raises :class:`CosimError` naming the instance, the file and the FMU's last log message.
+    Raises ``iwip_fmu.orchestration.CosimError`` naming the instance, the file and the FMU's last log message.
     """
     inst = Fmi3Instance(name, f)
     inst.env, inst.log = new_log()

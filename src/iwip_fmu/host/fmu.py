@@ -1,11 +1,11 @@
 """The former single module of the host side, kept as a re-export of its new homes so
 callers can move one at a time (new code imports from these directly):
 
-* :mod:`.loading` and :mod:`.libraries` -- one load/extract/cache/log path for FMI 2.0 and
-  3.0 (:func:`load_fmu`);
-* :mod:`.instance`, :mod:`.fmi2`, :mod:`.fmi3`, :mod:`.cosim` -- one instance API with an
-  adapter per FMI version (:func:`instantiate`);
-* :mod:`.session` -- fmpy's high-level ``FMU2Slave`` opened and closed safely (:func:`open_slave`).
+* :mod:`~iwip_fmu.host.loading` and :mod:`~iwip_fmu.host.libraries` -- one load/extract/cache/log path for FMI 2.0 and
+  3.0 (:func:`~iwip_fmu.host.loading.load_fmu`);
+* :mod:`~iwip_fmu.host.instance`, :mod:`~iwip_fmu.host.fmi2`, :mod:`~iwip_fmu.host.fmi3`, :mod:`~iwip_fmu.host.cosim` -- one instance API with an
+  adapter per FMI version (``instantiate``);
+* :mod:`~iwip_fmu.host.session` -- fmpy's high-level ``FMU2Slave`` opened and closed safely (:func:`~iwip_fmu.host.session.open_slave`).
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ Why (pythonfmu 0.7.0 / pythonfmu3, fmpy 0.3.x, Linux)
 * Each instantiation inserts the resources folder into ``sys.path``; :func:`instance_freed`
   removes it when the last instance of that unzip directory is freed.
 
-Logging: one process-wide logger callback per FMI version (in :mod:`.fmi2`, :mod:`.fmi3`),
+Logging: one process-wide logger callback per FMI version (in :mod:`~iwip_fmu.host.fmi2`, :mod:`~iwip_fmu.host.fmi3`),
 dispatched by the instance's environment id into :data:`LOGS` (:func:`new_log`); fmpy's
 native proxy keeps a single static Python target, so per-instance Python loggers behind it
 would overwrite each other.

@@ -1,4 +1,4 @@
-"""Load an FMI 2.0 or 3.0 co-simulation FMU into the process (:func:`load_fmu`): one read of
+"""Load an FMI 2.0 or 3.0 co-simulation FMU into the process (:func:`~iwip_fmu.host.loading.load_fmu`): one read of
 its modelDescription, one extraction (:func:`iwip_fmu.host.libraries.shared_unzip_dir`), its
 library loaded and kept (:func:`iwip_fmu.host.libraries.keep_loaded`), cached per file while
 its size and mtime do not change; plus the errors and status codes of the host side.
@@ -145,7 +145,7 @@ _CACHE: dict[Path, LoadedFMU] = {}
 
 def load_fmu(path: str | Path, component: str = "") -> LoadedFMU:
     """Read, extract and load an FMI 2.0 or 3.0 co-simulation FMU (cached while its size and
-    mtime do not change). Raises :class:`FmuLoadError` naming the component and file."""
+    mtime do not change). Raises :exc:`FmuLoadError` naming the component and file."""
     p = Path(path).resolve()
     who = f"{component}: " if component else ""
     if not p.is_file():

@@ -5,7 +5,7 @@ The C file is built at install time as the extension ``iwip_fmu.native._cstep``
 with ``ctypes.PyDLL``: the GIL stays held across the FMI calls, so the pythonfmu FMUs'
 ``PyGILState_Ensure`` is cheap. Nothing is compiled or written at run time.
 
-:func:`library` returns the loaded library or raises :class:`NativeUnavailable` saying why
+:func:`library` returns the loaded library or raises :exc:`NativeUnavailable` saying why
 (not built, not loadable, or its formatter disagrees with ``repr``); the answer is cached
 for the process. Functions: ``iwip_run`` (steps ``k0..k1-1`` of the loop over an array of
 :class:`Unit`) and ``iwip_format`` (rows as CSV lines of ``repr`` floats, see
@@ -140,7 +140,7 @@ def _load() -> ctypes.PyDLL:
 
 
 def library() -> ctypes.PyDLL:
-    """The loaded native stepper; raises :class:`NativeUnavailable` (the same answer every call)."""
+    """The loaded native stepper; raises :exc:`NativeUnavailable` (the same answer every call)."""
     lib = _state.get("lib")
     if lib is not None:
         return lib

@@ -11,7 +11,7 @@ makes the one wrong call and expects, per FMI 2.0 section 2.1.3 / 4.2.4:
 * the instance stays usable: a getter of the outputs answers fmi2OK, ``fmi2Reset``
   answers fmi2OK and the instance initialises and steps again afterwards.
 
-The probes (:data:`PROBES`) are the misuse list of issue 11 item 4. ``reset_equals_first_run``
+The probes (``PROBES``) are the misuse list of issue 11 item 4. ``reset_equals_first_run``
 is not a misuse: 10 steps with a non-zero input, ``fmi2Reset``, the same 10 steps again must
 give the same outputs bit for bit.
 
@@ -396,7 +396,7 @@ def reset_problems(t: Target) -> list[str]:
 
 
 def probe_problems(fmu: str | Path, start_values: dict[str, Any] | None = None) -> list[str]:
-    """Every probe of :data:`PROBES` and the reset probe on ``fmu``; one line per problem."""
+    """Every probe of ``PROBES`` and the reset probe on ``fmu``; one line per problem."""
     t = target_of(fmu, start_values)
     out: list[str] = []
     for p in PROBES:

@@ -4,7 +4,7 @@ long-lived process, safely (the validator's probes, the gateway bench, the tests
 Use :func:`open_slave` / :func:`close_slave` (or ``with opened(path) as s:``) instead of
 ``FMU2Slave(...).instantiate()`` / ``freeInstance()``; the FMI calls in between are plain
 fmpy calls on ``slave.fmu``. The extraction, the library registry and the ``sys.path``
-bookkeeping are :mod:`.libraries`' (see its docstring for why).
+bookkeeping are :mod:`~iwip_fmu.host.libraries`' (see its docstring for why).
 
 * A failed instance (``fmi2Error`` or ``fmi2Fatal``) is freed without calling
   ``fmi2Terminate`` (refused in the error state); after ``fmi2Fatal`` the FMU's loader frees
@@ -52,6 +52,7 @@ class Slave:
     fmu : fmpy.fmi2.FMU2Slave
         The fmpy object; call FMI functions on it directly.
     model_description : fmpy.model_description.ModelDescription
+        The FMU's parsed modelDescription.
     vr : dict
         Variable name -> value reference (from the model description).
     types : dict

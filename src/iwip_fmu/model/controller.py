@@ -10,7 +10,7 @@ Readings chosen where the paper is unclear (see README, "Paper readings"):
   ``u = ddtheta2`` of (7)/(18) [rad/s2] and ``tau = alpha u + beta`` (8); with
   ``reading = "torque"`` it is a torque [N.m] added to ``beta``: ``tau = v + beta``,
   i.e. ``u = v/alpha``. The printed gains K1 = 1.2, K2 = 0.15 stabilise only the torque
-  reading (:data:`PRESETS`).
+  reading (``PRESETS``).
 
 The update is the pure function :func:`controller_update` (python-control style: state in,
 state out); :class:`STWController` only holds the state between samples. The paper's
@@ -201,7 +201,7 @@ class ControllerConfig:
     anti_windup: bool = False
 
     def validated(self) -> ControllerConfig:
-        """Return ``self`` after checking; raises :class:`ParameterError` naming the parameter."""
+        """Return ``self`` after checking; raises :exc:`~iwip_fmu.errors.ParameterError` naming the parameter."""
         self.params.validated()
         check_at_least("k1", self.gains.k1, GAIN_MIN)
         check_at_least("k2", self.gains.k2, GAIN_MIN)
@@ -322,7 +322,7 @@ def controller_sample(
 
 
 class STWController:
-    """Sampled STW controller: one call of :meth:`step` per sample.
+    """Sampled STW controller: one call of :meth:`STWController.step` per sample.
 
     Holds the state of :func:`controller_update` between samples: the integral ``w`` and,
     for the outputs, the last ``sigma`` and ``theta1d``.

@@ -51,7 +51,7 @@ class ObserverConfig:
     tau_lag: int = 0
 
     def validated(self) -> ObserverConfig:
-        """Return ``self`` after checking; raises :class:`ParameterError` naming the parameter."""
+        """Return ``self`` after checking; raises :exc:`~iwip_fmu.errors.ParameterError` naming the parameter."""
         self.params.validated()
         check_at_least("phi", self.phi, GAIN_MIN)
         if self.tau_lag not in (0, 1):

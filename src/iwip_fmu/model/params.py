@@ -44,7 +44,7 @@ GAIN_MIN = 1e-9
 
 
 def check_positive(name: str, value: float) -> float:
-    """Return ``float(value)`` or raise :class:`ParameterError` unless it is finite and > 0."""
+    """Return ``float(value)`` or raise :exc:`~iwip_fmu.errors.ParameterError` unless it is finite and > 0."""
     v = float(value)
     if not math.isfinite(v) or v <= 0.0:
         raise ParameterError(f"parameter '{name}' must be finite and > 0, got {value!r}")
@@ -52,7 +52,7 @@ def check_positive(name: str, value: float) -> float:
 
 
 def check_nonnegative(name: str, value: float) -> float:
-    """Return ``float(value)`` or raise :class:`ParameterError` unless it is finite and >= 0."""
+    """Return ``float(value)`` or raise :exc:`~iwip_fmu.errors.ParameterError` unless it is finite and >= 0."""
     v = float(value)
     if not math.isfinite(v) or v < 0.0:
         raise ParameterError(f"parameter '{name}' must be finite and >= 0, got {value!r}")
@@ -61,7 +61,7 @@ def check_nonnegative(name: str, value: float) -> float:
 
 def check_at_least(name: str, value: float, floor: float) -> float:
     """Return ``float(value)`` unless it is not finite, not > 0 (:func:`check_positive`'s message)
-    or below the positive ``floor``, the parameter's declared ``min`` (:class:`ParameterError`)."""
+    or below the positive ``floor``, the parameter's declared ``min`` (:exc:`~iwip_fmu.errors.ParameterError`)."""
     v = check_positive(name, value)
     if v < floor:
         raise ParameterError(
@@ -76,7 +76,7 @@ def check_step(value: float) -> float:
 
 
 def check_finite(name: str, value: float) -> float:
-    """Return ``float(value)`` or raise :class:`ParameterError` unless it is finite."""
+    """Return ``float(value)`` or raise :exc:`~iwip_fmu.errors.ParameterError` unless it is finite."""
     v = float(value)
     if not math.isfinite(v):
         raise ParameterError(f"parameter '{name}' must be finite, got {value!r}")

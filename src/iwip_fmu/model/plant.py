@@ -172,7 +172,7 @@ class PlantConfig:
     motor_I_max: float = 0.0
 
     def validated(self) -> PlantConfig:
-        """Return ``self`` after checking every option; raises :class:`ParameterError` naming it."""
+        """Return ``self`` after checking every option; raises :exc:`~iwip_fmu.errors.ParameterError` naming it."""
         self.params.validated()
         if int(self.substeps) != self.substeps or self.substeps < 1:
             raise ParameterError(
@@ -331,7 +331,7 @@ class Plant:
     def step(self, tau: float, d1: float, d2: float, h: float) -> State:
         """Advance one communication step of length ``h`` and return the new measurement.
 
-        Raises :class:`ParameterError` naming the input unless ``0 < h <= STEP_BOUND`` and
+        Raises :exc:`~iwip_fmu.errors.ParameterError` naming the input unless ``0 < h <= STEP_BOUND`` and
         ``|tau|`` (after the ``tau_max`` saturation), ``|d1|``, ``|d2|`` are at most ``TORQUE_BOUND``
         (NaN fails every comparison, so it is refused too).
         """
@@ -370,13 +370,13 @@ class Plant:
     # --- the saved state (FMU state, issue 23) ----------------------------------------------
 
     def get_state(self) -> dict:
-        """Everything besides :attr:`cfg` that decides the future measurements, as plain values.
+        """Everything besides ``cfg`` that decides the future measurements, as plain values.
 
         ``{"x": the true state (4 floats), "rng": the noise generator's state
         (``random.Random.getstate()``: version, 625 words, the cached second Gaussian or None),
         "delay": the delay line, oldest first (1 to ``delay_steps + 1`` measurements of 4 floats),
-        "tau": the held command after ``tau_max``}``. :meth:`set_state` of a plant with the same
-        :attr:`cfg` continues bit for bit as this one.
+        "tau": the held command after ``tau_max``}``. :meth:`Plant.set_state` of a plant with the same
+        ``cfg`` continues bit for bit as this one.
         """
         version, words, gauss = self._rng.getstate()
         return {
@@ -387,7 +387,7 @@ class Plant:
         }
 
     def set_state(self, state: dict) -> None:
-        """Continue from ``state`` (:meth:`get_state`); checks every field first.
+        """Continue from ``state`` (:meth:`Plant.get_state`); checks every field first.
 
         Raises :class:`~iwip_fmu.errors.StateError` naming the field (the plant is then unchanged).
         """

@@ -16,14 +16,14 @@ __all__ = ["StateError", "array", "finite", "floats", "integer", "number"]
 
 
 def number(value, what: str) -> float:
-    """``value`` as a float if it is a JSON number (not a bool), else :class:`StateError`."""
+    """``value`` as a float if it is a JSON number (not a bool), else :exc:`~iwip_fmu.errors.StateError`."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise StateError(f"state field {what} must be a number, got {type(value).__name__}")
     return float(value)
 
 
 def finite(value, what: str) -> float:
-    """``value`` as a finite float, else :class:`StateError`."""
+    """``value`` as a finite float, else :exc:`~iwip_fmu.errors.StateError`."""
     v = number(value, what)
     if not math.isfinite(v):
         raise StateError(f"state field {what} must be finite, got {v!r}")
@@ -31,7 +31,7 @@ def finite(value, what: str) -> float:
 
 
 def integer(value, what: str, lo: int | None = None, hi: int | None = None) -> int:
-    """``value`` as an int in ``[lo, hi]``, else :class:`StateError`."""
+    """``value`` as an int in ``[lo, hi]``, else :exc:`~iwip_fmu.errors.StateError`."""
     if isinstance(value, bool) or not isinstance(value, int):
         raise StateError(f"state field {what} must be an integer, got {type(value).__name__}")
     if (lo is not None and value < lo) or (hi is not None and value > hi):
@@ -40,7 +40,7 @@ def integer(value, what: str, lo: int | None = None, hi: int | None = None) -> i
 
 
 def array(value, what: str, n: int | None = None, most: int | None = None) -> list:
-    """``value`` as a list (of exactly ``n`` or at most ``most`` items), else :class:`StateError`."""
+    """``value`` as a list (of exactly ``n`` or at most ``most`` items), else :exc:`~iwip_fmu.errors.StateError`."""
     if not isinstance(value, list):
         raise StateError(f"state field {what} must be a list, got {type(value).__name__}")
     if (n is not None and len(value) != n) or (most is not None and len(value) > most):
@@ -50,5 +50,5 @@ def array(value, what: str, n: int | None = None, most: int | None = None) -> li
 
 
 def floats(value, what: str, n: int) -> tuple[float, ...]:
-    """``value`` as a tuple of ``n`` floats, else :class:`StateError`."""
+    """``value`` as a tuple of ``n`` floats, else :exc:`~iwip_fmu.errors.StateError`."""
     return tuple(number(v, f"{what}[{i}]") for i, v in enumerate(array(value, what, n)))

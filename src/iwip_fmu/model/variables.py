@@ -104,6 +104,7 @@ class FmuSpec:
     name : str
         Model name (= model identifier, slave class name).
     description : str
+        The modelDescription's ``description``.
     variables : tuple of Var
         In value-reference order.
     output_dependencies : dict

@@ -92,7 +92,7 @@ def fmt(value, type_: str) -> str:
 
 
 def unit_definitions(units) -> Element:
-    """The ``UnitDefinitions`` element of the unit names ``units`` (base units from :data:`V.UNITS`)."""
+    """The ``UnitDefinitions`` element of the unit names ``units`` (base units from ``V.UNITS``)."""
     ud = Element("UnitDefinitions")
     for name in units:
         u = SubElement(ud, "Unit", name=name)
@@ -151,10 +151,10 @@ class SlaveCore:
         return call if isinstance(call, str) else NAMES[self.FMI_VERSION][call]
 
     def declare(self, kinds: dict, causality, variability, initial) -> None:
-        """Register every variable of :attr:`spec` (pythonfmu classes ``kinds`` and enums), set its start.
+        """Register every variable of :attr:`SlaveCore.spec` (pythonfmu classes ``kinds`` and enums), set its start.
 
         Called by the base's ``__init__`` after the pythonfmu base's; the output getters
-        answer :meth:`provisional_outputs` before initialisation.
+        answer :meth:`SlaveCore.provisional_outputs` before initialisation.
         """
         spec = self.spec
         self.modelName = spec.name
@@ -270,18 +270,18 @@ class SlaveCore:
     # --- what a slave implements -------------------------------------------------------
 
     def initialize(self) -> bool:
-        """Build the model from the parameters (``fmi2/fmi3ExitInitializationMode``); False after :meth:`fail`."""
+        """Build the model from the parameters (``fmi2/fmi3ExitInitializationMode``); False after ``fail``."""
         return True
 
     def step(self, t: float, dt: float) -> bool:
-        """Advance from ``t`` over ``dt`` (already checked and snapped); False after :meth:`fail`."""
+        """Advance from ``t`` over ``dt`` (already checked and snapped); False after ``fail``."""
         return True
 
     def on_terminate(self) -> None:
         """Release resources at ``fmi2/fmi3Terminate``."""
 
     def provisional_outputs(self) -> tuple | None:
-        """Outputs in Initialization Mode (:attr:`output_names` order), or None for the stored values.
+        """Outputs in Initialization Mode (``output_names`` order), or None for the stored values.
 
         Called by the output getters before initialisation; must not raise nor change state.
         """
@@ -398,7 +398,7 @@ class SlaveCore:
         return self.fail(f"{call}: non-finite input at t={t!r} s")
 
     def bad_outputs(self, t: float, values, call: Call | str = Call.DO_STEP) -> bool:
-        """Fail naming ``call`` and the first non-finite value of ``values`` (:attr:`output_names` order)."""
+        """Fail naming ``call`` and the first non-finite value of ``values`` (``output_names`` order)."""
         call = self.call_name(call)
         for name, v in zip(self.output_names, values):
             if not math.isfinite(v):
@@ -484,7 +484,7 @@ class SlaveCore:
 
     @classmethod
     def restore_model(cls, values: dict, model: dict | None) -> dict:
-        """The private attributes that restore ``model`` (:meth:`model_state`, None before
+        """The private attributes that restore ``model`` (:meth:`~iwip_fmu.slave.common.SlaveCore.model_state`, None before
         initialisation) given the saved variable ``values``; raises
         :class:`~iwip_fmu.errors.StateError` (or the model's ``ParameterError``) when it does not fit.
         Must not touch any instance: it also checks deserialized buffers."""
@@ -507,7 +507,7 @@ class SlaveCore:
     @classmethod
     def plan_restore(cls, data) -> tuple[str, dict]:
         """``(mode, attributes)`` restoring the state body ``data``, every field checked first
-        (new model objects each time; no instance is touched). Raises :class:`StateError`."""
+        (new model objects each time; no instance is touched). Raises :exc:`~iwip_fmu.errors.StateError`."""
         keys = {"mode", "time", "start_time", "last_step", "values", "model"}
         if not isinstance(data, dict) or set(data) != keys:
             raise StateError(f"the state must have the fields {sorted(keys)}")
@@ -554,7 +554,7 @@ class SlaveCore:
         return ""
 
     def _get_fmu_state(self):
-        """pythonfmu's hook of ``fmi2GetFMUstate``/``fmi3GetFMUState``: an :class:`FmuState`."""
+        """pythonfmu's hook of ``fmi2GetFMUstate``/``fmi3GetFMUState``: an :class:`~iwip_fmu.slave.state.FmuState`."""
         if not self.spec.handles_state:
             self.fail(f"{self.call_name(Call.GET_STATE)}: {self._no_state()}")
             return FmuState(None, None, self._no_state())
@@ -602,7 +602,7 @@ class SlaveCore:
 
     @classmethod
     def _fmu_state_from_bytes(cls, buf: bytes):
-        """pythonfmu's hook of ``fmi2DeSerializeFMUstate``: the :class:`FmuState` of ``buf``.
+        """pythonfmu's hook of ``fmi2DeSerializeFMUstate``: the :class:`~iwip_fmu.slave.state.FmuState` of ``buf``.
 
         A buffer of another FMU or build, truncated, altered, oversized or malformed is refused:
         the instance logs why (``fmi2Error``/``fmi3Error``) and gets a state that is refused again

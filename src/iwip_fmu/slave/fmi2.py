@@ -21,7 +21,7 @@ and enforces the FMI 2.0 co-simulation state machine (section 4.2.4):
   and > 0, or with a ``currentCommunicationPoint`` other than the FMU's time (the end of the
   last step, relative tolerance 1e-6 of the step) is an error;
 * any positive step is accepted (``canHandleVariableCommunicationStepSize``); one within
-  :data:`STEP_RTOL` relative of parameter ``h`` (the nominal step) is taken as exactly
+  :data:`~iwip_fmu.slave.common.STEP_RTOL` relative of parameter ``h`` (the nominal step) is taken as exactly
   ``h``, so a master's last-bit jitter (libcosim's integer-ns times) changes nothing.
 
 Errors (see :meth:`AdapterSlave.fail`): pythonfmu 0.7.0 turns a Python exception into
@@ -31,7 +31,7 @@ loader of :mod:`iwip_fmu.export.loader` as its binary, which wraps each instance
 during which the slave logs a message with status ``fmi2Error`` and category
 ``logStatusError`` returns ``fmi2Error``, and the instance stays in the error state
 (FMI 2.0: only getters, ``fmi2Reset`` and ``fmi2FreeInstance`` are then accepted).
-:meth:`fail` logs such a message, naming the FMI call and the variable, and returns
+:meth:`AdapterSlave.fail` logs such a message, naming the FMI call and the variable, and returns
 ``False`` (no exception). An unexpected exception still gives ``fmi2Fatal``.
 
 Every message is logged with ``%`` doubled: the FMI logger's message is a printf format,
@@ -39,7 +39,7 @@ and the loader formats it back to the text.
 
 In Initialization Mode FMI masters such as ecos and libcosim read the outputs
 (``initial="calculated"``, FMI 2.0 section 3.2.3): the output getters return
-:meth:`AdapterSlave.provisional_outputs` there, computed from the current parameters and
+``AdapterSlave.provisional_outputs`` there, computed from the current parameters and
 inputs without advancing any state.
 """
 
@@ -100,7 +100,7 @@ class AdapterSlave(SlaveCore, Fmi2Slave):
     # --- the modelDescription ----------------------------------------------------------
 
     def to_xml(self, model_options=None) -> Element:
-        """The complete ``modelDescription.xml`` root, from :attr:`spec` (called by pythonfmu's builder).
+        """The complete ``modelDescription.xml`` root, from :attr:`~iwip_fmu.slave.common.SlaveCore.spec` (called by pythonfmu's builder).
 
         pythonfmu 0.7.0's ``to_xml`` gives the header, ``CoSimulation`` and ``LogCategories``;
         ``UnitDefinitions``, ``DefaultExperiment``, ``ModelVariables`` (with ``unit``,

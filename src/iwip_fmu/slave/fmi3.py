@@ -12,7 +12,7 @@ body (the physics calls) is the same code. So this base offers what the scripts 
 
 What differs from FMI 2.0 (docs/fmi3.md):
 
-* the modelDescription (:meth:`AdapterSlave3.to_xml`, written whole from :attr:`spec`):
+* the modelDescription (:meth:`AdapterSlave3.to_xml`, written whole from :attr:`~iwip_fmu.slave.common.SlaveCore.spec`):
   ``fmiVersion="3.0"``, ``instantiationToken``, ``<Float64>``/``<Int32>``/``<Boolean>``/
   ``<String>`` variable elements carrying ``unit``/``min``/``max``/``start`` themselves,
   ``ModelStructure`` by value reference (``<Output valueReference= dependencies=>``,
@@ -26,13 +26,13 @@ What differs from FMI 2.0 (docs/fmi3.md):
   ``fmi3EnterInitializationMode``, which pythonfmu3 0.3.4 does not pass to Python: the FMU's
   loader (``native/pyhost_loader3.c``) hands it over first with the real binary's
   ``fmi3SetTime`` (:meth:`AdapterSlave3.set_time`);
-* errors: the loader turns a message logged by :meth:`fail` (status ``fmi3Error``,
+* errors: the loader turns a message logged by :meth:`AdapterSlave3.fail` (status ``fmi3Error``,
   category ``logStatusError``) into ``fmi3Error`` for the call, as the FMI 2.0 loader does;
   the messages name the calls by role (:class:`iwip_fmu.fmi_names.Call`), so they read
   ``fmi3DoStep``, ``fmi3SetFloat64``, ... here (:attr:`AdapterSlave3.FMI_VERSION` = 3);
 * log messages are plain text (FMI 3.0's logger has no printf format): no ``%`` doubling.
 
-Same as FMI 2.0: any positive step (one within :data:`STEP_RTOL` relative of ``h`` is taken
+Same as FMI 2.0: any positive step (one within :data:`~iwip_fmu.slave.common.STEP_RTOL` relative of ``h`` is taken
 as exactly ``h``), fixed parameters settable only before ``fmi3ExitInitializationMode``,
 outputs never, nothing after ``fmi3Terminate``; unknown references and wrong types are
 errors; provisional outputs in Initialization Mode. Left out deliberately: clocks,
@@ -109,7 +109,7 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
     # --- the modelDescription ----------------------------------------------------------
 
     def to_xml(self, model_options=None) -> Element:
-        """The complete FMI 3.0 ``modelDescription.xml`` root, from :attr:`spec` (pythonfmu3's builder calls it)."""
+        """The complete FMI 3.0 ``modelDescription.xml`` root, from :attr:`~iwip_fmu.slave.common.SlaveCore.spec` (pythonfmu3's builder calls it)."""
         spec = self.spec
         root = Element(
             "fmiModelDescription",

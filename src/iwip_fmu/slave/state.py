@@ -56,7 +56,7 @@ class FmuState:
 
     ``refused`` is the reason when the state came from a buffer the FMU refused
     (``fmi2DeSerializeFMUstate`` returned ``fmi2Error``); setting such a state fails again.
-    The serialized form is computed once (:meth:`blob`).
+    The serialized form is computed once (:meth:`FmuState.blob`).
     """
 
     __slots__ = ("identity", "data", "refused", "_blob")
