@@ -236,3 +236,17 @@ def test_strict_makes_a_missing_checker_an_error(fmus):
     from iwip_fmu.orchestration.cli import main
 
     assert main(["validate", str(fmus), "--checks", "fmpy,fmutool", "--strict"]) == 0
+
+
+def test_fmi3_fmus_are_judged_by_the_checks_that_apply(tmp_path, capsys):
+    """The probes and the shaping check drive FMI 2.0 calls: on FMI 3.0 FMUs they are one
+    ``skipped:`` line each, never a problem; fmpy and fmutool judge them (0 problems)."""
+    from iwip_fmu.export.builder import build_fmus
+    from iwip_fmu.orchestration.cli import main
+
+    build_fmus(tmp_path, ["IWIPPlant", "DisturbanceObserver"], fmi_version=3)
+    assert main(["validate", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "IWIPPlant.fmu: 0 problem(s)" in out and "DisturbanceObserver.fmu: 0 problem(s)" in out
+    skipped = [ln for ln in out.splitlines() if ln.startswith("skipped: ")]
+    assert [ln.split()[1] for ln in skipped] == ["probes", "shaping"], out

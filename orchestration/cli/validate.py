@@ -12,7 +12,7 @@ from pathlib import Path
 
 from iwip_fmu.errors import IwipError
 from iwip_fmu.export.builder import DEFAULT_OUT
-from iwip_fmu.export.validate import CHECKS, missing_checkers, validate_fmus
+from iwip_fmu.export.validate import CHECKS, missing_checkers, skipped_checks, validate_fmus
 
 _PREFIX = {"fmpy": "fmpy:", "fmutool": "fmutool:", "probes": "probe ", "shaping": "shaping:"}
 #: the largest exit code (an exit status is taken modulo 256)
@@ -60,6 +60,8 @@ def run(args: argparse.Namespace) -> int:
             total += 1
         else:
             print(f"skipped: {name} ({why}); the FMUs were judged without it")
+    for name, why in skipped_checks(args.dir, checks).items():
+        print(f"skipped: {name} ({why})")
     for name, problems in results.items():
         total += len(problems)
         counts = ", ".join(

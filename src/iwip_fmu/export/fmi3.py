@@ -23,12 +23,11 @@ from __future__ import annotations
 import os
 import re
 import subprocess
-import zipfile
 from pathlib import Path
-from xml.etree import ElementTree
 
 from ..errors import BuildError
 from ..fmi_names import TYPES3
+from ..host.loading import fmi_version_of
 from ..model.variables import SPECS
 from . import loader
 
@@ -63,10 +62,8 @@ make_native_loadable = loader.make_native_loadable
 is_native_loadable = loader.is_native_loadable
 
 
-def fmi_version(fmu_path: str | os.PathLike) -> str:
-    """The ``fmiVersion`` of an ``.fmu`` (``"2.0"``, ``"3.0"``)."""
-    with zipfile.ZipFile(fmu_path) as zf:
-        return ElementTree.fromstring(zf.read("modelDescription.xml")).get("fmiVersion", "")
+#: the ``fmiVersion`` of an ``.fmu`` (``"2.0"``, ``"3.0"``; ``""`` if unreadable)
+fmi_version = fmi_version_of
 
 
 def needs_libpython(binary: str | os.PathLike) -> bool:

@@ -37,12 +37,16 @@ from typing import Any
 from iwip_fmu.gateway.benchproc import BenchProcess
 from iwip_fmu.gateway.protocol import write_key
 from iwip_fmu.host.fmu import close_slave, open_slave
+from iwip_fmu.host.loading import fmi_version_of
 from iwip_fmu.host.probes import probe_problems
 
 from .builder import DEFAULT_OUT
 
 #: the judges, in the order they run (``iwip-fmu validate --checks``)
 CHECKS = ("fmpy", "fmutool", "probes", "shaping")
+#: the judges that apply to FMI 3.0 FMUs (the probes and the shaping check drive FMI 2.0 calls;
+#: the FMI 3.0 error semantics are checked by the FMI 3.0 misuse tests, tests/test_fmi3_errors.py)
+CHECKS_FMI3 = ("fmpy", "fmutool")
 #: a communication step as libcosim passes it (its time is integer ns; 4.001 s -> 4.002 s)
 JITTERED_STEP = 0.0009999999999994458
 
@@ -81,6 +85,18 @@ def missing_checkers(checks: tuple[str, ...] = CHECKS) -> dict[str, str]:
         except ToolMissing as e:
             missing["fmutool"] = str(e)
     return missing
+
+
+def skipped_checks(fmu_dir: str | os.PathLike, checks: tuple[str, ...] = CHECKS) -> dict[str, str]:
+    """The judges of ``checks`` that do not apply to some FMUs of ``fmu_dir``: name -> why."""
+    fmi3 = sorted(f.name for f in Path(fmu_dir).glob("*.fmu") if fmi_version_of(f) == "3.0")
+    if not fmi3:
+        return {}
+    return {
+        c: f"drives FMI 2.0 calls; not run on the FMI 3.0 FMUs {', '.join(fmi3)}"
+        for c in checks
+        if c not in CHECKS_FMI3
+    }
 
 
 def fmutool_problems(fmu: str | os.PathLike, timeout: float = 120.0) -> list[str]:
@@ -236,12 +252,14 @@ def validate_fmus(
         if not zipfile.is_zipfile(f):
             results[f.name] = [f"not a readable FMU: {f} is not a zip archive"]
             continue
-        if "probes" in checks and _needs_bench(f):
-            results[f.name] = _validate_with_bench(f, checks)
+        own = checks if fmi_version_of(f) != "3.0" else tuple(c for c in checks if c in CHECKS_FMI3)
+        if "probes" in own and _needs_bench(f):
+            results[f.name] = _validate_with_bench(f, own)
         else:
-            results[f.name] = validate_fmu(f, checks)
+            results[f.name] = validate_fmu(f, own)
+    loop = [fmu_dir / f"{m}.fmu" for m in ("IWIPPlant", "DisturbanceObserver")]
     if "shaping" in checks and all(
-        zipfile.is_zipfile(fmu_dir / f"{m}.fmu") for m in ("IWIPPlant", "DisturbanceObserver")
+        zipfile.is_zipfile(p) and fmi_version_of(p) == "2.0" for p in loop
     ):
         try:
             lines = fmu_shaping_problems(fmu_dir)
