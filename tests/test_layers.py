@@ -165,3 +165,14 @@ def test_no_private_name_imported_across_modules(folder):
                     if a.name.startswith("_") and not a.name.startswith("__")
                 ]
     assert found == [], f"private names imported from another module: {found}"
+
+
+def test_the_test_index_is_current():
+    """``tests/README.md`` maps every library module to the test files that import it (a module's
+    tests are found from its name); regenerate it with ``python scripts/test_index.py``."""
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "test_index.py"), "--check"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, "tests/README.md is stale: run python scripts/test_index.py"
