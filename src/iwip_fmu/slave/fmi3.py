@@ -49,6 +49,7 @@ from xml.etree.ElementTree import Element, SubElement
 from pythonfmu3 import Boolean, Float64, Fmi3Causality, Fmi3Initial, Fmi3Variability, Int32, String
 from pythonfmu3 import Fmi3Slave as _PythonFmu3Slave
 from pythonfmu3.enums import Fmi3Status
+from pythonfmu3.fmi3slave import Fmi3StepResult
 
 from ..fmi_names import TYPES3
 from .common import (
@@ -83,6 +84,11 @@ __all__ = [
 TIME = "time"
 
 _KINDS = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
+
+
+#: the two answers of :meth:`AdapterSlave3.do_step` (fmi3OK / fmi3Discard, never terminate)
+_STEP_OK = Fmi3StepResult(status=Fmi3Status.ok)
+_STEP_DISCARD = Fmi3StepResult(status=Fmi3Status.discard)
 
 
 class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
@@ -195,9 +201,10 @@ class AdapterSlave3(SlaveCore, _PythonFmu3Slave):
         return self.setup_experiment(time)
 
     def do_step(self, current_time, step_size):
-        return bool(
-            super().do_step(current_time, step_size)
-        )  # pythonfmu3: a false value is fmi3Discard (the loader: fmi3Error)
+        # pythonfmu3's binary asks the result for ``status`` and ``terminateSimulation``: a bool has
+        # neither, so each step raised and swallowed two AttributeErrors; one prebuilt result each
+        # way keeps the meaning (discard: the loader reports fmi3Error) without that cost
+        return _STEP_OK if super().do_step(current_time, step_size) else _STEP_DISCARD
 
     # --- getters and setters -------------------------------------------------------------
 
