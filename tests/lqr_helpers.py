@@ -22,6 +22,21 @@ from iwip_fmu.export.lqr import VARIABLES
 VR = {v.name: i for i, v in enumerate(VARIABLES)}
 
 
+def callbacks(messages: list[str]) -> fmi2CallbackFunctions:
+    """fmi2CallbackFunctions whose logger appends each message to ``messages`` (kept alive by
+    the returned structure's ``_keep``)."""
+
+    def log(env, inst, status, cat, msg):
+        messages.append(msg.decode())
+
+    cb = fmi2CallbackFunctions()
+    cb._keep = fmi2CallbackLoggerTYPE(log)
+    cb.logger = cb._keep
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    return cb
+
+
 class Opened:
     """An instantiated FMU2Slave of LQRController with its logged messages ``(status, text)``."""
 

@@ -414,14 +414,24 @@ def test_the_matrix_covers_every_state():
 
 
 def test_wrong_guid_is_refused(lqr_fmus):
+    """fmi2Instantiate with another guid returns NULL after one logged message naming it.
+
+    Own callbacks, not fmpy's defaults: fmpy's logger proxy is one process-global pointer that
+    another host's callbacks (iwip_fmu.host) may have left dangling."""
     from fmpy import extract
     from fmpy.fmi2 import FMU2Slave
+    from lqr_helpers import callbacks
 
     d = extract(str(lqr_fmus["2"]))
+    msgs: list[str] = []
     try:
         s = FMU2Slave(guid="{bad}", unzipDirectory=d, modelIdentifier="LQRController")
         with pytest.raises(Exception, match="nstantiate"):
-            s.instantiate()
+            s.instantiate(callbacks=callbacks(msgs))
+        assert msgs == [
+            "LQRController 'LQRController': fmi2Instantiate: fmuGUID differs from the "
+            "modelDescription's guid"
+        ]
     finally:
         shutil.rmtree(d, ignore_errors=True)
 

@@ -1,4 +1,5 @@
 /* LQRController: the FMI 2.0 co-simulation API over lqr_model.c (standard headers only). */
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -48,9 +49,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         why = "fmuGUID differs from the modelDescription's guid";
     else if (!instanceName || !*instanceName) why = "instanceName is empty";
     if (why) {
-        if (functions && functions->logger)
-            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
-                              LQR_MODEL_NAME " '%s': fmi2Instantiate: %s", name, why);
+        if (functions && functions->logger) {
+            inst2 tmp = {NULL, *functions}; /* formatted here, '%' escaped: no varargs passed */
+            char line[512];
+            snprintf(line, sizeof line, LQR_MODEL_NAME " '%s': fmi2Instantiate: %s", name, why);
+            log_fmi2(&tmp, name, 1, line);
+        }
         return NULL;
     }
     inst2 *c = calloc(1, sizeof *c);
