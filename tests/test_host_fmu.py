@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ctypes
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -159,3 +160,46 @@ def test_fmi2_and_fmi3_instances_step_alike_through_one_api(built_fmus):
         finally:
             free_instance(inst)
     assert outs[2] == outs[3] and len(set(outs[2])) > 1
+
+
+_AFTER_A_CLOSED_SLAVE = """
+import gc, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from iwip_fmu.host.session import close_slave, open_slave
+fmu = sys.argv[1]
+for _ in range(3):
+    s = open_slave(fmu)
+    close_slave(s)
+    del s
+gc.collect()
+md = read_model_description(fmu)
+f = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu),
+              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="default-callbacks")
+f.instantiate()  # fmpy's default callbacks: their logger is fmpy's native proxy
+vr = {v.name: v.valueReference for v in md.modelVariables}
+f.setupExperiment(startTime=0.0)
+f.enterInitializationMode()
+try:
+    f.setReal([vr["m"]], [float("nan")])
+    f.exitInitializationMode()  # refused: logs an error through the default callbacks
+except Exception as e:
+    print("refused:", type(e).__name__, e)
+print("alive")
+"""
+
+
+def test_a_closed_slave_leaves_no_logger_behind(built_fmus):
+    """``open_slave`` must not hand its logger to fmpy's process-wide logger proxy: after the slave
+    is gone, an FMU on fmpy's default callbacks that logs a message crashed the process (SIGSEGV)."""
+    r = subprocess.run(
+        [sys.executable, "-c", _AFTER_A_CLOSED_SLAVE, str(built_fmus["IWIPPlant"])],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0 and "alive" in r.stdout and "refused: FMICallException" in r.stdout, (
+        r.returncode,
+        r.stdout[-1000:],
+        r.stderr[-2000:],
+    )

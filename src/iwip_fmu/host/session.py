@@ -19,7 +19,6 @@ bookkeeping are :mod:`~iwip_fmu.host.libraries`' (see its docstring for why).
 
 from __future__ import annotations
 
-import ctypes
 import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -34,7 +33,6 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
-from fmpy.logging import addLoggerProxy
 
 from .libraries import instance_freed, instance_opened, keep_loaded, shared_unzip_dir
 
@@ -163,10 +161,11 @@ def open_slave(
     callbacks.logger = fmi2CallbackLoggerTYPE(log)
     callbacks.allocateMemory = defaultCallbacks.allocateMemory
     callbacks.freeMemory = defaultCallbacks.freeMemory
-    try:  # format printf-style messages natively, as fmpy does for its default callbacks
-        addLoggerProxy(ctypes.byref(callbacks))
-    except Exception:  # pragma: no cover
-        pass
+    # No fmpy.logging.addLoggerProxy here: it keeps ONE process-wide pointer to the last logger
+    # registered, which fmpy's default callbacks also call; once this slave's logger is collected
+    # that pointer dangles (a later default-callback message crashed the process), and meanwhile
+    # every proxied instance's messages went to this slave. The project's FMUs (their loader)
+    # and the LQR FMU pass messages already formatted, as plain strings.
     fmu = FMU2Slave(
         guid=md.guid, unzipDirectory=unzip_dir, modelIdentifier=ident, instanceName=name
     )
