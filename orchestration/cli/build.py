@@ -6,11 +6,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from iwip_fmu.export.fmi3 import build_fmus3
+from iwip_fmu.errors import IwipError
+from iwip_fmu.export.builder import DEFAULT_OUT, FMUS, build_fmus
 from iwip_fmu.export.lqr import MODEL_NAME as LQR_NAME
 from iwip_fmu.export.lqr import build_lqr
-from iwip_fmu.export.builder import DEFAULT_OUT, FMUS, build_fmus
-from iwip_fmu.errors import IwipError
 
 from ..studies.interop.container import (
     CLOSED_LOOP_NAME,
@@ -48,6 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "with SCENARIO (name or .toml) the start values "
         "of its Jacobi run are baked in, else only the observer's tau_lag = 1",
     )
+
     p.add_argument(
         "--lqr",
         action="store_true",
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         targets = [(version, Path(args.out))]
     for v, out in targets:
-        built = (build_fmus3 if v == "3" else build_fmus)(out, args.only)
+        built = build_fmus(out, args.only, fmi_version=int(v))
         for name, path in built.items():
             print(f"{name}: {path}")
         if getattr(args, "lqr", False):
