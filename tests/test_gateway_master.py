@@ -28,7 +28,8 @@ def loop_dir(tmp_path_factory):
     build = pytest.importorskip("iwip_fmu.export.builder")
     d = tmp_path_factory.mktemp("gateway_loop")
     built = build.build_fmus(d)
-    if "HardwareGateway" not in built:  # registered in iwip_fmu.export.FMUS; built by hand otherwise
+    # registered in iwip_fmu.export.FMUS; built by hand otherwise
+    if "HardwareGateway" not in built:
         build.build_fmu("HardwareGateway", ROOT / "fmus" / "hardware_gateway.py", d)
     text = SSD.read_text()
     old = 'name="plant" type="application/x-fmu-sharedlibrary" source="resources/IWIPPlant.fmu"'
