@@ -10,7 +10,7 @@ import numpy as np
 
 from iwip_fmu.fileio import atomic_write
 
-#: Largest |value| drawn [same unit as the signal]: beyond it (a diverged run) matplotlib's
+#: Largest ``|value|`` drawn [same unit as the signal]: beyond it (a diverged run) matplotlib's
 #: autoscaling overflows, so such samples, like NaN and inf, are left out of the curve.
 PLOT_LIMIT = 1e100
 #: Figure width [in] and title font size [pt] of the run figure.

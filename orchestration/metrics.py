@@ -3,7 +3,7 @@
 :func:`compute_metrics` accepts the master's component-qualified columns
 (``plant.theta1``, ``plant.dtheta2``, ``controller.tau``) and also the reference
 simulation's bare names (``theta1``, ``dtheta2``, ``tau``). :func:`settling_time` and
-:func:`recovery` are the one implementation of "|y| returns below tol after t0 and stays
+:func:`recovery` are the one implementation of "``|y|`` returns below tol after t0 and stays
 there to the end", used by compute_metrics, the sweep's success criterion and compare.
 """
 
@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-#: Upright tolerance on |theta1| [rad] for settling and the final check.
+#: Upright tolerance on ``|theta1|`` [rad] for settling and the final check.
 UPRIGHT_TOL = 1e-3
 
 _ALIASES = {
@@ -75,7 +75,7 @@ class Recovery(NamedTuple):
 
     success: bool  #: returned below tol and stayed there for at least ``hold`` seconds to the end
     recovery_time: float | None  #: time from t0 to the return [s] (None unless success)
-    peak: float | None  #: peak |y| over the samples after t0 (None if there are none)
+    peak: float | None  #: peak ``|y|`` over the samples after t0 (None if there are none)
 
 
 def recovery(t, y, t0: float, tol: float, hold: float, *, slack: float = T0_SLACK) -> Recovery:
@@ -108,7 +108,7 @@ def compute_metrics(
     event_times : sequence of float
         Times of the disturbance events [s] (pulse starts, changes).
     tol : float
-        Upright tolerance on |theta1| [rad].
+        Upright tolerance on ``|theta1|`` [rad].
 
     Returns
     -------
@@ -116,11 +116,11 @@ def compute_metrics(
         ``peak_abs_theta1_after_event``: ``[{"time", "peak_abs_theta1", "at"}]``, the peak
         over ``[t_event, next event)`` (to the end for the last one) [rad];
         ``settling_time``: time after the last event (after 0 without events) from which
-        |theta1| stays below ``tol`` to the end [s] (None if it does not settle);
+        ``|theta1|`` stays below ``tol`` to the end [s] (None if it does not settle);
         ``settled_at``: the absolute time of that [s];
         ``ise_theta1``: integral of theta1^2 dt (trapezoidal) [rad^2 s];
-        ``peak_abs_theta1``, ``final_abs_theta1`` [rad], ``upright``: final |theta1| < tol;
-        ``tau_rms``, ``tau_peak_abs`` [N.m], ``tau_total_variation``: sum |delta tau| [N.m],
+        ``peak_abs_theta1``, ``final_abs_theta1`` [rad], ``upright``: final ``|theta1|`` < tol;
+        ``tau_rms``, ``tau_peak_abs`` [N.m], ``tau_total_variation``: sum ``|delta tau|`` [N.m],
         ``dtau_std``: standard deviation of the per-step change of tau [N.m];
         ``final_dtheta2``, ``peak_abs_dtheta2``: wheel speed [rad/s];
         ``t_end``, ``n_samples``.

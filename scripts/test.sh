@@ -4,7 +4,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 ruff check . && ruff format --check .   # lint + format ([tool.ruff] in pyproject.toml)
-python3 scripts/static_checks.py --mypy   # import-layer contracts + mypy ([tool.importlinter], [tool.mypy]) on the installed tree
+python3 scripts/static_checks.py --mypy --docs out/api   # on the installed tree: import contracts, mypy, the API reference (Sphinx, -W -n)
 make -C firmware         # the C bench (firmware/README.md): build/iwip-bench, system cc only
 make -C firmware check   # the same with ASan + UBSan, then the C unit tests
 # pytest under coverage ([tool.coverage.*] in pyproject.toml: Python subprocesses measured too);

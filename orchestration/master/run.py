@@ -11,7 +11,7 @@ failing step, whose inputs caused it).
 Memory: with ``keep_results=False`` the rows stream to ``results.csv`` through a window of
 ``chunk + 1`` rows and the metrics are accumulated as they go
 (:class:`iwip_fmu.orchestration.results.recorder.Recorder`), so a run of any length runs in
-constant memory; ``True`` keeps every row for :attr:`RunResult.results`; ``None`` keeps them
+constant memory; ``True`` keeps every row for :attr:`iwip_fmu.orchestration.results.result.RunResult.results`; ``None`` keeps them
 when they fit in a quarter of the available memory. The output folder is created and
 checked, and in-memory results are checked against the available memory, before the first
 FMI call (:class:`iwip_fmu.orchestration.results.recorder.OutputError`).
@@ -86,10 +86,10 @@ def _start(f, name: str) -> float:
 
 class Run:
     """One run of ``sc`` on ``master`` (a :class:`iwip_fmu.orchestration.master.Master`);
-    :meth:`execute` does it and returns the :class:`RunResult`.
+    :meth:`Run.execute` does it and returns the :class:`~iwip_fmu.orchestration.results.result.RunResult`.
 
     ``recorder``: ``"auto"``, ``"inline"``, ``"process"`` or ``"none"`` (see
-    :mod:`iwip_fmu.orchestration.results.csv`); ``stepper``: see :mod:`.stepping`;
+    :mod:`iwip_fmu.orchestration.results.csv`); ``stepper``: see :mod:`~iwip_fmu.orchestration.master.stepping`;
     ``keep_results``: see the module docstring.
     """
 
@@ -139,7 +139,7 @@ class Run:
     def fail(
         self, inst: Instance, call: Call, t: float, status: int | None = None, detail: str = ""
     ) -> None:
-        """Mark ``inst`` failed and raise :class:`CosimError` naming it, ``call`` (by its name
+        """Mark ``inst`` failed and raise :exc:`~iwip_fmu.host.loading.CosimError` naming it, ``call`` (by its name
         in ``inst``'s FMI version) and ``t``."""
         inst.failed = True
         if status == FATAL:
@@ -153,7 +153,7 @@ class Run:
         raise CosimError(f"{inst.name}: {inst.name_of(call)} failed at t = {fmt_t(t)} s: {msg}{st}")
 
     def check_finite(self, inst: Instance, t: float, after: Call = Call.DO_STEP) -> None:
-        """Raise :class:`CosimError` listing ``inst``'s non-finite outputs, if any."""
+        """Raise :exc:`~iwip_fmu.host.loading.CosimError` listing ``inst``'s non-finite outputs, if any."""
         bad = [
             f"{nm} = {inst.out_view[j]!r}"
             for j, nm in enumerate(inst.out_names)
@@ -165,7 +165,7 @@ class Run:
             )
 
     def _call(self, inst: Instance, call: Call, t: float, method, *args) -> None:
-        """``method(*args)`` (an FMI call of ``inst``); a failing status raises via :meth:`fail`."""
+        """``method(*args)`` (an FMI call of ``inst``); a failing status raises via :meth:`Run.fail`."""
         try:
             st = method(*args)
         except Exception as e:  # ctypes or the FMU raised
@@ -286,7 +286,7 @@ class Run:
 
     def begin(self, sig, stop: float) -> tuple[EventSchedule, Iterator[int], int, int]:
         """Before the loop: ``(schedule, breakpoint iterator, next breakpoint, first step)``,
-        the events at step 0 applied and every FMU initialised (:meth:`_initialize`). A run
+        the events at step 0 applied and every FMU initialised (``_initialize``). A run
         continued from a saved system overrides this
         (:class:`iwip_fmu.orchestration.master.snapshot.ResumedRun`)."""
         events = self.schedule(sig)

@@ -43,7 +43,7 @@ def fmt_t(t: float) -> str:
 def resolve_stepper(stepper: str) -> tuple[str, Any]:
     """``(kind, native library or None)`` for the option value ``stepper``.
 
-    Raises ValueError for an unknown value and :class:`NativeUnavailable` (naming why) when
+    Raises ValueError for an unknown value and :exc:`~iwip_fmu.host.native.NativeUnavailable` (naming why) when
     ``"native"`` is asked for but cannot be used; ``"auto"`` then warns once per process.
     """
     if stepper not in STEPPERS:
@@ -76,7 +76,7 @@ def python_step(
     The per-step work is unrolled into straight-line code over prebuilt ctypes buffers
     (no allocation per step); a failing status calls ``fail(unit, call, t, status)``, a
     NaN/inf output (``s - s != 0`` on the sum of the outputs) ``check(unit, t)``, which
-    raise :class:`CosimError`.
+    raise :exc:`~iwip_fmu.host.loading.CosimError`.
     """
     env: dict[str, Any] = {
         "sig": sig,

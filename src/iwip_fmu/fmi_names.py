@@ -15,7 +15,10 @@ so :attr:`iwip_fmu.fmi_names.Call.SETUP` is named after that call in FMI 3.0 (as
 
 from __future__ import annotations
 
+import os
+import zipfile
 from enum import Enum
+from xml.etree import ElementTree
 
 __all__ = [
     "Call",
@@ -167,3 +170,12 @@ def setter_call(vartype: str) -> Call:
     :attr:`iwip_fmu.fmi_names.Call.SET_REAL`, ``"Integer"``/``"Enumeration"`` -> :attr:`iwip_fmu.fmi_names.Call.SET_INTEGER`,
     ``"Boolean"`` -> :attr:`iwip_fmu.fmi_names.Call.SET_BOOLEAN`, anything else :attr:`iwip_fmu.fmi_names.Call.SET_STRING`."""
     return _SETTERS.get(vartype, Call.SET_STRING)
+
+
+def fmi_version_of(path: str | os.PathLike) -> str:
+    """``fmiVersion`` of the ``.fmu`` at ``path`` (``"2.0"``, ``"3.0"``; ``""`` if unreadable)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return ElementTree.fromstring(zf.read("modelDescription.xml")).get("fmiVersion", "")
+    except Exception:
+        return ""

@@ -1,7 +1,7 @@
 """STW vs DO-STW through the master, Sec. V of the paper (``iwip-fmu compare``).
 
 The claims, their metrics and the verdict rule are defined in :mod:`.cases`. Modules:
-:mod:`.cases` (constants, :class:`Case`), :mod:`.runner` (one case through the master or
+:mod:`.cases` (constants, :class:`cases.Case`), :mod:`.runner` (one case through the master or
 the reference loop; the bisection), :mod:`.metrics` (per-push metrics), :mod:`.claims`
 (verdicts), :mod:`.study` (the whole comparison), :mod:`.pool` (worker processes),
 :mod:`.report` (Markdown and JSON), :mod:`.figures` (Figs. 3-5), :mod:`.fmt` (formatting).

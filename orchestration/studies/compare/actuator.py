@@ -1,12 +1,12 @@
 """The actuator section of the comparison (issue 14): the paper's claims on a real motor.
 
-For each motor preset of :data:`iwip_fmu.model.actuator.MOTOR_PRESETS` other than ``ideal``
+For each motor preset of ``iwip_fmu.model.actuator.MOTOR_PRESETS`` other than ``ideal``
 and each variant (STW, DO-STW), with the printed gains (``paper-torque``) and the
 equal-timing pushes, on ``orchestration/SystemStructure_motor.ssd`` (the observer is fed the
 delivered torque ``plant.tau_m``, the controller's anti-windup input is wired):
 
-* the largest recoverable push (:func:`~.runner.bisect_push`, single push at 10 s);
-* peak |θ̇2|, the fraction of the steps in which the delivered torque differs from the
+* the largest recoverable push (:func:`~iwip_fmu.orchestration.studies.compare.runner.bisect_push`, single push at 10 s);
+* peak ``|θ̇2|``, the fraction of the steps in which the delivered torque differs from the
   command (saturated), the wheel rate at 30 s (drift) and the claim verdicts, from the
   30 s two-push run;
 * the same with ``anti_windup = true``;
@@ -56,7 +56,7 @@ MOTOR_SSD = SSD_PATH.with_name("SystemStructure_motor.ssd")
 #: The motors compared with the ideal actuator, and the gain preset (the printed gains).
 MOTORS_COMPARED = ("gimbal-gm4108", "neo550-vesc")
 GAINS = "paper-torque"
-#: A step counts as saturated when |tau (held) - tau_m| exceeds this [N.m per N.m of command, plus 1 N.m].
+#: A step counts as saturated when ``|tau (held) - tau_m|`` exceeds this [N.m per N.m of command, plus 1 N.m].
 SAT_TOL = 1e-9
 #: Row configurations: key -> (SSD "motor" or "shipped", anti_windup, label).
 CONFIGS: dict[str, tuple[str, bool, str]] = {
@@ -68,7 +68,7 @@ CONFIGS: dict[str, tuple[str, bool, str]] = {
 
 @dataclass(frozen=True)
 class MotorCase(Case):
-    """A :class:`~.cases.Case` with a motor preset and the controller's anti-windup switch."""
+    """A :class:`~iwip_fmu.orchestration.studies.compare.cases.Case` with a motor preset and the controller's anti-windup switch."""
 
     motor: str = "ideal"
     anti_windup: bool = False
@@ -99,7 +99,7 @@ def actuator_metrics(res: dict[str, np.ndarray]) -> dict:
 
 
 class ActuatorRunner(Runner):
-    """A :class:`~.runner.Runner` that also records ``plant.tau_m`` and adds :func:`actuator_metrics`."""
+    """A :class:`~iwip_fmu.orchestration.studies.compare.runner.Runner` that also records ``plant.tau_m`` and adds :func:`actuator_metrics`."""
 
     def _run(self, case: Case, keep: bool) -> RunOutcome:
         self.n_runs += 1

@@ -1,4 +1,4 @@
-"""The cases of the comparison: constants, :class:`Case`, the claims' definitions.
+"""The cases of the comparison: constants, :class:`~iwip_fmu.orchestration.studies.compare.cases.Case`, the claims' definitions.
 
 ``iwip-fmu compare [--out DIR] [--quick]``: STW vs DO-STW through the master, Sec. V of the paper.
 
@@ -24,7 +24,7 @@ trims the sensitivity, robustness and bisection parts (for tests).
 Claims and their metrics (defined once here, evaluated per preset and timing):
 
 C1 faster convergence
-    settling time after each push: the time from the push start after which |theta1| stays
+    settling time after each push: the time from the push start after which ``|theta1|`` stays
     below 1e-3 rad up to the end of the push window (``WINDOW`` = 9 s; "not settled" if it
     is above at the window's end). DO-STW better iff strictly shorter.
 C2 fewer oscillations
@@ -33,14 +33,14 @@ C2 fewer oscillations
     largest excursion along it, both measured from theta1 at the push start), compared
     lexicographically; DO-STW better iff smaller.
 C3 better rejection
-    peak |theta1| in each push window; DO-STW better iff strictly smaller.
+    peak ``|theta1|`` in each push window; DO-STW better iff strictly smaller.
 C4 smoother control input
     standard deviation of the per-step torque change (std of diff(tau), the smoothness
     criterion of the DFKI double-pendulum leaderboard) in each push window; DO-STW better
     iff strictly smaller.
 C5 d_hat peaks at the pushes (d1_hat and d2_hat separately, DO-STW run)
-    the peak of |d_hat| in [t_push, t_push + 1 s) occurs no later than 0.1 s after the
-    push ends and is at least 10 times the largest |d_hat| over the quiet part of the run
+    the peak of ``|d_hat|`` in [t_push, t_push + 1 s) occurs no later than 0.1 s after the
+    push ends and is at least 10 times the largest ``|d_hat|`` over the quiet part of the run
     (t >= 5 s outside [t_push, t_push + 2 s)) and at least 1e-6 N.m.
 
 A claim HOLDS when DO-STW is better at every push, DOES NOT HOLD when it is better at
@@ -83,10 +83,10 @@ DHAT_FLOOR = 1e-6
 SETTLE_TOL, HYST_THETA1, HYST_DTHETA1 = 1e-3, 1e-4, 1e-3
 #: Other settling tolerances reported for C1 (same runs) [rad].
 SETTLE_TOLS_EXTRA = (5e-4, 2e-3, 5e-3)
-#: Fallen: |theta1| >= pi/2 (the body horizontal).
+#: Fallen: ``|theta1|`` >= pi/2 (the body horizontal).
 FALL_ANGLE = math.pi / 2
 #: Largest-push bisection: single push at 10 s, run to 20 s; recovered iff never fallen and
-#: |theta1| < RECOVER_TOL over the last RECOVER_LAST seconds.
+#: ``|theta1|`` < RECOVER_TOL over the last RECOVER_LAST seconds.
 BISECT_PUSH_AT, BISECT_STOP, RECOVER_TOL, RECOVER_LAST = 10.0, 20.0, 0.02, 1.0
 BISECT_START, BISECT_MAX = 0.5, 64.0
 
@@ -185,7 +185,7 @@ class Case:
         return ", ".join(parts)
 
     def scenario_dict(self) -> dict:
-        """The scenario as the dict of a TOML file (:meth:`iwip_fmu.orchestration.Scenario.from_dict`)."""
+        """The scenario as the dict of a TOML file (``iwip_fmu.orchestration.Scenario.from_dict``)."""
         plant: dict[str, Any] = {"theta1_0": self.theta1_0}
         if self.encoder_cpr:
             plant["encoder_cpr"] = int(self.encoder_cpr)

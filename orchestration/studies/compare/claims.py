@@ -1,4 +1,4 @@
-"""Claim verdicts: DO-STW against STW, push by push, for the claims C1-C5 (definitions in :mod:`.cases`)."""
+"""Claim verdicts: DO-STW against STW, push by push, for the claims C1-C5 (definitions in :mod:`~iwip_fmu.orchestration.studies.compare.cases`)."""
 
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ def verdict_of(flags: list[bool]) -> str:
 
 
 def claim_verdicts(stw: dict, do: dict, duration: float = PUSH_DURATION) -> dict[str, dict]:
-    """``{claim id: {"verdict", "per_push": [bool], "detail": str}}`` from the two variants' metrics (:mod:`.metrics`)."""
+    """``{claim id: {"verdict", "per_push": [bool], "detail": str}}`` from the two variants' metrics (:mod:`~iwip_fmu.orchestration.studies.compare.metrics`)."""
     out: dict[str, dict] = {}
     if (
         stw.get("fell_at") is not None

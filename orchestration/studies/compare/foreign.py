@@ -12,11 +12,11 @@ differs). The FMU runs at its own parameter defaults.
 Runs, all through the master with the same plant, pushes and metrics as STW and DO-STW:
 
 * the paper's scenario at equal timing (pushes at 10 s and 20.5 s): the per-push metrics of
-  C1-C4 and whether DO-STW beats the third controller on each (:func:`~.claims.claim_verdicts`
+  C1-C4 and whether DO-STW beats the third controller on each (:func:`~iwip_fmu.orchestration.studies.compare.claims.claim_verdicts`
   with the third controller in the STW's place; C5 is about DO-STW's own estimates);
 * the sensitivity and robustness rows that change the plant, the pushes or the step
   (:data:`APPLIES`); rows that change the STW's gains or the observer's inside are not applicable;
-* the largest recoverable push (:func:`~.runner.bisect_push`, single push at 10 s);
+* the largest recoverable push (:func:`~iwip_fmu.orchestration.studies.compare.runner.bisect_push`, single push at 10 s);
 * the motor presets of the actuator section (``SystemStructure_motor.ssd`` with the controller
   swapped, the observer fed the delivered torque): the two-push run and the largest push.
 """
@@ -56,7 +56,7 @@ class ControllerError(IwipError):
 
 @dataclass(frozen=True)
 class ForeignCase(Case):
-    """A :class:`~.cases.Case` with the foreign controller (at its defaults) and a motor preset."""
+    """A :class:`~iwip_fmu.orchestration.studies.compare.cases.Case` with the foreign controller (at its defaults) and a motor preset."""
 
     label_: str = "LQR"
     motor: str = "ideal"

@@ -1,7 +1,7 @@
-"""The report section of the third controller (:mod:`.foreign`): its column next to STW and DO-STW.
+"""The report section of the third controller (:mod:`~iwip_fmu.orchestration.studies.compare.foreign`): its column next to STW and DO-STW.
 
 :func:`foreign_verdicts` adds to ``data["foreign"]`` whether DO-STW beats it (C1-C4, the rule of
-:mod:`.cases` with the third controller in the STW's place) on the paper's scenario, on every
+:mod:`~iwip_fmu.orchestration.studies.compare.cases` with the third controller in the STW's place) on the paper's scenario, on every
 applicable sensitivity/robustness row and under the motor presets; :func:`foreign_lines`
 renders the section; :func:`foreign_summary` the plain answer of the summary.
 """

@@ -28,7 +28,7 @@ WINDOW_SLACK = 1e-9
 
 
 def hysteresis_crossings(x: np.ndarray, band: float) -> int:
-    """Zero crossings of ``x`` counted with hysteresis: sign changes of the samples with |x| > band."""
+    """Zero crossings of ``x`` counted with hysteresis: sign changes of the samples with ``|x|`` > band."""
     s = np.sign(x[np.abs(x) > band])
     return int(np.count_nonzero(np.diff(s))) if s.size > 1 else 0
 
@@ -47,7 +47,7 @@ def run_metrics(res: dict[str, np.ndarray], case: Case) -> dict:
     ``crossings_theta1`` (hysteresis ``HYST_THETA1``), ``crossings_dtheta1``
     (``HYST_DTHETA1``), ``swing_ratio``, ``dtau_std``, ``tau_tv``, ``peak_abs_d1_hat``,
     ``peak_abs_d2_hat`` and their times (in ``[t_i, t_i + DHAT_PEAK_WINDOW)``).
-    Run-level: ``fell_at`` (first time |theta1| >= pi/2, or None), ``d1_hat_quiet``,
+    Run-level: ``fell_at`` (first time ``|theta1|`` >= pi/2, or None), ``d1_hat_quiet``,
     ``d2_hat_quiet``, ``recovered`` (bisection criterion).
     """
     t = res["time"]

@@ -22,7 +22,7 @@ from ...master.bundle import bundle_master, fmu_bundle
 from .runner import Runner, bisect_push
 
 #: A unit of work: ``("cases", (Case, ...))`` -> list of metrics, or
-#: ``("bisect", preset, variant, iterations)`` -> :func:`~.runner.bisect_push`'s dict.
+#: ``("bisect", preset, variant, iterations)`` -> :func:`~iwip_fmu.orchestration.studies.compare.runner.bisect_push`'s dict.
 Task = tuple
 
 _WORKER: Runner | None = None
@@ -50,7 +50,7 @@ def _worker_task(task: Task) -> tuple[Any, int, float]:
 
 
 class WorkerPool:
-    """``jobs`` spawned worker processes, each with its own :class:`Runner` on the FMUs of
+    """``jobs`` spawned worker processes, each with its own :class:`~iwip_fmu.orchestration.studies.compare.runner.Runner` on the FMUs of
     ``fmu_dir`` (sent as a bundle; a context manager: leaving it cancels what has not started)."""
 
     def __init__(self, jobs: int, fmu_dir: str | Path | None):

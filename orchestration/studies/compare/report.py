@@ -1,4 +1,4 @@
-"""The Markdown report (``paper-reproduction.md``) and its JSON twin, from :func:`~.study.run_compare_study`'s data.
+"""The Markdown report (``paper-reproduction.md``) and its JSON twin, from :func:`~iwip_fmu.orchestration.studies.compare.study.run_compare_study`'s data.
 
 The text is built line by line with f-strings; every number comes from the data.
 """

@@ -1,4 +1,4 @@
-"""Running :class:`~.cases.Case` objects: through the master, or the reference loop for a printed reading.
+"""Running :class:`~iwip_fmu.orchestration.studies.compare.cases.Case` objects: through the master, or the reference loop for a printed reading.
 
 :class:`Runner` caches one outcome per case; :func:`bisect_push` finds the largest
 recoverable push of a preset and variant with it.
@@ -47,7 +47,7 @@ _REFERENCE_NAMES = {
 
 @dataclass
 class RunOutcome:
-    """Results (subset of columns) and metrics of one :class:`Case`."""
+    """Results (subset of columns) and metrics of one :class:`~iwip_fmu.orchestration.studies.compare.cases.Case`."""
 
     case: Case
     results: dict[str, np.ndarray] | None
@@ -57,7 +57,7 @@ class RunOutcome:
 
 def printed_results(case: Case) -> dict[str, np.ndarray]:
     """The reference loop (Gauss-Seidel, :mod:`iwip_fmu.reference` semantics) with the paper's printed
-    (22) or (28) injected into the controller (:data:`~.cases.PRINTED_READINGS`); stops one sample
+    (22) or (28) injected into the controller (:data:`~iwip_fmu.orchestration.studies.compare.cases.PRINTED_READINGS`); stops one sample
     after the pendulum falls."""
     if case.printed not in PRINTED_READINGS:
         raise ValueError(
@@ -74,13 +74,13 @@ def printed_results(case: Case) -> dict[str, np.ndarray]:
 
 
 def error_time(err: str) -> float | None:
-    """The time named in a :class:`~iwip_fmu.orchestration.master.CosimError` message (``at t = X s``)."""
+    """The time named in a ``iwip_fmu.orchestration.master.CosimError`` message (``at t = X s``)."""
     mt = re.search(r"at t = ([0-9.eE+-]+) s", err)
     return float(mt.group(1)) if mt else None
 
 
 class Runner:
-    """Runs :class:`Case` objects through one cached master (or the reference for printed readings).
+    """Runs :class:`~iwip_fmu.orchestration.studies.compare.cases.Case` objects through one cached master (or the reference for printed readings).
 
     Parameters
     ----------

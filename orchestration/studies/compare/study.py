@@ -1,7 +1,7 @@
 """The whole comparison: the main runs and claim verdicts, the printed readings, then the
 sensitivity, robustness and bisection runs (in worker processes with ``jobs > 1``).
 
-:func:`run_compare_study` returns the report data that :func:`~.report.write_report` writes.
+:func:`run_compare_study` returns the report data that :func:`~iwip_fmu.orchestration.studies.compare.report.write_report` writes.
 """
 
 from __future__ import annotations
@@ -40,9 +40,9 @@ class CompareConfig:
     fmu_dir: Path | None = None
     figures: bool = True
     jobs: int = 1
-    #: the actuator section (:mod:`.actuator`; its runs are not counted in ``n_runs``)
+    #: the actuator section (:mod:`~iwip_fmu.orchestration.studies.compare.actuator`; its runs are not counted in ``n_runs``)
     actuator: bool = True
-    #: the third controller (:mod:`.foreign`; default the LQR baseline; None: no third column;
+    #: the third controller (:mod:`~iwip_fmu.orchestration.studies.compare.foreign`; default the LQR baseline; None: no third column;
     #: its runs are not counted in ``n_runs``)
     foreign: Foreign | None = field(default_factory=Foreign)
 
@@ -109,10 +109,10 @@ def _ambiguities(runner: Runner) -> dict[str, Any]:
 
 
 def run_compare_study(cfg: CompareConfig, log: Callable[[str], None] | None = None) -> dict:
-    """Run everything and return the report data (:func:`~.report.write_report` writes it).
+    """Run everything and return the report data (:func:`~iwip_fmu.orchestration.studies.compare.report.write_report` writes it).
 
     With ``cfg.jobs > 1`` the sensitivity, robustness and bisection runs go to that many
-    worker processes (:class:`~.pool.WorkerPool`) while this process runs the main
+    worker processes (:class:`~iwip_fmu.orchestration.studies.compare.pool.WorkerPool`) while this process runs the main
     comparison; every run is independent and deterministic, so the numbers do not depend
     on ``jobs``. ``data["_outcomes"]`` holds the main runs' arrays (for the figures).
     """

@@ -50,7 +50,7 @@ from iwip_fmu.errors import IwipError
 from iwip_fmu.export.builder import build_fmus
 from iwip_fmu.export.loader import make_all_native_loadable
 from iwip_fmu.export.validate import fmu_shaping_problems
-from iwip_fmu.host.loading import fmi_version_of
+from iwip_fmu.fmi_names import fmi_version_of
 from iwip_fmu.model.events import pulse_table, pulse_value
 from iwip_fmu.orchestration.figure import plot_results
 from iwip_fmu.orchestration.master import get_master, start_values
@@ -353,7 +353,7 @@ def printed_like_ecos(x: np.ndarray) -> np.ndarray:
 def compare(
     ref: dict[str, np.ndarray], other: dict[str, np.ndarray], signals, printed: bool = False
 ) -> dict[str, dict[str, Any]]:
-    """Per signal: max |other - ref| over all samples and where.
+    """Per signal: max ``|other - ref|`` over all samples and where.
 
     ``printed``: ``other`` was read from an ecos CSV (6 decimals); then ``max_abs`` is
     against ``ref`` printed the same way (0 when the values are identical up to the

@@ -296,7 +296,7 @@ def write_cross_check_files(
 
 
 def check_against_reference(fmu: str | os.PathLike, ref_dir: str | os.PathLike) -> dict[str, float]:
-    """Run ``fmu`` with fmpy from ``ref_dir/<Model>_in.csv`` and ``_ref.opt``; max |result - ref| per output.
+    """Run ``fmu`` with fmpy from ``ref_dir/<Model>_in.csv`` and ``_ref.opt``; max ``|result - ref|`` per output.
 
     Also the key ``"fmpy.validate_result"``: fmpy's cross-check judgement
     (``fmpy.util.validate_result``, the largest fraction of samples outside its tube; 0 = pass).

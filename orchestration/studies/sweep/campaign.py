@@ -79,8 +79,8 @@ RESULT_COLUMNS = (
     "wall_time",
     "cpu_time",
 )
-#: push_impulse: |magnitude x duration| of the strongest pulse [N.m.s]; push_magnitude: largest
-#: |magnitude| [N.m]; mismatch: RMS of (factor - 1) over the [summary] mismatch axes.
+#: push_impulse: ``|magnitude x duration|`` of the strongest pulse [N.m.s]; push_magnitude: largest
+#: ``|magnitude|`` [N.m]; mismatch: RMS of (factor - 1) over the [summary] mismatch axes.
 DERIVED_COLUMNS = ("push_impulse", "push_magnitude", "mismatch")
 
 
@@ -605,7 +605,7 @@ def _parse_axis(src: str, i: int, a: Any, interface: Interface, taken: list[str]
 
 
 def _distribution(src: str, w: str, a: dict) -> tuple[tuple | None, str | None, dict]:
-    """(values, dist, params) of an axis table: a grid, or dist = uniform | normal | choice."""
+    """(values, dist, params) of an axis table: a grid, or dist = uniform ``| normal |`` choice."""
 
     def num(k: str, **kw) -> float:
         return checks.number(src, f"{w} {k}", a[k], error=CampaignError, **kw)

@@ -55,7 +55,7 @@ def success_of(results: dict, scenario: Scenario, tol: float, hold: float) -> di
     """``success``, ``recovery_time`` and ``peak_abs_theta1_after_last_event`` of a completed run.
 
     The reference time is the end of the last event (:func:`last_event_time`; the first
-    sample without events); success: |theta1| < tol from some time on (the return) to the
+    sample without events); success: ``|theta1|`` < tol from some time on (the return) to the
     end, and the end is at least ``hold`` seconds after that return
     (:func:`iwip_fmu.orchestration.metrics.recovery`).
     """

@@ -243,7 +243,7 @@ def script_path(script: Path) -> Path:
 
 
 def _core_files() -> list[Path]:
-    files = set()
+    files: set[Path] = set()
     for entry in VENDORED:
         path = CORE_DIR / entry
         files.update(path.rglob("*.py") if path.is_dir() else [path] if path.is_file() else [])
@@ -322,8 +322,8 @@ def pack_slave(name: str, script: Path, out_dir: Path, fl: Flavor) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     prefix = "iwip_fmu_build_" if fl.version == 2 else f"iwip_fmu_build{fl.version}_"
-    with tempfile.TemporaryDirectory(prefix=prefix) as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory(prefix=prefix) as tmp_name:
+        tmp = Path(tmp_name)
         stage = tmp / "stage"
         stage.mkdir()
         slave = stage / f"{module_name}.py"

@@ -26,8 +26,7 @@ import subprocess
 from pathlib import Path
 
 from ..errors import BuildError
-from ..fmi_names import TYPES3
-from ..host.loading import fmi_version_of
+from ..fmi_names import TYPES3, fmi_version_of
 from ..model.variables import SPECS
 from . import loader
 

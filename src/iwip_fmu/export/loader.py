@@ -143,7 +143,7 @@ class PythonRuntime:
 
 
 def python_runtime() -> PythonRuntime:
-    """The libpython the loader will look for, from :mod:`sysconfig` of this interpreter."""
+    """The libpython the loader will look for, from ``sysconfig`` of this interpreter."""
     ver = f"{sys.version_info.major}.{sys.version_info.minor}"
     soname = sysconfig.get_config_var("INSTSONAME") or ""
     libdir = sysconfig.get_config_var("LIBDIR") or ""

@@ -3,7 +3,7 @@
 ``LQRController.fmu`` is the project's controller that is not ours in kind: no Python
 inside, compiled by this module from ``iwip_fmu/native/lqr/*.c`` against the standard FMI
 headers that fmpy ships (``fmpy/c-code``), with its own modelDescription (units, bounds,
-ModelStructure) written here from :data:`VARIABLES`; FMI 2.0 and FMI 3.0 from the same model
+ModelStructure) written here from ``VARIABLES``; FMI 2.0 and FMI 3.0 from the same model
 (``lqr_model.c``). It is a drop-in for the STWController: the same input names and units
 (``theta1``, ``dtheta1``, ``dtheta2``, ``d1_hat``, ``d2_hat``, ``tau_m``) and the output
 ``tau`` [N.m], so an SSD connects it by name (``orchestration/SystemStructure_lqr.ssd``).
@@ -65,7 +65,7 @@ UNITS = {
 
 @dataclass(frozen=True)
 class Var:
-    """One variable of the LQR FMU (value reference = its index in :data:`VARIABLES`)."""
+    """One variable of the LQR FMU (value reference = its index in ``VARIABLES``)."""
 
     name: str
     causality: str

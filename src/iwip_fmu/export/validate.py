@@ -34,10 +34,10 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+from iwip_fmu.fmi_names import fmi_version_of
 from iwip_fmu.gateway.benchproc import BenchProcess
 from iwip_fmu.gateway.protocol import write_key
 from iwip_fmu.host.fmu import close_slave, open_slave
-from iwip_fmu.host.loading import fmi_version_of
 from iwip_fmu.host.probes import probe_problems
 
 from .builder import DEFAULT_OUT

@@ -4,7 +4,7 @@ Byte layouts, the normative rules (MUST/SHOULD), test vectors and the rationale 
 ``docs/gateway-protocol.md``; this module is the reference implementation (pure stdlib:
 ``struct``, ``hmac``, ``hashlib``, ``secrets``).
 
-Every datagram is ``header (16 B) | payload (fixed per type) | tag (32 B)`` where
+Every datagram is ``header (16 B) ``| payload (fixed per type) |`` tag (32 B)`` where
 ``tag = HMAC-SHA256(key, header | payload)``. HELLO, COOKIE, HELLO_ACK and ERROR are tagged with
 the shared long-term key ``K``; a HELLO creates bench state only when it carries a fresh COOKIE
 of the bench (:func:`cookie_mac`, a stateless round trip); every datagram of a session with one of two direction keys
@@ -111,7 +111,7 @@ class FaultCause(IntEnum):
     NONE = 0
     NONFINITE = 1  #: non-finite t, h, tau, d1 or d2 in a COMMAND
     STEP = 2  #: h <= 0 or h > max_step
-    TORQUE = 3  #: |d1| or |d2| > TORQUE_BOUND, or |tau| > TORQUE_BOUND after the clamp
+    TORQUE = 3  #: ``|d1|`` or ``|d2|`` > TORQUE_BOUND, or ``|tau|`` > TORQUE_BOUND after the clamp
     STATE = 4  #: the plant state became non-finite
     INTERNAL = 5  #: the bench failed while handling the datagram
     BASIS = 6  #: real time: the COMMAND's basis is negative or names no sample yet taken
@@ -487,14 +487,14 @@ def decode(data: bytes, key: bytes) -> tuple[Frame, Message]:
 
 
 def kdf_input(label: bytes, client_nonce: bytes, bench_nonce: bytes, session: int) -> bytes:
-    """``label | nonce_c | nonce_b | session_id (u32 LE)``: 46 bytes."""
+    """``label ``| nonce_c |`` nonce_b | session_id (u32 LE)``: 46 bytes."""
     return label + client_nonce + bench_nonce + struct.pack("<I", session)
 
 
 def session_keys(
     key: bytes, client_nonce: bytes, bench_nonce: bytes, session: int
 ) -> tuple[bytes, bytes]:
-    """The direction keys ``(K_c2b, K_b2c)``, each ``HMAC-SHA256(K, label | nonce_c | nonce_b | session)``."""
+    """The direction keys ``(K_c2b, K_b2c)``, each ``HMAC-SHA256(K, label ``| nonce_c |`` nonce_b | session)``."""
     return tuple(
         hmac.digest(key, kdf_input(lab, client_nonce, bench_nonce, session), "sha256")
         for lab in (LABEL_C2B, LABEL_B2C)
@@ -507,7 +507,7 @@ def address_bytes(addr: tuple) -> bytes:
 
 
 def cookie_input(addr: bytes, client_nonce: bytes, cookie_time: int) -> bytes:
-    """``"IWGP/3 cookie" | address (6 B) | nonce_c | cookie_time (u64 LE)``: 43 bytes (R23a)."""
+    """``"IWGP/3 cookie" ``| address (6 B) |`` nonce_c | cookie_time (u64 LE)``: 43 bytes (R23a)."""
     return LABEL_COOKIE + addr + client_nonce + struct.pack("<Q", cookie_time)
 
 

@@ -6,19 +6,17 @@ its size and mtime do not change; plus the errors and status codes of the host s
 
 from __future__ import annotations
 
-import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-from xml.etree import ElementTree
 
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
 from iwip_fmu.errors import IwipError
-from iwip_fmu.fmi_names import STATUS_NAMES, TYPES2
+from iwip_fmu.fmi_names import STATUS_NAMES, TYPES2, fmi_version_of
 
 from .libraries import keep_loaded, shared_unzip_dir
 
@@ -129,15 +127,6 @@ class LoadedFMU:
         except OSError:
             return False
         return (st.st_size, st.st_mtime_ns) == self.stamp
-
-
-def fmi_version_of(path: str | Path) -> str:
-    """``fmiVersion`` of the ``.fmu`` at ``path`` ("" if unreadable)."""
-    try:
-        with zipfile.ZipFile(path) as zf:
-            return ElementTree.fromstring(zf.read("modelDescription.xml")).get("fmiVersion", "")
-    except Exception:
-        return ""
 
 
 _CACHE: dict[Path, LoadedFMU] = {}

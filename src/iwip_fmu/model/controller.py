@@ -97,7 +97,7 @@ def sign(x: float) -> float:
 def super_twisting(sigma: float, w: float, k1: float, k2: float, h: float) -> tuple[float, float]:
     """Super-twisting law (26)-(27), the integral advanced by one sample ``h`` (forward Euler).
 
-    ``v = -k1 |sigma|^(1/2) sign(sigma) + w`` and ``w_next = w - h k2 sign(sigma)``.
+    ``v = -k1 ``|sigma|``^(1/2) sign(sigma) + w`` and ``w_next = w - h k2 sign(sigma)``.
 
     Returns
     -------
@@ -164,7 +164,7 @@ def levant_gains(C: float, alpha1: float, p: IWIPParams = DEFAULT) -> STWGains:
     return STWGains(1.5 * math.sqrt(C) / b, 1.1 * C / b, alpha1, "acceleration")
 
 
-#: Bound on |da/dt| used for the ``levant-acceleration`` preset [rad/s3]. Along recoveries
+#: Bound on ``|da/dt|`` used for the ``levant-acceleration`` preset [rad/s3]. Along recoveries
 #: with alpha1 = 1 the largest value met is 12.0 from a 0.05 rad tilt, 18.4 from 0.08 rad and
 #: 23.2 from 0.1 rad (``benchmarks/levant_bound.py``): 20 covers tilts up to about 0.09 rad.
 LEVANT_C = 20.0
@@ -280,7 +280,7 @@ def integral_held(sigma: float, shortfall: float, tau: float) -> bool:
     ``shortfall = tau - tau_m`` is the command held over the interval just ended minus the
     torque the actuator delivered (``plant.tau_m``). The integral step ``-dt k2 sign(sigma)``
     moves the command the same way in both readings (``alpha > 0``), so it is held when
-    ``|shortfall| > WINDUP_TOL (1 + |tau|)`` and the step has the sign of the shortfall (it
+    ``|shortfall| > WINDUP_TOL (1 + ``|tau|``)`` and the step has the sign of the shortfall (it
     would drive the command further into the limit); a step back out of the limit is taken.
     """
     return abs(shortfall) > WINDUP_TOL * (1.0 + abs(tau)) and -sign(sigma) * shortfall > 0.0

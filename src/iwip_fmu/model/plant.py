@@ -19,8 +19,8 @@ from .params import DEFAULT, IWIPParams, ParameterError, check_finite, check_non
 State = tuple[float, float, float, float]
 
 #: Bounds that keep the arithmetic finite and the work per step bounded (the gateway protocol,
-#: docs/gateway-protocol.md R45, uses the same): |tau| after saturation, |d1|, |d2| [N.m];
-#: step h [s]; RK4 sub-steps; delay [steps]; |initial state| [rad, rad/s].
+#: docs/gateway-protocol.md R45, uses the same): ``|tau|`` after saturation, ``|d1|``, ``|d2|`` [N.m];
+#: step h [s]; RK4 sub-steps; delay [steps]; ``|initial state|`` [rad, rad/s].
 TORQUE_BOUND = 1000.0
 STEP_BOUND = 1.0
 SUBSTEPS_MAX = 1000
@@ -393,7 +393,7 @@ class Plant:
         """
         if not isinstance(state, dict) or set(state) != {"x", "rng", "delay", "tau"}:
             raise S.StateError("plant state must have the fields x, rng, delay, tau")
-        x = S.floats(state["x"], "x", 4)
+        x: State = S.floats(state["x"], "x", 4)  # type: ignore[assignment]  # 4 floats: checked
         version, words, gauss = S.array(state["rng"], "rng", 3)
         S.integer(version, "rng[0]", 3, 3)
         words = tuple(
@@ -406,7 +406,7 @@ class Plant:
         lines = S.array(state["delay"], "delay", most=self._delay.maxlen)
         if not lines:
             raise S.StateError("state field delay must hold at least one measurement")
-        delay = [S.floats(m, f"delay[{i}]", 4) for i, m in enumerate(lines)]
+        delay: list[State] = [S.floats(m, f"delay[{i}]", 4) for i, m in enumerate(lines)]  # type: ignore[misc]
         tau = S.number(state["tau"], "tau")
         rng = random.Random()
         rng.setstate((3, words, gauss))
