@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import statistics
 import subprocess
 import sys
@@ -85,19 +86,26 @@ def _strip(x):
     return x
 
 
-def _run(mode: str, args: list[str]) -> float:
-    t = time.perf_counter()
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _run(mode: str, args: list[str]) -> tuple[float, float]:
+    """(wall, CPU) seconds of the command in a child (CPU: user + system of the waited-for
+    children, less sensitive to other load on a shared machine)."""
+    t, c = time.perf_counter(), _cpu()
     subprocess.run([sys.executable, "-c", CHILD, mode, *args], check=True)
-    return time.perf_counter() - t
+    return time.perf_counter() - t, _cpu() - c
 
 
-def _compare(mode: str, out: Path, full: bool, jobs: int) -> tuple[float, object]:
+def _compare(mode: str, out: Path, full: bool, jobs: int) -> tuple[tuple, object]:
     args = ["compare", "--out", str(out), "--jobs", str(jobs), "--quiet"]
     dt = _run(mode, args if full else args + ["--quick"])
     return dt, _strip(json.loads((out / "paper-reproduction.json").read_text()))
 
 
-def _campaign(mode: str, out: Path, campaign: str) -> tuple[float, object]:
+def _campaign(mode: str, out: Path, campaign: str) -> tuple[tuple, object]:
     dt = _run(mode, ["sweep", campaign, "--out", str(out), "--workers", "0", "--no-figures", "-q"])
     df = pd.read_csv(out / "results.csv")
     df = df[[c for c in df.columns if c not in TIMING_KEYS]]
@@ -118,7 +126,7 @@ def main() -> None:
         grid.write_text(PUSH_GRID)
         campaign = a.campaign or str(grid)
         for what in a.what.split(","):
-            times: dict[str, list[float]] = {"off": [], "on": []}
+            times: dict[str, list[tuple]] = {"off": [], "on": []}
             outs: dict[str, object] = {}
             for r in range(a.rounds):
                 for mode in ("off", "on"):
@@ -130,13 +138,19 @@ def main() -> None:
                     times[mode].append(dt)
                     outs.setdefault(mode, res)
                     same = res == outs["off"] if "off" in outs else None
-                    print(f"{what} round {r} branching {mode}: {dt:.1f} s (same as off: {same})")
-            off, on = statistics.median(times["off"]), statistics.median(times["on"])
+                    print(
+                        f"{what} round {r} branching {mode}: wall {dt[0]:.1f} s, CPU {dt[1]:.1f} s "
+                        f"(same as off: {same})",
+                        flush=True,
+                    )
             label = what if what != "campaign" else f"campaign {Path(campaign).stem}"
-            print(
-                f"{label}: off {off:.1f} s, on {on:.1f} s (medians of {a.rounds}); "
-                f"speed-up {off / on:.2f}x; outputs equal: {outs['on'] == outs['off']}"
-            )
+            for i, kind in enumerate(("wall", "CPU")):
+                off = statistics.median(x[i] for x in times["off"])
+                on = statistics.median(x[i] for x in times["on"])
+                print(
+                    f"{label} {kind}: off {off:.1f} s, on {on:.1f} s (medians of {a.rounds}); "
+                    f"speed-up {off / on:.2f}x; outputs equal: {outs['on'] == outs['off']}"
+                )
 
 
 if __name__ == "__main__":

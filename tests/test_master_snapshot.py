@@ -124,9 +124,11 @@ def test_a_branched_run_equals_the_run_from_zero_byte_for_byte(master, tmp_path,
     _check_branches(master, tmp_path, stepper)
 
 
-def test_streamed_rows_replay_through_the_same_flushes(master, tmp_path):
-    # chunk 64: flushes before and after every snapshot, streamed metrics summed chunk by chunk
-    _check_branches(master, tmp_path, "native", keep_results=False, chunk=64)
+@pytest.mark.parametrize("keep, chunk", [(False, 50), (False, 64), (True, 50)])
+def test_the_saved_rows_replay_through_the_same_flushes(master, tmp_path, keep, chunk):
+    # flushes before and after every snapshot (50: every snapshot step is a flush point);
+    # streamed (keep False): the metrics summed chunk by chunk
+    _check_branches(master, tmp_path, "native", keep_results=keep, chunk=chunk)
 
 
 def test_fmi3_branches_equal_the_run_from_zero(master3, tmp_path):
