@@ -44,9 +44,9 @@ from .builder import DEFAULT_OUT
 
 #: the judges, in the order they run (``iwip-fmu validate --checks``)
 CHECKS = ("fmpy", "fmutool", "probes", "shaping")
-#: the judges that apply to FMI 3.0 FMUs (the probes and the shaping check drive FMI 2.0 calls;
+#: the judges that apply, per FMI version (the probes and the shaping check drive FMI 2.0 calls;
 #: the FMI 3.0 error semantics are checked by the FMI 3.0 misuse tests, tests/test_fmi3_errors.py)
-CHECKS_FMI3 = ("fmpy", "fmutool")
+CHECKS_BY_VERSION = {"2.0": CHECKS, "3.0": ("fmpy", "fmutool")}
 #: a communication step as libcosim passes it (its time is integer ns; 4.001 s -> 4.002 s)
 JITTERED_STEP = 0.0009999999999994458
 
@@ -95,7 +95,7 @@ def skipped_checks(fmu_dir: str | os.PathLike, checks: tuple[str, ...] = CHECKS)
     return {
         c: f"drives FMI 2.0 calls; not run on the FMI 3.0 FMUs {', '.join(fmi3)}"
         for c in checks
-        if c not in CHECKS_FMI3
+        if c not in CHECKS_BY_VERSION["3.0"]
     }
 
 
@@ -252,7 +252,8 @@ def validate_fmus(
         if not zipfile.is_zipfile(f):
             results[f.name] = [f"not a readable FMU: {f} is not a zip archive"]
             continue
-        own = checks if fmi_version_of(f) != "3.0" else tuple(c for c in checks if c in CHECKS_FMI3)
+        applies = CHECKS_BY_VERSION.get(fmi_version_of(f), CHECKS)
+        own = tuple(c for c in checks if c in applies)
         if "probes" in own and _needs_bench(f):
             results[f.name] = _validate_with_bench(f, own)
         else:
