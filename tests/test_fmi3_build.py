@@ -226,3 +226,16 @@ def test_docs_tables_are_generated_from_the_tables():
     part = text.split(DOC_BEGIN, 1)[1].split(DOC_END, 1)[0]
     assert part.strip() == io_tables().strip()
     assert "| 0 | `i1` | parameter | Real | Float64 |" in io_tables()
+
+
+def test_the_slave_base_follows_the_vendored_flavor(fmus3, built_fmus):
+    """The source tree's core is FMI 2.0 (``slave/base.py`` picks pythonfmu's base); the build
+    writes ``FMI_VERSION = 3`` into the core it vendors into an FMI 3.0 FMU, 2 into an FMI 2.0 one."""
+    from iwip_fmu.slave import base, flavor, fmi2
+
+    assert flavor.FMI_VERSION == 2 and base.AdapterSlave is fmi2.AdapterSlave
+    assert base.Fmi3Slave is None
+    for path, version in ((fmus3["IWIPPlant"], 3), (built_fmus["IWIPPlant"], 2)):
+        with zipfile.ZipFile(path) as zf:
+            (name,) = [n for n in zf.namelist() if n.endswith("/slave/flavor.py")]
+            assert f"FMI_VERSION = {version}" in zf.read(name).decode()

@@ -86,7 +86,8 @@ def test_instance_lifecycle_and_sys_path(built_fmus):
     assert a.component is None
     free_instance(a)  # idempotent
     free_instance(b)
-    assert _resources_on_path(f.unzip_dir) == min(before, 1)
+    # each freed instance takes its own entry off sys.path, no other (issue 22: 90 == 92)
+    assert _resources_on_path(f.unzip_dir) == before
 
 
 def test_an_fmu_error_is_logged_for_the_instance(built_fmus):

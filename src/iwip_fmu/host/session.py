@@ -148,11 +148,10 @@ def open_slave(
     messages: list[tuple[int, str, str]] = []
 
     def log(component, instance, status, category, message):
-        item = (
-            int(status),
-            (category or b"").decode("utf-8", "replace"),
-            (message or b"").decode("utf-8", "replace"),
-        )
+        # the message is a printf format; our FMUs (and the LQR FMU) pass it with no arguments
+        # and every '%' doubled, so formatting it is undoing that
+        text = (message or b"").decode("utf-8", "replace").replace("%%", "%")
+        item = (int(status), (category or b"").decode("utf-8", "replace"), text)
         messages.append(item)
         if on_message is not None:
             on_message(*item)
