@@ -23,7 +23,6 @@ if ! command -v make >/dev/null; then
   apt-get update -qq
   apt-get install -y -qq make >/dev/null
 fi
-python3 -m pip install -q --disable-pip-version-check -e '.[test,interop,sweep]'
 # the bench as Cortex-M firmware (firmware/port/mps2, make -C firmware mps2 / mcu-check): the Arm
 # cross compiler with newlib, and QEMU to boot the image (tests/test_firmware_mcu.py)
 if ! command -v arm-none-eabi-gcc >/dev/null || [ ! -d /usr/lib/arm-none-eabi/newlib ] \
@@ -45,6 +44,8 @@ if ! command -v x86_64-w64-mingw32-gcc >/dev/null || ! command -v wine >/dev/nul
   apt-get install -y -qq --no-install-recommends gcc-mingw-w64-x86-64 wine wine64 >/dev/null
 fi
 # pyenv's CPython 3.10, 3.12, 3.13 host the FMUs in the matrix: numpy and fmpy (fmpy leg), tomli (the master on 3.10)
+# the project after the compilers: its build (setup.py) prebuilds the FMUs' loaders with gcc and mingw
+python3 -m pip install -q --disable-pip-version-check -e '.[test,interop,sweep]'
 for d in "${PYENV_ROOT:-$HOME/.pyenv}"/versions/3.1[023].*; do
   [ -x "$d/bin/python3" ] || continue
   pkgs="numpy fmpy==0.3.32"; mods="numpy, fmpy"
